@@ -1,0 +1,2 @@
+#![no_std]
+//! Placeholder until issue 4 lands.
