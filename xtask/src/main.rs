@@ -1,1 +1,186 @@
-fn main() {}
+//! `cargo xtask <task>`: the project's developer tasks, in Rust so they run wherever cargo does.
+//!
+//! - `test`: provision what the suite needs, then fmt check, clippy, firmware build, host tests.
+//! - `firmware`: build the STM32 image (hardware and QEMU flavours).
+//! - `fuzz [SECONDS]`: build (and optionally run) the protocol decoder's fuzz target.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, ExitCode};
+use std::time::Instant;
+
+const TARGET: &str = "thumbv7em-none-eabihf";
+/// Debian packages the suite needs and the program each one provides.
+const DEBIAN_PACKAGES: &[(&str, &str)] = &[
+    ("qemu-system-arm", "qemu-system-arm"),
+    ("chromium", "chromium"),
+];
+
+type Result<T = ()> = std::result::Result<T, String>;
+
+fn main() -> ExitCode {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let started = Instant::now();
+    let result = match args.first().map(String::as_str) {
+        Some("test") => test(),
+        Some("firmware") => firmware().map(|_| ()),
+        Some("fuzz") => fuzz(args.get(1).map(String::as_str)),
+        Some("provision") => provision(),
+        _ => {
+            eprintln!("usage: cargo xtask <test | firmware | fuzz [SECONDS] | provision>");
+            return ExitCode::from(2);
+        }
+    };
+    let secs = started.elapsed().as_secs_f64();
+    match result {
+        Ok(()) => {
+            eprintln!("xtask: done in {:.0} s ({:.1} min)", secs, secs / 60.0);
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("xtask: FAILED after {secs:.0} s: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .map(Path::to_path_buf)
+        .unwrap_or_else(|| PathBuf::from("."))
+}
+
+fn cargo() -> String {
+    std::env::var("CARGO").unwrap_or_else(|_| "cargo".into())
+}
+
+/// Run a command to completion, echoing it; an error names it.
+fn run(cmd: &mut Command) -> Result {
+    let shown = format!("{cmd:?}").replace('"', "");
+    eprintln!("xtask: $ {shown}");
+    let t = Instant::now();
+    let status = cmd
+        .status()
+        .map_err(|e| format!("could not start `{shown}`: {e}"))?;
+    eprintln!("xtask:   ({:.0} s)", t.elapsed().as_secs_f64());
+    if status.success() {
+        Ok(())
+    } else {
+        Err(format!("`{shown}` failed with {status}"))
+    }
+}
+
+fn have(program: &str) -> bool {
+    Command::new("sh")
+        .args(["-c", &format!("command -v {program}")])
+        .output()
+        .map(|o| o.status.success())
+        .unwrap_or(false)
+}
+
+fn is_root() -> bool {
+    Command::new("id")
+        .arg("-u")
+        .output()
+        .map(|o| String::from_utf8_lossy(&o.stdout).trim() == "0")
+        .unwrap_or(false)
+}
+
+/// Install what the suite needs where we can; name what is missing where we cannot.
+fn provision() -> Result {
+    let installed = Command::new("rustup")
+        .args(["target", "list", "--installed"])
+        .output()
+        .map_err(|e| format!("rustup is needed to add the {TARGET} target: {e}"))?;
+    if !String::from_utf8_lossy(&installed.stdout).contains(TARGET) {
+        run(Command::new("rustup").args(["target", "add", TARGET]))
+            .map_err(|e| format!("the Rust target {TARGET} is missing and could not be added: {e}"))?;
+    }
+    let missing: Vec<&str> = DEBIAN_PACKAGES
+        .iter()
+        .filter(|(_, program)| !have(program))
+        .map(|(package, _)| *package)
+        .collect();
+    if !missing.is_empty() {
+        if !is_root() || !have("apt-get") {
+            return Err(format!(
+                "missing programs from the Debian packages {}; install them (apt-get install {}) \
+                 or run as root so xtask can",
+                missing.join(", "),
+                missing.join(" ")
+            ));
+        }
+        run(Command::new("apt-get").args(["update", "-qq"]))?;
+        run(Command::new("apt-get")
+            .args(["install", "-y", "-qq", "--no-install-recommends"])
+            .args(&missing)
+            .env("DEBIAN_FRONTEND", "noninteractive"))
+        .map_err(|e| format!("could not install {}: {e}", missing.join(", ")))?;
+    }
+    Ok(())
+}
+
+/// Build the STM32 image, hardware and QEMU flavours; returns the QEMU ELF.
+fn firmware() -> Result<PathBuf> {
+    let dir = root().join("firmware/stm32");
+    let target_dir = root().join("target/stm32");
+    for features in [&[][..], &["--features", "qemu"][..]] {
+        let flavour = if features.is_empty() { "hw" } else { "qemu" };
+        run(Command::new(cargo())
+            .current_dir(&dir)
+            .args(["build", "--release", "--locked"])
+            .args(features)
+            .env("CARGO_TARGET_DIR", target_dir.join(flavour)))?;
+    }
+    let elf = target_dir.join(format!("qemu/{TARGET}/release/hilrig-stm32"));
+    if !elf.exists() {
+        return Err(format!("the firmware build did not produce {}", elf.display()));
+    }
+    Ok(elf)
+}
+
+fn test() -> Result {
+    provision()?;
+    let root = root();
+    run(Command::new(cargo()).current_dir(&root).args(["fmt", "--all", "--check"]))?;
+    run(Command::new(cargo())
+        .current_dir(root.join("firmware/stm32"))
+        .args(["fmt", "--check"]))?;
+    run(Command::new(cargo()).current_dir(&root).args([
+        "clippy",
+        "--workspace",
+        "--all-targets",
+        "--locked",
+        "--",
+        "-D",
+        "warnings",
+    ]))?;
+    let elf = firmware()?;
+    run(Command::new(cargo())
+        .current_dir(&root)
+        .args(["test", "--workspace", "--locked"])
+        .env("HILRIG_QEMU_ELF", &elf))?;
+    Ok(())
+}
+
+fn fuzz(seconds: Option<&str>) -> Result {
+    let dir = root().join("protocol/fuzz");
+    if !have("cargo-fuzz") {
+        run(Command::new(cargo()).args(["install", "cargo-fuzz", "--locked"]))
+            .map_err(|e| format!("cargo-fuzz is needed (cargo install cargo-fuzz): {e}"))?;
+    }
+    run(Command::new("cargo")
+        .current_dir(&dir)
+        .args(["+nightly", "fuzz", "build", "decoder"]))?;
+    if let Some(secs) = seconds {
+        run(Command::new("cargo").current_dir(&dir).args([
+            "+nightly",
+            "fuzz",
+            "run",
+            "decoder",
+            "--",
+            &format!("-max_total_time={secs}"),
+        ]))?;
+    }
+    Ok(())
+}
