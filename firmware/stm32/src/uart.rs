@@ -1,0 +1,83 @@
+//! USART1 at 921600 8N1: TX PA9, RX PA10 (AF7), 3.3 V levels. Receive is interrupt-driven into a
+//! ring; transmit writes the data register as it empties (48 bytes ≈ 0.52 ms per `Actuators`).
+
+use stm32f4::stm32f405::{GPIOA, Interrupt, NVIC, RCC, USART1, interrupt};
+
+use crate::clock;
+use crate::ring::Ring;
+
+/// Line rate.
+pub const BAUD: u32 = 921_600;
+
+/// USART_SR bits.
+const SR_RXNE: u16 = 1 << 5;
+const SR_TXE: u16 = 1 << 7;
+/// USART_CR1 bits.
+const CR1_RE: u16 = 1 << 2;
+const CR1_TE: u16 = 1 << 3;
+const CR1_RXNEIE: u16 = 1 << 5;
+const CR1_UE: u16 = 1 << 13;
+
+/// Received bytes, oldest first.
+pub static RX: Ring = Ring::new();
+
+/// `BRR` for oversampling by 16: USARTDIV = f / (16 × baud) as 12.4 fixed point, rounded.
+const fn brr(pclk_hz: u32, baud: u32) -> u16 {
+    ((pclk_hz + baud / 2) / baud) as u16
+}
+// 84 MHz: USARTDIV 5.6875 → 923 077 baud, +0.16 %.
+const _: () = assert!(brr(84_000_000, BAUD) == 0x5b);
+
+/// Pins, baud rate, receive interrupt.
+pub fn init(rcc: &RCC, gpioa: &GPIOA, usart: &USART1) {
+    rcc.ahb1enr().modify(|_, w| w.gpioaen().set_bit());
+    rcc.apb2enr().modify(|_, w| w.usart1en().set_bit());
+
+    // PA9, PA10: alternate function, AF7; pull-up on RX so an unplugged line idles high instead
+    // of producing framing-error noise.
+    // SAFETY (all `bits` writes below): RM0090 field encodings, no reserved bit set.
+    gpioa
+        .moder()
+        .modify(|r, w| unsafe { w.bits((r.bits() & !(0xf << 18)) | (0b1010 << 18)) });
+    gpioa
+        .ospeedr()
+        .modify(|r, w| unsafe { w.bits(r.bits() | (0b1111 << 18)) });
+    gpioa
+        .pupdr()
+        .modify(|r, w| unsafe { w.bits((r.bits() & !(0b11 << 20)) | (0b01 << 20)) });
+    gpioa
+        .afrh()
+        .modify(|r, w| unsafe { w.bits((r.bits() & !(0xff << 4)) | (0x77 << 4)) });
+
+    usart
+        .brr()
+        .write(|w| unsafe { w.bits(brr(clock::APB2_HZ, BAUD)) });
+    usart.cr2().write(|w| unsafe { w.bits(0) });
+    usart.cr3().write(|w| unsafe { w.bits(0) });
+    usart
+        .cr1()
+        .write(|w| unsafe { w.bits(CR1_UE | CR1_TE | CR1_RE | CR1_RXNEIE) });
+
+    // SAFETY: the handler below only touches USART1 and the ring's producer side.
+    unsafe { NVIC::unmask(Interrupt::USART1) };
+}
+
+/// Write `bytes`, waiting for the data register before each one.
+pub fn write(usart: &USART1, bytes: &[u8]) {
+    for &b in bytes {
+        while usart.sr().read().bits() & SR_TXE == 0 {}
+        usart.dr().write(|w| unsafe { w.bits(u16::from(b)) });
+    }
+}
+
+#[interrupt]
+fn USART1() {
+    // SAFETY: the main loop only writes DR (transmit) and reads SR; reading DR here is what
+    // clears RXNE and, after the SR read, any overrun/framing/noise flag.
+    let usart = unsafe { &*USART1::ptr() };
+    let sr = usart.sr().read().bits();
+    let byte = usart.dr().read().bits() as u8;
+    if sr & SR_RXNE != 0 {
+        RX.push(byte);
+    }
+}

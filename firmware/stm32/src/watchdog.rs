@@ -1,0 +1,37 @@
+//! Independent watchdog (hardware only): LSI ≈ 32 kHz ÷ 8, reload 400 → ~100 ms (68–188 ms over
+//! the LSI's 17–47 kHz tolerance). The main loop feeds it every pass, at least once a
+//! millisecond; a hung loop or a panic (which never feeds it) resets the board, which then
+//! boots disarmed.
+
+use stm32f4::stm32f405::IWDG;
+
+/// Start the watchdog. It cannot be stopped again until reset.
+#[cfg(not(feature = "qemu"))]
+pub fn init(iwdg: &IWDG) {
+    // Stop it while a debugger halts the core, or every breakpoint would reset the board.
+    // SAFETY: DBGMCU_APB1_FZ.DBG_IWDG_STOP (bit 12).
+    let dbg = unsafe { &*stm32f4::stm32f405::DBGMCU::ptr() };
+    dbg.apb1_fz()
+        .modify(|r, w| unsafe { w.bits(r.bits() | (1 << 12)) });
+    // SAFETY (below): RM0090 IWDG keys and field encodings.
+    iwdg.kr().write(|w| unsafe { w.bits(0xcccc) }); // start (also starts the LSI)
+    iwdg.kr().write(|w| unsafe { w.bits(0x5555) }); // unlock PR/RLR
+    iwdg.pr().write(|w| unsafe { w.bits(0b001) }); // ÷8
+    iwdg.rlr().write(|w| unsafe { w.bits(400 - 1) });
+    while iwdg.sr().read().bits() != 0 {}
+    feed(iwdg);
+}
+
+/// Reload the counter.
+#[cfg(not(feature = "qemu"))]
+pub fn feed(iwdg: &IWDG) {
+    iwdg.kr().write(|w| unsafe { w.bits(0xaaaa) });
+}
+
+/// QEMU models no IWDG.
+#[cfg(feature = "qemu")]
+pub fn init(_iwdg: &IWDG) {}
+
+/// QEMU models no IWDG.
+#[cfg(feature = "qemu")]
+pub fn feed(_iwdg: &IWDG) {}
