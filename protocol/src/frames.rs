@@ -355,7 +355,8 @@ impl QuatVec {
     pub fn from_quat(q: [f32; 4]) -> Self {
         let sign = if q[0] > 0.0 { -1.0 } else { 1.0 };
         let quant = |x: f32| {
-            let v = (x * sign * 32767.0).round();
+            // `f32::round` lives in std; libm's is the same round-half-away-from-zero.
+            let v = libm::roundf(x * sign * 32767.0);
             v.clamp(-32767.0, 32767.0) as i16
         };
         Self([quant(q[1]), quant(q[2]), quant(q[3])])
