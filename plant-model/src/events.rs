@@ -1,0 +1,555 @@
+//! Disturbance and fault events: the serde form of a schedule, and its validation.
+
+use serde::{Deserialize, Serialize};
+
+use crate::math::Vec3;
+
+/// A schedule: the events of one trial, in any order. Torque events add up; the rest may not
+/// overlap where two of them would fight over the same motor, sensor axis or turbulence state.
+pub type Schedule = Vec<Event>;
+
+/// A PWM duty offset on one motor.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MotorOffset {
+    /// Motor number as in the paper, 1..=4.
+    pub motor: u8,
+    /// Added to the board's duty (percentage points; the paper's ΔPw).
+    pub delta_pct: f64,
+}
+
+/// Which IMU triad a sensor fault hits.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ImuSensor {
+    /// The gyroscope.
+    Gyro,
+    /// The accelerometer.
+    Accel,
+}
+
+/// A body axis.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Axis {
+    /// Body x (roll).
+    X,
+    /// Body y (pitch).
+    Y,
+    /// Body z (yaw).
+    Z,
+}
+
+impl Axis {
+    /// 0, 1 or 2.
+    pub fn index(self) -> usize {
+        match self {
+            Self::X => 0,
+            Self::Y => 1,
+            Self::Z => 2,
+        }
+    }
+}
+
+/// One scheduled disturbance or fault. Times are trial time in seconds from the start (not from
+/// the onset). In TOML, `kind = "torque-pulse"` and so on.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum Event {
+    /// Rectangular body-torque pulse.
+    TorquePulse {
+        /// Start (s).
+        start_secs: f64,
+        /// Length (s), > 0.
+        duration_secs: f64,
+        /// Torque, body axes (N·m).
+        torque_body_nm: Vec3,
+    },
+    /// Body torque from `start_secs` to the end of the trial.
+    TorqueStep {
+        /// Start (s).
+        start_secs: f64,
+        /// Torque, body axes (N·m).
+        torque_body_nm: Vec3,
+    },
+    /// Constant body torque over a window (default: the whole trial), e.g. a CG offset.
+    TorqueConstant {
+        /// Start (s), default 0.
+        #[serde(default)]
+        start_secs: f64,
+        /// Length (s); absent = to the end.
+        #[serde(default)]
+        duration_secs: Option<f64>,
+        /// Torque, body axes (N·m).
+        torque_body_nm: Vec3,
+    },
+    /// Torque rising linearly from 0 at `start_secs` to `torque_body_nm` after `duration_secs`,
+    /// then held to the end.
+    TorqueRamp {
+        /// Start (s).
+        start_secs: f64,
+        /// Rise time (s), > 0.
+        duration_secs: f64,
+        /// Final torque, body axes (N·m).
+        torque_body_nm: Vec3,
+    },
+    /// `amplitude · sin(2π f (t − start) + phase)` over a window (default: to the end).
+    TorqueSine {
+        /// Start (s).
+        start_secs: f64,
+        /// Length (s); absent = to the end.
+        #[serde(default)]
+        duration_secs: Option<f64>,
+        /// Amplitude per body axis (N·m).
+        amplitude_body_nm: Vec3,
+        /// Frequency (Hz), > 0.
+        frequency_hz: f64,
+        /// Phase at `start_secs` (rad).
+        #[serde(default)]
+        phase_rad: f64,
+    },
+    /// The paper's pseudo-disturbance: duty offsets added to the board's PWM on chosen motors.
+    /// Under the ideal actuator model it becomes the body torque the offsets give at hover.
+    PwmOffset {
+        /// Start (s).
+        start_secs: f64,
+        /// Length (s), > 0.
+        duration_secs: f64,
+        /// One entry per motor, each motor at most once.
+        offsets: Vec<MotorOffset>,
+    },
+    /// Turbulence torque: per axis a first-order Gauss–Markov process (the Dryden form for a
+    /// single gust component, `H(s) = σ·sqrt(2T)/(1 + T s)` with `T = L/V`), seeded, held over
+    /// each control period.
+    Turbulence {
+        /// Start (s).
+        start_secs: f64,
+        /// Length (s); absent = to the end.
+        #[serde(default)]
+        duration_secs: Option<f64>,
+        /// RMS torque per body axis (N·m).
+        rms_torque_body_nm: Vec3,
+        /// Correlation time `T = L/V` (s), > 0.
+        correlation_time_secs: f64,
+    },
+    /// From `start_secs` on, one rotor gives only a fraction of its thrust and drag torque.
+    MotorLoss {
+        /// Motor number, 1..=4.
+        motor: u8,
+        /// Start (s).
+        start_secs: f64,
+        /// Fraction of thrust left, in [0, 1); default 0 (rotor gone).
+        #[serde(default)]
+        remaining_thrust_fraction: f64,
+    },
+    /// A gyro bias that appears at `start_secs` and stays.
+    GyroBiasStep {
+        /// Start (s).
+        start_secs: f64,
+        /// Added bias per axis (dps).
+        bias_dps: Vec3,
+    },
+    /// Extra white noise on the gyro and/or accelerometer, per sample.
+    NoiseBurst {
+        /// Start (s).
+        start_secs: f64,
+        /// Length (s), > 0.
+        duration_secs: f64,
+        /// Gyro noise standard deviation per sample (dps).
+        #[serde(default)]
+        gyro_std_dps: f64,
+        /// Accelerometer noise standard deviation per sample (mg).
+        #[serde(default)]
+        accel_std_mg: f64,
+    },
+    /// One sensor axis keeps repeating its reading from `start_secs`.
+    StuckAxis {
+        /// Gyro or accelerometer.
+        sensor: ImuSensor,
+        /// The axis.
+        axis: Axis,
+        /// Start (s).
+        start_secs: f64,
+        /// Length (s); absent = to the end.
+        #[serde(default)]
+        duration_secs: Option<f64>,
+    },
+}
+
+/// Why an event was refused.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum EventProblem {
+    /// NaN or infinity.
+    #[error("{field} = {value} is not finite")]
+    NotFinite {
+        /// Field name.
+        field: String,
+        /// Value found.
+        value: f64,
+    },
+    /// Negative where >= 0 is required.
+    #[error("{field} = {value} must be >= 0")]
+    Negative {
+        /// Field name.
+        field: String,
+        /// Value found.
+        value: f64,
+    },
+    /// Zero or negative where > 0 is required.
+    #[error("{field} = {value} must be > 0")]
+    NotPositive {
+        /// Field name.
+        field: String,
+        /// Value found.
+        value: f64,
+    },
+    /// Motor number not in 1..=4.
+    #[error("motor {motor} is out of range 1..=4")]
+    MotorOutOfRange {
+        /// Motor number found.
+        motor: u8,
+    },
+    /// The same motor twice in one event.
+    #[error("motor {motor} is listed twice")]
+    DuplicateMotor {
+        /// Motor number.
+        motor: u8,
+    },
+    /// Begins after the trial is over.
+    #[error("starts at {start_secs} s, after the trial ends at {end_secs} s")]
+    StartsAfterEnd {
+        /// Event start (s).
+        start_secs: f64,
+        /// Trial end (s).
+        end_secs: f64,
+    },
+    /// Overlaps an event it may not overlap.
+    #[error("overlaps event {other} ({other_kind}) on the same {what}")]
+    Overlaps {
+        /// 1-based number of the other event.
+        other: usize,
+        /// Kind of the other event.
+        other_kind: &'static str,
+        /// What both act on ("motor 2", "gyro axis x", "turbulence state").
+        what: String,
+    },
+    /// Anything else.
+    #[error("{field}: {reason}")]
+    Invalid {
+        /// Field name.
+        field: &'static str,
+        /// Explanation.
+        reason: String,
+    },
+}
+
+fn finite(field: &str, value: f64) -> Result<(), EventProblem> {
+    if value.is_finite() {
+        Ok(())
+    } else {
+        Err(EventProblem::NotFinite {
+            field: field.into(),
+            value,
+        })
+    }
+}
+
+fn non_negative(field: &str, value: f64) -> Result<(), EventProblem> {
+    finite(field, value)?;
+    if value < 0.0 {
+        Err(EventProblem::Negative {
+            field: field.into(),
+            value,
+        })
+    } else {
+        Ok(())
+    }
+}
+
+fn positive(field: &str, value: f64) -> Result<(), EventProblem> {
+    finite(field, value)?;
+    if value > 0.0 {
+        Ok(())
+    } else {
+        Err(EventProblem::NotPositive {
+            field: field.into(),
+            value,
+        })
+    }
+}
+
+fn finite3(field: &str, v: Vec3) -> Result<(), EventProblem> {
+    v.iter()
+        .enumerate()
+        .try_for_each(|(i, &x)| finite(&format!("{field}[{i}]"), x))
+}
+
+fn motor_number(motor: u8) -> Result<(), EventProblem> {
+    if (1..=4).contains(&motor) {
+        Ok(())
+    } else {
+        Err(EventProblem::MotorOutOfRange { motor })
+    }
+}
+
+/// Events whose times are closer than this are taken as touching, not overlapping.
+pub(crate) const TIME_EPS_SECS: f64 = 1e-9;
+
+impl Event {
+    /// The `kind` tag, as written in TOML.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            Self::TorquePulse { .. } => "torque-pulse",
+            Self::TorqueStep { .. } => "torque-step",
+            Self::TorqueConstant { .. } => "torque-constant",
+            Self::TorqueRamp { .. } => "torque-ramp",
+            Self::TorqueSine { .. } => "torque-sine",
+            Self::PwmOffset { .. } => "pwm-offset",
+            Self::Turbulence { .. } => "turbulence",
+            Self::MotorLoss { .. } => "motor-loss",
+            Self::GyroBiasStep { .. } => "gyro-bias-step",
+            Self::NoiseBurst { .. } => "noise-burst",
+            Self::StuckAxis { .. } => "stuck-axis",
+        }
+    }
+
+    /// `[start, end)` in trial seconds; `end` is infinite for events that last to the end.
+    pub fn window(&self) -> (f64, f64) {
+        let open =
+            |start: f64, duration: Option<f64>| (start, start + duration.unwrap_or(f64::INFINITY));
+        match *self {
+            Self::TorquePulse {
+                start_secs,
+                duration_secs,
+                ..
+            }
+            | Self::PwmOffset {
+                start_secs,
+                duration_secs,
+                ..
+            }
+            | Self::NoiseBurst {
+                start_secs,
+                duration_secs,
+                ..
+            } => (start_secs, start_secs + duration_secs),
+            Self::TorqueConstant {
+                start_secs,
+                duration_secs,
+                ..
+            }
+            | Self::TorqueSine {
+                start_secs,
+                duration_secs,
+                ..
+            }
+            | Self::Turbulence {
+                start_secs,
+                duration_secs,
+                ..
+            }
+            | Self::StuckAxis {
+                start_secs,
+                duration_secs,
+                ..
+            } => open(start_secs, duration_secs),
+            Self::TorqueStep { start_secs, .. }
+            | Self::TorqueRamp { start_secs, .. }
+            | Self::MotorLoss { start_secs, .. }
+            | Self::GyroBiasStep { start_secs, .. } => (start_secs, f64::INFINITY),
+        }
+    }
+
+    /// Whether the event acts at trial time `t_secs`.
+    #[inline]
+    pub fn active_at(&self, t_secs: f64) -> bool {
+        let (start, end) = self.window();
+        t_secs + TIME_EPS_SECS >= start && t_secs + TIME_EPS_SECS < end
+    }
+
+    /// Checks this event alone against a trial that ends at `end_secs`.
+    pub fn validate(&self, end_secs: f64) -> Result<(), EventProblem> {
+        let (start_secs, _) = self.window();
+        non_negative("start_secs", start_secs)?;
+        if start_secs > end_secs + TIME_EPS_SECS {
+            return Err(EventProblem::StartsAfterEnd {
+                start_secs,
+                end_secs,
+            });
+        }
+        let optional = |d: Option<f64>| d.map_or(Ok(()), |d| positive("duration_secs", d));
+        match self {
+            Self::TorquePulse {
+                duration_secs,
+                torque_body_nm,
+                ..
+            } => {
+                positive("duration_secs", *duration_secs)?;
+                finite3("torque_body_nm", *torque_body_nm)
+            }
+            Self::TorqueStep { torque_body_nm, .. } => finite3("torque_body_nm", *torque_body_nm),
+            Self::TorqueConstant {
+                duration_secs,
+                torque_body_nm,
+                ..
+            } => {
+                optional(*duration_secs)?;
+                finite3("torque_body_nm", *torque_body_nm)
+            }
+            Self::TorqueRamp {
+                duration_secs,
+                torque_body_nm,
+                ..
+            } => {
+                positive("duration_secs", *duration_secs)?;
+                finite3("torque_body_nm", *torque_body_nm)
+            }
+            Self::TorqueSine {
+                duration_secs,
+                amplitude_body_nm,
+                frequency_hz,
+                phase_rad,
+                ..
+            } => {
+                optional(*duration_secs)?;
+                finite3("amplitude_body_nm", *amplitude_body_nm)?;
+                positive("frequency_hz", *frequency_hz)?;
+                finite("phase_rad", *phase_rad)
+            }
+            Self::PwmOffset {
+                duration_secs,
+                offsets,
+                ..
+            } => {
+                positive("duration_secs", *duration_secs)?;
+                if offsets.is_empty() {
+                    return Err(EventProblem::Invalid {
+                        field: "offsets",
+                        reason: "is empty".into(),
+                    });
+                }
+                let mut seen = [false; 4];
+                for o in offsets {
+                    motor_number(o.motor)?;
+                    finite("delta_pct", o.delta_pct)?;
+                    let slot = &mut seen[usize::from(o.motor - 1)];
+                    if *slot {
+                        return Err(EventProblem::DuplicateMotor { motor: o.motor });
+                    }
+                    *slot = true;
+                }
+                Ok(())
+            }
+            Self::Turbulence {
+                duration_secs,
+                rms_torque_body_nm,
+                correlation_time_secs,
+                ..
+            } => {
+                optional(*duration_secs)?;
+                rms_torque_body_nm
+                    .iter()
+                    .enumerate()
+                    .try_for_each(|(i, &x)| non_negative(&format!("rms_torque_body_nm[{i}]"), x))?;
+                positive("correlation_time_secs", *correlation_time_secs)
+            }
+            Self::MotorLoss {
+                motor,
+                remaining_thrust_fraction,
+                ..
+            } => {
+                motor_number(*motor)?;
+                non_negative("remaining_thrust_fraction", *remaining_thrust_fraction)?;
+                if *remaining_thrust_fraction >= 1.0 {
+                    return Err(EventProblem::Invalid {
+                        field: "remaining_thrust_fraction",
+                        reason: format!("{remaining_thrust_fraction} is no loss; must be < 1"),
+                    });
+                }
+                Ok(())
+            }
+            Self::GyroBiasStep { bias_dps, .. } => finite3("bias_dps", *bias_dps),
+            Self::NoiseBurst {
+                duration_secs,
+                gyro_std_dps,
+                accel_std_mg,
+                ..
+            } => {
+                positive("duration_secs", *duration_secs)?;
+                non_negative("gyro_std_dps", *gyro_std_dps)?;
+                non_negative("accel_std_mg", *accel_std_mg)?;
+                if *gyro_std_dps == 0.0 && *accel_std_mg == 0.0 {
+                    return Err(EventProblem::Invalid {
+                        field: "gyro_std_dps",
+                        reason: "both gyro_std_dps and accel_std_mg are 0".into(),
+                    });
+                }
+                Ok(())
+            }
+            Self::StuckAxis { duration_secs, .. } => optional(*duration_secs),
+        }
+    }
+
+    /// What this event holds exclusively, for the overlap check: motors (bit mask), a sensor
+    /// axis, or the turbulence state.
+    fn resources(&self) -> Resources {
+        match self {
+            Self::PwmOffset { offsets, .. } => {
+                Resources::PwmMotors(offsets.iter().fold(0u8, |mask, o| {
+                    mask | (1u8 << (o.motor.saturating_sub(1) & 7))
+                }))
+            }
+            Self::MotorLoss { motor, .. } => Resources::LossMotor(*motor),
+            Self::StuckAxis { sensor, axis, .. } => Resources::SensorAxis(*sensor, *axis),
+            Self::Turbulence { .. } => Resources::Turbulence,
+            _ => Resources::None,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Resources {
+    None,
+    PwmMotors(u8),
+    LossMotor(u8),
+    SensorAxis(ImuSensor, Axis),
+    Turbulence,
+}
+
+/// What `a` and `b` would both act on, if they may not share it.
+fn clash(a: Resources, b: Resources) -> Option<String> {
+    match (a, b) {
+        (Resources::PwmMotors(x), Resources::PwmMotors(y)) if x & y != 0 => {
+            let motor = (x & y).trailing_zeros() + 1;
+            Some(format!("motor {motor}"))
+        }
+        (Resources::LossMotor(x), Resources::LossMotor(y)) if x == y => Some(format!("motor {x}")),
+        (Resources::SensorAxis(s, a), Resources::SensorAxis(t, b)) if s == t && a == b => {
+            let name = if s == ImuSensor::Gyro {
+                "gyro"
+            } else {
+                "accel"
+            };
+            Some(format!("{name} axis {}", ["x", "y", "z"][a.index()]))
+        }
+        (Resources::Turbulence, Resources::Turbulence) => Some("turbulence state".into()),
+        _ => None,
+    }
+}
+
+/// For event `index` (0-based) of `events`, the first earlier event it must not overlap.
+pub(crate) fn overlap(events: &[Event], index: usize) -> Option<EventProblem> {
+    let event = events.get(index)?;
+    let (s1, e1) = event.window();
+    events[..index].iter().enumerate().find_map(|(j, other)| {
+        let what = clash(event.resources(), other.resources())?;
+        let (s2, e2) = other.window();
+        let overlapping = s1 + TIME_EPS_SECS < e2 && s2 + TIME_EPS_SECS < e1;
+        overlapping.then(|| EventProblem::Overlaps {
+            other: j + 1,
+            other_kind: other.kind(),
+            what,
+        })
+    })
+}

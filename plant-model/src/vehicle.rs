@@ -1,0 +1,395 @@
+//! Vehicle parameters (paper Table 1), the PWM law (eq. 22), the motor limits and the '+' mixer
+//! (eq. 21).
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{ConfigError, each, finite, non_negative, positive};
+use crate::math::Vec3;
+
+/// Rigid-body and rotor parameters. `Default` is the paper's Table 1.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct VehicleParams {
+    /// Principal moments of inertia `diag(J)` about body x, y, z (kg·m²).
+    pub inertia_diag_kg_m2: Vec3,
+    /// Distance from the centre to each rotor axis, `l` (m).
+    pub arm_length_m: f64,
+    /// Mass `m` (kg); sets the hover thrust.
+    pub mass_kg: f64,
+    /// Thrust coefficient `κ1`: rotor thrust = κ1 w² (N/rpm²).
+    pub kappa1_n_per_rpm2: f64,
+    /// Drag-torque coefficient `κ2`: reaction torque = κ2 w² (N·m/rpm²).
+    pub kappa2_nm_per_rpm2: f64,
+    /// Gravity (m/s²). 9.81 reproduces the paper's hover speed of 12230.2 rpm.
+    pub gravity_m_s2: f64,
+}
+
+impl Default for VehicleParams {
+    fn default() -> Self {
+        Self {
+            inertia_diag_kg_m2: [1.04e-3, 9.75e-4, 1.60e-3],
+            arm_length_m: 0.115,
+            mass_kg: 0.308,
+            kappa1_n_per_rpm2: 5.05e-9,
+            kappa2_nm_per_rpm2: 4.70e-11,
+            gravity_m_s2: 9.81,
+        }
+    }
+}
+
+impl VehicleParams {
+    /// Parses a (possibly partial) TOML table; missing fields take Table 1 values, unknown ones
+    /// are refused. The result is validated.
+    pub fn from_toml_str(text: &str) -> Result<Self, ConfigError> {
+        let params: Self = toml::from_str(text).map_err(|e| ConfigError::toml(&e))?;
+        params.validate()?;
+        Ok(params)
+    }
+
+    /// Checks that every number is finite and every physical constant positive.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        each("inertia_diag_kg_m2", self.inertia_diag_kg_m2, positive)?;
+        positive("arm_length_m", self.arm_length_m)?;
+        positive("mass_kg", self.mass_kg)?;
+        positive("kappa1_n_per_rpm2", self.kappa1_n_per_rpm2)?;
+        positive("kappa2_nm_per_rpm2", self.kappa2_nm_per_rpm2)?;
+        positive("gravity_m_s2", self.gravity_m_s2)?;
+        Ok(())
+    }
+
+    /// Rotor speed at which four rotors carry the weight: `sqrt(m g / 4κ1)` (rpm).
+    pub fn hover_rpm(&self) -> f64 {
+        (self.mass_kg * self.gravity_m_s2 / (4.0 * self.kappa1_n_per_rpm2)).sqrt()
+    }
+
+    /// Total thrust at hover, `m g` (N).
+    pub fn hover_thrust_n(&self) -> f64 {
+        self.mass_kg * self.gravity_m_s2
+    }
+}
+
+/// The calibrated ESC law `Pw = slope·w + intercept` (eq. 22), duty in percent.
+///
+/// The paper prints slope 0.001008 and intercept 5.004; read as duty percent the hover speed
+/// 12230.2 rpm is Pw ≈ 17.33 %. They are calibration constants of a given ESC, so a rig file may
+/// override them.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PwmLaw {
+    /// %/rpm.
+    pub slope: f64,
+    /// % (the duty at which the rotor would stop).
+    pub intercept: f64,
+}
+
+impl Default for PwmLaw {
+    fn default() -> Self {
+        Self {
+            slope: 0.001008,
+            intercept: 5.004,
+        }
+    }
+}
+
+impl PwmLaw {
+    /// Checks slope > 0 and a finite intercept.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        positive("slope", self.slope)?;
+        finite("intercept", self.intercept)?;
+        Ok(())
+    }
+
+    /// Duty (%) that commands `rpm`.
+    #[inline]
+    pub fn pwm_from_rpm(&self, rpm: f64) -> f64 {
+        self.slope * rpm + self.intercept
+    }
+
+    /// Rotor speed (rpm) that a duty of `pwm_pct` commands: the inverse of eq. 22.
+    #[inline]
+    pub fn rpm_from_pwm(&self, pwm_pct: f64) -> f64 {
+        (pwm_pct - self.intercept) / self.slope
+    }
+}
+
+/// ESC/motor dynamics: first-order lag and speed limits.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct MotorParams {
+    /// Time constant of the rotor-speed lag (s); 0 makes the rotor follow its command at once.
+    ///
+    /// Default 0.05 s: the first-order motor model `ẇ = k_m (w_des − w)` with `k_m = 20 s⁻¹`
+    /// identified for the AscTec Hummingbird (≈0.5 kg, 8" rotors) by Michael, Mellinger, Lindsey
+    /// and Kumar, "The GRASP Multiple Micro-UAV Testbed", IEEE RAM 17(3), 2010 — the same class
+    /// of vehicle as the paper's 0.308 kg quadrotor, on the slow side for its smaller rotors.
+    pub time_constant_secs: f64,
+    /// Lowest rotor speed the ESC produces (rpm).
+    pub rpm_min: f64,
+    /// Highest rotor speed (rpm). Default 17300 ≈ √2 × hover: each rotor can give twice its hover
+    /// thrust, and the largest roll torque at hover thrust is `2 l κ1 w_h²` ≈ 0.17 N·m.
+    pub rpm_max: f64,
+}
+
+impl Default for MotorParams {
+    fn default() -> Self {
+        Self {
+            time_constant_secs: 0.05,
+            rpm_min: 0.0,
+            rpm_max: 17_300.0,
+        }
+    }
+}
+
+impl MotorParams {
+    /// Checks a non-negative time constant and `0 <= rpm_min < rpm_max`, all finite.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        non_negative("time_constant_secs", self.time_constant_secs)?;
+        non_negative("rpm_min", self.rpm_min)?;
+        positive("rpm_max", self.rpm_max)?;
+        if self.rpm_max <= self.rpm_min {
+            return Err(ConfigError::Invalid {
+                field: "rpm_max".into(),
+                reason: format!(
+                    "must exceed rpm_min = {}, got {}",
+                    self.rpm_min, self.rpm_max
+                ),
+            });
+        }
+        Ok(())
+    }
+}
+
+/// Thrust and body torque from the four rotor speeds: the '+' mixer of eq. 21.
+///
+/// Motors are 0-based here (`w[0]` is the paper's motor 1).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Mixer {
+    kappa1: f64,
+    arm_kappa1: f64,
+    kappa2: f64,
+}
+
+impl Mixer {
+    /// The mixer of `vehicle`.
+    pub fn new(vehicle: &VehicleParams) -> Self {
+        Self {
+            kappa1: vehicle.kappa1_n_per_rpm2,
+            arm_kappa1: vehicle.arm_length_m * vehicle.kappa1_n_per_rpm2,
+            kappa2: vehicle.kappa2_nm_per_rpm2,
+        }
+    }
+
+    /// eq. (21): `fT = κ1 Σ w_i²`, `τ1 = lκ1(w4² − w2²)`, `τ2 = lκ1(w3² − w1²)`,
+    /// `τ3 = κ2(−w1² + w2² − w3² + w4²)`. Input is `w_i²` (rpm²) scaled by each rotor's
+    /// effectiveness.
+    #[inline]
+    pub fn thrust_torque(&self, w_sq: [f64; 4]) -> (f64, Vec3) {
+        let [s1, s2, s3, s4] = w_sq;
+        let thrust_n = self.kappa1 * (s1 + s2 + s3 + s4);
+        let torque_body_nm = [
+            self.arm_kappa1 * (s4 - s2),
+            self.arm_kappa1 * (s3 - s1),
+            self.kappa2 * (-s1 + s2 - s3 + s4),
+        ];
+        (thrust_n, torque_body_nm)
+    }
+
+    /// Body torque of rotor speeds `rpm`, each rotor scaled by `effectiveness` (1 = healthy).
+    #[inline]
+    pub fn torque_of_rpm(&self, rpm: [f64; 4], effectiveness: [f64; 4]) -> (f64, Vec3) {
+        self.thrust_torque(std::array::from_fn(|i| effectiveness[i] * rpm[i] * rpm[i]))
+    }
+
+    /// The inverse of eq. (21): the `w_i²` that give `thrust_n` and `torque_body_nm` exactly.
+    /// Entries may be negative when the request is out of the rotors' reach.
+    pub fn inverse(&self, thrust_n: f64, torque_body_nm: Vec3) -> [f64; 4] {
+        let a = thrust_n / self.kappa1;
+        let b = torque_body_nm[0] / self.arm_kappa1;
+        let c = torque_body_nm[1] / self.arm_kappa1;
+        let d = torque_body_nm[2] / self.kappa2;
+        let even = 0.5 * (a + d); // w2² + w4²
+        let odd = 0.5 * (a - d); // w1² + w3²
+        [
+            0.5 * (odd - c),
+            0.5 * (even - b),
+            0.5 * (odd + c),
+            0.5 * (even + b),
+        ]
+    }
+}
+
+/// Body torque that PWM offsets `delta_pwm_pct` (per motor, 0-based) produce about hover,
+/// through eq. 22 and eq. 21: `mixer(w_h + ΔPw/slope) − mixer(w_h)`.
+///
+/// This is how the ideal actuator model turns the paper's pseudo-disturbance into a torque.
+pub fn pwm_offset_torque_at_hover(
+    vehicle: &VehicleParams,
+    law: &PwmLaw,
+    delta_pwm_pct: [f64; 4],
+) -> Vec3 {
+    let mixer = Mixer::new(vehicle);
+    let w_h = vehicle.hover_rpm();
+    let rpm = std::array::from_fn(|i| w_h + delta_pwm_pct[i] / law.slope);
+    let (_, disturbed) = mixer.torque_of_rpm(rpm, [1.0; 4]);
+    let (_, hover) = mixer.torque_of_rpm([w_h; 4], [1.0; 4]);
+    crate::math::sub3(disturbed, hover)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use approx::assert_relative_eq;
+
+    #[test]
+    fn hover_matches_the_paper() {
+        let v = VehicleParams::default();
+        // controller-checkpoints.json: "hover_rpm": 12230.217406971235
+        assert_relative_eq!(v.hover_rpm(), 12230.217406971235, max_relative = 1e-12);
+        // CONTROLLER.md: hover is Pw ≈ 17.3 %.
+        assert_relative_eq!(
+            PwmLaw::default().pwm_from_rpm(v.hover_rpm()),
+            17.332,
+            epsilon = 1e-3
+        );
+    }
+
+    #[test]
+    fn pwm_law_round_trips() {
+        let law = PwmLaw::default();
+        for rpm in [0.0, 5000.0, 12230.2, 17300.0] {
+            assert_relative_eq!(law.rpm_from_pwm(law.pwm_from_rpm(rpm)), rpm, epsilon = 1e-9);
+        }
+    }
+
+    #[test]
+    fn mixer_after_inverse_mixer_is_the_identity() {
+        let v = VehicleParams::default();
+        let mixer = Mixer::new(&v);
+        let cases = [
+            (v.hover_thrust_n(), [0.0, 0.0, 0.0]),
+            (v.hover_thrust_n(), [0.0113, -0.02, 1.5e-3]),
+            (1.7, [-0.1, 0.05, -4e-3]),
+            (4.0, [0.17, 0.17, 0.01]),
+        ];
+        for (thrust, torque) in cases {
+            let w_sq = mixer.inverse(thrust, torque);
+            let (f, t) = mixer.thrust_torque(w_sq);
+            assert_relative_eq!(f, thrust, max_relative = 1e-12);
+            for i in 0..3 {
+                assert_relative_eq!(t[i], torque[i], epsilon = 1e-15, max_relative = 1e-12);
+            }
+        }
+        // And the other way round, from rotor speeds.
+        let w_sq = [1.1e8, 1.6e8, 1.3e8, 1.9e8];
+        let (f, t) = mixer.thrust_torque(w_sq);
+        let back = mixer.inverse(f, t);
+        for i in 0..4 {
+            assert_relative_eq!(back[i], w_sq[i], max_relative = 1e-12);
+        }
+    }
+
+    #[test]
+    fn largest_roll_torque_at_hover_thrust_is_about_0_17_nm() {
+        // CONTROLLER.md: "The most roll torque the rotors can give at hover thrust is about
+        // 0.17 N·m" — motor 2 stopped, motor 4 at rpm_max, motors 1 and 3 at hover.
+        let v = VehicleParams::default();
+        let m = MotorParams::default();
+        let w_h = v.hover_rpm();
+        let w4 = (2.0 * w_h * w_h).sqrt();
+        assert!(w4 <= m.rpm_max, "rpm_max {} below √2·hover {w4}", m.rpm_max);
+        let (f, t) = Mixer::new(&v).torque_of_rpm([w_h, m.rpm_min, w_h, w4], [1.0; 4]);
+        assert_relative_eq!(f, v.hover_thrust_n(), max_relative = 1e-12);
+        assert_relative_eq!(t[0], 0.17, epsilon = 0.005);
+    }
+
+    #[test]
+    fn paper_pseudo_disturbance_as_hover_torque() {
+        // controller-checkpoints.json: d_exp1_pair (ΔPw = +0.4 on motor 4, −0.4 on motor 2) and
+        // d_exp2_pair (±0.5); d_exp1_single (+0.4 on motor 4 only).
+        let v = VehicleParams::default();
+        let law = PwmLaw::default();
+        let cases: [([f64; 4], [f64; 3]); 3] = [
+            (
+                [0.0, -0.4, 0.0, 0.4],
+                [0.011274125014442152, 0.0, 1.4802217183167726e-05],
+            ),
+            (
+                [0.0, -0.5, 0.0, 0.5],
+                [0.014092656268052643, 0.0, 2.312846434870106e-05],
+            ),
+            (
+                [0.0, 0.0, 0.0, 0.4],
+                [0.005728513439445806, 0.0, 0.0004636076309151148],
+            ),
+        ];
+        for (offsets, want) in cases {
+            let got = pwm_offset_torque_at_hover(&v, &law, offsets);
+            for i in 0..3 {
+                assert_relative_eq!(got[i], want[i], epsilon = 1e-15, max_relative = 1e-9);
+            }
+        }
+    }
+
+    #[test]
+    fn validation_names_the_field() {
+        let mut v = VehicleParams::default();
+        v.inertia_diag_kg_m2[1] = -1e-3;
+        let err = v.validate().unwrap_err();
+        assert_eq!(
+            err,
+            ConfigError::NotPositive {
+                field: "inertia_diag_kg_m2[1]".into(),
+                value: -1e-3
+            }
+        );
+        let v = VehicleParams {
+            kappa2_nm_per_rpm2: f64::NAN,
+            ..VehicleParams::default()
+        };
+        assert!(
+            v.validate()
+                .unwrap_err()
+                .to_string()
+                .contains("kappa2_nm_per_rpm2")
+        );
+
+        let m = MotorParams {
+            rpm_min: 9000.0,
+            rpm_max: 8000.0,
+            ..MotorParams::default()
+        };
+        assert!(m.validate().unwrap_err().to_string().starts_with("rpm_max"));
+        let law = PwmLaw {
+            slope: 0.0,
+            ..PwmLaw::default()
+        };
+        assert!(law.validate().unwrap_err().to_string().starts_with("slope"));
+    }
+
+    #[test]
+    fn toml_overrides_some_fields_and_refuses_unknown_ones() {
+        let v =
+            VehicleParams::from_toml_str("mass_kg = 0.5\ninertia_diag_kg_m2 = [1e-3, 1e-3, 2e-3]")
+                .unwrap();
+        assert_eq!(v.mass_kg, 0.5);
+        assert_eq!(v.arm_length_m, 0.115);
+        assert_eq!(v.inertia_diag_kg_m2, [1e-3, 1e-3, 2e-3]);
+        assert_eq!(
+            VehicleParams::from_toml_str("").unwrap(),
+            VehicleParams::default()
+        );
+
+        let err = VehicleParams::from_toml_str("mass = 0.5").unwrap_err();
+        assert!(matches!(err, ConfigError::Toml { .. }), "{err}");
+        assert!(err.to_string().contains("mass"), "{err}");
+
+        let err = VehicleParams::from_toml_str("arm_length_m = -0.1").unwrap_err();
+        assert_eq!(
+            err,
+            ConfigError::NotPositive {
+                field: "arm_length_m".into(),
+                value: -0.1
+            }
+        );
+    }
+}
