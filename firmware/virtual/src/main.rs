@@ -1,1 +1,7 @@
-fn main() {}
+//! `firmware-virtual`: the virtual board as a program of its own.
+
+use clap::Parser;
+
+fn main() -> anyhow::Result<()> {
+    firmware_virtual::run(firmware_virtual::Args::parse())
+}
