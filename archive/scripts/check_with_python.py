@@ -1,0 +1,59 @@
+#!/usr/bin/env python3
+"""Decode a hilrig trial archive with the official Python MCAP + protobuf stack, the same
+descriptor-driven path Foxglove takes, and print every topic's field paths and one sample.
+
+    python3 -m venv /tmp/venv && /tmp/venv/bin/pip install mcap mcap-protobuf-support protobuf
+    /tmp/venv/bin/python archive/scripts/check_with_python.py trial.mcap
+
+Exits non-zero if any message fails to decode or a documented field is missing.
+"""
+import math
+import sys
+from collections import Counter
+
+from mcap.reader import make_reader
+from mcap_protobuf.decoder import DecoderFactory
+
+EXPECTED = {
+    "/truth/attitude": ["k", "q.x", "q.y", "q.z", "q.w", "roll_deg", "pitch_deg", "yaw_deg"],
+    "/truth/rates": ["k", "omega_rad_s.x", "rotor_rpm.m1", "applied_torque_nm.z"],
+    "/imu": ["k", "gyro_counts.x", "accel_counts.z", "gyro_rad_s.y", "accel_m_s2.z"],
+    "/board/actuators": ["k", "seq", "pwm.m1", "pwm_pct.m4", "armed", "failsafe", "saturated",
+                         "estop", "non_finite", "controller", "torque_nm.x", "dhat_nm.y",
+                         "q_est.w", "euler_est.roll_deg", "cycles"],
+    "/disturbance": ["k", "torque_nm.x", "pwm_offset_pct.m2", "active"],
+    "/link": ["k", "wall_ns", "wall_s", "rtt_us", "lateness_us", "missed", "frames_sent",
+              "frames_received", "frames_corrupt", "frames_dropped", "deadline_misses"],
+    "/events": ["wall_ns", "kind", "detail"],
+}
+
+
+def get(msg, path):
+    for part in path.split("."):
+        msg = getattr(msg, part)
+    return msg
+
+
+def main(path):
+    counts = Counter()
+    samples = {}
+    with open(path, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        meta = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+        for schema, channel, message, decoded in reader.iter_decoded_messages():
+            assert message.log_time == message.publish_time, channel.topic
+            counts[channel.topic] += 1
+            samples.setdefault(channel.topic, (schema.name, decoded))
+    print("metadata records:", sorted(meta))
+    print("trial:", {k: v[:40] for k, v in meta.get("hilrig.trial", {}).items()})
+    for topic, fields in EXPECTED.items():
+        schema_name, msg = samples[topic]
+        values = {f: get(msg, f) for f in fields}
+        shown = {f: (round(v, 6) if isinstance(v, float) and not math.isnan(v) else v)
+                 for f, v in values.items()}
+        print(f"{topic} [{schema_name}] x{counts[topic]}: {shown}")
+    print("OK: decoded", sum(counts.values()), "messages")
+
+
+if __name__ == "__main__":
+    main(sys.argv[1])

@@ -1,0 +1,377 @@
+//! The recorder: the control thread hands records to a bounded queue, a writer thread encodes
+//! them and writes the MCAP file. Nothing here runs on the control thread but a `send`.
+
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc::{Receiver, SyncSender, TryRecvError, sync_channel};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use mcap::records::{MessageHeader, Metadata};
+use mcap::{WriteOptions, Writer};
+
+use crate::error::ArchiveError;
+use crate::proto::messages::{self, EVENTS, TOPICS, Topic};
+use crate::proto::wire::Encoder;
+use crate::proto::{PERIOD_TOPICS, descriptor_set};
+use crate::records::{ArchiveSummary, EventRecord, PeriodRecord, TrialMetadata};
+
+/// How long the writer thread sleeps when the queue is empty. At 1 kHz real time a period
+/// waits at most this long; at 100× real time the queue never runs dry.
+const POLL_INTERVAL: Duration = Duration::from_millis(1);
+
+/// Name of the metadata record written at [`Recorder::finish`].
+pub const SUMMARY_RECORD_NAME: &str = "hilrig.summary";
+
+/// How the recorder writes.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RecorderOptions {
+    /// The open chunk is closed (and the file flushed) at least this often in wall time, so a
+    /// crash loses at most this much.
+    pub flush_interval: Duration,
+    /// zstd level; 1–3 keep up with ≥ 100× real time at 1 kHz (see the README's bench).
+    pub zstd_level: u32,
+    /// Records queued between the control thread and the writer; a full queue blocks the
+    /// sender rather than dropping a record.
+    pub queue_capacity: usize,
+    /// Target uncompressed chunk size.
+    pub chunk_size_bytes: u64,
+}
+
+impl Default for RecorderOptions {
+    fn default() -> Self {
+        Self {
+            flush_interval: Duration::from_secs(1),
+            zstd_level: 1,
+            queue_capacity: 4096,
+            chunk_size_bytes: 1 << 20,
+        }
+    }
+}
+
+// Periods travel by value: boxing would put an allocation on the control thread per period.
+#[expect(clippy::large_enum_variant, reason = "no allocation per period")]
+enum Command {
+    Period(PeriodRecord),
+    Event(EventRecord),
+    Finish,
+}
+
+/// A clonable sender for other threads (e.g. one relaying the board's log lines).
+#[derive(Clone)]
+pub struct RecorderHandle {
+    tx: SyncSender<Command>,
+    failed: Arc<AtomicBool>,
+    path: Arc<PathBuf>,
+}
+
+impl std::fmt::Debug for RecorderHandle {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("RecorderHandle")
+            .field("path", &self.path)
+            .field("failed", &self.failed())
+            .finish_non_exhaustive()
+    }
+}
+
+impl RecorderHandle {
+    fn send(&self, command: Command) -> Result<(), ArchiveError> {
+        self.tx
+            .send(command)
+            .map_err(|_| ArchiveError::WriterStopped {
+                path: self.path.as_ref().clone(),
+            })
+    }
+
+    /// Queues one period; blocks while the queue is full so nothing is lost.
+    pub fn period(&self, period: PeriodRecord) -> Result<(), ArchiveError> {
+        self.send(Command::Period(period))
+    }
+
+    /// Queues one event; blocks while the queue is full.
+    pub fn event(&self, event: EventRecord) -> Result<(), ArchiveError> {
+        self.send(Command::Event(event))
+    }
+
+    /// The writer thread hit an error; [`Recorder::finish`] returns it.
+    pub fn failed(&self) -> bool {
+        self.failed.load(Ordering::Relaxed)
+    }
+}
+
+/// Writes one trial to one MCAP file from its own thread.
+#[derive(Debug)]
+pub struct Recorder {
+    handle: RecorderHandle,
+    thread: JoinHandle<Result<ArchiveSummary, ArchiveError>>,
+}
+
+impl Recorder {
+    /// Creates `path` with default [`RecorderOptions`]; see [`Recorder::create_with`].
+    pub fn create(path: impl AsRef<Path>, metadata: &TrialMetadata) -> Result<Self, ArchiveError> {
+        Self::create_with(path, metadata, &RecorderOptions::default())
+    }
+
+    /// Creates `path`, writes header, schemas, channels and the trial metadata (so errors of
+    /// the file itself surface here), then starts the writer thread.
+    pub fn create_with(
+        path: impl AsRef<Path>,
+        metadata: &TrialMetadata,
+        options: &RecorderOptions,
+    ) -> Result<Self, ArchiveError> {
+        let path = path.as_ref().to_path_buf();
+        let file = File::create(&path).map_err(|source| ArchiveError::Io {
+            action: "creating",
+            path: path.clone(),
+            source,
+        })?;
+        let mcap_err = |context, path: &Path| {
+            let path = path.to_path_buf();
+            move |source| ArchiveError::Mcap {
+                context,
+                path,
+                source,
+            }
+        };
+        let mut writer = WriteOptions::new()
+            .compression(Some(mcap::Compression::Zstd))
+            .compression_level(options.zstd_level)
+            // One writer thread per trial is the budget; zstd workers would compete with
+            // the control loop for the two cores.
+            .compression_threads(0)
+            .chunk_size(Some(options.chunk_size_bytes))
+            .library(concat!("hilrig-archive/", env!("CARGO_PKG_VERSION")))
+            .create(BufWriter::with_capacity(1 << 16, file))
+            .map_err(mcap_err("header", &path))?;
+
+        let descriptor = descriptor_set();
+        let mut channel_ids = [0u16; TOPICS.len()];
+        for (id, topic) in channel_ids.iter_mut().zip(TOPICS) {
+            let schema_name = format!("{}.{}", messages::PACKAGE, topic.message);
+            let schema = writer
+                .add_schema(&schema_name, "protobuf", &descriptor)
+                .map_err(mcap_err("schema", &path))?;
+            *id = writer
+                .add_channel(schema, topic.topic, "protobuf", &BTreeMap::new())
+                .map_err(mcap_err("channel", &path))?;
+        }
+        writer
+            .write_metadata(&Metadata {
+                name: TrialMetadata::RECORD_NAME.into(),
+                metadata: metadata.to_map(),
+            })
+            .map_err(mcap_err("metadata", &path))?;
+        // The header, schemas and metadata reach the disk before the first period.
+        writer.flush().map_err(mcap_err("flush", &path))?;
+
+        let (tx, rx) = sync_channel(options.queue_capacity.max(1));
+        let failed = Arc::new(AtomicBool::new(false));
+        let state = WriterState {
+            writer,
+            path: path.clone(),
+            channel_ids,
+            encoder: Encoder::default(),
+            flush_interval: options.flush_interval,
+            periods: 0,
+            events: 0,
+            messages: 0,
+        };
+        let thread_failed = Arc::clone(&failed);
+        let thread = std::thread::Builder::new()
+            .name("hilrig-archive".into())
+            .spawn(move || {
+                let result = state.run(&rx);
+                if result.is_err() {
+                    thread_failed.store(true, Ordering::Relaxed);
+                }
+                result
+            })
+            .map_err(|source| ArchiveError::Io {
+                action: "spawning the writer thread for",
+                path: path.clone(),
+                source,
+            })?;
+        Ok(Self {
+            handle: RecorderHandle {
+                tx,
+                failed,
+                path: Arc::new(path),
+            },
+            thread,
+        })
+    }
+
+    /// Queues one period; blocks while the queue is full so nothing is lost.
+    pub fn period(&self, period: PeriodRecord) -> Result<(), ArchiveError> {
+        self.handle.period(period)
+    }
+
+    /// Queues one event; blocks while the queue is full.
+    pub fn event(&self, event: EventRecord) -> Result<(), ArchiveError> {
+        self.handle.event(event)
+    }
+
+    /// The writer thread hit an error; [`Recorder::finish`] returns it.
+    pub fn failed(&self) -> bool {
+        self.handle.failed()
+    }
+
+    /// A sender for other threads. Records they queue after [`Recorder::finish`] are refused.
+    pub fn handle(&self) -> RecorderHandle {
+        self.handle.clone()
+    }
+
+    /// Writes everything queued, the summary section and the footer; joins the writer thread.
+    pub fn finish(self) -> Result<ArchiveSummary, ArchiveError> {
+        let path = self.handle.path.as_ref().clone();
+        // A send error means the thread already stopped; its result says why.
+        let _ = self.handle.tx.send(Command::Finish);
+        self.thread
+            .join()
+            .map_err(|_| ArchiveError::WriterPanicked { path })?
+    }
+}
+
+struct WriterState {
+    writer: Writer<BufWriter<File>>,
+    path: PathBuf,
+    channel_ids: [u16; TOPICS.len()],
+    encoder: Encoder,
+    flush_interval: Duration,
+    periods: u64,
+    events: u64,
+    messages: u64,
+}
+
+impl WriterState {
+    fn run(mut self, rx: &Receiver<Command>) -> Result<ArchiveSummary, ArchiveError> {
+        let mut last_flush = Instant::now();
+        let mut dirty = false;
+        loop {
+            // Polling instead of a blocking recv: a sender only pays a futex wake when a
+            // receiver is parked, and on the control thread that syscall per period would cost
+            // more than the send itself.
+            match rx.try_recv() {
+                Ok(Command::Period(p)) => {
+                    self.write_period(&p)?;
+                    dirty = true;
+                }
+                Ok(Command::Event(e)) => {
+                    self.write_event(&e)?;
+                    dirty = true;
+                }
+                // Dropping the recorder without finish still leaves a complete file.
+                Ok(Command::Finish) | Err(TryRecvError::Disconnected) => break,
+                Err(TryRecvError::Empty) => std::thread::sleep(POLL_INTERVAL),
+            }
+            if last_flush.elapsed() >= self.flush_interval {
+                if dirty {
+                    self.writer
+                        .flush()
+                        .map_err(|e| mcap_error(&self.path, "flush", e))?;
+                    dirty = false;
+                }
+                last_flush = Instant::now();
+            }
+        }
+        self.finish()
+    }
+
+    fn write(&mut self, topic_index: usize, sequence: u32, t_ns: u64) -> Result<(), ArchiveError> {
+        let Some(&channel_id) = self.channel_ids.get(topic_index) else {
+            return Ok(());
+        };
+        let header = MessageHeader {
+            channel_id,
+            sequence,
+            log_time: t_ns,
+            publish_time: t_ns,
+        };
+        self.writer
+            .write_to_known_channel(&header, &self.encoder.buf)
+            .map_err(|e| mcap_error(&self.path, "message", e))?;
+        self.messages += 1;
+        Ok(())
+    }
+
+    fn write_period(&mut self, p: &PeriodRecord) -> Result<(), ArchiveError> {
+        // MCAP sequence numbers are u32; k wraps after 49 days at 1 kHz, and `k` in the
+        // message body stays exact.
+        let sequence = p.k as u32;
+        for (index, topic) in PERIOD_TOPICS.iter().enumerate() {
+            if messages::encode_period(&mut self.encoder, *topic, p) {
+                self.write(index, sequence, p.t_sim_ns)?;
+            }
+        }
+        self.periods += 1;
+        Ok(())
+    }
+
+    fn write_event(&mut self, e: &EventRecord) -> Result<(), ArchiveError> {
+        messages::encode_event(&mut self.encoder, e);
+        let index = topic_index(EVENTS);
+        self.write(index, self.events as u32, e.t_sim_ns)?;
+        self.events += 1;
+        Ok(())
+    }
+
+    fn finish(mut self) -> Result<ArchiveSummary, ArchiveError> {
+        let summary = BTreeMap::from([
+            ("periods".to_string(), self.periods.to_string()),
+            ("events".to_string(), self.events.to_string()),
+            ("messages".to_string(), self.messages.to_string()),
+        ]);
+        self.writer
+            .write_metadata(&Metadata {
+                name: SUMMARY_RECORD_NAME.into(),
+                metadata: summary,
+            })
+            .map_err(|e| mcap_error(&self.path, "summary metadata", e))?;
+        let mcap_summary = self
+            .writer
+            .finish()
+            .map_err(|e| mcap_error(&self.path, "summary section", e))?;
+        let io_err = |action, path: &Path| {
+            let path = path.to_path_buf();
+            move |source| ArchiveError::Io {
+                action,
+                path,
+                source,
+            }
+        };
+        let file = self
+            .writer
+            .into_inner()
+            .into_inner()
+            .map_err(|e| e.into_error())
+            .map_err(io_err("writing", &self.path))?;
+        let bytes = file
+            .metadata()
+            .map_err(io_err("measuring", &self.path))?
+            .len();
+        Ok(ArchiveSummary {
+            path: self.path,
+            bytes,
+            messages: self.messages,
+            periods: self.periods,
+            events: self.events,
+            chunks: mcap_summary.chunk_indexes.len() as u64,
+        })
+    }
+}
+
+fn topic_index(topic: Topic) -> usize {
+    TOPICS.iter().position(|t| *t == topic).unwrap_or(0)
+}
+
+fn mcap_error(path: &Path, context: &'static str, source: mcap::McapError) -> ArchiveError {
+    ArchiveError::Mcap {
+        context,
+        path: path.to_path_buf(),
+        source,
+    }
+}
