@@ -118,10 +118,12 @@ impl PwmLaw {
 pub struct MotorParams {
     /// Time constant of the rotor-speed lag (s); 0 makes the rotor follow its command at once.
     ///
-    /// Default 0.05 s: the first-order motor model `ẇ = k_m (w_des − w)` with `k_m = 20 s⁻¹`
-    /// identified for the AscTec Hummingbird (≈0.5 kg, 8" rotors) by Michael, Mellinger, Lindsey
-    /// and Kumar, "The GRASP Multiple Micro-UAV Testbed", IEEE RAM 17(3), 2010 — the same class
-    /// of vehicle as the paper's 0.308 kg quadrotor, on the slow side for its smaller rotors.
+    /// Default 0.02 s: between the spin-up (0.0125 s) and spin-down (0.025 s) time constants of
+    /// the first-order motor model in ETH's RotorS simulator (also Gazebo's
+    /// `MulticopterMotorModel` defaults), used for vehicles of the paper's size class. A slower
+    /// 0.05 s lag (AscTec Hummingbird, `k_m = 20 s⁻¹`) is a plausible upper bound; at 1 kHz it
+    /// destabilises both CLF controllers, which is worth knowing, so the knob is per trial
+    /// (`motor_time_constant_s`).
     pub time_constant_secs: f64,
     /// Lowest rotor speed the ESC produces (rpm).
     pub rpm_min: f64,
@@ -133,7 +135,7 @@ pub struct MotorParams {
 impl Default for MotorParams {
     fn default() -> Self {
         Self {
-            time_constant_secs: 0.05,
+            time_constant_secs: 0.02,
             rpm_min: 0.0,
             rpm_max: 17_300.0,
         }

@@ -246,7 +246,7 @@ fn pwm_pulse_under_realistic_actuators_rolls_the_vehicle_positive() {
         let info = plant.step(ActuatorInput::Pwm([hover; 4]), 1e-3);
         peak_roll_torque = peak_roll_torque.max(info.actuator_torque_nm[0]);
     }
-    // 100 ms against a 50 ms lag: the torque nears, but never exceeds, the steady 1.41e-2 N·m.
+    // 100 ms against a 20 ms lag: the torque nears, but never exceeds, the steady 1.41e-2 N·m.
     assert!(
         peak_roll_torque > 0.8 * 0.01409 && peak_roll_torque < 0.01409,
         "{peak_roll_torque}"

@@ -1,1 +1,394 @@
-fn main() {}
+//! `rig-server`: the hilrig host. Without a subcommand it serves the dashboard.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::Arc;
+
+use anyhow::Context;
+use clap::{Args, Parser, Subcommand};
+
+use rig_server::batch::{BatchResult, BatchStore, Plan, RunOptions, Seeds, batch_dir};
+use rig_server::boards::BoardOptions;
+use rig_server::config::{LinkFaults, TrialConfig};
+use rig_server::engine::{TrialControl, TrialStatus};
+
+/// hilrig: a hardware-in-the-loop rig for quadrotor attitude controllers.
+#[derive(Parser)]
+#[command(version, about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Option<Cmd>,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Serve the dashboard and the JSON API (the default).
+    Serve(rig_server::server::ServeArgs),
+    /// Run one trial and archive it to MCAP.
+    Trial(TrialArgs),
+    /// Run a batch plan (or resume one): many seeded trials, then the statistical report.
+    Batch(BatchArgs),
+    /// Write the report (HTML, JSON, CSV) of a batch in the catalog.
+    Report(ReportArgs),
+    /// Run the virtual board (firmware/core on the host) on a pty, TCP or stdio.
+    #[command(hide = true)]
+    BoardVirtual(firmware_virtual::Args),
+}
+
+#[derive(Args)]
+struct TrialArgs {
+    /// Trial configuration file (TOML); flags override it.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Directory for the MCAP file.
+    #[arg(long, env = "HILRIG_OUT", default_value = "hilrig-data/trials")]
+    out: PathBuf,
+    /// Print the result as one JSON object on the last line of stdout.
+    #[arg(long)]
+    json: bool,
+    /// Board: virtual, in-process, qemu, serial:/dev/ttyACM0@921600, tcp:HOST:PORT.
+    #[arg(long)]
+    board: Option<String>,
+    /// Controller: clf, clf-no-attenuation, pid.
+    #[arg(long)]
+    controller: Option<String>,
+    /// Scenario preset: paper-exp1, paper-exp2, const-torque, random-attitude.
+    #[arg(long)]
+    scenario: Option<String>,
+    /// Disturbance schedule file (TOML) instead of a preset.
+    #[arg(long)]
+    schedule: Option<PathBuf>,
+    /// Seed of every random process in the trial.
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Control rate, Hz (250–4000).
+    #[arg(long)]
+    rate_hz: Option<f64>,
+    /// Trial length, s (default: the scenario's).
+    #[arg(long)]
+    duration_s: Option<f64>,
+    /// Sensors: ideal or realistic.
+    #[arg(long)]
+    sensors: Option<String>,
+    /// Actuators: ideal or realistic.
+    #[arg(long)]
+    actuators: Option<String>,
+    /// Estimator: madgwick or truth.
+    #[arg(long)]
+    estimator: Option<String>,
+    /// Timing: lockstep or realtime.
+    #[arg(long)]
+    timing: Option<String>,
+    /// ESC + rotor time constant, s (realistic actuators).
+    #[arg(long)]
+    motor_time_constant_s: Option<f64>,
+    /// CLF δ.
+    #[arg(long)]
+    clf_delta: Option<f32>,
+    /// CLF ρ⁻¹ form: printed or grouped.
+    #[arg(long)]
+    clf_rho: Option<String>,
+    /// Drop this percentage of host → board frames.
+    #[arg(long)]
+    drop_pct: Option<f64>,
+    /// Corrupt this percentage of host → board frames.
+    #[arg(long)]
+    corrupt_pct: Option<f64>,
+    /// Added link delay, µs.
+    #[arg(long)]
+    delay_us: Option<f64>,
+    /// Added uniform link jitter, µs.
+    #[arg(long)]
+    jitter_us: Option<f64>,
+    /// The QEMU image (default: HILRIG_QEMU_ELF or the xtask build).
+    #[arg(long)]
+    qemu_elf: Option<PathBuf>,
+}
+
+#[derive(Args)]
+struct BatchArgs {
+    /// The plan: a TOML file, or `paper` (Experiments 1 and 2, three controllers). Optional
+    /// with --resume.
+    plan: Option<String>,
+    /// Seeds 1..=N instead of the plan's (default for `paper`: 10).
+    #[arg(long)]
+    seeds: Option<u64>,
+    /// Catalog, MCAP files and reports (default: the platform's data directory).
+    #[arg(long, env = "HILRIG_DATA_DIR")]
+    data_dir: Option<PathBuf>,
+    /// Resume this batch (its own plan; PLAN must be omitted or describe the same plan).
+    #[arg(long, value_name = "BATCH_ID")]
+    resume: Option<String>,
+    /// Start a new batch even if an unfinished one has exactly this plan (default: resume it).
+    #[arg(long, conflicts_with = "resume")]
+    fresh: bool,
+    /// Trials at once on in-process and virtual boards (default: all cores).
+    #[arg(long)]
+    jobs: Option<usize>,
+    /// Where to write the report (default: DATA_DIR/batches/<id>/report).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// No progress bar.
+    #[arg(long)]
+    quiet: bool,
+    /// The QEMU image (default: HILRIG_QEMU_ELF or the xtask build).
+    #[arg(long)]
+    qemu_elf: Option<PathBuf>,
+}
+
+#[derive(Args)]
+struct ReportArgs {
+    /// The batch id (`rig-server batch` prints it).
+    batch_id: String,
+    /// Catalog and MCAP files (default: the platform's data directory).
+    #[arg(long, env = "HILRIG_DATA_DIR")]
+    data_dir: Option<PathBuf>,
+    /// Directory for report.html, report.json and report.csv.
+    #[arg(long)]
+    out: PathBuf,
+}
+
+impl TrialArgs {
+    fn to_config(&self) -> anyhow::Result<TrialConfig> {
+        let base = match &self.config {
+            Some(p) => {
+                let text = std::fs::read_to_string(p)
+                    .with_context(|| format!("reading {}", p.display()))?;
+                TrialConfig::from_toml(&text)
+                    .map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?
+            }
+            None => TrialConfig::default(),
+        };
+        let schedule = match &self.schedule {
+            Some(p) => {
+                let text = std::fs::read_to_string(p)
+                    .with_context(|| format!("reading {}", p.display()))?;
+                Some(toml::from_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?)
+            }
+            None => None,
+        };
+        let mut over = TrialConfig {
+            board: self.board.clone(),
+            controller: self.controller.clone(),
+            scenario: self.scenario.clone(),
+            schedule,
+            seed: self.seed,
+            rate_hz: self.rate_hz,
+            duration_s: self.duration_s,
+            sensors: self.sensors.clone(),
+            actuators: self.actuators.clone(),
+            estimator: self.estimator.clone(),
+            timing: self.timing.clone(),
+            motor_time_constant_s: self.motor_time_constant_s,
+            ..TrialConfig::default()
+        };
+        over.clf.delta = self.clf_delta;
+        over.clf.rho = self.clf_rho.clone();
+        let f = base.link_faults;
+        over.link_faults = LinkFaults {
+            drop_pct: self.drop_pct.unwrap_or(f.drop_pct),
+            corrupt_pct: self.corrupt_pct.unwrap_or(f.corrupt_pct),
+            delay_us: self.delay_us.unwrap_or(f.delay_us),
+            jitter_us: self.jitter_us.unwrap_or(f.jitter_us),
+        };
+        Ok(over.over(base))
+    }
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    let result = match cli.command {
+        Some(Cmd::Trial(args)) => trial(args),
+        Some(Cmd::Batch(args)) => batch(args),
+        Some(Cmd::Report(args)) => report(args),
+        Some(Cmd::BoardVirtual(args)) => firmware_virtual::run(args).map(|()| ExitCode::SUCCESS),
+        Some(Cmd::Serve(args)) => rig_server::server::serve(args).map(|()| ExitCode::SUCCESS),
+        None => default_job(),
+    };
+    match result {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+/// `serve` with its defaults (and its environment variables).
+fn default_job() -> anyhow::Result<ExitCode> {
+    #[derive(Parser)]
+    struct ServeOnly {
+        #[command(flatten)]
+        args: rig_server::server::ServeArgs,
+    }
+    rig_server::server::serve(ServeOnly::parse_from(["rig-server"]).args)
+        .map(|()| ExitCode::SUCCESS)
+}
+
+fn stop_on_ctrl_c(ctl: &Arc<TrialControl>) {
+    let ctl = Arc::clone(ctl);
+    let _ = ctrlc::set_handler(move || {
+        eprintln!("stopping: disarming the board");
+        ctl.stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    });
+}
+
+fn trial(args: TrialArgs) -> anyhow::Result<ExitCode> {
+    let spec = args
+        .to_config()?
+        .check()
+        .map_err(|e| anyhow::anyhow!("invalid trial configuration: {e}"))?;
+    let mut opts = BoardOptions::default();
+    if let Some(elf) = &args.qemu_elf {
+        opts.qemu_elf = elf.clone();
+    }
+    let ctl = Arc::new(TrialControl::default());
+    stop_on_ctrl_c(&ctl);
+    if spec.timing == rig_server::config::Timing::RealTime {
+        eprintln!("{}", rig_server::pacing::try_realtime_priority());
+    }
+    let id = rig_server::trial::new_trial_id();
+    eprintln!(
+        "trial {id}: {} on {} — {} at {} Hz, seed {}",
+        spec.controller.name(),
+        spec.board,
+        spec.scenario_name,
+        spec.rate_hz,
+        spec.seed
+    );
+    let outcome = rig_server::trial::run(&spec, &id, &args.out, &opts, &ctl, None)?;
+    let r = &outcome.report;
+    eprintln!(
+        "trial {id}: {:?}{} — peak error {:.2}°, settle {}, {} periods at {:.0}× real time; MCAP: {}",
+        r.status,
+        r.abort_reason
+            .as_deref()
+            .map(|s| format!(" ({s})"))
+            .unwrap_or_default(),
+        r.peak_error_deg,
+        r.settle_time_s
+            .map(|s| format!("{s:.3} s"))
+            .unwrap_or_else(|| "never".into()),
+        r.periods,
+        r.realtime_factor,
+        outcome.mcap.display()
+    );
+    if args.json {
+        println!("{}", serde_json::to_string(&outcome)?);
+    }
+    Ok(if r.status == TrialStatus::Aborted {
+        ExitCode::from(3)
+    } else {
+        ExitCode::SUCCESS
+    })
+}
+
+fn load_plan(arg: &str, seeds: Option<u64>) -> anyhow::Result<Plan> {
+    let mut plan = if arg == "paper" {
+        Plan::paper(10)
+    } else {
+        let text = std::fs::read_to_string(arg).with_context(|| format!("reading {arg}"))?;
+        Plan::from_toml(&text).map_err(|e| anyhow::anyhow!("{arg}: {e}"))?
+    };
+    if let Some(n) = seeds {
+        plan.seeds = Seeds::Count(n);
+    }
+    plan.expand()?;
+    Ok(plan)
+}
+
+fn batch(args: BatchArgs) -> anyhow::Result<ExitCode> {
+    let data_dir = args
+        .data_dir
+        .clone()
+        .unwrap_or_else(rig_server::server::default_data_dir);
+    let mut store = BatchStore::open(&data_dir)?;
+    let plan = args
+        .plan
+        .as_deref()
+        .map(|p| load_plan(p, args.seeds))
+        .transpose()?;
+    let batch_id = match (&args.resume, &plan) {
+        (Some(id), plan) => {
+            let stored = store.plan(id)?;
+            if let Some(p) = plan
+                && p.resolved() != stored
+            {
+                anyhow::bail!(
+                    "batch {id} was created from a different plan; omit PLAN to resume it"
+                );
+            }
+            id.clone()
+        }
+        (None, Some(plan)) => match (args.fresh, store.unfinished_with_plan(plan)?) {
+            (false, Some(id)) => {
+                eprintln!(
+                    "resuming unfinished batch {id} with the same plan (--fresh starts a new one)"
+                );
+                id
+            }
+            _ => store.create(plan)?,
+        },
+        (None, None) => anyhow::bail!("give a plan (a TOML file or `paper`) or --resume BATCH_ID"),
+    };
+    eprintln!(
+        "batch {batch_id}: data in {}; resume with `rig-server batch --resume {batch_id} --data-dir {}`",
+        data_dir.display(),
+        data_dir.display()
+    );
+    let mut opts = RunOptions {
+        jobs: args.jobs,
+        board_opts: BoardOptions::default(),
+        progress: !args.quiet,
+    };
+    if let Some(elf) = &args.qemu_elf {
+        opts.board_opts.qemu_elf = elf.clone();
+    }
+    let ctl = Arc::new(TrialControl::default());
+    stop_on_ctrl_c(&ctl);
+    let catalog = store.catalog().path().to_path_buf();
+    let (status, interrupted) = rig_server::batch::runner::run(store, &batch_id, &opts, &ctl)?;
+    let report_dir = args
+        .out
+        .clone()
+        .unwrap_or_else(|| batch_dir(&data_dir, &batch_id).join("report"));
+    let store = BatchStore::open(&data_dir)?;
+    rig_server::batch::write_report(&store, &batch_id, &report_dir)?;
+    eprintln!(
+        "batch {batch_id}: {} completed, {} crashed, {} aborted, {} pending of {}; report: {}",
+        status.completed,
+        status.crashed,
+        status.aborted,
+        status.pending,
+        status.total,
+        report_dir.join("report.html").display()
+    );
+    let result = BatchResult::new(&status, interrupted, report_dir, catalog);
+    println!("{}", serde_json::to_string(&result)?);
+    Ok(if status.aborted > 0 || status.pending > 0 {
+        ExitCode::from(3)
+    } else {
+        ExitCode::SUCCESS
+    })
+}
+
+fn report(args: ReportArgs) -> anyhow::Result<ExitCode> {
+    let data_dir = args
+        .data_dir
+        .clone()
+        .unwrap_or_else(rig_server::server::default_data_dir);
+    let store = BatchStore::open(&data_dir)?;
+    let report = rig_server::batch::write_report(&store, &args.batch_id, &args.out)?;
+    for r in &report.comparisons {
+        eprintln!("{}", r.sentence);
+    }
+    eprintln!("report: {}", args.out.join("report.html").display());
+    Ok(ExitCode::SUCCESS)
+}

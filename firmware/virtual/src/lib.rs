@@ -20,7 +20,7 @@ use protocol::BoardKind;
 ///
 /// Without `--pty` or `--tcp` the link is stdin/stdout. The board exits with status 0 when its
 /// link closes (EOF, hangup, peer gone).
-#[derive(Debug, Clone, Parser, clap::Args)]
+#[derive(Debug, Clone, Parser)]
 #[command(version, about)]
 pub struct Args {
     /// Serve on a new pseudo-terminal; prints one line `PTY /dev/pts/N` on stdout.

@@ -1,0 +1,505 @@
+//! Trial configuration: one raw serde struct (TOML file, JSON body of `POST /api/trials`, CLI
+//! flags over it), converted once into the checked [`TrialSpec`]. Every bad value is reported
+//! with the field it came from and what is allowed, all at once.
+
+use std::fmt;
+
+use serde::{Deserialize, Serialize};
+
+use protocol::{ClfParams, ControllerKind, EstimatorMode, PidParams, RhoForm};
+
+/// Lowest and highest control rate the rig runs, Hz.
+pub const RATE_HZ_RANGE: (f64, f64) = (250.0, 4000.0);
+
+/// A trial as a user writes it. Every field is optional; defaults are the paper's.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrialConfig {
+    /// `virtual` (default), `in-process`, `qemu`, `serial:/dev/ttyACM0@921600`, `tcp:HOST:PORT`.
+    pub board: Option<String>,
+    /// `clf`, `clf-no-attenuation` or `pid`.
+    pub controller: Option<String>,
+    /// A preset name (see `GET /api/presets`).
+    pub scenario: Option<String>,
+    /// A disturbance schedule instead of a preset (same form as a preset's).
+    pub schedule: Option<plant_model::Scenario>,
+    /// Seed of every random process of the trial (sensor noise, turbulence, initial attitude).
+    pub seed: Option<u64>,
+    /// Control rate, Hz (250–4000).
+    pub rate_hz: Option<f64>,
+    /// Trial length, s; default: the scenario's (onset + 3 s).
+    pub duration_s: Option<f64>,
+    /// `ideal` or `realistic` sensors.
+    pub sensors: Option<String>,
+    /// `ideal` (commanded torque applied directly) or `realistic` (PWM → ESC → rotors).
+    pub actuators: Option<String>,
+    /// `madgwick` or `truth`.
+    pub estimator: Option<String>,
+    /// ESC + rotor first-order time constant, s (realistic actuators; 0 = ideal lag).
+    pub motor_time_constant_s: Option<f64>,
+    /// `lockstep` or `realtime`; default lockstep for virtual/qemu/in-process, realtime otherwise.
+    pub timing: Option<String>,
+    /// Gains of the CLF controllers; unset fields keep the paper's.
+    #[serde(default)]
+    pub clf: ClfConfig,
+    /// Gains of the PID; unset fields keep eq. 25.
+    #[serde(default)]
+    pub pid: PidConfig,
+    /// Faults injected on the host side of the link.
+    #[serde(default)]
+    pub link_faults: LinkFaults,
+}
+
+/// CLF parameter overrides.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ClfConfig {
+    /// α (eq. 17).
+    pub alpha: Option<f32>,
+    /// β (eq. 17).
+    pub beta: Option<f32>,
+    /// δ of ρ⁻¹.
+    pub delta: Option<f32>,
+    /// Γ diagonal.
+    pub gamma: Option<[f32; 3]>,
+    /// Λ diagonal (0 turns adaptation off).
+    pub lambda: Option<[f32; 3]>,
+    /// `printed` or `grouped` ρ⁻¹.
+    pub rho: Option<String>,
+}
+
+/// PID gain overrides (SI: rad, rad/s, N·m).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PidConfig {
+    /// Inner-loop P.
+    pub kp1: Option<[f32; 3]>,
+    /// Inner-loop I.
+    pub ki1: Option<[f32; 3]>,
+    /// Inner-loop D.
+    pub kd1: Option<[f32; 3]>,
+    /// Outer-loop P.
+    pub kp2: Option<[f32; 3]>,
+    /// Outer-loop I.
+    pub ki2: Option<[f32; 3]>,
+}
+
+/// Host-side link faults, seeded from the trial seed.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LinkFaults {
+    /// Host → board frames not sent, percent.
+    #[serde(default)]
+    pub drop_pct: f64,
+    /// Host → board frames with one byte flipped, percent.
+    #[serde(default)]
+    pub corrupt_pct: f64,
+    /// Added transport delay, µs.
+    #[serde(default)]
+    pub delay_us: f64,
+    /// Uniform jitter added on top of the delay, µs.
+    #[serde(default)]
+    pub jitter_us: f64,
+}
+
+/// Which board a trial flies against.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+pub enum BoardSpec {
+    /// `firmware/virtual` spawned on a pseudo-terminal.
+    Virtual,
+    /// `firmware/core` in this process, behind an in-memory byte link.
+    InProcess,
+    /// The STM32 image under QEMU.
+    Qemu,
+    /// A serial port.
+    Serial {
+        /// Device path.
+        path: String,
+        /// Baud rate.
+        baud: u32,
+    },
+    /// A TCP endpoint.
+    Tcp {
+        /// `host:port`.
+        addr: String,
+    },
+}
+
+impl BoardSpec {
+    /// Parse the `board` field.
+    pub fn parse(s: &str) -> Result<Self, String> {
+        let allowed = "allowed: virtual, in-process, qemu, serial:PATH[@BAUD], tcp:HOST:PORT";
+        match s {
+            "virtual" => Ok(Self::Virtual),
+            "in-process" => Ok(Self::InProcess),
+            "qemu" => Ok(Self::Qemu),
+            _ => {
+                if let Some(rest) = s.strip_prefix("serial:") {
+                    let (path, baud) = match rest.rsplit_once('@') {
+                        Some((p, b)) => (
+                            p,
+                            b.parse::<u32>()
+                                .map_err(|_| format!("baud rate {b:?} is not a number"))?,
+                        ),
+                        None => (rest, 921_600),
+                    };
+                    if path.is_empty() {
+                        return Err(format!("{s:?} names no device; {allowed}"));
+                    }
+                    Ok(Self::Serial {
+                        path: path.into(),
+                        baud,
+                    })
+                } else if let Some(addr) = s.strip_prefix("tcp:") {
+                    match addr.rsplit_once(':') {
+                        Some((host, port)) if !host.is_empty() && port.parse::<u16>().is_ok() => {
+                            Ok(Self::Tcp { addr: addr.into() })
+                        }
+                        _ => Err(format!("{s:?} is not tcp:HOST:PORT")),
+                    }
+                } else {
+                    Err(format!("unknown board {s:?}; {allowed}"))
+                }
+            }
+        }
+    }
+
+    /// Whether the board's clock is ours to pace (lockstep is exact).
+    pub fn default_timing(&self) -> Timing {
+        match self {
+            Self::Virtual | Self::InProcess | Self::Qemu => Timing::Lockstep,
+            Self::Serial { .. } | Self::Tcp { .. } => Timing::RealTime,
+        }
+    }
+}
+
+impl fmt::Display for BoardSpec {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::Virtual => write!(f, "virtual"),
+            Self::InProcess => write!(f, "in-process"),
+            Self::Qemu => write!(f, "qemu"),
+            Self::Serial { path, baud } => write!(f, "serial:{path}@{baud}"),
+            Self::Tcp { addr } => write!(f, "tcp:{addr}"),
+        }
+    }
+}
+
+/// How the rig paces periods.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Timing {
+    /// Wait for every reply; simulated time is exact.
+    Lockstep,
+    /// Absolute deadlines on the wall clock; a late reply is a miss.
+    #[serde(rename = "realtime")]
+    RealTime,
+}
+
+/// Sensor preset.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub enum SensorPreset {
+    /// No noise, no bias.
+    Ideal,
+    /// Datasheet noise and bias.
+    Realistic,
+}
+
+/// A trial, checked.
+#[derive(Debug, Clone, Serialize)]
+pub struct TrialSpec {
+    /// Board.
+    pub board: BoardSpec,
+    /// Controller under test.
+    pub controller: ControllerKind,
+    /// Its CLF parameters (also sent for the other controllers, so switching is defined).
+    pub clf: ClfParams,
+    /// PID gains.
+    pub pid: PidParams,
+    /// Scenario name (preset) or `"schedule"`.
+    pub scenario_name: String,
+    /// The disturbance schedule.
+    pub scenario: plant_model::Scenario,
+    /// Seed.
+    pub seed: u64,
+    /// Control rate, Hz.
+    pub rate_hz: f64,
+    /// Trial length, s.
+    pub duration_s: f64,
+    /// Sensors.
+    pub sensors: SensorPreset,
+    /// Actuator model.
+    pub ideal_actuators: bool,
+    /// Estimator.
+    pub estimator: EstimatorMode,
+    /// ESC + rotor time constant, s (None: the plant's default).
+    pub motor_time_constant_s: Option<f64>,
+    /// Pacing.
+    pub timing: Timing,
+    /// Link faults.
+    pub link_faults: LinkFaults,
+}
+
+impl TrialSpec {
+    /// Number of control periods.
+    pub fn periods(&self) -> u64 {
+        (self.duration_s * self.rate_hz).round() as u64
+    }
+
+    /// Control period, s.
+    pub fn dt_secs(&self) -> f64 {
+        1.0 / self.rate_hz
+    }
+}
+
+/// One bad field.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct FieldError {
+    /// Dotted path of the field (`clf.gamma`, `rate_hz`).
+    pub field: String,
+    /// What is wrong and what is allowed.
+    pub message: String,
+}
+
+/// Every bad field of a configuration.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, thiserror::Error)]
+pub struct ConfigErrors(pub Vec<FieldError>);
+
+impl fmt::Display for ConfigErrors {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        for (i, e) in self.0.iter().enumerate() {
+            if i > 0 {
+                write!(f, "; ")?;
+            }
+            write!(f, "{}: {}", e.field, e.message)?;
+        }
+        Ok(())
+    }
+}
+
+struct Checker(Vec<FieldError>);
+
+impl Checker {
+    fn bad(&mut self, field: &str, message: impl Into<String>) {
+        self.0.push(FieldError {
+            field: field.into(),
+            message: message.into(),
+        });
+    }
+
+    fn choice<T: Copy>(&mut self, field: &str, value: Option<&str>, default: T, options: &[(&str, T)]) -> T {
+        let Some(v) = value else { return default };
+        if let Some((_, t)) = options.iter().find(|(name, _)| *name == v) {
+            return *t;
+        }
+        let names: Vec<&str> = options.iter().map(|(n, _)| *n).collect();
+        self.bad(field, format!("{v:?} is not one of {}", names.join(", ")));
+        default
+    }
+
+    fn positive3(&mut self, field: &str, v: Option<[f32; 3]>, default: [f32; 3], allow_zero: bool) -> [f32; 3] {
+        let Some(v) = v else { return default };
+        if v.iter().all(|x| x.is_finite() && (*x > 0.0 || (allow_zero && *x == 0.0))) {
+            v
+        } else {
+            let what = if allow_zero { "finite and ≥ 0" } else { "finite and > 0" };
+            self.bad(field, format!("{v:?}: every element must be {what}"));
+            default
+        }
+    }
+
+    fn positive(&mut self, field: &str, v: Option<f32>, default: f32, allow_zero: bool) -> f32 {
+        self.positive3(field, v.map(|x| [x; 3]), [default; 3], allow_zero)[0]
+    }
+}
+
+impl TrialConfig {
+    /// Parse TOML.
+    pub fn from_toml(text: &str) -> Result<Self, String> {
+        toml::from_str(text).map_err(|e| e.to_string())
+    }
+
+    /// Fill every unset field of `self` from `base` (CLI flags over a config file).
+    pub fn over(self, base: TrialConfig) -> TrialConfig {
+        TrialConfig {
+            board: self.board.or(base.board),
+            controller: self.controller.or(base.controller),
+            scenario: self.scenario.or(base.scenario),
+            schedule: self.schedule.or(base.schedule),
+            seed: self.seed.or(base.seed),
+            rate_hz: self.rate_hz.or(base.rate_hz),
+            duration_s: self.duration_s.or(base.duration_s),
+            sensors: self.sensors.or(base.sensors),
+            actuators: self.actuators.or(base.actuators),
+            estimator: self.estimator.or(base.estimator),
+            motor_time_constant_s: self.motor_time_constant_s.or(base.motor_time_constant_s),
+            timing: self.timing.or(base.timing),
+            clf: ClfConfig {
+                alpha: self.clf.alpha.or(base.clf.alpha),
+                beta: self.clf.beta.or(base.clf.beta),
+                delta: self.clf.delta.or(base.clf.delta),
+                gamma: self.clf.gamma.or(base.clf.gamma),
+                lambda: self.clf.lambda.or(base.clf.lambda),
+                rho: self.clf.rho.or(base.clf.rho),
+            },
+            pid: PidConfig {
+                kp1: self.pid.kp1.or(base.pid.kp1),
+                ki1: self.pid.ki1.or(base.pid.ki1),
+                kd1: self.pid.kd1.or(base.pid.kd1),
+                kp2: self.pid.kp2.or(base.pid.kp2),
+                ki2: self.pid.ki2.or(base.pid.ki2),
+            },
+            link_faults: if self.link_faults == LinkFaults::default() {
+                base.link_faults
+            } else {
+                self.link_faults
+            },
+        }
+    }
+
+    /// Check every field; all errors at once.
+    pub fn check(&self) -> Result<TrialSpec, ConfigErrors> {
+        let mut c = Checker(Vec::new());
+        let board = match self.board.as_deref().map(BoardSpec::parse) {
+            None => BoardSpec::Virtual,
+            Some(Ok(b)) => b,
+            Some(Err(e)) => {
+                c.bad("board", e);
+                BoardSpec::Virtual
+            }
+        };
+        let controllers: Vec<(&str, ControllerKind)> =
+            ControllerKind::ALL.iter().map(|k| (k.name(), *k)).collect();
+        let controller = c.choice("controller", self.controller.as_deref(), ControllerKind::Clf, &controllers);
+
+        let d = firmware_core::defaults::clf();
+        let clf = ClfParams {
+            alpha: c.positive("clf.alpha", self.clf.alpha, d.alpha, false),
+            beta: c.positive("clf.beta", self.clf.beta, d.beta, false),
+            delta: c.positive("clf.delta", self.clf.delta, d.delta, true),
+            gamma: c.positive3("clf.gamma", self.clf.gamma, d.gamma, false),
+            lambda: c.positive3("clf.lambda", self.clf.lambda, d.lambda, true),
+            rho: c.choice(
+                "clf.rho",
+                self.clf.rho.as_deref(),
+                d.rho,
+                &[("printed", RhoForm::Printed), ("grouped", RhoForm::Grouped)],
+            ),
+        };
+        let p = firmware_core::defaults::pid();
+        let pid = PidParams {
+            kp1: c.positive3("pid.kp1", self.pid.kp1, p.kp1, true),
+            ki1: c.positive3("pid.ki1", self.pid.ki1, p.ki1, true),
+            kd1: c.positive3("pid.kd1", self.pid.kd1, p.kd1, true),
+            kp2: c.positive3("pid.kp2", self.pid.kp2, p.kp2, true),
+            ki2: c.positive3("pid.ki2", self.pid.ki2, p.ki2, true),
+        };
+
+        let seed = self.seed.unwrap_or(1);
+        let (scenario_name, scenario) = match (&self.scenario, &self.schedule) {
+            (Some(_), Some(_)) => {
+                c.bad("schedule", "give either scenario (a preset) or schedule, not both");
+                default_scenario()
+            }
+            (_, Some(s)) => match s.validate() {
+                Ok(()) => ("schedule".to_string(), s.clone()),
+                Err(e) => {
+                    c.bad("schedule", e.to_string());
+                    default_scenario()
+                }
+            },
+            (Some(name), None) => match plant_model::Scenario::preset(name) {
+                Ok(s) => (name.clone(), s),
+                Err(e) => {
+                    c.bad("scenario", e.to_string());
+                    default_scenario()
+                }
+            },
+            (None, None) => default_scenario(),
+        };
+
+        let rate_hz = self.rate_hz.unwrap_or(1000.0);
+        if !(rate_hz.is_finite() && (RATE_HZ_RANGE.0..=RATE_HZ_RANGE.1).contains(&rate_hz)) {
+            c.bad(
+                "rate_hz",
+                format!("{rate_hz} is outside {}–{} Hz", RATE_HZ_RANGE.0, RATE_HZ_RANGE.1),
+            );
+        }
+        let duration_s = self.duration_s.unwrap_or(scenario.duration_secs);
+        if !(duration_s.is_finite() && duration_s > 0.0 && duration_s <= 3600.0) {
+            c.bad("duration_s", format!("{duration_s} s is outside (0, 3600] s"));
+        }
+        let sensors = c.choice(
+            "sensors",
+            self.sensors.as_deref(),
+            SensorPreset::Ideal,
+            &[("ideal", SensorPreset::Ideal), ("realistic", SensorPreset::Realistic)],
+        );
+        let ideal_actuators = c.choice(
+            "actuators",
+            self.actuators.as_deref(),
+            false,
+            &[("ideal", true), ("realistic", false)],
+        );
+        let estimator = c.choice(
+            "estimator",
+            self.estimator.as_deref(),
+            EstimatorMode::Madgwick,
+            &[("madgwick", EstimatorMode::Madgwick), ("truth", EstimatorMode::Truth)],
+        );
+        if let Some(tau) = self.motor_time_constant_s {
+            if !(tau.is_finite() && (0.0..=1.0).contains(&tau)) {
+                c.bad("motor_time_constant_s", format!("{tau} s is outside [0, 1] s"));
+            }
+        }
+        let timing = c.choice(
+            "timing",
+            self.timing.as_deref(),
+            board.default_timing(),
+            &[("lockstep", Timing::Lockstep), ("realtime", Timing::RealTime)],
+        );
+        let f = self.link_faults;
+        for (name, v, max) in [
+            ("link_faults.drop_pct", f.drop_pct, 100.0),
+            ("link_faults.corrupt_pct", f.corrupt_pct, 100.0),
+            ("link_faults.delay_us", f.delay_us, 1e6),
+            ("link_faults.jitter_us", f.jitter_us, 1e6),
+        ] {
+            if !(v.is_finite() && (0.0..=max).contains(&v)) {
+                c.bad(name, format!("{v} is outside [0, {max}]"));
+            }
+        }
+        if f.drop_pct + f.corrupt_pct > 100.0 {
+            c.bad("link_faults", "drop_pct + corrupt_pct exceeds 100");
+        }
+
+        if !c.0.is_empty() {
+            return Err(ConfigErrors(c.0));
+        }
+        Ok(TrialSpec {
+            board,
+            controller,
+            clf,
+            pid,
+            scenario_name,
+            scenario,
+            seed,
+            rate_hz,
+            duration_s,
+            sensors,
+            ideal_actuators,
+            estimator,
+            motor_time_constant_s: self.motor_time_constant_s,
+            timing,
+            link_faults: f,
+        })
+    }
+}
+
+fn default_scenario() -> (String, plant_model::Scenario) {
+    let name = "paper-exp1";
+    match plant_model::Scenario::preset(name) {
+        Ok(s) => (name.into(), s),
+        Err(_) => (name.into(), plant_model::Scenario::default()),
+    }
+}

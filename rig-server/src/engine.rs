@@ -1,0 +1,676 @@
+//! One trial: handshake, configuration, arm, the control periods (lockstep or real time),
+//! disarm, metrics. A plain blocking function over a [`Link`]; the CLI, the server and batches
+//! wrap it.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use serde::{Deserialize, Serialize};
+
+use hilrig_archive::{
+    ActuatorsRecord, DisturbanceRecord, EventRecord, ImuRecord, LinkRecord, PeriodRecord,
+    TruthRecord,
+};
+use plant_model::{ActuatorInput, MetricsAccumulator, Plant};
+use protocol::{
+    Actuators, BoardFrame, Command, EstimatorConfig, EstimatorMode, Hello, HostFrame, Imu,
+    MAX_WIRE, State, Status,
+};
+
+use crate::config::{Timing, TrialSpec};
+use crate::faults::{FaultInjector, FrameFate};
+use crate::link::Link;
+use crate::session::{Session, SessionError};
+
+/// How a trial ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum TrialStatus {
+    /// Ran to its end.
+    Completed,
+    /// The vehicle crashed (|roll| or |pitch| > 60°, or a non-finite state): a result.
+    Crashed,
+    /// Stopped early: user stop, emergency stop, lost link, board silent, setup failure.
+    Aborted,
+}
+
+/// Flags the outside world sets to end a trial; checked every period.
+#[derive(Debug, Default)]
+pub struct TrialControl {
+    /// End the trial, disarm the board.
+    pub stop: AtomicBool,
+    /// Send an emergency stop to the board at once and end the trial.
+    pub estop: AtomicBool,
+}
+
+/// A decimated live sample for viewers (~50 Hz).
+#[derive(Debug, Clone, Serialize)]
+pub struct LiveSample {
+    /// Simulation time, s.
+    pub t_s: f64,
+    /// Period index.
+    pub k: u64,
+    /// Periods in the trial.
+    pub periods: u64,
+    /// True Euler angles (roll, pitch, yaw), deg.
+    pub euler_deg: [f64; 3],
+    /// True body rates, rad/s.
+    pub omega_rad_s: [f64; 3],
+    /// Commanded torque, N·m.
+    pub torque_nm: [f64; 3],
+    /// PWM commands, % duty.
+    pub pwm_pct: [f64; 4],
+    /// Last round trip, µs.
+    pub rtt_us: Option<f64>,
+    /// Lateness of this period's send, µs.
+    pub lateness_us: f64,
+    /// Board armed.
+    pub armed: bool,
+}
+
+/// Where a trial's records go.
+pub trait TrialSink {
+    /// Whether to build a [`PeriodRecord`] every period (false: only events).
+    fn wants_periods(&self) -> bool;
+    /// One period.
+    fn period(&mut self, record: PeriodRecord);
+    /// One event.
+    fn event(&mut self, record: EventRecord);
+    /// One live sample (already decimated).
+    fn live(&mut self, _sample: &LiveSample) {}
+    /// Why the sink can no longer keep records, if it cannot (the trial stops).
+    fn failure(&self) -> Option<String> {
+        None
+    }
+}
+
+/// A sink that keeps nothing.
+pub struct NullSink;
+
+impl TrialSink for NullSink {
+    fn wants_periods(&self) -> bool {
+        false
+    }
+    fn period(&mut self, _: PeriodRecord) {}
+    fn event(&mut self, _: EventRecord) {}
+}
+
+/// Everything a trial measured (the CLI's JSON line, the catalog's row).
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct TrialReport {
+    /// Outcome.
+    pub status: TrialStatus,
+    /// Why it was aborted.
+    pub abort_reason: Option<String>,
+    /// Controller name.
+    pub controller: String,
+    /// Scenario name.
+    pub scenario: String,
+    /// Seed.
+    pub seed: u64,
+    /// Control rate, Hz.
+    pub rate_hz: f64,
+    /// Periods flown.
+    pub periods: u64,
+    /// Peak geodesic attitude error after onset, deg.
+    pub peak_error_deg: f64,
+    /// Time from onset until the error stays within 2°, s.
+    pub settle_time_s: Option<f64>,
+    /// RMS attitude error after onset, deg.
+    pub rms_error_deg: f64,
+    /// Σ‖τ‖²·T after onset.
+    pub effort: f64,
+    /// Largest ‖τ‖, N·m.
+    pub max_torque_nm: f64,
+    /// Time with a rotor saturated, s.
+    pub saturated_s: f64,
+    /// Whether it crashed.
+    pub crashed: bool,
+    /// Host → board period frames handed to the link (dropped ones excluded).
+    pub frames_sent: u64,
+    /// Matching answers received.
+    pub frames_received: u64,
+    /// Host → board frames deliberately corrupted.
+    pub frames_corrupt: u64,
+    /// Host → board frames deliberately dropped.
+    pub frames_dropped: u64,
+    /// Periods whose answer did not arrive in time.
+    pub deadline_misses: u64,
+    /// Round trip, median, µs.
+    pub rtt_us_p50: Option<f64>,
+    /// Round trip, 99th percentile, µs.
+    pub rtt_us_p99: Option<f64>,
+    /// Lateness of the period start, 99th percentile, µs (0 in lockstep).
+    pub lateness_us_p99: Option<f64>,
+    /// Lateness, median, µs.
+    pub lateness_us_p50: Option<f64>,
+    /// Lateness, largest, µs.
+    pub lateness_us_max: Option<f64>,
+    /// Wall time of the control loop, s.
+    pub wall_s: f64,
+    /// Simulated seconds per wall second.
+    pub realtime_factor: f64,
+    /// The board's greeting.
+    pub hello: Option<Hello>,
+    /// Bad frames the rig heard from the board.
+    pub rx_bad_frames: u64,
+}
+
+const HELLO_TIMEOUT: Duration = Duration::from_secs(2);
+const ACK_TIMEOUT: Duration = Duration::from_millis(500);
+/// Lockstep: how long one reply may take before it is a miss.
+const LOCKSTEP_REPLY_TIMEOUT: Duration = Duration::from_millis(200);
+/// Lockstep: consecutive misses that mean the board stopped answering.
+const LOCKSTEP_MAX_MISSES: u32 = 3;
+/// Real time: silence that means the board stopped answering.
+const REALTIME_SILENCE: Duration = Duration::from_millis(250);
+/// Live viewers get one sample per this much simulated time.
+const LIVE_PERIOD_S: f64 = 0.02;
+
+fn percentile(sorted: &[f64], p: f64) -> Option<f64> {
+    if sorted.is_empty() {
+        return None;
+    }
+    let idx = ((sorted.len() - 1) as f64 * p).round() as usize;
+    sorted.get(idx).copied()
+}
+
+fn pwm_to_pct(pwm: u16) -> f64 {
+    f64::from(pwm) / 65535.0 * 100.0
+}
+
+fn ns(secs: f64) -> u64 {
+    (secs * 1e9).round().max(0.0) as u64
+}
+
+struct Loop<'a> {
+    spec: &'a TrialSpec,
+    ctl: &'a TrialControl,
+    sink: &'a mut dyn TrialSink,
+    started: Instant,
+    report: TrialReport,
+    rtts: Vec<f64>,
+    lateness: Vec<f64>,
+    last_status: Status,
+}
+
+impl Loop<'_> {
+    fn wall_ns(&self) -> u64 {
+        u64::try_from(self.started.elapsed().as_nanos()).unwrap_or(u64::MAX)
+    }
+
+    fn event(&mut self, t_sim_s: f64, kind: &str, detail: impl Into<String>) {
+        let wall_ns = self.wall_ns();
+        self.sink.event(EventRecord {
+            t_sim_ns: ns(t_sim_s),
+            wall_ns,
+            kind: kind.into(),
+            detail: detail.into(),
+        });
+    }
+
+    fn abort(&mut self, t_sim_s: f64, reason: String) {
+        self.event(t_sim_s, "abort", reason.clone());
+        self.report.status = TrialStatus::Aborted;
+        self.report.abort_reason = Some(reason);
+    }
+
+    /// Status edges become events.
+    fn status_events(&mut self, t: f64, s: Status) {
+        let before = self.last_status;
+        for (flag, on, off) in [
+            (Status::ARMED, "armed", "disarmed"),
+            (Status::FAILSAFE, "failsafe", "failsafe_cleared"),
+            (Status::ESTOP_LATCHED, "estop", "estop_cleared"),
+            (Status::NON_FINITE, "non_finite", "non_finite_cleared"),
+        ] {
+            match (before.has(flag), s.has(flag)) {
+                (false, true) => self.event(t, on, "board status"),
+                (true, false) => self.event(t, off, "board status"),
+                _ => {}
+            }
+        }
+        self.last_status = s;
+    }
+
+    fn side_frames(&mut self, t: f64, frames: Vec<BoardFrame>) {
+        for f in frames {
+            match f {
+                BoardFrame::Log(l) => self.event(t, "log", format!("{:?}: {}", l.level, l.text)),
+                BoardFrame::Hello(h) => self.event(t, "hello", format!("{h:?}")),
+                _ => {}
+            }
+        }
+    }
+}
+
+/// The vehicle as the board should model it: the plant's own parameters, i.e. a board whose
+/// calibration is right. (A mis-calibrated board is a trial of its own: change the plant.)
+pub fn board_vehicle(c: &plant_model::PlantConfig) -> protocol::VehicleParams {
+    let v = &c.vehicle;
+    protocol::VehicleParams {
+        inertia_kg_m2: v.inertia_diag_kg_m2.map(|x| x as f32),
+        mass_kg: v.mass_kg as f32,
+        arm_m: v.arm_length_m as f32,
+        kappa1: v.kappa1_n_per_rpm2 as f32,
+        kappa2: v.kappa2_nm_per_rpm2 as f32,
+        rpm_min: c.motors.rpm_min as f32,
+        rpm_max: c.motors.rpm_max as f32,
+        pwm_slope: c.pwm_law.slope as f32,
+        pwm_intercept: c.pwm_law.intercept as f32,
+    }
+}
+
+/// Configure the board for `spec` and arm it.
+fn configure(session: &mut Session<'_>, spec: &TrialSpec, plant: &Plant) -> Result<(), SessionError> {
+    let s = &plant.config().sensors;
+    let sensors = (s.gyro_full_scale_dps.round() as u16, s.accel_full_scale_g.round() as u8);
+    let cmds = [
+        Command::Disarm,
+        Command::ClearEmergencyStop,
+        Command::SetVehicle(board_vehicle(plant.config())),
+        Command::SetSensorScale(protocol::SensorScale {
+            gyro_dps: sensors.0,
+            accel_g: sensors.1,
+        }),
+        Command::SetEstimator(EstimatorConfig {
+            mode: spec.estimator,
+            gain: firmware_core::defaults::estimator().gain,
+        }),
+        Command::SetClf(spec.clf),
+        Command::SetPid(spec.pid),
+        Command::SelectController(spec.controller),
+        Command::Reset,
+    ];
+    for c in cmds {
+        session.command(c, ACK_TIMEOUT)?;
+    }
+    Ok(())
+}
+
+/// Run one trial over `link`. Never panics on anything the board says; every way out ends with
+/// the board told to disarm (when the link still works) and a report.
+pub fn run_trial(
+    spec: &TrialSpec,
+    link: &mut dyn Link,
+    ctl: &TrialControl,
+    sink: &mut dyn TrialSink,
+) -> TrialReport {
+    let report = TrialReport::empty(spec);
+    let mut lp = Loop {
+        spec,
+        ctl,
+        sink,
+        started: Instant::now(),
+        report,
+        rtts: Vec::with_capacity(spec.periods() as usize),
+        lateness: Vec::with_capacity(spec.periods() as usize),
+        last_status: Status::default(),
+    };
+    let mut session = Session::new(link);
+
+    let plant = match Plant::new(crate::plant_config(spec), spec.seed) {
+        Ok(p) => p,
+        Err(e) => {
+            lp.abort(0.0, format!("plant configuration: {e}"));
+            return lp.report;
+        }
+    };
+
+    match session.handshake(HELLO_TIMEOUT) {
+        Ok(h) => {
+            lp.event(0.0, "hello", format!("{h:?}"));
+            if !h.offers(spec.controller) {
+                lp.abort(0.0, format!("the board does not offer controller {}", spec.controller.name()));
+                return lp.report;
+            }
+            lp.report.hello = Some(h);
+        }
+        Err(e) => {
+            lp.abort(0.0, e.to_string());
+            return lp.report;
+        }
+    }
+    if let Err(e) = configure(&mut session, spec, &plant) {
+        lp.abort(0.0, format!("configuring the board: {e}"));
+        return lp.report;
+    }
+
+    fly(&mut lp, &mut session, plant);
+
+    // Disarm whatever happened, if the link still works.
+    if session.command(Command::Disarm, ACK_TIMEOUT).is_ok() {
+        let t = lp.report.periods as f64 * spec.dt_secs();
+        lp.event(t, "disarmed", "end of trial");
+    }
+    let frames = std::mem::take(&mut session.side_frames);
+    let t = lp.report.periods as f64 * spec.dt_secs();
+    lp.side_frames(t, frames);
+    lp.report.rx_bad_frames = u64::from(session.rx_stats().bad_frames());
+
+    let mut r = std::mem::take(&mut lp.rtts);
+    r.sort_by(f64::total_cmp);
+    lp.report.rtt_us_p50 = percentile(&r, 0.5);
+    lp.report.rtt_us_p99 = percentile(&r, 0.99);
+    let mut l = std::mem::take(&mut lp.lateness);
+    l.sort_by(f64::total_cmp);
+    lp.report.lateness_us_p50 = percentile(&l, 0.5);
+    lp.report.lateness_us_p99 = percentile(&l, 0.99);
+    lp.report.lateness_us_max = l.last().copied();
+    lp.report
+}
+
+fn fly(lp: &mut Loop<'_>, session: &mut Session<'_>, mut plant: Plant) {
+    let spec = lp.spec;
+    let dt = spec.dt_secs();
+    let periods = spec.periods();
+    let realtime = spec.timing == Timing::RealTime;
+    let truth_mode = spec.estimator == EstimatorMode::Truth;
+    let mut faults = FaultInjector::new(spec.link_faults, spec.seed);
+    let mut metrics = MetricsAccumulator::new(spec.scenario.onset_secs);
+    let mut input = if spec.ideal_actuators {
+        ActuatorInput::Torque([0.0; 3])
+    } else {
+        ActuatorInput::Pwm([plant.hover_pwm_pct(); 4])
+    };
+    let mut consecutive_misses = 0u32;
+    let mut last_reply = Instant::now();
+    let mut next_live = 0.0f64;
+    let mut last_rtt = None;
+    let mut buf = [0u8; MAX_WIRE];
+
+    if let Err(e) = session.command(Command::Arm, ACK_TIMEOUT) {
+        lp.abort(0.0, format!("arming: {e}"));
+        return;
+    }
+    lp.event(0.0, "armed", "armed by the rig");
+    lp.started = Instant::now();
+    let t0 = lp.started;
+
+    for k in 0..periods {
+        let t = k as f64 * dt;
+        if lp.ctl.estop.load(Ordering::Relaxed) {
+            // Straight to the board, ahead of anything else.
+            let _ = session.command(Command::EmergencyStop, ACK_TIMEOUT);
+            lp.event(t, "estop", "emergency stop from the operator");
+            lp.abort(t, "emergency stop".into());
+            break;
+        }
+        if lp.ctl.stop.load(Ordering::Relaxed) {
+            lp.abort(t, "stopped by the operator".into());
+            break;
+        }
+
+        // Pace (real time): absolute deadline, sleep then spin the last stretch.
+        let lateness_us = if realtime {
+            let due = t0 + Duration::from_secs_f64(t);
+            crate::pacing::wait_until(due);
+            Instant::now().saturating_duration_since(due).as_secs_f64() * 1e6
+        } else {
+            0.0
+        };
+        lp.lateness.push(lateness_us);
+
+        let seq = k as u16;
+        let t_us = (t * 1e6).round() as u64 as u32;
+        let imu = plant.sample_imu();
+        let truth = plant.truth();
+        let frame = if truth_mode {
+            HostFrame::State(State {
+                seq,
+                t_us,
+                q: truth.q.map(|v| v as f32),
+                omega_rad_s: truth.omega_rad_s.map(|v| v as f32),
+            })
+        } else {
+            HostFrame::Imu(Imu {
+                seq,
+                t_us,
+                gyro: imu.gyro_counts,
+                accel: imu.accel_counts,
+            })
+        };
+        let n = Session::encode(&frame, &mut buf);
+        let fate = faults.apply(&mut buf[..n]);
+        let delay_us = faults.delay_us();
+        let sent_at = Instant::now();
+        let mut reply: Option<Actuators> = None;
+        match fate {
+            FrameFate::Dropped => lp.report.frames_dropped += 1,
+            FrameFate::Sent | FrameFate::Corrupted => {
+                if fate == FrameFate::Corrupted {
+                    lp.report.frames_corrupt += 1;
+                } else {
+                    lp.report.frames_sent += 1;
+                }
+                if realtime && delay_us > 0.0 {
+                    crate::pacing::wait_until(sent_at + Duration::from_secs_f64(delay_us * 1e-6));
+                }
+                if let Err(e) = session.send_raw(&buf[..n]) {
+                    lp.abort(t, format!("link lost: {e}"));
+                    break;
+                }
+                if fate == FrameFate::Sent {
+                    let deadline = if realtime {
+                        // Leave the rest of the period for the plant and the recorder.
+                        t0 + Duration::from_secs_f64(t + dt * 0.9)
+                    } else {
+                        sent_at + LOCKSTEP_REPLY_TIMEOUT
+                    };
+                    match wait_reply(session, seq, deadline) {
+                        Ok(r) => reply = r,
+                        Err(e) => {
+                            lp.abort(t, format!("link lost: {e}"));
+                            break;
+                        }
+                    }
+                }
+            }
+        }
+        let frames = std::mem::take(&mut session.side_frames);
+        lp.side_frames(t, frames);
+
+        let rtt_us = reply.map(|_| sent_at.elapsed().as_secs_f64() * 1e6);
+        if let Some(r) = &reply {
+            lp.report.frames_received += 1;
+            consecutive_misses = 0;
+            last_reply = Instant::now();
+            lp.status_events(t, r.status);
+            if let Some(v) = rtt_us {
+                lp.rtts.push(v);
+                last_rtt = Some(v);
+            }
+        } else if fate == FrameFate::Sent {
+            lp.report.deadline_misses += 1;
+            consecutive_misses += 1;
+            let silent = if realtime {
+                last_reply.elapsed() > REALTIME_SILENCE
+            } else {
+                consecutive_misses >= LOCKSTEP_MAX_MISSES
+            };
+            if silent {
+                lp.event(t, "failsafe", "the board stopped answering; the rig holds the last PWM");
+                lp.abort(
+                    t,
+                    format!(
+                        "the board stopped answering ({} on {})",
+                        if realtime {
+                            format!("no reply for {} ms", REALTIME_SILENCE.as_millis())
+                        } else {
+                            format!(
+                                "{consecutive_misses} frames in a row unanswered within {} ms",
+                                LOCKSTEP_REPLY_TIMEOUT.as_millis()
+                            )
+                        },
+                        session.describe()
+                    ),
+                );
+                break;
+            }
+        }
+
+        // The new command takes effect after the transport delay: the round trip in real time,
+        // the injected delay in lockstep (simulated time stays exact).
+        let effect_s = if realtime {
+            rtt_us.unwrap_or(0.0) * 1e-6 + delay_us * 1e-6
+        } else {
+            delay_us * 1e-6
+        }
+        .clamp(0.0, dt);
+        let new_input = reply.as_ref().map(|r| {
+            if spec.ideal_actuators {
+                ActuatorInput::Torque(r.torque_nm.map(f64::from))
+            } else {
+                ActuatorInput::Pwm(r.pwm.map(pwm_to_pct))
+            }
+        });
+        let mut step = None;
+        if let Some(ni) = new_input {
+            if effect_s > 0.0 {
+                step = Some(plant.step(input, effect_s));
+            }
+            input = ni;
+            if dt - effect_s > 0.0 {
+                step = Some(plant.step(input, dt - effect_s));
+            }
+        } else {
+            step = Some(plant.step(input, dt));
+        }
+        let step = match step {
+            Some(s) => s,
+            None => plant.step(input, 0.0),
+        };
+        let after = plant.truth();
+        let torque_cmd = reply.map(|r| r.torque_nm.map(f64::from)).unwrap_or([0.0; 3]);
+        let saturated = step.saturated || reply.is_some_and(|r| r.status.has(Status::SATURATED));
+        metrics.push(after.time_secs, after.q, after.omega_rad_s, torque_cmd, saturated, dt);
+        lp.report.periods = k + 1;
+
+        if lp.sink.wants_periods() {
+            let rec = PeriodRecord {
+                k,
+                t_sim_ns: ns(t),
+                wall_ns: lp.wall_ns(),
+                truth: TruthRecord {
+                    q: truth.q,
+                    euler_deg: truth.euler_deg,
+                    omega_rad_s: truth.omega_rad_s,
+                    rotor_rpm: truth.rotor_rpm,
+                },
+                imu: ImuRecord {
+                    gyro_counts: imu.gyro_counts,
+                    accel_counts: imu.accel_counts,
+                    gyro_rad_s: imu.gyro_rad_s,
+                    accel_m_s2: imu.accel_m_s2,
+                },
+                actuators: reply.map(|r| actuators_record(&r)),
+                disturbance: DisturbanceRecord {
+                    torque_nm: step.disturbance_torque_nm,
+                    pwm_offset_pct: step.pwm_offset_pct,
+                    active: step.disturbance_torque_nm.iter().any(|v| *v != 0.0)
+                        || step.pwm_offset_pct.iter().any(|v| *v != 0.0),
+                },
+                applied_torque_nm: step.actuator_torque_nm,
+                link: LinkRecord {
+                    rtt_us,
+                    lateness_us,
+                    missed: reply.is_none(),
+                    frames_sent: lp.report.frames_sent,
+                    frames_received: lp.report.frames_received,
+                    frames_corrupt: lp.report.frames_corrupt,
+                    frames_dropped: lp.report.frames_dropped,
+                    deadline_misses: lp.report.deadline_misses,
+                },
+            };
+            lp.sink.period(rec);
+        }
+        if t >= next_live {
+            next_live = t + LIVE_PERIOD_S;
+            let sample = LiveSample {
+                t_s: t,
+                k,
+                periods,
+                euler_deg: truth.euler_deg,
+                omega_rad_s: truth.omega_rad_s,
+                torque_nm: torque_cmd,
+                pwm_pct: reply.map(|r| r.pwm.map(pwm_to_pct)).unwrap_or([0.0; 4]),
+                rtt_us: last_rtt,
+                lateness_us,
+                armed: lp.last_status.has(Status::ARMED),
+            };
+            lp.sink.live(&sample);
+        }
+        if let Some(e) = lp.sink.failure() {
+            lp.abort(t, format!("the archive failed: {e}"));
+            break;
+        }
+        if metrics.crashed() {
+            lp.event(after.time_secs, "crash", "attitude beyond 60° or non-finite state");
+            lp.report.status = TrialStatus::Crashed;
+            break;
+        }
+    }
+    let wall = lp.started.elapsed().as_secs_f64();
+    lp.report.wall_s = wall;
+    lp.report.realtime_factor = if wall > 0.0 { lp.report.periods as f64 * dt / wall } else { 0.0 };
+    let m = metrics.finish();
+    lp.report.peak_error_deg = m.peak_error_deg;
+    // Settling at the onset itself comes out as a rounding residue of the time difference.
+    lp.report.settle_time_s = m.settle_time_s.map(|s| if s.abs() < 1e-9 { 0.0 } else { s });
+    lp.report.rms_error_deg = m.rms_error_deg;
+    lp.report.effort = m.effort;
+    lp.report.max_torque_nm = m.max_torque_nm;
+    lp.report.saturated_s = m.saturated_s;
+    lp.report.crashed = m.crashed;
+    if m.crashed && lp.report.status == TrialStatus::Completed {
+        lp.report.status = TrialStatus::Crashed;
+    }
+}
+
+fn actuators_record(r: &Actuators) -> ActuatorsRecord {
+    let q = r.q_est.to_quat();
+    let qd = q.map(f64::from);
+    ActuatorsRecord {
+        seq: r.seq,
+        pwm: r.pwm,
+        pwm_pct: r.pwm.map(pwm_to_pct),
+        armed: r.status.has(Status::ARMED),
+        failsafe: r.status.has(Status::FAILSAFE),
+        saturated: r.status.has(Status::SATURATED),
+        estop: r.status.has(Status::ESTOP_LATCHED),
+        non_finite: r.status.has(Status::NON_FINITE),
+        controller: r.status.controller().map(|c| c as u8).unwrap_or(u8::MAX),
+        torque_nm: r.torque_nm,
+        dhat_nm: r.dhat_nm,
+        q_est: q,
+        euler_est_deg: plant_model::euler_zyx_deg(qd),
+        cycles: r.cycles,
+    }
+}
+
+/// Wait for the answer to `seq`; stale answers are skipped, other frames kept aside.
+fn wait_reply(
+    session: &mut Session<'_>,
+    seq: u16,
+    deadline: Instant,
+) -> Result<Option<Actuators>, SessionError> {
+    while let Some(frame) = session.next_frame(deadline)? {
+        match frame {
+            BoardFrame::Actuators(a) if a.seq == seq => return Ok(Some(a)),
+            BoardFrame::Actuators(_) => {}
+            other => session.side_frames.push(other),
+        }
+    }
+    Ok(None)
+}
+
+/// A shareable [`TrialControl`].
+pub fn control() -> Arc<TrialControl> {
+    Arc::new(TrialControl::default())
+}
+
+/// Whether a flag is set (for callers holding an `Arc<TrialControl>`).
+pub fn is_set(flag: &AtomicBool) -> bool {
+    flag.load(Ordering::Relaxed)
+}

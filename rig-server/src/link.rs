@@ -1,0 +1,180 @@
+//! Byte links between the rig and a board: serial ports (and the virtual board's pty), TCP, and
+//! the in-process link that batches use. Each is a blocking [`Link`] driven by the trial thread.
+
+use std::collections::VecDeque;
+use std::io::{self, Read, Write};
+use std::net::TcpStream;
+use std::time::{Duration, Instant};
+
+use firmware_core::{Board, BoardInfo, BoardIo};
+
+/// A byte link to a board.
+pub trait Link: Send {
+    /// Write all of `bytes`.
+    fn send(&mut self, bytes: &[u8]) -> io::Result<()>;
+    /// Read what is available into `buf`, waiting at most until `deadline`. `Ok(0)` means the
+    /// deadline passed with nothing heard; an error means the link is gone.
+    fn recv(&mut self, buf: &mut [u8], deadline: Instant) -> io::Result<usize>;
+    /// What this link is, for error messages ("serial /dev/pts/3 @ 921600").
+    fn describe(&self) -> String;
+}
+
+fn remaining(deadline: Instant) -> Option<Duration> {
+    let left = deadline.saturating_duration_since(Instant::now());
+    (!left.is_zero()).then_some(left)
+}
+
+/// A serial port (a physical board, or the virtual board's pseudo-terminal).
+pub struct SerialLink {
+    port: Box<dyn serialport::SerialPort>,
+    name: String,
+}
+
+impl SerialLink {
+    /// Open `path` at `baud`, 8N1, no flow control.
+    pub fn open(path: &str, baud: u32) -> io::Result<Self> {
+        let port = serialport::new(path, baud)
+            .timeout(Duration::from_millis(10))
+            .open()
+            .map_err(|e| io::Error::other(format!("opening serial port {path} at {baud} baud: {e}")))?;
+        Ok(Self {
+            port,
+            name: format!("serial {path} @ {baud}"),
+        })
+    }
+}
+
+impl Link for SerialLink {
+    fn send(&mut self, bytes: &[u8]) -> io::Result<()> {
+        self.port.write_all(bytes)
+    }
+
+    fn recv(&mut self, buf: &mut [u8], deadline: Instant) -> io::Result<usize> {
+        let Some(left) = remaining(deadline) else {
+            return Ok(0);
+        };
+        self.port
+            .set_timeout(left)
+            .map_err(|e| io::Error::other(e.to_string()))?;
+        match self.port.read(buf) {
+            // A pty whose other end closed reads 0 (EOF) at once: the board is gone.
+            Ok(0) => Err(io::Error::new(
+                io::ErrorKind::BrokenPipe,
+                format!("{}: the other end closed", self.name),
+            )),
+            Ok(n) => Ok(n),
+            Err(e) if e.kind() == io::ErrorKind::TimedOut => Ok(0),
+            Err(e) => Err(io::Error::new(e.kind(), format!("{}: {e}", self.name))),
+        }
+    }
+
+    fn describe(&self) -> String {
+        self.name.clone()
+    }
+}
+
+/// A TCP stream (QEMU's USART chardev, or a board behind a TCP bridge).
+pub struct TcpLink {
+    stream: TcpStream,
+    name: String,
+}
+
+impl TcpLink {
+    /// Connect to `addr` with Nagle off: Nagle would hold every frame for tens of ms.
+    pub fn connect(addr: &str) -> io::Result<Self> {
+        let stream = TcpStream::connect(addr)
+            .map_err(|e| io::Error::new(e.kind(), format!("connecting to tcp:{addr}: {e}")))?;
+        Self::from_stream(stream, format!("tcp:{addr}"))
+    }
+
+    /// Wrap a connected stream.
+    pub fn from_stream(stream: TcpStream, name: String) -> io::Result<Self> {
+        stream.set_nodelay(true)?;
+        Ok(Self { stream, name })
+    }
+}
+
+impl Link for TcpLink {
+    fn send(&mut self, bytes: &[u8]) -> io::Result<()> {
+        self.stream.write_all(bytes)
+    }
+
+    fn recv(&mut self, buf: &mut [u8], deadline: Instant) -> io::Result<usize> {
+        let Some(left) = remaining(deadline) else {
+            return Ok(0);
+        };
+        self.stream.set_read_timeout(Some(left))?;
+        match self.stream.read(buf) {
+            Ok(0) => Err(io::Error::new(
+                io::ErrorKind::BrokenPipe,
+                format!("{}: connection closed", self.name),
+            )),
+            Ok(n) => Ok(n),
+            Err(e) if matches!(e.kind(), io::ErrorKind::WouldBlock | io::ErrorKind::TimedOut) => {
+                Ok(0)
+            }
+            Err(e) => Err(io::Error::new(e.kind(), format!("{}: {e}", self.name))),
+        }
+    }
+
+    fn describe(&self) -> String {
+        self.name.clone()
+    }
+}
+
+/// The board's side of the in-process link: collects what it sends, keeps what it drives.
+struct LoopbackIo {
+    to_host: VecDeque<u8>,
+    started: Instant,
+}
+
+impl BoardIo for LoopbackIo {
+    fn send(&mut self, bytes: &[u8]) {
+        self.to_host.extend(bytes);
+    }
+    fn set_pwm(&mut self, _pwm: [u16; 4]) {}
+    fn now_us(&self) -> u64 {
+        u64::try_from(self.started.elapsed().as_micros()).unwrap_or(u64::MAX)
+    }
+}
+
+/// `firmware/core` in this process behind the same bytes a serial link would carry — no pty, no
+/// thread switch. This is the path batches use.
+pub struct InProcessLink {
+    board: Board,
+    io: LoopbackIo,
+}
+
+impl InProcessLink {
+    /// A freshly booted virtual board (its `Hello` is waiting to be read).
+    pub fn new(info: BoardInfo) -> Self {
+        let mut io = LoopbackIo {
+            to_host: VecDeque::with_capacity(256),
+            started: Instant::now(),
+        };
+        let mut board = Board::new(info);
+        board.boot(&mut io);
+        Self { board, io }
+    }
+}
+
+impl Link for InProcessLink {
+    fn send(&mut self, bytes: &[u8]) -> io::Result<()> {
+        self.board.on_bytes(bytes, &mut self.io);
+        self.board.poll(&mut self.io);
+        Ok(())
+    }
+
+    fn recv(&mut self, buf: &mut [u8], _deadline: Instant) -> io::Result<usize> {
+        // Everything the board will say in answer was said during `send`: never wait.
+        let n = buf.len().min(self.io.to_host.len());
+        for (slot, byte) in buf.iter_mut().zip(self.io.to_host.drain(..n)) {
+            *slot = byte;
+        }
+        Ok(n)
+    }
+
+    fn describe(&self) -> String {
+        "in-process virtual board".into()
+    }
+}

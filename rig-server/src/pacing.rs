@@ -1,0 +1,41 @@
+//! Real-time pacing: absolute deadlines on the monotonic clock, sleep then spin.
+
+use std::time::{Duration, Instant};
+
+/// Sleep until this close to a deadline, then spin: the kernel's sleep overshoots by 50–100 µs
+/// on a loaded VM, spinning does not.
+const SPIN: Duration = Duration::from_micros(300);
+
+/// Return at `due` (or at once if it passed).
+pub fn wait_until(due: Instant) {
+    let now = Instant::now();
+    if due <= now {
+        return;
+    }
+    let left = due - now;
+    if left > SPIN {
+        std::thread::sleep(left - SPIN);
+    }
+    while Instant::now() < due {
+        std::hint::spin_loop();
+    }
+}
+
+/// Ask for SCHED_FIFO on the calling thread. Returns a sentence saying what happened, for the
+/// log: a rig that silently runs without real-time priority misleads its user.
+pub fn try_realtime_priority() -> String {
+    // SAFETY: sched_param is plain data; sched_setscheduler only reads it.
+    let rc = unsafe {
+        let param = libc::sched_param { sched_priority: 50 };
+        libc::sched_setscheduler(0, libc::SCHED_FIFO, &param)
+    };
+    if rc == 0 {
+        "real-time thread runs under SCHED_FIFO priority 50".into()
+    } else {
+        format!(
+            "SCHED_FIFO refused ({}); running under the normal scheduler — expect more lateness \
+             (grant CAP_SYS_NICE or an rtprio limit to fix)",
+            std::io::Error::last_os_error()
+        )
+    }
+}

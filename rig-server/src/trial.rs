@@ -1,0 +1,184 @@
+//! One trial end to end: open the board, record to `DIR/<trial-id>.mcap`, run, report.
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use hilrig_archive::{EventRecord, PeriodRecord, Recorder, RecorderHandle, TrialMetadata};
+
+use crate::boards::{self, BoardOptions};
+use crate::config::TrialSpec;
+use crate::engine::{self, LiveSample, TrialControl, TrialReport, TrialSink, TrialStatus};
+
+/// The result of one trial (the CLI's last JSON line).
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct TrialOutcome {
+    /// Identifier (also the MCAP file's stem).
+    pub trial_id: String,
+    /// Path of the archive.
+    pub mcap: PathBuf,
+    /// Board it flew against.
+    pub board: String,
+    /// Everything measured.
+    #[serde(flatten)]
+    pub report: TrialReport,
+}
+
+/// A fresh trial id: sortable by time, safe in paths and URLs (`[0-9a-z-]`).
+pub fn new_trial_id() -> String {
+    let now = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap_or_default();
+    let rand: u32 = rand::random();
+    format!("t{}-{:06x}-{:08x}", now.as_secs(), now.subsec_micros(), rand)
+}
+
+/// Whether `id` could be a trial id (no path tricks).
+pub fn valid_trial_id(id: &str) -> bool {
+    !id.is_empty()
+        && id.len() <= 64
+        && id
+            .bytes()
+            .all(|b| b.is_ascii_lowercase() || b.is_ascii_digit() || b == b'-')
+}
+
+/// Records periods and events to the archive and passes live samples on.
+pub struct ArchiveSink<'a> {
+    /// The recorder.
+    pub recorder: RecorderHandle,
+    /// Live viewers.
+    pub live: Option<&'a mut dyn FnMut(&LiveSample)>,
+    /// The first recording error (the trial stops on it: a trial that cannot be archived is lost).
+    pub error: Option<String>,
+}
+
+impl TrialSink for ArchiveSink<'_> {
+    fn wants_periods(&self) -> bool {
+        true
+    }
+    fn period(&mut self, record: PeriodRecord) {
+        if let Err(e) = self.recorder.period(record) {
+            self.error.get_or_insert(e.to_string());
+        }
+    }
+    fn event(&mut self, record: EventRecord) {
+        if let Err(e) = self.recorder.event(record) {
+            self.error.get_or_insert(e.to_string());
+        }
+    }
+    fn failure(&self) -> Option<String> {
+        self.error.clone()
+    }
+    fn live(&mut self, sample: &LiveSample) {
+        if let Some(f) = self.live.as_mut() {
+            f(sample);
+        }
+    }
+}
+
+fn host_name() -> String {
+    std::fs::read_to_string("/etc/hostname")
+        .map(|s| s.trim().to_string())
+        .unwrap_or_else(|_| "unknown".into())
+}
+
+/// Run `spec` with the given id, archiving to `out_dir/<id>.mcap`.
+pub fn run(
+    spec: &TrialSpec,
+    trial_id: &str,
+    out_dir: &Path,
+    opts: &BoardOptions,
+    ctl: &TrialControl,
+    live: Option<&mut dyn FnMut(&LiveSample)>,
+) -> anyhow::Result<TrialOutcome> {
+    std::fs::create_dir_all(out_dir)?;
+    let mcap = out_dir.join(format!("{trial_id}.mcap"));
+    let config_json = serde_json::to_string(spec)?;
+    let board_name = spec.board.to_string();
+
+    let open = boards::open(&spec.board, opts);
+    let metadata = TrialMetadata {
+        trial_id: trial_id.to_string(),
+        config_json,
+        rig_version: crate::RIG_VERSION.to_string(),
+        seed: spec.seed,
+        host: host_name(),
+        // The board's Hello arrives after the file is opened; it is also the trial's first
+        // event, and the catalog keeps it.
+        hello_json: String::new(),
+        extra: [("board".to_string(), board_name.clone())].into_iter().collect(),
+    };
+    let recorder = Recorder::create(&mcap, &metadata)?;
+    let report = match open {
+        Ok(mut board) => {
+            let mut sink = ArchiveSink {
+                recorder: recorder.handle(),
+                live,
+                error: None,
+            };
+            engine::run_trial(spec, board.link.as_mut(), ctl, &mut sink)
+        }
+        Err(e) => {
+            let reason = format!("opening board {board_name}: {e:#}");
+            let _ = recorder.event(EventRecord {
+                t_sim_ns: 0,
+                wall_ns: 0,
+                kind: "abort".into(),
+                detail: reason.clone(),
+            });
+            TrialReport::aborted(spec, reason)
+        }
+    };
+    recorder.finish()?;
+    Ok(TrialOutcome {
+        trial_id: trial_id.to_string(),
+        mcap,
+        board: board_name,
+        report,
+    })
+}
+
+impl TrialReport {
+    /// The report of a trial that never flew.
+    pub fn aborted(spec: &TrialSpec, reason: String) -> Self {
+        Self {
+            status: TrialStatus::Aborted,
+            abort_reason: Some(reason),
+            ..Self::empty(spec)
+        }
+    }
+
+    /// A report with nothing flown yet.
+    pub fn empty(spec: &TrialSpec) -> Self {
+        Self {
+            status: TrialStatus::Completed,
+            abort_reason: None,
+            controller: spec.controller.name().into(),
+            scenario: spec.scenario_name.clone(),
+            seed: spec.seed,
+            rate_hz: spec.rate_hz,
+            periods: 0,
+            peak_error_deg: 0.0,
+            settle_time_s: None,
+            rms_error_deg: 0.0,
+            effort: 0.0,
+            max_torque_nm: 0.0,
+            saturated_s: 0.0,
+            crashed: false,
+            frames_sent: 0,
+            frames_received: 0,
+            frames_corrupt: 0,
+            frames_dropped: 0,
+            deadline_misses: 0,
+            rtt_us_p50: None,
+            rtt_us_p99: None,
+            lateness_us_p99: None,
+            lateness_us_p50: None,
+            lateness_us_max: None,
+            wall_s: 0.0,
+            realtime_factor: 0.0,
+            hello: None,
+            rx_bad_frames: 0,
+        }
+    }
+}

@@ -1,0 +1,165 @@
+// The dashboard in headless Chromium: run a trial against the virtual board, watch the live chart
+// move, find it in the list with its metrics, download its MCAP, press the emergency stop.
+//
+// HILRIG_BIN  the rig-server binary (required)
+// CHROMIUM    the browser (default /usr/bin/chromium; missing = failure, never a skip)
+// HILRIG_ARTIFACTS  where screenshots go (default <repo>/target/browser-artifacts)
+import { test, before, after } from "node:test";
+import assert from "node:assert/strict";
+import { spawn } from "node:child_process";
+import fs from "node:fs";
+import os from "node:os";
+import path from "node:path";
+import readline from "node:readline";
+import { fileURLToPath } from "node:url";
+import { chromium } from "playwright-core";
+
+const here = path.dirname(fileURLToPath(import.meta.url));
+const artifacts = process.env.HILRIG_ARTIFACTS || path.resolve(here, "../../target/browser-artifacts");
+const chromiumPath = process.env.CHROMIUM || "/usr/bin/chromium";
+const MCAP_MAGIC = Buffer.from([0x89, 0x4d, 0x43, 0x41, 0x50, 0x30, 0x0d, 0x0a]); // "\x89MCAP0\r\n"
+
+let server, base, context, page, tmp;
+const pageErrors = [];
+
+async function shot(name) {
+  await page.screenshot({ path: path.join(artifacts, `${name}.png`), fullPage: true });
+}
+
+function startServer(bin, dataDir) {
+  const child = spawn(bin, ["serve", "--bind", "127.0.0.1:0", "--data-dir", dataDir], {
+    stdio: ["ignore", "pipe", "pipe"],
+    env: { ...process.env, RUST_LOG: process.env.RUST_LOG || "warn" },
+  });
+  const log = fs.createWriteStream(path.join(artifacts, "rig-server.log"));
+  child.stderr.pipe(log);
+  return new Promise((resolve, reject) => {
+    const timer = setTimeout(() => reject(new Error("rig-server printed no LISTENING line in 20 s")), 20000);
+    child.on("exit", (code) => reject(new Error(`rig-server exited early with ${code}; see rig-server.log`)));
+    readline.createInterface({ input: child.stdout }).on("line", (line) => {
+      const m = line.match(/^LISTENING (http:\/\/\S+)$/);
+      if (m) { clearTimeout(timer); resolve({ child, url: m[1] }); }
+    });
+  });
+}
+
+async function apiGet(p) {
+  const r = await fetch(base + p);
+  assert.equal(r.status, 200, `${p}: ${r.status}`);
+  return r.json();
+}
+
+before(async () => {
+  const bin = process.env.HILRIG_BIN;
+  assert.ok(bin, "set HILRIG_BIN to the rig-server binary");
+  assert.ok(fs.existsSync(bin), `HILRIG_BIN ${bin} does not exist`);
+  assert.ok(fs.existsSync(chromiumPath), `Chromium not found at ${chromiumPath} (apt-get install chromium)`);
+  fs.mkdirSync(artifacts, { recursive: true });
+  tmp = fs.mkdtempSync(path.join(os.tmpdir(), "hilrig-browser-"));
+  ({ child: server, url: base } = await startServer(bin, path.join(tmp, "data")));
+  context = await chromium.launchPersistentContext(path.join(tmp, "profile"), {
+    executablePath: chromiumPath,
+    headless: true,
+    acceptDownloads: true,
+    viewport: { width: 1400, height: 900 },
+    args: ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+      "--disable-background-networking", "--disable-component-update", "--disable-sync"],
+  });
+  page = context.pages()[0] || (await context.newPage());
+  page.on("pageerror", (e) => pageErrors.push(String(e)));
+});
+
+after(async () => {
+  if (context) await context.close();
+  if (server && server.exitCode === null) {
+    const exited = new Promise((r) => server.once("exit", r));
+    server.kill("SIGTERM");
+    await Promise.race([exited, new Promise((r) => setTimeout(r, 5000))]);
+    if (server.exitCode === null) server.kill("SIGKILL");
+  }
+  if (tmp) fs.rmSync(tmp, { recursive: true, force: true });
+});
+
+test("the page loads with the board panel and the form from the presets", async () => {
+  await page.goto(base);
+  await page.waitForSelector("body[data-ready=true]", { timeout: 10000 });
+  assert.equal(await page.inputValue("select[name=controller]"), "clf");
+  assert.equal(await page.inputValue("select[name=scenario]"), "paper-exp1");
+  assert.equal(await page.locator("#gains [data-param='clf.alpha']").inputValue(), "0.26");
+  assert.match(await page.textContent("#conn"), /connected/);
+  assert.equal(await page.getAttribute("#b-armed", "data-armed"), "false");
+  await shot("01-start");
+});
+
+test("a bad field is shown next to the form, not queued", async () => {
+  await page.fill("input[name=rate_hz]", "10");
+  await page.click("#run");
+  await page.waitForSelector("#form-errors:not([hidden])");
+  assert.match(await page.textContent("#form-errors"), /rate_hz/);
+  assert.ok(await page.locator("input[name=rate_hz].invalid").count(), "the field is marked");
+  await shot("02-field-error");
+  await page.fill("input[name=rate_hz]", "1000");
+});
+
+test("a real-time trial on the virtual board moves the live charts and completes", async () => {
+  await page.selectOption("select[name=timing]", "realtime");
+  await page.click("#run");
+  await page.waitForFunction(() => Number(document.querySelector("#live").dataset.samples || 0) > 25, null, { timeout: 15000 });
+  const n1 = Number(await page.getAttribute("#live", "data-samples"));
+  assert.equal(await page.getAttribute("#b-armed", "data-armed"), "true");
+  await shot("03-live-running");
+  await page.waitForTimeout(600);
+  const n2 = Number(await page.getAttribute("#live", "data-samples"));
+  assert.ok(n2 > n1, `the chart moved: ${n1} → ${n2} samples`);
+  await page.waitForSelector("#live[data-finished]", { timeout: 20000 });
+  assert.match(await page.textContent("#live-status"), /completed — peak error/);
+  // 3.5 s of paper-exp1 at 50 samples/s.
+  const n = Number(await page.getAttribute("#live", "data-samples"));
+  assert.ok(n >= 170 && n <= 176, `${n} live samples`);
+  await shot("04-live-finished");
+});
+
+test("the trial is in the list with its metrics, and its page has the figures and the MCAP", async () => {
+  await page.click("nav a[data-view=trials]");
+  const row = page.locator("#trials tbody tr[data-status=completed]").first();
+  await row.waitFor({ timeout: 5000 });
+  const peak = Number(await row.locator("td.peak").textContent());
+  assert.ok(peak > 0 && peak < 60, `peak error ${peak}`);
+  await shot("05-trials");
+
+  await row.locator("a").click();
+  await page.waitForSelector("#fig-euler canvas", { timeout: 10000 });
+  await page.waitForSelector("#fig-torque canvas");
+  assert.match(await page.textContent("#t-metrics"), /peak error/);
+  await shot("06-trial-page");
+
+  const [download] = await Promise.all([page.waitForEvent("download"), page.click("#t-mcap")]);
+  const file = path.join(tmp, "download.mcap");
+  await download.saveAs(file);
+  const bytes = fs.readFileSync(file);
+  assert.ok(bytes.length > 1000, `${bytes.length} bytes`);
+  assert.deepEqual(bytes.subarray(0, 8), MCAP_MAGIC);
+});
+
+test("the emergency stop disarms the board and latches", async () => {
+  await page.click("nav a[data-view=run]");
+  await page.fill("input[name=duration_s]", "30");
+  await page.click("#run");
+  await page.waitForSelector("#b-armed[data-armed=true]", { timeout: 15000 });
+  await page.click("#estop");
+  await page.waitForSelector("#b-armed[data-armed=false]", { timeout: 5000 });
+  await page.waitForSelector("#b-estop", { timeout: 5000 });
+  assert.ok(await page.isVisible("#estop-banner"));
+  const board = await apiGet("/api/board");
+  assert.equal(board.armed, false);
+  assert.equal(board.estop_latched, true);
+  const { trials } = await apiGet("/api/trials?limit=1");
+  assert.equal(trials[0].status, "aborted");
+  assert.equal(trials[0].abort_reason, "emergency stop");
+  assert.ok(trials[0].report.periods < 30000);
+  await shot("07-estop");
+});
+
+test("the page threw no script error", () => {
+  assert.deepEqual(pageErrors, []);
+});

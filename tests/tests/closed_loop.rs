@@ -1,0 +1,58 @@
+//! Closed loop in one process: plant-model + firmware-core behind the in-process byte link,
+//! ideal sensors and actuators, truth estimator — the paper's experiments, judged by the
+//! metrics every part of hilrig shares.
+
+use rig_server::config::TrialConfig;
+use rig_server::engine::{NullSink, TrialControl, TrialReport, TrialStatus, run_trial};
+use rig_server::link::InProcessLink;
+
+fn fly(controller: &str, scenario: &str, rate_hz: f64) -> TrialReport {
+    let spec = TrialConfig {
+        board: Some("in-process".into()),
+        controller: Some(controller.into()),
+        scenario: Some(scenario.into()),
+        sensors: Some("ideal".into()),
+        actuators: Some("ideal".into()),
+        estimator: Some("truth".into()),
+        rate_hz: Some(rate_hz),
+        ..TrialConfig::default()
+    }
+    .check()
+    .expect("valid config");
+    let mut link = InProcessLink::new(rig_server::boards::in_process_info());
+    run_trial(&spec, &mut link, &TrialControl::default(), &mut NullSink)
+}
+
+#[test]
+fn clf_without_attenuation_holds_attitude_through_paper_exp2() {
+    let r = fly("clf-no-attenuation", "paper-exp2", 1000.0);
+    assert_eq!(r.status, TrialStatus::Completed, "{r:?}");
+    assert!(!r.crashed);
+    assert_eq!(r.frames_received, r.periods, "every period answered");
+    // The 100 ms pulse of ~1.4e-2 N·m against a rate gain β = 0.26 N·m·s/rad and Γ = 30: the
+    // quasi-static tilt is 2·d/(βΓ) ≈ 0.2°, so the vehicle barely moves — but it must move.
+    assert!(r.peak_error_deg > 0.05 && r.peak_error_deg < 2.0, "peak {}", r.peak_error_deg);
+    let settle = r.settle_time_s.expect("settles within 2°");
+    assert!(settle < 2.0, "settle {settle}");
+}
+
+#[test]
+fn pid_with_the_papers_gains_does_not_recover_within_2_s_in_paper_exp1() {
+    let r = fly("pid", "paper-exp1", 1000.0);
+    assert_ne!(r.status, TrialStatus::Aborted, "{r:?}");
+    // As the paper reports: the soft SI gains leave the vehicle far off level 2 s after onset.
+    match r.settle_time_s {
+        None => {}
+        Some(s) => assert!(s > 2.0, "PID settled in {s} s, the paper says it does not"),
+    }
+    assert!(r.peak_error_deg > 10.0, "peak {}", r.peak_error_deg);
+}
+
+#[test]
+fn identical_seeds_give_identical_trials() {
+    let a = fly("clf", "paper-exp1", 2000.0);
+    let b = fly("clf", "paper-exp1", 2000.0);
+    assert_eq!(a.peak_error_deg, b.peak_error_deg);
+    assert_eq!(a.rms_error_deg, b.rms_error_deg);
+    assert_eq!(a.effort, b.effort);
+}
