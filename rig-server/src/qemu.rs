@@ -1,0 +1,496 @@
+//! `--board qemu`: the STM32F405 image under `qemu-system-arm -M netduinoplus2`.
+//!
+//! USART1 (the machine's first `-serial`) is a TCP socket with `nodelay=on`: without it Nagle
+//! costs ~44 ms per lockstep round trip, and a pty chardev is ~4× slower than TCP. A QMP socket
+//! beside it reads TIM3's compare registers while the image runs, which is how tests check that
+//! the PWM an `Actuators` frame reports is what the timer holds.
+//!
+//! Blocking std I/O only: the lockstep engine drives one board from one thread.
+
+use std::io::{BufRead, BufReader, ErrorKind, Read, Write};
+use std::net::{Ipv4Addr, SocketAddr, TcpListener, TcpStream};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result, anyhow, bail, ensure};
+
+/// TIM3_CCR1 on the STM32F405 (TIM3 at 0x4000_0400, CCR1 at offset 0x34); CCR2–4 follow.
+pub const TIM3_CCR1_ADDR: u32 = 0x4000_0434;
+/// TIM3_ARR.
+pub const TIM3_ARR_ADDR: u32 = 0x4000_042c;
+/// Timer ticks per PWM period (`ARR + 1`): 84 MHz / 10 kHz. Must match `firmware/stm32/src/pwm.rs`.
+pub const PWM_PERIOD_TICKS: u32 = 8400;
+
+/// The TIM3 compare value the image writes for a duty of `pwm / 65535` (nearest tick); the same
+/// integer function as `firmware/stm32/src/pwm.rs`.
+pub fn ccr_from_pwm(pwm: u16) -> u32 {
+    (u32::from(pwm) * PWM_PERIOD_TICKS + 65535 / 2) / 65535
+}
+
+/// How to start QEMU.
+#[derive(Debug, Clone)]
+pub struct QemuOptions {
+    /// The emulator binary (looked up on `PATH` when bare).
+    pub qemu: PathBuf,
+    /// `-icount shift=N`: the guest clock advances 2^N ns per instruction, so the image's
+    /// `cycles` telemetry counts instructions (N = 0). `None`: the guest clock is host time.
+    pub icount_shift: Option<u8>,
+    /// How long QEMU has to open its sockets and the image to send its boot frame.
+    pub startup_timeout: Duration,
+    /// Read timeout of the QMP socket.
+    pub qmp_timeout: Duration,
+    /// Further arguments, appended last (e.g. `-d unimp` while bringing up a peripheral).
+    pub extra_args: Vec<String>,
+}
+
+impl Default for QemuOptions {
+    fn default() -> Self {
+        Self {
+            qemu: PathBuf::from("qemu-system-arm"),
+            icount_shift: None,
+            startup_timeout: Duration::from_secs(10),
+            qmp_timeout: Duration::from_secs(5),
+            extra_args: Vec::new(),
+        }
+    }
+}
+
+/// A running QEMU with the image; killed on drop.
+pub struct QemuBoard {
+    child: Process,
+    stream: TcpStream,
+    qmp: Qmp,
+    boot_frame: Vec<u8>,
+    stderr: Arc<Mutex<String>>,
+}
+
+impl QemuBoard {
+    /// Start QEMU with `elf`, connect to USART1 and QMP, and wait for the image's first frame
+    /// (its `Hello`), which [`QemuBoard::boot_frame`] keeps for the caller's decoder.
+    pub fn launch(elf: &Path, opts: &QemuOptions) -> Result<Self> {
+        ensure!(
+            elf.is_file(),
+            "firmware image {} not found: build it with `cargo xtask firmware`",
+            elf.display()
+        );
+        let serial_port = free_port()?;
+        let qmp_port = free_port()?;
+        let mut cmd = Command::new(&opts.qemu);
+        cmd.args(["-M", "netduinoplus2", "-nographic", "-monitor", "none"])
+            .arg("-kernel")
+            .arg(elf)
+            .arg("-chardev")
+            .arg(format!(
+                "socket,id=s0,host=127.0.0.1,port={serial_port},server=on,wait=on,nodelay=on"
+            ))
+            .args(["-serial", "chardev:s0"])
+            .arg("-qmp")
+            .arg(format!("tcp:127.0.0.1:{qmp_port},server=on,wait=off"));
+        if let Some(shift) = opts.icount_shift {
+            cmd.arg("-icount").arg(format!("shift={shift}"));
+        }
+        cmd.args(&opts.extra_args);
+        cmd.stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped());
+        let child = cmd.spawn().map_err(|e| {
+            if e.kind() == ErrorKind::NotFound {
+                anyhow!(
+                    "{} not found: install the Debian package qemu-system-arm",
+                    opts.qemu.display()
+                )
+            } else {
+                anyhow!(e).context(format!("starting {}", opts.qemu.display()))
+            }
+        })?;
+        // From here on every early return kills QEMU (`Process`'s drop).
+        let mut child = Process(child);
+        let stderr = Arc::new(Mutex::new(String::new()));
+        if let Some(pipe) = child.0.stderr.take() {
+            drain_into(pipe, Arc::clone(&stderr));
+        }
+        let deadline = Instant::now() + opts.startup_timeout;
+        let stream =
+            connect(&mut child.0, serial_port, deadline, &stderr).context("USART1 socket")?;
+        stream.set_nodelay(true).context("TCP_NODELAY on USART1")?;
+        let qmp = connect(&mut child.0, qmp_port, deadline, &stderr)
+            .and_then(|s| Qmp::handshake(s, opts.qmp_timeout))
+            .context("QMP socket")?;
+        let mut board = Self {
+            child,
+            stream,
+            qmp,
+            boot_frame: Vec::new(),
+            stderr,
+        };
+        board.boot_frame = board
+            .read_frame(deadline)
+            .with_context(|| format!("the image {} sent no boot frame", elf.display()))?;
+        Ok(board)
+    }
+
+    /// USART1: write host frames, read board frames.
+    pub fn stream(&self) -> &TcpStream {
+        &self.stream
+    }
+
+    /// A second handle on USART1 (e.g. a reader thread).
+    pub fn try_clone_stream(&self) -> Result<TcpStream> {
+        self.stream.try_clone().context("cloning the USART1 socket")
+    }
+
+    /// The image's first frame, delimiter included: feed it to the board-frame decoder.
+    pub fn boot_frame(&self) -> &[u8] {
+        &self.boot_frame
+    }
+
+    /// QEMU's process id.
+    pub fn pid(&self) -> u32 {
+        self.child.0.id()
+    }
+
+    /// TIM3 CCR1–CCR4 as the emulated timer holds them. In lockstep, read after an
+    /// `Actuators` frame and before the next host frame: the image writes the compare values
+    /// before it sends the frame, and nothing changes them until the next frame arrives.
+    pub fn read_tim3_ccr(&mut self) -> Result<[u32; 4]> {
+        let words = self.read_words(TIM3_CCR1_ADDR, 4)?;
+        words
+            .try_into()
+            .map_err(|w: Vec<u32>| anyhow!("expected 4 words, got {}", w.len()))
+    }
+
+    /// `count` 32-bit words of guest physical memory from `addr` (QMP `xp /Nwx`).
+    pub fn read_words(&mut self, addr: u32, count: usize) -> Result<Vec<u32>> {
+        let out = self.qmp.hmp(&format!("xp /{count}wx {addr:#x}"))?;
+        let words = parse_xp_words(&out, addr)?;
+        ensure!(
+            words.len() == count,
+            "xp printed {} words, wanted {count}: {out:?}",
+            words.len()
+        );
+        Ok(words)
+    }
+
+    /// A human-monitor command through QMP; returns its text output.
+    pub fn hmp(&mut self, command_line: &str) -> Result<String> {
+        self.qmp.hmp(command_line)
+    }
+
+    /// What QEMU wrote to stderr so far (last 8 KiB).
+    pub fn stderr(&self) -> String {
+        self.stderr.lock().map(|s| s.clone()).unwrap_or_default()
+    }
+
+    fn read_frame(&mut self, deadline: Instant) -> Result<Vec<u8>> {
+        let mut frame = Vec::new();
+        let mut byte = [0u8; 1];
+        loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            ensure!(!left.is_zero(), "no frame before the startup timeout");
+            self.stream.set_read_timeout(Some(left))?;
+            match self.stream.read(&mut byte) {
+                Ok(0) => bail!("QEMU closed USART1; stderr: {}", self.stderr()),
+                Ok(_) if byte[0] == 0 && frame.is_empty() => {} // a lone delimiter
+                Ok(_) => {
+                    frame.push(byte[0]);
+                    if byte[0] == 0 {
+                        self.stream.set_read_timeout(None)?;
+                        return Ok(frame);
+                    }
+                }
+                Err(e) if matches!(e.kind(), ErrorKind::WouldBlock | ErrorKind::TimedOut) => {
+                    bail!("no frame before the startup timeout")
+                }
+                Err(e) => return Err(e.into()),
+            }
+        }
+    }
+}
+
+/// The QEMU process, killed and reaped on drop.
+struct Process(Child);
+
+impl Drop for Process {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+/// A port the OS just handed out on loopback. Another process could take it before QEMU binds
+/// it; QEMU then fails to start and the error says so.
+fn free_port() -> Result<u16> {
+    let listener = TcpListener::bind((Ipv4Addr::LOCALHOST, 0)).context("finding a free port")?;
+    Ok(listener.local_addr()?.port())
+}
+
+fn connect(
+    child: &mut Child,
+    port: u16,
+    deadline: Instant,
+    stderr: &Mutex<String>,
+) -> Result<TcpStream> {
+    let addr = SocketAddr::from((Ipv4Addr::LOCALHOST, port));
+    loop {
+        if let Some(status) = child.try_wait()? {
+            // Let the drain thread catch up with QEMU's last words.
+            std::thread::sleep(Duration::from_millis(50));
+            let err = stderr.lock().map(|s| s.clone()).unwrap_or_default();
+            bail!("qemu-system-arm exited ({status}): {}", err.trim());
+        }
+        match TcpStream::connect_timeout(&addr, Duration::from_millis(200)) {
+            Ok(s) => return Ok(s),
+            Err(e) if Instant::now() >= deadline => {
+                return Err(anyhow!(e).context(format!("QEMU did not open 127.0.0.1:{port}")));
+            }
+            Err(_) => std::thread::sleep(Duration::from_millis(20)),
+        }
+    }
+}
+
+fn drain_into(mut pipe: impl Read + Send + 'static, sink: Arc<Mutex<String>>) {
+    const KEEP: usize = 8192;
+    std::thread::spawn(move || {
+        let mut buf = [0u8; 1024];
+        while let Ok(n @ 1..) = pipe.read(&mut buf) {
+            let Ok(mut s) = sink.lock() else { return };
+            s.push_str(&String::from_utf8_lossy(&buf[..n]));
+            if s.len() > KEEP {
+                let cut = s.len() - KEEP;
+                let cut = (cut..s.len())
+                    .find(|&i| s.is_char_boundary(i))
+                    .unwrap_or(s.len());
+                s.drain(..cut);
+            }
+        }
+    });
+}
+
+/// The QEMU Machine Protocol: one JSON object per line, asynchronous events interleaved.
+struct Qmp {
+    reader: BufReader<TcpStream>,
+    writer: TcpStream,
+}
+
+impl Qmp {
+    fn handshake(stream: TcpStream, timeout: Duration) -> Result<Self> {
+        stream.set_read_timeout(Some(timeout))?;
+        let writer = stream.try_clone()?;
+        let mut qmp = Self {
+            reader: BufReader::new(stream),
+            writer,
+        };
+        let greeting = qmp.read_message()?;
+        ensure!(
+            greeting.get("QMP").is_some(),
+            "not a QMP greeting: {greeting}"
+        );
+        qmp.execute(&serde_json::json!({ "execute": "qmp_capabilities" }))?;
+        Ok(qmp)
+    }
+
+    fn hmp(&mut self, command_line: &str) -> Result<String> {
+        let reply = self.execute(&serde_json::json!({
+            "execute": "human-monitor-command",
+            "arguments": { "command-line": command_line },
+        }))?;
+        reply
+            .as_str()
+            .map(str::to_owned)
+            .ok_or_else(|| anyhow!("human-monitor-command returned {reply}"))
+    }
+
+    /// Send a command; return its `return` value, skipping events.
+    fn execute(&mut self, command: &serde_json::Value) -> Result<serde_json::Value> {
+        let mut line = serde_json::to_vec(command)?;
+        line.push(b'\n');
+        self.writer.write_all(&line).context("writing to QMP")?;
+        loop {
+            let msg = self.read_message()?;
+            if let Some(ret) = parse_reply(&msg)? {
+                return Ok(ret);
+            }
+        }
+    }
+
+    fn read_message(&mut self) -> Result<serde_json::Value> {
+        let mut line = String::new();
+        let n = self
+            .reader
+            .read_line(&mut line)
+            .context("reading from QMP")?;
+        ensure!(n > 0, "QMP closed");
+        serde_json::from_str(&line).with_context(|| format!("QMP sent {line:?}"))
+    }
+}
+
+/// `Some(return value)` for a reply, `None` for an event, an error for `{"error": ...}`.
+fn parse_reply(msg: &serde_json::Value) -> Result<Option<serde_json::Value>> {
+    if let Some(ret) = msg.get("return") {
+        return Ok(Some(ret.clone()));
+    }
+    if let Some(err) = msg.get("error") {
+        let class = err.get("class").and_then(|c| c.as_str()).unwrap_or("?");
+        let desc = err.get("desc").and_then(|d| d.as_str()).unwrap_or("?");
+        bail!("QMP error {class}: {desc}");
+    }
+    if msg.get("event").is_some() {
+        return Ok(None);
+    }
+    bail!("unexpected QMP message {msg}")
+}
+
+/// The words of `xp /Nwx ADDR` output: lines `00000000ADDR: 0xWORD 0xWORD ...`, one per 16
+/// bytes. Checks that the first line starts at `addr` and lines are contiguous.
+fn parse_xp_words(text: &str, addr: u32) -> Result<Vec<u32>> {
+    let mut words = Vec::new();
+    for line in text.lines().map(str::trim).filter(|l| !l.is_empty()) {
+        let (at, rest) = line
+            .split_once(':')
+            .ok_or_else(|| anyhow!("xp line without an address: {line:?}"))?;
+        let at =
+            u64::from_str_radix(at.trim(), 16).with_context(|| format!("xp address {at:?}"))?;
+        let expected = u64::from(addr) + 4 * words.len() as u64;
+        ensure!(
+            at == expected,
+            "xp line at {at:#x}, expected {expected:#x}: {text:?}"
+        );
+        for word in rest.split_whitespace() {
+            let hex = word
+                .strip_prefix("0x")
+                .ok_or_else(|| anyhow!("xp word {word:?} is not hex"))?;
+            words.push(u32::from_str_radix(hex, 16).with_context(|| format!("xp word {word:?}"))?);
+        }
+    }
+    ensure!(!words.is_empty(), "xp printed no words: {text:?}");
+    Ok(words)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ccr_matches_the_firmware_formula() {
+        // The same points firmware/stm32/src/pwm.rs asserts at compile time.
+        assert_eq!(ccr_from_pwm(0), 0);
+        assert_eq!(ccr_from_pwm(65535), PWM_PERIOD_TICKS);
+        assert_eq!(ccr_from_pwm(32768), 4200);
+        // Paper's hover, Pw ≈ 17.3 % (CONTROLLER.md): 0.173 × 65535 = 11337.6 → 11338.
+        assert_eq!(ccr_from_pwm(11338), 1453);
+        // Monotone, and never more than one tick per step.
+        for pwm in 1..=u16::MAX {
+            let d = ccr_from_pwm(pwm) - ccr_from_pwm(pwm - 1);
+            assert!(d <= 1, "step at {pwm}");
+        }
+    }
+
+    #[test]
+    fn parses_xp_output() {
+        let text = "0000000040000434: 0x000005ad 0x000005ae 0x00000000 0x000020d0\r\n";
+        let words = parse_xp_words(text, TIM3_CCR1_ADDR).unwrap();
+        assert_eq!(words, [0x5ad, 0x5ae, 0, 0x20d0]);
+    }
+
+    #[test]
+    fn parses_multiline_xp_output() {
+        let text = "0000000040000430: 0x00000001 0x00000002 0x00000003 0x00000004\r\n\
+                    0000000040000440: 0x00000005\r\n";
+        assert_eq!(parse_xp_words(text, 0x4000_0430).unwrap(), [1, 2, 3, 4, 5]);
+    }
+
+    #[test]
+    fn rejects_xp_output_for_another_address_or_garbage() {
+        let text = "0000000040000438: 0x00000000\r\n";
+        assert!(parse_xp_words(text, TIM3_CCR1_ADDR).is_err());
+        assert!(parse_xp_words("Cannot access memory\r\n", TIM3_CCR1_ADDR).is_err());
+        assert!(parse_xp_words("", TIM3_CCR1_ADDR).is_err());
+        assert!(parse_xp_words("0000000040000434: 12\r\n", TIM3_CCR1_ADDR).is_err());
+    }
+
+    #[test]
+    fn qmp_replies_events_and_errors() {
+        let ret: serde_json::Value = serde_json::from_str(r#"{"return": "text\r\n"}"#).unwrap();
+        assert_eq!(
+            parse_reply(&ret).unwrap(),
+            Some(serde_json::json!("text\r\n"))
+        );
+        let event: serde_json::Value = serde_json::from_str(
+            r#"{"timestamp": {"seconds": 1, "microseconds": 2}, "event": "STOP"}"#,
+        )
+        .unwrap();
+        assert_eq!(parse_reply(&event).unwrap(), None);
+        let err: serde_json::Value =
+            serde_json::from_str(r#"{"error": {"class": "GenericError", "desc": "bad"}}"#).unwrap();
+        let msg = parse_reply(&err).unwrap_err().to_string();
+        assert!(msg.contains("GenericError") && msg.contains("bad"), "{msg}");
+    }
+
+    #[test]
+    fn missing_qemu_says_what_to_install() {
+        let elf = std::env::current_exe().unwrap(); // any existing file
+        let opts = QemuOptions {
+            qemu: PathBuf::from("/nonexistent/qemu-system-arm"),
+            ..QemuOptions::default()
+        };
+        let err = QemuBoard::launch(&elf, &opts).err().unwrap().to_string();
+        assert!(
+            err.contains("install the Debian package qemu-system-arm"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn missing_image_says_how_to_build_it() {
+        let err = QemuBoard::launch(Path::new("/nonexistent.elf"), &QemuOptions::default())
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(err.contains("cargo xtask firmware"), "{err}");
+    }
+
+    /// The image `cargo xtask firmware` builds with `--features qemu`, or `$HILRIG_QEMU_ELF`.
+    fn qemu_elf() -> PathBuf {
+        std::env::var_os("HILRIG_QEMU_ELF")
+            .map(PathBuf::from)
+            .unwrap_or_else(|| {
+                Path::new(env!("CARGO_MANIFEST_DIR"))
+                    .join("../firmware/stm32/target/thumbv7em-none-eabihf/release/firmware-stm32")
+            })
+    }
+
+    /// Needs qemu-system-arm and the built image; fails (does not skip) without them, because CI
+    /// installs both and a silently skipped emulator test would hide a broken image.
+    #[test]
+    fn image_boots_and_tim3_reads_back_through_qmp() {
+        let status = Command::new("qemu-system-arm").arg("--version").output();
+        assert!(
+            status.is_ok_and(|o| o.status.success()),
+            "qemu-system-arm is not installed: install the Debian package qemu-system-arm \
+             (apt-get install qemu-system-arm)"
+        );
+        let elf = qemu_elf();
+        assert!(
+            elf.is_file(),
+            "{} missing: run `cargo xtask firmware` (or set HILRIG_QEMU_ELF)",
+            elf.display()
+        );
+        let mut board = QemuBoard::launch(&elf, &QemuOptions::default()).unwrap();
+        let frame = board.boot_frame();
+        assert!(
+            frame.len() > 3 && frame.ends_with(&[0]),
+            "boot frame {frame:02x?}"
+        );
+        // The image configured TIM3 for 10 kHz, and the compare values are a duty's.
+        assert_eq!(
+            board.read_words(TIM3_ARR_ADDR, 1).unwrap(),
+            [PWM_PERIOD_TICKS - 1]
+        );
+        let ccr = board.read_tim3_ccr().unwrap();
+        assert!(ccr.iter().all(|&c| c <= PWM_PERIOD_TICKS), "{ccr:?}");
+        let status = board.hmp("info status").unwrap();
+        assert!(status.contains("running"), "{status}");
+    }
+}
