@@ -453,12 +453,7 @@ mod tests {
 
     /// The image `cargo xtask firmware` builds with `--features qemu`, or `$HILRIG_QEMU_ELF`.
     fn qemu_elf() -> PathBuf {
-        std::env::var_os("HILRIG_QEMU_ELF")
-            .map(PathBuf::from)
-            .unwrap_or_else(|| {
-                Path::new(env!("CARGO_MANIFEST_DIR"))
-                    .join("../firmware/stm32/target/thumbv7em-none-eabihf/release/firmware-stm32")
-            })
+        crate::boards::default_qemu_elf()
     }
 
     /// Needs qemu-system-arm and the built image; fails (does not skip) without them, because CI

@@ -1,0 +1,130 @@
+//! The real STM32 image under QEMU (`netduinoplus2`, an STM32F405) as a board. These tests need
+//! `qemu-system-arm` and the image that `cargo xtask firmware` builds; `cargo xtask test` provides
+//! both, and without them the tests fail with a message naming the missing piece.
+
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use hilrig_archive::read_trial;
+use protocol::{BoardFrame, Command, EstimatorConfig, EstimatorMode, HostFrame, State};
+use rig_server::boards::{BoardOptions, default_qemu_elf};
+use rig_server::config::TrialConfig;
+use rig_server::engine::{TrialControl, TrialStatus};
+use rig_server::link::TcpLink;
+use rig_server::qemu::{QemuBoard, QemuOptions, ccr_from_pwm};
+use rig_server::session::Session;
+
+fn elf() -> PathBuf {
+    let elf = default_qemu_elf();
+    assert!(
+        elf.is_file(),
+        "{} is missing: build it with `cargo xtask firmware` (or set HILRIG_QEMU_ELF)",
+        elf.display()
+    );
+    elf
+}
+
+fn options() -> BoardOptions {
+    BoardOptions {
+        virtual_board: vec![env!("CARGO_BIN_EXE_rig-server").into(), "board-virtual".into()],
+        qemu_elf: elf(),
+    }
+}
+
+#[test]
+fn qemu_and_virtual_boards_fly_the_same_trajectory() {
+    let dir = tempfile::tempdir().unwrap();
+    let opts = options();
+    let mut runs = Vec::new();
+    for board in ["qemu", "virtual"] {
+        let spec = TrialConfig {
+            board: Some(board.into()),
+            controller: Some("clf-no-attenuation".into()),
+            scenario: Some("paper-exp2".into()),
+            sensors: Some("ideal".into()),
+            actuators: Some("realistic".into()),
+            estimator: Some("madgwick".into()),
+            seed: Some(7),
+            ..TrialConfig::default()
+        }
+        .check()
+        .unwrap();
+        let id = format!("same-{board}");
+        let out = rig_server::trial::run(&spec, &id, dir.path(), &opts, &TrialControl::default(), None)
+            .unwrap();
+        assert_eq!(out.report.status, TrialStatus::Completed, "{board}: {:?}", out.report);
+        assert_eq!(out.report.frames_received, out.report.periods, "{board}");
+        let hello = out.report.hello.unwrap();
+        assert_eq!(hello.board.name(), board, "the board says what it is");
+        runs.push(read_trial(&out.mcap).unwrap());
+    }
+    let (q, v) = (&runs[0], &runs[1]);
+    assert_eq!(q.periods.len(), 3500);
+    assert_eq!(q.periods.len(), v.periods.len());
+    let mut worst_q = 0.0f64;
+    let mut worst_pwm = 0i32;
+    for (a, b) in q.periods.iter().zip(&v.periods) {
+        for i in 0..4 {
+            worst_q = worst_q.max((a.truth.q[i] - b.truth.q[i]).abs());
+        }
+        let (Some(pa), Some(pb)) = (&a.actuators, &b.actuators) else {
+            panic!("period {} unanswered", a.k);
+        };
+        for i in 0..4 {
+            worst_pwm = worst_pwm.max((i32::from(pa.pwm[i]) - i32::from(pb.pwm[i])).abs());
+        }
+    }
+    // Both boards run the same f32 core; the Cortex-M4F and x86-64 may round a libm call
+    // differently, so allow a few f32 ulps in the attitude and one PWM count — no more.
+    assert!(worst_q < 1e-5, "attitudes differ by {worst_q}");
+    assert!(worst_pwm <= 1, "PWM differs by {worst_pwm} counts");
+}
+
+#[test]
+fn tim3_compare_registers_equal_the_reported_pwm() {
+    let mut qemu = QemuBoard::launch(&elf(), &QemuOptions::default()).unwrap();
+    let stream = qemu.try_clone_stream().unwrap();
+    let mut link = TcpLink::from_stream(stream, "qemu".into()).unwrap();
+    let mut session = Session::new(&mut link);
+    let hello = session.handshake(Duration::from_secs(5)).unwrap();
+    assert_eq!(hello.board, protocol::BoardKind::Qemu);
+    let ack = Duration::from_secs(1);
+    session
+        .command(
+            Command::SetEstimator(EstimatorConfig { mode: EstimatorMode::Truth, gain: 0.1 }),
+            ack,
+        )
+        .unwrap();
+    session.command(Command::Arm, ack).unwrap();
+    let mut checked = 0;
+    let mut distinct = std::collections::BTreeSet::new();
+    for k in 0..300u16 {
+        // Sweep the attitude so the PWM moves across its range.
+        let angle = 0.2 * (f32::from(k) * 0.05).sin();
+        let q = [-(angle / 2.0).cos(), (angle / 2.0).sin(), 0.0, 0.0];
+        let frame = HostFrame::State(State { seq: k, t_us: u32::from(k) * 1000, q, omega_rad_s: [0.0; 3] });
+        session.send(&frame).unwrap();
+        let deadline = Instant::now() + Duration::from_secs(1);
+        let reply = loop {
+            match session.next_frame(deadline).unwrap() {
+                Some(BoardFrame::Actuators(a)) if a.seq == k => break a,
+                Some(_) => continue,
+                None => panic!("no answer to period {k}"),
+            }
+        };
+        if k % 10 == 0 {
+            // The image writes its compare registers before it answers: the read-back is the
+            // timers' truth for this period.
+            let ccr = qemu.read_tim3_ccr().unwrap();
+            let expected = reply.pwm.map(ccr_from_pwm);
+            assert_eq!(ccr, expected, "period {k}: TIM3 CCR1-4 vs reported PWM {:?}", reply.pwm);
+            distinct.insert(ccr);
+            checked += 1;
+        }
+    }
+    assert_eq!(checked, 30);
+    assert!(distinct.len() >= 5, "the sweep should move the PWM: {distinct:?}");
+    session.command(Command::Disarm, ack).unwrap();
+    let ccr = qemu.read_tim3_ccr().unwrap();
+    assert!(ccr.iter().all(|&c| c == ccr[0]), "disarmed outputs are all at the stop value: {ccr:?}");
+}
