@@ -36,7 +36,9 @@ impl SerialLink {
         let port = serialport::new(path, baud)
             .timeout(Duration::from_millis(10))
             .open()
-            .map_err(|e| io::Error::other(format!("opening serial port {path} at {baud} baud: {e}")))?;
+            .map_err(|e| {
+                io::Error::other(format!("opening serial port {path} at {baud} baud: {e}"))
+            })?;
         Ok(Self {
             port,
             name: format!("serial {path} @ {baud}"),
@@ -110,7 +112,12 @@ impl Link for TcpLink {
                 format!("{}: connection closed", self.name),
             )),
             Ok(n) => Ok(n),
-            Err(e) if matches!(e.kind(), io::ErrorKind::WouldBlock | io::ErrorKind::TimedOut) => {
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    io::ErrorKind::WouldBlock | io::ErrorKind::TimedOut
+                ) =>
+            {
                 Ok(0)
             }
             Err(e) => Err(io::Error::new(e.kind(), format!("{}: {e}", self.name))),
@@ -155,6 +162,11 @@ impl InProcessLink {
         let mut board = Board::new(info);
         board.boot(&mut io);
         Self { board, io }
+    }
+
+    /// The board, for inspection (its own link counters, its state).
+    pub fn board(&self) -> &Board {
+        &self.board
     }
 }
 

@@ -1,0 +1,219 @@
+//! Link faults, as a user at the bench meets them: a serial port that vanishes, corrupted frames,
+//! a board that stops answering. Every trial must end with a readable archive and nothing hung.
+
+use std::time::Duration;
+
+use hilrig_archive::{Recorder, TrialMetadata, read_trial};
+use rig_server::boards::{self, BoardOptions};
+use rig_server::config::{BoardSpec, LinkFaults, TrialConfig};
+use rig_server::engine::{NullSink, TrialControl, TrialStatus, run_trial};
+use rig_server::link::InProcessLink;
+use rig_server::trial::ArchiveSink;
+
+fn options() -> BoardOptions {
+    BoardOptions {
+        virtual_board: vec![
+            env!("CARGO_BIN_EXE_rig-server").into(),
+            "board-virtual".into(),
+        ],
+        ..BoardOptions::default()
+    }
+}
+
+fn metadata(id: &str) -> TrialMetadata {
+    TrialMetadata {
+        trial_id: id.into(),
+        rig_version: "test".into(),
+        seed: 1,
+        host: "test".into(),
+        config_json: "{}".into(),
+        hello_json: String::new(),
+        extra: Default::default(),
+    }
+}
+
+/// Send `signal` to `pid` after `after`.
+fn signal_later(pid: u32, signal: i32, after: Duration) -> std::thread::JoinHandle<()> {
+    std::thread::spawn(move || {
+        std::thread::sleep(after);
+        // SAFETY: kill(2) with a pid we spawned; no memory is touched.
+        unsafe {
+            libc::kill(pid as i32, signal);
+        }
+    })
+}
+
+fn fly_virtual_with(
+    signal: i32,
+    timing: &str,
+    dir: &std::path::Path,
+) -> (
+    rig_server::engine::TrialReport,
+    hilrig_archive::TrialArchive,
+) {
+    let spec = TrialConfig {
+        board: Some("virtual".into()),
+        controller: Some("clf-no-attenuation".into()),
+        timing: Some(timing.into()),
+        duration_s: Some(20.0),
+        ..TrialConfig::default()
+    }
+    .check()
+    .unwrap();
+    let mut board = boards::open(&BoardSpec::Virtual, &options()).unwrap();
+    let pid = board.pid().expect("the rig started the virtual board");
+    let path = dir.join(format!("fault-{signal}.mcap"));
+    let recorder = Recorder::create(&path, &metadata("fault")).unwrap();
+    let killer = signal_later(pid, signal, Duration::from_millis(600));
+    let mut sink = ArchiveSink {
+        recorder: recorder.handle(),
+        live: None,
+        error: None,
+    };
+    let report = run_trial(
+        &spec,
+        board.link.as_mut(),
+        &TrialControl::default(),
+        &mut sink,
+    );
+    killer.join().unwrap();
+    if signal == libc::SIGSTOP {
+        // SAFETY: as above.
+        unsafe {
+            libc::kill(pid as i32, libc::SIGKILL);
+        }
+    }
+    recorder.finish().unwrap();
+    drop(board);
+    (report, read_trial(&path).unwrap())
+}
+
+#[test]
+fn a_vanished_port_aborts_the_trial_keeps_its_data_and_the_next_trial_runs() {
+    let dir = tempfile::tempdir().unwrap();
+    // Real time, so the trial is surely running when the board's process dies and its pty closes.
+    let (report, archive) = fly_virtual_with(libc::SIGKILL, "realtime", dir.path());
+    assert_eq!(report.status, TrialStatus::Aborted, "{report:?}");
+    let reason = report.abort_reason.unwrap();
+    assert!(reason.contains("link lost"), "{reason}");
+    assert!(
+        report.periods > 100 && report.periods < 20_000,
+        "{}",
+        report.periods
+    );
+    assert!(!archive.truncated, "finished archive has its footer");
+    assert_eq!(
+        archive.periods.len() as u64,
+        report.periods,
+        "every flown period archived"
+    );
+    assert!(
+        archive
+            .events
+            .iter()
+            .any(|e| e.kind == "abort" && e.detail.contains("link lost"))
+    );
+
+    let spec = TrialConfig {
+        board: Some("virtual".into()),
+        duration_s: Some(0.5),
+        ..TrialConfig::default()
+    }
+    .check()
+    .unwrap();
+    let next = rig_server::trial::run(
+        &spec,
+        "next",
+        dir.path(),
+        &options(),
+        &TrialControl::default(),
+        None,
+    )
+    .unwrap();
+    assert_eq!(
+        next.report.status,
+        TrialStatus::Completed,
+        "{:?}",
+        next.report
+    );
+}
+
+#[test]
+fn a_silent_board_is_a_failsafe_and_an_abort_not_a_hang() {
+    let dir = tempfile::tempdir().unwrap();
+    let started = std::time::Instant::now();
+    let (report, archive) = fly_virtual_with(libc::SIGSTOP, "lockstep", dir.path());
+    assert_eq!(report.status, TrialStatus::Aborted, "{report:?}");
+    assert!(report.abort_reason.unwrap().contains("stopped answering"));
+    assert!(
+        archive.events.iter().any(|e| e.kind == "failsafe"),
+        "failsafe event recorded"
+    );
+    assert!(
+        started.elapsed() < Duration::from_secs(30),
+        "took {:?}",
+        started.elapsed()
+    );
+}
+
+#[test]
+fn one_percent_corrupted_frames_complete_and_are_counted_exactly() {
+    let spec = TrialConfig {
+        board: Some("in-process".into()),
+        link_faults: LinkFaults {
+            corrupt_pct: 1.0,
+            ..LinkFaults::default()
+        },
+        ..TrialConfig::default()
+    }
+    .check()
+    .unwrap();
+    let mut link = InProcessLink::new(boards::in_process_info());
+    let r = run_trial(&spec, &mut link, &TrialControl::default(), &mut NullSink);
+    assert_eq!(r.status, TrialStatus::Completed, "{r:?}");
+    assert!(
+        r.frames_corrupt > 10 && r.frames_corrupt < 80,
+        "{}",
+        r.frames_corrupt
+    );
+    assert_eq!(r.frames_sent + r.frames_corrupt, r.periods);
+    assert_eq!(
+        r.frames_received, r.frames_sent,
+        "every intact frame answered"
+    );
+    // The board saw exactly the injected corruptions as bad frames, each once.
+    let board_stats = link.board().link_stats();
+    assert_eq!(
+        u64::from(board_stats.bad_frames()),
+        r.frames_corrupt,
+        "{board_stats:?}"
+    );
+}
+
+#[test]
+fn dropped_frames_and_delay_are_counted_and_seeded() {
+    let cfg = TrialConfig {
+        board: Some("in-process".into()),
+        link_faults: LinkFaults {
+            drop_pct: 5.0,
+            delay_us: 300.0,
+            jitter_us: 200.0,
+            ..LinkFaults::default()
+        },
+        ..TrialConfig::default()
+    };
+    let spec = cfg.check().unwrap();
+    let fly = || {
+        let mut link = InProcessLink::new(boards::in_process_info());
+        run_trial(&spec, &mut link, &TrialControl::default(), &mut NullSink)
+    };
+    let (a, b) = (fly(), fly());
+    assert_eq!(a.status, TrialStatus::Completed);
+    assert!(a.frames_dropped > 100, "{}", a.frames_dropped);
+    assert_eq!(a.frames_dropped + a.frames_sent, a.periods);
+    assert_eq!(
+        (a.frames_dropped, a.peak_error_deg),
+        (b.frames_dropped, b.peak_error_deg),
+        "same seed, same faults"
+    );
+}
