@@ -1,5 +1,7 @@
 //! `rig-server`: the hilrig host. Without a subcommand it serves the dashboard.
 
+mod tools;
+
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::sync::Arc;
@@ -30,6 +32,12 @@ enum Cmd {
     Batch(BatchArgs),
     /// Write the report (HTML, JSON, CSV) of a batch in the catalog.
     Report(ReportArgs),
+    /// Draw Fig. 8-style panels from trial archives (one, or several overlaid).
+    Figure(tools::FigureArgs),
+    /// Flash an image to a physical board through a debug probe.
+    Flash(tools::FlashArgs),
+    /// List the attached debug probes.
+    Probes(tools::ProbesArgs),
     /// Run the virtual board (firmware/core on the host) on a pty, TCP or stdio.
     #[command(hide = true)]
     BoardVirtual(firmware_virtual::Args),
@@ -208,6 +216,9 @@ fn main() -> ExitCode {
         Some(Cmd::Trial(args)) => trial(args),
         Some(Cmd::Batch(args)) => batch(args),
         Some(Cmd::Report(args)) => report(args),
+        Some(Cmd::Figure(args)) => tools::figure(args),
+        Some(Cmd::Flash(args)) => tools::flash(args),
+        Some(Cmd::Probes(args)) => tools::probes(args),
         Some(Cmd::BoardVirtual(args)) => firmware_virtual::run(args).map(|()| ExitCode::SUCCESS),
         Some(Cmd::Serve(args)) => rig_server::server::serve(args).map(|()| ExitCode::SUCCESS),
         None => default_job(),
