@@ -28,14 +28,22 @@ fn spec(board: &str, timing: Option<&str>, duration_s: f64) -> TrialSpec {
 
 fn options() -> BoardOptions {
     BoardOptions {
-        virtual_board: vec![env!("CARGO_BIN_EXE_rig-server").into(), "board-virtual".into()],
+        virtual_board: vec![
+            env!("CARGO_BIN_EXE_rig-server").into(),
+            "board-virtual".into(),
+        ],
         ..BoardOptions::default()
     }
 }
 
 fn over_board(spec: &TrialSpec, opts: &BoardOptions) -> anyhow::Result<TrialReport> {
     let mut board = boards::open(&spec.board, opts)?;
-    Ok(run_trial(spec, board.link.as_mut(), &TrialControl::default(), &mut NullSink))
+    Ok(run_trial(
+        spec,
+        board.link.as_mut(),
+        &TrialControl::default(),
+        &mut NullSink,
+    ))
 }
 
 fn main() -> anyhow::Result<()> {
@@ -45,28 +53,84 @@ fn main() -> anyhow::Result<()> {
 
     let s = spec("in-process", None, 60.0);
     let mut link = InProcessLink::new(boards::in_process_info());
-    rows.push(("lockstep, in process, no recording".into(), run_trial(&s, &mut link, &TrialControl::default(), &mut NullSink)));
+    rows.push((
+        "lockstep, in process, no recording".into(),
+        run_trial(&s, &mut link, &TrialControl::default(), &mut NullSink),
+    ));
 
     let s = spec("in-process", None, 30.0);
-    let out = rig_server::trial::run(&s, "bench-mcap", dir.path(), &opts, &TrialControl::default(), None)?;
+    let out = rig_server::trial::run(
+        &s,
+        "bench-mcap",
+        dir.path(),
+        &opts,
+        &TrialControl::default(),
+        None,
+    )?;
     rows.push(("lockstep, in process, MCAP + zstd".into(), out.report));
 
     let s = spec("virtual", None, 20.0);
-    rows.push(("lockstep, virtual board over a pty".into(), over_board(&s, &opts)?));
+    rows.push((
+        "lockstep, virtual board over a pty".into(),
+        over_board(&s, &opts)?,
+    ));
 
     eprintln!("{}", rig_server::pacing::try_realtime_priority());
     let s = spec("virtual", Some("realtime"), 10.0);
-    rows.push(("real time 1 kHz, virtual board over a pty".into(), over_board(&s, &opts)?));
+    rows.push((
+        "real time 1 kHz, virtual board over a pty".into(),
+        over_board(&s, &opts)?,
+    ));
 
+    let mut instructions = None;
     if opts.qemu_elf.is_file() {
         let s = spec("qemu", None, 5.0);
-        rows.push(("lockstep, STM32 image under QEMU".into(), over_board(&s, &opts)?));
+        rows.push((
+            "lockstep, STM32 image under QEMU".into(),
+            over_board(&s, &opts)?,
+        ));
+        // Under -icount shift=0 the image's cycle field counts guest instructions of
+        // estimator + controller + mixer (firmware/stm32/README.md).
+        let icount = BoardOptions {
+            qemu_icount_shift: Some(0),
+            ..opts.clone()
+        };
+        let s = spec("qemu", None, 2.0);
+        let out = rig_server::trial::run(
+            &s,
+            "bench-icount",
+            dir.path(),
+            &icount,
+            &TrialControl::default(),
+            None,
+        )?;
+        let archive = hilrig_archive::read_trial(&out.mcap)?;
+        let mut c: Vec<u16> = archive
+            .periods
+            .iter()
+            .filter_map(|p| p.actuators.as_ref())
+            .filter(|a| a.armed)
+            .map(|a| a.cycles)
+            .collect();
+        c.sort_unstable();
+        if let (Some(mid), Some(max)) = (c.get(c.len() / 2), c.last()) {
+            println!(
+                "STM32 image, Madgwick + clf + mixer: {mid} instructions per step (p50), {max} max, over {} periods",
+                c.len()
+            );
+            instructions = Some(serde_json::json!({"p50": mid, "max": max, "periods": c.len()}));
+        }
     } else {
-        eprintln!("QEMU row skipped: {} not built (cargo xtask firmware)", opts.qemu_elf.display());
+        eprintln!(
+            "QEMU row skipped: {} not built (cargo xtask firmware)",
+            opts.qemu_elf.display()
+        );
     }
 
     let base = rows[0].1.realtime_factor;
-    println!("| path | periods | × real time | ratio to in-process | rtt p50 µs | rtt p99 µs | lateness p50/p99/max µs | misses |");
+    println!(
+        "| path | periods | × real time | ratio to in-process | rtt p50 µs | rtt p99 µs | lateness p50/p99/max µs | misses |"
+    );
     println!("|---|---|---|---|---|---|---|---|");
     let mut json = Vec::new();
     for (name, r) in &rows {
@@ -93,6 +157,10 @@ fn main() -> anyhow::Result<()> {
     }
     let out = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../bench");
     std::fs::create_dir_all(&out)?;
-    std::fs::write(out.join("trial_speed.json"), serde_json::to_string_pretty(&json)?)?;
+    let doc = serde_json::json!({"paths": json, "stm32_instructions_per_step": instructions});
+    std::fs::write(
+        out.join("trial_speed.json"),
+        serde_json::to_string_pretty(&doc)?,
+    )?;
     Ok(())
 }

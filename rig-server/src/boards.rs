@@ -20,6 +20,8 @@ pub struct BoardOptions {
     pub virtual_board: Vec<String>,
     /// The STM32 image built with the `qemu` feature.
     pub qemu_elf: PathBuf,
+    /// Run QEMU with `-icount shift=N` (then the image's `cycles` count instructions).
+    pub qemu_icount_shift: Option<u8>,
 }
 
 impl Default for BoardOptions {
@@ -30,6 +32,7 @@ impl Default for BoardOptions {
         Self {
             virtual_board: vec![exe, "board-virtual".into()],
             qemu_elf: default_qemu_elf(),
+            qemu_icount_shift: None,
         }
     }
 }
@@ -97,11 +100,20 @@ pub fn open(spec: &BoardSpec, opts: &BoardOptions) -> anyhow::Result<OpenBoard> 
             qemu: None,
         }),
         BoardSpec::Qemu => {
-            let q = crate::qemu::QemuBoard::launch(&opts.qemu_elf, &crate::qemu::QemuOptions::default())
-                .with_context(|| format!("starting the QEMU board with {}", opts.qemu_elf.display()))?;
-            let stream = q.stream().try_clone().context("cloning the QEMU USART socket")?;
+            let q = crate::qemu::QemuBoard::launch(
+                &opts.qemu_elf,
+                &crate::qemu::QemuOptions::default(),
+            )
+            .with_context(|| format!("starting the QEMU board with {}", opts.qemu_elf.display()))?;
+            let stream = q
+                .stream()
+                .try_clone()
+                .context("cloning the QEMU USART socket")?;
             Ok(OpenBoard {
-                link: Box::new(TcpLink::from_stream(stream, "qemu netduinoplus2 USART1".into())?),
+                link: Box::new(TcpLink::from_stream(
+                    stream,
+                    "qemu netduinoplus2 USART1".into(),
+                )?),
                 child: None,
                 qemu: Some(q),
             })
@@ -122,7 +134,10 @@ fn spawn_virtual(opts: &BoardOptions) -> anyhow::Result<OpenBoard> {
         .stderr(Stdio::inherit())
         .spawn()
         .with_context(|| format!("starting the virtual board ({program})"))?;
-    let stdout = child.stdout.take().ok_or_else(|| anyhow!("virtual board has no stdout"))?;
+    let stdout = child
+        .stdout
+        .take()
+        .ok_or_else(|| anyhow!("virtual board has no stdout"))?;
     // Its first line names the pty; read it on a thread so a silent child cannot hang us.
     let (tx, rx) = std::sync::mpsc::channel();
     std::thread::spawn(move || {

@@ -287,7 +287,13 @@ impl Checker {
         });
     }
 
-    fn choice<T: Copy>(&mut self, field: &str, value: Option<&str>, default: T, options: &[(&str, T)]) -> T {
+    fn choice<T: Copy>(
+        &mut self,
+        field: &str,
+        value: Option<&str>,
+        default: T,
+        options: &[(&str, T)],
+    ) -> T {
         let Some(v) = value else { return default };
         if let Some((_, t)) = options.iter().find(|(name, _)| *name == v) {
             return *t;
@@ -297,12 +303,24 @@ impl Checker {
         default
     }
 
-    fn positive3(&mut self, field: &str, v: Option<[f32; 3]>, default: [f32; 3], allow_zero: bool) -> [f32; 3] {
+    fn positive3(
+        &mut self,
+        field: &str,
+        v: Option<[f32; 3]>,
+        default: [f32; 3],
+        allow_zero: bool,
+    ) -> [f32; 3] {
         let Some(v) = v else { return default };
-        if v.iter().all(|x| x.is_finite() && (*x > 0.0 || (allow_zero && *x == 0.0))) {
+        if v.iter()
+            .all(|x| x.is_finite() && (*x > 0.0 || (allow_zero && *x == 0.0)))
+        {
             v
         } else {
-            let what = if allow_zero { "finite and ≥ 0" } else { "finite and > 0" };
+            let what = if allow_zero {
+                "finite and ≥ 0"
+            } else {
+                "finite and > 0"
+            };
             self.bad(field, format!("{v:?}: every element must be {what}"));
             default
         }
@@ -370,7 +388,12 @@ impl TrialConfig {
         };
         let controllers: Vec<(&str, ControllerKind)> =
             ControllerKind::ALL.iter().map(|k| (k.name(), *k)).collect();
-        let controller = c.choice("controller", self.controller.as_deref(), ControllerKind::Clf, &controllers);
+        let controller = c.choice(
+            "controller",
+            self.controller.as_deref(),
+            ControllerKind::Clf,
+            &controllers,
+        );
 
         let d = firmware_core::defaults::clf();
         let clf = ClfParams {
@@ -398,7 +421,10 @@ impl TrialConfig {
         let seed = self.seed.unwrap_or(1);
         let (scenario_name, scenario) = match (&self.scenario, &self.schedule) {
             (Some(_), Some(_)) => {
-                c.bad("schedule", "give either scenario (a preset) or schedule, not both");
+                c.bad(
+                    "schedule",
+                    "give either scenario (a preset) or schedule, not both",
+                );
                 default_scenario()
             }
             (_, Some(s)) => match s.validate() {
@@ -422,18 +448,27 @@ impl TrialConfig {
         if !(rate_hz.is_finite() && (RATE_HZ_RANGE.0..=RATE_HZ_RANGE.1).contains(&rate_hz)) {
             c.bad(
                 "rate_hz",
-                format!("{rate_hz} is outside {}–{} Hz", RATE_HZ_RANGE.0, RATE_HZ_RANGE.1),
+                format!(
+                    "{rate_hz} is outside {}–{} Hz",
+                    RATE_HZ_RANGE.0, RATE_HZ_RANGE.1
+                ),
             );
         }
         let duration_s = self.duration_s.unwrap_or(scenario.duration_secs);
         if !(duration_s.is_finite() && duration_s > 0.0 && duration_s <= 3600.0) {
-            c.bad("duration_s", format!("{duration_s} s is outside (0, 3600] s"));
+            c.bad(
+                "duration_s",
+                format!("{duration_s} s is outside (0, 3600] s"),
+            );
         }
         let sensors = c.choice(
             "sensors",
             self.sensors.as_deref(),
             SensorPreset::Ideal,
-            &[("ideal", SensorPreset::Ideal), ("realistic", SensorPreset::Realistic)],
+            &[
+                ("ideal", SensorPreset::Ideal),
+                ("realistic", SensorPreset::Realistic),
+            ],
         );
         let ideal_actuators = c.choice(
             "actuators",
@@ -445,18 +480,27 @@ impl TrialConfig {
             "estimator",
             self.estimator.as_deref(),
             EstimatorMode::Madgwick,
-            &[("madgwick", EstimatorMode::Madgwick), ("truth", EstimatorMode::Truth)],
+            &[
+                ("madgwick", EstimatorMode::Madgwick),
+                ("truth", EstimatorMode::Truth),
+            ],
         );
-        if let Some(tau) = self.motor_time_constant_s {
-            if !(tau.is_finite() && (0.0..=1.0).contains(&tau)) {
-                c.bad("motor_time_constant_s", format!("{tau} s is outside [0, 1] s"));
-            }
+        if let Some(tau) = self.motor_time_constant_s
+            && !(tau.is_finite() && (0.0..=1.0).contains(&tau))
+        {
+            c.bad(
+                "motor_time_constant_s",
+                format!("{tau} s is outside [0, 1] s"),
+            );
         }
         let timing = c.choice(
             "timing",
             self.timing.as_deref(),
             board.default_timing(),
-            &[("lockstep", Timing::Lockstep), ("realtime", Timing::RealTime)],
+            &[
+                ("lockstep", Timing::Lockstep),
+                ("realtime", Timing::RealTime),
+            ],
         );
         let f = self.link_faults;
         for (name, v, max) in [

@@ -263,9 +263,16 @@ pub fn board_vehicle(c: &plant_model::PlantConfig) -> protocol::VehicleParams {
 }
 
 /// Configure the board for `spec` and arm it.
-fn configure(session: &mut Session<'_>, spec: &TrialSpec, plant: &Plant) -> Result<(), SessionError> {
+fn configure(
+    session: &mut Session<'_>,
+    spec: &TrialSpec,
+    plant: &Plant,
+) -> Result<(), SessionError> {
     let s = &plant.config().sensors;
-    let sensors = (s.gyro_full_scale_dps.round() as u16, s.accel_full_scale_g.round() as u8);
+    let sensors = (
+        s.gyro_full_scale_dps.round() as u16,
+        s.accel_full_scale_g.round() as u8,
+    );
     let cmds = [
         Command::Disarm,
         Command::ClearEmergencyStop,
@@ -322,7 +329,13 @@ pub fn run_trial(
         Ok(h) => {
             lp.event(0.0, "hello", format!("{h:?}"));
             if !h.offers(spec.controller) {
-                lp.abort(0.0, format!("the board does not offer controller {}", spec.controller.name()));
+                lp.abort(
+                    0.0,
+                    format!(
+                        "the board does not offer controller {}",
+                        spec.controller.name()
+                    ),
+                );
                 return lp.report;
             }
             lp.report.hello = Some(h);
@@ -490,7 +503,11 @@ fn fly(lp: &mut Loop<'_>, session: &mut Session<'_>, mut plant: Plant) {
                 consecutive_misses >= LOCKSTEP_MAX_MISSES
             };
             if silent {
-                lp.event(t, "failsafe", "the board stopped answering; the rig holds the last PWM");
+                lp.event(
+                    t,
+                    "failsafe",
+                    "the board stopped answering; the rig holds the last PWM",
+                );
                 lp.abort(
                     t,
                     format!(
@@ -542,9 +559,18 @@ fn fly(lp: &mut Loop<'_>, session: &mut Session<'_>, mut plant: Plant) {
             None => plant.step(input, 0.0),
         };
         let after = plant.truth();
-        let torque_cmd = reply.map(|r| r.torque_nm.map(f64::from)).unwrap_or([0.0; 3]);
+        let torque_cmd = reply
+            .map(|r| r.torque_nm.map(f64::from))
+            .unwrap_or([0.0; 3]);
         let saturated = step.saturated || reply.is_some_and(|r| r.status.has(Status::SATURATED));
-        metrics.push(after.time_secs, after.q, after.omega_rad_s, torque_cmd, saturated, dt);
+        metrics.push(
+            after.time_secs,
+            after.q,
+            after.omega_rad_s,
+            torque_cmd,
+            saturated,
+            dt,
+        );
         lp.report.periods = k + 1;
 
         if lp.sink.wants_periods() {
@@ -606,18 +632,28 @@ fn fly(lp: &mut Loop<'_>, session: &mut Session<'_>, mut plant: Plant) {
             break;
         }
         if metrics.crashed() {
-            lp.event(after.time_secs, "crash", "attitude beyond 60° or non-finite state");
+            lp.event(
+                after.time_secs,
+                "crash",
+                "attitude beyond 60° or non-finite state",
+            );
             lp.report.status = TrialStatus::Crashed;
             break;
         }
     }
     let wall = lp.started.elapsed().as_secs_f64();
     lp.report.wall_s = wall;
-    lp.report.realtime_factor = if wall > 0.0 { lp.report.periods as f64 * dt / wall } else { 0.0 };
+    lp.report.realtime_factor = if wall > 0.0 {
+        lp.report.periods as f64 * dt / wall
+    } else {
+        0.0
+    };
     let m = metrics.finish();
     lp.report.peak_error_deg = m.peak_error_deg;
     // Settling at the onset itself comes out as a rounding residue of the time difference.
-    lp.report.settle_time_s = m.settle_time_s.map(|s| if s.abs() < 1e-9 { 0.0 } else { s });
+    lp.report.settle_time_s = m
+        .settle_time_s
+        .map(|s| if s.abs() < 1e-9 { 0.0 } else { s });
     lp.report.rms_error_deg = m.rms_error_deg;
     lp.report.effort = m.effort;
     lp.report.max_torque_nm = m.max_torque_nm;

@@ -108,12 +108,20 @@ mod tests {
         );
         let mut dec = Decoder::<HostFrame>::new();
         for k in 0..2000u16 {
-            let f = HostFrame::Imu(Imu { seq: k, t_us: u32::from(k) * 1000, gyro: [k as i16, 0, -1], accel: [0, 0, 2048] });
+            let f = HostFrame::Imu(Imu {
+                seq: k,
+                t_us: u32::from(k) * 1000,
+                gyro: [k as i16, 0, -1],
+                accel: [0, 0, 2048],
+            });
             let mut buf = [0u8; protocol::MAX_WIRE];
             let n = encode(&f, &mut buf).unwrap();
             assert_eq!(inj.apply(&mut buf[..n]), FrameFate::Corrupted);
             for &b in &buf[..n] {
-                assert!(!matches!(dec.push(b), Outcome::Frame(_)), "a corrupted frame decoded");
+                assert!(
+                    !matches!(dec.push(b), Outcome::Frame(_)),
+                    "a corrupted frame decoded"
+                );
             }
         }
         assert_eq!(dec.stats().crc_errors + dec.stats().cobs_errors, 2000);
@@ -130,7 +138,9 @@ mod tests {
             3,
         );
         let mut buf = [1u8, 2, 3, 0];
-        let dropped = (0..10_000).filter(|_| inj.apply(&mut buf) == FrameFate::Dropped).count();
+        let dropped = (0..10_000)
+            .filter(|_| inj.apply(&mut buf) == FrameFate::Dropped)
+            .count();
         assert!((900..1100).contains(&dropped), "{dropped}");
     }
 }

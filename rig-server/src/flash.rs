@@ -26,7 +26,11 @@ pub struct ProbeInfo {
 
 impl fmt::Display for ProbeInfo {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "{} ({:04x}:{:04x}", self.identifier, self.vendor_id, self.product_id)?;
+        write!(
+            f,
+            "{} ({:04x}:{:04x}",
+            self.identifier, self.vendor_id, self.product_id
+        )?;
         if let Some(s) = &self.serial {
             write!(f, ":{s}")?;
         }
@@ -64,7 +68,10 @@ impl ProbeSelector {
     fn matches(&self, p: &ProbeInfo) -> bool {
         self.vendor_id == p.vendor_id
             && self.product_id == p.product_id
-            && self.serial.as_ref().is_none_or(|s| p.serial.as_ref() == Some(s))
+            && self
+                .serial
+                .as_ref()
+                .is_none_or(|s| p.serial.as_ref() == Some(s))
     }
 }
 
@@ -94,7 +101,9 @@ pub enum Progress {
 #[derive(Debug, thiserror::Error)]
 pub enum FlashError {
     /// No probe attached.
-    #[error("no debug probe found: attach an ST-Link, J-Link or CMSIS-DAP probe (and check USB permissions / udev rules)")]
+    #[error(
+        "no debug probe found: attach an ST-Link, J-Link or CMSIS-DAP probe (and check USB permissions / udev rules)"
+    )]
     NoProbe,
     /// Several probes and no selector.
     #[error("{} probes attached, choose one with --probe VID:PID[:SERIAL]: {}", .0.len(), list(.0))]
@@ -148,7 +157,10 @@ pub enum FlashError {
 }
 
 fn list(p: &[ProbeInfo]) -> String {
-    p.iter().map(ToString::to_string).collect::<Vec<_>>().join(", ")
+    p.iter()
+        .map(ToString::to_string)
+        .collect::<Vec<_>>()
+        .join(", ")
 }
 
 /// Debug probes as the flashing logic sees them.
@@ -183,8 +195,15 @@ pub fn select_probe(
             match hits.as_slice() {
                 [one] => Ok((*one).clone()),
                 [] => Err(FlashError::NoMatch {
-                    selector: format!("{:04x}:{:04x}{}", sel.vendor_id, sel.product_id,
-                        sel.serial.as_deref().map(|s| format!(":{s}")).unwrap_or_default()),
+                    selector: format!(
+                        "{:04x}:{:04x}{}",
+                        sel.vendor_id,
+                        sel.product_id,
+                        sel.serial
+                            .as_deref()
+                            .map(|s| format!(":{s}"))
+                            .unwrap_or_default()
+                    ),
                     attached: probes.to_vec(),
                 }),
                 _ => Err(FlashError::Ambiguous(hits.into_iter().cloned().collect())),
@@ -251,7 +270,9 @@ impl ProbeBackend for ProbeRs {
         elf: &Path,
         progress: &mut dyn FnMut(Progress),
     ) -> Result<(), FlashError> {
-        use probe_rs::flashing::{DownloadOptions, FlashProgress, Format, ProgressEvent, ProgressOperation};
+        use probe_rs::flashing::{
+            DownloadOptions, FlashProgress, Format, ProgressEvent, ProgressOperation,
+        };
         let selector = probe_rs::probe::DebugProbeSelector {
             vendor_id: probe.vendor_id,
             product_id: probe.product_id,
@@ -277,7 +298,9 @@ impl ProbeBackend for ProbeRs {
                     progress(Progress::Start(p, total));
                 }
             }
-            ProgressEvent::Progress { operation, size, .. } => {
+            ProgressEvent::Progress {
+                operation, size, ..
+            } => {
                 if let Some(p) = phase(operation) {
                     progress(Progress::Advance(p, size));
                 }
@@ -289,22 +312,27 @@ impl ProbeBackend for ProbeRs {
             }
             _ => {}
         });
-        probe_rs::flashing::download_file_with_options(&mut session, elf, Format::default(), options)
-            .map_err(|e| match e {
-                probe_rs::flashing::FileDownloadError::Flash(f) => {
-                    let detail = f.to_string();
-                    if detail.contains("memory") || detail.contains("range") {
-                        FlashError::WrongChip {
-                            chip: chip.into(),
-                            elf: elf.display().to_string(),
-                            detail,
-                        }
-                    } else {
-                        FlashError::Probe(detail)
+        probe_rs::flashing::download_file_with_options(
+            &mut session,
+            elf,
+            Format::default(),
+            options,
+        )
+        .map_err(|e| match e {
+            probe_rs::flashing::FileDownloadError::Flash(f) => {
+                let detail = f.to_string();
+                if detail.contains("memory") || detail.contains("range") {
+                    FlashError::WrongChip {
+                        chip: chip.into(),
+                        elf: elf.display().to_string(),
+                        detail,
                     }
+                } else {
+                    FlashError::Probe(detail)
                 }
-                other => FlashError::Probe(other.to_string()),
-            })?;
+            }
+            other => FlashError::Probe(other.to_string()),
+        })?;
         let mut core = session
             .core(0)
             .map_err(|e| FlashError::Probe(format!("core 0: {e}")))?;
@@ -356,8 +384,16 @@ mod fake {
 
     /// The loadable segments of an ELF32 little-endian image: (physical address, bytes).
     pub fn load_segments(image: &[u8]) -> Result<Vec<(u32, Vec<u8>)>, String> {
-        let u16_at = |o: usize| image.get(o..o + 2).map(|b| u16::from_le_bytes([b[0], b[1]]));
-        let u32_at = |o: usize| image.get(o..o + 4).map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]));
+        let u16_at = |o: usize| {
+            image
+                .get(o..o + 2)
+                .map(|b| u16::from_le_bytes([b[0], b[1]]))
+        };
+        let u32_at = |o: usize| {
+            image
+                .get(o..o + 4)
+                .map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+        };
         if image.get(..4) != Some(b"\x7fELF".as_slice()) || image.get(4) != Some(&1) {
             return Err("not an ELF32 file".into());
         }
@@ -372,7 +408,9 @@ mod fake {
             let paddr = u32_at(ph + 12).ok_or("truncated program header")?;
             let filesz = u32_at(ph + 16).ok_or("truncated program header")? as usize;
             if kind == 1 && filesz > 0 {
-                let data = image.get(offset..offset + filesz).ok_or("segment past end of file")?;
+                let data = image
+                    .get(offset..offset + filesz)
+                    .ok_or("segment past end of file")?;
                 out.push((paddr, data.to_vec()));
             }
         }
@@ -385,7 +423,11 @@ mod fake {
         }
 
         fn check_chip(&self, chip: &str) -> Result<(), FlashError> {
-            if self.chips.iter().any(|(n, _, _)| n.eq_ignore_ascii_case(chip)) {
+            if self
+                .chips
+                .iter()
+                .any(|(n, _, _)| n.eq_ignore_ascii_case(chip))
+            {
                 Ok(())
             } else {
                 Err(FlashError::UnknownChip {
@@ -407,7 +449,10 @@ mod fake {
                 .iter()
                 .find(|(n, _, _)| n.eq_ignore_ascii_case(chip))
                 .cloned()
-                .ok_or_else(|| FlashError::UnknownChip { chip: chip.into(), suggestions: vec![] })?;
+                .ok_or_else(|| FlashError::UnknownChip {
+                    chip: chip.into(),
+                    suggestions: vec![],
+                })?;
             let image = std::fs::read(elf).map_err(|source| FlashError::Image {
                 path: elf.display().to_string(),
                 source,
@@ -423,7 +468,9 @@ mod fake {
                     return Err(FlashError::WrongChip {
                         chip: chip.into(),
                         elf: elf.display().to_string(),
-                        detail: format!("segment {addr:#010x}..{end:#010x} is outside flash {base:#010x}+{size:#x}"),
+                        detail: format!(
+                            "segment {addr:#010x}..{end:#010x} is outside flash {base:#010x}+{size:#x}"
+                        ),
                     });
                 }
             }
@@ -439,16 +486,16 @@ mod fake {
                 progress(Progress::Advance(Phase::Program, data.len() as u64));
             }
             progress(Progress::Done(Phase::Program));
-            if let Some(at) = self.fail_verify_at {
-                if let Some(b) = self.flash.get_mut(at) {
-                    *b ^= 0xff;
-                }
+            if let Some(b) = self.fail_verify_at.and_then(|at| self.flash.get_mut(at)) {
+                *b ^= 0xff;
             }
             progress(Progress::Start(Phase::Verify, Some(total)));
             for (addr, data) in &segments {
                 let off = (addr - base) as usize;
                 if let Some(i) = (0..data.len()).find(|&i| self.flash[off + i] != data[i]) {
-                    return Err(FlashError::Verify { address: addr + i as u32 });
+                    return Err(FlashError::Verify {
+                        address: addr + i as u32,
+                    });
                 }
                 progress(Progress::Advance(Phase::Verify, data.len() as u64));
             }
@@ -464,7 +511,12 @@ mod tests {
     use super::*;
 
     fn probe(serial: &str) -> ProbeInfo {
-        ProbeInfo { identifier: "STLink V2".into(), vendor_id: 0x0483, product_id: 0x3748, serial: Some(serial.into()) }
+        ProbeInfo {
+            identifier: "STLink V2".into(),
+            vendor_id: 0x0483,
+            product_id: 0x3748,
+            serial: Some(serial.into()),
+        }
     }
 
     /// A minimal ELF32 with one PT_LOAD segment at `addr`.
@@ -497,13 +549,19 @@ mod tests {
         let path = write_elf(&dir, 0x0800_0000, b"hello, board");
         let mut fake = FakeProbes::stlink();
         let mut events = Vec::new();
-        let used = flash(&mut fake, DEFAULT_CHIP, None, &path, &mut |e| events.push(e)).unwrap();
+        let used = flash(&mut fake, DEFAULT_CHIP, None, &path, &mut |e| {
+            events.push(e)
+        })
+        .unwrap();
         assert_eq!(used.serial.as_deref(), Some("FAKE0001"));
         assert_eq!(&fake.flash[..12], b"hello, board");
         assert_eq!(fake.flash[12], 0xff, "erased flash beyond the image");
         assert!(fake.running);
         for p in [Phase::Erase, Phase::Program, Phase::Verify] {
-            assert!(events.contains(&Progress::Done(p)), "{p:?} missing from {events:?}");
+            assert!(
+                events.contains(&Progress::Done(p)),
+                "{p:?} missing from {events:?}"
+            );
         }
     }
 
@@ -511,7 +569,10 @@ mod tests {
     fn no_probe_is_a_clear_error() {
         let dir = tempfile::tempdir().unwrap();
         let path = write_elf(&dir, 0x0800_0000, b"x");
-        let mut fake = FakeProbes { probes: vec![], ..FakeProbes::stlink() };
+        let mut fake = FakeProbes {
+            probes: vec![],
+            ..FakeProbes::stlink()
+        };
         let e = flash(&mut fake, DEFAULT_CHIP, None, &path, &mut |_| {}).unwrap_err();
         assert!(matches!(e, FlashError::NoProbe), "{e}");
         assert!(e.to_string().contains("no debug probe"));
@@ -521,7 +582,10 @@ mod tests {
     fn several_probes_need_a_selector() {
         let dir = tempfile::tempdir().unwrap();
         let path = write_elf(&dir, 0x0800_0000, b"x");
-        let mut fake = FakeProbes { probes: vec![probe("A1"), probe("B2")], ..FakeProbes::stlink() };
+        let mut fake = FakeProbes {
+            probes: vec![probe("A1"), probe("B2")],
+            ..FakeProbes::stlink()
+        };
         let e = flash(&mut fake, DEFAULT_CHIP, None, &path, &mut |_| {}).unwrap_err();
         assert!(e.to_string().contains("--probe"), "{e}");
         let sel: ProbeSelector = "0483:3748:B2".parse().unwrap();
@@ -551,9 +615,23 @@ mod tests {
     fn verification_catches_a_bad_write() {
         let dir = tempfile::tempdir().unwrap();
         let path = write_elf(&dir, 0x0800_0000, b"abcdef");
-        let mut fake = FakeProbes { fail_verify_at: Some(3), ..FakeProbes::stlink() };
+        let mut fake = FakeProbes {
+            fail_verify_at: Some(3),
+            ..FakeProbes::stlink()
+        };
         let e = flash(&mut fake, DEFAULT_CHIP, None, &path, &mut |_| {}).unwrap_err();
-        assert!(matches!(e, FlashError::Verify { address: 0x0800_0003 }), "{e}");
-        assert!(!fake.running, "a board that failed verification must not be started");
+        assert!(
+            matches!(
+                e,
+                FlashError::Verify {
+                    address: 0x0800_0003
+                }
+            ),
+            "{e}"
+        );
+        assert!(
+            !fake.running,
+            "a board that failed verification must not be started"
+        );
     }
 }

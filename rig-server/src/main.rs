@@ -27,7 +27,7 @@ enum Cmd {
     /// Serve the dashboard and the JSON API (the default).
     Serve(rig_server::server::ServeArgs),
     /// Run one trial and archive it to MCAP.
-    Trial(TrialArgs),
+    Trial(Box<TrialArgs>),
     /// Run a batch plan (or resume one): many seeded trials, then the statistical report.
     Batch(BatchArgs),
     /// Write the report (HTML, JSON, CSV) of a batch in the catalog.
@@ -213,7 +213,7 @@ fn main() -> ExitCode {
         .with_writer(std::io::stderr)
         .init();
     let result = match cli.command {
-        Some(Cmd::Trial(args)) => trial(args),
+        Some(Cmd::Trial(args)) => trial(*args),
         Some(Cmd::Batch(args)) => batch(args),
         Some(Cmd::Report(args)) => report(args),
         Some(Cmd::Figure(args)) => tools::figure(args),

@@ -4,8 +4,8 @@
 use std::time::{Duration, Instant};
 
 use protocol::{
-    BoardFrame, Command, CommandFrame, DecodeError, Decoder, Hello, HostFrame, LinkStats,
-    MAX_WIRE, NackReason, PROTOCOL_VERSION, encode,
+    BoardFrame, Command, CommandFrame, DecodeError, Decoder, Hello, HostFrame, LinkStats, MAX_WIRE,
+    NackReason, PROTOCOL_VERSION, encode,
 };
 
 use crate::link::Link;
@@ -57,7 +57,9 @@ pub enum SessionError {
 /// A readable reason.
 pub fn describe_nack(reason: NackReason) -> String {
     match reason {
-        NackReason::InvalidParameter(p) => format!("parameter {} is invalid or out of range", p.name()),
+        NackReason::InvalidParameter(p) => {
+            format!("parameter {} is invalid or out of range", p.name())
+        }
         NackReason::UnknownController => "the board does not offer that controller".into(),
         NackReason::EstopLatched => "the emergency stop is latched".into(),
         NackReason::Armed => "not allowed while armed".into(),

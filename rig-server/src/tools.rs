@@ -6,7 +6,9 @@ use std::process::ExitCode;
 use anyhow::Context;
 use clap::Args;
 
-use rig_server::flash::{self, DEFAULT_CHIP, Phase, ProbeBackend, ProbeRs, ProbeSelector, Progress};
+use rig_server::flash::{
+    self, DEFAULT_CHIP, Phase, ProbeBackend, ProbeRs, ProbeSelector, Progress,
+};
 
 /// Draw the paper's Fig. 8-style panels (Euler angles, rates, torques) from trial archives.
 #[derive(Args)]
@@ -57,7 +59,11 @@ pub fn figure(args: FigureArgs) -> anyhow::Result<ExitCode> {
     let labels = if args.label.is_empty() {
         args.mcap
             .iter()
-            .map(|p| p.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default())
+            .map(|p| {
+                p.file_stem()
+                    .map(|s| s.to_string_lossy().into_owned())
+                    .unwrap_or_default()
+            })
             .collect()
     } else {
         args.label.clone()
@@ -89,20 +95,30 @@ pub fn flash(args: FlashArgs) -> anyhow::Result<ExitCode> {
         indicatif::ProgressStyle::with_template("{msg:8} [{bar:40}] {bytes}/{total_bytes}")
             .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
-    let used = flash::flash(&mut backend, &args.chip, selector.as_ref(), &args.image, &mut |p| match p {
-        Progress::Start(phase, total) => {
-            bar.reset();
-            bar.set_length(total.unwrap_or(0));
-            bar.set_message(match phase {
-                Phase::Erase => "erase",
-                Phase::Program => "program",
-                Phase::Verify => "verify",
-            });
-        }
-        Progress::Advance(_, n) => bar.inc(n),
-        Progress::Done(_) => bar.finish(),
-    })?;
-    eprintln!("flashed {} to {} through {used}; verified, reset and running", args.image.display(), args.chip);
+    let used = flash::flash(
+        &mut backend,
+        &args.chip,
+        selector.as_ref(),
+        &args.image,
+        &mut |p| match p {
+            Progress::Start(phase, total) => {
+                bar.reset();
+                bar.set_length(total.unwrap_or(0));
+                bar.set_message(match phase {
+                    Phase::Erase => "erase",
+                    Phase::Program => "program",
+                    Phase::Verify => "verify",
+                });
+            }
+            Progress::Advance(_, n) => bar.inc(n),
+            Progress::Done(_) => bar.finish(),
+        },
+    )?;
+    eprintln!(
+        "flashed {} to {} through {used}; verified, reset and running",
+        args.image.display(),
+        args.chip
+    );
     Ok(ExitCode::SUCCESS)
 }
 

@@ -30,7 +30,12 @@ pub fn new_trial_id() -> String {
         .duration_since(std::time::UNIX_EPOCH)
         .unwrap_or_default();
     let rand: u32 = rand::random();
-    format!("t{}-{:06x}-{:08x}", now.as_secs(), now.subsec_micros(), rand)
+    format!(
+        "t{}-{:06x}-{:08x}",
+        now.as_secs(),
+        now.subsec_micros(),
+        rand
+    )
 }
 
 /// Whether `id` could be a trial id (no path tricks).
@@ -106,7 +111,9 @@ pub fn run(
         // The board's Hello arrives after the file is opened; it is also the trial's first
         // event, and the catalog keeps it.
         hello_json: String::new(),
-        extra: [("board".to_string(), board_name.clone())].into_iter().collect(),
+        extra: [("board".to_string(), board_name.clone())]
+            .into_iter()
+            .collect(),
     };
     let recorder = Recorder::create(&mcap, &metadata)?;
     let report = match open {

@@ -1,6 +1,8 @@
 //! Link faults, as a user at the bench meets them: a serial port that vanishes, corrupted frames,
 //! a board that stops answering. Every trial must end with a readable archive and nothing hung.
 
+#![allow(clippy::unwrap_used)] // test code: a failed unwrap is a failed test
+
 use std::time::Duration;
 
 use hilrig_archive::{Recorder, TrialMetadata, read_trial};

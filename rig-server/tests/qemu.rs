@@ -2,6 +2,8 @@
 //! `qemu-system-arm` and the image that `cargo xtask firmware` builds; `cargo xtask test` provides
 //! both, and without them the tests fail with a message naming the missing piece.
 
+#![allow(clippy::unwrap_used)] // test code: a failed unwrap is a failed test
+
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
@@ -26,8 +28,12 @@ fn elf() -> PathBuf {
 
 fn options() -> BoardOptions {
     BoardOptions {
-        virtual_board: vec![env!("CARGO_BIN_EXE_rig-server").into(), "board-virtual".into()],
+        virtual_board: vec![
+            env!("CARGO_BIN_EXE_rig-server").into(),
+            "board-virtual".into(),
+        ],
         qemu_elf: elf(),
+        qemu_icount_shift: None,
     }
 }
 
@@ -50,9 +56,21 @@ fn qemu_and_virtual_boards_fly_the_same_trajectory() {
         .check()
         .unwrap();
         let id = format!("same-{board}");
-        let out = rig_server::trial::run(&spec, &id, dir.path(), &opts, &TrialControl::default(), None)
-            .unwrap();
-        assert_eq!(out.report.status, TrialStatus::Completed, "{board}: {:?}", out.report);
+        let out = rig_server::trial::run(
+            &spec,
+            &id,
+            dir.path(),
+            &opts,
+            &TrialControl::default(),
+            None,
+        )
+        .unwrap();
+        assert_eq!(
+            out.report.status,
+            TrialStatus::Completed,
+            "{board}: {:?}",
+            out.report
+        );
         assert_eq!(out.report.frames_received, out.report.periods, "{board}");
         let hello = out.report.hello.unwrap();
         assert_eq!(hello.board.name(), board, "the board says what it is");
@@ -91,7 +109,10 @@ fn tim3_compare_registers_equal_the_reported_pwm() {
     let ack = Duration::from_secs(1);
     session
         .command(
-            Command::SetEstimator(EstimatorConfig { mode: EstimatorMode::Truth, gain: 0.1 }),
+            Command::SetEstimator(EstimatorConfig {
+                mode: EstimatorMode::Truth,
+                gain: 0.1,
+            }),
             ack,
         )
         .unwrap();
@@ -102,7 +123,12 @@ fn tim3_compare_registers_equal_the_reported_pwm() {
         // Sweep the attitude so the PWM moves across its range.
         let angle = 0.2 * (f32::from(k) * 0.05).sin();
         let q = [-(angle / 2.0).cos(), (angle / 2.0).sin(), 0.0, 0.0];
-        let frame = HostFrame::State(State { seq: k, t_us: u32::from(k) * 1000, q, omega_rad_s: [0.0; 3] });
+        let frame = HostFrame::State(State {
+            seq: k,
+            t_us: u32::from(k) * 1000,
+            q,
+            omega_rad_s: [0.0; 3],
+        });
         session.send(&frame).unwrap();
         let deadline = Instant::now() + Duration::from_secs(1);
         let reply = loop {
@@ -117,14 +143,24 @@ fn tim3_compare_registers_equal_the_reported_pwm() {
             // timers' truth for this period.
             let ccr = qemu.read_tim3_ccr().unwrap();
             let expected = reply.pwm.map(ccr_from_pwm);
-            assert_eq!(ccr, expected, "period {k}: TIM3 CCR1-4 vs reported PWM {:?}", reply.pwm);
+            assert_eq!(
+                ccr, expected,
+                "period {k}: TIM3 CCR1-4 vs reported PWM {:?}",
+                reply.pwm
+            );
             distinct.insert(ccr);
             checked += 1;
         }
     }
     assert_eq!(checked, 30);
-    assert!(distinct.len() >= 5, "the sweep should move the PWM: {distinct:?}");
+    assert!(
+        distinct.len() >= 5,
+        "the sweep should move the PWM: {distinct:?}"
+    );
     session.command(Command::Disarm, ack).unwrap();
     let ccr = qemu.read_tim3_ccr().unwrap();
-    assert!(ccr.iter().all(|&c| c == ccr[0]), "disarmed outputs are all at the stop value: {ccr:?}");
+    assert!(
+        ccr.iter().all(|&c| c == ccr[0]),
+        "disarmed outputs are all at the stop value: {ccr:?}"
+    );
 }

@@ -101,8 +101,10 @@ test("a bad field is shown next to the form, not queued", async () => {
   await page.fill("input[name=rate_hz]", "1000");
 });
 
-test("a real-time trial on the virtual board moves the live charts and completes", async () => {
-  await page.selectOption("select[name=timing]", "realtime");
+test("a trial on the virtual board moves the live charts and completes", async () => {
+  // Lockstep (the virtual board's default): exact physics whatever the machine's load, and 6 s
+  // of simulated time last a few seconds of wall time over the pty, long enough to watch.
+  await page.fill("input[name=duration_s]", "6");
   await page.click("#run");
   await page.waitForFunction(() => Number(document.querySelector("#live").dataset.samples || 0) > 25, null, { timeout: 15000 });
   const n1 = Number(await page.getAttribute("#live", "data-samples"));
@@ -113,9 +115,9 @@ test("a real-time trial on the virtual board moves the live charts and completes
   assert.ok(n2 > n1, `the chart moved: ${n1} → ${n2} samples`);
   await page.waitForSelector("#live[data-finished]", { timeout: 20000 });
   assert.match(await page.textContent("#live-status"), /completed — peak error/);
-  // 3.5 s of paper-exp1 at 50 samples/s.
+  // 6 s at one sample per 20 ms of simulated time.
   const n = Number(await page.getAttribute("#live", "data-samples"));
-  assert.ok(n >= 170 && n <= 176, `${n} live samples`);
+  assert.ok(n >= 298 && n <= 302, `${n} live samples`);
   await shot("04-live-finished");
 });
 
@@ -123,8 +125,9 @@ test("the trial is in the list with its metrics, and its page has the figures an
   await page.click("nav a[data-view=trials]");
   const row = page.locator("#trials tbody tr[data-status=completed]").first();
   await row.waitFor({ timeout: 5000 });
+  // paper-exp1 under the CLF: a fraction of a degree in lockstep (0.05° from the CLI run).
   const peak = Number(await row.locator("td.peak").textContent());
-  assert.ok(peak > 0 && peak < 60, `peak error ${peak}`);
+  assert.ok(peak > 0 && peak < 2, `peak error ${peak}`);
   await shot("05-trials");
 
   await row.locator("a").click();

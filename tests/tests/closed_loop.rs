@@ -2,6 +2,8 @@
 //! ideal sensors and actuators, truth estimator — the paper's experiments, judged by the
 //! metrics every part of hilrig shares.
 
+#![allow(clippy::unwrap_used)] // test code: a failed unwrap is a failed test
+
 use rig_server::config::TrialConfig;
 use rig_server::engine::{NullSink, TrialControl, TrialReport, TrialStatus, run_trial};
 use rig_server::link::InProcessLink;
@@ -31,7 +33,11 @@ fn clf_without_attenuation_holds_attitude_through_paper_exp2() {
     assert_eq!(r.frames_received, r.periods, "every period answered");
     // The 100 ms pulse of ~1.4e-2 N·m against a rate gain β = 0.26 N·m·s/rad and Γ = 30: the
     // quasi-static tilt is 2·d/(βΓ) ≈ 0.2°, so the vehicle barely moves — but it must move.
-    assert!(r.peak_error_deg > 0.05 && r.peak_error_deg < 2.0, "peak {}", r.peak_error_deg);
+    assert!(
+        r.peak_error_deg > 0.05 && r.peak_error_deg < 2.0,
+        "peak {}",
+        r.peak_error_deg
+    );
     let settle = r.settle_time_s.expect("settles within 2°");
     assert!(settle < 2.0, "settle {settle}");
 }

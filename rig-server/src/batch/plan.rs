@@ -1,0 +1,488 @@
+//! Batch plans: controllers (with parameter sets) × scenarios × seeds × repeats on one board,
+//! as TOML (`rig-server batch PLAN.toml`) or JSON (`POST /api/batches`), checked once and
+//! expanded into [`Slot`]s, one per planned trial.
+
+use serde::de::Error as _;
+use serde::{Deserialize, Deserializer, Serialize};
+
+use crate::config::{BoardSpec, FieldError, TrialConfig};
+
+/// Most trials one plan may expand to (a typo in `seeds` should not queue a million).
+pub const MAX_TRIALS: usize = 100_000;
+
+/// Seeds of a plan: a count `N` (meaning `1..=N`) or an explicit list.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum Seeds {
+    /// `1..=N`.
+    Count(u64),
+    /// These seeds, in this order.
+    List(Vec<u64>),
+}
+
+impl Seeds {
+    /// The seeds in plan order.
+    pub fn to_vec(&self) -> Vec<u64> {
+        match self {
+            Self::Count(n) => (1..=*n).collect(),
+            Self::List(v) => v.clone(),
+        }
+    }
+}
+
+/// A batch plan as a user writes it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Plan {
+    /// Name shown in the report and the dashboard.
+    pub name: String,
+    /// The one board every trial flies against (default `in-process`).
+    #[serde(default = "default_board")]
+    pub board: String,
+    /// Seeds of sensor noise, turbulence and initial attitude.
+    pub seeds: Seeds,
+    /// Trials per (controller, scenario, seed); useful on boards that are not deterministic.
+    #[serde(default = "one")]
+    pub repeats: u32,
+    /// Seed of the report's bootstrap resampling (each summary derives its own from it).
+    #[serde(default = "one_u64")]
+    pub batch_seed: u64,
+    /// A trial configuration applied to every trial.
+    #[serde(default)]
+    pub base: TrialConfig,
+    /// Controllers under test; each may carry its own parameters.
+    pub controllers: Vec<Entry>,
+    /// Scenarios; each may carry parameter overrides (the paper's δ differs per experiment).
+    pub scenarios: Vec<Entry>,
+}
+
+fn default_board() -> String {
+    "in-process".into()
+}
+fn one() -> u32 {
+    1
+}
+fn one_u64() -> u64 {
+    1
+}
+
+/// A `[[controllers]]` or `[[scenarios]]` entry: a label and the trial configuration it sets.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct Entry {
+    /// Label in the report (default: the controller or scenario name).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub name: Option<String>,
+    /// What this entry sets.
+    #[serde(flatten)]
+    pub config: TrialConfig,
+}
+
+// By hand: `#[serde(flatten)]` would silently accept misspelt fields, and a batch that runs all
+// night with `delat = 0.5` ignored is worse than one that refuses to start.
+impl<'de> Deserialize<'de> for Entry {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let mut map = serde_json::Map::<String, serde_json::Value>::deserialize(d)?;
+        let name = match map.remove("name") {
+            None | Some(serde_json::Value::Null) => None,
+            Some(serde_json::Value::String(s)) => Some(s),
+            Some(other) => {
+                return Err(D::Error::custom(format!(
+                    "name must be a string, not {other}"
+                )));
+            }
+        };
+        let config =
+            TrialConfig::deserialize(serde_json::Value::Object(map)).map_err(D::Error::custom)?;
+        Ok(Self { name, config })
+    }
+}
+
+/// One planned trial.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Slot {
+    /// Position in the plan (0-based), the key of its attempts.
+    pub index: u32,
+    /// Controller label.
+    pub controller: String,
+    /// Scenario label.
+    pub scenario: String,
+    /// Seed.
+    pub seed: u64,
+    /// Repeat (0-based).
+    pub repeat: u32,
+    /// The full trial configuration.
+    pub config: TrialConfig,
+}
+
+/// Every problem of a plan, each with the field it came from.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("invalid batch plan: {}", crate::config::ConfigErrors(.0.clone()))]
+pub struct PlanErrors(pub Vec<FieldError>);
+
+impl Plan {
+    /// Parse TOML.
+    pub fn from_toml(text: &str) -> Result<Self, String> {
+        toml::from_str(text).map_err(|e| e.to_string())
+    }
+
+    /// The built-in plan `paper`: Experiments 1 and 2 of the paper for the three controllers
+    /// with `seeds` seeds of realistic sensor noise, in process at 1000 Hz.
+    pub fn paper(seeds: u64) -> Self {
+        let scenario = |name: &str, delta: f32| {
+            let mut config = TrialConfig {
+                scenario: Some(name.into()),
+                ..TrialConfig::default()
+            };
+            config.clf.delta = Some(delta);
+            Entry { name: None, config }
+        };
+        let controller = |name: &str| Entry {
+            name: None,
+            config: TrialConfig {
+                controller: Some(name.into()),
+                ..TrialConfig::default()
+            },
+        };
+        Self {
+            name: "paper".into(),
+            board: "in-process".into(),
+            seeds: Seeds::Count(seeds),
+            repeats: 1,
+            batch_seed: 1,
+            base: TrialConfig {
+                sensors: Some("realistic".into()),
+                rate_hz: Some(1000.0),
+                ..TrialConfig::default()
+            },
+            controllers: ["clf", "clf-no-attenuation", "pid"].map(controller).into(),
+            // δ = 0.12 in Experiment 1 and 0.5 in Experiment 2 (paper, Sec. 5; CONTROLLER.md).
+            scenarios: vec![scenario("paper-exp1", 0.12), scenario("paper-exp2", 0.5)],
+        }
+    }
+
+    /// The board, checked.
+    pub fn board_spec(&self) -> Result<BoardSpec, PlanErrors> {
+        BoardSpec::parse(&self.board).map_err(|message| {
+            PlanErrors(vec![FieldError {
+                field: "board".into(),
+                message,
+            }])
+        })
+    }
+
+    /// Controller labels in plan order.
+    pub fn controller_labels(&self) -> Vec<String> {
+        self.controllers
+            .iter()
+            .map(|c| label(c, c.config.controller.as_deref(), "controller", 0))
+            .collect()
+    }
+
+    /// Scenario labels in plan order.
+    pub fn scenario_labels(&self) -> Vec<String> {
+        self.scenarios
+            .iter()
+            .enumerate()
+            .map(|(i, s)| label(s, s.config.scenario.as_deref(), "schedule", i))
+            .collect()
+    }
+
+    /// Check the plan and expand it into one slot per trial.
+    ///
+    /// Order is seed-major (repeat, seed, scenario, controller), so a batch stopped halfway has
+    /// every controller at the same seeds rather than some controllers finished and others not.
+    pub fn expand(&self) -> Result<Vec<Slot>, PlanErrors> {
+        let mut errs = Vec::new();
+        let mut bad = |field: String, message: String| errs.push(FieldError { field, message });
+        if self.name.trim().is_empty() {
+            bad("name".into(), "must not be empty".into());
+        }
+        if let Err(e) = BoardSpec::parse(&self.board) {
+            bad("board".into(), e);
+        }
+        let seeds = self.seeds.to_vec();
+        if seeds.is_empty() {
+            bad(
+                "seeds".into(),
+                "no seeds: give a count ≥ 1 or a non-empty list".into(),
+            );
+        }
+        let mut sorted = seeds.clone();
+        sorted.sort_unstable();
+        if sorted.windows(2).any(|w| w[0] == w[1]) {
+            bad(
+                "seeds".into(),
+                "a seed appears twice; use repeats for repetitions".into(),
+            );
+        }
+        if self.repeats == 0 {
+            bad("repeats".into(), "must be ≥ 1".into());
+        }
+        if self.controllers.is_empty() {
+            bad("controllers".into(), "no controllers".into());
+        }
+        if self.scenarios.is_empty() {
+            bad("scenarios".into(), "no scenarios".into());
+        }
+        let owned = |c: &TrialConfig, path: &str, bad: &mut dyn FnMut(String, String)| {
+            if c.board.is_some() {
+                bad(
+                    format!("{path}.board"),
+                    "the board is set once, at the top of the plan".into(),
+                );
+            }
+            if c.seed.is_some() {
+                bad(
+                    format!("{path}.seed"),
+                    "seeds are set once, by `seeds` at the top of the plan".into(),
+                );
+            }
+        };
+        owned(&self.base, "base", &mut bad);
+        for (i, c) in self.controllers.iter().enumerate() {
+            let path = format!("controllers[{i}]");
+            owned(&c.config, &path, &mut bad);
+            if c.config.controller.is_none() {
+                bad(
+                    format!("{path}.controller"),
+                    "missing: clf, clf-no-attenuation or pid".into(),
+                );
+            }
+            if c.config.scenario.is_some() || c.config.schedule.is_some() {
+                bad(
+                    format!("{path}.scenario"),
+                    "scenarios belong in [[scenarios]]".into(),
+                );
+            }
+        }
+        for (i, s) in self.scenarios.iter().enumerate() {
+            let path = format!("scenarios[{i}]");
+            owned(&s.config, &path, &mut bad);
+            if s.config.controller.is_some() {
+                bad(
+                    format!("{path}.controller"),
+                    "controllers belong in [[controllers]]".into(),
+                );
+            }
+            if s.config.scenario.is_none() && s.config.schedule.is_none() {
+                bad(
+                    format!("{path}.scenario"),
+                    "missing: a preset name or a schedule".into(),
+                );
+            }
+        }
+        let c_labels = self.controller_labels();
+        let s_labels = self.scenario_labels();
+        for (what, labels) in [("controllers", &c_labels), ("scenarios", &s_labels)] {
+            for (i, l) in labels.iter().enumerate() {
+                if labels[..i].contains(l) {
+                    bad(
+                        format!("{what}[{i}].name"),
+                        format!("label {l:?} is used twice; give each entry a name"),
+                    );
+                }
+            }
+        }
+        let total =
+            seeds.len() * self.repeats as usize * self.controllers.len() * self.scenarios.len();
+        if total > MAX_TRIALS {
+            bad(
+                "seeds".into(),
+                format!("the plan has {total} trials; at most {MAX_TRIALS}"),
+            );
+        }
+        if !errs.is_empty() {
+            return Err(PlanErrors(errs));
+        }
+
+        // The most specific entry wins: base < scenario < controller (a controller's parameter
+        // set is what is under test; a scenario's overrides are the experiment's defaults).
+        let mut combined = Vec::new();
+        for (si, s) in self.scenarios.iter().enumerate() {
+            for (ci, c) in self.controllers.iter().enumerate() {
+                let mut config = c
+                    .config
+                    .clone()
+                    .over(s.config.clone().over(self.base.clone()));
+                config.board = Some(self.board.clone());
+                config.seed = seeds.first().copied();
+                if let Err(e) = config.check() {
+                    for fe in e.0 {
+                        errs.push(FieldError {
+                            field: format!("controllers[{ci}] × scenarios[{si}]: {}", fe.field),
+                            message: fe.message,
+                        });
+                    }
+                }
+                combined.push((ci, si, config));
+            }
+        }
+        if !errs.is_empty() {
+            return Err(PlanErrors(errs));
+        }
+        let mut slots = Vec::with_capacity(total);
+        for repeat in 0..self.repeats {
+            for &seed in &seeds {
+                for (ci, si, config) in &combined {
+                    let index = u32::try_from(slots.len()).unwrap_or(u32::MAX);
+                    slots.push(Slot {
+                        index,
+                        controller: c_labels[*ci].clone(),
+                        scenario: s_labels[*si].clone(),
+                        seed,
+                        repeat,
+                        config: TrialConfig {
+                            seed: Some(seed),
+                            ..config.clone()
+                        },
+                    });
+                }
+            }
+        }
+        Ok(slots)
+    }
+
+    /// The plan with its seeds written out, as stored in the catalog (so a resumed batch runs
+    /// exactly what was planned, whatever `--seeds` says the second time).
+    pub fn resolved(&self) -> Self {
+        Self {
+            seeds: Seeds::List(self.seeds.to_vec()),
+            ..self.clone()
+        }
+    }
+}
+
+fn label(e: &Entry, fallback: Option<&str>, kind: &str, i: usize) -> String {
+    match (&e.name, fallback) {
+        (Some(n), _) => n.clone(),
+        (None, Some(f)) => f.to_string(),
+        (None, None) => format!("{kind}-{i}"),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const SKETCH: &str = r#"
+name = "clf-vs-pid"
+board = "in-process"
+seeds = [1, 2, 3, 4, 5]
+repeats = 1
+[base]
+sensors = "realistic"
+rate_hz = 1000
+[[controllers]]
+name = "clf"
+controller = "clf"
+clf = { delta = 0.12 }
+[[controllers]]
+name = "pid"
+controller = "pid"
+[[scenarios]]
+scenario = "paper-exp1"
+"#;
+
+    #[test]
+    fn the_sketch_expands_seed_major() {
+        let plan = Plan::from_toml(SKETCH).unwrap();
+        let slots = plan.expand().unwrap();
+        assert_eq!(slots.len(), 10);
+        let order: Vec<(&str, u64)> = slots
+            .iter()
+            .map(|s| (s.controller.as_str(), s.seed))
+            .collect();
+        assert_eq!(
+            &order[..4],
+            &[("clf", 1), ("pid", 1), ("clf", 2), ("pid", 2)]
+        );
+        assert!(slots.iter().enumerate().all(|(i, s)| s.index as usize == i));
+        let clf = &slots[0].config;
+        assert_eq!(clf.clf.delta, Some(0.12));
+        assert_eq!(clf.sensors.as_deref(), Some("realistic"));
+        assert_eq!(clf.board.as_deref(), Some("in-process"));
+        assert_eq!(slots[3].config.seed, Some(2));
+        assert_eq!(slots[3].config.clf.delta, None);
+    }
+
+    #[test]
+    fn seed_count_means_one_to_n() {
+        let plan =
+            Plan::from_toml(&SKETCH.replace("seeds = [1, 2, 3, 4, 5]", "seeds = 3")).unwrap();
+        assert_eq!(plan.seeds.to_vec(), vec![1, 2, 3]);
+        assert_eq!(plan.resolved().seeds, Seeds::List(vec![1, 2, 3]));
+    }
+
+    #[test]
+    fn a_misspelt_field_in_an_entry_is_refused() {
+        let text = SKETCH.replace("clf = { delta = 0.12 }", "clf = { delat = 0.12 }");
+        assert!(Plan::from_toml(&text).unwrap_err().contains("delat"));
+        let text = SKETCH.replace("scenario = \"paper-exp1\"", "scenaro = \"paper-exp1\"");
+        assert!(Plan::from_toml(&text).unwrap_err().contains("scenaro"));
+    }
+
+    #[test]
+    fn every_problem_is_reported_with_its_field() {
+        let text = SKETCH
+            .replace("seeds = [1, 2, 3, 4, 5]", "seeds = [1, 1]")
+            .replace("name = \"pid\"", "name = \"clf\"")
+            .replace("board = \"in-process\"", "board = \"floppy\"");
+        let errs = Plan::from_toml(&text).unwrap().expand().unwrap_err();
+        let fields: Vec<&str> = errs.0.iter().map(|e| e.field.as_str()).collect();
+        assert!(fields.contains(&"board"), "{fields:?}");
+        assert!(fields.contains(&"seeds"), "{fields:?}");
+        assert!(fields.contains(&"controllers[1].name"), "{fields:?}");
+    }
+
+    #[test]
+    fn bad_values_name_the_entry() {
+        let text = SKETCH.replace("delta = 0.12", "delta = -1.0");
+        let errs = Plan::from_toml(&text).unwrap().expand().unwrap_err();
+        assert_eq!(errs.0.len(), 1, "{errs}");
+        assert_eq!(errs.0[0].field, "controllers[0] × scenarios[0]: clf.delta");
+    }
+
+    #[test]
+    fn controller_parameters_override_scenario_parameters() {
+        let text = format!("{SKETCH}clf = {{ delta = 0.5, alpha = 3.0 }}\n");
+        let slots = Plan::from_toml(&text).unwrap().expand().unwrap();
+        assert_eq!(slots[0].config.clf.delta, Some(0.12), "clf's own δ wins");
+        assert_eq!(
+            slots[0].config.clf.alpha,
+            Some(3.0),
+            "the scenario's α fills in"
+        );
+        assert_eq!(
+            slots[1].config.clf.delta,
+            Some(0.5),
+            "pid inherits the scenario's δ"
+        );
+    }
+
+    #[test]
+    fn the_paper_plan_uses_each_experiments_delta() {
+        let slots = Plan::paper(10).expand().unwrap();
+        assert_eq!(slots.len(), 3 * 2 * 10);
+        for s in &slots {
+            let want = if s.scenario == "paper-exp1" {
+                0.12
+            } else {
+                0.5
+            };
+            assert_eq!(s.config.clf.delta, Some(want), "{s:?}");
+            assert_eq!(s.config.rate_hz, Some(1000.0));
+            assert_eq!(s.config.sensors.as_deref(), Some("realistic"));
+        }
+        let mut labels = Plan::paper(1).controller_labels();
+        labels.sort();
+        assert_eq!(labels, ["clf", "clf-no-attenuation", "pid"]);
+    }
+
+    #[test]
+    fn a_plan_round_trips_through_json() {
+        let plan = Plan::from_toml(SKETCH).unwrap();
+        let json = serde_json::to_string(&plan).unwrap();
+        let back: Plan = serde_json::from_str(&json).unwrap();
+        assert_eq!(back, plan);
+    }
+}

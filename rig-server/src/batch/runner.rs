@@ -1,0 +1,176 @@
+//! Flying a batch's queued trials: in parallel on every core for boards that live on this host
+//! (in-process, virtual), one at a time for QEMU and physical boards (whose pacing is real time
+//! and whose one board cannot fly two trials).
+
+use std::fs::File;
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicU64, Ordering};
+
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+
+use crate::boards::BoardOptions;
+use crate::catalog::CatalogStatus;
+use crate::config::BoardSpec;
+use crate::engine::TrialControl;
+
+use super::BatchError;
+use super::store::{BatchStatus, BatchStore};
+
+/// How to run.
+#[derive(Debug, Clone)]
+pub struct RunOptions {
+    /// Trials at once on a host board; default: the available cores. Ignored (1) for QEMU,
+    /// serial and TCP boards.
+    pub jobs: Option<usize>,
+    /// How to start boards.
+    pub board_opts: BoardOptions,
+    /// Draw a progress bar on stderr (hidden anyway when stderr is not a terminal).
+    pub progress: bool,
+}
+
+/// An exclusive `flock` on `DIR/batches/<id>/lock`, held while a process runs the batch. The
+/// kernel drops it when the process dies, even by `kill -9`, so a resume knows that trials left
+/// `running` are nobody's.
+pub struct BatchLock {
+    _file: File,
+}
+
+impl BatchLock {
+    /// Take the lock or fail at once with [`BatchError::Busy`].
+    pub fn acquire(data_dir: &Path, batch_id: &str) -> Result<Self, BatchError> {
+        use std::os::fd::AsRawFd;
+        let dir = batch_dir(data_dir, batch_id);
+        std::fs::create_dir_all(&dir).map_err(|e| BatchError::io(&dir, e))?;
+        let path = dir.join("lock");
+        let file = File::options()
+            .create(true)
+            .truncate(false)
+            .write(true)
+            .open(&path)
+            .map_err(|e| BatchError::io(&path, e))?;
+        // SAFETY: flock on a file descriptor we own, open for the duration of the call.
+        let rc = unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) };
+        if rc != 0 {
+            return Err(BatchError::Busy {
+                batch_id: batch_id.into(),
+                path,
+            });
+        }
+        Ok(Self { _file: file })
+    }
+}
+
+/// `DIR/batches/<id>`.
+pub fn batch_dir(data_dir: &Path, batch_id: &str) -> PathBuf {
+    data_dir.join("batches").join(batch_id)
+}
+
+/// Whether trials of this board may fly at once.
+pub fn parallel(board: &BoardSpec) -> bool {
+    matches!(board, BoardSpec::InProcess | BoardSpec::Virtual)
+}
+
+/// Resume and fly every queued trial of the batch, until none is left or `ctl.stop` is set
+/// (the running trials then end aborted, their slots stay for the next resume). Returns the
+/// batch's status at the end and the trials this resume found interrupted.
+pub fn run(
+    store: BatchStore,
+    batch_id: &str,
+    opts: &RunOptions,
+    ctl: &TrialControl,
+) -> Result<(BatchStatus, Vec<String>), BatchError> {
+    let _lock = BatchLock::acquire(store.data_dir(), batch_id)?;
+    let mut store = store;
+    let interrupted = store.resume(batch_id)?;
+    for id in &interrupted {
+        tracing::warn!(
+            "batch {batch_id}: trial {id} was interrupted; marked aborted, its slot queued again"
+        );
+    }
+    let plan = store.plan(batch_id)?;
+    let board = plan.board_spec()?;
+    let start = store.status(batch_id)?;
+    let jobs = if parallel(&board) {
+        opts.jobs
+            .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
+            .max(1)
+    } else {
+        1
+    };
+    let mcap_dir = store.mcap_dir();
+    std::fs::create_dir_all(&mcap_dir).map_err(|e| BatchError::io(&mcap_dir, e))?;
+    eprintln!(
+        "batch {batch_id} ({}): {} of {} trials to fly on {board}, {jobs} at a time",
+        plan.name, start.pending, start.total
+    );
+
+    let bar = if opts.progress {
+        ProgressBar::with_draw_target(Some(start.total), ProgressDrawTarget::stderr())
+    } else {
+        ProgressBar::hidden()
+    };
+    if let Ok(style) = ProgressStyle::with_template(
+        "{bar:40} {pos}/{len} trials · {msg} · {elapsed_precise} elapsed · ETA {eta}",
+    ) {
+        bar.set_style(style);
+    }
+    bar.set_position(start.done);
+    let failures = AtomicU64::new(start.failures);
+    bar.set_message(format!("{} failures", start.failures));
+
+    let store = Mutex::new(store);
+    let lock = || {
+        store
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+    };
+    let worker = || -> Result<(), BatchError> {
+        while !crate::engine::is_set(&ctl.stop) {
+            let Some((trial_id, config)) = lock().claim_next(batch_id)? else {
+                return Ok(());
+            };
+            let outcome = config
+                .check()
+                .map_err(|e| format!("configuration no longer valid: {e}"))
+                .and_then(|spec| {
+                    crate::trial::run(&spec, &trial_id, &mcap_dir, &opts.board_opts, ctl, None)
+                        .map_err(|e| format!("{e:#}"))
+                });
+            let status = match outcome {
+                Ok(o) => {
+                    lock().finish(&o)?;
+                    CatalogStatus::from(o.report.status)
+                }
+                Err(reason) => {
+                    lock().abort(&trial_id, &reason)?;
+                    CatalogStatus::Aborted
+                }
+            };
+            if status != CatalogStatus::Completed {
+                let n = failures.fetch_add(1, Ordering::Relaxed) + 1;
+                bar.set_message(format!("{n} failures"));
+            }
+            bar.inc(1);
+            if bar.is_hidden() {
+                eprintln!("batch {batch_id}: trial {trial_id} {}", status.name());
+            }
+        }
+        Ok(())
+    };
+    let results: Vec<Result<(), BatchError>> = std::thread::scope(|s| {
+        let handles: Vec<_> = (0..jobs).map(|_| s.spawn(worker)).collect();
+        handles
+            .into_iter()
+            .map(|h| h.join().unwrap_or(Err(BatchError::WorkerPanicked)))
+            .collect()
+    });
+    bar.finish_and_clear();
+    for r in results {
+        r?;
+    }
+    let store = store
+        .into_inner()
+        .unwrap_or_else(std::sync::PoisonError::into_inner);
+    Ok((store.status(batch_id)?, interrupted))
+}

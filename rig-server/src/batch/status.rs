@@ -1,0 +1,108 @@
+//! Progress of a batch: slot outcomes counted from its attempts, and an ETA from the pace so far.
+
+use std::collections::BTreeMap;
+
+use serde::Serialize;
+
+use crate::catalog::CatalogStatus;
+
+use super::store::BatchTrial;
+
+/// Progress of a batch (`GET /api/batches/{id}`, the CLI's last line).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct BatchStatus {
+    /// Batch id.
+    pub batch_id: String,
+    /// Plan name.
+    pub name: String,
+    /// Board.
+    pub board: String,
+    /// Created, ms since the Unix epoch.
+    pub created_ms: i64,
+    /// Planned trials (slots).
+    pub total: u64,
+    /// Slots finished: completed + crashed + aborted.
+    pub done: u64,
+    /// Slots whose trial ran to its end.
+    pub completed: u64,
+    /// Slots whose vehicle crashed.
+    pub crashed: u64,
+    /// Slots whose every attempt was aborted.
+    pub aborted: u64,
+    /// Slots queued or flying.
+    pub pending: u64,
+    /// Crashed + aborted.
+    pub failures: u64,
+    /// Aborted attempts that were flown again.
+    pub reruns: u64,
+    /// Estimated seconds to finish, from the pace so far; `None` before the first trial or
+    /// when nothing is pending.
+    pub eta_s: Option<f64>,
+}
+
+/// Slot outcomes from the attempts (pure, so the counting is tested without SQLite).
+pub fn summarize_status(
+    batch_id: &str,
+    name: String,
+    board: String,
+    created_ms: i64,
+    total: u64,
+    trials: &[BatchTrial],
+    now_ms: i64,
+) -> BatchStatus {
+    let mut by_slot: BTreeMap<u32, Vec<&BatchTrial>> = BTreeMap::new();
+    for t in trials {
+        by_slot.entry(t.slot).or_default().push(t);
+    }
+    let (mut completed, mut crashed, mut aborted, mut reruns) = (0, 0, 0, 0);
+    for attempts in by_slot.values() {
+        let has = |s: CatalogStatus| attempts.iter().any(|t| t.status == Some(s));
+        let n_aborted = attempts
+            .iter()
+            .filter(|t| t.status == Some(CatalogStatus::Aborted))
+            .count() as u64;
+        if has(CatalogStatus::Completed) {
+            completed += 1;
+            reruns += n_aborted;
+        } else if has(CatalogStatus::Crashed) {
+            crashed += 1;
+            reruns += n_aborted;
+        } else if has(CatalogStatus::Queued)
+            || has(CatalogStatus::Running)
+            || attempts.iter().any(|t| t.status.is_none())
+        {
+            reruns += n_aborted;
+        } else if n_aborted > 0 {
+            aborted += 1;
+            reruns += n_aborted - 1;
+        }
+    }
+    let done = completed + crashed + aborted;
+    let pending = total.saturating_sub(done);
+    // Pace: finished trials over the wall time since the first one started (parallel runs
+    // included, since the window covers them all).
+    let first_start = trials.iter().filter_map(|t| t.started_ms).min();
+    let finished = trials.iter().filter(|t| t.finished_ms.is_some()).count() as f64;
+    let eta_s = match first_start {
+        Some(t0) if finished > 0.0 && pending > 0 => {
+            let elapsed_s = (now_ms - t0).max(1) as f64 / 1000.0;
+            Some(pending as f64 * elapsed_s / finished)
+        }
+        _ => None,
+    };
+    BatchStatus {
+        batch_id: batch_id.into(),
+        name,
+        board,
+        created_ms,
+        total,
+        done,
+        completed,
+        crashed,
+        aborted,
+        pending,
+        failures: crashed + aborted,
+        reruns,
+        eta_s,
+    }
+}

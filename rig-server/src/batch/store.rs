@@ -1,0 +1,518 @@
+//! Batches in the catalog. The catalog's `batches` and `trials` tables hold the batch and its
+//! queued trials; two tables of this module add the plan's slots and which trial is which
+//! attempt at which slot:
+//!
+//! - `batch_slots(batch_id, slot, controller, scenario, seed, repeat, config_json)`: the plan,
+//!   expanded; written once, in one transaction.
+//! - `batch_attempts(trial_id, batch_id, slot, attempt)`: written *before* the trial is queued,
+//!   with the trial id chosen up front, so a `kill -9` between the two leaves an attempt whose
+//!   trial is missing, and the resume queues it under that same id: no slot is queued twice.
+//!
+//! A slot is done when one of its attempts completed or crashed. An attempt that was aborted
+//! (the rig was killed mid-trial, or the run stopped) is kept, with its partial MCAP, and on
+//! resume the slot gets a new attempt, at most [`MAX_ATTEMPTS`] in all.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use rusqlite::{Connection, OptionalExtension, params};
+use serde::Serialize;
+
+use crate::catalog::{CATALOG_FILE, Catalog, CatalogError, CatalogStatus, NewTrial, now_ms};
+use crate::config::TrialConfig;
+use crate::engine::TrialReport;
+use crate::trial::TrialOutcome;
+
+use super::BatchError;
+use super::plan::{Plan, Slot};
+pub use super::status::{BatchStatus, summarize_status};
+
+/// Attempts per slot before an aborted slot is left aborted (a board that cannot fly a trial
+/// should not be retried all night).
+pub const MAX_ATTEMPTS: u32 = 3;
+
+/// Why a trial of a batch was marked aborted at a resume.
+pub const INTERRUPTED: &str = "interrupted: the batch runner stopped while the trial was running";
+
+const SCHEMA: &str = "
+CREATE TABLE IF NOT EXISTS batch_slots (
+    batch_id TEXT NOT NULL,
+    slot INTEGER NOT NULL,
+    controller TEXT NOT NULL,
+    scenario TEXT NOT NULL,
+    seed INTEGER NOT NULL,
+    repeat INTEGER NOT NULL,
+    config_json TEXT NOT NULL,
+    PRIMARY KEY (batch_id, slot)
+);
+CREATE TABLE IF NOT EXISTS batch_attempts (
+    trial_id TEXT PRIMARY KEY,
+    batch_id TEXT NOT NULL,
+    slot INTEGER NOT NULL,
+    attempt INTEGER NOT NULL,
+    UNIQUE (batch_id, slot, attempt)
+);
+CREATE INDEX IF NOT EXISTS batch_attempts_slot ON batch_attempts(batch_id, slot);";
+
+/// One attempt at a slot, with what the catalog knows of its trial.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct BatchTrial {
+    /// Trial id (and MCAP file stem).
+    pub trial_id: String,
+    /// Slot in the plan.
+    pub slot: u32,
+    /// Attempt at that slot (1-based).
+    pub attempt: u32,
+    /// Controller label.
+    pub controller: String,
+    /// Scenario label.
+    pub scenario: String,
+    /// Seed.
+    pub seed: u64,
+    /// Repeat (0-based).
+    pub repeat: u32,
+    /// Catalog status; `None`: the attempt was recorded but its trial never queued.
+    pub status: Option<CatalogStatus>,
+    /// Why it was aborted.
+    pub abort_reason: Option<String>,
+    /// Metrics, once finished.
+    pub report: Option<TrialReport>,
+    /// Started, ms since the Unix epoch.
+    pub started_ms: Option<i64>,
+    /// Finished, ms since the Unix epoch.
+    pub finished_ms: Option<i64>,
+}
+
+/// The catalog opened for batches.
+pub struct BatchStore {
+    catalog: Catalog,
+    conn: Connection,
+    data_dir: PathBuf,
+}
+
+fn config_json(c: &TrialConfig) -> Result<String, BatchError> {
+    serde_json::to_string(c).map_err(|e| BatchError::Json(e.to_string()))
+}
+
+impl BatchStore {
+    /// Open `data_dir/catalog.sqlite` (creating it), with the batch tables.
+    pub fn open(data_dir: &Path) -> Result<Self, BatchError> {
+        std::fs::create_dir_all(data_dir).map_err(|e| BatchError::io(data_dir, e))?;
+        let catalog = Catalog::open(data_dir)?;
+        let path = data_dir.join(CATALOG_FILE);
+        let sql = |source| CatalogError::Sqlite {
+            path: path.clone(),
+            source,
+        };
+        let conn = Connection::open(&path).map_err(sql)?;
+        conn.busy_timeout(std::time::Duration::from_secs(10))
+            .map_err(sql)?;
+        conn.execute_batch(SCHEMA).map_err(sql)?;
+        Ok(Self {
+            catalog,
+            conn,
+            data_dir: data_dir.to_path_buf(),
+        })
+    }
+
+    /// The data directory.
+    pub fn data_dir(&self) -> &Path {
+        &self.data_dir
+    }
+
+    /// Where the trials' MCAP files go (the server's `mcap_dir` too).
+    pub fn mcap_dir(&self) -> PathBuf {
+        self.data_dir.join("trials")
+    }
+
+    /// The catalog.
+    pub fn catalog(&self) -> &Catalog {
+        &self.catalog
+    }
+
+    fn sql(&self, source: rusqlite::Error) -> BatchError {
+        BatchError::Catalog(CatalogError::Sqlite {
+            path: self.catalog.path().to_path_buf(),
+            source,
+        })
+    }
+
+    /// Record a new batch, its slots and its queued trials; returns the batch id.
+    pub fn create(&mut self, plan: &Plan) -> Result<String, BatchError> {
+        let plan = plan.resolved();
+        let slots = plan.expand()?;
+        let id = new_batch_id();
+        let json = serde_json::to_string(&plan).map_err(|e| BatchError::Json(e.to_string()))?;
+        self.catalog.create_batch(&id, &plan.name, &json)?;
+        self.write_slots(&id, &slots)?;
+        self.queue_missing(&id)?;
+        Ok(id)
+    }
+
+    /// The plan a batch was created with.
+    pub fn plan(&self, batch_id: &str) -> Result<Plan, BatchError> {
+        let json: Option<String> = self
+            .conn
+            .query_row(
+                "SELECT config_json FROM batches WHERE id = ?1",
+                params![batch_id],
+                |r| r.get(0),
+            )
+            .optional()
+            .map_err(|e| self.sql(e))?;
+        let json = json.ok_or_else(|| BatchError::NotFound(batch_id.into()))?;
+        serde_json::from_str(&json)
+            .map_err(|e| BatchError::Json(format!("plan of batch {batch_id}: {e}")))
+    }
+
+    /// The newest batch created from exactly this plan that still has work to do.
+    pub fn unfinished_with_plan(&self, plan: &Plan) -> Result<Option<String>, BatchError> {
+        let json =
+            serde_json::to_string(&plan.resolved()).map_err(|e| BatchError::Json(e.to_string()))?;
+        let ids: Vec<String> = {
+            let mut st = self
+                .conn
+                .prepare("SELECT id FROM batches WHERE config_json = ?1 ORDER BY created_ms DESC")
+                .map_err(|e| self.sql(e))?;
+            st.query_map(params![json], |r| r.get(0))
+                .and_then(Iterator::collect)
+                .map_err(|e| self.sql(e))?
+        };
+        for id in ids {
+            let s = self.status(&id)?;
+            if s.done < s.total {
+                return Ok(Some(id));
+            }
+        }
+        Ok(None)
+    }
+
+    fn write_slots(&mut self, batch_id: &str, slots: &[Slot]) -> Result<(), BatchError> {
+        let rows: Vec<(&Slot, String)> = slots
+            .iter()
+            .map(|s| config_json(&s.config).map(|j| (s, j)))
+            .collect::<Result<_, _>>()?;
+        let path = self.catalog.path().to_path_buf();
+        let sql = |source| {
+            BatchError::Catalog(CatalogError::Sqlite {
+                path: path.clone(),
+                source,
+            })
+        };
+        let tx = self.conn.transaction().map_err(sql)?;
+        {
+            let mut st = tx
+                .prepare(
+                    "INSERT OR IGNORE INTO batch_slots (batch_id, slot, controller, scenario, seed, repeat,
+                     config_json) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7)",
+                )
+                .map_err(sql)?;
+            for (s, json) in &rows {
+                // SQLite integers are signed; the seed's bit pattern round-trips.
+                st.execute(params![
+                    batch_id,
+                    s.index,
+                    s.controller,
+                    s.scenario,
+                    s.seed as i64,
+                    s.repeat,
+                    json
+                ])
+                .map_err(sql)?;
+            }
+        }
+        tx.commit().map_err(sql)?;
+        Ok(())
+    }
+
+    /// Make the batch runnable again after whatever stopped it: trials of this batch left
+    /// `running` are marked aborted (the caller holds the batch's [`super::runner::BatchLock`],
+    /// so nobody is flying them), and every slot without a result gets a queued attempt.
+    /// Returns the ids of the trials it marked aborted.
+    pub fn resume(&mut self, batch_id: &str) -> Result<Vec<String>, BatchError> {
+        let plan = self.plan(batch_id)?;
+        let n_slots: i64 = self
+            .conn
+            .query_row(
+                "SELECT COUNT(*) FROM batch_slots WHERE batch_id = ?1",
+                params![batch_id],
+                |r| r.get(0),
+            )
+            .map_err(|e| self.sql(e))?;
+        if n_slots == 0 {
+            // Killed between creating the batch and writing its slots.
+            let slots = plan.expand()?;
+            self.write_slots(batch_id, &slots)?;
+        }
+        let interrupted: Vec<String> = {
+            let mut st = self
+                .conn
+                .prepare(
+                    "UPDATE trials SET status = 'aborted', abort_reason = ?2, finished_ms = ?3
+                     WHERE batch_id = ?1 AND status = 'running' RETURNING id",
+                )
+                .map_err(|e| self.sql(e))?;
+            st.query_map(params![batch_id, INTERRUPTED, now_ms()], |r| r.get(0))
+                .and_then(Iterator::collect)
+                .map_err(|e| self.sql(e))?
+        };
+        self.queue_missing(batch_id)?;
+        Ok(interrupted)
+    }
+
+    /// Queue an attempt for every slot that has no result, nothing queued or flying, and
+    /// attempts left; and queue attempts recorded without their trial.
+    fn queue_missing(&mut self, batch_id: &str) -> Result<(), BatchError> {
+        let slots = self.slot_configs(batch_id)?;
+        let mut by_slot: BTreeMap<u32, Vec<BatchTrial>> = BTreeMap::new();
+        for t in self.trials(batch_id)? {
+            by_slot.entry(t.slot).or_default().push(t);
+        }
+        for (slot, config) in slots {
+            let attempts = by_slot.remove(&slot).unwrap_or_default();
+            for orphan in attempts.iter().filter(|t| t.status.is_none()) {
+                self.enqueue(batch_id, &orphan.trial_id, &config)?;
+            }
+            let has_result_or_pending = attempts.iter().any(|t| {
+                matches!(
+                    t.status,
+                    None | Some(
+                        CatalogStatus::Completed
+                            | CatalogStatus::Crashed
+                            | CatalogStatus::Queued
+                            | CatalogStatus::Running
+                    )
+                )
+            });
+            let next = attempts.iter().map(|t| t.attempt).max().unwrap_or(0) + 1;
+            if !has_result_or_pending && next <= MAX_ATTEMPTS {
+                let trial_id = crate::trial::new_trial_id();
+                self.conn
+                    .execute(
+                        "INSERT INTO batch_attempts (trial_id, batch_id, slot, attempt) VALUES (?1, ?2, ?3, ?4)",
+                        params![trial_id, batch_id, slot, next],
+                    )
+                    .map_err(|e| self.sql(e))?;
+                self.enqueue(batch_id, &trial_id, &config)?;
+            }
+        }
+        Ok(())
+    }
+
+    fn enqueue(
+        &self,
+        batch_id: &str,
+        trial_id: &str,
+        config: &TrialConfig,
+    ) -> Result<(), BatchError> {
+        let spec = config.check().map_err(|e| {
+            BatchError::Json(format!("slot configuration of trial {trial_id}: {e}"))
+        })?;
+        self.catalog.enqueue(&NewTrial {
+            id: trial_id,
+            config,
+            spec: &spec,
+            batch_id: Some(batch_id),
+        })?;
+        Ok(())
+    }
+
+    fn slot_configs(&self, batch_id: &str) -> Result<Vec<(u32, TrialConfig)>, BatchError> {
+        let raw: Vec<(u32, String)> = {
+            let mut st = self
+                .conn
+                .prepare(
+                    "SELECT slot, config_json FROM batch_slots WHERE batch_id = ?1 ORDER BY slot",
+                )
+                .map_err(|e| self.sql(e))?;
+            st.query_map(params![batch_id], |r| Ok((r.get(0)?, r.get(1)?)))
+                .and_then(Iterator::collect)
+                .map_err(|e| self.sql(e))?
+        };
+        raw.into_iter()
+            .map(|(slot, json)| {
+                serde_json::from_str(&json)
+                    .map(|c| (slot, c))
+                    .map_err(|e| BatchError::Json(format!("slot {slot} of batch {batch_id}: {e}")))
+            })
+            .collect()
+    }
+
+    /// Take the oldest queued trial of this batch and mark it running (atomic, so two runners,
+    /// or a runner and the server's worker, never take the same trial).
+    pub fn claim_next(&self, batch_id: &str) -> Result<Option<(String, TrialConfig)>, BatchError> {
+        let row: Option<(String, String)> = self
+            .conn
+            .query_row(
+                "UPDATE trials SET status = 'running', started_ms = ?1 WHERE id =
+                 (SELECT id FROM trials WHERE status = 'queued' AND batch_id = ?2 ORDER BY created_ms, rowid LIMIT 1)
+                 RETURNING id, config_json",
+                params![now_ms(), batch_id],
+                |r| Ok((r.get(0)?, r.get(1)?)),
+            )
+            .optional()
+            .map_err(|e| self.sql(e))?;
+        row.map(|(id, json)| {
+            serde_json::from_str(&json)
+                .map(|c| (id.clone(), c))
+                .map_err(|e| BatchError::Json(format!("configuration of trial {id}: {e}")))
+        })
+        .transpose()
+    }
+
+    /// Record how a trial ended.
+    pub fn finish(&self, outcome: &TrialOutcome) -> Result<(), BatchError> {
+        Ok(self.catalog.finish(outcome)?)
+    }
+
+    /// Mark a trial aborted (it failed before producing a report).
+    pub fn abort(&self, trial_id: &str, reason: &str) -> Result<(), BatchError> {
+        self.catalog.abort(trial_id, reason)?;
+        Ok(())
+    }
+
+    /// Every attempt of a batch, in slot then attempt order.
+    pub fn trials(&self, batch_id: &str) -> Result<Vec<BatchTrial>, BatchError> {
+        type Raw = (
+            String,
+            u32,
+            u32,
+            String,
+            String,
+            i64,
+            u32,
+            Option<String>,
+            Option<String>,
+            Option<String>,
+        );
+        let raw: Vec<(Raw, Option<i64>, Option<i64>)> = {
+            let mut st = self
+                .conn
+                .prepare(
+                    "SELECT a.trial_id, a.slot, a.attempt, s.controller, s.scenario, s.seed, s.repeat,
+                            t.status, t.abort_reason, t.report_json, t.started_ms, t.finished_ms
+                     FROM batch_attempts a
+                     JOIN batch_slots s ON s.batch_id = a.batch_id AND s.slot = a.slot
+                     LEFT JOIN trials t ON t.id = a.trial_id
+                     WHERE a.batch_id = ?1 ORDER BY a.slot, a.attempt",
+                )
+                .map_err(|e| self.sql(e))?;
+            st.query_map(params![batch_id], |r| {
+                Ok((
+                    (
+                        r.get(0)?,
+                        r.get(1)?,
+                        r.get(2)?,
+                        r.get(3)?,
+                        r.get(4)?,
+                        r.get(5)?,
+                        r.get(6)?,
+                        r.get(7)?,
+                        r.get(8)?,
+                        r.get(9)?,
+                    ),
+                    r.get(10)?,
+                    r.get(11)?,
+                ))
+            })
+            .and_then(Iterator::collect)
+            .map_err(|e| self.sql(e))?
+        };
+        raw.into_iter()
+            .map(
+                |(
+                    (
+                        trial_id,
+                        slot,
+                        attempt,
+                        controller,
+                        scenario,
+                        seed,
+                        repeat,
+                        status,
+                        abort_reason,
+                        report,
+                    ),
+                    started_ms,
+                    finished_ms,
+                )| {
+                    let report = match report {
+                        Some(j) => Some(serde_json::from_str(&j).map_err(|e| {
+                            BatchError::Json(format!("report of trial {trial_id}: {e}"))
+                        })?),
+                        None => None,
+                    };
+                    Ok(BatchTrial {
+                        status: status
+                            .as_deref()
+                            .map(|s| CatalogStatus::from_name(s).unwrap_or(CatalogStatus::Aborted)),
+                        trial_id,
+                        slot,
+                        attempt,
+                        controller,
+                        scenario,
+                        seed: seed as u64,
+                        repeat,
+                        abort_reason,
+                        report,
+                        started_ms,
+                        finished_ms,
+                    })
+                },
+            )
+            .collect()
+    }
+
+    /// Ids of every batch, newest first.
+    pub fn batch_ids(&self) -> Result<Vec<String>, BatchError> {
+        let mut st = self
+            .conn
+            .prepare("SELECT id FROM batches ORDER BY created_ms DESC, rowid DESC")
+            .map_err(|e| self.sql(e))?;
+        st.query_map([], |r| r.get(0))
+            .and_then(Iterator::collect)
+            .map_err(|e| self.sql(e))
+    }
+
+    /// Progress of a batch.
+    pub fn status(&self, batch_id: &str) -> Result<BatchStatus, BatchError> {
+        let (name, created_ms): (String, i64) = self
+            .conn
+            .query_row(
+                "SELECT name, created_ms FROM batches WHERE id = ?1",
+                params![batch_id],
+                |r| Ok((r.get(0)?, r.get(1)?)),
+            )
+            .optional()
+            .map_err(|e| self.sql(e))?
+            .ok_or_else(|| BatchError::NotFound(batch_id.into()))?;
+        let plan = self.plan(batch_id)?;
+        let total = plan.seeds.to_vec().len() as u64
+            * u64::from(plan.repeats)
+            * plan.controllers.len() as u64
+            * plan.scenarios.len() as u64;
+        let trials = self.trials(batch_id)?;
+        Ok(summarize_status(
+            batch_id,
+            name,
+            plan.board,
+            created_ms,
+            total,
+            &trials,
+            now_ms(),
+        ))
+    }
+}
+
+/// A fresh batch id: sortable by time, safe in paths and URLs.
+pub fn new_batch_id() -> String {
+    let now = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap_or_default();
+    let rand: u32 = rand::random();
+    format!("b{}-{:08x}", now.as_secs(), rand)
+}
+
+#[cfg(test)]
+#[path = "store_tests.rs"]
+mod tests;

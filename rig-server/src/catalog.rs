@@ -1,0 +1,601 @@
+//! The trial catalog: one SQLite file beside the trials' MCAP files. It holds every trial's
+//! configuration, status, times, metrics and the board's `Hello`, and it *is* the queue: a trial
+//! is `queued` until the worker takes it, so a restart resumes what was waiting.
+
+use std::path::{Path, PathBuf};
+use std::time::{SystemTime, UNIX_EPOCH};
+
+use rusqlite::{Connection, OptionalExtension, Row, params};
+use serde::{Deserialize, Serialize};
+
+use crate::config::TrialConfig;
+use crate::engine::{TrialReport, TrialStatus};
+use crate::trial::TrialOutcome;
+
+/// File name of the catalog inside the data directory.
+pub const CATALOG_FILE: &str = "catalog.sqlite";
+
+/// Numbered migrations; `PRAGMA user_version` is the count applied. Append, never edit.
+const MIGRATIONS: &[&str] = &[
+    // 1: trials and batches.
+    "CREATE TABLE batches (
+        id TEXT PRIMARY KEY,
+        name TEXT NOT NULL,
+        created_ms INTEGER NOT NULL,
+        config_json TEXT NOT NULL DEFAULT '{}'
+    );
+    CREATE TABLE trials (
+        id TEXT PRIMARY KEY,
+        batch_id TEXT REFERENCES batches(id),
+        status TEXT NOT NULL,
+        abort_reason TEXT,
+        config_json TEXT NOT NULL,
+        board TEXT NOT NULL,
+        controller TEXT NOT NULL,
+        scenario TEXT NOT NULL,
+        seed INTEGER NOT NULL,
+        rate_hz REAL NOT NULL,
+        duration_s REAL NOT NULL,
+        created_ms INTEGER NOT NULL,
+        started_ms INTEGER,
+        finished_ms INTEGER,
+        report_json TEXT,
+        hello_json TEXT,
+        mcap TEXT,
+        peak_error_deg REAL,
+        settle_time_s REAL,
+        rms_error_deg REAL,
+        deadline_misses INTEGER
+    );
+    CREATE INDEX trials_status ON trials(status, created_ms);
+    CREATE INDEX trials_created ON trials(created_ms);
+    CREATE INDEX trials_batch ON trials(batch_id);",
+];
+
+/// A catalog error.
+#[derive(Debug, thiserror::Error)]
+pub enum CatalogError {
+    /// SQLite failed.
+    #[error("trial catalog {path}: {source}")]
+    Sqlite {
+        /// The catalog file.
+        path: PathBuf,
+        /// What SQLite said.
+        source: rusqlite::Error,
+    },
+    /// The file was written by a newer rig-server.
+    #[error("trial catalog {path} has schema version {found}; this rig-server knows up to {known}")]
+    TooNew {
+        /// The catalog file.
+        path: PathBuf,
+        /// Its `user_version`.
+        found: i64,
+        /// The newest this build knows.
+        known: usize,
+    },
+    /// A stored JSON column did not parse.
+    #[error("trial catalog {path}: column {column} of trial {id}: {source}")]
+    BadJson {
+        /// The catalog file.
+        path: PathBuf,
+        /// The trial.
+        id: String,
+        /// The column.
+        column: &'static str,
+        /// The parse error.
+        source: serde_json::Error,
+    },
+}
+
+/// Where a trial is in its life.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum CatalogStatus {
+    /// Waiting for the board.
+    Queued,
+    /// Flying.
+    Running,
+    /// Ran to its end.
+    Completed,
+    /// The vehicle crashed.
+    Crashed,
+    /// Stopped early or never flown.
+    Aborted,
+}
+
+impl CatalogStatus {
+    /// Every status.
+    pub const ALL: [CatalogStatus; 5] = [
+        Self::Queued,
+        Self::Running,
+        Self::Completed,
+        Self::Crashed,
+        Self::Aborted,
+    ];
+
+    /// Lower-case name (the column value and the API's).
+    pub const fn name(self) -> &'static str {
+        match self {
+            Self::Queued => "queued",
+            Self::Running => "running",
+            Self::Completed => "completed",
+            Self::Crashed => "crashed",
+            Self::Aborted => "aborted",
+        }
+    }
+
+    /// Inverse of [`CatalogStatus::name`].
+    pub fn from_name(s: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|v| v.name() == s)
+    }
+
+    /// Whether the trial will not change any more.
+    pub const fn is_final(self) -> bool {
+        matches!(self, Self::Completed | Self::Crashed | Self::Aborted)
+    }
+}
+
+impl From<TrialStatus> for CatalogStatus {
+    fn from(s: TrialStatus) -> Self {
+        match s {
+            TrialStatus::Completed => Self::Completed,
+            TrialStatus::Crashed => Self::Crashed,
+            TrialStatus::Aborted => Self::Aborted,
+        }
+    }
+}
+
+/// One trial as the catalog holds it (and the API returns it).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct TrialRow {
+    /// Trial id.
+    pub id: String,
+    /// Batch it belongs to.
+    pub batch_id: Option<String>,
+    /// Status.
+    pub status: CatalogStatus,
+    /// Why it was aborted.
+    pub abort_reason: Option<String>,
+    /// The configuration as submitted.
+    pub config: TrialConfig,
+    /// Board name (`virtual`, `serial:/dev/ttyACM0@921600`, ...).
+    pub board: String,
+    /// Controller name.
+    pub controller: String,
+    /// Scenario name.
+    pub scenario: String,
+    /// Seed.
+    pub seed: u64,
+    /// Control rate, Hz.
+    pub rate_hz: f64,
+    /// Planned length, s.
+    pub duration_s: f64,
+    /// Queued at, ms since the Unix epoch.
+    pub created_ms: i64,
+    /// Started at, ms since the Unix epoch.
+    pub started_ms: Option<i64>,
+    /// Finished at, ms since the Unix epoch.
+    pub finished_ms: Option<i64>,
+    /// Metrics, once finished.
+    pub report: Option<TrialReport>,
+    /// Whether an MCAP file was written.
+    pub has_mcap: bool,
+}
+
+/// What a new trial is.
+#[derive(Debug, Clone)]
+pub struct NewTrial<'a> {
+    /// Its id ([`crate::trial::new_trial_id`]).
+    pub id: &'a str,
+    /// The configuration as submitted (re-checked when it runs).
+    pub config: &'a TrialConfig,
+    /// The checked spec, for the summary columns.
+    pub spec: &'a crate::config::TrialSpec,
+    /// Batch.
+    pub batch_id: Option<&'a str>,
+}
+
+/// A filter for [`Catalog::list`]; `None` matches anything.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrialFilter {
+    /// Status.
+    pub status: Option<CatalogStatus>,
+    /// Controller name.
+    pub controller: Option<String>,
+    /// Scenario name.
+    pub scenario: Option<String>,
+    /// Board name.
+    pub board: Option<String>,
+    /// Batch id.
+    pub batch_id: Option<String>,
+    /// At most this many, newest first (default 100, at most 1000).
+    pub limit: Option<u32>,
+    /// Skip this many.
+    pub offset: Option<u32>,
+}
+
+/// The open catalog.
+pub struct Catalog {
+    conn: Connection,
+    path: PathBuf,
+}
+
+/// Milliseconds since the Unix epoch.
+pub fn now_ms() -> i64 {
+    let d = SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .unwrap_or_default();
+    i64::try_from(d.as_millis()).unwrap_or(i64::MAX)
+}
+
+const ROW_COLUMNS: &str = "id, batch_id, status, abort_reason, config_json, board, controller, \
+     scenario, seed, rate_hz, duration_s, created_ms, started_ms, finished_ms, report_json, mcap";
+
+impl Catalog {
+    /// Open (or create) `dir/catalog.sqlite` and bring its schema up to date.
+    pub fn open(dir: &Path) -> Result<Self, CatalogError> {
+        let path = dir.join(CATALOG_FILE);
+        let err = |source| CatalogError::Sqlite {
+            path: path.clone(),
+            source,
+        };
+        let conn = Connection::open(&path).map_err(err)?;
+        // WAL lets a batch tool read while the server writes; the busy timeout covers the rest.
+        conn.pragma_update(None, "journal_mode", "WAL")
+            .map_err(err)?;
+        conn.busy_timeout(std::time::Duration::from_secs(5))
+            .map_err(err)?;
+        conn.pragma_update(None, "foreign_keys", "ON")
+            .map_err(err)?;
+        let mut c = Self { conn, path };
+        c.migrate()?;
+        Ok(c)
+    }
+
+    /// The catalog file.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    fn sql(&self, source: rusqlite::Error) -> CatalogError {
+        CatalogError::Sqlite {
+            path: self.path.clone(),
+            source,
+        }
+    }
+
+    /// The schema version (number of migrations applied).
+    pub fn schema_version(&self) -> Result<i64, CatalogError> {
+        self.conn
+            .pragma_query_value(None, "user_version", |r| r.get(0))
+            .map_err(|e| self.sql(e))
+    }
+
+    fn migrate(&mut self) -> Result<(), CatalogError> {
+        let found = self.schema_version()?;
+        let Ok(applied) = usize::try_from(found) else {
+            return Err(CatalogError::TooNew {
+                path: self.path.clone(),
+                found,
+                known: MIGRATIONS.len(),
+            });
+        };
+        if applied > MIGRATIONS.len() {
+            return Err(CatalogError::TooNew {
+                path: self.path.clone(),
+                found,
+                known: MIGRATIONS.len(),
+            });
+        }
+        for (i, sql) in MIGRATIONS.iter().enumerate().skip(applied) {
+            let path = self.path.clone();
+            let err = |source| CatalogError::Sqlite {
+                path: path.clone(),
+                source,
+            };
+            let tx = self.conn.transaction().map_err(err)?;
+            tx.execute_batch(sql).map_err(err)?;
+            tx.pragma_update(None, "user_version", (i + 1) as i64)
+                .map_err(err)?;
+            tx.commit().map_err(err)?;
+        }
+        Ok(())
+    }
+
+    /// Trials left `running` by a rig-server that died are marked aborted; returns their ids.
+    pub fn recover_unfinished(&self) -> Result<Vec<String>, CatalogError> {
+        let ids: Vec<String> = {
+            let mut st = self
+                .conn
+                .prepare("SELECT id FROM trials WHERE status = 'running' ORDER BY created_ms")
+                .map_err(|e| self.sql(e))?;
+            st.query_map([], |r| r.get(0))
+                .and_then(Iterator::collect)
+                .map_err(|e| self.sql(e))?
+        };
+        self.conn
+            .execute(
+                "UPDATE trials SET status = 'aborted', finished_ms = ?1,
+                 abort_reason = 'rig-server stopped while the trial was running' WHERE status = 'running'",
+                params![now_ms()],
+            )
+            .map_err(|e| self.sql(e))?;
+        Ok(ids)
+    }
+
+    /// Queue a trial.
+    pub fn enqueue(&self, t: &NewTrial<'_>) -> Result<(), CatalogError> {
+        let config_json =
+            serde_json::to_string(t.config).map_err(|source| CatalogError::BadJson {
+                path: self.path.clone(),
+                id: t.id.into(),
+                column: "config_json",
+                source,
+            })?;
+        self.conn
+            .execute(
+                "INSERT INTO trials (id, batch_id, status, config_json, board, controller, scenario,
+                 seed, rate_hz, duration_s, created_ms) VALUES (?1, ?2, 'queued', ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10)",
+                params![
+                    t.id,
+                    t.batch_id,
+                    config_json,
+                    t.spec.board.to_string(),
+                    t.spec.controller.name(),
+                    t.spec.scenario_name,
+                    // SQLite integers are signed; the bit pattern round-trips.
+                    t.spec.seed as i64,
+                    t.spec.rate_hz,
+                    t.spec.duration_s,
+                    now_ms(),
+                ],
+            )
+            .map_err(|e| self.sql(e))?;
+        Ok(())
+    }
+
+    /// Create a batch (for the batch runner; trials then name it in [`NewTrial::batch_id`]).
+    pub fn create_batch(
+        &self,
+        id: &str,
+        name: &str,
+        config_json: &str,
+    ) -> Result<(), CatalogError> {
+        self.conn
+            .execute(
+                "INSERT INTO batches (id, name, created_ms, config_json) VALUES (?1, ?2, ?3, ?4)",
+                params![id, name, now_ms(), config_json],
+            )
+            .map_err(|e| self.sql(e))?;
+        Ok(())
+    }
+
+    /// Take the oldest queued trial and mark it running.
+    pub fn start_next(&self) -> Result<Option<TrialRow>, CatalogError> {
+        let id: Option<String> = self
+            .conn
+            .query_row(
+                "UPDATE trials SET status = 'running', started_ms = ?1 WHERE id =
+                 (SELECT id FROM trials WHERE status = 'queued' ORDER BY created_ms, rowid LIMIT 1)
+                 RETURNING id",
+                params![now_ms()],
+                |r| r.get(0),
+            )
+            .optional()
+            .map_err(|e| self.sql(e))?;
+        match id {
+            Some(id) => self.get(&id),
+            None => Ok(None),
+        }
+    }
+
+    /// Record how a trial ended.
+    pub fn finish(&self, outcome: &TrialOutcome) -> Result<(), CatalogError> {
+        let r = &outcome.report;
+        let bad = |column, source| CatalogError::BadJson {
+            path: self.path.clone(),
+            id: outcome.trial_id.clone(),
+            column,
+            source,
+        };
+        let report_json = serde_json::to_string(r).map_err(|e| bad("report_json", e))?;
+        let hello_json = match &r.hello {
+            Some(h) => Some(serde_json::to_string(h).map_err(|e| bad("hello_json", e))?),
+            None => None,
+        };
+        let mcap = outcome
+            .mcap
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned());
+        self.conn
+            .execute(
+                "UPDATE trials SET status = ?2, abort_reason = ?3, finished_ms = ?4, report_json = ?5,
+                 hello_json = ?6, mcap = ?7, peak_error_deg = ?8, settle_time_s = ?9,
+                 rms_error_deg = ?10, deadline_misses = ?11 WHERE id = ?1",
+                params![
+                    outcome.trial_id,
+                    CatalogStatus::from(r.status).name(),
+                    r.abort_reason,
+                    now_ms(),
+                    report_json,
+                    hello_json,
+                    mcap,
+                    r.peak_error_deg,
+                    r.settle_time_s,
+                    r.rms_error_deg,
+                    r.deadline_misses as i64,
+                ],
+            )
+            .map_err(|e| self.sql(e))?;
+        Ok(())
+    }
+
+    /// Mark a trial aborted (a run that failed before it produced a report).
+    pub fn abort(&self, id: &str, reason: &str) -> Result<bool, CatalogError> {
+        let n = self
+            .conn
+            .execute(
+                "UPDATE trials SET status = 'aborted', abort_reason = ?2, finished_ms = ?3
+                 WHERE id = ?1 AND status IN ('queued', 'running')",
+                params![id, reason, now_ms()],
+            )
+            .map_err(|e| self.sql(e))?;
+        Ok(n > 0)
+    }
+
+    /// Abort every queued trial; returns their ids.
+    pub fn abort_queued(&self, reason: &str) -> Result<Vec<String>, CatalogError> {
+        let mut st = self
+            .conn
+            .prepare(
+                "UPDATE trials SET status = 'aborted', abort_reason = ?1, finished_ms = ?2
+                 WHERE status = 'queued' RETURNING id",
+            )
+            .map_err(|e| self.sql(e))?;
+        st.query_map(params![reason, now_ms()], |r| r.get(0))
+            .and_then(Iterator::collect)
+            .map_err(|e| self.sql(e))
+    }
+
+    /// Number of queued trials.
+    pub fn queued(&self) -> Result<u64, CatalogError> {
+        self.conn
+            .query_row(
+                "SELECT COUNT(*) FROM trials WHERE status = 'queued'",
+                [],
+                |r| r.get::<_, i64>(0),
+            )
+            .map(|n| n.max(0) as u64)
+            .map_err(|e| self.sql(e))
+    }
+
+    /// The newest finished trial that has a `Hello` (what the board said last).
+    pub fn last_hello(&self) -> Result<Option<(String, serde_json::Value)>, CatalogError> {
+        let row: Option<(String, String)> = self
+            .conn
+            .query_row(
+                "SELECT board, hello_json FROM trials WHERE hello_json IS NOT NULL
+                 ORDER BY finished_ms DESC LIMIT 1",
+                [],
+                |r| Ok((r.get(0)?, r.get(1)?)),
+            )
+            .optional()
+            .map_err(|e| self.sql(e))?;
+        Ok(row.and_then(|(b, h)| serde_json::from_str(&h).ok().map(|v| (b, v))))
+    }
+
+    /// One trial.
+    pub fn get(&self, id: &str) -> Result<Option<TrialRow>, CatalogError> {
+        let sql = format!("SELECT {ROW_COLUMNS} FROM trials WHERE id = ?1");
+        let raw = self
+            .conn
+            .query_row(&sql, params![id], RawRow::read)
+            .optional()
+            .map_err(|e| self.sql(e))?;
+        raw.map(|r| r.parse(&self.path)).transpose()
+    }
+
+    /// Trials matching `f`, newest first.
+    pub fn list(&self, f: &TrialFilter) -> Result<Vec<TrialRow>, CatalogError> {
+        let sql = format!(
+            "SELECT {ROW_COLUMNS} FROM trials WHERE (?1 IS NULL OR status = ?1)
+             AND (?2 IS NULL OR controller = ?2) AND (?3 IS NULL OR scenario = ?3)
+             AND (?4 IS NULL OR board = ?4) AND (?5 IS NULL OR batch_id = ?5)
+             ORDER BY created_ms DESC, rowid DESC LIMIT ?6 OFFSET ?7"
+        );
+        let mut st = self.conn.prepare(&sql).map_err(|e| self.sql(e))?;
+        let raws: Vec<RawRow> = st
+            .query_map(
+                params![
+                    f.status.map(CatalogStatus::name),
+                    f.controller,
+                    f.scenario,
+                    f.board,
+                    f.batch_id,
+                    f.limit.unwrap_or(100).min(1000),
+                    f.offset.unwrap_or(0),
+                ],
+                RawRow::read,
+            )
+            .and_then(Iterator::collect)
+            .map_err(|e| self.sql(e))?;
+        raws.into_iter().map(|r| r.parse(&self.path)).collect()
+    }
+}
+
+struct RawRow {
+    id: String,
+    batch_id: Option<String>,
+    status: String,
+    abort_reason: Option<String>,
+    config_json: String,
+    board: String,
+    controller: String,
+    scenario: String,
+    seed: i64,
+    rate_hz: f64,
+    duration_s: f64,
+    created_ms: i64,
+    started_ms: Option<i64>,
+    finished_ms: Option<i64>,
+    report_json: Option<String>,
+    mcap: Option<String>,
+}
+
+impl RawRow {
+    fn read(r: &Row<'_>) -> rusqlite::Result<Self> {
+        Ok(Self {
+            id: r.get(0)?,
+            batch_id: r.get(1)?,
+            status: r.get(2)?,
+            abort_reason: r.get(3)?,
+            config_json: r.get(4)?,
+            board: r.get(5)?,
+            controller: r.get(6)?,
+            scenario: r.get(7)?,
+            seed: r.get(8)?,
+            rate_hz: r.get(9)?,
+            duration_s: r.get(10)?,
+            created_ms: r.get(11)?,
+            started_ms: r.get(12)?,
+            finished_ms: r.get(13)?,
+            report_json: r.get(14)?,
+            mcap: r.get(15)?,
+        })
+    }
+
+    fn parse(self, path: &Path) -> Result<TrialRow, CatalogError> {
+        let bad = |column, source| CatalogError::BadJson {
+            path: path.to_path_buf(),
+            id: self.id.clone(),
+            column,
+            source,
+        };
+        let config = serde_json::from_str(&self.config_json).map_err(|e| bad("config_json", e))?;
+        let report = match &self.report_json {
+            Some(s) => Some(serde_json::from_str(s).map_err(|e| bad("report_json", e))?),
+            None => None,
+        };
+        // An unknown status can only come from a newer writer; show it as aborted, not fail.
+        let status = CatalogStatus::from_name(&self.status).unwrap_or(CatalogStatus::Aborted);
+        Ok(TrialRow {
+            id: self.id,
+            batch_id: self.batch_id,
+            status,
+            abort_reason: self.abort_reason,
+            config,
+            board: self.board,
+            controller: self.controller,
+            scenario: self.scenario,
+            seed: self.seed as u64,
+            rate_hz: self.rate_hz,
+            duration_s: self.duration_s,
+            created_ms: self.created_ms,
+            started_ms: self.started_ms,
+            finished_ms: self.finished_ms,
+            report,
+            has_mcap: self.mcap.is_some(),
+        })
+    }
+}

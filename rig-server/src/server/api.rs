@@ -1,0 +1,288 @@
+//! JSON handlers for trials, the emergency stop and the board panel.
+
+use std::sync::atomic::Ordering;
+
+use axum::Json;
+use axum::body::Bytes;
+use axum::extract::rejection::{PathRejection, QueryRejection};
+use axum::extract::{Path, Query, Request, State};
+use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
+use axum::response::{IntoResponse, Response};
+use serde::Serialize;
+use tower::ServiceExt;
+
+use crate::catalog::{CatalogStatus, NewTrial, TrialFilter, TrialRow};
+use crate::config::{FieldError, TrialConfig};
+
+use super::AppState;
+use super::error::ApiError;
+use super::state::{BoardState, lock};
+use super::worker::LiveMessage;
+
+/// A checked trial id from the path; never build a path from anything else.
+pub fn trial_id(p: Result<Path<String>, PathRejection>) -> Result<String, ApiError> {
+    let Ok(Path(id)) = p else {
+        return Err(ApiError::bad_request(
+            "the trial id in the path is not readable",
+        ));
+    };
+    if crate::trial::valid_trial_id(&id) {
+        Ok(id)
+    } else {
+        Err(ApiError::bad_request(format!(
+            "{id:?} is not a trial id (1–64 characters of a–z, 0–9 and -)"
+        )))
+    }
+}
+
+/// The row of a trial, or 404.
+pub fn find(state: &AppState, id: &str) -> Result<TrialRow, ApiError> {
+    lock(&state.shared.catalog)
+        .get(id)?
+        .ok_or_else(|| ApiError::not_found(format!("no trial {id}")))
+}
+
+/// Parse the body of `POST /api/trials`, naming the field on a type error or an unknown field.
+pub fn parse_config(headers: &HeaderMap, body: &[u8]) -> Result<TrialConfig, ApiError> {
+    let is_json = headers
+        .get(header::CONTENT_TYPE)
+        .and_then(|v| v.to_str().ok())
+        .is_some_and(|v| {
+            v.trim_start()
+                .to_ascii_lowercase()
+                .starts_with("application/json")
+        });
+    if !is_json {
+        // Also keeps a cross-site form post from starting motors: JSON needs a CORS preflight.
+        return Err(ApiError::new(
+            StatusCode::UNSUPPORTED_MEDIA_TYPE,
+            "send the trial configuration as Content-Type: application/json",
+        ));
+    }
+    let de = &mut serde_json::Deserializer::from_slice(body);
+    match serde_path_to_error::deserialize::<_, TrialConfig>(de) {
+        Ok(c) => Ok(c),
+        Err(e) => {
+            let path = e.path().to_string();
+            let inner = e.into_inner();
+            if inner.is_syntax() || inner.is_eof() || inner.is_io() {
+                return Err(ApiError::bad_request(format!("malformed JSON: {inner}")));
+            }
+            let text = inner.to_string();
+            // For an unknown key the path ends at the struct holding it; name the key itself.
+            let field = match text
+                .strip_prefix("unknown field `")
+                .and_then(|r| r.split_once('`'))
+            {
+                Some((key, _)) if path == "." => key.to_string(),
+                Some((key, _)) if !path.ends_with(key) => format!("{path}.{key}"),
+                _ => path,
+            };
+            Err(ApiError::invalid(
+                format!("invalid trial configuration: {field}: {text}"),
+                vec![FieldError {
+                    field,
+                    message: text,
+                }],
+            ))
+        }
+    }
+}
+
+/// `POST /api/trials`: check and queue; 201 with the row.
+pub async fn create_trial(
+    State(state): State<AppState>,
+    headers: HeaderMap,
+    body: Bytes,
+) -> Result<Response, ApiError> {
+    let config = parse_config(&headers, &body)?;
+    let spec = config.check().map_err(|e| {
+        let names: Vec<&str> = e.0.iter().map(|f| f.field.as_str()).collect();
+        ApiError::invalid(
+            format!("invalid trial configuration: {}", names.join(", ")),
+            e.0,
+        )
+    })?;
+    let id = crate::trial::new_trial_id();
+    let row = {
+        // Under `running`, so an emergency stop is wholly before or after this.
+        let _running = lock(&state.shared.running);
+        // Queuing a trial is the explicit act that releases a latched emergency stop.
+        lock(&state.shared.board).estop_latched = false;
+        let catalog = lock(&state.shared.catalog);
+        catalog.enqueue(&NewTrial {
+            id: &id,
+            config: &config,
+            spec: &spec,
+            batch_id: None,
+        })?;
+        catalog
+            .get(&id)?
+            .ok_or_else(|| ApiError::internal("queuing the trial", &"row vanished"))?
+    };
+    state.shared.kick();
+    let location = HeaderValue::from_str(&format!("/api/trials/{id}"))
+        .unwrap_or_else(|_| HeaderValue::from_static("/api/trials"));
+    Ok((
+        StatusCode::CREATED,
+        [(header::LOCATION, location)],
+        Json(row),
+    )
+        .into_response())
+}
+
+#[derive(Serialize)]
+struct TrialList {
+    trials: Vec<TrialRow>,
+}
+
+/// `GET /api/trials?status=&controller=&scenario=&board=&batch_id=&limit=&offset=`.
+pub async fn list_trials(
+    State(state): State<AppState>,
+    q: Result<Query<TrialFilter>, QueryRejection>,
+) -> Result<Json<impl Serialize>, ApiError> {
+    let Query(filter) = q.map_err(|e| {
+        let statuses: Vec<&str> = CatalogStatus::ALL.iter().map(|s| s.name()).collect();
+        ApiError::bad_request(format!(
+            "{} (filters: status={}, controller, scenario, board, batch_id, limit, offset)",
+            e.body_text(),
+            statuses.join("|")
+        ))
+    })?;
+    let trials = lock(&state.shared.catalog).list(&filter)?;
+    Ok(Json(TrialList { trials }))
+}
+
+/// `GET /api/trials/{id}`.
+pub async fn get_trial(
+    State(state): State<AppState>,
+    p: Result<Path<String>, PathRejection>,
+) -> Result<Json<TrialRow>, ApiError> {
+    let id = trial_id(p)?;
+    Ok(Json(find(&state, &id)?))
+}
+
+/// `GET /api/trials/{id}/mcap`: the archive as a download.
+pub async fn trial_mcap(
+    State(state): State<AppState>,
+    p: Result<Path<String>, PathRejection>,
+    req: Request,
+) -> Result<Response, ApiError> {
+    let id = trial_id(p)?;
+    let row = find(&state, &id)?;
+    if !row.has_mcap {
+        return Err(ApiError::not_found(format!(
+            "trial {id} has no archive (it is {})",
+            row.status.name()
+        )));
+    }
+    let path = state.shared.mcap_dir.join(format!("{id}.mcap"));
+    if !path.is_file() {
+        return Err(ApiError::not_found(format!(
+            "the archive of trial {id} is gone from disk"
+        )));
+    }
+    // ServeFile streams the file and answers range requests.
+    let served = tower_http::services::ServeFile::new(&path)
+        .oneshot(req)
+        .await;
+    // ServeFile reports I/O errors as responses; its error type is Infallible.
+    let mut resp = served.unwrap_or_else(|never| match never {});
+    if resp.status().is_success() {
+        // MCAP has no registered media type; octet-stream makes browsers download it.
+        let h = resp.headers_mut();
+        h.insert(
+            header::CONTENT_TYPE,
+            HeaderValue::from_static("application/octet-stream"),
+        );
+        if let Ok(v) = HeaderValue::from_str(&format!("attachment; filename=\"{id}.mcap\"")) {
+            h.insert(header::CONTENT_DISPOSITION, v);
+        }
+    }
+    Ok(resp.into_response())
+}
+
+/// `POST /api/trials/{id}/stop`: a running trial is told to stop (202); a queued one is
+/// cancelled (200); a finished one is a 409.
+pub async fn stop_trial(
+    State(state): State<AppState>,
+    p: Result<Path<String>, PathRejection>,
+) -> Result<Response, ApiError> {
+    let id = trial_id(p)?;
+    let running = lock(&state.shared.running);
+    if let Some(r) = running.as_ref().filter(|r| r.id == id) {
+        r.ctl.stop.store(true, Ordering::Relaxed);
+        drop(running);
+        let row = find(&state, &id)?;
+        return Ok((StatusCode::ACCEPTED, Json(row)).into_response());
+    }
+    let catalog = lock(&state.shared.catalog);
+    let row = catalog
+        .get(&id)?
+        .ok_or_else(|| ApiError::not_found(format!("no trial {id}")))?;
+    if row.status == CatalogStatus::Queued {
+        catalog.abort(&id, "stopped before it started")?;
+        let row = catalog.get(&id)?.unwrap_or(row);
+        return Ok((StatusCode::OK, Json(row)).into_response());
+    }
+    Err(ApiError::new(
+        StatusCode::CONFLICT,
+        format!("trial {id} is already {}", row.status.name()),
+    ))
+}
+
+#[derive(Serialize)]
+struct EstopResult {
+    estop_latched: bool,
+    stopped_trial: Option<String>,
+    aborted_queued: Vec<String>,
+}
+
+/// `POST /api/estop`: the running trial sends EmergencyStop at its next period; every queued
+/// trial is cancelled; the latch holds until a trial is queued explicitly.
+pub async fn estop(State(state): State<AppState>) -> Result<Json<impl Serialize>, ApiError> {
+    let (stopped_trial, aborted_queued) = {
+        let running = lock(&state.shared.running);
+        // First: the flag the engine checks every period.
+        let stopped = running.as_ref().map(|r| {
+            r.ctl.estop.store(true, Ordering::Relaxed);
+            r.id.clone()
+        });
+        lock(&state.shared.board).estop_latched = true;
+        let aborted = lock(&state.shared.catalog).abort_queued("emergency stop")?;
+        (stopped, aborted)
+    };
+    tracing::warn!(
+        "emergency stop: trial {:?} stopped, {} queued trial(s) cancelled",
+        stopped_trial,
+        aborted_queued.len()
+    );
+    state.shared.broadcast(&LiveMessage::Estop {
+        stopped_trial: stopped_trial.as_deref(),
+        aborted_queued: &aborted_queued,
+    });
+    Ok(Json(EstopResult {
+        estop_latched: true,
+        stopped_trial,
+        aborted_queued,
+    }))
+}
+
+#[derive(Serialize)]
+struct BoardPanel {
+    #[serde(flatten)]
+    board: BoardState,
+    queued: u64,
+}
+
+/// `GET /api/board`.
+pub async fn board(State(state): State<AppState>) -> Result<Json<impl Serialize>, ApiError> {
+    let board = lock(&state.shared.board).clone();
+    let queued = lock(&state.shared.catalog).queued()?;
+    Ok(Json(BoardPanel { board, queued }))
+}
+
+/// Unknown `/api/...` path.
+pub async fn api_not_found(uri: axum::http::Uri) -> ApiError {
+    ApiError::not_found(format!("no API route {}", uri.path()))
+}

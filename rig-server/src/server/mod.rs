@@ -1,0 +1,234 @@
+//! The dashboard server: the JSON API, the live WebSocket, the embedded page, and the worker
+//! thread that flies queued trials one at a time.
+//!
+//! [`app`] builds the router from an [`AppState`], so the API is tested without a socket.
+
+mod api;
+mod assets;
+mod auth;
+mod error;
+mod presets;
+mod series;
+mod state;
+mod worker;
+mod ws;
+
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::Ordering;
+use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
+
+use anyhow::Context;
+use axum::Router;
+use axum::routing::{get, post};
+use tokio::sync::broadcast;
+
+use crate::boards::BoardOptions;
+use crate::catalog::Catalog;
+
+pub use auth::{BindError, COOKIE, check_bind};
+pub use error::ApiError;
+pub use state::{BoardState, LIVE_BUFFER, LinkCounters, LinkState};
+pub use worker::LiveMessage;
+
+use state::{Shared, lock};
+
+/// `rig-server serve`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct ServeArgs {
+    /// Address to listen on (port 0: any free port). Anything but loopback needs --token.
+    #[arg(long, env = "HILRIG_BIND", default_value = "127.0.0.1:8080")]
+    pub bind: SocketAddr,
+    /// Token every API call and the WebSocket must present (Bearer header or login cookie).
+    #[arg(long, env = "HILRIG_TOKEN", hide_env_values = true)]
+    pub token: Option<String>,
+    /// Catalog and MCAP files (default: the platform's data directory, e.g. ~/.local/share/hilrig).
+    #[arg(long, env = "HILRIG_DATA_DIR")]
+    pub data_dir: Option<PathBuf>,
+    /// The STM32 image for `qemu` trials (default: HILRIG_QEMU_ELF or the xtask build).
+    #[arg(long)]
+    pub qemu_elf: Option<PathBuf>,
+}
+
+/// The platform's data directory for hilrig.
+pub fn default_data_dir() -> PathBuf {
+    directories::ProjectDirs::from("", "", "hilrig")
+        .map(|d| d.data_dir().to_path_buf())
+        .unwrap_or_else(|| PathBuf::from("hilrig-data"))
+}
+
+/// What the server needs to start.
+#[derive(Debug, Clone)]
+pub struct ServerConfig {
+    /// Catalog and `trials/*.mcap` go here.
+    pub data_dir: PathBuf,
+    /// API token.
+    pub token: Option<String>,
+    /// How to start boards.
+    pub board_opts: BoardOptions,
+}
+
+/// The handlers' state; clones share one server.
+#[derive(Clone)]
+pub struct AppState {
+    shared: Arc<Shared>,
+    worker: Arc<Mutex<Option<JoinHandle<()>>>>,
+}
+
+impl AppState {
+    /// Open the catalog (marking trials a crash left running as aborted) and start the worker,
+    /// which resumes any queued trials.
+    pub fn start(config: ServerConfig) -> anyhow::Result<Self> {
+        let mcap_dir = config.data_dir.join("trials");
+        std::fs::create_dir_all(&mcap_dir)
+            .with_context(|| format!("creating {}", mcap_dir.display()))?;
+        let catalog = Catalog::open(&config.data_dir)?;
+        let recovered = catalog.recover_unfinished()?;
+        for id in &recovered {
+            tracing::warn!("trial {id} was running when rig-server stopped; marked aborted");
+        }
+        let queued = catalog.queued()?;
+        if queued > 0 {
+            tracing::info!("resuming {queued} queued trial(s)");
+        }
+        let mut board = Shared::new_board_state();
+        if let Ok(Some((name, hello))) = catalog.last_hello() {
+            board.board = name;
+            board.hello = serde_json::from_value(hello).ok();
+        }
+        let (live, _) = broadcast::channel(LIVE_BUFFER);
+        let (kick, kicked) = std::sync::mpsc::sync_channel(1);
+        let shared = Arc::new(Shared {
+            catalog: Mutex::new(catalog),
+            mcap_dir,
+            data_dir: config.data_dir,
+            token: config.token,
+            board_opts: config.board_opts,
+            live,
+            board: Mutex::new(board),
+            running: Mutex::new(None),
+            kick,
+            shutdown: std::sync::atomic::AtomicBool::new(false),
+        });
+        let for_worker = Arc::clone(&shared);
+        let handle = std::thread::Builder::new()
+            .name("trial-worker".into())
+            .spawn(move || worker::run(for_worker, kicked))
+            .context("starting the trial worker thread")?;
+        Ok(Self {
+            shared,
+            worker: Arc::new(Mutex::new(Some(handle))),
+        })
+    }
+
+    fn token(&self) -> Option<&str> {
+        self.shared.token.as_deref()
+    }
+
+    /// The data directory.
+    pub fn data_dir(&self) -> &Path {
+        &self.shared.data_dir
+    }
+
+    /// A receiver of the live messages (JSON text), as the WebSocket gets them.
+    pub fn subscribe(&self) -> broadcast::Receiver<axum::extract::ws::Utf8Bytes> {
+        self.shared.live.subscribe()
+    }
+
+    /// Stop the running trial (the engine disarms the board), leave the queue for the next start,
+    /// and wait for the worker to exit.
+    pub fn shutdown(&self) {
+        self.shared.shutdown.store(true, Ordering::Relaxed);
+        if let Some(r) = lock(&self.shared.running).as_ref() {
+            r.ctl.stop.store(true, Ordering::Relaxed);
+        }
+        self.shared.kick();
+        if let Some(h) = lock(&self.worker).take() {
+            let _ = h.join();
+        }
+    }
+}
+
+/// The whole HTTP surface.
+pub fn app(state: AppState) -> Router {
+    let api = Router::new()
+        .route("/trials", post(api::create_trial).get(api::list_trials))
+        .route("/trials/{id}", get(api::get_trial))
+        .route("/trials/{id}/mcap", get(api::trial_mcap))
+        .route("/trials/{id}/series", get(series::trial_series))
+        .route("/trials/{id}/stop", post(api::stop_trial))
+        .route("/estop", post(api::estop))
+        .route("/board", get(api::board))
+        .route("/presets", get(presets::presets))
+        .route("/live", get(ws::live))
+        .fallback(api::api_not_found)
+        .route_layer(axum::middleware::from_fn_with_state(
+            state.clone(),
+            auth::require,
+        ))
+        // Outside the token check: how one gets the cookie.
+        .route("/login", post(auth::login))
+        .route("/logout", post(auth::logout));
+    Router::new()
+        .nest("/api", api)
+        .merge(assets::router())
+        .with_state(state)
+}
+
+/// Run the server until Ctrl-C / SIGTERM. Prints `LISTENING http://ADDR` on stdout once bound.
+pub fn serve(args: ServeArgs) -> anyhow::Result<()> {
+    check_bind(&args.bind, args.token.as_deref())?;
+    let data_dir = args.data_dir.clone().unwrap_or_else(default_data_dir);
+    eprintln!("data directory: {}", data_dir.display());
+    let mut board_opts = BoardOptions::default();
+    if let Some(elf) = &args.qemu_elf {
+        board_opts.qemu_elf = elf.clone();
+    }
+    let state = AppState::start(ServerConfig {
+        data_dir,
+        token: args.token.clone(),
+        board_opts,
+    })?;
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .context("starting the async runtime")?;
+    let result = rt.block_on(async {
+        let listener = tokio::net::TcpListener::bind(args.bind)
+            .await
+            .with_context(|| format!("listening on {}", args.bind))?;
+        let addr = listener.local_addr()?;
+        // One line a script can read to find the port.
+        println!("LISTENING http://{addr}");
+        if args.token.is_some() {
+            eprintln!("the API needs the token (Bearer header, or log in on the page)");
+        }
+        axum::serve(listener, app(state.clone()))
+            .with_graceful_shutdown(shutdown_signal())
+            .await
+            .context("serving")
+    });
+    eprintln!("shutting down: stopping the running trial");
+    state.shutdown();
+    result
+}
+
+async fn shutdown_signal() {
+    let ctrl_c = async {
+        let _ = tokio::signal::ctrl_c().await;
+    };
+    let term = async {
+        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+            Ok(mut s) => {
+                s.recv().await;
+            }
+            Err(_) => std::future::pending::<()>().await,
+        }
+    };
+    tokio::select! {
+        () = ctrl_c => {}
+        () = term => {}
+    }
+}

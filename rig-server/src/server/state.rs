@@ -1,0 +1,177 @@
+//! What the handlers and the worker share.
+
+use std::path::PathBuf;
+use std::sync::atomic::AtomicBool;
+use std::sync::{Arc, Mutex, MutexGuard, PoisonError};
+
+use axum::extract::ws::Utf8Bytes;
+use serde::Serialize;
+use tokio::sync::broadcast;
+
+use crate::boards::BoardOptions;
+use crate::catalog::Catalog;
+use crate::engine::{TrialControl, TrialReport};
+
+use super::worker::LiveMessage;
+
+/// Live messages buffered per viewer; a viewer further behind skips ahead (the trial never waits).
+pub const LIVE_BUFFER: usize = 256;
+
+/// A poisoned lock only means a thread panicked mid-update; the data is still the best we have.
+pub fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(PoisonError::into_inner)
+}
+
+/// The state of the link to the board.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum LinkState {
+    /// No trial; the rig holds no link (boards are opened per trial).
+    Idle,
+    /// A trial is opening the board.
+    Opening,
+    /// Periods are flowing.
+    Up,
+    /// The last trial lost the board.
+    Lost,
+}
+
+/// Link counters of the last trial.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub struct LinkCounters {
+    /// Frames sent.
+    pub frames_sent: u64,
+    /// Answers received.
+    pub frames_received: u64,
+    /// Frames corrupted on purpose.
+    pub frames_corrupt: u64,
+    /// Frames dropped on purpose.
+    pub frames_dropped: u64,
+    /// Late or missing answers.
+    pub deadline_misses: u64,
+    /// Bad frames heard from the board.
+    pub rx_bad_frames: u64,
+}
+
+/// The board panel (`GET /api/board`).
+#[derive(Debug, Clone, Serialize)]
+pub struct BoardState {
+    /// Board of the running or last trial.
+    pub board: String,
+    /// Link.
+    pub link: LinkState,
+    /// What the board said it is (kind, firmware version, controllers).
+    pub hello: Option<protocol::Hello>,
+    /// Outputs follow the controller.
+    pub armed: bool,
+    /// The last trial ended because the board stopped answering (its failsafe disarms it).
+    pub failsafe: bool,
+    /// The emergency stop is latched: nothing flies until a trial is queued explicitly.
+    pub estop_latched: bool,
+    /// The trial on the board.
+    pub running_trial: Option<String>,
+    /// Period reached and periods planned of the running trial.
+    pub progress: Option<(u64, u64)>,
+    /// Last round trip, µs.
+    pub last_rtt_us: Option<f64>,
+    /// Last period's lateness, µs.
+    pub last_lateness_us: Option<f64>,
+    /// Counters of the last finished trial.
+    pub counters: Option<LinkCounters>,
+}
+
+impl BoardState {
+    fn new() -> Self {
+        Self {
+            board: "virtual".into(),
+            link: LinkState::Idle,
+            hello: None,
+            armed: false,
+            failsafe: false,
+            estop_latched: false,
+            running_trial: None,
+            progress: None,
+            last_rtt_us: None,
+            last_lateness_us: None,
+            counters: None,
+        }
+    }
+
+    /// The engine disarmed the board (or could not reach it) at the end of a trial.
+    pub fn after_trial(&mut self, r: &TrialReport, estopped: bool) {
+        if r.hello.is_some() {
+            self.hello = r.hello;
+        }
+        let reason = r.abort_reason.as_deref().unwrap_or("");
+        self.failsafe = reason.contains("stopped answering");
+        self.link = if reason.starts_with("link lost")
+            || reason.starts_with("opening board")
+            || self.failsafe
+        {
+            LinkState::Lost
+        } else {
+            LinkState::Idle
+        };
+        self.armed = false;
+        self.estop_latched |= estopped;
+        self.running_trial = None;
+        self.counters = Some(LinkCounters {
+            frames_sent: r.frames_sent,
+            frames_received: r.frames_received,
+            frames_corrupt: r.frames_corrupt,
+            frames_dropped: r.frames_dropped,
+            deadline_misses: r.deadline_misses,
+            rx_bad_frames: r.rx_bad_frames,
+        });
+    }
+}
+
+/// The trial on the board and its flags.
+pub struct Running {
+    /// Trial id.
+    pub id: String,
+    /// Its stop and emergency-stop flags.
+    pub ctl: Arc<TrialControl>,
+}
+
+/// Shared by handlers and the worker. Lock order: `running`, then `board`, then `catalog`.
+pub struct Shared {
+    /// The catalog (short statements only; held for microseconds).
+    pub catalog: Mutex<Catalog>,
+    /// Where MCAP files go.
+    pub mcap_dir: PathBuf,
+    /// The data directory.
+    pub data_dir: PathBuf,
+    /// API token.
+    pub token: Option<String>,
+    /// How to start boards.
+    pub board_opts: BoardOptions,
+    /// Live messages, serialised once.
+    pub live: broadcast::Sender<Utf8Bytes>,
+    /// Board panel.
+    pub board: Mutex<BoardState>,
+    /// The trial on the board.
+    pub running: Mutex<Option<Running>>,
+    /// Wakes the worker.
+    pub kick: std::sync::mpsc::SyncSender<()>,
+    /// Ends the worker.
+    pub shutdown: AtomicBool,
+}
+
+impl Shared {
+    /// Send to every live viewer; nobody listening is fine.
+    pub fn broadcast(&self, msg: &LiveMessage<'_>) {
+        if let Some(text) = msg.to_text() {
+            let _ = self.live.send(text);
+        }
+    }
+
+    /// Wake the worker (a full slot means it is already awake).
+    pub fn kick(&self) {
+        let _ = self.kick.try_send(());
+    }
+
+    pub(super) fn new_board_state() -> BoardState {
+        BoardState::new()
+    }
+}

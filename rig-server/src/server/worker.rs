@@ -1,0 +1,196 @@
+//! The trial worker: one std::thread (the engine blocks and paces in real time, so it must not
+//! share tokio's workers) that takes queued trials from the catalog one at a time.
+
+use std::sync::Arc;
+use std::sync::atomic::Ordering;
+use std::sync::mpsc::RecvTimeoutError;
+use std::time::Duration;
+
+use axum::extract::ws::Utf8Bytes;
+use serde::Serialize;
+
+use crate::catalog::{CatalogStatus, TrialRow};
+use crate::engine::{LiveSample, TrialControl, TrialReport};
+
+use super::state::{LinkState, Running, Shared, lock};
+
+/// How often the worker looks at the catalog without being kicked (another process may queue).
+const POLL: Duration = Duration::from_millis(500);
+
+/// What the live WebSocket carries, one JSON object per message.
+#[derive(Debug, Serialize)]
+#[serde(tag = "type", rename_all = "snake_case")]
+pub enum LiveMessage<'a> {
+    /// A trial took the board.
+    Started {
+        /// Trial id.
+        trial_id: &'a str,
+        /// Board.
+        board: &'a str,
+        /// Controller.
+        controller: &'a str,
+        /// Scenario.
+        scenario: &'a str,
+        /// Control rate, Hz.
+        rate_hz: f64,
+        /// Planned length, s.
+        duration_s: f64,
+    },
+    /// One decimated sample (~50 Hz of simulated time).
+    Sample {
+        /// Trial id.
+        trial_id: &'a str,
+        /// The sample.
+        #[serde(flatten)]
+        sample: &'a LiveSample,
+    },
+    /// A trial ended.
+    Finished {
+        /// Trial id.
+        trial_id: &'a str,
+        /// How.
+        status: CatalogStatus,
+        /// Why it was aborted.
+        abort_reason: Option<&'a str>,
+        /// Its metrics.
+        report: Option<&'a TrialReport>,
+    },
+    /// The operator pressed the emergency stop.
+    Estop {
+        /// The trial it stopped.
+        stopped_trial: Option<&'a str>,
+        /// Queued trials it cancelled.
+        aborted_queued: &'a [String],
+    },
+}
+
+impl LiveMessage<'_> {
+    /// Serialised once, shared by every viewer.
+    pub fn to_text(&self) -> Option<Utf8Bytes> {
+        serde_json::to_string(self).ok().map(Utf8Bytes::from)
+    }
+}
+
+/// Run until `shared.shutdown`.
+pub fn run(shared: Arc<Shared>, kick: std::sync::mpsc::Receiver<()>) {
+    while !shared.shutdown.load(Ordering::Relaxed) {
+        match take_next(&shared) {
+            Some((row, ctl)) => {
+                fly(&shared, &row, &ctl);
+                *lock(&shared.running) = None;
+            }
+            None => match kick.recv_timeout(POLL) {
+                Ok(()) | Err(RecvTimeoutError::Timeout) => {}
+                Err(RecvTimeoutError::Disconnected) => break,
+            },
+        }
+    }
+}
+
+/// Under the `running` lock, so an emergency stop sees either no trial or this one with its
+/// control installed, never one in between.
+fn take_next(shared: &Shared) -> Option<(TrialRow, Arc<TrialControl>)> {
+    let mut running = lock(&shared.running);
+    if lock(&shared.board).estop_latched {
+        // Nothing flies after an emergency stop until someone queues a trial explicitly.
+        return None;
+    }
+    let row = match lock(&shared.catalog).start_next() {
+        Ok(r) => r?,
+        Err(e) => {
+            tracing::error!("taking the next queued trial: {e}");
+            return None;
+        }
+    };
+    let ctl = crate::engine::control();
+    *running = Some(Running {
+        id: row.id.clone(),
+        ctl: Arc::clone(&ctl),
+    });
+    let mut b = lock(&shared.board);
+    b.board = row.board.clone();
+    b.link = LinkState::Opening;
+    b.running_trial = Some(row.id.clone());
+    b.progress = None;
+    Some((row, ctl))
+}
+
+fn fly(shared: &Shared, row: &TrialRow, ctl: &TrialControl) {
+    let id = row.id.as_str();
+    let spec = match row.config.check() {
+        Ok(s) => s,
+        Err(e) => {
+            // Only possible if the rules changed since it was queued (a resumed queue).
+            finish_failed(shared, id, &format!("configuration no longer valid: {e}"));
+            return;
+        }
+    };
+    shared.broadcast(&LiveMessage::Started {
+        trial_id: id,
+        board: &row.board,
+        controller: &row.controller,
+        scenario: &row.scenario,
+        rate_hz: spec.rate_hz,
+        duration_s: spec.duration_s,
+    });
+    let mut on_sample = |s: &LiveSample| {
+        {
+            let mut b = lock(&shared.board);
+            b.link = LinkState::Up;
+            b.armed = s.armed;
+            b.last_rtt_us = s.rtt_us;
+            b.last_lateness_us = Some(s.lateness_us);
+            b.progress = Some((s.k, s.periods));
+        }
+        shared.broadcast(&LiveMessage::Sample {
+            trial_id: id,
+            sample: s,
+        });
+    };
+    let result = crate::trial::run(
+        &spec,
+        id,
+        &shared.mcap_dir,
+        &shared.board_opts,
+        ctl,
+        Some(&mut on_sample),
+    );
+    match result {
+        Ok(outcome) => {
+            if let Err(e) = lock(&shared.catalog).finish(&outcome) {
+                tracing::error!("recording trial {id}: {e}");
+            }
+            let r = &outcome.report;
+            {
+                let mut b = lock(&shared.board);
+                b.after_trial(r, ctl.estop.load(Ordering::Relaxed));
+            }
+            shared.broadcast(&LiveMessage::Finished {
+                trial_id: id,
+                status: r.status.into(),
+                abort_reason: r.abort_reason.as_deref(),
+                report: Some(r),
+            });
+        }
+        Err(e) => finish_failed(shared, id, &format!("{e:#}")),
+    }
+}
+
+fn finish_failed(shared: &Shared, id: &str, reason: &str) {
+    tracing::error!("trial {id}: {reason}");
+    if let Err(e) = lock(&shared.catalog).abort(id, reason) {
+        tracing::error!("recording trial {id}: {e}");
+    }
+    {
+        let mut b = lock(&shared.board);
+        b.link = LinkState::Lost;
+        b.armed = false;
+        b.running_trial = None;
+    }
+    shared.broadcast(&LiveMessage::Finished {
+        trial_id: id,
+        status: CatalogStatus::Aborted,
+        abort_reason: Some(reason),
+        report: None,
+    });
+}

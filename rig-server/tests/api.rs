@@ -1,0 +1,562 @@
+//! The JSON API through `tower::ServiceExt::oneshot`, no socket. Trials fly the in-process board
+//! (fast, no pty) except one against the default virtual board (this crate's own binary).
+// Test helpers too: a panic with the value is the failure report.
+#![allow(clippy::unwrap_used)]
+
+use std::time::{Duration, Instant};
+
+use axum::Router;
+use axum::body::{Body, Bytes};
+use axum::http::{HeaderMap, Request, StatusCode, header};
+use serde_json::{Value, json};
+use tower::ServiceExt;
+
+use rig_server::boards::BoardOptions;
+use rig_server::server::{AppState, ServerConfig, app};
+
+const TOKEN: &str = "test-token-0123456789";
+/// The first 8 bytes of every MCAP file (MCAP spec, "Magic").
+const MCAP_MAGIC: &[u8] = b"\x89MCAP0\r\n";
+
+fn board_opts() -> BoardOptions {
+    BoardOptions {
+        virtual_board: vec![
+            env!("CARGO_BIN_EXE_rig-server").into(),
+            "board-virtual".into(),
+        ],
+        ..BoardOptions::default()
+    }
+}
+
+fn server(token: Option<&str>) -> (Router, AppState, tempfile::TempDir) {
+    let dir = tempfile::tempdir().unwrap();
+    let state = AppState::start(ServerConfig {
+        data_dir: dir.path().to_path_buf(),
+        token: token.map(str::to_string),
+        board_opts: board_opts(),
+    })
+    .unwrap();
+    (app(state.clone()), state, dir)
+}
+
+async fn send(app: &Router, req: Request<Body>) -> (StatusCode, HeaderMap, Bytes) {
+    let resp = app.clone().oneshot(req).await.unwrap();
+    let status = resp.status();
+    let headers = resp.headers().clone();
+    let body = axum::body::to_bytes(resp.into_body(), usize::MAX)
+        .await
+        .unwrap();
+    (status, headers, body)
+}
+
+async fn get(app: &Router, uri: &str) -> (StatusCode, Value) {
+    let (s, _, b) = send(app, Request::get(uri).body(Body::empty()).unwrap()).await;
+    (s, serde_json::from_slice(&b).unwrap_or(Value::Null))
+}
+
+async fn post_json(app: &Router, uri: &str, body: &Value) -> (StatusCode, Value) {
+    let req = Request::post(uri)
+        .header(header::CONTENT_TYPE, "application/json")
+        .body(Body::from(body.to_string()))
+        .unwrap();
+    let (s, _, b) = send(app, req).await;
+    (s, serde_json::from_slice(&b).unwrap_or(Value::Null))
+}
+
+async fn post_empty(app: &Router, uri: &str) -> (StatusCode, Value) {
+    let (s, _, b) = send(app, Request::post(uri).body(Body::empty()).unwrap()).await;
+    (s, serde_json::from_slice(&b).unwrap_or(Value::Null))
+}
+
+async fn create(app: &Router, body: Value) -> String {
+    let (s, v) = post_json(app, "/api/trials", &body).await;
+    assert_eq!(s, StatusCode::CREATED, "{v}");
+    assert_eq!(v["status"], "queued");
+    v["id"].as_str().unwrap().to_string()
+}
+
+async fn wait_status(app: &Router, id: &str, pred: impl Fn(&str) -> bool) -> Value {
+    let deadline = Instant::now() + Duration::from_secs(30);
+    loop {
+        let (s, v) = get(app, &format!("/api/trials/{id}")).await;
+        assert_eq!(s, StatusCode::OK, "{v}");
+        if pred(v["status"].as_str().unwrap()) {
+            return v;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "trial {id} stuck at {}",
+            v["status"]
+        );
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+}
+
+async fn wait_final(app: &Router, id: &str) -> Value {
+    wait_status(app, id, |s| {
+        matches!(s, "completed" | "crashed" | "aborted")
+    })
+    .await
+}
+
+fn fields(v: &Value) -> Vec<String> {
+    v["fields"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|f| f["field"].as_str().unwrap().to_string())
+        .collect()
+}
+
+#[tokio::test]
+async fn a_good_trial_is_queued_flown_listed_and_filtered() {
+    let (app, _state, _dir) = server(None);
+    // paper-exp1's onset is at 0.5 s; metrics count from there.
+    let id = create(
+        &app,
+        json!({"board": "in-process", "duration_s": 1.0, "seed": 7}),
+    )
+    .await;
+    let t = wait_final(&app, &id).await;
+    assert_eq!(t["status"], "completed", "{t}");
+    assert_eq!(t["report"]["periods"], 1000);
+    assert_eq!(t["seed"], 7);
+    assert_eq!(t["config"]["board"], "in-process");
+    assert!(t["report"]["peak_error_deg"].as_f64().unwrap() > 0.0);
+    assert_eq!(t["has_mcap"], true);
+    assert!(t["finished_ms"].as_i64().unwrap() >= t["started_ms"].as_i64().unwrap());
+
+    let (s, list) = get(&app, "/api/trials").await;
+    assert_eq!(s, StatusCode::OK);
+    assert_eq!(list["trials"][0]["id"], id.as_str());
+    let (_, done) = get(&app, "/api/trials?status=completed&controller=clf").await;
+    assert_eq!(done["trials"].as_array().unwrap().len(), 1);
+    let (_, none) = get(&app, "/api/trials?controller=pid").await;
+    assert!(none["trials"].as_array().unwrap().is_empty());
+    let (_, none) = get(&app, "/api/trials?status=queued").await;
+    assert!(none["trials"].as_array().unwrap().is_empty());
+    let (s, v) = get(&app, "/api/trials?status=flying").await;
+    assert_eq!(s, StatusCode::BAD_REQUEST, "{v}");
+    let (s, _) = get(&app, "/api/trials?colour=red").await;
+    assert_eq!(s, StatusCode::BAD_REQUEST);
+}
+
+#[tokio::test]
+async fn a_bad_configuration_is_a_422_naming_every_field() {
+    let (app, _state, _dir) = server(None);
+    let (s, v) = post_json(
+        &app,
+        "/api/trials",
+        &json!({"controller": "lqr", "rate_hz": 10.0, "clf": {"alpha": -1.0}, "duration_s": 0.5}),
+    )
+    .await;
+    assert_eq!(s, StatusCode::UNPROCESSABLE_ENTITY, "{v}");
+    let mut f = fields(&v);
+    f.sort();
+    assert_eq!(f, ["clf.alpha", "controller", "rate_hz"]);
+
+    let (s, v) = post_json(
+        &app,
+        "/api/trials",
+        &json!({"board": "in-process", "bogus": 1}),
+    )
+    .await;
+    assert_eq!(s, StatusCode::UNPROCESSABLE_ENTITY, "{v}");
+    assert_eq!(fields(&v), ["bogus"]);
+    let (s, v) = post_json(&app, "/api/trials", &json!({"clf": {"alfa": 1.0}})).await;
+    assert_eq!(s, StatusCode::UNPROCESSABLE_ENTITY, "{v}");
+    assert_eq!(fields(&v), ["clf.alfa"]);
+    let (s, v) = post_json(&app, "/api/trials", &json!({"seed": "seven"})).await;
+    assert_eq!(s, StatusCode::UNPROCESSABLE_ENTITY, "{v}");
+    assert_eq!(fields(&v), ["seed"]);
+
+    let (_, list) = get(&app, "/api/trials").await;
+    assert!(
+        list["trials"].as_array().unwrap().is_empty(),
+        "nothing was queued"
+    );
+}
+
+#[tokio::test]
+async fn malformed_json_and_wrong_media_type_are_client_errors() {
+    let (app, _state, _dir) = server(None);
+    let req = Request::post("/api/trials")
+        .header(header::CONTENT_TYPE, "application/json")
+        .body(Body::from("{\"board\": "))
+        .unwrap();
+    let (s, _, b) = send(&app, req).await;
+    assert_eq!(s, StatusCode::BAD_REQUEST);
+    let v: Value = serde_json::from_slice(&b).unwrap();
+    assert!(
+        v["error"].as_str().unwrap().contains("malformed JSON"),
+        "{v}"
+    );
+
+    let req = Request::post("/api/trials")
+        .header(header::CONTENT_TYPE, "text/plain")
+        .body(Body::from("{}"))
+        .unwrap();
+    let (s, _, _) = send(&app, req).await;
+    assert_eq!(s, StatusCode::UNSUPPORTED_MEDIA_TYPE);
+}
+
+#[tokio::test]
+async fn unknown_ids_are_404_and_bad_ids_400() {
+    let (app, _state, _dir) = server(None);
+    for uri in [
+        "/api/trials/t1-000000-00000000",
+        "/api/trials/t1-000000-00000000/mcap",
+    ] {
+        let (s, v) = get(&app, uri).await;
+        assert_eq!(s, StatusCode::NOT_FOUND, "{uri}: {v}");
+        assert!(v["error"].is_string());
+    }
+    for uri in [
+        "/api/trials/..%2F..%2Fetc%2Fpasswd/mcap",
+        "/api/trials/Trial",
+        "/api/trials/a.mcap",
+        "/api/trials/%2e%2e/series",
+    ] {
+        let (s, v) = get(&app, uri).await;
+        assert_eq!(s, StatusCode::BAD_REQUEST, "{uri}: {v}");
+    }
+    let (s, _) = post_empty(&app, "/api/trials/..%2Fx/stop").await;
+    assert_eq!(s, StatusCode::BAD_REQUEST);
+    let (s, _) = get(&app, "/api/nothing-here").await;
+    assert_eq!(s, StatusCode::NOT_FOUND);
+}
+
+#[tokio::test]
+async fn the_mcap_downloads_and_the_series_reads_back() {
+    let (app, _state, _dir) = server(None);
+    let id = create(&app, json!({"board": "in-process", "duration_s": 0.6})).await;
+    wait_final(&app, &id).await;
+
+    let req = Request::get(format!("/api/trials/{id}/mcap"))
+        .body(Body::empty())
+        .unwrap();
+    let (s, h, b) = send(&app, req).await;
+    assert_eq!(s, StatusCode::OK);
+    assert_eq!(h[header::CONTENT_TYPE], "application/octet-stream");
+    assert!(
+        h[header::CONTENT_DISPOSITION]
+            .to_str()
+            .unwrap()
+            .contains(&format!("{id}.mcap"))
+    );
+    assert!(b.starts_with(MCAP_MAGIC), "{:?}", &b[..b.len().min(8)]);
+    assert!(
+        b.ends_with(MCAP_MAGIC),
+        "a finished file ends with the magic too"
+    );
+
+    let (s, v) = get(&app, &format!("/api/trials/{id}/series?max_points=100")).await;
+    assert_eq!(s, StatusCode::OK, "{v}");
+    assert_eq!(v["periods"], 600);
+    let n = v["t_s"].as_array().unwrap().len();
+    assert!((100..=101).contains(&n), "{n} points");
+    for ch in ["euler_deg", "omega_rad_s", "torque_nm"] {
+        for axis in v[ch].as_array().unwrap() {
+            assert_eq!(axis.as_array().unwrap().len(), n, "{ch}");
+        }
+    }
+    assert!(
+        v["events"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|e| e["kind"] == "armed")
+    );
+    let (s, _) = get(&app, &format!("/api/trials/{id}/series?max_points=1")).await;
+    assert_eq!(s, StatusCode::BAD_REQUEST);
+}
+
+#[tokio::test]
+async fn stop_ends_a_running_trial_and_cancels_a_queued_one() {
+    let (app, _state, _dir) = server(None);
+    // Real time so it is still flying when the stop arrives.
+    let long = json!({"board": "in-process", "timing": "realtime", "duration_s": 20.0});
+    let running = create(&app, long.clone()).await;
+    let queued = create(&app, long).await;
+    wait_status(&app, &running, |s| s == "running").await;
+
+    let (s, v) = post_empty(&app, &format!("/api/trials/{queued}/stop")).await;
+    assert_eq!(s, StatusCode::OK, "{v}");
+    assert_eq!(v["status"], "aborted");
+    let (s, _) = post_empty(&app, &format!("/api/trials/{running}/stop")).await;
+    assert_eq!(s, StatusCode::ACCEPTED);
+    let t = wait_final(&app, &running).await;
+    assert_eq!(t["status"], "aborted");
+    assert_eq!(t["abort_reason"], "stopped by the operator");
+    assert!(t["report"]["periods"].as_u64().unwrap() < 20_000);
+    let (s, _) = post_empty(&app, &format!("/api/trials/{running}/stop")).await;
+    assert_eq!(s, StatusCode::CONFLICT);
+    let (s, _) = post_empty(&app, "/api/trials/t0-000000-00000000/stop").await;
+    assert_eq!(s, StatusCode::NOT_FOUND);
+}
+
+#[tokio::test]
+async fn estop_stops_the_trial_clears_the_queue_and_latches() {
+    let (app, _state, _dir) = server(None);
+    let long = json!({"board": "in-process", "timing": "realtime", "duration_s": 20.0});
+    let running = create(&app, long.clone()).await;
+    let q1 = create(&app, long.clone()).await;
+    let q2 = create(&app, long).await;
+    wait_status(&app, &running, |s| s == "running").await;
+
+    let (s, v) = post_empty(&app, "/api/estop").await;
+    assert_eq!(s, StatusCode::OK, "{v}");
+    assert_eq!(v["stopped_trial"], running.as_str());
+    let mut cancelled: Vec<&str> = v["aborted_queued"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_str().unwrap())
+        .collect();
+    cancelled.sort();
+    let mut expect = [q1.as_str(), q2.as_str()];
+    expect.sort();
+    assert_eq!(cancelled, expect);
+
+    let t = wait_final(&app, &running).await;
+    assert_eq!(t["status"], "aborted");
+    assert_eq!(t["abort_reason"], "emergency stop");
+    for q in [&q1, &q2] {
+        let (_, v) = get(&app, &format!("/api/trials/{q}")).await;
+        assert_eq!(v["status"], "aborted");
+        assert_eq!(v["abort_reason"], "emergency stop");
+    }
+    let (_, b) = get(&app, "/api/board").await;
+    assert_eq!(b["estop_latched"], true, "{b}");
+    assert_eq!(b["armed"], false);
+    assert_eq!(b["queued"], 0);
+
+    // The latch holds until a trial is queued explicitly, which then flies.
+    let next = create(&app, json!({"board": "in-process", "duration_s": 0.3})).await;
+    let (_, b) = get(&app, "/api/board").await;
+    assert_eq!(b["estop_latched"], false);
+    assert_eq!(wait_final(&app, &next).await["status"], "completed");
+}
+
+#[tokio::test]
+async fn the_board_panel_reports_the_link_and_the_hello() {
+    let (app, _state, _dir) = server(None);
+    let (s, b) = get(&app, "/api/board").await;
+    assert_eq!(s, StatusCode::OK);
+    assert_eq!(b["link"], "idle");
+    assert_eq!(b["armed"], false);
+    assert!(b["hello"].is_null());
+    let id = create(&app, json!({"board": "in-process", "duration_s": 0.3})).await;
+    wait_final(&app, &id).await;
+    let (_, b) = get(&app, "/api/board").await;
+    assert_eq!(b["board"], "in-process");
+    assert_eq!(b["link"], "idle");
+    assert!(b["hello"]["firmware_version"].is_array(), "{b}");
+    assert_eq!(b["counters"]["frames_received"], 300);
+    assert_eq!(b["counters"]["deadline_misses"], 0);
+}
+
+#[tokio::test]
+async fn presets_list_scenarios_events_and_controller_schemas() {
+    let (app, _state, _dir) = server(None);
+    let (s, p) = get(&app, "/api/presets").await;
+    assert_eq!(s, StatusCode::OK);
+    let names: Vec<&str> = p["scenarios"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| s["name"].as_str().unwrap())
+        .collect();
+    assert_eq!(names, plant_model::PRESETS);
+    assert!(p["scenarios"][0]["scenario"]["events"].is_array());
+    let kinds: Vec<&str> = p["event_examples"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|e| e["kind"].as_str().unwrap())
+        .collect();
+    assert!(
+        kinds.contains(&"torque-pulse") && kinds.contains(&"pwm-offset"),
+        "{kinds:?}"
+    );
+    let clf = p["controllers"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|c| c["name"] == "clf")
+        .unwrap();
+    let alpha = clf["params"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|x| x["field"] == "clf.alpha")
+        .unwrap();
+    assert_eq!(
+        alpha["default"].as_f64().unwrap() as f32,
+        firmware_core::defaults::clf().alpha
+    );
+    assert!(
+        p["controllers"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|c| c["name"] == "pid")
+    );
+
+    // Every example event is a schedule the server accepts.
+    let mut events = Vec::new();
+    for (i, e) in p["event_examples"].as_array().unwrap().iter().enumerate() {
+        let mut e = e.clone();
+        e["start_secs"] = json!(0.1 + 0.05 * i as f64);
+        events.push(e);
+    }
+    for e in events {
+        let schedule = json!({"name": "x", "onset_secs": 0.1, "duration_secs": 1.0, "events": [e]});
+        let cfg = json!({"board": "in-process", "schedule": schedule});
+        let c: rig_server::config::TrialConfig = serde_json::from_value(cfg).unwrap();
+        c.check().unwrap_or_else(|err| panic!("{e}: {err}"));
+    }
+}
+
+#[tokio::test]
+async fn with_a_token_every_api_call_needs_it() {
+    let (app, _state, _dir) = server(Some(TOKEN));
+    let (s, _) = get(&app, "/api/board").await;
+    assert_eq!(s, StatusCode::UNAUTHORIZED);
+    let (s, _) = post_empty(&app, "/api/estop").await;
+    assert_eq!(s, StatusCode::UNAUTHORIZED);
+    let (s, _) = get(&app, "/api/live").await;
+    assert_eq!(s, StatusCode::UNAUTHORIZED);
+
+    let req = Request::get("/api/board")
+        .header(header::AUTHORIZATION, format!("Bearer {TOKEN}"))
+        .body(Body::empty())
+        .unwrap();
+    assert_eq!(send(&app, req).await.0, StatusCode::OK);
+    let req = Request::get("/api/board")
+        .header(header::AUTHORIZATION, "Bearer wrong-token-0123456789")
+        .body(Body::empty())
+        .unwrap();
+    assert_eq!(send(&app, req).await.0, StatusCode::UNAUTHORIZED);
+
+    let login = |token: &str| {
+        Request::post("/api/login")
+            .header(header::CONTENT_TYPE, "application/x-www-form-urlencoded")
+            .body(Body::from(format!("token={token}")))
+            .unwrap()
+    };
+    let (s, _, _) = send(&app, login("nope-nope-nope-nope")).await;
+    assert_eq!(s, StatusCode::UNAUTHORIZED);
+    let (s, h, _) = send(&app, login(TOKEN)).await;
+    assert_eq!(s, StatusCode::SEE_OTHER);
+    let cookie = h[header::SET_COOKIE].to_str().unwrap();
+    assert!(
+        cookie.contains("HttpOnly") && cookie.contains("SameSite=Strict"),
+        "{cookie}"
+    );
+    let pair = cookie.split(';').next().unwrap().to_string();
+    let req = Request::get("/api/board")
+        .header(header::COOKIE, pair)
+        .body(Body::empty())
+        .unwrap();
+    assert_eq!(send(&app, req).await.0, StatusCode::OK);
+
+    // The page itself carries no secret and shows the login form.
+    let (s, h, b) = send(&app, Request::get("/").body(Body::empty()).unwrap()).await;
+    assert_eq!(s, StatusCode::OK);
+    assert!(
+        h[header::CONTENT_TYPE]
+            .to_str()
+            .unwrap()
+            .starts_with("text/html")
+    );
+    assert!(String::from_utf8_lossy(&b).contains("/api/login"));
+}
+
+#[tokio::test]
+async fn without_a_token_a_foreign_host_is_refused() {
+    let (app, _state, _dir) = server(None);
+    let req = Request::get("/api/board")
+        .header(header::HOST, "rebind.example:8080")
+        .body(Body::empty())
+        .unwrap();
+    assert_eq!(send(&app, req).await.0, StatusCode::FORBIDDEN);
+    let req = Request::get("/api/board")
+        .header(header::HOST, "127.0.0.1:8080")
+        .body(Body::empty())
+        .unwrap();
+    assert_eq!(send(&app, req).await.0, StatusCode::OK);
+}
+
+#[tokio::test]
+async fn the_page_and_its_vendored_charts_are_served() {
+    let (app, _state, _dir) = server(None);
+    for (uri, ct) in [
+        ("/", "text/html"),
+        ("/app.js", "text/javascript"),
+        ("/charts.js", "text/javascript"),
+        ("/vendor/uPlot.iife.min.js", "text/javascript"),
+        ("/vendor/uPlot.min.css", "text/css"),
+    ] {
+        let (s, h, b) = send(&app, Request::get(uri).body(Body::empty()).unwrap()).await;
+        assert_eq!(s, StatusCode::OK, "{uri}");
+        assert!(
+            h[header::CONTENT_TYPE].to_str().unwrap().starts_with(ct),
+            "{uri}"
+        );
+        assert!(!b.is_empty());
+    }
+}
+
+#[tokio::test]
+async fn a_trial_flies_the_default_virtual_board() {
+    let (app, _state, _dir) = server(None);
+    let id = create(&app, json!({"duration_s": 0.3})).await;
+    let t = wait_final(&app, &id).await;
+    assert_eq!(t["board"], "virtual");
+    assert_eq!(t["status"], "completed", "{t}");
+    assert_eq!(t["report"]["periods"], 300);
+    assert!(t["report"]["hello"].is_object());
+    let (_, b) = get(&app, "/api/board").await;
+    assert_eq!(b["board"], "virtual");
+}
+
+#[tokio::test]
+async fn a_restart_aborts_the_running_trial_and_resumes_the_queue() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg: rig_server::config::TrialConfig =
+        serde_json::from_value(json!({"board": "in-process", "duration_s": 0.3})).unwrap();
+    let spec = cfg.check().unwrap();
+    {
+        let c = rig_server::catalog::Catalog::open(dir.path()).unwrap();
+        assert_eq!(c.schema_version().unwrap(), 1);
+        for id in ["t1-000001-00000000", "t1-000002-00000000"] {
+            c.enqueue(&rig_server::catalog::NewTrial {
+                id,
+                config: &cfg,
+                spec: &spec,
+                batch_id: None,
+            })
+            .unwrap();
+        }
+        // A server that died mid-trial left the first one running.
+        assert_eq!(c.start_next().unwrap().unwrap().id, "t1-000001-00000000");
+    }
+    let state = AppState::start(ServerConfig {
+        data_dir: dir.path().to_path_buf(),
+        token: None,
+        board_opts: board_opts(),
+    })
+    .unwrap();
+    let app = app(state);
+    let (_, crashed) = get(&app, "/api/trials/t1-000001-00000000").await;
+    assert_eq!(crashed["status"], "aborted");
+    assert!(
+        crashed["abort_reason"]
+            .as_str()
+            .unwrap()
+            .contains("stopped while the trial was running")
+    );
+    let resumed = wait_final(&app, "t1-000002-00000000").await;
+    assert_eq!(resumed["status"], "completed", "{resumed}");
+}
