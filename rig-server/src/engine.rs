@@ -426,7 +426,11 @@ fn fly(lp: &mut Loop<'_>, session: &mut Session<'_>, mut plant: Plant) {
         lp.lateness.push(lateness_us);
 
         let seq = k as u16;
-        let t_us = (t * 1e6).round() as u64 as u32;
+        let t_us_full = (t * 1e6).round() as u64;
+        if !realtime {
+            session.set_sim_time_us(t_us_full);
+        }
+        let t_us = t_us_full as u32;
         let imu = plant.sample_imu();
         let truth = plant.truth();
         let frame = if truth_mode {

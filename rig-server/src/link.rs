@@ -17,6 +17,11 @@ pub trait Link: Send {
     fn recv(&mut self, buf: &mut [u8], deadline: Instant) -> io::Result<usize>;
     /// What this link is, for error messages ("serial /dev/pts/3 @ 921600").
     fn describe(&self) -> String;
+    /// Lockstep: the simulation time of the period about to be sent. A board in this process
+    /// runs its clock (the failsafe timeout) on it, so a descheduled host thread cannot trip
+    /// the failsafe and a seed always gives the same trial. Boards with clocks of their own
+    /// ignore it.
+    fn set_sim_time_us(&mut self, _t_us: u64) {}
 }
 
 fn remaining(deadline: Instant) -> Option<Duration> {
@@ -133,6 +138,10 @@ impl Link for TcpLink {
 struct LoopbackIo {
     to_host: VecDeque<u8>,
     started: Instant,
+    /// Simulation time, once the host has given one; wall time since creation before that.
+    sim_us: Option<u64>,
+    /// Wall time when the simulation clock took over, so the clock never runs backwards.
+    sim_offset_us: u64,
 }
 
 impl BoardIo for LoopbackIo {
@@ -141,7 +150,10 @@ impl BoardIo for LoopbackIo {
     }
     fn set_pwm(&mut self, _pwm: [u16; 4]) {}
     fn now_us(&self) -> u64 {
-        u64::try_from(self.started.elapsed().as_micros()).unwrap_or(u64::MAX)
+        match self.sim_us {
+            Some(t) => self.sim_offset_us.saturating_add(t),
+            None => u64::try_from(self.started.elapsed().as_micros()).unwrap_or(u64::MAX),
+        }
     }
 }
 
@@ -158,6 +170,8 @@ impl InProcessLink {
         let mut io = LoopbackIo {
             to_host: VecDeque::with_capacity(256),
             started: Instant::now(),
+            sim_us: None,
+            sim_offset_us: 0,
         };
         let mut board = Board::new(info);
         board.boot(&mut io);
@@ -188,5 +202,13 @@ impl Link for InProcessLink {
 
     fn describe(&self) -> String {
         "in-process virtual board".into()
+    }
+
+    fn set_sim_time_us(&mut self, t_us: u64) {
+        if self.io.sim_us.is_none() {
+            // Commands before the first period ran on wall time; continue from there.
+            self.io.sim_offset_us = self.io.now_us();
+        }
+        self.io.sim_us = Some(t_us);
     }
 }

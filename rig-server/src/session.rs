@@ -103,6 +103,11 @@ impl<'l> Session<'l> {
         self.link.describe()
     }
 
+    /// Lockstep: tell the link the simulation time (see [`Link::set_sim_time_us`]).
+    pub fn set_sim_time_us(&mut self, t_us: u64) {
+        self.link.set_sim_time_us(t_us);
+    }
+
     /// Counters of what we heard.
     pub fn rx_stats(&self) -> &LinkStats {
         self.decoder.stats()

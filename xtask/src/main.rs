@@ -132,7 +132,7 @@ fn firmware() -> Result<PathBuf> {
             .args(features)
             .env("CARGO_TARGET_DIR", target_dir.join(flavour)))?;
     }
-    let elf = target_dir.join(format!("qemu/{TARGET}/release/hilrig-stm32"));
+    let elf = target_dir.join(format!("qemu/{TARGET}/release/firmware-stm32"));
     if !elf.exists() {
         return Err(format!("the firmware build did not produce {}", elf.display()));
     }
