@@ -155,12 +155,45 @@ fn test() -> Result {
         "-D",
         "warnings",
     ]))?;
+    run(Command::new(cargo())
+        .current_dir(root.join("firmware/stm32"))
+        .args(["clippy", "--release", "--locked", "--features", "qemu", "--", "-D", "warnings"])
+        .env("CARGO_TARGET_DIR", root.join("target/stm32/qemu")))?;
     let elf = firmware()?;
     run(Command::new(cargo())
         .current_dir(&root)
         .args(["test", "--workspace", "--locked"])
         .env("HILRIG_QEMU_ELF", &elf))?;
-    Ok(())
+    browser(&root)
+}
+
+/// The dashboard in headless Chromium, driven by playwright-core (tests/browser). Uses the
+/// rig-server binary the integration tests just built.
+fn browser(root: &Path) -> Result {
+    for program in ["node", "npm"] {
+        if !have(program) {
+            return Err(format!(
+                "the browser tests need {program} (Node.js 18 or newer with npm) on PATH"
+            ));
+        }
+    }
+    let target = std::env::var_os("CARGO_TARGET_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| root.join("target"));
+    let bin = target.join("debug/rig-server");
+    if !bin.is_file() {
+        return Err(format!("{} was not built by the test run", bin.display()));
+    }
+    let dir = root.join("tests/browser");
+    run(Command::new("npm")
+        .current_dir(&dir)
+        .args(["ci", "--no-audit", "--no-fund", "--loglevel=error"]))
+    .map_err(|e| format!("installing playwright-core from npm: {e}"))?;
+    run(Command::new("node")
+        .current_dir(&dir)
+        .args(["--test", "--test-concurrency=1", "dashboard.test.mjs"])
+        .env("HILRIG_BIN", &bin)
+        .env("HILRIG_ARTIFACTS", target.join("browser-artifacts")))
 }
 
 fn fuzz(seconds: Option<&str>) -> Result {
