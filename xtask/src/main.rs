@@ -93,8 +93,9 @@ fn provision() -> Result {
         .output()
         .map_err(|e| format!("rustup is needed to add the {TARGET} target: {e}"))?;
     if !String::from_utf8_lossy(&installed.stdout).contains(TARGET) {
-        run(Command::new("rustup").args(["target", "add", TARGET]))
-            .map_err(|e| format!("the Rust target {TARGET} is missing and could not be added: {e}"))?;
+        run(Command::new("rustup").args(["target", "add", TARGET])).map_err(|e| {
+            format!("the Rust target {TARGET} is missing and could not be added: {e}")
+        })?;
     }
     let missing: Vec<&str> = DEBIAN_PACKAGES
         .iter()
@@ -134,7 +135,10 @@ fn firmware() -> Result<PathBuf> {
     }
     let elf = target_dir.join(format!("qemu/{TARGET}/release/firmware-stm32"));
     if !elf.exists() {
-        return Err(format!("the firmware build did not produce {}", elf.display()));
+        return Err(format!(
+            "the firmware build did not produce {}",
+            elf.display()
+        ));
     }
     Ok(elf)
 }
@@ -142,7 +146,9 @@ fn firmware() -> Result<PathBuf> {
 fn test() -> Result {
     provision()?;
     let root = root();
-    run(Command::new(cargo()).current_dir(&root).args(["fmt", "--all", "--check"]))?;
+    run(Command::new(cargo())
+        .current_dir(&root)
+        .args(["fmt", "--all", "--check"]))?;
     run(Command::new(cargo())
         .current_dir(root.join("firmware/stm32"))
         .args(["fmt", "--check"]))?;
@@ -157,7 +163,16 @@ fn test() -> Result {
     ]))?;
     run(Command::new(cargo())
         .current_dir(root.join("firmware/stm32"))
-        .args(["clippy", "--release", "--locked", "--features", "qemu", "--", "-D", "warnings"])
+        .args([
+            "clippy",
+            "--release",
+            "--locked",
+            "--features",
+            "qemu",
+            "--",
+            "-D",
+            "warnings",
+        ])
         .env("CARGO_TARGET_DIR", root.join("target/stm32/qemu")))?;
     let elf = firmware()?;
     run(Command::new(cargo())
@@ -185,9 +200,12 @@ fn browser(root: &Path) -> Result {
         return Err(format!("{} was not built by the test run", bin.display()));
     }
     let dir = root.join("tests/browser");
-    run(Command::new("npm")
-        .current_dir(&dir)
-        .args(["ci", "--no-audit", "--no-fund", "--loglevel=error"]))
+    run(Command::new("npm").current_dir(&dir).args([
+        "ci",
+        "--no-audit",
+        "--no-fund",
+        "--loglevel=error",
+    ]))
     .map_err(|e| format!("installing playwright-core from npm: {e}"))?;
     run(Command::new("node")
         .current_dir(&dir)

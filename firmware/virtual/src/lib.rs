@@ -12,8 +12,8 @@ use std::time::Duration;
 use anyhow::{Context, Result};
 use clap::Parser;
 
-pub use link::serve;
 use firmware_core::BoardInfo;
+pub use link::serve;
 use protocol::BoardKind;
 
 /// hilrig virtual board: the flight-control core behind a byte link.
