@@ -58,6 +58,7 @@ impl Default for RecorderOptions {
 enum Command {
     Period(PeriodRecord),
     Event(EventRecord),
+    Metadata(String, BTreeMap<String, String>),
     Finish,
 }
 
@@ -95,6 +96,12 @@ impl RecorderHandle {
     /// Queues one event; blocks while the queue is full.
     pub fn event(&self, event: EventRecord) -> Result<(), ArchiveError> {
         self.send(Command::Event(event))
+    }
+
+    /// Queues a metadata record written in the next chunk (things learnt after the file was
+    /// opened, such as the board's `Hello`).
+    pub fn metadata(&self, name: &str, map: BTreeMap<String, String>) -> Result<(), ArchiveError> {
+        self.send(Command::Metadata(name.to_string(), map))
     }
 
     /// The writer thread hit an error; [`Recorder::finish`] returns it.
@@ -262,6 +269,12 @@ impl WriterState {
                 }
                 Ok(Command::Event(e)) => {
                     self.write_event(&e)?;
+                    dirty = true;
+                }
+                Ok(Command::Metadata(name, metadata)) => {
+                    self.writer
+                        .write_metadata(&Metadata { name, metadata })
+                        .map_err(|e| mcap_error(&self.path, "metadata", e))?;
                     dirty = true;
                 }
                 // Dropping the recorder without finish still leaves a complete file.

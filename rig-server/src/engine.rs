@@ -79,6 +79,8 @@ pub trait TrialSink {
     fn event(&mut self, record: EventRecord);
     /// One live sample (already decimated).
     fn live(&mut self, _sample: &LiveSample) {}
+    /// The board's greeting, once the handshake is done.
+    fn hello(&mut self, _hello: &Hello) {}
     /// Why the sink can no longer keep records, if it cannot (the trial stops).
     fn failure(&self) -> Option<String> {
         None
@@ -328,6 +330,7 @@ pub fn run_trial(
     match session.handshake(HELLO_TIMEOUT) {
         Ok(h) => {
             lp.event(0.0, "hello", format!("{h:?}"));
+            lp.sink.hello(&h);
             if !h.offers(spec.controller) {
                 lp.abort(
                     0.0,

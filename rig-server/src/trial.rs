@@ -47,6 +47,9 @@ pub fn valid_trial_id(id: &str) -> bool {
             .all(|b| b.is_ascii_lowercase() || b.is_ascii_digit() || b == b'-')
 }
 
+/// MCAP metadata record holding the board's `Hello`.
+pub const HELLO_RECORD_NAME: &str = "hilrig.hello";
+
 /// Records periods and events to the archive and passes live samples on.
 pub struct ArchiveSink<'a> {
     /// The recorder.
@@ -73,6 +76,23 @@ impl TrialSink for ArchiveSink<'_> {
     }
     fn failure(&self) -> Option<String> {
         self.error.clone()
+    }
+    fn hello(&mut self, hello: &protocol::Hello) {
+        let [major, minor, patch] = hello.firmware_version;
+        let map = [
+            ("board", hello.board.name().to_string()),
+            ("protocol_version", hello.protocol_version.to_string()),
+            ("firmware_version", format!("{major}.{minor}.{patch}")),
+            ("build_hash", format!("{:08x}", hello.build_hash)),
+            ("controllers", format!("{:#04x}", hello.controllers)),
+            ("json", serde_json::to_string(hello).unwrap_or_default()),
+        ]
+        .into_iter()
+        .map(|(k, v)| (k.to_string(), v))
+        .collect();
+        if let Err(e) = self.recorder.metadata(HELLO_RECORD_NAME, map) {
+            self.error.get_or_insert(e.to_string());
+        }
     }
     fn live(&mut self, sample: &LiveSample) {
         if let Some(f) = self.live.as_mut() {

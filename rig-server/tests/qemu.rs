@@ -74,7 +74,13 @@ fn qemu_and_virtual_boards_fly_the_same_trajectory() {
         assert_eq!(out.report.frames_received, out.report.periods, "{board}");
         let hello = out.report.hello.unwrap();
         assert_eq!(hello.board.name(), board, "the board says what it is");
-        runs.push(read_trial(&out.mcap).unwrap());
+        let archive = read_trial(&out.mcap).unwrap();
+        let hello_meta = &archive.other_metadata[rig_server::trial::HELLO_RECORD_NAME];
+        assert_eq!(
+            hello_meta["board"], board,
+            "the archive keeps the board's Hello"
+        );
+        runs.push(archive);
     }
     let (q, v) = (&runs[0], &runs[1]);
     assert_eq!(q.periods.len(), 3500);

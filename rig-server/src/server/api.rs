@@ -9,6 +9,7 @@ use axum::extract::{Path, Query, Request, State};
 use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use serde::Serialize;
+use serde::de::DeserializeOwned;
 use tower::ServiceExt;
 
 use crate::catalog::{CatalogStatus, NewTrial, TrialFilter, TrialRow};
@@ -44,6 +45,16 @@ pub fn find(state: &AppState, id: &str) -> Result<TrialRow, ApiError> {
 
 /// Parse the body of `POST /api/trials`, naming the field on a type error or an unknown field.
 pub fn parse_config(headers: &HeaderMap, body: &[u8]) -> Result<TrialConfig, ApiError> {
+    parse_json(headers, body, "trial configuration")
+}
+
+/// Parse a JSON body; `what` names it in errors ("trial configuration", "batch plan"). A type
+/// error or an unknown field is a 422 naming the field; anything not JSON is a 400 or 415.
+pub fn parse_json<T: DeserializeOwned>(
+    headers: &HeaderMap,
+    body: &[u8],
+    what: &str,
+) -> Result<T, ApiError> {
     let is_json = headers
         .get(header::CONTENT_TYPE)
         .and_then(|v| v.to_str().ok())
@@ -56,11 +67,11 @@ pub fn parse_config(headers: &HeaderMap, body: &[u8]) -> Result<TrialConfig, Api
         // Also keeps a cross-site form post from starting motors: JSON needs a CORS preflight.
         return Err(ApiError::new(
             StatusCode::UNSUPPORTED_MEDIA_TYPE,
-            "send the trial configuration as Content-Type: application/json",
+            format!("send the {what} as Content-Type: application/json"),
         ));
     }
     let de = &mut serde_json::Deserializer::from_slice(body);
-    match serde_path_to_error::deserialize::<_, TrialConfig>(de) {
+    match serde_path_to_error::deserialize::<_, T>(de) {
         Ok(c) => Ok(c),
         Err(e) => {
             let path = e.path().to_string();
@@ -70,16 +81,19 @@ pub fn parse_config(headers: &HeaderMap, body: &[u8]) -> Result<TrialConfig, Api
             }
             let text = inner.to_string();
             // For an unknown key the path ends at the struct holding it; name the key itself.
-            let field = match text
-                .strip_prefix("unknown field `")
-                .and_then(|r| r.split_once('`'))
-            {
-                Some((key, _)) if path == "." => key.to_string(),
-                Some((key, _)) if !path.ends_with(key) => format!("{path}.{key}"),
+            // (Plan entries parse their configuration from a map, so the key may sit in the
+            // message after a prefix rather than at its start.)
+            let key = text
+                .split_once("unknown field `")
+                .and_then(|(_, r)| r.split_once('`'))
+                .map(|(key, _)| key);
+            let field = match key {
+                Some(key) if path == "." => key.to_string(),
+                Some(key) if !path.ends_with(key) => format!("{path}.{key}"),
                 _ => path,
             };
             Err(ApiError::invalid(
-                format!("invalid trial configuration: {field}: {text}"),
+                format!("invalid {what}: {field}: {text}"),
                 vec![FieldError {
                     field,
                     message: text,

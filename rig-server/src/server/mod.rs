@@ -6,6 +6,7 @@
 mod api;
 mod assets;
 mod auth;
+mod batches;
 mod error;
 mod presets;
 mod series;
@@ -24,6 +25,8 @@ use axum::Router;
 use axum::routing::{get, post};
 use tokio::sync::broadcast;
 
+use crate::batch::BatchStore;
+use crate::batch::runner::BatchLock;
 use crate::boards::BoardOptions;
 use crate::catalog::Catalog;
 
@@ -77,8 +80,9 @@ pub struct AppState {
 }
 
 impl AppState {
-    /// Open the catalog (marking trials a crash left running as aborted) and start the worker,
-    /// which resumes any queued trials.
+    /// Open the catalog (marking trials a crash left running as aborted), resume unfinished
+    /// batches (as `rig-server batch --resume` does) and start the worker, which flies any
+    /// queued trials.
     pub fn start(config: ServerConfig) -> anyhow::Result<Self> {
         let mcap_dir = config.data_dir.join("trials");
         std::fs::create_dir_all(&mcap_dir)
@@ -88,6 +92,7 @@ impl AppState {
         for id in &recovered {
             tracing::warn!("trial {id} was running when rig-server stopped; marked aborted");
         }
+        let (batches, batch_locks) = resume_batches(&config.data_dir)?;
         let queued = catalog.queued()?;
         if queued > 0 {
             tracing::info!("resuming {queued} queued trial(s)");
@@ -101,6 +106,8 @@ impl AppState {
         let (kick, kicked) = std::sync::mpsc::sync_channel(1);
         let shared = Arc::new(Shared {
             catalog: Mutex::new(catalog),
+            batches: Mutex::new(batches),
+            batch_locks: Mutex::new(batch_locks),
             mcap_dir,
             data_dir: config.data_dir,
             token: config.token,
@@ -147,7 +154,42 @@ impl AppState {
         if let Some(h) = lock(&self.worker).take() {
             let _ = h.join();
         }
+        // Nothing of ours flies any more: a CLI runner (or the next server) may take them.
+        lock(&self.shared.batch_locks).clear();
     }
+}
+
+/// Every batch with slots left gets its interrupted trials marked aborted and its missing
+/// attempts queued; completed slots are untouched. A batch another process is running is left
+/// to it.
+fn resume_batches(data_dir: &Path) -> anyhow::Result<(BatchStore, Vec<BatchLock>)> {
+    let mut store = BatchStore::open(data_dir)?;
+    let mut locks = Vec::new();
+    for id in store.batch_ids()? {
+        let status = store.status(&id)?;
+        if status.done >= status.total {
+            continue;
+        }
+        let held = match BatchLock::acquire(data_dir, &id) {
+            Ok(l) => l,
+            Err(e) => {
+                tracing::warn!("not resuming batch {id}: {e}");
+                continue;
+            }
+        };
+        let interrupted = store.resume(&id)?;
+        for t in &interrupted {
+            tracing::warn!("batch {id}: trial {t} was interrupted; its slot is queued again");
+        }
+        tracing::info!(
+            "resuming batch {id} ({}): {} of {} trials left",
+            status.name,
+            status.pending,
+            status.total
+        );
+        locks.push(held);
+    }
+    Ok((store, locks))
 }
 
 /// The whole HTTP surface.
@@ -161,6 +203,12 @@ pub fn app(state: AppState) -> Router {
         .route("/estop", post(api::estop))
         .route("/board", get(api::board))
         .route("/presets", get(presets::presets))
+        .route(
+            "/batches",
+            post(batches::create_batch).get(batches::list_batches),
+        )
+        .route("/batches/{id}", get(batches::get_batch))
+        .route("/batches/{id}/report", get(batches::batch_report))
         .route("/live", get(ws::live))
         .fallback(api::api_not_found)
         .route_layer(axum::middleware::from_fn_with_state(

@@ -8,6 +8,8 @@ use axum::extract::ws::Utf8Bytes;
 use serde::Serialize;
 use tokio::sync::broadcast;
 
+use crate::batch::BatchStore;
+use crate::batch::runner::BatchLock;
 use crate::boards::BoardOptions;
 use crate::catalog::Catalog;
 use crate::engine::{TrialControl, TrialReport};
@@ -134,10 +136,17 @@ pub struct Running {
     pub ctl: Arc<TrialControl>,
 }
 
-/// Shared by handlers and the worker. Lock order: `running`, then `board`, then `catalog`.
+/// Shared by handlers and the worker. Lock order: `running`, then `board`, then `catalog`, then
+/// `batches`, then `batch_locks`.
 pub struct Shared {
     /// The catalog (short statements only; held for microseconds).
     pub catalog: Mutex<Catalog>,
+    /// The batch tables on the same file (the worker never takes it; trials of a batch are
+    /// queued trials like any other).
+    pub batches: Mutex<BatchStore>,
+    /// Locks of the batches this server runs (created here or resumed at start), so a CLI
+    /// runner on the same data directory refuses them.
+    pub batch_locks: Mutex<Vec<BatchLock>>,
     /// Where MCAP files go.
     pub mcap_dir: PathBuf,
     /// The data directory.

@@ -1,0 +1,154 @@
+//! Batches from the dashboard: `POST /api/batches` queues a plan's trials in the catalog, where
+//! the one trial worker flies them among single trials, one at a time; the other routes read
+//! progress and write the statistical report.
+
+use axum::Json;
+use axum::body::Bytes;
+use axum::extract::rejection::PathRejection;
+use axum::extract::{Path, State};
+use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
+use axum::response::{IntoResponse, Response};
+use serde::Serialize;
+
+use crate::batch::runner::BatchLock;
+use crate::batch::{BatchError, BatchStatus, BatchStore, Plan, batch_dir};
+
+use super::AppState;
+use super::api::parse_json;
+use super::error::ApiError;
+use super::state::lock;
+
+impl From<BatchError> for ApiError {
+    fn from(e: BatchError) -> Self {
+        match e {
+            BatchError::NotFound(id) => ApiError::not_found(format!("no batch {id}")),
+            BatchError::Plan(errs) => {
+                let names: Vec<&str> = errs.0.iter().map(|f| f.field.as_str()).collect();
+                ApiError::invalid(format!("invalid batch plan: {}", names.join(", ")), errs.0)
+            }
+            BatchError::Busy { batch_id, .. } => ApiError::new(
+                StatusCode::CONFLICT,
+                format!("batch {batch_id} is being run by another process"),
+            ),
+            other => ApiError::internal("the batch store", &other),
+        }
+    }
+}
+
+/// A checked batch id from the path; it names a directory, so never build a path from anything
+/// else.
+fn batch_id(p: Result<Path<String>, PathRejection>) -> Result<String, ApiError> {
+    let Ok(Path(id)) = p else {
+        return Err(ApiError::bad_request(
+            "the batch id in the path is not readable",
+        ));
+    };
+    // Batch ids (`b<secs>-<hex>`) use the trial ids' alphabet: no `/`, no `.`.
+    if crate::trial::valid_trial_id(&id) {
+        Ok(id)
+    } else {
+        Err(ApiError::bad_request(format!(
+            "{id:?} is not a batch id (1–64 characters of a–z, 0–9 and -)"
+        )))
+    }
+}
+
+/// `POST /api/batches`: check the plan (every bad field at once, 422) and queue its trials;
+/// 201 with the batch's status.
+pub async fn create_batch(
+    State(state): State<AppState>,
+    headers: HeaderMap,
+    body: Bytes,
+) -> Result<Response, ApiError> {
+    let plan: Plan = parse_json(&headers, &body, "batch plan")?;
+    // Checked here, so a bad plan is a 422 whatever `create` does with it.
+    plan.expand().map_err(BatchError::from)?;
+    let shared = &state.shared;
+    let status = {
+        // As for a single trial: under `running`, so an emergency stop is wholly before or after,
+        // and queuing is the explicit act that releases a latched stop.
+        let _running = lock(&shared.running);
+        lock(&shared.board).estop_latched = false;
+        let mut store = lock(&shared.batches);
+        let id = store.create(&plan)?;
+        // Held while the server lives, so `rig-server batch --resume` elsewhere cannot fly the
+        // same trials; a fresh id, so nobody else can hold it yet.
+        match BatchLock::acquire(&shared.data_dir, &id) {
+            Ok(l) => lock(&shared.batch_locks).push(l),
+            Err(e) => tracing::warn!("batch {id}: {e}"),
+        }
+        store.status(&id)?
+    };
+    shared.kick();
+    let location = HeaderValue::from_str(&format!("/api/batches/{}", status.batch_id))
+        .unwrap_or_else(|_| HeaderValue::from_static("/api/batches"));
+    Ok((
+        StatusCode::CREATED,
+        [(header::LOCATION, location)],
+        Json(status),
+    )
+        .into_response())
+}
+
+#[derive(Serialize)]
+struct BatchList {
+    batches: Vec<BatchStatus>,
+}
+
+/// `GET /api/batches`: every batch with its progress, newest first.
+pub async fn list_batches(State(state): State<AppState>) -> Result<Json<impl Serialize>, ApiError> {
+    let store = lock(&state.shared.batches);
+    let batches = store
+        .batch_ids()?
+        .iter()
+        .map(|id| store.status(id))
+        .collect::<Result<_, _>>()?;
+    Ok(Json(BatchList { batches }))
+}
+
+/// `GET /api/batches/{id}`: progress (done/total, failures, ETA).
+pub async fn get_batch(
+    State(state): State<AppState>,
+    p: Result<Path<String>, PathRejection>,
+) -> Result<Json<BatchStatus>, ApiError> {
+    let id = batch_id(p)?;
+    Ok(Json(lock(&state.shared.batches).status(&id)?))
+}
+
+/// `GET /api/batches/{id}/report`: write the report of the batch as it stands into
+/// `DIR/batches/<id>/report/` (HTML, JSON, CSV, as `rig-server report`) and serve the HTML,
+/// its MCAP links pointing at `/api/trials/<id>/mcap`.
+pub async fn batch_report(
+    State(state): State<AppState>,
+    p: Result<Path<String>, PathRejection>,
+) -> Result<Response, ApiError> {
+    let id = batch_id(p)?;
+    // 404 before anything touches the disk.
+    lock(&state.shared.batches).status(&id)?;
+    let data_dir = state.shared.data_dir.clone();
+    // Bootstrap resampling takes a while on a big batch: off the async workers, on a store of
+    // its own so progress requests are not held behind it.
+    let html = tokio::task::spawn_blocking(move || -> Result<String, BatchError> {
+        let store = BatchStore::open(&data_dir)?;
+        let out = batch_dir(&data_dir, &id).join("report");
+        let mut report = crate::batch::write_report(&store, &id, &out)?;
+        // The files on disk link each MCAP relative to the report directory; served from
+        // `/api/batches/<id>/report`, the same page links through the API instead.
+        for t in &mut report.trials {
+            if t.mcap.is_some() {
+                t.mcap = Some(t.mcap_api.clone());
+            }
+        }
+        Ok(crate::batch::html::render(&report))
+    })
+    .await
+    .map_err(|e| ApiError::internal("writing the batch report", &e))??;
+    Ok((
+        [(
+            header::CONTENT_TYPE,
+            HeaderValue::from_static("text/html; charset=utf-8"),
+        )],
+        html,
+    )
+        .into_response())
+}
