@@ -547,3 +547,112 @@ fn default_scenario() -> (String, plant_model::Scenario) {
         Err(_) => (name.into(), plant_model::Scenario::default()),
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_documented_example_parses_and_checks() {
+        let text = include_str!("../../docs/examples/trial.toml");
+        let spec = TrialConfig::from_toml(text).unwrap().check().unwrap();
+        assert_eq!(spec.rate_hz, 2000.0);
+        assert_eq!(spec.controller, ControllerKind::Clf);
+        assert_eq!(spec.link_faults.corrupt_pct, 0.5);
+        assert_eq!(spec.periods(), 7000, "paper-exp1 lasts 3.5 s");
+    }
+
+    #[test]
+    fn every_bad_field_is_named_at_once() {
+        let cfg = TrialConfig {
+            rate_hz: Some(100.0),
+            controller: Some("lqr".into()),
+            scenario: Some("paper-exp9".into()),
+            clf: ClfConfig {
+                gamma: Some([30.0, -1.0, 50.0]),
+                ..ClfConfig::default()
+            },
+            link_faults: LinkFaults {
+                drop_pct: 150.0,
+                ..LinkFaults::default()
+            },
+            ..TrialConfig::default()
+        };
+        let errs = cfg.check().unwrap_err().0;
+        let fields: Vec<&str> = errs.iter().map(|e| e.field.as_str()).collect();
+        for f in [
+            "rate_hz",
+            "controller",
+            "scenario",
+            "clf.gamma",
+            "link_faults.drop_pct",
+        ] {
+            assert!(fields.contains(&f), "{f} missing from {fields:?}");
+        }
+        let scenario = errs.iter().find(|e| e.field == "scenario").unwrap();
+        assert!(
+            scenario.message.contains("paper-exp2"),
+            "an unknown preset lists the presets: {}",
+            scenario.message
+        );
+        let controller = errs.iter().find(|e| e.field == "controller").unwrap();
+        assert!(
+            controller.message.contains("clf-no-attenuation"),
+            "{}",
+            controller.message
+        );
+    }
+
+    #[test]
+    fn unknown_fields_are_refused_by_name() {
+        let e = TrialConfig::from_toml("rate_hz = 1000\nrate = 5\n").unwrap_err();
+        assert!(e.contains("rate"), "{e}");
+    }
+
+    #[test]
+    fn boards_parse_with_clear_errors() {
+        assert_eq!(
+            BoardSpec::parse("serial:/dev/ttyACM0@115200").unwrap(),
+            BoardSpec::Serial {
+                path: "/dev/ttyACM0".into(),
+                baud: 115_200
+            }
+        );
+        assert_eq!(
+            BoardSpec::parse("serial:/dev/ttyACM0").unwrap(),
+            BoardSpec::Serial {
+                path: "/dev/ttyACM0".into(),
+                baud: 921_600
+            }
+        );
+        assert!(
+            BoardSpec::parse("tcp:localhost")
+                .unwrap_err()
+                .contains("tcp:HOST:PORT")
+        );
+        assert!(BoardSpec::parse("usb").unwrap_err().contains("allowed"));
+        assert_eq!(
+            BoardSpec::parse("qemu").unwrap().default_timing(),
+            Timing::Lockstep
+        );
+        assert_eq!(
+            BoardSpec::parse("tcp:h:1").unwrap().default_timing(),
+            Timing::RealTime
+        );
+    }
+
+    #[test]
+    fn flags_override_the_file() {
+        let file = TrialConfig {
+            rate_hz: Some(2000.0),
+            seed: Some(3),
+            ..TrialConfig::default()
+        };
+        let flags = TrialConfig {
+            seed: Some(9),
+            ..TrialConfig::default()
+        };
+        let merged = flags.over(file);
+        assert_eq!((merged.rate_hz, merged.seed), (Some(2000.0), Some(9)));
+    }
+}
