@@ -1,4 +1,4 @@
-// The hilrig dashboard: board panel, trial form, live charts, trial list and trial pages.
+// The hilrig dashboard: board panel, trial form, live charts, trial list, batches and trial pages.
 "use strict";
 
 const $ = (sel, root) => (root || document).querySelector(sel);
@@ -61,7 +61,9 @@ function showBoard(b) {
   const flags = $("#b-flags");
   flags.innerHTML = "";
   if (b.estop_latched) flags.append(el("span", { class: "estop", id: "b-estop" }, "E-STOP LATCHED"));
-  if (b.failsafe) flags.append(el("span", { class: "failsafe" }, "FAILSAFE"));
+  // From the board's status flags (failsafe also when the board fell silent), polled each second.
+  if (b.failsafe) flags.append(el("span", { class: "failsafe", id: "b-failsafe" }, "FAILSAFE"));
+  if (b.board_estop) flags.append(el("span", { class: "estop", id: "b-board-estop" }, "BOARD E-STOP"));
   $("#estop-banner").hidden = !b.estop_latched;
 }
 
@@ -289,6 +291,7 @@ function onLive(msg) {
       $("#stop").disabled = true;
       refreshBoard();
       refreshTrials();
+      if (!$("#view-batches").hidden) refreshBatches();
       break;
     }
     case "estop":
@@ -317,6 +320,8 @@ async function refreshTrials() {
   const q = new URLSearchParams({ limit: "200" });
   if ($("#f-status").value) q.set("status", $("#f-status").value);
   if ($("#f-controller").value) q.set("controller", $("#f-controller").value);
+  const batch = (location.hash.match(/^#\/trials\?batch=([0-9a-z-]+)$/) || [])[1];
+  if (batch) q.set("batch_id", batch);
   let list;
   try { list = await api("GET", `/api/trials?${q}`); } catch (_) { return; }
   trialsCache = list.trials;
@@ -347,6 +352,92 @@ function updateCompare() {
   const b = $("#compare");
   b.disabled = sel.length !== 2;
   b.onclick = () => { location.hash = `#/trial/${sel[0]}/vs/${sel[1]}`; };
+}
+
+// ---------------------------------------------------------------- batches
+
+function renderBatchForm() {
+  const f = $("#batch-form");
+  const box = $("#batch-controllers");
+  box.innerHTML = "";
+  for (const c of presets.controllers) {
+    const cb = el("input", { type: "checkbox", name: "batch-controller", value: c.name });
+    cb.checked = c.name === "clf" || c.name === "pid";
+    box.append(el("label", { title: c.label }, cb, ` ${c.name}`));
+  }
+  fillSelect(f.scenario, presets.scenarios.map((s) => s.name), presets.defaults.scenario);
+}
+
+function batchPlan() {
+  const f = $("#batch-form");
+  const text = f.plan_json.value.trim();
+  if (text) {
+    try { return JSON.parse(text); } catch (e) { throw new Error(`the plan is not JSON: ${e.message}`); }
+  }
+  const controllers = [...document.querySelectorAll("#batch-controllers input:checked")]
+    .map((c) => ({ controller: c.value }));
+  const plan = {
+    name: f.name.value.trim(), board: f.board.value.trim() || "in-process",
+    seeds: Number(f.seeds.value), controllers, scenarios: [{ scenario: f.scenario.value }],
+  };
+  if (f.duration_s.value !== "") plan.base = { duration_s: Number(f.duration_s.value) };
+  return plan;
+}
+
+function showBatchErrors(fields, message) {
+  document.querySelectorAll("#batch-form .invalid").forEach((e) => e.classList.remove("invalid"));
+  const box = $("#batch-errors");
+  box.innerHTML = "";
+  box.hidden = !message;
+  if (!message) return;
+  box.append(el("div", {}, message));
+  const list = el("ul");
+  for (const f of fields) {
+    list.append(el("li", {}, el("b", {}, f.field), `: ${f.message}`));
+    const top = f.field.split(/[.[ ]/)[0];
+    const target = $(`#batch-form [data-field="${top}"]`);
+    if (target) target.classList.add("invalid");
+  }
+  if (fields.length) box.append(list);
+}
+
+async function submitBatch(ev) {
+  ev.preventDefault();
+  let plan;
+  try { plan = batchPlan(); } catch (e) { showBatchErrors([], e.message); return; }
+  try {
+    const b = await api("POST", "/api/batches", plan);
+    showBatchErrors([], "");
+    $("#batch-msg").textContent = `queued ${b.batch_id}: ${b.total} trials`;
+    refreshBatches();
+    refreshBoard();
+  } catch (e) {
+    showBatchErrors(e.fields || [], e.message);
+  }
+}
+
+function eta(s) {
+  if (s == null) return "—";
+  if (s < 90) return `${Math.round(s)} s`;
+  if (s < 5400) return `${Math.round(s / 60)} min`;
+  return `${(s / 3600).toFixed(1)} h`;
+}
+
+async function refreshBatches() {
+  let list;
+  try { list = await api("GET", "/api/batches"); } catch (_) { return; }
+  const body = $("#batches tbody");
+  body.innerHTML = "";
+  for (const b of list.batches) {
+    const bar = el("progress", { max: String(b.total || 1), value: String(b.done) });
+    body.append(el("tr", { "data-id": b.batch_id, "data-done": b.done, "data-total": b.total },
+      el("td", { class: "mono" }, el("a", { href: `#/trials?batch=${b.batch_id}` }, b.batch_id)),
+      el("td", {}, b.name), el("td", {}, b.board),
+      el("td", { class: "progress" }, bar, ` ${b.done}/${b.total}`),
+      el("td", { class: "num", title: `${b.crashed} crashed, ${b.aborted} aborted, ${b.reruns} reruns` }, String(b.failures)),
+      el("td", { class: "num" }, b.done < b.total ? eta(b.eta_s) : "done"),
+      el("td", {}, el("a", { href: `/api/batches/${b.batch_id}/report`, target: "_blank", class: "report" }, "report"))));
+  }
 }
 
 // ---------------------------------------------------------------- trial page
@@ -420,10 +511,11 @@ async function showTrial(id, otherId) {
 function route() {
   const h = location.hash || "#/";
   const m = h.match(/^#\/trial\/([0-9a-z-]+)(?:\/vs\/([0-9a-z-]+))?$/);
-  const view = m ? "trial" : h.startsWith("#/trials") ? "trials" : "run";
-  for (const v of ["run", "trials", "trial"]) $(`#view-${v}`).hidden = v !== view;
+  const view = m ? "trial" : h.startsWith("#/trials") ? "trials" : h.startsWith("#/batches") ? "batches" : "run";
+  for (const v of ["run", "trials", "trial", "batches"]) $(`#view-${v}`).hidden = v !== view;
   document.querySelectorAll("nav a").forEach((a) => a.classList.toggle("active", a.dataset.view === (view === "trial" ? "trials" : view)));
   if (view === "trials") refreshTrials();
+  if (view === "batches") refreshBatches();
   if (view === "trial") showTrial(m[1], m[2]);
   if (view === "run") for (const c of Object.values(charts || {})) c.resize();
 }
@@ -434,6 +526,7 @@ async function init() {
     if (currentLive) { try { await api("POST", `/api/trials/${currentLive}/stop`); } catch (e) { $("#live-status").textContent = e.message; } }
   });
   $("#trial-form").addEventListener("submit", submitTrial);
+  $("#batch-form").addEventListener("submit", submitBatch);
   $("#f-status").addEventListener("change", refreshTrials);
   $("#f-controller").addEventListener("change", refreshTrials);
   try { presets = await api("GET", "/api/presets"); } catch (e) { $("#run-msg").textContent = e.message; return; }
@@ -454,6 +547,7 @@ async function init() {
   f.scenario.addEventListener("change", onScenarioChange);
   $("#gains-reset").addEventListener("click", renderGains);
   renderGains();
+  renderBatchForm();
   onScenarioChange();
   makeLiveCharts();
   window.addEventListener("resize", () => { for (const c of Object.values(charts)) c.resize(); });
@@ -463,6 +557,8 @@ async function init() {
   refreshBoard();
   refreshTrials();
   setInterval(refreshBoard, 1000);
+  // Progress and ETA move between trials too (another process may run a batch): poll while shown.
+  setInterval(() => { if (!$("#view-batches").hidden) refreshBatches(); }, 1000);
   document.body.dataset.ready = "true";
 }
 

@@ -67,6 +67,10 @@ pub struct LiveSample {
     pub lateness_us: f64,
     /// Board armed.
     pub armed: bool,
+    /// The board's failsafe is active (its status flag in the last answer).
+    pub failsafe: bool,
+    /// The board's own emergency-stop latch is set (its status flag in the last answer).
+    pub estop: bool,
 }
 
 /// Where a trial's records go.
@@ -631,6 +635,8 @@ fn fly(lp: &mut Loop<'_>, session: &mut Session<'_>, mut plant: Plant) {
                 rtt_us: last_rtt,
                 lateness_us,
                 armed: lp.last_status.has(Status::ARMED),
+                failsafe: lp.last_status.has(Status::FAILSAFE),
+                estop: lp.last_status.has(Status::ESTOP_LATCHED),
             };
             lp.sink.live(&sample);
         }

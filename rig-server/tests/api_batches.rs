@@ -118,7 +118,12 @@ async fn a_batch_is_queued_flown_listed_and_reported() {
     )
     .await;
     assert_eq!(s, StatusCode::OK);
-    assert!(h[header::CONTENT_TYPE].to_str().unwrap().starts_with("text/html"));
+    assert!(
+        h[header::CONTENT_TYPE]
+            .to_str()
+            .unwrap()
+            .starts_with("text/html")
+    );
     let html = String::from_utf8(html.to_vec()).unwrap();
     assert!(html.contains("api-smoke"), "names the plan");
     let t0 = trials[0]["id"].as_str().unwrap();
@@ -140,7 +145,10 @@ async fn a_bad_plan_is_a_422_naming_each_field() {
     let mut plan = small_plan();
     plan["seeds"] = json!([1, 1]);
     plan["controllers"][0]["clf"] = json!({"delta": -1.0});
-    plan["scenarios"].as_array_mut().unwrap().push(json!({"name": "nothing"}));
+    plan["scenarios"]
+        .as_array_mut()
+        .unwrap()
+        .push(json!({"name": "nothing"}));
     let (s, v) = post_plan(&app, &plan).await;
     assert_eq!(s, StatusCode::UNPROCESSABLE_ENTITY, "{v}");
     let f = fields(&v);
@@ -237,8 +245,14 @@ async fn a_restart_resumes_an_interrupted_batch() {
     let trials = store.trials(&batch_id).unwrap();
     assert_eq!(trials.len(), 5, "four slots, one of them twice");
     let first = trials.iter().find(|t| t.trial_id == completed_id).unwrap();
-    assert_eq!(first.finished_ms, completed_finished_ms, "never flown again");
-    let cut = trials.iter().find(|t| t.trial_id == interrupted_id).unwrap();
+    assert_eq!(
+        first.finished_ms, completed_finished_ms,
+        "never flown again"
+    );
+    let cut = trials
+        .iter()
+        .find(|t| t.trial_id == interrupted_id)
+        .unwrap();
     assert_eq!(cut.status, Some(CatalogStatus::Aborted));
     let again: Vec<_> = trials.iter().filter(|t| t.slot == cut.slot).collect();
     assert_eq!(again.len(), 2);

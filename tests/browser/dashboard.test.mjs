@@ -1,5 +1,6 @@
 // The dashboard in headless Chromium: run a trial against the virtual board, watch the live chart
-// move, find it in the list with its metrics, download its MCAP, press the emergency stop.
+// move, find it in the list with its metrics, download its MCAP, press the emergency stop, run
+// a two-trial batch from the batch panel.
 //
 // HILRIG_BIN  the rig-server binary (required)
 // CHROMIUM    the browser (default /usr/bin/chromium; missing = failure, never a skip)
@@ -161,6 +162,29 @@ test("the emergency stop disarms the board and latches", async () => {
   assert.equal(trials[0].abort_reason, "emergency stop");
   assert.ok(trials[0].report.periods < 30000);
   await shot("07-estop");
+});
+
+test("a two-trial batch from the batch panel reaches 2/2 with a report", async () => {
+  // After the emergency stop above: queuing a batch is the explicit act that releases the latch.
+  await page.click("nav a[data-view=batches]");
+  await page.waitForSelector("#batch-form");
+  await page.fill("#batch-form input[name=board]", "in-process");
+  await page.fill("#batch-form input[name=seeds]", "1");
+  await page.fill("#batch-form input[name=duration_s]", "0.3");
+  for (const cb of await page.locator("#batch-controllers input").all()) {
+    const want = ["clf", "pid"].includes(await cb.getAttribute("value"));
+    if ((await cb.isChecked()) !== want) await cb.click();
+  }
+  await page.click("#batch-run");
+  await page.waitForSelector("#batches tbody tr[data-total='2'][data-done='2']", { timeout: 30000 });
+  const { batches } = await apiGet("/api/batches");
+  assert.equal(batches[0].total, 2);
+  assert.equal(batches[0].completed, 2);
+  const href = await page.getAttribute("#batches tbody tr a.report", "href");
+  const r = await fetch(base + href);
+  assert.equal(r.status, 200);
+  assert.match(await r.text(), /<html/i);
+  await shot("08-batch");
 });
 
 test("the page threw no script error", () => {

@@ -66,8 +66,11 @@ pub struct BoardState {
     pub hello: Option<protocol::Hello>,
     /// Outputs follow the controller.
     pub armed: bool,
-    /// The last trial ended because the board stopped answering (its failsafe disarms it).
+    /// The board reports its failsafe active, or the last trial ended because the board
+    /// stopped answering (its failsafe disarms it, and a silent board cannot say so).
     pub failsafe: bool,
+    /// The board reports its own emergency-stop latch set.
+    pub board_estop: bool,
     /// The emergency stop is latched: nothing flies until a trial is queued explicitly.
     pub estop_latched: bool,
     /// The trial on the board.
@@ -90,6 +93,7 @@ impl BoardState {
             hello: None,
             armed: false,
             failsafe: false,
+            board_estop: false,
             estop_latched: false,
             running_trial: None,
             progress: None,
@@ -105,7 +109,8 @@ impl BoardState {
             self.hello = r.hello;
         }
         let reason = r.abort_reason.as_deref().unwrap_or("");
-        self.failsafe = reason.contains("stopped answering");
+        // The flag from the board's last answer (set per sample by the worker), or silence.
+        self.failsafe |= reason.contains("stopped answering");
         self.link = if reason.starts_with("link lost")
             || reason.starts_with("opening board")
             || self.failsafe

@@ -112,6 +112,8 @@ fn take_next(shared: &Shared) -> Option<(TrialRow, Arc<TrialControl>)> {
     b.link = LinkState::Opening;
     b.running_trial = Some(row.id.clone());
     b.progress = None;
+    b.failsafe = false;
+    b.board_estop = false;
     Some((row, ctl))
 }
 
@@ -138,6 +140,8 @@ fn fly(shared: &Shared, row: &TrialRow, ctl: &TrialControl) {
             let mut b = lock(&shared.board);
             b.link = LinkState::Up;
             b.armed = s.armed;
+            b.failsafe = s.failsafe;
+            b.board_estop = s.estop;
             b.last_rtt_us = s.rtt_us;
             b.last_lateness_us = Some(s.lateness_us);
             b.progress = Some((s.k, s.periods));
