@@ -103,8 +103,12 @@ test("a bad field is shown next to the form, not queued", async () => {
 });
 
 test("a trial on the virtual board moves the live charts and completes", async () => {
-  // Lockstep (the virtual board's default): exact physics whatever the machine's load, and 6 s
-  // of simulated time last a few seconds of wall time over the pty, long enough to watch.
+  // Real time, so 6 s of flight take 6 s to watch whatever the machine's speed (lockstep over a
+  // pty runs at 40-100x real time on an idle machine: the trial would end before the first
+  // look). clf-no-attenuation keeps a wide stability margin, so a late reply on a loaded CI
+  // machine cannot turn the verdict.
+  await page.selectOption("select[name=controller]", "clf-no-attenuation");
+  await page.selectOption("select[name=timing]", "realtime");
   await page.fill("input[name=duration_s]", "6");
   await page.click("#run");
   await page.waitForFunction(() => Number(document.querySelector("#live").dataset.samples || 0) > 25, null, { timeout: 15000 });
@@ -126,7 +130,7 @@ test("the trial is in the list with its metrics, and its page has the figures an
   await page.click("nav a[data-view=trials]");
   const row = page.locator("#trials tbody tr[data-status=completed]").first();
   await row.waitFor({ timeout: 5000 });
-  // paper-exp1 under the CLF: a fraction of a degree in lockstep (0.05° from the CLI run).
+  // paper-exp1 under clf-no-attenuation: a fraction of a degree (0.12° from the CLI run).
   const peak = Number(await row.locator("td.peak").textContent());
   assert.ok(peak > 0 && peak < 2, `peak error ${peak}`);
   await shot("05-trials");
@@ -147,6 +151,7 @@ test("the trial is in the list with its metrics, and its page has the figures an
 
 test("the emergency stop disarms the board and latches", async () => {
   await page.click("nav a[data-view=run]");
+  // Still real time (the form keeps it): the trial is surely flying when the stop is pressed.
   await page.fill("input[name=duration_s]", "30");
   await page.click("#run");
   await page.waitForSelector("#b-armed[data-armed=true]", { timeout: 15000 });
