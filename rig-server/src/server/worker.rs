@@ -161,13 +161,15 @@ fn fly(shared: &Shared, row: &TrialRow, ctl: &TrialControl) {
     );
     match result {
         Ok(outcome) => {
-            if let Err(e) = lock(&shared.catalog).finish(&outcome) {
-                tracing::error!("recording trial {id}: {e}");
-            }
             let r = &outcome.report;
+            // Board state first: whoever sees the trial finished in the catalog must also see
+            // the board disarmed.
             {
                 let mut b = lock(&shared.board);
                 b.after_trial(r, ctl.estop.load(Ordering::Relaxed));
+            }
+            if let Err(e) = lock(&shared.catalog).finish(&outcome) {
+                tracing::error!("recording trial {id}: {e}");
             }
             shared.broadcast(&LiveMessage::Finished {
                 trial_id: id,
@@ -182,14 +184,14 @@ fn fly(shared: &Shared, row: &TrialRow, ctl: &TrialControl) {
 
 fn finish_failed(shared: &Shared, id: &str, reason: &str) {
     tracing::error!("trial {id}: {reason}");
-    if let Err(e) = lock(&shared.catalog).abort(id, reason) {
-        tracing::error!("recording trial {id}: {e}");
-    }
     {
         let mut b = lock(&shared.board);
         b.link = LinkState::Lost;
         b.armed = false;
         b.running_trial = None;
+    }
+    if let Err(e) = lock(&shared.catalog).abort(id, reason) {
+        tracing::error!("recording trial {id}: {e}");
     }
     shared.broadcast(&LiveMessage::Finished {
         trial_id: id,
