@@ -51,12 +51,39 @@ impl SerialLink {
     }
 }
 
+impl SerialLink {
+    fn closed(&self) -> io::Error {
+        io::Error::new(
+            io::ErrorKind::BrokenPipe,
+            format!("{}: the other end closed", self.name),
+        )
+    }
+}
+
+/// How long a receive spins before it blocks.
+const SPIN: Duration = Duration::from_micros(300);
+
 impl Link for SerialLink {
     fn send(&mut self, bytes: &[u8]) -> io::Result<()> {
         self.port.write_all(bytes)
     }
 
     fn recv(&mut self, buf: &mut [u8], deadline: Instant) -> io::Result<usize> {
+        // Spin briefly before blocking: an answer usually follows within microseconds, and
+        // waking a sleeping thread on an idle VM costs tens of them (the virtual board does the
+        // same on its side). Past the spin the wait blocks, so a slow board costs no CPU.
+        let spin_until = (Instant::now() + SPIN).min(deadline);
+        self.port
+            .set_timeout(Duration::ZERO)
+            .map_err(|e| io::Error::other(e.to_string()))?;
+        while Instant::now() < spin_until {
+            match self.port.read(buf) {
+                Ok(0) => return Err(self.closed()),
+                Ok(n) => return Ok(n),
+                Err(e) if e.kind() == io::ErrorKind::TimedOut => std::hint::spin_loop(),
+                Err(e) => return Err(io::Error::new(e.kind(), format!("{}: {e}", self.name))),
+            }
+        }
         let Some(left) = remaining(deadline) else {
             return Ok(0);
         };
@@ -65,10 +92,7 @@ impl Link for SerialLink {
             .map_err(|e| io::Error::other(e.to_string()))?;
         match self.port.read(buf) {
             // A pty whose other end closed reads 0 (EOF) at once: the board is gone.
-            Ok(0) => Err(io::Error::new(
-                io::ErrorKind::BrokenPipe,
-                format!("{}: the other end closed", self.name),
-            )),
+            Ok(0) => Err(self.closed()),
             Ok(n) => Ok(n),
             Err(e) if e.kind() == io::ErrorKind::TimedOut => Ok(0),
             Err(e) => Err(io::Error::new(e.kind(), format!("{}: {e}", self.name))),

@@ -1,17 +1,26 @@
-//! The board loop: bytes from a reader thread into the board, its answers out, the failsafe
-//! polled every millisecond in between.
+//! The board loop, on one thread: bytes in, the board's answers out, the failsafe polled every
+//! millisecond in between.
+//!
+//! After each burst of traffic the loop spins (zero-timeout `poll`) for a short while before it
+//! blocks again. In lockstep the next frame follows the answer within microseconds, and waking a
+//! sleeping thread on an idle VM costs tens of them: with a reader thread and a blocking wait per
+//! direction, the round trip over a pty was ~86 µs; spinning through the gap removes the wake-ups.
 
 use std::io::{self, BufWriter, Read, Write};
-use std::os::fd::OwnedFd;
-use std::sync::mpsc::{self, RecvTimeoutError};
-use std::thread;
+use std::os::fd::{AsFd, OwnedFd};
 use std::time::{Duration, Instant};
+
+use nix::errno::Errno;
+use nix::poll::{PollFd, PollFlags, PollTimeout, poll};
 
 use anyhow::Result;
 use firmware_core::{Board, BoardInfo, BoardIo};
 
-/// How often the failsafe is checked when no bytes arrive.
-const POLL_PERIOD: Duration = Duration::from_millis(1);
+/// How often the failsafe is checked when no bytes arrive, ms.
+const POLL_PERIOD_MS: u16 = 1;
+
+/// How long to keep spinning after the last byte before blocking again.
+const SPIN: Duration = Duration::from_micros(300);
 
 /// The virtual board's hardware: a byte sink, no PWM pins, a monotonic clock.
 struct HostIo<W: Write> {
@@ -47,39 +56,16 @@ impl<W: Write> HostIo<W> {
     }
 }
 
-/// Read until EOF or error (a pty master reads EIO on hangup), handing chunks to `tx`.
-fn read_loop(mut reader: impl Read, tx: mpsc::SyncSender<Vec<u8>>) {
-    let mut buf = [0u8; 512];
-    loop {
-        match reader.read(&mut buf) {
-            Ok(0) => return,
-            Ok(n) => {
-                if tx.send(buf[..n].to_vec()).is_err() {
-                    return;
-                }
-            }
-            Err(e) if e.kind() == io::ErrorKind::Interrupted => {}
-            Err(_) => return,
-        }
-    }
-}
-
-/// Run a board on `reader`/`writer` until the link closes.
+/// Run a board on `reader`/`writer` until the link closes (EOF, or EIO on a pty hangup).
 ///
 /// `keepalive` is a pty slave descriptor held open (with a deadline) until the peer has had
 /// time to open the device: without it, the master would read a hangup before anyone connected.
 pub fn serve(
     info: BoardInfo,
-    reader: impl Read + Send + 'static,
+    mut reader: impl Read + AsFd,
     writer: impl Write,
     keepalive: Option<(OwnedFd, Duration)>,
 ) -> Result<()> {
-    // Bounded: a host that floods the link is throttled by the reader thread, not buffered.
-    let (tx, rx) = mpsc::sync_channel::<Vec<u8>>(64);
-    thread::Builder::new()
-        .name("link-reader".into())
-        .spawn(move || read_loop(reader, tx))?;
-
     let mut io = HostIo {
         out: BufWriter::new(writer),
         started: Instant::now(),
@@ -88,19 +74,41 @@ pub fn serve(
     let mut keepalive = keepalive.map(|(fd, grace)| (fd, Instant::now() + grace));
     let mut board = Board::new(info);
     board.boot(&mut io);
+    let mut buf = [0u8; 512];
+    let mut last_bytes: Option<Instant> = None;
 
     loop {
         if !io.flush() {
             break;
         }
-        match rx.recv_timeout(POLL_PERIOD) {
-            Ok(bytes) => {
-                // The peer is there: from now on a hangup means it left.
-                keepalive = None;
-                board.on_bytes(&bytes, &mut io);
+        let spinning = last_bytes.is_some_and(|t| t.elapsed() < SPIN);
+        let timeout = if spinning {
+            PollTimeout::ZERO
+        } else {
+            PollTimeout::from(POLL_PERIOD_MS)
+        };
+        let ready = {
+            let mut fds = [PollFd::new(reader.as_fd(), PollFlags::POLLIN)];
+            match poll(&mut fds, timeout) {
+                Ok(n) => n > 0,
+                Err(Errno::EINTR) => false,
+                Err(_) => break,
             }
-            Err(RecvTimeoutError::Timeout) => {}
-            Err(RecvTimeoutError::Disconnected) => break,
+        };
+        if ready {
+            match reader.read(&mut buf) {
+                Ok(0) => break,
+                Ok(n) => {
+                    // The peer is there: from now on a hangup means it left.
+                    keepalive = None;
+                    last_bytes = Some(Instant::now());
+                    board.on_bytes(&buf[..n], &mut io);
+                }
+                Err(e) if e.kind() == io::ErrorKind::Interrupted => {}
+                Err(_) => break,
+            }
+        } else if spinning {
+            std::hint::spin_loop();
         }
         if keepalive
             .as_ref()
@@ -121,8 +129,6 @@ pub fn serve(
 
 #[cfg(test)]
 mod tests {
-    use std::io::Cursor;
-
     use protocol::{BoardFrame, Decoder};
 
     use super::*;
@@ -136,7 +142,8 @@ mod tests {
                 firmware_version: [0, 1, 0],
                 build_hash: 0,
             },
-            Cursor::new(Vec::new()),
+            // Reads EOF at once, and polls readable.
+            std::fs::File::open("/dev/null").unwrap(),
             &mut out,
             None,
         )
