@@ -2,7 +2,6 @@
 //! disarm, metrics. A plain blocking function over a [`Link`]; the CLI, the server and batches
 //! wrap it.
 
-use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
@@ -553,27 +552,26 @@ fn fly(lp: &mut Loop<'_>, session: &mut Session<'_>, mut plant: Plant) {
                 ActuatorInput::Pwm(r.pwm.map(pwm_to_pct))
             }
         });
-        let mut step = None;
-        if let Some(ni) = new_input {
-            if effect_s > 0.0 {
-                step = Some(plant.step(input, effect_s));
-            }
-            input = ni;
-            if dt - effect_s > 0.0 {
-                step = Some(plant.step(input, dt - effect_s));
-            }
+        // The previous command holds until the new one takes effect (a zero-length step is a
+        // no-op in the plant).
+        let (held_s, rest_s) = if new_input.is_some() {
+            (effect_s, dt - effect_s)
         } else {
-            step = Some(plant.step(input, dt));
-        }
-        let step = match step {
-            Some(s) => s,
-            None => plant.step(input, 0.0),
+            (0.0, dt)
         };
+        let held = plant.step(input, held_s);
+        if let Some(ni) = new_input {
+            input = ni;
+        }
+        let rest = plant.step(input, rest_s);
+        let step = if rest_s > 0.0 { rest } else { held };
         let after = plant.truth();
         let torque_cmd = reply
             .map(|r| r.torque_nm.map(f64::from))
             .unwrap_or([0.0; 3]);
-        let saturated = step.saturated || reply.is_some_and(|r| r.status.has(Status::SATURATED));
+        let saturated = held.saturated
+            || rest.saturated
+            || reply.is_some_and(|r| r.status.has(Status::SATURATED));
         metrics.push(
             after.time_secs,
             after.q,
@@ -712,14 +710,4 @@ fn wait_reply(
         }
     }
     Ok(None)
-}
-
-/// A shareable [`TrialControl`].
-pub fn control() -> Arc<TrialControl> {
-    Arc::new(TrialControl::default())
-}
-
-/// Whether a flag is set (for callers holding an `Arc<TrialControl>`).
-pub fn is_set(flag: &AtomicBool) -> bool {
-    flag.load(Ordering::Relaxed)
 }

@@ -3,14 +3,16 @@
 // Test helpers too: a panic with the value is the failure report.
 #![allow(clippy::unwrap_used)]
 
+mod common;
+
 use std::time::{Duration, Instant};
 
 use axum::Router;
-use axum::body::{Body, Bytes};
-use axum::http::{HeaderMap, Request, StatusCode, header};
+use axum::body::Body;
+use axum::http::{Request, StatusCode, header};
 use serde_json::{Value, json};
-use tower::ServiceExt;
 
+use common::{get, send};
 use rig_server::boards::BoardOptions;
 use rig_server::server::{AppState, ServerConfig, app};
 
@@ -37,21 +39,6 @@ fn server(token: Option<&str>) -> (Router, AppState, tempfile::TempDir) {
     })
     .unwrap();
     (app(state.clone()), state, dir)
-}
-
-async fn send(app: &Router, req: Request<Body>) -> (StatusCode, HeaderMap, Bytes) {
-    let resp = app.clone().oneshot(req).await.unwrap();
-    let status = resp.status();
-    let headers = resp.headers().clone();
-    let body = axum::body::to_bytes(resp.into_body(), usize::MAX)
-        .await
-        .unwrap();
-    (status, headers, body)
-}
-
-async fn get(app: &Router, uri: &str) -> (StatusCode, Value) {
-    let (s, _, b) = send(app, Request::get(uri).body(Body::empty()).unwrap()).await;
-    (s, serde_json::from_slice(&b).unwrap_or(Value::Null))
 }
 
 async fn post_json(app: &Router, uri: &str, body: &Value) -> (StatusCode, Value) {

@@ -3,14 +3,16 @@
 // Test helpers too: a panic with the value is the failure report.
 #![allow(clippy::unwrap_used)]
 
+mod common;
+
 use std::time::{Duration, Instant};
 
 use axum::Router;
-use axum::body::{Body, Bytes};
-use axum::http::{HeaderMap, Request, StatusCode, header};
+use axum::body::Body;
+use axum::http::{Request, StatusCode, header};
 use serde_json::{Value, json};
-use tower::ServiceExt;
 
+use common::{get, send};
 use rig_server::batch::{BatchStore, Plan};
 use rig_server::boards::BoardOptions;
 use rig_server::catalog::CatalogStatus;
@@ -24,21 +26,6 @@ fn start(dir: &std::path::Path) -> (Router, AppState) {
     })
     .unwrap();
     (app(state.clone()), state)
-}
-
-async fn send(app: &Router, req: Request<Body>) -> (StatusCode, HeaderMap, Bytes) {
-    let resp = app.clone().oneshot(req).await.unwrap();
-    let status = resp.status();
-    let headers = resp.headers().clone();
-    let body = axum::body::to_bytes(resp.into_body(), usize::MAX)
-        .await
-        .unwrap();
-    (status, headers, body)
-}
-
-async fn get(app: &Router, uri: &str) -> (StatusCode, Value) {
-    let (s, _, b) = send(app, Request::get(uri).body(Body::empty()).unwrap()).await;
-    (s, serde_json::from_slice(&b).unwrap_or(Value::Null))
 }
 
 async fn post_plan(app: &Router, plan: &Value) -> (StatusCode, Value) {
@@ -224,7 +211,7 @@ async fn a_restart_resumes_an_interrupted_batch() {
             &done_id,
             &store.mcap_dir(),
             &BoardOptions::default(),
-            &rig_server::engine::control(),
+            &rig_server::engine::TrialControl::default(),
             None,
         )
         .unwrap();

@@ -126,7 +126,7 @@ pub fn run(
             .unwrap_or_else(std::sync::PoisonError::into_inner)
     };
     let worker = || -> Result<(), BatchError> {
-        while !crate::engine::is_set(&ctl.stop) {
+        while !ctl.stop.load(Ordering::Relaxed) {
             let Some((trial_id, config)) = lock().claim_next(batch_id)? else {
                 return Ok(());
             };

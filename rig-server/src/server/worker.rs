@@ -102,7 +102,7 @@ fn take_next(shared: &Shared) -> Option<(TrialRow, Arc<TrialControl>)> {
             return None;
         }
     };
-    let ctl = crate::engine::control();
+    let ctl = std::sync::Arc::new(crate::engine::TrialControl::default());
     *running = Some(Running {
         id: row.id.clone(),
         ctl: Arc::clone(&ctl),
