@@ -1,11 +1,23 @@
 //! How fast the rig flies trials, in one run so the ratios are honest on a noisy machine:
 //! lockstep against the virtual board over a pty, lockstep in process with and without the MCAP
 //! archive, real time at 1 kHz against the virtual board (lateness), and the QEMU board when its
-//! image is built. Prints a table and writes `bench/trial_speed.json` at the repository root.
+//! image is built. Beside them, the floor a pty sets: a bare ping-pong of one `Imu` frame's bytes
+//! out and one `Actuators` frame's bytes back, both ends blocked in `read`, nothing else — no
+//! lockstep trial over a pty can beat it. Prints a table and writes `bench/trial_speed.json` at
+//! the repository root.
 //!
-//! `cargo bench -p rig-server --bench trial_speed`
+//! `cargo bench -p rig-server --bench trial_speed` (all rows, writes the JSON);
+//! `cargo bench -p rig-server --bench trial_speed -- pty` (only rows whose name has "pty").
 
+use std::io::{Read, Write};
 use std::path::PathBuf;
+use std::time::Instant;
+
+use std::os::fd::AsFd;
+
+use nix::fcntl::OFlag;
+use nix::pty::{grantpt, posix_openpt, ptsname_r, unlockpt};
+use nix::sys::termios::{SetArg, cfmakeraw, tcgetattr, tcsetattr};
 
 use rig_server::boards::{self, BoardOptions};
 use rig_server::config::{TrialConfig, TrialSpec};
@@ -46,44 +58,121 @@ fn over_board(spec: &TrialSpec, opts: &BoardOptions) -> anyhow::Result<TrialRepo
     ))
 }
 
+/// Round trips per second over a raw pty, as 1 kHz periods: `out` bytes from the master to a
+/// thread that answers each with `back` bytes on the slave. Both ends block in `read`, as the rig
+/// and the virtual board do.
+fn pty_floor(round_trips: u64, out: usize, back: usize) -> anyhow::Result<TrialReport> {
+    let master = posix_openpt(OFlag::O_RDWR | OFlag::O_NOCTTY)?;
+    grantpt(&master)?;
+    unlockpt(&master)?;
+    let slave_path = ptsname_r(&master)?;
+    let mut slave = std::fs::OpenOptions::new()
+        .read(true)
+        .write(true)
+        .open(&slave_path)?;
+    for fd in [master.as_fd(), slave.as_fd()] {
+        let mut t = tcgetattr(fd)?;
+        cfmakeraw(&mut t);
+        tcsetattr(fd, SetArg::TCSANOW, &t)?;
+    }
+    let mut master = std::fs::File::from(std::os::fd::OwnedFd::from(master));
+    let answer = std::thread::spawn(move || -> std::io::Result<()> {
+        let (mut got, mut buf) = (vec![0u8; out], vec![0u8; back]);
+        for _ in 0..round_trips {
+            slave.read_exact(&mut got)?;
+            slave.write_all(&buf)?;
+            buf[0] = buf[0].wrapping_add(1);
+        }
+        Ok(())
+    });
+    let (frame, mut reply) = (vec![0x55u8; out], vec![0u8; back]);
+    let mut rtt = Vec::with_capacity(round_trips as usize);
+    let start = Instant::now();
+    for _ in 0..round_trips {
+        let t = Instant::now();
+        master.write_all(&frame)?;
+        master.read_exact(&mut reply)?;
+        rtt.push(t.elapsed().as_secs_f64() * 1e6);
+    }
+    let wall = start.elapsed().as_secs_f64();
+    let not_a_trial = {
+        let mut link = InProcessLink::new(boards::in_process_info());
+        run_trial(
+            &spec("in-process", None, 0.01),
+            &mut link,
+            &TrialControl::default(),
+            &mut NullSink,
+        )
+    };
+    answer.join().expect("answering thread")?;
+    rtt.sort_by(f64::total_cmp);
+    let pct = |q: f64| rtt.get(((rtt.len() as f64 - 1.0) * q) as usize).copied();
+    Ok(TrialReport {
+        periods: round_trips,
+        wall_s: wall,
+        realtime_factor: round_trips as f64 / 1000.0 / wall,
+        rtt_us_p50: pct(0.5),
+        rtt_us_p99: pct(0.99),
+        lateness_us_p50: Some(0.0),
+        lateness_us_p99: Some(0.0),
+        lateness_us_max: Some(0.0),
+        ..not_a_trial
+    })
+}
+
 fn main() -> anyhow::Result<()> {
+    let filter: Option<String> = std::env::args().skip(1).find(|a| !a.starts_with('-'));
+    let wanted = |name: &str| filter.as_deref().is_none_or(|f| name.contains(f));
     let opts = options();
     let dir = tempfile::tempdir()?;
     let mut rows: Vec<(String, TrialReport)> = Vec::new();
 
-    let s = spec("in-process", None, 60.0);
-    let mut link = InProcessLink::new(boards::in_process_info());
-    rows.push((
-        "lockstep, in process, no recording".into(),
-        run_trial(&s, &mut link, &TrialControl::default(), &mut NullSink),
-    ));
+    let name = "lockstep, in process, no recording";
+    if wanted(name) {
+        let s = spec("in-process", None, 60.0);
+        let mut link = InProcessLink::new(boards::in_process_info());
+        rows.push((
+            name.into(),
+            run_trial(&s, &mut link, &TrialControl::default(), &mut NullSink),
+        ));
+    }
 
-    let s = spec("in-process", None, 30.0);
-    let out = rig_server::trial::run(
-        &s,
-        "bench-mcap",
-        dir.path(),
-        &opts,
-        &TrialControl::default(),
-        None,
-    )?;
-    rows.push(("lockstep, in process, MCAP + zstd".into(), out.report));
+    let name = "lockstep, in process, MCAP + zstd";
+    if wanted(name) {
+        let s = spec("in-process", None, 30.0);
+        let out = rig_server::trial::run(
+            &s,
+            "bench-mcap",
+            dir.path(),
+            &opts,
+            &TrialControl::default(),
+            None,
+        )?;
+        rows.push((name.into(), out.report));
+    }
 
-    let s = spec("virtual", None, 20.0);
-    rows.push((
-        "lockstep, virtual board over a pty".into(),
-        over_board(&s, &opts)?,
-    ));
+    let name = "pty floor: bare ping-pong, Imu bytes out, Actuators bytes back";
+    if wanted(name) {
+        // Wire sizes are fixed (protocol/tests/sizes.rs): 23 bytes out, 48 back.
+        rows.push((name.into(), pty_floor(20_000, 23, 48)?));
+    }
 
-    eprintln!("{}", rig_server::pacing::try_realtime_priority());
-    let s = spec("virtual", Some("realtime"), 10.0);
-    rows.push((
-        "real time 1 kHz, virtual board over a pty".into(),
-        over_board(&s, &opts)?,
-    ));
+    let name = "lockstep, virtual board over a pty";
+    if wanted(name) {
+        let s = spec("virtual", None, 20.0);
+        rows.push((name.into(), over_board(&s, &opts)?));
+    }
+
+    let name = "real time 1 kHz, virtual board over a pty";
+    if wanted(name) {
+        eprintln!("{}", rig_server::pacing::try_realtime_priority());
+        let s = spec("virtual", Some("realtime"), 10.0);
+        rows.push((name.into(), over_board(&s, &opts)?));
+    }
 
     let mut instructions = None;
-    if opts.qemu_elf.is_file() {
+    if !wanted("lockstep, STM32 image under QEMU") {
+    } else if opts.qemu_elf.is_file() {
         let s = spec("qemu", None, 5.0);
         rows.push((
             "lockstep, STM32 image under QEMU".into(),
@@ -127,7 +216,9 @@ fn main() -> anyhow::Result<()> {
         );
     }
 
-    let base = rows[0].1.realtime_factor;
+    let Some(base) = rows.first().map(|(_, r)| r.realtime_factor) else {
+        anyhow::bail!("no row matches {filter:?}");
+    };
     println!(
         "| path | periods | × real time | ratio to in-process | rtt p50 µs | rtt p99 µs | lateness p50/p99/max µs | misses |"
     );
@@ -154,6 +245,10 @@ fn main() -> anyhow::Result<()> {
             "lateness_us_p99": r.lateness_us_p99, "lateness_us_max": r.lateness_us_max,
             "deadline_misses": r.deadline_misses, "status": r.status,
         }));
+    }
+    if filter.is_some() {
+        // A partial run is not a baseline: keep the committed results whole.
+        return Ok(());
     }
     let out = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../bench");
     std::fs::create_dir_all(&out)?;

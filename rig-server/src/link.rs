@@ -4,9 +4,14 @@
 use std::collections::VecDeque;
 use std::io::{self, Read, Write};
 use std::net::TcpStream;
+use std::os::fd::{AsRawFd, BorrowedFd};
 use std::time::{Duration, Instant};
 
 use firmware_core::{Board, BoardInfo, BoardIo};
+use nix::errno::Errno;
+use nix::poll::{PollFd, PollFlags, PollTimeout, poll};
+use nix::sys::termios;
+use serialport::SerialPort;
 
 /// A byte link to a board.
 pub trait Link: Send {
@@ -30,38 +35,72 @@ fn remaining(deadline: Instant) -> Option<Duration> {
 }
 
 /// A serial port (a physical board, or the virtual board's pseudo-terminal).
+///
+/// Long waits (lockstep's, the handshake's) are one plain blocking `read` with the termios
+/// inter-byte timer as its timeout (`VMIN = 0`, `VTIME` = 100 ms): on a pty that is ~10 µs less
+/// per round trip than waiting in `poll` first, and ~3× faster than spinning on non-blocking
+/// reads, which keeps a core from the kernel worker that carries the bytes across (see
+/// firmware/virtual/src/link.rs for the numbers). Waits shorter than `VTIME`'s 100 ms step —
+/// real time's, where a reply is not waited for past its period — spin for up to [`SPIN`] and
+/// then go through `poll` with the exact time left: between real-time periods both vCPUs go
+/// idle, and waking a halted vCPU costs more than the spin (rtt p50 ~75 µs spinning, ~130 µs
+/// without, on the CI VM).
 pub struct SerialLink {
-    port: Box<dyn serialport::SerialPort>,
+    port: serialport::TTYPort,
     name: String,
 }
+
+/// `VTIME`'s unit and the step a long wait re-checks its deadline at.
+const VTIME_STEP: Duration = Duration::from_millis(100);
+
+/// How long a short wait spins before it blocks.
+const SPIN: Duration = Duration::from_micros(300);
 
 impl SerialLink {
     /// Open `path` at `baud`, 8N1, no flow control.
     pub fn open(path: &str, baud: u32) -> io::Result<Self> {
         let port = serialport::new(path, baud)
             .timeout(Duration::from_millis(10))
-            .open()
+            .open_native()
             .map_err(|e| {
                 io::Error::other(format!("opening serial port {path} at {baud} baud: {e}"))
             })?;
-        Ok(Self {
-            port,
-            name: format!("serial {path} @ {baud}"),
-        })
+        let name = format!("serial {path} @ {baud}");
+        let link = Self { port, name };
+        let mut t = termios::tcgetattr(link.fd())
+            .map_err(|e| io::Error::other(format!("{}: tcgetattr: {e}", link.name)))?;
+        t.control_chars[termios::SpecialCharacterIndices::VMIN as usize] = 0;
+        t.control_chars[termios::SpecialCharacterIndices::VTIME as usize] = 1;
+        termios::tcsetattr(link.fd(), termios::SetArg::TCSANOW, &t)
+            .map_err(|e| io::Error::other(format!("{}: tcsetattr: {e}", link.name)))?;
+        Ok(link)
     }
-}
 
-impl SerialLink {
+    fn fd(&self) -> BorrowedFd<'_> {
+        // SAFETY: the descriptor belongs to `self.port`, which outlives the borrow.
+        unsafe { BorrowedFd::borrow_raw(self.port.as_raw_fd()) }
+    }
+
     fn closed(&self) -> io::Error {
         io::Error::new(
             io::ErrorKind::BrokenPipe,
             format!("{}: the other end closed", self.name),
         )
     }
-}
 
-/// How long a receive spins before it blocks.
-const SPIN: Duration = Duration::from_micros(300);
+    fn failed(&self, e: impl std::fmt::Display, kind: io::ErrorKind) -> io::Error {
+        io::Error::new(kind, format!("{}: {e}", self.name))
+    }
+
+    /// After a `read` of 0: the port hung up (a pty whose other end closed), or `VTIME` passed.
+    fn hung_up(&self) -> bool {
+        let mut fds = [PollFd::new(self.fd(), PollFlags::POLLIN)];
+        matches!(poll(&mut fds, PollTimeout::ZERO), Ok(n) if n > 0)
+            && fds[0].revents().is_some_and(|r| {
+                r.intersects(PollFlags::POLLHUP | PollFlags::POLLERR | PollFlags::POLLNVAL)
+            })
+    }
+}
 
 impl Link for SerialLink {
     fn send(&mut self, bytes: &[u8]) -> io::Result<()> {
@@ -69,33 +108,45 @@ impl Link for SerialLink {
     }
 
     fn recv(&mut self, buf: &mut [u8], deadline: Instant) -> io::Result<usize> {
-        // Spin briefly before blocking: an answer usually follows within microseconds, and
-        // waking a sleeping thread on an idle VM costs tens of them (the virtual board does the
-        // same on its side). Past the spin the wait blocks, so a slow board costs no CPU.
-        let spin_until = (Instant::now() + SPIN).min(deadline);
-        self.port
-            .set_timeout(Duration::ZERO)
-            .map_err(|e| io::Error::other(e.to_string()))?;
-        while Instant::now() < spin_until {
-            match self.port.read(buf) {
-                Ok(0) => return Err(self.closed()),
-                Ok(n) => return Ok(n),
-                Err(e) if e.kind() == io::ErrorKind::TimedOut => std::hint::spin_loop(),
-                Err(e) => return Err(io::Error::new(e.kind(), format!("{}: {e}", self.name))),
+        loop {
+            let Some(left) = remaining(deadline) else {
+                return Ok(0);
+            };
+            if left >= VTIME_STEP {
+                match nix::unistd::read(self.fd(), buf) {
+                    Ok(0) if self.hung_up() => return Err(self.closed()),
+                    Ok(0) | Err(Errno::EINTR) => continue,
+                    Ok(n) => return Ok(n),
+                    Err(e) => return Err(self.failed(e, io::Error::from(e).kind())),
+                }
             }
-        }
-        let Some(left) = remaining(deadline) else {
-            return Ok(0);
-        };
-        self.port
-            .set_timeout(left)
-            .map_err(|e| io::Error::other(e.to_string()))?;
-        match self.port.read(buf) {
-            // A pty whose other end closed reads 0 (EOF) at once: the board is gone.
-            Ok(0) => Err(self.closed()),
-            Ok(n) => Ok(n),
-            Err(e) if e.kind() == io::ErrorKind::TimedOut => Ok(0),
-            Err(e) => Err(io::Error::new(e.kind(), format!("{}: {e}", self.name))),
+            let spin_until = Instant::now() + SPIN.min(left);
+            while Instant::now() < spin_until {
+                let mut fds = [PollFd::new(self.fd(), PollFlags::POLLIN)];
+                if !matches!(poll(&mut fds, PollTimeout::ZERO), Ok(n) if n > 0) {
+                    std::hint::spin_loop();
+                    continue;
+                }
+                // Readable (or hung up): this read does not wait.
+                return match nix::unistd::read(self.fd(), buf) {
+                    Ok(0) => Err(self.closed()),
+                    Ok(n) => Ok(n),
+                    Err(e) => Err(self.failed(e, io::Error::from(e).kind())),
+                };
+            }
+            let Some(left) = remaining(deadline) else {
+                return Ok(0);
+            };
+            self.port
+                .set_timeout(left)
+                .map_err(|e| self.failed(e, io::ErrorKind::Other))?;
+            return match self.port.read(buf) {
+                // A pty whose other end closed reads 0 (EOF) at once: the board is gone.
+                Ok(0) => Err(self.closed()),
+                Ok(n) => Ok(n),
+                Err(e) if e.kind() == io::ErrorKind::TimedOut => Ok(0),
+                Err(e) => Err(self.failed(&e, e.kind())),
+            };
         }
     }
 

@@ -27,7 +27,7 @@ pub fn try_realtime_priority() -> String {
     // SAFETY: sched_param is plain data; sched_setscheduler only reads it.
     let rc = unsafe {
         let param = libc::sched_param { sched_priority: 50 };
-        libc::sched_setscheduler(0, libc::SCHED_FIFO, &param)
+        libc::sched_setscheduler(0, libc::SCHED_FIFO | libc::SCHED_RESET_ON_FORK, &param)
     };
     if rc == 0 {
         "real-time thread runs under SCHED_FIFO priority 50".into()

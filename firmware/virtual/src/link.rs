@@ -1,26 +1,24 @@
-//! The board loop, on one thread: bytes in, the board's answers out, the failsafe polled every
-//! millisecond in between.
+//! The board loop: one thread blocks in `read` and answers each burst of bytes; a watchdog
+//! thread checks the failsafe in between — within a millisecond of the moment it could trip,
+//! and otherwise asleep, so a steady stream of frames costs it one wake-up per failsafe timeout.
 //!
-//! After each burst of traffic the loop spins (zero-timeout `poll`) for a short while before it
-//! blocks again. In lockstep the next frame follows the answer within microseconds, and waking a
-//! sleeping thread on an idle VM costs tens of them: with a reader thread and a blocking wait per
-//! direction, the round trip over a pty was ~86 µs; spinning through the gap removes the wake-ups.
+//! A plain blocking `read` is the cheapest wait a tty offers. Measured round trips over a pty on
+//! the 2-core CI VM (a C ping-pong with this protocol's frame sizes): ~20–30 µs with both ends
+//! blocked in `read`, ~40 µs when either end waits in `poll` first, ~60 µs when both spin on
+//! non-blocking reads — spinning keeps a core from the kernel worker that moves tty bytes from
+//! one end to the other. So the board never polls the link: the failsafe, the only thing that
+//! must happen without bytes, runs on its own thread.
 
 use std::io::{self, BufWriter, Read, Write};
-use std::os::fd::{AsFd, OwnedFd};
+use std::os::fd::OwnedFd;
+use std::sync::Mutex;
 use std::time::{Duration, Instant};
-
-use nix::errno::Errno;
-use nix::poll::{PollFd, PollFlags, PollTimeout, poll};
 
 use anyhow::Result;
 use firmware_core::{Board, BoardInfo, BoardIo};
 
-/// How often the failsafe is checked when no bytes arrive, ms.
-const POLL_PERIOD_MS: u16 = 1;
-
-/// How long to keep spinning after the last byte before blocking again.
-const SPIN: Duration = Duration::from_micros(300);
+/// How often the watchdog checks the failsafe once it could trip.
+const WATCHDOG_PERIOD: Duration = Duration::from_millis(1);
 
 /// The virtual board's hardware: a byte sink, no PWM pins, a monotonic clock.
 struct HostIo<W: Write> {
@@ -56,14 +54,28 @@ impl<W: Write> HostIo<W> {
     }
 }
 
+/// What both threads touch.
+struct Shared<W: Write> {
+    board: Board,
+    io: HostIo<W>,
+    /// The pty slave held open until the peer is in, and until when.
+    keepalive: Option<(OwnedFd, Instant)>,
+    /// When the reader last handed the board bytes.
+    last_bytes: Instant,
+    /// The reader has stopped: the watchdog ends too.
+    done: bool,
+}
+
 /// Run a board on `reader`/`writer` until the link closes (EOF, or EIO on a pty hangup).
 ///
 /// `keepalive` is a pty slave descriptor held open (with a deadline) until the peer has had
 /// time to open the device: without it, the master would read a hangup before anyone connected.
+/// Dropping it when the deadline passes with nobody there makes the blocked `read` fail, which
+/// ends the board.
 pub fn serve(
     info: BoardInfo,
-    mut reader: impl Read + AsFd,
-    writer: impl Write,
+    mut reader: impl Read,
+    writer: impl Write + Send,
     keepalive: Option<(OwnedFd, Duration)>,
 ) -> Result<()> {
     let mut io = HostIo {
@@ -71,54 +83,86 @@ pub fn serve(
         started: Instant::now(),
         failed: None,
     };
-    let mut keepalive = keepalive.map(|(fd, grace)| (fd, Instant::now() + grace));
     let mut board = Board::new(info);
     board.boot(&mut io);
-    let mut buf = [0u8; 512];
-    let mut last_bytes: Option<Instant> = None;
+    let shared = Mutex::new(Shared {
+        board,
+        io,
+        keepalive: keepalive.map(|(fd, grace)| (fd, Instant::now() + grace)),
+        last_bytes: Instant::now(),
+        done: false,
+    });
+    let lock = || {
+        shared
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+    };
 
-    loop {
-        if !io.flush() {
-            break;
-        }
-        let spinning = last_bytes.is_some_and(|t| t.elapsed() < SPIN);
-        let timeout = if spinning {
-            PollTimeout::ZERO
-        } else {
-            PollTimeout::from(POLL_PERIOD_MS)
-        };
-        let ready = {
-            let mut fds = [PollFd::new(reader.as_fd(), PollFlags::POLLIN)];
-            match poll(&mut fds, timeout) {
-                Ok(n) => n > 0,
-                Err(Errno::EINTR) => false,
-                Err(_) => break,
+    std::thread::scope(|scope| {
+        scope.spawn(|| {
+            let mut nap = WATCHDOG_PERIOD;
+            loop {
+                std::thread::sleep(nap);
+                let mut s = lock();
+                if s.done {
+                    break;
+                }
+                let Shared {
+                    board,
+                    io,
+                    keepalive,
+                    last_bytes,
+                    ..
+                } = &mut *s;
+                board.poll(io);
+                // No valid frame can be older than the last bytes: until they are a failsafe
+                // timeout old, nothing can trip (a keepalive, when held, is checked as often).
+                let quiet_until = *last_bytes + Duration::from_millis(board.failsafe_timeout_ms());
+                nap = if keepalive.is_some() {
+                    WATCHDOG_PERIOD
+                } else {
+                    quiet_until
+                        .saturating_duration_since(Instant::now())
+                        .max(WATCHDOG_PERIOD)
+                };
+                if !io.flush() {
+                    break;
+                }
+                if keepalive
+                    .as_ref()
+                    .is_some_and(|(_, deadline)| Instant::now() >= *deadline)
+                {
+                    *keepalive = None;
+                }
             }
-        };
-        if ready {
+        });
+
+        let mut buf = [0u8; 512];
+        // The Hello.
+        let mut open = lock().io.flush();
+        while open {
             match reader.read(&mut buf) {
-                Ok(0) => break,
+                Ok(0) => open = false,
                 Ok(n) => {
+                    let mut s = lock();
                     // The peer is there: from now on a hangup means it left.
-                    keepalive = None;
-                    last_bytes = Some(Instant::now());
-                    board.on_bytes(&buf[..n], &mut io);
+                    s.keepalive = None;
+                    s.last_bytes = Instant::now();
+                    let Shared { board, io, .. } = &mut *s;
+                    board.on_bytes(&buf[..n], io);
+                    open = io.flush();
                 }
                 Err(e) if e.kind() == io::ErrorKind::Interrupted => {}
-                Err(_) => break,
+                Err(_) => open = false,
             }
-        } else if spinning {
-            std::hint::spin_loop();
         }
-        if keepalive
-            .as_ref()
-            .is_some_and(|(_, deadline)| Instant::now() >= *deadline)
-        {
-            keepalive = None;
-        }
-        board.poll(&mut io);
-    }
-    let stats = board.link_stats();
+        lock().done = true;
+    });
+
+    let s = shared
+        .into_inner()
+        .unwrap_or_else(std::sync::PoisonError::into_inner);
+    let stats = s.board.link_stats();
     eprintln!(
         "firmware-virtual: link closed ({} good frames, {} bad)",
         stats.frames_ok,
@@ -142,7 +186,7 @@ mod tests {
                 firmware_version: [0, 1, 0],
                 build_hash: 0,
             },
-            // Reads EOF at once, and polls readable.
+            // Reads EOF at once.
             std::fs::File::open("/dev/null").unwrap(),
             &mut out,
             None,

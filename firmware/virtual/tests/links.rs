@@ -197,3 +197,53 @@ fn tcp_link_picks_a_port_and_exits_when_the_host_leaves() {
     tx.shutdown(std::net::Shutdown::Both).unwrap();
     wait_exit(&mut child);
 }
+
+/// The watchdog, not the link, trips the failsafe: an armed board that stops hearing frames
+/// disarms after its timeout (50 ms by default) and says so, with no byte arriving to wake it.
+#[test]
+fn an_armed_board_that_hears_nothing_disarms_on_its_own() {
+    let mut child = spawn(&[]);
+    let rx = frames(child.stdout.take().unwrap());
+    let mut stdin = child.stdin.take().unwrap();
+    assert!(matches!(next(&rx), BoardFrame::Hello(_)));
+    stdin
+        .write_all(&wire(&HostFrame::Command(CommandFrame {
+            id: 1,
+            command: protocol::Command::Arm,
+        })))
+        .unwrap();
+    stdin.flush().unwrap();
+    assert_eq!(next(&rx), BoardFrame::Ack { id: 1 });
+    let (seq, imu) = nasty_imu();
+    stdin.write_all(&imu).unwrap();
+    stdin.flush().unwrap();
+    let last_frame = Instant::now();
+    let BoardFrame::Actuators(a) = next(&rx) else {
+        panic!("expected Actuators")
+    };
+    assert_eq!(a.seq, seq);
+    assert!(
+        a.status.has(protocol::Status::ARMED),
+        "armed before the silence: {:?}",
+        a.status
+    );
+
+    let log = loop {
+        match next(&rx) {
+            BoardFrame::Log(l) if l.text.contains("failsafe") => break l,
+            _ => {}
+        }
+    };
+    let after = last_frame.elapsed();
+    assert!(
+        after >= Duration::from_millis(50),
+        "tripped after {after:?}, before the 50 ms timeout: {}",
+        log.text
+    );
+    assert!(
+        after < Duration::from_secs(2),
+        "tripped only after {after:?}"
+    );
+    drop(stdin);
+    wait_exit(&mut child);
+}
