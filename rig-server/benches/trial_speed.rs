@@ -227,9 +227,14 @@ fn main() -> anyhow::Result<()> {
     for (name, r) in &rows {
         let f = |v: Option<f64>| v.map(|x| format!("{x:.0}")).unwrap_or_else(|| "–".into());
         println!(
-            "| {name} | {} | {:.0} | {:.3} | {} | {} | {}/{}/{} | {} |",
+            "| {name} | {} | {} | {:.3} | {} | {} | {}/{}/{} | {} |",
             r.periods,
-            r.realtime_factor,
+            // Below 10× the fraction matters (QEMU runs near real time).
+            if r.realtime_factor < 10.0 {
+                format!("{:.2}", r.realtime_factor)
+            } else {
+                format!("{:.0}", r.realtime_factor)
+            },
             r.realtime_factor / base,
             f(r.rtt_us_p50),
             f(r.rtt_us_p99),

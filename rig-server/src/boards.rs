@@ -102,7 +102,10 @@ pub fn open(spec: &BoardSpec, opts: &BoardOptions) -> anyhow::Result<OpenBoard> 
         BoardSpec::Qemu => {
             let q = crate::qemu::QemuBoard::launch(
                 &opts.qemu_elf,
-                &crate::qemu::QemuOptions::default(),
+                &crate::qemu::QemuOptions {
+                    icount_shift: opts.qemu_icount_shift,
+                    ..crate::qemu::QemuOptions::default()
+                },
             )
             .with_context(|| format!("starting the QEMU board with {}", opts.qemu_elf.display()))?;
             let stream = q

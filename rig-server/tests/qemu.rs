@@ -170,3 +170,64 @@ fn tim3_compare_registers_equal_the_reported_pwm() {
         "disarmed outputs are all at the stop value: {ccr:?}"
     );
 }
+
+/// Under `-icount shift=0` the image's `cycles` field counts guest instructions of one control
+/// step (estimator + controller + mixer): a count, not a time, so it barely varies from period to
+/// period, and the step fits the budget of issue 5 (≤ 2,000). Were the option lost on the way to
+/// QEMU, the field would read host time — thousands to tens of thousands, and scattered.
+#[test]
+fn a_control_step_under_icount_is_a_steady_count_within_budget() {
+    let dir = tempfile::tempdir().unwrap();
+    let opts = BoardOptions {
+        qemu_icount_shift: Some(0),
+        ..options()
+    };
+    let spec = TrialConfig {
+        board: Some("qemu".into()),
+        controller: Some("clf".into()),
+        scenario: Some("paper-exp1".into()),
+        sensors: Some("realistic".into()),
+        duration_s: Some(0.5),
+        ..TrialConfig::default()
+    }
+    .check()
+    .unwrap();
+    let out = rig_server::trial::run(
+        &spec,
+        "icount",
+        dir.path(),
+        &opts,
+        &TrialControl::default(),
+        None,
+    )
+    .unwrap();
+    assert_eq!(
+        out.report.status,
+        TrialStatus::Completed,
+        "{:?}",
+        out.report
+    );
+    let archive = read_trial(&out.mcap).unwrap();
+    let mut steps: Vec<u16> = archive
+        .periods
+        .iter()
+        .filter_map(|p| p.actuators.as_ref())
+        .filter(|a| a.armed)
+        .map(|a| a.cycles)
+        .collect();
+    assert!(steps.len() >= 400, "{} armed periods", steps.len());
+    steps.sort_unstable();
+    let (lo, mid, hi) = (
+        steps[steps.len() / 100],
+        steps[steps.len() / 2],
+        steps[steps.len() * 99 / 100],
+    );
+    assert!(
+        (200..=2000).contains(&mid),
+        "median {mid} instructions per step"
+    );
+    assert!(
+        hi - lo <= mid / 4,
+        "a count should not scatter like a clock: p1 {lo}, p50 {mid}, p99 {hi}"
+    );
+}

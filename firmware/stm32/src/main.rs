@@ -73,19 +73,47 @@ fn main() -> ! {
     });
     board.boot(&mut io);
 
+    // The failsafe check and the watchdog feed run once per SysTick, not once per byte: each
+    // reads or writes peripheral registers, and under QEMU every such access takes the
+    // emulator's global lock, which the thread delivering the bytes needs too.
+    let mut last_tick = time::tick_count().wrapping_sub(1);
     loop {
         while let Some(byte) = uart::RX.pop() {
             board.on_byte(byte, &mut io);
         }
-        board.poll(&mut io);
-        watchdog::feed(&iwdg);
-        // Sleep only if nothing arrived since the drain; with interrupts masked a pending one
-        // still ends WFI, and is taken as soon as `free` unmasks.
-        cortex_m::interrupt::free(|_| {
-            if uart::RX.is_empty() {
-                cortex_m::asm::wfi();
-            }
-        });
+        let tick = time::tick_count();
+        if tick != last_tick {
+            last_tick = tick;
+            board.poll(&mut io);
+            watchdog::feed(&iwdg);
+        }
+        idle();
+    }
+}
+
+/// Wait for a received byte or the next SysTick.
+///
+/// Hardware: sleep in WFI. Only if nothing arrived since the drain: with interrupts masked a
+/// pending one still ends WFI, and is taken as soon as `free` unmasks.
+#[cfg(not(feature = "qemu"))]
+fn idle() {
+    cortex_m::interrupt::free(|_| {
+        if uart::RX.is_empty() {
+            cortex_m::asm::wfi();
+        }
+    });
+}
+
+/// QEMU: spin on RAM (the ring and the tick count) instead. A halted vCPU costs a host thread
+/// wake-up for every interrupt, and the emulated USART interrupts once per byte: on the CI VM
+/// that was ~100 µs per received byte in WFI against ~50 µs spinning. The spin reads no
+/// peripheral register — an MMIO read takes QEMU's global lock, and a loop of them starves the
+/// I/O thread that delivers the bytes.
+#[cfg(feature = "qemu")]
+fn idle() {
+    let tick = time::tick_count();
+    while uart::RX.is_empty() && time::tick_count() == tick {
+        core::hint::spin_loop();
     }
 }
 

@@ -2,6 +2,7 @@
 //! checked every millisecond even when no byte arrives.
 
 use core::cell::Cell;
+use core::sync::atomic::{AtomicU32, Ordering};
 
 use cortex_m::interrupt::Mutex;
 use cortex_m::peripheral::syst::SystClkSource;
@@ -14,6 +15,14 @@ const TICKS_PER_MS: u32 = SYSCLK_HZ / 1000;
 
 /// Milliseconds since `init`, advanced by the SysTick handler only.
 static MILLIS: Mutex<Cell<u64>> = Mutex::new(Cell::new(0));
+
+/// The same count, wrapping, readable without a critical section (the idle loop polls it).
+static TICKS: AtomicU32 = AtomicU32::new(0);
+
+/// SysTick interrupts so far, wrapping: changes once a millisecond.
+pub fn tick_count() -> u32 {
+    TICKS.load(Ordering::Relaxed)
+}
 
 /// SysTick from the core clock, 1 ms period; the DWT cycle counter on hardware.
 pub fn init(syst: &mut SYST, dcb: &mut cortex_m::peripheral::DCB, dwt: &mut DWT) {
@@ -72,4 +81,5 @@ fn SysTick() {
         let ms = MILLIS.borrow(cs);
         ms.set(ms.get() + 1);
     });
+    TICKS.fetch_add(1, Ordering::Relaxed);
 }

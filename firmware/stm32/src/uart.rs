@@ -63,9 +63,15 @@ pub fn init(rcc: &RCC, gpioa: &GPIOA, usart: &USART1) {
 }
 
 /// Write `bytes`, waiting for the data register before each one.
+///
+/// Under QEMU the wait is skipped: its USART transmits synchronously, so TXE is always set,
+/// and every read of SR there also wakes the emulator's I/O thread (`qemu_chr_fe_accept_input`
+/// in hw/char/stm32f2xx_usart.c) — 48 needless wake-ups per `Actuators` frame.
 pub fn write(usart: &USART1, bytes: &[u8]) {
     for &b in bytes {
-        while usart.sr().read().bits() & SR_TXE == 0 {}
+        if !cfg!(feature = "qemu") {
+            while usart.sr().read().bits() & SR_TXE == 0 {}
+        }
         usart.dr().write(|w| unsafe { w.bits(u16::from(b)) });
     }
 }
@@ -75,6 +81,12 @@ fn USART1() {
     // SAFETY: the main loop only writes DR (transmit) and reads SR; reading DR here is what
     // clears RXNE and, after the SR read, any overrun/framing/noise flag.
     let usart = unsafe { &*USART1::ptr() };
+    if cfg!(feature = "qemu") {
+        // QEMU raises this interrupt for RXNE only and models no overrun or line errors, and an
+        // SR read there costs an I/O-thread wake-up (see `write`): DR alone.
+        RX.push(usart.dr().read().bits() as u8);
+        return;
+    }
     let sr = usart.sr().read().bits();
     let byte = usart.dr().read().bits() as u8;
     if sr & SR_RXNE != 0 {

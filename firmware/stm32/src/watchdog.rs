@@ -1,6 +1,6 @@
 //! Independent watchdog (hardware only): LSI ≈ 32 kHz ÷ 8, reload 400 → ~100 ms (68–188 ms over
 //! the LSI's 17–47 kHz tolerance). The main loop feeds it every pass, at least once a
-//! millisecond; a hung loop or a panic (which never feeds it) resets the board, which then
+//! millisecond (on each SysTick); a hung loop or a panic (which never feeds it) resets the board, which then
 //! boots disarmed.
 
 use stm32f4::stm32f405::IWDG;
