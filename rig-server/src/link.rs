@@ -104,7 +104,18 @@ impl SerialLink {
 
 impl Link for SerialLink {
     fn send(&mut self, bytes: &[u8]) -> io::Result<()> {
-        self.port.write_all(bytes)
+        // Straight to write(2): the port's own `write` polls for writability first, a syscall
+        // per frame that a blocking descriptor does not need.
+        let mut rest = bytes;
+        while !rest.is_empty() {
+            match nix::unistd::write(self.fd(), rest) {
+                Ok(0) => return Err(self.closed()),
+                Ok(n) => rest = &rest[n..],
+                Err(Errno::EINTR) => {}
+                Err(e) => return Err(self.failed(e, io::Error::from(e).kind())),
+            }
+        }
+        Ok(())
     }
 
     fn recv(&mut self, buf: &mut [u8], deadline: Instant) -> io::Result<usize> {
