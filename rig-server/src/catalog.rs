@@ -371,15 +371,20 @@ impl Catalog {
         Ok(())
     }
 
-    /// Take the oldest queued trial and mark it running.
-    pub fn start_next(&self) -> Result<Option<TrialRow>, CatalogError> {
+    /// Take the oldest queued trial that is either no batch's or one of `batches`' (those this
+    /// process holds the lock of), and mark it running. Trials of a batch another process runs
+    /// are that process's to fly.
+    pub fn start_next(&self, batches: &[&str]) -> Result<Option<TrialRow>, CatalogError> {
+        let owned = serde_json::json!(batches).to_string();
         let id: Option<String> = self
             .conn
             .query_row(
                 "UPDATE trials SET status = 'running', started_ms = ?1 WHERE id =
-                 (SELECT id FROM trials WHERE status = 'queued' ORDER BY created_ms, rowid LIMIT 1)
+                 (SELECT id FROM trials WHERE status = 'queued'
+                  AND (batch_id IS NULL OR batch_id IN (SELECT value FROM json_each(?2)))
+                  ORDER BY created_ms, rowid LIMIT 1)
                  RETURNING id",
-                params![now_ms()],
+                params![now_ms(), owned],
                 |r| r.get(0),
             )
             .optional()

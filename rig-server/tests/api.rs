@@ -527,7 +527,7 @@ async fn a_restart_aborts_the_running_trial_and_resumes_the_queue() {
             .unwrap();
         }
         // A server that died mid-trial left the first one running.
-        assert_eq!(c.start_next().unwrap().unwrap().id, "t1-000001-00000000");
+        assert_eq!(c.start_next(&[]).unwrap().unwrap().id, "t1-000001-00000000");
     }
     let state = AppState::start(ServerConfig {
         data_dir: dir.path().to_path_buf(),
@@ -546,4 +546,34 @@ async fn a_restart_aborts_the_running_trial_and_resumes_the_queue() {
     );
     let resumed = wait_final(&app, "t1-000002-00000000").await;
     assert_eq!(resumed["status"], "completed", "{resumed}");
+}
+
+/// The worker flies lone trials and those of batches this process holds the lock of; a batch
+/// that a `rig-server batch` process runs on the same data directory is left to it.
+#[test]
+fn the_next_trial_skips_batches_another_process_runs() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg: rig_server::config::TrialConfig =
+        serde_json::from_value(json!({"board": "in-process", "duration_s": 0.3})).unwrap();
+    let spec = cfg.check().unwrap();
+    let c = rig_server::catalog::Catalog::open(dir.path()).unwrap();
+    c.create_batch("b-theirs", "theirs", "{}").unwrap();
+    for (id, batch_id) in [
+        ("t1-000001-00000000", Some("b-theirs")),
+        ("t1-000002-00000000", None),
+    ] {
+        c.enqueue(&rig_server::catalog::NewTrial {
+            id,
+            config: &cfg,
+            spec: &spec,
+            batch_id,
+        })
+        .unwrap();
+    }
+    // The older trial is the batch's, but this process does not hold that batch.
+    assert_eq!(c.start_next(&[]).unwrap().unwrap().id, "t1-000002-00000000");
+    assert!(c.start_next(&["b-other"]).unwrap().is_none());
+    let mine = c.start_next(&["b-other", "b-theirs"]).unwrap().unwrap();
+    assert_eq!(mine.id, "t1-000001-00000000");
+    assert_eq!(mine.batch_id.as_deref(), Some("b-theirs"));
 }

@@ -34,6 +34,7 @@ pub struct RunOptions {
 /// `running` are nobody's.
 pub struct BatchLock {
     _file: File,
+    batch_id: String,
 }
 
 impl BatchLock {
@@ -57,7 +58,15 @@ impl BatchLock {
                 path,
             });
         }
-        Ok(Self { _file: file })
+        Ok(Self {
+            _file: file,
+            batch_id: batch_id.into(),
+        })
+    }
+
+    /// The batch this lock holds.
+    pub fn batch_id(&self) -> &str {
+        &self.batch_id
     }
 }
 

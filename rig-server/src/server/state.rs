@@ -147,10 +147,11 @@ pub struct Shared {
     /// The catalog (short statements only; held for microseconds).
     pub catalog: Mutex<Catalog>,
     /// The batch tables on the same file (the worker never takes it; trials of a batch are
-    /// queued trials like any other).
+    /// queued trials like any other, taken when the batch's lock is in `batch_locks`).
     pub batches: Mutex<BatchStore>,
     /// Locks of the batches this server runs (created here or resumed at start), so a CLI
-    /// runner on the same data directory refuses them.
+    /// runner on the same data directory refuses them — and the worker takes queued trials of
+    /// these batches only, never of one a CLI runner holds.
     pub batch_locks: Mutex<Vec<BatchLock>>,
     /// Where MCAP files go.
     pub mcap_dir: PathBuf,

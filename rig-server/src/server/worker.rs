@@ -95,7 +95,12 @@ fn take_next(shared: &Shared) -> Option<(TrialRow, Arc<TrialControl>)> {
         // Nothing flies after an emergency stop until someone queues a trial explicitly.
         return None;
     }
-    let row = match lock(&shared.catalog).start_next() {
+    let owned: Vec<String> = lock(&shared.batch_locks)
+        .iter()
+        .map(|l| l.batch_id().to_string())
+        .collect();
+    let owned: Vec<&str> = owned.iter().map(String::as_str).collect();
+    let row = match lock(&shared.catalog).start_next(&owned) {
         Ok(r) => r?,
         Err(e) => {
             tracing::error!("taking the next queued trial: {e}");
