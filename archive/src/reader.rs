@@ -36,17 +36,42 @@ pub struct TrialArchive {
 
 /// Reads the trial in `path`.
 pub fn read_trial(path: impl AsRef<Path>) -> Result<TrialArchive, ArchiveError> {
+    let mut periods = Vec::new();
+    let mut archive = read_trial_periods(path, |p| periods.push(p))?;
+    archive.periods = periods;
+    Ok(archive)
+}
+
+/// Reads the trial in `path`, handing each whole period to `on_period` in file order instead of
+/// keeping it: the returned archive's `periods` is empty. Memory then stays at the compressed
+/// file plus one chunk, where [`read_trial`] holds every period (~500 bytes each: a ten-minute
+/// trial at 1 kHz is ~300 MB).
+pub fn read_trial_periods(
+    path: impl AsRef<Path>,
+    on_period: impl FnMut(PeriodRecord),
+) -> Result<TrialArchive, ArchiveError> {
     let path = path.as_ref();
     let bytes = std::fs::read(path).map_err(|source| ArchiveError::Io {
         action: "reading",
         path: path.to_path_buf(),
         source,
     })?;
-    read_trial_bytes(&bytes, path)
+    assemble(&bytes, path, on_period)
 }
 
 /// Reads a trial from memory; `path` only names it in the result and in errors.
 pub fn read_trial_bytes(bytes: &[u8], path: &Path) -> Result<TrialArchive, ArchiveError> {
+    let mut periods = Vec::new();
+    let mut archive = assemble(bytes, path, |p| periods.push(p))?;
+    archive.periods = periods;
+    Ok(archive)
+}
+
+fn assemble(
+    bytes: &[u8],
+    path: &Path,
+    mut on_period: impl FnMut(PeriodRecord),
+) -> Result<TrialArchive, ArchiveError> {
     let not_archive = |reason: String| ArchiveError::NotAnArchive {
         path: path.to_path_buf(),
         reason,
@@ -65,6 +90,7 @@ pub fn read_trial_bytes(bytes: &[u8], path: &Path) -> Result<TrialArchive, Archi
         },
         topics: HashMap::new(),
         pending: None,
+        on_period: &mut on_period,
     };
     let mut records_seen = 0u64;
     for record in reader {
@@ -96,13 +122,14 @@ pub fn read_trial_bytes(bytes: &[u8], path: &Path) -> Result<TrialArchive, Archi
     Ok(state.archive)
 }
 
-struct Assembler {
+struct Assembler<'a> {
     archive: TrialArchive,
     topics: HashMap<u16, Topic>,
     pending: Option<PeriodRecord>,
+    on_period: &'a mut dyn FnMut(PeriodRecord),
 }
 
-impl Assembler {
+impl Assembler<'_> {
     fn record(&mut self, record: Record<'_>) {
         match record {
             Record::Channel(channel) => {
@@ -155,7 +182,7 @@ impl Assembler {
             "Link" => {
                 decode::link(data, period)?;
                 if let Some(done) = self.pending.take() {
-                    self.archive.periods.push(done);
+                    (self.on_period)(done);
                 }
             }
             _ => {}

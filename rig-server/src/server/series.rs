@@ -66,17 +66,84 @@ pub struct Series {
     pub events: Vec<SeriesEvent>,
 }
 
-/// Keep every `stride`-th period, and the last so the figure reaches the end.
-pub fn decimate(trial_id: &str, a: &hilrig_archive::TrialArchive, max_points: usize) -> Series {
-    let n = a.periods.len();
-    let stride = n.div_ceil(max_points.max(1)).max(1);
-    let mut picked: Vec<&PeriodRecord> = a.periods.iter().step_by(stride).collect();
-    if let Some(last) = a.periods.last()
-        && n > 1
-        && !(n - 1).is_multiple_of(stride)
-    {
-        picked.push(last);
+/// Thins a stream of periods to at most `max_points` evenly spaced ones, in memory for at most
+/// `2 × max_points`. It starts at the stride the expected length needs (exact for a finished
+/// trial, whose report counts its periods) and keeps every `stride`-th period; should the stream
+/// run longer, each time the kept ones reach twice the budget it drops every other one and
+/// doubles the stride.
+pub struct Decimator<T> {
+    max_points: usize,
+    stride: usize,
+    seen: usize,
+    kept: Vec<T>,
+    last: Option<T>,
+}
+
+impl<T> Decimator<T> {
+    /// Room for `max_points` (at least 1), for a stream of about `expected` items.
+    pub fn new(max_points: usize, expected: usize) -> Self {
+        let max_points = max_points.max(1);
+        Self {
+            max_points,
+            stride: expected.div_ceil(max_points).max(1),
+            seen: 0,
+            kept: Vec::new(),
+            last: None,
+        }
     }
+
+    /// The next period.
+    pub fn push(&mut self, p: T) {
+        if self.seen.is_multiple_of(self.stride) {
+            self.kept.push(p);
+            self.last = None;
+            if self.kept.len() >= 2 * self.max_points {
+                // An even count: the newest sits at an odd position and leaves the kept ones,
+                // but stays the last period seen.
+                let mut all = std::mem::take(&mut self.kept);
+                self.last = all.pop();
+                self.kept = all.into_iter().step_by(2).collect();
+                self.stride *= 2;
+            }
+        } else {
+            self.last = Some(p);
+        }
+        self.seen += 1;
+    }
+
+    /// Periods seen, the stride of the result, and the result: every `stride`-th period (at most
+    /// `max_points` of them) and the last, so the figure reaches the end.
+    pub fn finish(self) -> (usize, usize, Vec<T>) {
+        let factor = self.kept.len().div_ceil(self.max_points).max(1);
+        let stride = self.stride * factor;
+        let kept_last = self.last.is_none();
+        let n_kept = self.kept.len();
+        let mut out: Vec<T> = Vec::with_capacity(self.max_points + 1);
+        let mut tail = None;
+        for (i, p) in self.kept.into_iter().enumerate() {
+            if i % factor == 0 {
+                out.push(p);
+            } else if kept_last && i + 1 == n_kept {
+                tail = Some(p);
+            }
+        }
+        out.extend(tail.or(self.last));
+        (self.seen, stride, out)
+    }
+}
+
+/// The series of the trial archived in `path`, read as a stream: the file's periods are never
+/// all in memory at once.
+pub fn read_series(
+    trial_id: &str,
+    path: &std::path::Path,
+    max_points: usize,
+    expected_periods: usize,
+) -> Result<Series, hilrig_archive::ArchiveError> {
+    let mut d = Decimator::new(max_points, expected_periods);
+    let a = hilrig_archive::read_trial_periods(path, |p| d.push(p))?;
+    let (n, stride, picked) = d.finish();
+    let picked: Vec<&PeriodRecord> = picked.iter().collect();
     let t_s = picked.iter().map(|p| p.t_sim_ns as f64 * 1e-9).collect();
     let ax3 = |f: &dyn Fn(&PeriodRecord) -> [f64; 3]| -> [Vec<f64>; 3] {
         std::array::from_fn(|i| picked.iter().map(|p| f(p)[i]).collect())
@@ -110,7 +177,7 @@ pub fn decimate(trial_id: &str, a: &hilrig_archive::TrialArchive, max_points: us
             detail: e.detail.clone(),
         })
         .collect();
-    Series {
+    Ok(Series {
         trial_id: trial_id.to_string(),
         periods: n,
         stride,
@@ -123,7 +190,7 @@ pub fn decimate(trial_id: &str, a: &hilrig_archive::TrialArchive, max_points: us
         pwm_pct,
         rtt_us,
         events,
-    }
+    })
 }
 
 /// The handler; the file is read on a blocking thread.
@@ -150,11 +217,72 @@ pub async fn trial_series(
     }
     let path = state.shared.mcap_dir.join(format!("{id}.mcap"));
     let read_id = id.clone();
-    let series = tokio::task::spawn_blocking(move || {
-        hilrig_archive::read_trial(&path).map(|a| decimate(&read_id, &a, max_points))
-    })
-    .await
-    .map_err(|e| ApiError::internal("reading the archive", &e))?
-    .map_err(|e| ApiError::internal("reading the archive", &e))?;
+    let expected = row.report.as_ref().map_or_else(
+        || (row.rate_hz * row.duration_s).round() as usize,
+        |r| r.periods as usize,
+    );
+    let series =
+        tokio::task::spawn_blocking(move || read_series(&read_id, &path, max_points, expected))
+            .await
+            .map_err(|e| ApiError::internal("reading the archive", &e))?
+            .map_err(|e| ApiError::internal("reading the archive", &e))?;
     Ok(Json(series))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn any_length_thins_to_evenly_spaced_points_within_budget_first_and_last_kept() {
+        for max in [1usize, 10, 37, 2000] {
+            for n in [
+                0usize, 1, 2, 9, 10, 11, 73, 1999, 2000, 2001, 4000, 4001, 100_003,
+            ] {
+                // No hint (a stream longer than expected), an exact one, and one too long.
+                for hint in [0, n, 3 * n] {
+                    let mut d = Decimator::new(max, hint);
+                    (0..n as u64).for_each(|k| d.push(k));
+                    let (seen, stride, out) = d.finish();
+                    assert_eq!(seen, n);
+                    let ks = out;
+                    if n == 0 {
+                        assert!(ks.is_empty());
+                        continue;
+                    }
+                    let case = format!(
+                        "n {n}, max {max}, hint {hint}: stride {stride}, {} points",
+                        ks.len()
+                    );
+                    assert_eq!(ks[0], 0, "{case}");
+                    assert_eq!(
+                        *ks.last().unwrap(),
+                        n as u64 - 1,
+                        "{case}: last period kept"
+                    );
+                    let body = if (n - 1) % stride == 0 {
+                        &ks[..]
+                    } else {
+                        &ks[..ks.len() - 1]
+                    };
+                    assert!(body.len() <= max, "{case}");
+                    for (i, k) in body.iter().enumerate() {
+                        assert_eq!(*k, (i * stride) as u64, "{case}: evenly spaced");
+                    }
+                    let exact = n.div_ceil(max).max(1);
+                    if hint == n {
+                        assert_eq!(
+                            stride, exact,
+                            "{case}: an exact hint gives the exact stride"
+                        );
+                    } else if hint < n {
+                        assert!(
+                            stride <= 2 * exact,
+                            "{case}: never much coarser than needed"
+                        );
+                    }
+                }
+            }
+        }
+    }
 }
