@@ -74,9 +74,10 @@ async function refreshBoard() {
 async function emergencyStop() {
   try {
     const r = await api("POST", "/api/estop");
+    const idle = r.idle_board ? ` — ${r.idle_board.detail}` : "";
     $("#live-status").textContent = r.stopped_trial
       ? `emergency stop: ${r.stopped_trial} stopped, ${r.aborted_queued.length} queued cancelled`
-      : `emergency stop latched (${r.aborted_queued.length} queued cancelled)`;
+      : `emergency stop latched (${r.aborted_queued.length} queued cancelled)${idle}`;
   } catch (e) {
     alert(`Emergency stop failed: ${e.message}`);
   }

@@ -166,6 +166,9 @@ impl Link for SerialLink {
     }
 }
 
+/// How long connecting to one address of a TCP board may take.
+pub const TCP_CONNECT_TIMEOUT: Duration = Duration::from_secs(2);
+
 /// A TCP stream (QEMU's USART chardev, or a board behind a TCP bridge).
 pub struct TcpLink {
     stream: TcpStream,
@@ -173,11 +176,22 @@ pub struct TcpLink {
 }
 
 impl TcpLink {
-    /// Connect to `addr` with Nagle off: Nagle would hold every frame for tens of ms.
+    /// Connect to `addr` (each address it resolves to, for at most [`TCP_CONNECT_TIMEOUT`])
+    /// with Nagle off: Nagle would hold every frame for tens of ms. The timeout keeps a board
+    /// that is switched off from holding a trial, or an emergency stop, for the kernel's
+    /// two-minute SYN retries.
     pub fn connect(addr: &str) -> io::Result<Self> {
-        let stream = TcpStream::connect(addr)
-            .map_err(|e| io::Error::new(e.kind(), format!("connecting to tcp:{addr}: {e}")))?;
-        Self::from_stream(stream, format!("tcp:{addr}"))
+        use std::net::ToSocketAddrs;
+        let fail =
+            |e: io::Error| io::Error::new(e.kind(), format!("connecting to tcp:{addr}: {e}"));
+        let mut last = io::Error::new(io::ErrorKind::NotFound, "the name resolves to no address");
+        for a in addr.to_socket_addrs().map_err(fail)? {
+            match TcpStream::connect_timeout(&a, TCP_CONNECT_TIMEOUT) {
+                Ok(stream) => return Self::from_stream(stream, format!("tcp:{addr}")),
+                Err(e) => last = e,
+            }
+        }
+        Err(fail(last))
     }
 
     /// Wrap a connected stream.

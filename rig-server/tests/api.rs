@@ -294,6 +294,10 @@ async fn estop_stops_the_trial_clears_the_queue_and_latches() {
     let (s, v) = post_empty(&app, "/api/estop").await;
     assert_eq!(s, StatusCode::OK, "{v}");
     assert_eq!(v["stopped_trial"], running.as_str());
+    assert!(
+        v["idle_board"].is_null(),
+        "a running trial stops its own board: {v}"
+    );
     let mut cancelled: Vec<&str> = v["aborted_queued"]
         .as_array()
         .unwrap()
@@ -576,4 +580,87 @@ fn the_next_trial_skips_batches_another_process_runs() {
     let mine = c.start_next(&["b-other", "b-theirs"]).unwrap().unwrap();
     assert_eq!(mine.id, "t1-000001-00000000");
     assert_eq!(mine.batch_id.as_deref(), Some("b-theirs"));
+}
+
+/// A board that stays powered between trials, as a physical one does: every TCP connection
+/// gets a board, and every byte the rig sends is kept for the test to decode.
+fn powered_tcp_board() -> (String, std::sync::Arc<std::sync::Mutex<Vec<u8>>>) {
+    use std::io::Read;
+    use std::sync::{Arc, Mutex};
+    struct Tee(std::net::TcpStream, Arc<Mutex<Vec<u8>>>);
+    impl Read for Tee {
+        fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+            let n = self.0.read(buf)?;
+            self.1.lock().unwrap().extend_from_slice(&buf[..n]);
+            Ok(n)
+        }
+    }
+    let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let addr = listener.local_addr().unwrap().to_string();
+    let heard = Arc::new(Mutex::new(Vec::new()));
+    let sink = Arc::clone(&heard);
+    std::thread::spawn(move || {
+        for stream in listener.incoming() {
+            let stream = stream.unwrap();
+            stream.set_nodelay(true).unwrap();
+            let tee = Tee(stream.try_clone().unwrap(), Arc::clone(&sink));
+            std::thread::spawn(move || {
+                firmware_virtual::serve(firmware_virtual::info(), tee, stream, None).unwrap()
+            });
+        }
+    });
+    (addr, heard)
+}
+
+#[tokio::test]
+async fn estop_with_no_trial_running_reaches_an_idle_physical_board() {
+    let (app, _state, _dir) = server(None);
+    let (addr, heard) = powered_tcp_board();
+    let board = format!("tcp:{addr}");
+    let id = create(&app, json!({"board": board, "duration_s": 0.2})).await;
+    assert_eq!(wait_final(&app, &id).await["status"], "completed");
+    heard.lock().unwrap().clear();
+
+    let (s, v) = post_empty(&app, "/api/estop").await;
+    assert_eq!(s, StatusCode::OK, "{v}");
+    assert!(v["stopped_trial"].is_null(), "{v}");
+    assert_eq!(v["idle_board"]["board"], board.as_str(), "{v}");
+    assert_eq!(v["idle_board"]["acknowledged"], true, "{v}");
+    let mut commands = Vec::new();
+    protocol::Decoder::<protocol::HostFrame>::new().feed(&heard.lock().unwrap(), |f| {
+        if let Ok(protocol::HostFrame::Command(c)) = f {
+            commands.push(c.command);
+        }
+    });
+    assert_eq!(
+        commands,
+        [protocol::Command::EmergencyStop],
+        "what the idle board heard"
+    );
+
+    // A board nobody can reach: the latch still holds, and the answer says the board was not told.
+    let dead = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let dead_addr = dead.local_addr().unwrap();
+    drop(dead);
+    let (_state2, app2, _dir2) = {
+        let (app2, state2, dir2) = server(None);
+        (state2, app2, dir2)
+    };
+    let failing = create(
+        &app2,
+        json!({"board": format!("tcp:{dead_addr}"), "duration_s": 0.2}),
+    )
+    .await;
+    assert_eq!(wait_final(&app2, &failing).await["status"], "aborted");
+    let (s, v) = post_empty(&app2, "/api/estop").await;
+    assert_eq!(s, StatusCode::OK, "{v}");
+    assert_eq!(v["estop_latched"], true);
+    assert_eq!(v["idle_board"]["acknowledged"], false, "{v}");
+    assert!(
+        v["idle_board"]["detail"]
+            .as_str()
+            .unwrap()
+            .contains("could not tell"),
+        "{v}"
+    );
 }

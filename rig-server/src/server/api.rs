@@ -250,26 +250,86 @@ struct EstopResult {
     estop_latched: bool,
     stopped_trial: Option<String>,
     aborted_queued: Vec<String>,
+    /// With no trial running, a physical board (serial or TCP) is told directly; `None` when
+    /// there is no such board (a virtual or QEMU board exists only during a trial).
+    idle_board: Option<IdleBoardStop>,
+}
+
+/// What telling an idle board to stop came to.
+#[derive(Serialize)]
+struct IdleBoardStop {
+    board: String,
+    acknowledged: bool,
+    detail: String,
+}
+
+/// How long an idle board has to acknowledge the EmergencyStop.
+const IDLE_ESTOP_ACK: std::time::Duration = std::time::Duration::from_millis(500);
+
+/// Open the link to an idle physical board, send EmergencyStop, wait for its Ack.
+fn stop_idle_board(
+    spec: &crate::config::BoardSpec,
+    opts: &crate::boards::BoardOptions,
+) -> IdleBoardStop {
+    let board = spec.to_string();
+    let result = crate::boards::open(spec, opts).and_then(|mut open| {
+        crate::session::Session::new(open.link.as_mut())
+            .command(protocol::Command::EmergencyStop, IDLE_ESTOP_ACK)
+            .map_err(anyhow::Error::from)
+    });
+    match result {
+        Ok(()) => IdleBoardStop {
+            detail: format!("{board} acknowledged the emergency stop and latched it"),
+            board,
+            acknowledged: true,
+        },
+        Err(e) => IdleBoardStop {
+            detail: format!("could not tell {board}: {e:#}"),
+            board,
+            acknowledged: false,
+        },
+    }
 }
 
 /// `POST /api/estop`: the running trial sends EmergencyStop at its next period; every queued
-/// trial is cancelled; the latch holds until a trial is queued explicitly.
+/// trial is cancelled; the latch holds until a trial is queued explicitly. With no trial
+/// running, a physical board the last trial flew is sent EmergencyStop over a link opened for
+/// it, under the `running` lock so no trial can open the port meanwhile.
 pub async fn estop(State(state): State<AppState>) -> Result<Json<impl Serialize>, ApiError> {
-    let (stopped_trial, aborted_queued) = {
-        let running = lock(&state.shared.running);
+    let shared = std::sync::Arc::clone(&state.shared);
+    let (stopped_trial, aborted_queued, idle_board) = tokio::task::spawn_blocking(move || {
+        let running = lock(&shared.running);
         // First: the flag the engine checks every period.
         let stopped = running.as_ref().map(|r| {
             r.ctl.estop.store(true, Ordering::Relaxed);
             r.id.clone()
         });
-        lock(&state.shared.board).estop_latched = true;
-        let aborted = lock(&state.shared.catalog).abort_queued("emergency stop")?;
-        (stopped, aborted)
-    };
+        let board = {
+            let mut b = lock(&shared.board);
+            b.estop_latched = true;
+            b.board.clone()
+        };
+        let aborted = lock(&shared.catalog).abort_queued("emergency stop")?;
+        let idle = match crate::config::BoardSpec::parse(&board) {
+            Ok(
+                spec @ (crate::config::BoardSpec::Serial { .. }
+                | crate::config::BoardSpec::Tcp { .. }),
+            ) if stopped.is_none() => Some(stop_idle_board(&spec, &shared.board_opts)),
+            _ => None,
+        };
+        drop(running);
+        Ok::<_, ApiError>((stopped, aborted, idle))
+    })
+    .await
+    .map_err(|e| ApiError::internal("running the emergency stop", &e))??;
     tracing::warn!(
-        "emergency stop: trial {:?} stopped, {} queued trial(s) cancelled",
+        "emergency stop: trial {:?} stopped, {} queued trial(s) cancelled{}",
         stopped_trial,
-        aborted_queued.len()
+        aborted_queued.len(),
+        idle_board
+            .as_ref()
+            .map(|i| format!("; {}", i.detail))
+            .unwrap_or_default()
     );
     state.shared.broadcast(&LiveMessage::Estop {
         stopped_trial: stopped_trial.as_deref(),
@@ -279,6 +339,7 @@ pub async fn estop(State(state): State<AppState>) -> Result<Json<impl Serialize>
         estop_latched: true,
         stopped_trial,
         aborted_queued,
+        idle_board,
     }))
 }
 
