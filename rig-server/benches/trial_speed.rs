@@ -1,7 +1,8 @@
 //! How fast the rig flies trials, in one run so the ratios are honest on a noisy machine:
-//! lockstep against the virtual board over a pty, lockstep in process with and without the MCAP
-//! archive, real time at 1 kHz against the virtual board (lateness), and the QEMU board when its
-//! image is built. Beside them, the floor a pty sets: a bare ping-pong of one `Imu` frame's bytes
+//! lockstep against the virtual board over a pty (free, and pinned with its board and the
+//! kernel's unbound work to one CPU — the latter needs root), lockstep in process with and
+//! without the MCAP archive, real time at 1 kHz against the virtual board (lateness), and the
+//! QEMU board when its image is built. Beside them, the floor a pty sets: a bare ping-pong of one `Imu` frame's bytes
 //! out and one `Actuators` frame's bytes back, both ends blocked in `read`, nothing else — no
 //! lockstep trial over a pty can beat it. Prints a table and writes `bench/trial_speed.json` at
 //! the repository root.
@@ -120,6 +121,13 @@ fn pty_floor(round_trips: u64, out: usize, back: usize) -> anyhow::Result<TrialR
     })
 }
 
+/// `over_board` on the trial's CPU, as `trial::run` pins it (no recording).
+fn over_pinned(spec: &TrialSpec, opts: &BoardOptions) -> anyhow::Result<TrialReport> {
+    let cpu = spec.pin_cpu.expect("a pinned spec");
+    let _pin = rig_server::affinity::pin(cpu).map_err(anyhow::Error::msg)?;
+    over_board(spec, opts)
+}
+
 fn main() -> anyhow::Result<()> {
     let filter: Option<String> = std::env::args().skip(1).find(|a| !a.starts_with('-'));
     let wanted = |name: &str| filter.as_deref().is_none_or(|f| name.contains(f));
@@ -157,10 +165,31 @@ fn main() -> anyhow::Result<()> {
         rows.push((name.into(), pty_floor(20_000, 23, 48)?));
     }
 
+    let name = "pty floor, pinned to one CPU with the kernel's unbound work";
+    if wanted(name) {
+        let cpus = std::thread::available_parallelism().map_or(1, usize::from);
+        let pin = rig_server::affinity::pin(cpus - 1).map_err(anyhow::Error::msg)?;
+        eprintln!("{name}: {}", pin.note);
+        rows.push((name.into(), pty_floor(20_000, 23, 48)?));
+        drop(pin);
+    }
+
     let name = "lockstep, virtual board over a pty";
     if wanted(name) {
         let s = spec("virtual", None, 20.0);
         rows.push((name.into(), over_board(&s, &opts)?));
+    }
+
+    let name = "lockstep, virtual board over a pty, pinned to one CPU (pin_cpu)";
+    if wanted(name) {
+        let mut s = spec("virtual", None, 20.0);
+        let cpus = std::thread::available_parallelism().map_or(1, usize::from);
+        s.pin_cpu = Some(cpus - 1);
+        // The pin's note (whether the kernel's work queue moved too) goes to the log; say it here.
+        let pin = rig_server::affinity::pin(cpus - 1).map_err(anyhow::Error::msg)?;
+        eprintln!("{name}: {}", pin.note);
+        drop(pin);
+        rows.push((name.into(), over_pinned(&s, &opts)?));
     }
 
     let name = "real time 1 kHz, virtual board over a pty";

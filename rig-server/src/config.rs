@@ -39,6 +39,10 @@ pub struct TrialConfig {
     pub motor_time_constant_s: Option<f64>,
     /// `lockstep` or `realtime`; default lockstep for virtual/qemu/in-process, realtime otherwise.
     pub timing: Option<String>,
+    /// Lockstep only: run the trial thread, the board it spawns and the kernel's unbound work
+    /// queue on this CPU (the last needs root; see `rig-server/src/affinity.rs`). Over a pty
+    /// on a VM this is ~4× faster; unset, the scheduler places everything.
+    pub pin_cpu: Option<usize>,
     /// Gains of the CLF controllers; unset fields keep the paper's.
     #[serde(default)]
     pub clf: ClfConfig,
@@ -236,6 +240,8 @@ pub struct TrialSpec {
     pub motor_time_constant_s: Option<f64>,
     /// Pacing.
     pub timing: Timing,
+    /// CPU a lockstep trial runs on (with its board and the unbound kernel work), if pinned.
+    pub pin_cpu: Option<usize>,
     /// Link faults.
     pub link_faults: LinkFaults,
 }
@@ -352,6 +358,7 @@ impl TrialConfig {
             estimator: self.estimator.or(base.estimator),
             motor_time_constant_s: self.motor_time_constant_s.or(base.motor_time_constant_s),
             timing: self.timing.or(base.timing),
+            pin_cpu: self.pin_cpu.or(base.pin_cpu),
             clf: ClfConfig {
                 alpha: self.clf.alpha.or(base.clf.alpha),
                 beta: self.clf.beta.or(base.clf.beta),
@@ -502,6 +509,30 @@ impl TrialConfig {
                 ("realtime", Timing::RealTime),
             ],
         );
+        if let Some(cpu) = self.pin_cpu {
+            let cpus = std::thread::available_parallelism().map_or(1, usize::from);
+            if timing != Timing::Lockstep {
+                c.bad(
+                    "pin_cpu",
+                    "only for lockstep trials: in real time the rig's spinning thread would \
+                     starve a board on its CPU",
+                );
+            } else if board == BoardSpec::Qemu {
+                c.bad(
+                    "pin_cpu",
+                    "not with the qemu board: QEMU's I/O and vCPU threads need a CPU each \
+                     (3× slower on one)",
+                );
+            } else if cpu >= cpus {
+                c.bad(
+                    "pin_cpu",
+                    format!(
+                        "CPU {cpu} does not exist here: this machine has CPUs 0–{}",
+                        cpus - 1
+                    ),
+                );
+            }
+        }
         let f = self.link_faults;
         for (name, v, max) in [
             ("link_faults.drop_pct", f.drop_pct, 100.0),
@@ -535,6 +566,7 @@ impl TrialConfig {
             estimator,
             motor_time_constant_s: self.motor_time_constant_s,
             timing,
+            pin_cpu: self.pin_cpu,
             link_faults: f,
         })
     }
@@ -639,6 +671,31 @@ mod tests {
             BoardSpec::parse("tcp:h:1").unwrap().default_timing(),
             Timing::RealTime
         );
+    }
+
+    #[test]
+    fn pinning_is_for_lockstep_on_a_cpu_that_exists_and_not_for_qemu() {
+        let cfg = |board: &str, timing: &str, cpu: usize| TrialConfig {
+            board: Some(board.into()),
+            timing: Some(timing.into()),
+            pin_cpu: Some(cpu),
+            ..TrialConfig::default()
+        };
+        let message = |c: TrialConfig| {
+            let errs = c.check().unwrap_err().0;
+            assert_eq!(errs.len(), 1, "{errs:?}");
+            assert_eq!(errs[0].field, "pin_cpu");
+            errs[0].message.clone()
+        };
+        assert_eq!(
+            cfg("virtual", "lockstep", 0).check().unwrap().pin_cpu,
+            Some(0)
+        );
+        assert!(message(cfg("virtual", "realtime", 0)).contains("lockstep"));
+        assert!(message(cfg("qemu", "lockstep", 0)).contains("QEMU"));
+        let cpus = std::thread::available_parallelism().unwrap().get();
+        let m = message(cfg("virtual", "lockstep", cpus));
+        assert!(m.contains(&format!("0–{}", cpus - 1)), "{m}");
     }
 
     #[test]

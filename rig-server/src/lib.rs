@@ -1,6 +1,7 @@
 #![doc = include_str!("../README.md")]
 #![warn(missing_docs)]
 
+pub mod affinity;
 pub mod batch;
 pub mod boards;
 pub mod catalog;

@@ -87,6 +87,10 @@ struct TrialArgs {
     /// Timing: lockstep or realtime.
     #[arg(long)]
     timing: Option<String>,
+    /// Lockstep: run the trial, its board and the kernel's unbound work on this CPU (the last
+    /// needs root). ~4× faster over a pty on a VM.
+    #[arg(long, value_name = "CPU")]
+    pin_cpu: Option<usize>,
     /// ESC + rotor time constant, s (realistic actuators).
     #[arg(long)]
     motor_time_constant_s: Option<f64>,
@@ -187,6 +191,7 @@ impl TrialArgs {
             actuators: self.actuators.clone(),
             estimator: self.estimator.clone(),
             timing: self.timing.clone(),
+            pin_cpu: self.pin_cpu,
             motor_time_constant_s: self.motor_time_constant_s,
             ..TrialConfig::default()
         };

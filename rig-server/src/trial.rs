@@ -121,7 +121,6 @@ pub fn run(
     let config_json = serde_json::to_string(spec)?;
     let board_name = spec.board.to_string();
 
-    let open = boards::open(&spec.board, opts);
     let metadata = TrialMetadata {
         trial_id: trial_id.to_string(),
         config_json,
@@ -135,7 +134,32 @@ pub fn run(
             .into_iter()
             .collect(),
     };
+    // The recorder's thread first, so that it does not share a pinned trial's CPU.
     let recorder = Recorder::create(&mcap, &metadata)?;
+    let pin = match spec.pin_cpu.map(crate::affinity::pin) {
+        None => None,
+        Some(Ok(pin)) => {
+            tracing::info!("trial {trial_id}: {}", pin.note);
+            let _ = recorder.event(EventRecord {
+                t_sim_ns: 0,
+                wall_ns: 0,
+                kind: "cpu_pin".into(),
+                detail: pin.note.clone(),
+            });
+            Some(pin)
+        }
+        Some(Err(e)) => {
+            tracing::warn!("trial {trial_id}: not pinned: {e}");
+            let _ = recorder.event(EventRecord {
+                t_sim_ns: 0,
+                wall_ns: 0,
+                kind: "cpu_pin".into(),
+                detail: format!("not pinned: {e}"),
+            });
+            None
+        }
+    };
+    let open = boards::open(&spec.board, opts);
     let report = match open {
         Ok(mut board) => {
             let mut sink = ArchiveSink {
@@ -156,6 +180,7 @@ pub fn run(
             TrialReport::aborted(spec, reason)
         }
     };
+    drop(pin);
     recorder.finish()?;
     Ok(TrialOutcome {
         trial_id: trial_id.to_string(),

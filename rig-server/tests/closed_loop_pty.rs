@@ -61,3 +61,69 @@ fn pid_does_not_recover_within_2_s_in_paper_exp1_over_a_pty() {
     assert!(r.settle_time_s.is_none_or(|s| s > 2.0), "{r:?}");
     assert!(r.peak_error_deg > 10.0, "{}", r.peak_error_deg);
 }
+
+/// `pin_cpu` changes where the trial runs, not what it computes: the same seed flies the same
+/// trajectory pinned and unpinned, the archive says what was pinned, and the kernel's
+/// work-queue mask is what it was before.
+#[test]
+fn a_pinned_trial_flies_the_same_trajectory_and_gives_the_cpus_back() {
+    const WQ: &str = "/sys/devices/virtual/workqueue/cpumask";
+    let mask_before = std::fs::read_to_string(WQ).ok();
+    let opts = BoardOptions {
+        virtual_board: vec![
+            env!("CARGO_BIN_EXE_rig-server").into(),
+            "board-virtual".into(),
+        ],
+        ..BoardOptions::default()
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let mut runs = Vec::new();
+    for pin in [None, Some(0)] {
+        let spec = TrialConfig {
+            board: Some("virtual".into()),
+            controller: Some("clf".into()),
+            scenario: Some("paper-exp1".into()),
+            sensors: Some("realistic".into()),
+            seed: Some(11),
+            duration_s: Some(1.0),
+            pin_cpu: pin,
+            ..TrialConfig::default()
+        }
+        .check()
+        .unwrap();
+        let id = format!("pin-{}", pin.is_some());
+        let out = rig_server::trial::run(
+            &spec,
+            &id,
+            dir.path(),
+            &opts,
+            &TrialControl::default(),
+            None,
+        )
+        .unwrap();
+        assert_eq!(
+            out.report.status,
+            TrialStatus::Completed,
+            "{:?}",
+            out.report
+        );
+        runs.push(hilrig_archive::read_trial(&out.mcap).unwrap());
+    }
+    let (free, pinned) = (&runs[0], &runs[1]);
+    assert_eq!(free.periods.len(), pinned.periods.len());
+    for (a, b) in free.periods.iter().zip(&pinned.periods) {
+        assert_eq!(a.truth.q, b.truth.q, "period {}", a.k);
+    }
+    let note = pinned
+        .events
+        .iter()
+        .find(|e| e.kind == "cpu_pin")
+        .expect("the archive says the trial was pinned");
+    assert!(note.detail.contains("CPU 0"), "{}", note.detail);
+    assert!(!free.events.iter().any(|e| e.kind == "cpu_pin"));
+    assert_eq!(
+        std::fs::read_to_string(WQ).ok(),
+        mask_before,
+        "the work-queue mask is restored"
+    );
+}
