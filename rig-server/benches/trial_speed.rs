@@ -49,7 +49,12 @@ fn options() -> BoardOptions {
     }
 }
 
+/// A trial as `trial::run` flies it (host tuning included), without the archive.
 fn over_board(spec: &TrialSpec, opts: &BoardOptions) -> anyhow::Result<TrialReport> {
+    let tuning = rig_server::affinity::tune(spec);
+    for note in &tuning.notes {
+        eprintln!("  {}: {note}", spec.board);
+    }
     let mut board = boards::open(&spec.board, opts)?;
     Ok(run_trial(
         spec,
@@ -121,13 +126,6 @@ fn pty_floor(round_trips: u64, out: usize, back: usize) -> anyhow::Result<TrialR
     })
 }
 
-/// `over_board` on the trial's CPU, as `trial::run` pins it (no recording).
-fn over_pinned(spec: &TrialSpec, opts: &BoardOptions) -> anyhow::Result<TrialReport> {
-    let cpu = spec.pin_cpu.expect("a pinned spec");
-    let _pin = rig_server::affinity::pin(cpu).map_err(anyhow::Error::msg)?;
-    over_board(spec, opts)
-}
-
 fn main() -> anyhow::Result<()> {
     let filter: Option<String> = std::env::args().skip(1).find(|a| !a.starts_with('-'));
     let wanted = |name: &str| filter.as_deref().is_none_or(|f| name.contains(f));
@@ -161,17 +159,18 @@ fn main() -> anyhow::Result<()> {
 
     let name = "pty floor: bare ping-pong, Imu bytes out, Actuators bytes back";
     if wanted(name) {
-        // Wire sizes are fixed (protocol/tests/sizes.rs): 23 bytes out, 48 back.
+        // Wire sizes are fixed (protocol/tests/sizes.rs): 23 bytes out, 48 back. Under the host
+        // tuning a default virtual-board trial gets (idle polling), so the ratio is fair.
+        let _tuning = rig_server::affinity::tune(&spec("virtual", None, 1.0));
         rows.push((name.into(), pty_floor(20_000, 23, 48)?));
     }
 
     let name = "pty floor, pinned to one CPU with the kernel's unbound work";
     if wanted(name) {
-        let cpus = std::thread::available_parallelism().map_or(1, usize::from);
-        let pin = rig_server::affinity::pin(cpus - 1).map_err(anyhow::Error::msg)?;
-        eprintln!("{name}: {}", pin.note);
+        let mut s = spec("virtual", None, 1.0);
+        s.pin_cpu = Some(std::thread::available_parallelism().map_or(1, usize::from) - 1);
+        let _tuning = rig_server::affinity::tune(&s);
         rows.push((name.into(), pty_floor(20_000, 23, 48)?));
-        drop(pin);
     }
 
     let name = "lockstep, virtual board over a pty";
@@ -185,18 +184,22 @@ fn main() -> anyhow::Result<()> {
         let mut s = spec("virtual", None, 20.0);
         let cpus = std::thread::available_parallelism().map_or(1, usize::from);
         s.pin_cpu = Some(cpus - 1);
-        // The pin's note (whether the kernel's work queue moved too) goes to the log; say it here.
-        let pin = rig_server::affinity::pin(cpus - 1).map_err(anyhow::Error::msg)?;
-        eprintln!("{name}: {}", pin.note);
-        drop(pin);
-        rows.push((name.into(), over_pinned(&s, &opts)?));
+        rows.push((name.into(), over_board(&s, &opts)?));
     }
 
     let name = "real time 1 kHz, virtual board over a pty";
     if wanted(name) {
-        eprintln!("{}", rig_server::pacing::try_realtime_priority());
+        // On a thread of its own, as the CLI asks for SCHED_FIFO only for a real-time trial:
+        // a FIFO main thread would also run the rows after this one.
         let s = spec("virtual", Some("realtime"), 10.0);
-        rows.push((name.into(), over_board(&s, &opts)?));
+        let o = opts.clone();
+        let r = std::thread::spawn(move || {
+            eprintln!("{}", rig_server::pacing::try_realtime_priority());
+            over_board(&s, &o)
+        })
+        .join()
+        .map_err(|_| anyhow::anyhow!("the real-time row panicked"))??;
+        rows.push((name.into(), r));
     }
 
     let mut instructions = None;

@@ -1,4 +1,17 @@
-//! A lockstep trial on one CPU: the trial thread, the board process it spawns, and the kernel's
+//! Host tuning for a trial: CPUs kept out of deep idle while it flies, and optionally the whole
+//! lockstep trial on one CPU.
+//!
+//! **Idle polling** (`poll_idle`, on by default for lockstep trials with a board outside this
+//! process; in real time it is opt-in, as it raised missed replies there). On a VM a
+//! halted vCPU takes tens of µs to wake, and every round trip through a pty or QEMU's emulated
+//! USART wakes one or more. Holding `/dev/cpu_dma_latency` at 0 (the kernel's PM QoS interface,
+//! as `cyclictest` does) keeps every CPU's idle loop polling instead of halting while the file is
+//! open; the kernel drops the request when the descriptor closes, even if the rig is killed.
+//! Measured on the 2-core CI VM: a bare pty round trip 25–30 → ~13 µs, lockstep over a pty
+//! ~23× → ~63× real time, the STM32 image under QEMU 0.65× → 1.1×. The price is idle CPUs that
+//! spin (host power) for the trial's length. Root only; without it the trial runs and says so.
+//!
+//! **One CPU** (`pin_cpu`): the trial thread, the board process it spawns, and the kernel's
 //! unbound work queue — which is where a pty's bytes cross from one end to the other.
 //!
 //! Over a pty each direction of a round trip is handed to a kernel worker (the tty flip buffer),
@@ -10,10 +23,78 @@
 //! the log and the archive, and restored when the last pinned trial ends. A rig killed mid-trial
 //! leaves it set; the value to restore is in the log line.
 
+use std::fs::File;
+use std::io::Write;
 use std::sync::Mutex;
 
 use nix::sched::{CpuSet, sched_getaffinity, sched_setaffinity};
 use nix::unistd::Pid;
+
+/// The kernel's PM QoS request for CPU wake-up latency, µs.
+const CPU_DMA_LATENCY: &str = "/dev/cpu_dma_latency";
+
+/// Every CPU's idle loop held at polling while this lives (the kernel drops the request when the
+/// descriptor closes).
+pub struct IdlePoll {
+    _file: File,
+}
+
+/// Ask the kernel for a CPU wake-up latency of 0 µs: idle CPUs poll instead of halting.
+pub fn hold_idle_poll() -> Result<IdlePoll, String> {
+    let mut file = File::options()
+        .write(true)
+        .open(CPU_DMA_LATENCY)
+        .map_err(|e| format!("{CPU_DMA_LATENCY}: {e} (needs root)"))?;
+    file.write_all(&0i32.to_ne_bytes())
+        .map_err(|e| format!("writing {CPU_DMA_LATENCY}: {e}"))?;
+    Ok(IdlePoll { _file: file })
+}
+
+/// What a trial holds of the host while it flies, and what that came to.
+pub struct HostTuning {
+    _idle: Option<IdlePoll>,
+    _pin: Option<CpuPin>,
+    /// One line per measure taken or refused, for the log and the archive.
+    pub notes: Vec<String>,
+}
+
+/// Take what `spec` asks for (idle polling, a CPU pin) on the calling thread. Never fails: a
+/// measure the process may not take is a note, and the trial runs without it.
+pub fn tune(spec: &crate::config::TrialSpec) -> HostTuning {
+    let mut notes = Vec::new();
+    let idle = if spec.poll_idle {
+        match hold_idle_poll() {
+            Ok(h) => {
+                notes.push(format!("CPU idle held at polling ({CPU_DMA_LATENCY} = 0)"));
+                Some(h)
+            }
+            Err(e) => {
+                notes.push(format!(
+                    "CPU idle not held at polling: {e}; expect slower round trips on a VM"
+                ));
+                None
+            }
+        }
+    } else {
+        None
+    };
+    let pin = match spec.pin_cpu.map(pin) {
+        None => None,
+        Some(Ok(p)) => {
+            notes.push(p.note.clone());
+            Some(p)
+        }
+        Some(Err(e)) => {
+            notes.push(format!("not pinned: {e}"));
+            None
+        }
+    };
+    HostTuning {
+        _idle: idle,
+        _pin: pin,
+        notes,
+    }
+}
 
 /// The kernel's cpumask for unbound work queues.
 const WQ_CPUMASK: &str = "/sys/devices/virtual/workqueue/cpumask";
@@ -144,6 +225,31 @@ mod tests {
             Some("80000000000000000000000000000000")
         );
         assert_eq!(mask_of(128), None);
+    }
+
+    fn latency_request() -> i32 {
+        let bytes = std::fs::read(CPU_DMA_LATENCY).unwrap();
+        i32::from_ne_bytes(bytes[..4].try_into().unwrap())
+    }
+
+    #[test]
+    fn idle_polling_holds_while_its_guard_lives() {
+        let held = match hold_idle_poll() {
+            Ok(h) => h,
+            Err(e) if e.contains("Permission denied") => {
+                println!("SKIPPED idle_polling_holds_while_its_guard_lives: {e}");
+                return;
+            }
+            Err(e) => panic!("{e}"),
+        };
+        assert_eq!(latency_request(), 0, "the kernel takes the 0 µs request");
+        drop(held);
+        // Nothing else in a test run asks for 0 µs: the request left with the descriptor.
+        assert_ne!(
+            latency_request(),
+            0,
+            "the request is dropped with the guard"
+        );
     }
 
     #[test]

@@ -43,6 +43,10 @@ pub struct TrialConfig {
     /// queue on this CPU (the last needs root; see `rig-server/src/affinity.rs`). Over a pty
     /// on a VM this is ~4× faster; unset, the scheduler places everything.
     pub pin_cpu: Option<usize>,
+    /// Keep idle CPUs polling instead of halting while the trial flies (`/dev/cpu_dma_latency`
+    /// = 0; root). Default: on for lockstep trials with a board outside this process (a VM's
+    /// halted CPU is slow to wake for every round trip), off in-process and in real time.
+    pub poll_idle: Option<bool>,
     /// Gains of the CLF controllers; unset fields keep the paper's.
     #[serde(default)]
     pub clf: ClfConfig,
@@ -242,6 +246,8 @@ pub struct TrialSpec {
     pub timing: Timing,
     /// CPU a lockstep trial runs on (with its board and the unbound kernel work), if pinned.
     pub pin_cpu: Option<usize>,
+    /// Idle CPUs poll instead of halting while the trial flies.
+    pub poll_idle: bool,
     /// Link faults.
     pub link_faults: LinkFaults,
 }
@@ -359,6 +365,7 @@ impl TrialConfig {
             motor_time_constant_s: self.motor_time_constant_s.or(base.motor_time_constant_s),
             timing: self.timing.or(base.timing),
             pin_cpu: self.pin_cpu.or(base.pin_cpu),
+            poll_idle: self.poll_idle.or(base.poll_idle),
             clf: ClfConfig {
                 alpha: self.clf.alpha.or(base.clf.alpha),
                 beta: self.clf.beta.or(base.clf.beta),
@@ -509,6 +516,12 @@ impl TrialConfig {
                 ("realtime", Timing::RealTime),
             ],
         );
+        // Lockstep gains 2–3× from it; in real time on the CI VM it halves the median round trip
+        // but raises missed replies (~0.5 % → ~0.8 %, the host preempting vCPUs that never
+        // idle), so there it is the user's call.
+        let poll_idle = self
+            .poll_idle
+            .unwrap_or(timing == Timing::Lockstep && board != BoardSpec::InProcess);
         if let Some(cpu) = self.pin_cpu {
             let cpus = std::thread::available_parallelism().map_or(1, usize::from);
             if timing != Timing::Lockstep {
@@ -567,6 +580,7 @@ impl TrialConfig {
             motor_time_constant_s: self.motor_time_constant_s,
             timing,
             pin_cpu: self.pin_cpu,
+            poll_idle,
             link_faults: f,
         })
     }
@@ -696,6 +710,34 @@ mod tests {
         let cpus = std::thread::available_parallelism().unwrap().get();
         let m = message(cfg("virtual", "lockstep", cpus));
         assert!(m.contains(&format!("0–{}", cpus - 1)), "{m}");
+    }
+
+    #[test]
+    fn idle_polling_defaults_to_lockstep_trials_with_a_board_outside_the_process() {
+        let poll = |board: &str, timing: Option<&str>, set: Option<bool>| {
+            TrialConfig {
+                board: Some(board.into()),
+                timing: timing.map(str::to_string),
+                poll_idle: set,
+                ..TrialConfig::default()
+            }
+            .check()
+            .unwrap()
+            .poll_idle
+        };
+        assert!(poll("virtual", None, None));
+        assert!(poll("qemu", None, None));
+        assert!(!poll("in-process", None, None), "no wake-ups to speed up");
+        assert!(!poll("virtual", Some("realtime"), None));
+        assert!(
+            !poll("serial:/dev/ttyACM0", None, None),
+            "real time by default"
+        );
+        assert!(
+            poll("virtual", Some("realtime"), Some(true)),
+            "the user's call"
+        );
+        assert!(!poll("virtual", None, Some(false)));
     }
 
     #[test]

@@ -91,6 +91,10 @@ struct TrialArgs {
     /// needs root). ~4× faster over a pty on a VM.
     #[arg(long, value_name = "CPU")]
     pin_cpu: Option<usize>,
+    /// Keep idle CPUs polling while the trial flies (true/false; default true for lockstep
+    /// with a board outside this process; needs root).
+    #[arg(long, value_name = "BOOL")]
+    poll_idle: Option<bool>,
     /// ESC + rotor time constant, s (realistic actuators).
     #[arg(long)]
     motor_time_constant_s: Option<f64>,
@@ -192,6 +196,7 @@ impl TrialArgs {
             estimator: self.estimator.clone(),
             timing: self.timing.clone(),
             pin_cpu: self.pin_cpu,
+            poll_idle: self.poll_idle,
             motor_time_constant_s: self.motor_time_constant_s,
             ..TrialConfig::default()
         };

@@ -136,29 +136,16 @@ pub fn run(
     };
     // The recorder's thread first, so that it does not share a pinned trial's CPU.
     let recorder = Recorder::create(&mcap, &metadata)?;
-    let pin = match spec.pin_cpu.map(crate::affinity::pin) {
-        None => None,
-        Some(Ok(pin)) => {
-            tracing::info!("trial {trial_id}: {}", pin.note);
-            let _ = recorder.event(EventRecord {
-                t_sim_ns: 0,
-                wall_ns: 0,
-                kind: "cpu_pin".into(),
-                detail: pin.note.clone(),
-            });
-            Some(pin)
-        }
-        Some(Err(e)) => {
-            tracing::warn!("trial {trial_id}: not pinned: {e}");
-            let _ = recorder.event(EventRecord {
-                t_sim_ns: 0,
-                wall_ns: 0,
-                kind: "cpu_pin".into(),
-                detail: format!("not pinned: {e}"),
-            });
-            None
-        }
-    };
+    let tuning = crate::affinity::tune(spec);
+    for note in &tuning.notes {
+        tracing::info!("trial {trial_id}: {note}");
+        let _ = recorder.event(EventRecord {
+            t_sim_ns: 0,
+            wall_ns: 0,
+            kind: "host_tuning".into(),
+            detail: note.clone(),
+        });
+    }
     let open = boards::open(&spec.board, opts);
     let report = match open {
         Ok(mut board) => {
@@ -180,7 +167,7 @@ pub fn run(
             TrialReport::aborted(spec, reason)
         }
     };
-    drop(pin);
+    drop(tuning);
     recorder.finish()?;
     Ok(TrialOutcome {
         trial_id: trial_id.to_string(),

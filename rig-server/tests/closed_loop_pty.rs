@@ -114,13 +114,15 @@ fn a_pinned_trial_flies_the_same_trajectory_and_gives_the_cpus_back() {
     for (a, b) in free.periods.iter().zip(&pinned.periods) {
         assert_eq!(a.truth.q, b.truth.q, "period {}", a.k);
     }
-    let note = pinned
-        .events
-        .iter()
-        .find(|e| e.kind == "cpu_pin")
-        .expect("the archive says the trial was pinned");
-    assert!(note.detail.contains("CPU 0"), "{}", note.detail);
-    assert!(!free.events.iter().any(|e| e.kind == "cpu_pin"));
+    let pinned_note = |a: &hilrig_archive::TrialArchive| {
+        a.events
+            .iter()
+            .find(|e| e.kind == "host_tuning" && e.detail.contains("pinned"))
+            .map(|e| e.detail.clone())
+    };
+    let note = pinned_note(pinned).expect("the archive says the trial was pinned");
+    assert!(note.contains("CPU 0"), "{note}");
+    assert_eq!(pinned_note(free), None);
     assert_eq!(
         std::fs::read_to_string(WQ).ok(),
         mask_before,
