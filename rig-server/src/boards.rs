@@ -108,15 +108,9 @@ pub fn open(spec: &BoardSpec, opts: &BoardOptions) -> anyhow::Result<OpenBoard> 
                 },
             )
             .with_context(|| format!("starting the QEMU board with {}", opts.qemu_elf.display()))?;
-            let stream = q
-                .stream()
-                .try_clone()
-                .context("cloning the QEMU USART socket")?;
+            let link = q.link()?;
             Ok(OpenBoard {
-                link: Box::new(TcpLink::from_stream(
-                    stream,
-                    "qemu netduinoplus2 USART1".into(),
-                )?),
+                link: Box::new(link),
                 child: None,
                 qemu: Some(q),
             })

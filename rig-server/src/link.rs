@@ -4,7 +4,7 @@
 use std::collections::VecDeque;
 use std::io::{self, Read, Write};
 use std::net::TcpStream;
-use std::os::fd::{AsRawFd, BorrowedFd};
+use std::os::fd::{AsFd, AsRawFd, BorrowedFd};
 use std::time::{Duration, Instant};
 
 use firmware_core::{Board, BoardInfo, BoardIo};
@@ -226,6 +226,60 @@ impl Link for TcpLink {
                 Ok(0)
             }
             Err(e) => Err(io::Error::new(e.kind(), format!("{}: {e}", self.name))),
+        }
+    }
+
+    fn describe(&self) -> String {
+        self.name.clone()
+    }
+}
+
+/// A pair of pipes: the QEMU board's USART1 on the emulator's stdin and stdout (its `stdio`
+/// chardev). Each byte the image transmits is one `write` on QEMU's side, which a pipe takes far
+/// more cheaply than a TCP socket with `nodelay` (a segment, and the loopback's softirq, per
+/// byte): the QEMU board's lockstep round trip is ~30 % shorter than over TCP.
+pub struct PipeLink {
+    tx: std::fs::File,
+    rx: std::fs::File,
+    name: String,
+}
+
+impl PipeLink {
+    /// Writes go to `tx`, reads come from `rx`.
+    pub fn new(tx: std::fs::File, rx: std::fs::File, name: String) -> Self {
+        Self { tx, rx, name }
+    }
+}
+
+impl Link for PipeLink {
+    fn send(&mut self, bytes: &[u8]) -> io::Result<()> {
+        self.tx
+            .write_all(bytes)
+            .map_err(|e| io::Error::new(e.kind(), format!("{}: {e}", self.name)))
+    }
+
+    fn recv(&mut self, buf: &mut [u8], deadline: Instant) -> io::Result<usize> {
+        loop {
+            let Some(left) = remaining(deadline) else {
+                return Ok(0);
+            };
+            let mut fds = [PollFd::new(self.rx.as_fd(), PollFlags::POLLIN)];
+            let timeout = nix::sys::time::TimeSpec::from_duration(left);
+            match nix::poll::ppoll(&mut fds, Some(timeout), None) {
+                Ok(0) | Err(Errno::EINTR) => continue,
+                Ok(_) => {}
+                Err(e) => return Err(io::Error::new(io::Error::from(e).kind(), e.to_string())),
+            }
+            // Readable, or the writer is gone (then read says 0).
+            return match self.rx.read(buf) {
+                Ok(0) => Err(io::Error::new(
+                    io::ErrorKind::BrokenPipe,
+                    format!("{}: the other end closed", self.name),
+                )),
+                Ok(n) => Ok(n),
+                Err(e) if e.kind() == io::ErrorKind::Interrupted => continue,
+                Err(e) => Err(io::Error::new(e.kind(), format!("{}: {e}", self.name))),
+            };
         }
     }
 

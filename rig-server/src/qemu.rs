@@ -1,12 +1,15 @@
 //! `--board qemu`: the STM32F405 image under `qemu-system-arm -M netduinoplus2`.
 //!
-//! USART1 (the machine's first `-serial`) is a TCP socket with `nodelay=on`: without it Nagle
-//! costs ~44 ms per lockstep round trip, and a pty chardev is ~4× slower than TCP. A QMP socket
-//! beside it reads TIM3's compare registers while the image runs, which is how tests check that
-//! the PWM an `Actuators` frame reports is what the timer holds.
+//! USART1 (the machine's first `-serial`) is QEMU's `stdio` chardev on two pipes: the image's
+//! every transmitted byte is one `write` on QEMU's side, which a pipe takes ~30 % more cheaply
+//! per lockstep round trip than a TCP socket with `nodelay=on` (a segment and a loopback softirq
+//! per byte; without `nodelay` Nagle costs ~44 ms per round trip), and a pty chardev is ~4×
+//! slower still. A QMP socket beside it reads TIM3's compare registers while the image runs,
+//! which is how tests check that the PWM an `Actuators` frame reports is what the timer holds.
 //!
 //! Blocking std I/O only: the lockstep engine drives one board from one thread.
 
+use std::fs::File;
 use std::io::{BufRead, BufReader, ErrorKind, Read, Write};
 use std::net::{Ipv4Addr, SocketAddr, TcpListener, TcpStream};
 use std::path::{Path, PathBuf};
@@ -15,6 +18,8 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, anyhow, bail, ensure};
+
+use crate::link::{Link, PipeLink};
 
 /// TIM3_CCR1 on the STM32F405 (TIM3 at 0x4000_0400, CCR1 at offset 0x34); CCR2–4 follow.
 pub const TIM3_CCR1_ADDR: u32 = 0x4000_0434;
@@ -60,7 +65,10 @@ impl Default for QemuOptions {
 /// A running QEMU with the image; killed on drop.
 pub struct QemuBoard {
     child: Process,
-    stream: TcpStream,
+    /// QEMU's stdin: bytes to USART1.
+    usart_tx: File,
+    /// QEMU's stdout: bytes from USART1.
+    usart_rx: File,
     qmp: Qmp,
     boot_frame: Vec<u8>,
     stderr: Arc<Mutex<String>>,
@@ -75,25 +83,26 @@ impl QemuBoard {
             "firmware image {} not found: build it with `cargo xtask firmware`",
             elf.display()
         );
-        let serial_port = free_port()?;
         let qmp_port = free_port()?;
         let mut cmd = Command::new(&opts.qemu);
         cmd.args(["-M", "netduinoplus2", "-nographic", "-monitor", "none"])
             .arg("-kernel")
             .arg(elf)
-            .arg("-chardev")
-            .arg(format!(
-                "socket,id=s0,host=127.0.0.1,port={serial_port},server=on,wait=on,nodelay=on"
-            ))
-            .args(["-serial", "chardev:s0"])
+            // `signal=off`: a byte 0x03 is data, not Ctrl-C.
+            .args([
+                "-chardev",
+                "stdio,id=s0,signal=off",
+                "-serial",
+                "chardev:s0",
+            ])
             .arg("-qmp")
             .arg(format!("tcp:127.0.0.1:{qmp_port},server=on,wait=off"));
         if let Some(shift) = opts.icount_shift {
             cmd.arg("-icount").arg(format!("shift={shift}"));
         }
         cmd.args(&opts.extra_args);
-        cmd.stdin(Stdio::null())
-            .stdout(Stdio::null())
+        cmd.stdin(Stdio::piped())
+            .stdout(Stdio::piped())
             .stderr(Stdio::piped());
         let child = cmd.spawn().map_err(|e| {
             if e.kind() == ErrorKind::NotFound {
@@ -112,15 +121,18 @@ impl QemuBoard {
             drain_into(pipe, Arc::clone(&stderr));
         }
         let deadline = Instant::now() + opts.startup_timeout;
-        let stream =
-            connect(&mut child.0, serial_port, deadline, &stderr).context("USART1 socket")?;
-        stream.set_nodelay(true).context("TCP_NODELAY on USART1")?;
+        let (Some(tx), Some(rx)) = (child.0.stdin.take(), child.0.stdout.take()) else {
+            bail!("QEMU started without the USART1 pipes");
+        };
+        let usart_tx = File::from(std::os::fd::OwnedFd::from(tx));
+        let usart_rx = File::from(std::os::fd::OwnedFd::from(rx));
         let qmp = connect(&mut child.0, qmp_port, deadline, &stderr)
             .and_then(|s| Qmp::handshake(s, opts.qmp_timeout))
             .context("QMP socket")?;
         let mut board = Self {
             child,
-            stream,
+            usart_tx,
+            usart_rx,
             qmp,
             boot_frame: Vec::new(),
             stderr,
@@ -131,14 +143,18 @@ impl QemuBoard {
         Ok(board)
     }
 
-    /// USART1: write host frames, read board frames.
-    pub fn stream(&self) -> &TcpStream {
-        &self.stream
-    }
-
-    /// A second handle on USART1 (e.g. a reader thread).
-    pub fn try_clone_stream(&self) -> Result<TcpStream> {
-        self.stream.try_clone().context("cloning the USART1 socket")
+    /// A link on USART1 (its own handles on the two pipes): write host frames, read board
+    /// frames.
+    pub fn link(&self) -> Result<PipeLink> {
+        let tx = self
+            .usart_tx
+            .try_clone()
+            .context("duplicating QEMU's stdin")?;
+        let rx = self
+            .usart_rx
+            .try_clone()
+            .context("duplicating QEMU's stdout")?;
+        Ok(PipeLink::new(tx, rx, "qemu netduinoplus2 USART1".into()))
     }
 
     /// The image's first frame, delimiter included: feed it to the board-frame decoder.
@@ -184,24 +200,21 @@ impl QemuBoard {
     }
 
     fn read_frame(&mut self, deadline: Instant) -> Result<Vec<u8>> {
+        let mut link = self.link()?;
         let mut frame = Vec::new();
         let mut byte = [0u8; 1];
         loop {
-            let left = deadline.saturating_duration_since(Instant::now());
-            ensure!(!left.is_zero(), "no frame before the startup timeout");
-            self.stream.set_read_timeout(Some(left))?;
-            match self.stream.read(&mut byte) {
-                Ok(0) => bail!("QEMU closed USART1; stderr: {}", self.stderr()),
+            match link.recv(&mut byte, deadline) {
+                Ok(0) => bail!("no frame before the startup timeout"),
                 Ok(_) if byte[0] == 0 && frame.is_empty() => {} // a lone delimiter
                 Ok(_) => {
                     frame.push(byte[0]);
                     if byte[0] == 0 {
-                        self.stream.set_read_timeout(None)?;
                         return Ok(frame);
                     }
                 }
-                Err(e) if matches!(e.kind(), ErrorKind::WouldBlock | ErrorKind::TimedOut) => {
-                    bail!("no frame before the startup timeout")
+                Err(e) if e.kind() == ErrorKind::BrokenPipe => {
+                    bail!("QEMU closed USART1; stderr: {}", self.stderr())
                 }
                 Err(e) => return Err(e.into()),
             }

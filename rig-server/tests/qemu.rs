@@ -12,7 +12,6 @@ use protocol::{BoardFrame, Command, EstimatorConfig, EstimatorMode, HostFrame, S
 use rig_server::boards::{BoardOptions, default_qemu_elf};
 use rig_server::config::TrialConfig;
 use rig_server::engine::{TrialControl, TrialStatus};
-use rig_server::link::TcpLink;
 use rig_server::qemu::{QemuBoard, QemuOptions, ccr_from_pwm};
 use rig_server::session::Session;
 
@@ -107,8 +106,7 @@ fn qemu_and_virtual_boards_fly_the_same_trajectory() {
 #[test]
 fn tim3_compare_registers_equal_the_reported_pwm() {
     let mut qemu = QemuBoard::launch(&elf(), &QemuOptions::default()).unwrap();
-    let stream = qemu.try_clone_stream().unwrap();
-    let mut link = TcpLink::from_stream(stream, "qemu".into()).unwrap();
+    let mut link = qemu.link().unwrap();
     let mut session = Session::new(&mut link);
     let hello = session.handshake(Duration::from_secs(5)).unwrap();
     assert_eq!(hello.board, protocol::BoardKind::Qemu);
