@@ -21,7 +21,16 @@ const MAX_COBS: usize = cobs::max_encoding_length(MAX_RAW);
 /// Largest frame on the wire, delimiter included.
 pub const MAX_WIRE: usize = MAX_COBS + 1;
 
-const CRC16: crc::Crc<u16> = crc::Crc::<u16>::new(&crc::CRC_16_IBM_3740);
+/// Slice-by-16 tables on the host (8 KiB, ~4× faster on the rig's hot path, where the CRC was
+/// a sixth of an in-process trial's time); one 512-byte table on the board, where flash and cache
+/// matter more than a few hundred ns per frame. Same polynomial, same results.
+#[cfg(feature = "std")]
+type CrcTables = crc::Table<16>;
+#[cfg(not(feature = "std"))]
+type CrcTables = crc::Table<1>;
+
+// A `static`, not a `const`: a const item is a fresh value at every use.
+static CRC16: crc::Crc<u16, CrcTables> = crc::Crc::<u16, CrcTables>::new(&crc::CRC_16_IBM_3740);
 
 /// CRC-16/CCITT-FALSE of `bytes` (check value of `b"123456789"` is 0x29B1).
 pub fn crc16(bytes: &[u8]) -> u16 {
