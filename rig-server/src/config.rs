@@ -41,7 +41,8 @@ pub struct TrialConfig {
     pub timing: Option<String>,
     /// Lockstep only: run the trial thread, the board it spawns and the kernel's unbound work
     /// queue on this CPU (the last needs root; see `rig-server/src/affinity.rs`). Over a pty
-    /// on a VM this is ~4× faster; unset, the scheduler places everything.
+    /// on a VM this is ~1.5× faster than the default (~4× without idle polling); unset, the
+    /// scheduler places everything.
     pub pin_cpu: Option<usize>,
     /// Keep idle CPUs polling instead of halting while the trial flies (`/dev/cpu_dma_latency`
     /// = 0; root). Default: on for lockstep trials with a board outside this process (a VM's

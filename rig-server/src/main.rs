@@ -88,7 +88,7 @@ struct TrialArgs {
     #[arg(long)]
     timing: Option<String>,
     /// Lockstep: run the trial, its board and the kernel's unbound work on this CPU (the last
-    /// needs root). ~4× faster over a pty on a VM.
+    /// needs root). Over a pty on a VM ~1.5× faster than the default, ~4× without idle polling.
     #[arg(long, value_name = "CPU")]
     pin_cpu: Option<usize>,
     /// Keep idle CPUs polling while the trial flies (true/false; default true for lockstep
