@@ -21,7 +21,9 @@
 //! one CPU 66–114×. Moving the unbound work queue is a system-wide setting
 //! (`/sys/devices/virtual/workqueue/cpumask`, root only), so it is opt-in (`pin_cpu`), said in
 //! the log and the archive, and restored when the last pinned trial ends. A rig killed mid-trial
-//! leaves it set; the value to restore is in the log line.
+//! cannot restore it, so the original value is also kept in `/run/hilrig/wq-cpumask.<pid>`
+//! while the mask is moved, and the next pinned trial (of any rig) that finds such a file of a
+//! process that is gone writes it back first.
 
 use std::fs::File;
 use std::io::Write;
@@ -99,6 +101,68 @@ pub fn tune(spec: &crate::config::TrialSpec) -> HostTuning {
 /// The kernel's cpumask for unbound work queues.
 const WQ_CPUMASK: &str = "/sys/devices/virtual/workqueue/cpumask";
 
+/// Where a rig that moved the mask keeps the value to restore (`wq-cpumask.<pid>`).
+const RECOVERY_DIR: &str = "/run/hilrig";
+
+fn recovery_file(pid: u32) -> std::path::PathBuf {
+    std::path::Path::new(RECOVERY_DIR).join(format!("wq-cpumask.{pid}"))
+}
+
+/// Another live rig process holding the mask moved, if any.
+fn other_holder() -> Option<u32> {
+    std::fs::read_dir(RECOVERY_DIR)
+        .ok()?
+        .flatten()
+        .filter_map(|e| {
+            e.file_name()
+                .to_str()?
+                .strip_prefix("wq-cpumask.")?
+                .parse::<u32>()
+                .ok()
+        })
+        .find(|&pid| {
+            pid != std::process::id() && std::path::Path::new(&format!("/proc/{pid}")).exists()
+        })
+}
+
+/// Write back masks that rigs which are gone (killed mid-trial) left moved; returns what was
+/// done, one line each.
+fn recover_orphans() -> Vec<String> {
+    let Ok(dir) = std::fs::read_dir(RECOVERY_DIR) else {
+        return Vec::new();
+    };
+    let mut notes = Vec::new();
+    for entry in dir.flatten() {
+        let name = entry.file_name();
+        let Some(pid) = name
+            .to_str()
+            .and_then(|n| n.strip_prefix("wq-cpumask."))
+            .and_then(|p| p.parse::<u32>().ok())
+        else {
+            continue;
+        };
+        if pid == std::process::id() || std::path::Path::new(&format!("/proc/{pid}")).exists() {
+            continue;
+        }
+        let Ok(original) = std::fs::read_to_string(entry.path()) else {
+            continue;
+        };
+        let original = original.trim().to_string();
+        match std::fs::write(WQ_CPUMASK, &original) {
+            Ok(()) => {
+                let _ = std::fs::remove_file(entry.path());
+                notes.push(format!(
+                    "{WQ_CPUMASK} restored to {original}, as rig process {pid} left it moved"
+                ));
+            }
+            Err(e) => notes.push(format!(
+                "{WQ_CPUMASK}: could not restore {original} left by rig process {pid}: {e}"
+            )),
+        }
+    }
+    notes
+}
+
 /// Who holds the work-queue mask, for trials of this process running at once.
 struct WqHold {
     cpu: usize,
@@ -164,11 +228,37 @@ fn hold_wq(cpu: usize) -> (bool, String) {
     let Some(mask) = mask_of(cpu) else {
         return (false, format!("CPU {cpu}: no work-queue mask past CPU 127"));
     };
+    if let Some(pid) = other_holder() {
+        return (
+            false,
+            format!(
+                "unbound kernel work stays where rig process {pid} moved it (it holds \
+                 {WQ_CPUMASK}); expect ~1/5 of the speed"
+            ),
+        );
+    }
+    let recovered = recover_orphans();
+    for note in &recovered {
+        tracing::warn!("{note}");
+    }
     let original = match std::fs::read_to_string(WQ_CPUMASK) {
         Ok(s) => s.trim().to_string(),
         Err(e) => return (false, format!("{WQ_CPUMASK} unreadable ({e})")),
     };
+    // Kept before the mask moves, so a rig killed from here on leaves the way back.
+    let kept = std::fs::create_dir_all(RECOVERY_DIR)
+        .and_then(|()| std::fs::write(recovery_file(std::process::id()), &original));
+    if let Err(e) = kept {
+        return (
+            false,
+            format!(
+                "unbound kernel work not moved: {RECOVERY_DIR} not writable ({e}), so a crash \
+                 could not restore {WQ_CPUMASK}"
+            ),
+        );
+    }
     if let Err(e) = std::fs::write(WQ_CPUMASK, &mask) {
+        let _ = std::fs::remove_file(recovery_file(std::process::id()));
         return (
             false,
             format!(
@@ -200,11 +290,14 @@ impl Drop for CpuPin {
         let Some(h) = held.as_mut() else { return };
         h.users -= 1;
         if h.users == 0 {
-            if let Err(e) = std::fs::write(WQ_CPUMASK, &h.original) {
-                tracing::warn!(
+            match std::fs::write(WQ_CPUMASK, &h.original) {
+                Ok(()) => {
+                    let _ = std::fs::remove_file(recovery_file(std::process::id()));
+                }
+                Err(e) => tracing::warn!(
                     "restoring {WQ_CPUMASK} to {}: {e} (write it back by hand)",
                     h.original
-                );
+                ),
             }
             *held = None;
         }
@@ -214,6 +307,9 @@ impl Drop for CpuPin {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The tests that touch the work-queue mask take turns.
+    static MASK_TESTS: Mutex<()> = Mutex::new(());
 
     #[test]
     fn masks_name_one_cpu_in_hex() {
@@ -253,7 +349,43 @@ mod tests {
     }
 
     #[test]
+    fn a_mask_left_by_a_rig_that_is_gone_is_written_back() {
+        let _turn = MASK_TESTS
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
+        let Ok(current) = std::fs::read_to_string(WQ_CPUMASK) else {
+            println!("SKIPPED a_mask_left_by_a_rig_that_is_gone_is_written_back: no {WQ_CPUMASK}");
+            return;
+        };
+        // A pid that existed and is gone: a child that has been waited for.
+        let mut child = std::process::Command::new("true").spawn().unwrap();
+        let dead = child.id();
+        child.wait().unwrap();
+        if let Err(e) = std::fs::create_dir_all(RECOVERY_DIR)
+            .and_then(|()| std::fs::write(recovery_file(dead), current.trim()))
+        {
+            println!(
+                "SKIPPED a_mask_left_by_a_rig_that_is_gone_is_written_back: {RECOVERY_DIR}: {e}"
+            );
+            return;
+        }
+        // What it "left" is the current value, so writing it back changes nothing here.
+        let notes = recover_orphans();
+        assert!(
+            notes
+                .iter()
+                .any(|n| n.contains(&format!("rig process {dead}"))),
+            "{notes:?}"
+        );
+        assert!(!recovery_file(dead).exists(), "the file goes once restored");
+        assert_eq!(std::fs::read_to_string(WQ_CPUMASK).unwrap(), current);
+    }
+
+    #[test]
     fn a_pin_holds_while_it_lives_and_the_thread_gets_its_cpus_back() {
+        let _turn = MASK_TESTS
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
         std::thread::spawn(|| {
             let me = Pid::from_raw(0);
             let before = sched_getaffinity(me).unwrap();

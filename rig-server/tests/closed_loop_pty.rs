@@ -8,6 +8,14 @@ use rig_server::boards::BoardOptions;
 use rig_server::config::TrialConfig;
 use rig_server::engine::{TrialControl, TrialReport, TrialStatus};
 
+/// The tests that move the kernel's work-queue mask take turns.
+static MASK: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn mask_turn() -> std::sync::MutexGuard<'static, ()> {
+    MASK.lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner)
+}
+
 fn fly(controller: &str, scenario: &str) -> TrialReport {
     let spec = TrialConfig {
         board: Some("virtual".into()),
@@ -67,6 +75,7 @@ fn pid_does_not_recover_within_2_s_in_paper_exp1_over_a_pty() {
 /// work-queue mask is what it was before.
 #[test]
 fn a_pinned_trial_flies_the_same_trajectory_and_gives_the_cpus_back() {
+    let _turn = mask_turn();
     const WQ: &str = "/sys/devices/virtual/workqueue/cpumask";
     let mask_before = std::fs::read_to_string(WQ).ok();
     let opts = BoardOptions {
@@ -128,4 +137,74 @@ fn a_pinned_trial_flies_the_same_trajectory_and_gives_the_cpus_back() {
         mask_before,
         "the work-queue mask is restored"
     );
+}
+
+/// A rig killed mid-trial cannot restore the work-queue mask it moved; the next pinned trial
+/// finds the value it kept under /run/hilrig and writes it back first.
+#[test]
+fn a_mask_left_moved_by_a_killed_rig_is_restored_by_the_next_pinned_trial() {
+    let _turn = mask_turn();
+    const WQ: &str = "/sys/devices/virtual/workqueue/cpumask";
+    let Ok(before) = std::fs::read_to_string(WQ) else {
+        println!("SKIPPED a_mask_left_moved_by_a_killed_rig...: no {WQ} on this kernel");
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let mut rig = std::process::Command::new(env!("CARGO_BIN_EXE_rig-server"))
+        .args([
+            "trial",
+            "--board",
+            "virtual",
+            "--pin-cpu",
+            "0",
+            "--duration-s",
+            "3600",
+        ])
+        .arg("--out")
+        .arg(dir.path())
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let kept = std::path::PathBuf::from(format!("/run/hilrig/wq-cpumask.{}", rig.id()));
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(20);
+    while !kept.exists() {
+        if std::time::Instant::now() > deadline || rig.try_wait().unwrap().is_some() {
+            let _ = rig.kill();
+            let _ = rig.wait();
+            // Not root: the rig may not move the mask, and says so; nothing to recover.
+            assert_eq!(std::fs::read_to_string(WQ).unwrap(), before);
+            println!("SKIPPED a_mask_left_moved_by_a_killed_rig...: the rig did not move {WQ}");
+            return;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
+    rig.kill().unwrap();
+    rig.wait().unwrap();
+    assert_eq!(
+        std::fs::read_to_string(WQ).unwrap().trim(),
+        "1",
+        "left moved to CPU 0"
+    );
+
+    let spec = TrialConfig {
+        board: Some("in-process".into()),
+        duration_s: Some(0.1),
+        pin_cpu: Some(0),
+        ..TrialConfig::default()
+    }
+    .check()
+    .unwrap();
+    let out = rig_server::trial::run(
+        &spec,
+        "after-kill",
+        dir.path(),
+        &BoardOptions::default(),
+        &TrialControl::default(),
+        None,
+    )
+    .unwrap();
+    assert_eq!(out.report.status, TrialStatus::Completed);
+    assert!(!kept.exists(), "the kept value is used up");
+    assert_eq!(std::fs::read_to_string(WQ).unwrap(), before, "restored");
 }
