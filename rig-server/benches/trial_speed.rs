@@ -101,15 +101,6 @@ fn pty_floor(round_trips: u64, out: usize, back: usize) -> anyhow::Result<TrialR
         rtt.push(t.elapsed().as_secs_f64() * 1e6);
     }
     let wall = start.elapsed().as_secs_f64();
-    let not_a_trial = {
-        let mut link = InProcessLink::new(boards::in_process_info());
-        run_trial(
-            &spec("in-process", None, 0.01),
-            &mut link,
-            &TrialControl::default(),
-            &mut NullSink,
-        )
-    };
     answer.join().expect("answering thread")?;
     rtt.sort_by(f64::total_cmp);
     let pct = |q: f64| rtt.get(((rtt.len() as f64 - 1.0) * q) as usize).copied();
@@ -122,7 +113,7 @@ fn pty_floor(round_trips: u64, out: usize, back: usize) -> anyhow::Result<TrialR
         lateness_us_p50: Some(0.0),
         lateness_us_p99: Some(0.0),
         lateness_us_max: Some(0.0),
-        ..not_a_trial
+        ..TrialReport::empty(&spec("in-process", None, 1.0))
     })
 }
 
