@@ -160,6 +160,10 @@ pub struct TrialReport {
     pub hello: Option<Hello>,
     /// Bad frames the rig heard from the board.
     pub rx_bad_frames: u64,
+    /// What the host did for the trial (idle polling, CPU pin) or could not do, one line each:
+    /// speeds are only comparable between trials with the same notes.
+    #[serde(default)]
+    pub host_tuning: Vec<String>,
 }
 
 const HELLO_TIMEOUT: Duration = Duration::from_secs(2);

@@ -167,6 +167,8 @@ pub fn run(
             TrialReport::aborted(spec, reason)
         }
     };
+    let mut report = report;
+    report.host_tuning = tuning.notes.clone();
     drop(tuning);
     recorder.finish()?;
     Ok(TrialOutcome {
@@ -218,6 +220,7 @@ impl TrialReport {
             realtime_factor: 0.0,
             hello: None,
             rx_bad_frames: 0,
+            host_tuning: Vec::new(),
         }
     }
 }

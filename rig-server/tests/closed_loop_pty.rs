@@ -116,6 +116,12 @@ fn a_pinned_trial_flies_the_same_trajectory_and_gives_the_cpus_back() {
             "{:?}",
             out.report
         );
+        assert_eq!(
+            out.report.host_tuning.iter().any(|n| n.contains("pinned")),
+            pin.is_some(),
+            "the report says what the host did: {:?}",
+            out.report.host_tuning
+        );
         runs.push(hilrig_archive::read_trial(&out.mcap).unwrap());
     }
     let (free, pinned) = (&runs[0], &runs[1]);
