@@ -213,9 +213,11 @@ function formConfig() {
   return cfg;
 }
 
-function showFieldErrors(fields, message) {
-  document.querySelectorAll(".invalid").forEach((e) => e.classList.remove("invalid"));
-  const box = $("#form-errors");
+/// The API's field errors under a form: the message, one line per field, and the field's input
+/// (or, for `clf.gamma` or `controllers[1]`, its top-level one) marked invalid.
+function showErrors(formSel, boxSel, fields, message) {
+  document.querySelectorAll(`${formSel} .invalid`).forEach((e) => e.classList.remove("invalid"));
+  const box = $(boxSel);
   box.innerHTML = "";
   box.hidden = !message;
   if (!message) return;
@@ -223,12 +225,14 @@ function showFieldErrors(fields, message) {
   const list = el("ul");
   for (const f of fields) {
     list.append(el("li", {}, el("b", {}, f.field), `: ${f.message}`));
-    const target = document.querySelector(`[data-field="${f.field}"]`) ||
-      document.querySelector(`[data-field="${f.field.split(".")[0]}"]`);
+    const target = $(`${formSel} [data-field="${f.field}"]`) ||
+      $(`${formSel} [data-field="${f.field.split(/[.[ ]/)[0]}"]`);
     if (target) target.classList.add("invalid");
   }
   if (fields.length) box.append(list);
 }
+
+const showFieldErrors = (fields, message) => showErrors("#trial-form", "#form-errors", fields, message);
 
 async function submitTrial(ev) {
   ev.preventDefault();
@@ -385,22 +389,7 @@ function batchPlan() {
   return plan;
 }
 
-function showBatchErrors(fields, message) {
-  document.querySelectorAll("#batch-form .invalid").forEach((e) => e.classList.remove("invalid"));
-  const box = $("#batch-errors");
-  box.innerHTML = "";
-  box.hidden = !message;
-  if (!message) return;
-  box.append(el("div", {}, message));
-  const list = el("ul");
-  for (const f of fields) {
-    list.append(el("li", {}, el("b", {}, f.field), `: ${f.message}`));
-    const top = f.field.split(/[.[ ]/)[0];
-    const target = $(`#batch-form [data-field="${top}"]`);
-    if (target) target.classList.add("invalid");
-  }
-  if (fields.length) box.append(list);
-}
+const showBatchErrors = (fields, message) => showErrors("#batch-form", "#batch-errors", fields, message);
 
 async function submitBatch(ev) {
   ev.preventDefault();

@@ -192,6 +192,20 @@ impl Assembler<'_> {
 }
 
 impl TrialArchive {
+    /// The board's `cycles` field of every armed period, sorted: the control step's cost
+    /// (instructions on the STM32 image under `-icount shift=0`, firmware/stm32/README.md).
+    pub fn armed_step_cycles(&self) -> Vec<u16> {
+        let mut c: Vec<u16> = self
+            .periods
+            .iter()
+            .filter_map(|p| p.actuators.as_ref())
+            .filter(|a| a.armed)
+            .map(|a| a.cycles)
+            .collect();
+        c.sort_unstable();
+        c
+    }
+
     /// The `hilrig.summary` record's period count, present only in a finished file.
     pub fn recorded_periods(&self) -> Option<u64> {
         self.other_metadata

@@ -2,10 +2,11 @@
 //! lockstep against the virtual board over a pty (free, and pinned with its board and the
 //! kernel's unbound work to one CPU — the latter needs root), lockstep in process with and
 //! without the MCAP archive, real time at 1 kHz against the virtual board (lateness), and the
-//! QEMU board when its image is built. Beside them, the floor a pty sets: a bare ping-pong of one `Imu` frame's bytes
-//! out and one `Actuators` frame's bytes back, both ends blocked in `read`, nothing else — no
-//! lockstep trial over a pty can beat it. Prints a table and writes `bench/trial_speed.json` at
-//! the repository root.
+//! QEMU board when its image is built. Beside them, the floor a pty sets: a bare ping-pong of
+//! one `Imu` frame's bytes out and one `Actuators` frame's bytes back, both ends blocked in
+//! `read`, nothing else — no lockstep trial over a pty can beat it. Every row runs under the host
+//! tuning its trial gets (`rig_server::affinity`). Prints a table and writes
+//! `bench/trial_speed.json` at the repository root.
 //!
 //! `cargo bench -p rig-server --bench trial_speed` (all rows, writes the JSON);
 //! `cargo bench -p rig-server --bench trial_speed -- pty` (only rows whose name has "pty").
@@ -13,12 +14,6 @@
 use std::io::{Read, Write};
 use std::path::PathBuf;
 use std::time::Instant;
-
-use std::os::fd::AsFd;
-
-use nix::fcntl::OFlag;
-use nix::pty::{grantpt, posix_openpt, ptsname_r, unlockpt};
-use nix::sys::termios::{SetArg, cfmakeraw, tcgetattr, tcsetattr};
 
 use rig_server::boards::{self, BoardOptions};
 use rig_server::config::{TrialConfig, TrialSpec};
@@ -40,13 +35,12 @@ fn spec(board: &str, timing: Option<&str>, duration_s: f64) -> TrialSpec {
 }
 
 fn options() -> BoardOptions {
-    BoardOptions {
-        virtual_board: vec![
-            env!("CARGO_BIN_EXE_rig-server").into(),
-            "board-virtual".into(),
-        ],
-        ..BoardOptions::default()
-    }
+    BoardOptions::with_rig_binary(env!("CARGO_BIN_EXE_rig-server"))
+}
+
+/// The highest-numbered CPU, the one pinned rows use.
+fn last_cpu() -> usize {
+    std::thread::available_parallelism().map_or(1, usize::from) - 1
 }
 
 /// A trial as `trial::run` flies it (host tuning included), without the archive.
@@ -68,20 +62,10 @@ fn over_board(spec: &TrialSpec, opts: &BoardOptions) -> anyhow::Result<TrialRepo
 /// thread that answers each with `back` bytes on the slave. Both ends block in `read`, as the rig
 /// and the virtual board do.
 fn pty_floor(round_trips: u64, out: usize, back: usize) -> anyhow::Result<TrialReport> {
-    let master = posix_openpt(OFlag::O_RDWR | OFlag::O_NOCTTY)?;
-    grantpt(&master)?;
-    unlockpt(&master)?;
-    let slave_path = ptsname_r(&master)?;
-    let mut slave = std::fs::OpenOptions::new()
-        .read(true)
-        .write(true)
-        .open(&slave_path)?;
-    for fd in [master.as_fd(), slave.as_fd()] {
-        let mut t = tcgetattr(fd)?;
-        cfmakeraw(&mut t);
-        tcsetattr(fd, SetArg::TCSANOW, &t)?;
-    }
-    let mut master = std::fs::File::from(std::os::fd::OwnedFd::from(master));
+    // The virtual board's own pty, raw at both ends.
+    let pty = firmware_virtual::pty::Pty::open()?;
+    let mut slave = firmware_virtual::pty::open_tty(pty.slave_path())?;
+    let (mut from_slave, mut to_slave, _slave_held) = pty.into_parts()?;
     let answer = std::thread::spawn(move || -> std::io::Result<()> {
         let (mut got, mut buf) = (vec![0u8; out], vec![0u8; back]);
         for _ in 0..round_trips {
@@ -96,8 +80,8 @@ fn pty_floor(round_trips: u64, out: usize, back: usize) -> anyhow::Result<TrialR
     let start = Instant::now();
     for _ in 0..round_trips {
         let t = Instant::now();
-        master.write_all(&frame)?;
-        master.read_exact(&mut reply)?;
+        to_slave.write_all(&frame)?;
+        from_slave.read_exact(&mut reply)?;
         rtt.push(t.elapsed().as_secs_f64() * 1e6);
     }
     let wall = start.elapsed().as_secs_f64();
@@ -159,7 +143,7 @@ fn main() -> anyhow::Result<()> {
     let name = "pty floor, pinned to one CPU with the kernel's unbound work";
     if wanted(name) {
         let mut s = spec("virtual", None, 1.0);
-        s.pin_cpu = Some(std::thread::available_parallelism().map_or(1, usize::from) - 1);
+        s.pin_cpu = Some(last_cpu());
         let _tuning = rig_server::affinity::tune(&s);
         rows.push((name.into(), pty_floor(20_000, 23, 48)?));
     }
@@ -173,8 +157,7 @@ fn main() -> anyhow::Result<()> {
     let name = "lockstep, virtual board over a pty, pinned to one CPU (pin_cpu)";
     if wanted(name) {
         let mut s = spec("virtual", None, 20.0);
-        let cpus = std::thread::available_parallelism().map_or(1, usize::from);
-        s.pin_cpu = Some(cpus - 1);
+        s.pin_cpu = Some(last_cpu());
         rows.push((name.into(), over_board(&s, &opts)?));
     }
 
@@ -194,13 +177,10 @@ fn main() -> anyhow::Result<()> {
     }
 
     let mut instructions = None;
-    if !wanted("lockstep, STM32 image under QEMU") {
-    } else if opts.qemu_elf.is_file() {
+    let name = "lockstep, STM32 image under QEMU";
+    if wanted(name) && opts.qemu_elf.is_file() {
         let s = spec("qemu", None, 5.0);
-        rows.push((
-            "lockstep, STM32 image under QEMU".into(),
-            over_board(&s, &opts)?,
-        ));
+        rows.push((name.into(), over_board(&s, &opts)?));
         // Under -icount shift=0 the image's cycle field counts guest instructions of
         // estimator + controller + mixer (firmware/stm32/README.md).
         let icount = BoardOptions {
@@ -216,15 +196,7 @@ fn main() -> anyhow::Result<()> {
             &TrialControl::default(),
             None,
         )?;
-        let archive = hilrig_archive::read_trial(&out.mcap)?;
-        let mut c: Vec<u16> = archive
-            .periods
-            .iter()
-            .filter_map(|p| p.actuators.as_ref())
-            .filter(|a| a.armed)
-            .map(|a| a.cycles)
-            .collect();
-        c.sort_unstable();
+        let c = hilrig_archive::read_trial(&out.mcap)?.armed_step_cycles();
         if let (Some(mid), Some(max)) = (c.get(c.len() / 2), c.last()) {
             println!(
                 "STM32 image, Madgwick + clf + mixer: {mid} instructions per step (p50), {max} max, over {} periods",
@@ -232,7 +204,7 @@ fn main() -> anyhow::Result<()> {
             );
             instructions = Some(serde_json::json!({"p50": mid, "max": max, "periods": c.len()}));
         }
-    } else {
+    } else if wanted(name) {
         eprintln!(
             "QEMU row skipped: {} not built (cargo xtask firmware)",
             opts.qemu_elf.display()

@@ -67,13 +67,7 @@ async fn run(viewers: usize, secs: f64, board: &str) -> Run {
     let state = AppState::start(ServerConfig {
         data_dir: dir.path().to_path_buf(),
         token: None,
-        board_opts: BoardOptions {
-            virtual_board: vec![
-                env!("CARGO_BIN_EXE_rig-server").into(),
-                "board-virtual".into(),
-            ],
-            ..BoardOptions::default()
-        },
+        board_opts: BoardOptions::with_rig_binary(env!("CARGO_BIN_EXE_rig-server")),
     })
     .expect("server");
     let router = app(state.clone());

@@ -7,18 +7,18 @@
 //! USART wakes one or more. Holding `/dev/cpu_dma_latency` at 0 (the kernel's PM QoS interface,
 //! as `cyclictest` does) keeps every CPU's idle loop polling instead of halting while the file is
 //! open; the kernel drops the request when the descriptor closes, even if the rig is killed.
-//! Measured on the 2-core CI VM: a bare pty round trip 25–30 → ~13 µs, lockstep over a pty
-//! ~23× → ~63× real time, the STM32 image under QEMU 0.65× → 1.1×. The price is idle CPUs that
-//! spin (host power) for the trial's length. Root only; without it the trial runs and says so.
+//! On the 2-core CI VM it roughly triples lockstep speed over a pty and doubles it under QEMU
+//! (numbers and the commands that measure them: rig-server/README.md). The price is idle CPUs
+//! that spin (host power) for the trial's length. Root only; without it the trial runs and says so.
 //!
 //! **One CPU** (`pin_cpu`): the trial thread, the board process it spawns, and the kernel's
 //! unbound work queue — which is where a pty's bytes cross from one end to the other.
 //!
 //! Over a pty each direction of a round trip is handed to a kernel worker (the tty flip buffer),
 //! and on a VM every hand-off to another CPU is an inter-processor interrupt that costs tens of
-//! µs. Measured on the 2-core CI VM (`trial_speed` bench, lockstep over a pty): unpinned ~23×
-//! real time at 1 kHz; rig and board pinned to one CPU but the worker free ~12×; all three on
-//! one CPU 66–114×. Moving the unbound work queue is a system-wide setting
+//! µs: with all three on one CPU a pty round trip is ~8 µs (rig-server/README.md). Pinning the
+//! rig and the board but not the work queue is slower than not pinning at all, since the worker
+//! then always runs on the other CPU. Moving the unbound work queue is a system-wide setting
 //! (`/sys/devices/virtual/workqueue/cpumask`, root only), so it is opt-in (`pin_cpu`), said in
 //! the log and the archive, and restored when the last pinned trial ends. A rig killed mid-trial
 //! cannot restore it, so the original value is also kept in `/run/hilrig/wq-cpumask.<pid>`
@@ -108,49 +108,38 @@ fn recovery_file(pid: u32) -> std::path::PathBuf {
     std::path::Path::new(RECOVERY_DIR).join(format!("wq-cpumask.{pid}"))
 }
 
-/// Another live rig process holding the mask moved, if any.
-fn other_holder() -> Option<u32> {
-    std::fs::read_dir(RECOVERY_DIR)
-        .ok()?
-        .flatten()
+/// The other rig processes that kept a mask under [`RECOVERY_DIR`]: pid, file, whether the
+/// process is still alive.
+fn kept_masks() -> Vec<(u32, std::path::PathBuf, bool)> {
+    let Ok(dir) = std::fs::read_dir(RECOVERY_DIR) else {
+        return Vec::new();
+    };
+    dir.flatten()
         .filter_map(|e| {
-            e.file_name()
+            let pid = e
+                .file_name()
                 .to_str()?
                 .strip_prefix("wq-cpumask.")?
                 .parse::<u32>()
-                .ok()
+                .ok()?;
+            let alive = std::path::Path::new(&format!("/proc/{pid}")).exists();
+            (pid != std::process::id()).then(|| (pid, e.path(), alive))
         })
-        .find(|&pid| {
-            pid != std::process::id() && std::path::Path::new(&format!("/proc/{pid}")).exists()
-        })
+        .collect()
 }
 
 /// Write back masks that rigs which are gone (killed mid-trial) left moved; returns what was
 /// done, one line each.
 fn recover_orphans() -> Vec<String> {
-    let Ok(dir) = std::fs::read_dir(RECOVERY_DIR) else {
-        return Vec::new();
-    };
     let mut notes = Vec::new();
-    for entry in dir.flatten() {
-        let name = entry.file_name();
-        let Some(pid) = name
-            .to_str()
-            .and_then(|n| n.strip_prefix("wq-cpumask."))
-            .and_then(|p| p.parse::<u32>().ok())
-        else {
-            continue;
-        };
-        if pid == std::process::id() || std::path::Path::new(&format!("/proc/{pid}")).exists() {
-            continue;
-        }
-        let Ok(original) = std::fs::read_to_string(entry.path()) else {
+    for (pid, path, _) in kept_masks().into_iter().filter(|(_, _, alive)| !alive) {
+        let Ok(original) = std::fs::read_to_string(&path) else {
             continue;
         };
         let original = original.trim().to_string();
         match std::fs::write(WQ_CPUMASK, &original) {
             Ok(()) => {
-                let _ = std::fs::remove_file(entry.path());
+                let _ = std::fs::remove_file(&path);
                 notes.push(format!(
                     "{WQ_CPUMASK} restored to {original}, as rig process {pid} left it moved"
                 ));
@@ -228,7 +217,7 @@ fn hold_wq(cpu: usize) -> (bool, String) {
     let Some(mask) = mask_of(cpu) else {
         return (false, format!("CPU {cpu}: no work-queue mask past CPU 127"));
     };
-    if let Some(pid) = other_holder() {
+    if let Some((pid, ..)) = kept_masks().into_iter().find(|(_, _, alive)| *alive) {
         return (
             false,
             format!(

@@ -29,8 +29,16 @@ impl Default for BoardOptions {
         let exe = std::env::current_exe()
             .map(|p| p.display().to_string())
             .unwrap_or_else(|_| "rig-server".into());
+        Self::with_rig_binary(&exe)
+    }
+}
+
+impl BoardOptions {
+    /// Defaults, with the virtual board run by the `rig-server` binary at `exe` (tests and
+    /// benches name theirs with `env!("CARGO_BIN_EXE_rig-server")`).
+    pub fn with_rig_binary(exe: &str) -> Self {
         Self {
-            virtual_board: vec![exe, "board-virtual".into()],
+            virtual_board: vec![exe.into(), "board-virtual".into()],
             qemu_elf: default_qemu_elf(),
             qemu_icount_shift: None,
         }

@@ -1,5 +1,5 @@
-//! Byte links between the rig and a board: serial ports (and the virtual board's pty), TCP, and
-//! the in-process link that batches use. Each is a blocking [`Link`] driven by the trial thread.
+//! Byte links between the rig and a board: serial ports (and the virtual board's pty), TCP,
+//! pipes (the QEMU board's USART1), and the in-process link that batches use. Each is a blocking [`Link`] driven by the trial thread.
 
 use std::collections::VecDeque;
 use std::io::{self, Read, Write};
@@ -32,6 +32,19 @@ pub trait Link: Send {
 fn remaining(deadline: Instant) -> Option<Duration> {
     let left = deadline.saturating_duration_since(Instant::now());
     (!left.is_zero()).then_some(left)
+}
+
+/// The link `name` is gone: its other end closed.
+fn closed(name: &str) -> io::Error {
+    io::Error::new(
+        io::ErrorKind::BrokenPipe,
+        format!("{name}: the other end closed"),
+    )
+}
+
+/// An I/O error of the link `name`, kind kept, the link named.
+fn named(name: &str, e: io::Error) -> io::Error {
+    io::Error::new(e.kind(), format!("{name}: {e}"))
 }
 
 /// A serial port (a physical board, or the virtual board's pseudo-terminal).
@@ -81,17 +94,6 @@ impl SerialLink {
         unsafe { BorrowedFd::borrow_raw(self.port.as_raw_fd()) }
     }
 
-    fn closed(&self) -> io::Error {
-        io::Error::new(
-            io::ErrorKind::BrokenPipe,
-            format!("{}: the other end closed", self.name),
-        )
-    }
-
-    fn failed(&self, e: impl std::fmt::Display, kind: io::ErrorKind) -> io::Error {
-        io::Error::new(kind, format!("{}: {e}", self.name))
-    }
-
     /// After a `read` of 0: the port hung up (a pty whose other end closed), or `VTIME` passed.
     fn hung_up(&self) -> bool {
         let mut fds = [PollFd::new(self.fd(), PollFlags::POLLIN)];
@@ -109,10 +111,10 @@ impl Link for SerialLink {
         let mut rest = bytes;
         while !rest.is_empty() {
             match nix::unistd::write(self.fd(), rest) {
-                Ok(0) => return Err(self.closed()),
+                Ok(0) => return Err(closed(&self.name)),
                 Ok(n) => rest = &rest[n..],
                 Err(Errno::EINTR) => {}
-                Err(e) => return Err(self.failed(e, io::Error::from(e).kind())),
+                Err(e) => return Err(named(&self.name, e.into())),
             }
         }
         Ok(())
@@ -125,10 +127,10 @@ impl Link for SerialLink {
             };
             if left >= VTIME_STEP {
                 match nix::unistd::read(self.fd(), buf) {
-                    Ok(0) if self.hung_up() => return Err(self.closed()),
+                    Ok(0) if self.hung_up() => return Err(closed(&self.name)),
                     Ok(0) | Err(Errno::EINTR) => continue,
                     Ok(n) => return Ok(n),
-                    Err(e) => return Err(self.failed(e, io::Error::from(e).kind())),
+                    Err(e) => return Err(named(&self.name, e.into())),
                 }
             }
             let spin_until = Instant::now() + SPIN.min(left);
@@ -140,9 +142,9 @@ impl Link for SerialLink {
                 }
                 // Readable (or hung up): this read does not wait.
                 return match nix::unistd::read(self.fd(), buf) {
-                    Ok(0) => Err(self.closed()),
+                    Ok(0) => Err(closed(&self.name)),
                     Ok(n) => Ok(n),
-                    Err(e) => Err(self.failed(e, io::Error::from(e).kind())),
+                    Err(e) => Err(named(&self.name, e.into())),
                 };
             }
             let Some(left) = remaining(deadline) else {
@@ -150,13 +152,13 @@ impl Link for SerialLink {
             };
             self.port
                 .set_timeout(left)
-                .map_err(|e| self.failed(e, io::ErrorKind::Other))?;
+                .map_err(|e| named(&self.name, io::Error::other(e)))?;
             return match self.port.read(buf) {
                 // A pty whose other end closed reads 0 (EOF) at once: the board is gone.
-                Ok(0) => Err(self.closed()),
+                Ok(0) => Err(closed(&self.name)),
                 Ok(n) => Ok(n),
                 Err(e) if e.kind() == io::ErrorKind::TimedOut => Ok(0),
-                Err(e) => Err(self.failed(&e, e.kind())),
+                Err(e) => Err(named(&self.name, e)),
             };
         }
     }
@@ -169,7 +171,7 @@ impl Link for SerialLink {
 /// How long connecting to one address of a TCP board may take.
 pub const TCP_CONNECT_TIMEOUT: Duration = Duration::from_secs(2);
 
-/// A TCP stream (QEMU's USART chardev, or a board behind a TCP bridge).
+/// A TCP stream (a board behind a TCP bridge, or the virtual board's `--tcp`).
 pub struct TcpLink {
     stream: TcpStream,
     name: String,
@@ -212,10 +214,7 @@ impl Link for TcpLink {
         };
         self.stream.set_read_timeout(Some(left))?;
         match self.stream.read(buf) {
-            Ok(0) => Err(io::Error::new(
-                io::ErrorKind::BrokenPipe,
-                format!("{}: connection closed", self.name),
-            )),
+            Ok(0) => Err(closed(&self.name)),
             Ok(n) => Ok(n),
             Err(e)
                 if matches!(
@@ -225,7 +224,7 @@ impl Link for TcpLink {
             {
                 Ok(0)
             }
-            Err(e) => Err(io::Error::new(e.kind(), format!("{}: {e}", self.name))),
+            Err(e) => Err(named(&self.name, e)),
         }
     }
 
@@ -237,7 +236,7 @@ impl Link for TcpLink {
 /// A pair of pipes: the QEMU board's USART1 on the emulator's stdin and stdout (its `stdio`
 /// chardev). Each byte the image transmits is one `write` on QEMU's side, which a pipe takes far
 /// more cheaply than a TCP socket with `nodelay` (a segment, and the loopback's softirq, per
-/// byte): the QEMU board's lockstep round trip is ~30 % shorter than over TCP.
+/// byte): in a development probe the QEMU board's lockstep round trip was ~30 % shorter.
 pub struct PipeLink {
     tx: std::fs::File,
     rx: std::fs::File,
@@ -253,9 +252,7 @@ impl PipeLink {
 
 impl Link for PipeLink {
     fn send(&mut self, bytes: &[u8]) -> io::Result<()> {
-        self.tx
-            .write_all(bytes)
-            .map_err(|e| io::Error::new(e.kind(), format!("{}: {e}", self.name)))
+        self.tx.write_all(bytes).map_err(|e| named(&self.name, e))
     }
 
     fn recv(&mut self, buf: &mut [u8], deadline: Instant) -> io::Result<usize> {
@@ -268,17 +265,14 @@ impl Link for PipeLink {
             match nix::poll::ppoll(&mut fds, Some(timeout), None) {
                 Ok(0) | Err(Errno::EINTR) => continue,
                 Ok(_) => {}
-                Err(e) => return Err(io::Error::new(io::Error::from(e).kind(), e.to_string())),
+                Err(e) => return Err(named(&self.name, e.into())),
             }
             // Readable, or the writer is gone (then read says 0).
             return match self.rx.read(buf) {
-                Ok(0) => Err(io::Error::new(
-                    io::ErrorKind::BrokenPipe,
-                    format!("{}: the other end closed", self.name),
-                )),
+                Ok(0) => Err(closed(&self.name)),
                 Ok(n) => Ok(n),
                 Err(e) if e.kind() == io::ErrorKind::Interrupted => continue,
-                Err(e) => Err(io::Error::new(e.kind(), format!("{}: {e}", self.name))),
+                Err(e) => Err(named(&self.name, e)),
             };
         }
     }

@@ -136,7 +136,7 @@ pub fn run(
     };
     // The recorder's thread first, so that it does not share a pinned trial's CPU.
     let recorder = Recorder::create(&mcap, &metadata)?;
-    let tuning = crate::affinity::tune(spec);
+    let mut tuning = crate::affinity::tune(spec);
     for note in &tuning.notes {
         tracing::info!("trial {trial_id}: {note}");
         let _ = recorder.event(EventRecord {
@@ -168,7 +168,8 @@ pub fn run(
         }
     };
     let mut report = report;
-    report.host_tuning = tuning.notes.clone();
+    report.host_tuning = std::mem::take(&mut tuning.notes);
+    // The pin and the idle-polling request end here, before the archive is closed.
     drop(tuning);
     recorder.finish()?;
     Ok(TrialOutcome {

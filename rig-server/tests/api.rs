@@ -21,13 +21,7 @@ const TOKEN: &str = "test-token-0123456789";
 const MCAP_MAGIC: &[u8] = b"\x89MCAP0\r\n";
 
 fn board_opts() -> BoardOptions {
-    BoardOptions {
-        virtual_board: vec![
-            env!("CARGO_BIN_EXE_rig-server").into(),
-            "board-virtual".into(),
-        ],
-        ..BoardOptions::default()
-    }
+    BoardOptions::with_rig_binary(env!("CARGO_BIN_EXE_rig-server"))
 }
 
 fn server(token: Option<&str>) -> (Router, AppState, tempfile::TempDir) {

@@ -28,13 +28,7 @@ fn fly(controller: &str, scenario: &str) -> TrialReport {
     }
     .check()
     .unwrap();
-    let opts = BoardOptions {
-        virtual_board: vec![
-            env!("CARGO_BIN_EXE_rig-server").into(),
-            "board-virtual".into(),
-        ],
-        ..BoardOptions::default()
-    };
+    let opts = BoardOptions::with_rig_binary(env!("CARGO_BIN_EXE_rig-server"));
     let dir = tempfile::tempdir().unwrap();
     rig_server::trial::run(
         &spec,
@@ -78,13 +72,7 @@ fn a_pinned_trial_flies_the_same_trajectory_and_gives_the_cpus_back() {
     let _turn = mask_turn();
     const WQ: &str = "/sys/devices/virtual/workqueue/cpumask";
     let mask_before = std::fs::read_to_string(WQ).ok();
-    let opts = BoardOptions {
-        virtual_board: vec![
-            env!("CARGO_BIN_EXE_rig-server").into(),
-            "board-virtual".into(),
-        ],
-        ..BoardOptions::default()
-    };
+    let opts = BoardOptions::with_rig_binary(env!("CARGO_BIN_EXE_rig-server"));
     let dir = tempfile::tempdir().unwrap();
     let mut runs = Vec::new();
     for pin in [None, Some(0)] {

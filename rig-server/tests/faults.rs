@@ -13,13 +13,7 @@ use rig_server::link::InProcessLink;
 use rig_server::trial::ArchiveSink;
 
 fn options() -> BoardOptions {
-    BoardOptions {
-        virtual_board: vec![
-            env!("CARGO_BIN_EXE_rig-server").into(),
-            "board-virtual".into(),
-        ],
-        ..BoardOptions::default()
-    }
+    BoardOptions::with_rig_binary(env!("CARGO_BIN_EXE_rig-server"))
 }
 
 fn metadata(id: &str) -> TrialMetadata {

@@ -27,12 +27,8 @@ fn elf() -> PathBuf {
 
 fn options() -> BoardOptions {
     BoardOptions {
-        virtual_board: vec![
-            env!("CARGO_BIN_EXE_rig-server").into(),
-            "board-virtual".into(),
-        ],
         qemu_elf: elf(),
-        qemu_icount_shift: None,
+        ..BoardOptions::with_rig_binary(env!("CARGO_BIN_EXE_rig-server"))
     }
 }
 
@@ -206,15 +202,8 @@ fn a_control_step_under_icount_is_a_steady_count_within_budget() {
         out.report
     );
     let archive = read_trial(&out.mcap).unwrap();
-    let mut steps: Vec<u16> = archive
-        .periods
-        .iter()
-        .filter_map(|p| p.actuators.as_ref())
-        .filter(|a| a.armed)
-        .map(|a| a.cycles)
-        .collect();
+    let steps = archive.armed_step_cycles();
     assert!(steps.len() >= 400, "{} armed periods", steps.len());
-    steps.sort_unstable();
     let (lo, mid, hi) = (
         steps[steps.len() / 100],
         steps[steps.len() / 2],

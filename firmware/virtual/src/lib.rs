@@ -3,7 +3,7 @@
 //! binary (`rig-server board-virtual`), so the rig never depends on a second build artefact.
 
 mod link;
-mod pty;
+pub mod pty;
 
 use std::io::{self, Write};
 use std::net::{SocketAddr, TcpListener};
