@@ -3,7 +3,9 @@
 //! and otherwise asleep, so a steady stream of frames costs it one wake-up per failsafe timeout.
 //!
 //! A plain blocking `read` is the cheapest wait a tty offers. Measured round trips over a pty on
-//! the 2-core CI VM (a C ping-pong with this protocol's frame sizes): ~20–30 µs with both ends
+//! the 2-core CI VM (a throwaway C ping-pong with this protocol's frame sizes, not in the
+//! repository; `trial_speed`'s `pty floor` row is the committed measure of the blocked case):
+//! ~20–30 µs with both ends
 //! blocked in `read`, ~40 µs when either end waits in `poll` first, ~60 µs when both spin on
 //! non-blocking reads — spinning keeps a core from the kernel worker that moves tty bytes from
 //! one end to the other. So the board never polls the link: the failsafe, the only thing that
