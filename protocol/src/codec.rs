@@ -9,7 +9,7 @@
 use core::marker::PhantomData;
 
 use crate::PROTOCOL_VERSION;
-use crate::stats::LinkStats;
+use crate::stats::{ByteStats, LinkStats};
 
 /// Bytes before the body.
 pub const HEADER_BYTES: usize = 1;
@@ -147,12 +147,18 @@ pub enum Outcome<F> {
 
 /// A fixed-size accumulator: bytes in, frames out. It never panics and never allocates; after a
 /// bad frame it resynchronises at the next `0x00`.
+///
+/// It counts frames ([`LinkStats`]) and bytes ([`ByteStats`]): every byte pushed is in exactly
+/// one of the byte counters, so a caller that counts what it pushed can check nothing was lost.
 #[derive(Debug, Clone)]
 pub struct Decoder<F> {
     buf: [u8; MAX_COBS],
+    /// Bytes in `buf`; 0 while `overflowed` (they were counted as corrupt).
     len: usize,
     overflowed: bool,
     stats: LinkStats,
+    /// `pending` stays 0 here: it is `len`, filled in by `byte_stats`.
+    bytes: ByteStats,
     _frame: PhantomData<fn() -> F>,
 }
 
@@ -178,6 +184,12 @@ impl<F: WireFrame> Decoder<F> {
                 version_mismatch: 0,
                 malformed: 0,
             },
+            bytes: ByteStats {
+                decoded: 0,
+                corrupt: 0,
+                resync: 0,
+                pending: 0,
+            },
             _frame: PhantomData,
         }
     }
@@ -187,8 +199,17 @@ impl<F: WireFrame> Decoder<F> {
         &self.stats
     }
 
-    /// Forget a partial frame (the counters stay).
+    /// Where the bytes pushed so far went; [`ByteStats::total`] is their number.
+    pub fn byte_stats(&self) -> ByteStats {
+        ByteStats {
+            pending: self.len as u64,
+            ..self.bytes
+        }
+    }
+
+    /// Forget a partial frame (the counters stay; its bytes move from `pending` to `resync`).
     pub fn clear(&mut self) {
+        self.bytes.resync = self.bytes.resync.wrapping_add(self.len as u64);
         self.len = 0;
         self.overflowed = false;
     }
@@ -197,6 +218,7 @@ impl<F: WireFrame> Decoder<F> {
     pub fn push(&mut self, byte: u8) -> Outcome<F> {
         if byte != 0 {
             if self.overflowed {
+                self.bytes.resync = self.bytes.resync.wrapping_add(1);
                 return Outcome::Pending;
             }
             match self.buf.get_mut(self.len) {
@@ -204,20 +226,35 @@ impl<F: WireFrame> Decoder<F> {
                     *slot = byte;
                     self.len += 1;
                 }
-                None => self.overflowed = true,
+                None => {
+                    // The full buffer and this byte (MAX_WIRE bytes) prove the run oversize.
+                    let proof = core::mem::replace(&mut self.len, 0) + 1;
+                    self.bytes.corrupt = self.bytes.corrupt.wrapping_add(proof as u64);
+                    self.overflowed = true;
+                }
             }
             return Outcome::Pending;
         }
         let len = core::mem::replace(&mut self.len, 0);
         if core::mem::replace(&mut self.overflowed, false) {
+            self.bytes.resync = self.bytes.resync.wrapping_add(1);
             self.stats.oversize = self.stats.oversize.saturating_add(1);
             return Outcome::Error(DecodeError::Oversize);
         }
         if len == 0 {
             // Back-to-back delimiters: a sender may flush with a lone 0x00. Not an error.
+            self.bytes.resync = self.bytes.resync.wrapping_add(1);
             return Outcome::Pending;
         }
         let result = self.decode(len);
+        // The run and its delimiter.
+        let framed = len as u64 + 1;
+        let bytes = if result.is_ok() {
+            &mut self.bytes.decoded
+        } else {
+            &mut self.bytes.corrupt
+        };
+        *bytes = bytes.wrapping_add(framed);
         let counter = match &result {
             Ok(_) => &mut self.stats.frames_ok,
             Err(DecodeError::Cobs) => &mut self.stats.cobs_errors,

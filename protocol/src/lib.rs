@@ -1,6 +1,7 @@
 #![doc = include_str!("../README.md")]
 #![cfg_attr(not(feature = "std"), no_std)]
 #![warn(missing_docs)]
+#![forbid(unsafe_code)]
 
 mod codec;
 mod frames;
@@ -11,7 +12,7 @@ pub use codec::{
     encode,
 };
 pub use frames::*;
-pub use stats::LinkStats;
+pub use stats::{ByteStats, LinkStats};
 
 /// Protocol version carried in the top three bits of every frame's header byte.
 ///

@@ -447,3 +447,57 @@ fn crc_catches_every_error_of_up_to_three_bits() {
         flip(&mut raw, a);
     }
 }
+
+/// The byte counters, one case per rule of `ByteStats` (the fuzz campaign checks them on 10⁷
+/// frames; this pins the rules with numbers).
+#[test]
+fn byte_counters_follow_their_definitions() {
+    let mut decoder = Decoder::<HostFrame>::new();
+    let counters = |d: &Decoder<HostFrame>| {
+        let b = d.byte_stats();
+        (b.decoded, b.corrupt, b.resync, b.pending)
+    };
+    let good = wire(&imu());
+    assert_eq!(good.len(), 23);
+
+    // A good frame, delimiter included.
+    decode_all(&mut decoder, &good);
+    assert_eq!(counters(&decoder), (23, 0, 0, 0));
+    // Delimiters that end no frame.
+    decode_all(&mut decoder, &[0, 0, 0]);
+    assert_eq!(counters(&decoder), (23, 0, 3, 0));
+    // A partial frame is pending until its delimiter, then the whole run is corrupt.
+    decode_all(&mut decoder, &good[..10]);
+    assert_eq!(counters(&decoder), (23, 0, 3, 10));
+    decode_all(&mut decoder, &[0]);
+    assert_eq!(counters(&decoder), (23, 11, 3, 0));
+    // A board frame is a frame this side rejects: corrupt, delimiter included.
+    let ack = wire(&BoardFrame::Ack { id: 1 });
+    decode_all(&mut decoder, &ack);
+    assert_eq!(counters(&decoder), (23, 11 + ack.len() as u64, 3, 0));
+    let corrupt = 11 + ack.len() as u64;
+
+    // An oversize run: pending up to the longest kept run, then MAX_WIRE bytes are corrupt and
+    // the rest up to and including the delimiter is resync.
+    decode_all(&mut decoder, &[0x55; MAX_RUN]);
+    assert_eq!(counters(&decoder), (23, corrupt, 3, MAX_RUN as u64));
+    decode_all(&mut decoder, &[0x55]);
+    let corrupt = corrupt + MAX_WIRE as u64;
+    assert_eq!(counters(&decoder), (23, corrupt, 3, 0));
+    decode_all(&mut decoder, &[0x55; 50]);
+    assert_eq!(counters(&decoder), (23, corrupt, 53, 0));
+    assert_eq!(decoder.stats().oversize, 0, "counted at the delimiter");
+    assert_eq!(decode_all(&mut decoder, &[0]), [Err(DecodeError::Oversize)]);
+    assert_eq!(counters(&decoder), (23, corrupt, 54, 0));
+    assert_eq!(decoder.stats().oversize, 1);
+
+    // `clear` drops a partial frame into resync.
+    decode_all(&mut decoder, &good[..7]);
+    decoder.clear();
+    assert_eq!(counters(&decoder), (23, corrupt, 61, 0));
+    decode_all(&mut decoder, &good);
+    assert_eq!(counters(&decoder), (46, corrupt, 61, 0));
+
+    let pushed = 23 + 3 + 11 + ack.len() + MAX_RUN + 1 + 50 + 1 + 7 + 23;
+    assert_eq!(decoder.byte_stats().total(), pushed as u64);
+}
