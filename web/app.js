@@ -65,6 +65,9 @@ function showBoard(b) {
   if (b.failsafe) flags.append(el("span", { class: "failsafe", id: "b-failsafe" }, "FAILSAFE"));
   if (b.board_estop) flags.append(el("span", { class: "estop", id: "b-board-estop" }, "BOARD E-STOP"));
   $("#estop-banner").hidden = !b.estop_latched;
+  // Held after a restart that found work queued, or after a release; never while latched.
+  $("#queue-banner").hidden = b.estop_latched || !b.queue_paused;
+  $("#queue-reason").textContent = `${b.paused_reason || "The queue is held."} (${b.queued ?? 0} queued)`;
 }
 
 async function refreshBoard() {
@@ -76,10 +79,30 @@ async function emergencyStop() {
     const r = await api("POST", "/api/estop");
     const idle = r.idle_board ? ` — ${r.idle_board.detail}` : "";
     $("#live-status").textContent = r.stopped_trial
-      ? `emergency stop: ${r.stopped_trial} stopped, ${r.aborted_queued.length} queued cancelled`
-      : `emergency stop latched (${r.aborted_queued.length} queued cancelled)${idle}`;
+      ? `emergency stop: ${r.stopped_trial} stopped, ${r.queued} queued held`
+      : `emergency stop latched (${r.queued} queued held)${idle}`;
   } catch (e) {
     alert(`Emergency stop failed: ${e.message}`);
+  }
+  refreshBoard();
+}
+
+async function releaseEstop() {
+  try {
+    const r = await api("POST", "/api/estop/release");
+    const board = r.board ? ` — ${r.board.detail}` : "";
+    $("#live-status").textContent = `emergency stop released${r.queue_paused ? `; ${r.queued} queued held until resumed` : ""}${board}`;
+  } catch (e) {
+    $("#live-status").textContent = `release refused: ${e.message}`;
+  }
+  refreshBoard();
+}
+
+async function resumeQueue() {
+  try {
+    await api("POST", "/api/queue/resume");
+  } catch (e) {
+    $("#live-status").textContent = `resume refused: ${e.message}`;
   }
   refreshBoard();
 }
@@ -300,6 +323,8 @@ function onLive(msg) {
       break;
     }
     case "estop":
+    case "estop_released":
+    case "queue":
       refreshBoard();
       refreshTrials();
       break;
@@ -512,6 +537,8 @@ function route() {
 
 async function init() {
   $("#estop").addEventListener("click", emergencyStop);
+  $("#estop-release").addEventListener("click", releaseEstop);
+  $("#queue-resume").addEventListener("click", resumeQueue);
   $("#stop").addEventListener("click", async () => {
     if (currentLive) { try { await api("POST", `/api/trials/${currentLive}/stop`); } catch (e) { $("#live-status").textContent = e.message; } }
   });

@@ -65,9 +65,8 @@ async fn trial(router: &axum::Router, body: &Value) -> Value {
 async fn run(viewers: usize, secs: f64, board: &str) -> Run {
     let dir = tempfile::tempdir().expect("tempdir");
     let state = AppState::start(ServerConfig {
-        data_dir: dir.path().to_path_buf(),
-        token: None,
         board_opts: BoardOptions::with_rig_binary(env!("CARGO_BIN_EXE_rig-server")),
+        ..ServerConfig::new(dir.path().to_path_buf())
     })
     .expect("server");
     let router = app(state.clone());

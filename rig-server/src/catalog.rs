@@ -8,9 +8,13 @@ use std::time::{SystemTime, UNIX_EPOCH};
 use rusqlite::{Connection, OptionalExtension, Row, params};
 use serde::{Deserialize, Serialize};
 
+use crate::abort::{Abort, AbortCode};
 use crate::config::TrialConfig;
 use crate::engine::{TrialReport, TrialStatus};
 use crate::trial::TrialOutcome;
+
+mod latch;
+pub use latch::{EstopLatch, follow_latch};
 
 /// File name of the catalog inside the data directory.
 pub const CATALOG_FILE: &str = "catalog.sqlite";
@@ -50,6 +54,16 @@ const MIGRATIONS: &[&str] = &[
     CREATE INDEX trials_status ON trials(status, created_ms);
     CREATE INDEX trials_created ON trials(created_ms);
     CREATE INDEX trials_batch ON trials(batch_id);",
+    // 2: typed abort reasons; the emergency-stop latch, one row, kept across restarts.
+    "ALTER TABLE trials ADD COLUMN abort_code TEXT;
+    CREATE TABLE estop (
+        id INTEGER PRIMARY KEY CHECK (id = 1),
+        latched INTEGER NOT NULL,
+        changed_ms INTEGER NOT NULL,
+        by TEXT NOT NULL,
+        note TEXT NOT NULL
+    );
+    INSERT INTO estop (id, latched, changed_ms, by, note) VALUES (1, 0, 0, '', '');",
 ];
 
 /// A catalog error.
@@ -73,6 +87,9 @@ pub enum CatalogError {
         /// The newest this build knows.
         known: usize,
     },
+    /// A thread watching the catalog could not be started.
+    #[error("starting a thread to watch the catalog: {0}")]
+    Thread(std::io::Error),
     /// A stored JSON column did not parse.
     #[error("trial catalog {path}: column {column} of trial {id}: {source}")]
     BadJson {
@@ -154,8 +171,10 @@ pub struct TrialRow {
     pub batch_id: Option<String>,
     /// Status.
     pub status: CatalogStatus,
-    /// Why it was aborted.
+    /// Why it was aborted, for people.
     pub abort_reason: Option<String>,
+    /// Why it was aborted, for programs (`emergency_stop`, `board_silent`, ...).
+    pub abort_code: Option<AbortCode>,
     /// The configuration as submitted.
     pub config: TrialConfig,
     /// Board name (`virtual`, `serial:/dev/ttyACM0@921600`, ...).
@@ -230,7 +249,8 @@ pub fn now_ms() -> i64 {
 }
 
 const ROW_COLUMNS: &str = "id, batch_id, status, abort_reason, config_json, board, controller, \
-     scenario, seed, rate_hz, duration_s, created_ms, started_ms, finished_ms, report_json, mcap";
+     scenario, seed, rate_hz, duration_s, created_ms, started_ms, finished_ms, report_json, mcap, \
+     abort_code";
 
 impl Catalog {
     /// Open (or create) `dir/catalog.sqlite` and bring its schema up to date.
@@ -317,8 +337,9 @@ impl Catalog {
         self.conn
             .execute(
                 "UPDATE trials SET status = 'aborted', finished_ms = ?1,
-                 abort_reason = 'rig-server stopped while the trial was running' WHERE status = 'running'",
-                params![now_ms()],
+                 abort_reason = 'rig-server stopped while the trial was running', abort_code = ?2
+                 WHERE status = 'running'",
+                params![now_ms(), AbortCode::Interrupted.name()],
             )
             .map_err(|e| self.sql(e))?;
         Ok(ids)
@@ -417,7 +438,7 @@ impl Catalog {
             .execute(
                 "UPDATE trials SET status = ?2, abort_reason = ?3, finished_ms = ?4, report_json = ?5,
                  hello_json = ?6, mcap = ?7, peak_error_deg = ?8, settle_time_s = ?9,
-                 rms_error_deg = ?10, deadline_misses = ?11 WHERE id = ?1",
+                 rms_error_deg = ?10, deadline_misses = ?11, abort_code = ?12 WHERE id = ?1",
                 params![
                     outcome.trial_id,
                     CatalogStatus::from(r.status).name(),
@@ -430,37 +451,25 @@ impl Catalog {
                     r.settle_time_s,
                     r.rms_error_deg,
                     r.deadline_misses as i64,
+                    r.abort_code.map(AbortCode::name),
                 ],
             )
             .map_err(|e| self.sql(e))?;
         Ok(())
     }
 
-    /// Mark a trial aborted (a run that failed before it produced a report).
-    pub fn abort(&self, id: &str, reason: &str) -> Result<bool, CatalogError> {
+    /// Mark a queued or running trial aborted (a run that failed before it produced a report,
+    /// or a queued trial cancelled); false if it was neither.
+    pub fn abort(&self, id: &str, abort: &Abort) -> Result<bool, CatalogError> {
         let n = self
             .conn
             .execute(
-                "UPDATE trials SET status = 'aborted', abort_reason = ?2, finished_ms = ?3
-                 WHERE id = ?1 AND status IN ('queued', 'running')",
-                params![id, reason, now_ms()],
+                "UPDATE trials SET status = 'aborted', abort_reason = ?2, abort_code = ?3,
+                 finished_ms = ?4 WHERE id = ?1 AND status IN ('queued', 'running')",
+                params![id, abort.message, abort.code.name(), now_ms()],
             )
             .map_err(|e| self.sql(e))?;
         Ok(n > 0)
-    }
-
-    /// Abort every queued trial; returns their ids.
-    pub fn abort_queued(&self, reason: &str) -> Result<Vec<String>, CatalogError> {
-        let mut st = self
-            .conn
-            .prepare(
-                "UPDATE trials SET status = 'aborted', abort_reason = ?1, finished_ms = ?2
-                 WHERE status = 'queued' RETURNING id",
-            )
-            .map_err(|e| self.sql(e))?;
-        st.query_map(params![reason, now_ms()], |r| r.get(0))
-            .and_then(Iterator::collect)
-            .map_err(|e| self.sql(e))
     }
 
     /// Number of queued trials.
@@ -546,6 +555,7 @@ struct RawRow {
     finished_ms: Option<i64>,
     report_json: Option<String>,
     mcap: Option<String>,
+    abort_code: Option<String>,
 }
 
 impl RawRow {
@@ -567,6 +577,7 @@ impl RawRow {
             finished_ms: r.get(13)?,
             report_json: r.get(14)?,
             mcap: r.get(15)?,
+            abort_code: r.get(16)?,
         })
     }
 
@@ -588,6 +599,11 @@ impl RawRow {
             id: self.id,
             batch_id: self.batch_id,
             status,
+            abort_code: self
+                .abort_code
+                .as_deref()
+                .and_then(AbortCode::from_name)
+                .or_else(|| report.as_ref().and_then(|r: &TrialReport| r.abort_code)),
             abort_reason: self.abort_reason,
             config,
             board: self.board,

@@ -2,6 +2,7 @@
 //! disarm, metrics. A plain blocking function over a [`Link`]; the CLI, the server and batches
 //! wrap it.
 
+use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
@@ -14,9 +15,10 @@ use hilrig_archive::{
 use plant_model::{ActuatorInput, MetricsAccumulator, Plant};
 use protocol::{
     Actuators, BoardFrame, Command, EstimatorConfig, EstimatorMode, Hello, HostFrame, Imu,
-    MAX_WIRE, State, Status,
+    MAX_WIRE, NackReason, State, Status,
 };
 
+use crate::abort::{Abort, AbortCode};
 use crate::config::{Timing, TrialSpec};
 use crate::faults::{FaultInjector, FrameFate};
 use crate::link::Link;
@@ -39,8 +41,22 @@ pub enum TrialStatus {
 pub struct TrialControl {
     /// End the trial, disarm the board.
     pub stop: AtomicBool,
-    /// Send an emergency stop to the board at once and end the trial.
-    pub estop: AtomicBool,
+    /// With `stop`: the rig is shutting down (the abort says so rather than blaming the operator).
+    pub shutting_down: AtomicBool,
+    /// Send an emergency stop to the board at once and end the trial; while it is set no trial
+    /// arms. Shared: the server hands every trial its one latch, which only a person releases.
+    pub estop: Arc<AtomicBool>,
+}
+
+impl TrialControl {
+    /// Controls whose emergency stop is `latch`.
+    pub fn with_estop(latch: Arc<AtomicBool>) -> Self {
+        Self {
+            stop: AtomicBool::new(false),
+            shutting_down: AtomicBool::new(false),
+            estop: latch,
+        }
+    }
 }
 
 /// A decimated live sample for viewers (~50 Hz).
@@ -106,8 +122,11 @@ impl TrialSink for NullSink {
 pub struct TrialReport {
     /// Outcome.
     pub status: TrialStatus,
-    /// Why it was aborted.
+    /// Why it was aborted, for people.
     pub abort_reason: Option<String>,
+    /// Why it was aborted, for programs (absent in reports written before codes existed).
+    #[serde(default)]
+    pub abort_code: Option<AbortCode>,
     /// Controller name.
     pub controller: String,
     /// Scenario name.
@@ -219,10 +238,10 @@ impl Loop<'_> {
         });
     }
 
-    fn abort(&mut self, t_sim_s: f64, reason: String) {
-        self.event(t_sim_s, "abort", reason.clone());
-        self.report.status = TrialStatus::Aborted;
-        self.report.abort_reason = Some(reason);
+    fn abort(&mut self, t_sim_s: f64, code: AbortCode, message: impl Into<String>) {
+        let a = Abort::new(code, message);
+        self.event(t_sim_s, "abort", a.to_string());
+        self.report.set_abort(a);
     }
 
     /// Status edges become events.
@@ -271,7 +290,13 @@ pub fn board_vehicle(c: &plant_model::PlantConfig) -> protocol::VehicleParams {
     }
 }
 
-/// Configure the board for `spec` and arm it.
+fn estop_latched(ctl: &TrialControl) -> bool {
+    ctl.estop.load(Ordering::SeqCst)
+}
+
+/// Configure the board for `spec`. Its own emergency-stop latch is left as it is: only the
+/// operator's release clears it, so a board latched by an e-stop refuses to arm and the trial
+/// says why.
 fn configure(
     session: &mut Session<'_>,
     spec: &TrialSpec,
@@ -284,7 +309,6 @@ fn configure(
     );
     let cmds = [
         Command::Disarm,
-        Command::ClearEmergencyStop,
         Command::SetVehicle(board_vehicle(plant.config())),
         Command::SetSensorScale(protocol::SensorScale {
             gyro_dps: sensors.0,
@@ -325,11 +349,19 @@ pub fn run_trial(
         last_status: Status::default(),
     };
     let mut session = Session::new(link);
+    if estop_latched(ctl) {
+        lp.abort(
+            0.0,
+            AbortCode::EmergencyStop,
+            "the emergency stop is latched; release it before a trial",
+        );
+        return lp.report;
+    }
 
     let plant = match Plant::new(crate::plant_config(spec), spec.seed) {
         Ok(p) => p,
         Err(e) => {
-            lp.abort(0.0, format!("plant configuration: {e}"));
+            lp.abort(0.0, AbortCode::Plant, format!("plant configuration: {e}"));
             return lp.report;
         }
     };
@@ -341,6 +373,7 @@ pub fn run_trial(
             if !h.offers(spec.controller) {
                 lp.abort(
                     0.0,
+                    AbortCode::ControllerNotOffered,
                     format!(
                         "the board does not offer controller {}",
                         spec.controller.name()
@@ -351,16 +384,35 @@ pub fn run_trial(
             lp.report.hello = Some(h);
         }
         Err(e) => {
-            lp.abort(0.0, e.to_string());
+            lp.abort(0.0, AbortCode::Handshake, e.to_string());
             return lp.report;
         }
     }
     if let Err(e) = configure(&mut session, spec, &plant) {
-        lp.abort(0.0, format!("configuring the board: {e}"));
+        lp.abort(
+            0.0,
+            AbortCode::Configure,
+            format!("configuring the board: {e}"),
+        );
         return lp.report;
     }
 
-    fly(&mut lp, &mut session, plant);
+    // A panic while flying (the plant, a sink, a fault model) is caught here, while the link
+    // is still ours, so the board is told to disarm before anything else unwinds.
+    let flown = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        fly(&mut lp, &mut session, plant);
+    }));
+    if let Err(panic) = flown {
+        // Disarm first: recording the abort goes through the sink, which may be what panicked.
+        let _ = session.command(Command::Disarm, ACK_TIMEOUT);
+        let what = panic
+            .downcast_ref::<&str>()
+            .map(|s| (*s).to_string())
+            .or_else(|| panic.downcast_ref::<String>().cloned())
+            .unwrap_or_else(|| "a panic without a message".into());
+        let t = lp.report.periods as f64 * spec.dt_secs();
+        lp.abort(t, AbortCode::Panic, format!("the trial panicked: {what}"));
+    }
 
     // Disarm whatever happened, if the link still works.
     if session.command(Command::Disarm, ACK_TIMEOUT).is_ok() {
@@ -403,9 +455,34 @@ fn fly(lp: &mut Loop<'_>, session: &mut Session<'_>, mut plant: Plant) {
     let mut last_rtt = None;
     let mut buf = [0u8; MAX_WIRE];
 
-    if let Err(e) = session.command(Command::Arm, ACK_TIMEOUT) {
-        lp.abort(0.0, format!("arming: {e}"));
+    // The last look before the motors may spin.
+    if estop_latched(lp.ctl) {
+        let _ = session.command(Command::EmergencyStop, ACK_TIMEOUT);
+        lp.abort(
+            0.0,
+            AbortCode::EmergencyStop,
+            "emergency stop before arming",
+        );
         return;
+    }
+    match session.command(Command::Arm, ACK_TIMEOUT) {
+        Ok(()) => {}
+        Err(SessionError::Refused {
+            nack: NackReason::EstopLatched,
+            ..
+        }) => {
+            lp.abort(
+                0.0,
+                AbortCode::EmergencyStop,
+                "the board's own emergency stop is latched: a person releases it \
+                 (the dashboard's release, or `rig-server estop release --board BOARD`)",
+            );
+            return;
+        }
+        Err(e) => {
+            lp.abort(0.0, AbortCode::Arm, format!("arming: {e}"));
+            return;
+        }
     }
     lp.event(0.0, "armed", "armed by the rig");
     lp.started = Instant::now();
@@ -413,15 +490,19 @@ fn fly(lp: &mut Loop<'_>, session: &mut Session<'_>, mut plant: Plant) {
 
     for k in 0..periods {
         let t = k as f64 * dt;
-        if lp.ctl.estop.load(Ordering::Relaxed) {
+        if estop_latched(lp.ctl) {
             // Straight to the board, ahead of anything else.
             let _ = session.command(Command::EmergencyStop, ACK_TIMEOUT);
             lp.event(t, "estop", "emergency stop from the operator");
-            lp.abort(t, "emergency stop".into());
+            lp.abort(t, AbortCode::EmergencyStop, "emergency stop");
             break;
         }
         if lp.ctl.stop.load(Ordering::Relaxed) {
-            lp.abort(t, "stopped by the operator".into());
+            if lp.ctl.shutting_down.load(Ordering::Relaxed) {
+                lp.abort(t, AbortCode::Shutdown, "rig-server is shutting down");
+            } else {
+                lp.abort(t, AbortCode::OperatorStop, "stopped by the operator");
+            }
             break;
         }
 
@@ -475,7 +556,7 @@ fn fly(lp: &mut Loop<'_>, session: &mut Session<'_>, mut plant: Plant) {
                     crate::pacing::wait_until(sent_at + Duration::from_secs_f64(delay_us * 1e-6));
                 }
                 if let Err(e) = session.send_raw(&buf[..n]) {
-                    lp.abort(t, format!("link lost: {e}"));
+                    lp.abort(t, AbortCode::LinkLost, e.to_string());
                     break;
                 }
                 if fate == FrameFate::Sent {
@@ -488,7 +569,7 @@ fn fly(lp: &mut Loop<'_>, session: &mut Session<'_>, mut plant: Plant) {
                     match wait_reply(session, seq, deadline) {
                         Ok(r) => reply = r,
                         Err(e) => {
-                            lp.abort(t, format!("link lost: {e}"));
+                            lp.abort(t, AbortCode::LinkLost, e.to_string());
                             break;
                         }
                     }
@@ -524,6 +605,7 @@ fn fly(lp: &mut Loop<'_>, session: &mut Session<'_>, mut plant: Plant) {
                 );
                 lp.abort(
                     t,
+                    AbortCode::BoardSilent,
                     format!(
                         "the board stopped answering ({} on {})",
                         if realtime {
@@ -643,7 +725,7 @@ fn fly(lp: &mut Loop<'_>, session: &mut Session<'_>, mut plant: Plant) {
             lp.sink.live(&sample);
         }
         if let Some(e) = lp.sink.failure() {
-            lp.abort(t, format!("the archive failed: {e}"));
+            lp.abort(t, AbortCode::Archive, format!("the archive failed: {e}"));
             break;
         }
         if metrics.crashed() {

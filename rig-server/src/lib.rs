@@ -1,6 +1,8 @@
 #![doc = include_str!("../README.md")]
 #![warn(missing_docs)]
+#![deny(clippy::undocumented_unsafe_blocks)]
 
+pub mod abort;
 pub mod affinity;
 pub mod batch;
 pub mod boards;

@@ -1,5 +1,7 @@
 //! `rig-server`: the hilrig host. Without a subcommand it serves the dashboard.
 
+#![forbid(unsafe_code)]
+
 mod tools;
 
 use std::path::PathBuf;
@@ -38,6 +40,9 @@ enum Cmd {
     Flash(tools::FlashArgs),
     /// List the attached debug probes.
     Probes(tools::ProbesArgs),
+    /// The emergency-stop latch of a data directory: press it, release it, or show it. A
+    /// server and batches on the same data directory follow it within a fraction of a second.
+    Estop(EstopArgs),
     /// Run the virtual board (firmware/core on the host) on a pty, TCP or stdio.
     #[command(hide = true)]
     BoardVirtual(firmware_virtual::Args),
@@ -153,6 +158,30 @@ struct BatchArgs {
 }
 
 #[derive(Args)]
+struct EstopArgs {
+    /// What to do.
+    #[arg(value_enum)]
+    action: EstopAction,
+    /// Catalog whose latch it is (default: the platform's data directory).
+    #[arg(long, env = "HILRIG_DATA_DIR")]
+    data_dir: Option<PathBuf>,
+    /// A physical board to tell as well (serial:PATH[@BAUD] or tcp:HOST:PORT): EmergencyStop on
+    /// press, ClearEmergencyStop on release. The only way the rig clears a board's own latch.
+    #[arg(long)]
+    board: Option<String>,
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum EstopAction {
+    /// Latch it: running trials stop and disarm, nothing arms until a release.
+    Press,
+    /// Release it (a server on the data directory still holds its queue until resumed).
+    Release,
+    /// Show it.
+    Status,
+}
+
+#[derive(Args)]
 struct ReportArgs {
     /// The batch id (`rig-server batch` prints it).
     batch_id: String,
@@ -229,6 +258,7 @@ fn main() -> ExitCode {
         Some(Cmd::Figure(args)) => tools::figure(args),
         Some(Cmd::Flash(args)) => tools::flash(args),
         Some(Cmd::Probes(args)) => tools::probes(args),
+        Some(Cmd::Estop(args)) => estop(args),
         Some(Cmd::BoardVirtual(args)) => firmware_virtual::run(args).map(|()| ExitCode::SUCCESS),
         Some(Cmd::Serve(args)) => rig_server::server::serve(args).map(|()| ExitCode::SUCCESS),
         None => default_job(),
@@ -372,10 +402,37 @@ fn batch(args: BatchArgs) -> anyhow::Result<ExitCode> {
     if let Some(elf) = &args.qemu_elf {
         opts.board_opts.qemu_elf = elf.clone();
     }
+    let latch = store.catalog().estop_latch()?;
+    if latch.latched {
+        anyhow::bail!(
+            "the emergency stop is latched in {} (by {}: {}); a person releases it with \
+             `rig-server estop release --data-dir {}` or on the dashboard",
+            data_dir.display(),
+            latch.by,
+            latch.note,
+            data_dir.display()
+        );
+    }
     let ctl = Arc::new(TrialControl::default());
     stop_on_ctrl_c(&ctl);
+    let done = Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let follower = rig_server::catalog::follow_latch(
+        &data_dir,
+        Arc::clone(&ctl.estop),
+        Arc::clone(&done),
+        std::time::Duration::from_millis(200),
+    )?;
     let catalog = store.catalog().path().to_path_buf();
-    let (status, interrupted) = rig_server::batch::runner::run(store, &batch_id, &opts, &ctl)?;
+    let flown = rig_server::batch::runner::run(store, &batch_id, &opts, &ctl);
+    done.store(true, std::sync::atomic::Ordering::SeqCst);
+    let _ = follower.join();
+    let (status, interrupted) = flown?;
+    if ctl.estop.load(std::sync::atomic::Ordering::SeqCst) {
+        eprintln!(
+            "batch {batch_id}: the emergency stop was pressed; its queued trials wait for a \
+             release and `rig-server batch --resume {batch_id}`"
+        );
+    }
     let report_dir = args
         .out
         .clone()
@@ -398,6 +455,62 @@ fn batch(args: BatchArgs) -> anyhow::Result<ExitCode> {
     } else {
         ExitCode::SUCCESS
     })
+}
+
+fn estop(args: EstopArgs) -> anyhow::Result<ExitCode> {
+    let data_dir = args
+        .data_dir
+        .clone()
+        .unwrap_or_else(rig_server::server::default_data_dir);
+    std::fs::create_dir_all(&data_dir)
+        .with_context(|| format!("creating {}", data_dir.display()))?;
+    let catalog = rig_server::catalog::Catalog::open(&data_dir)?;
+    let latch = match args.action {
+        EstopAction::Press => catalog.set_estop_latch(true, "cli", "rig-server estop press")?,
+        EstopAction::Release => {
+            catalog.set_estop_latch(false, "cli", "rig-server estop release")?
+        }
+        EstopAction::Status => catalog.estop_latch()?,
+    };
+    println!(
+        "emergency stop {} in {} (last changed by {}{})",
+        if latch.latched { "LATCHED" } else { "released" },
+        data_dir.display(),
+        if latch.by.is_empty() {
+            "nobody"
+        } else {
+            &latch.by
+        },
+        if latch.note.is_empty() {
+            String::new()
+        } else {
+            format!(": {}", latch.note)
+        }
+    );
+    if let Some(board) = &args.board {
+        let spec = rig_server::config::BoardSpec::parse(board)
+            .map_err(|e| anyhow::anyhow!("--board: {e}"))?;
+        if !matches!(
+            spec,
+            rig_server::config::BoardSpec::Serial { .. }
+                | rig_server::config::BoardSpec::Tcp { .. }
+        ) {
+            anyhow::bail!(
+                "--board: {spec} is opened per trial and keeps no latch; name a serial or TCP board"
+            );
+        }
+        let command = match args.action {
+            EstopAction::Press => protocol::Command::EmergencyStop,
+            EstopAction::Release => protocol::Command::ClearEmergencyStop,
+            EstopAction::Status => return Ok(ExitCode::SUCCESS),
+        };
+        let mut open = rig_server::boards::open(&spec, &BoardOptions::default())?;
+        rig_server::session::Session::new(open.link.as_mut())
+            .command(command, std::time::Duration::from_millis(500))
+            .with_context(|| format!("telling {spec}"))?;
+        println!("{spec} acknowledged");
+    }
+    Ok(ExitCode::SUCCESS)
 }
 
 fn report(args: ReportArgs) -> anyhow::Result<ExitCode> {

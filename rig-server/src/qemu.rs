@@ -7,13 +7,20 @@
 //! slower still. A QMP socket beside it reads TIM3's compare registers while the image runs,
 //! which is how tests check that the PWM an `Actuators` frame reports is what the timer holds.
 //!
+//! QMP is an unauthenticated monitor that can read and write guest memory and run host-side
+//! commands, so it is a Unix socket in a directory of mode 0700 that this process creates afresh
+//! for each board (and removes when the board is dropped): no other local user can reach it,
+//! and there is no window in which another process could take its address first.
+//!
 //! Blocking std I/O only: the lockstep engine drives one board from one thread.
 
 use std::fs::File;
 use std::io::{BufRead, BufReader, ErrorKind, Read, Write};
-use std::net::{Ipv4Addr, SocketAddr, TcpListener, TcpStream};
+use std::os::unix::fs::{DirBuilderExt, PermissionsExt};
+use std::os::unix::net::UnixStream;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
+use std::sync::atomic::{AtomicU32, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
@@ -72,6 +79,8 @@ pub struct QemuBoard {
     qmp: Qmp,
     boot_frame: Vec<u8>,
     stderr: Arc<Mutex<String>>,
+    /// Holds the QMP socket. Declared last: dropped after QEMU is killed.
+    monitor_dir: MonitorDir,
 }
 
 impl QemuBoard {
@@ -83,7 +92,9 @@ impl QemuBoard {
             "firmware image {} not found: build it with `cargo xtask firmware`",
             elf.display()
         );
-        let qmp_port = free_port()?;
+        // Before QEMU starts, so that every early return from here on removes it.
+        let monitor_dir = MonitorDir::create()?;
+        let qmp_socket = monitor_dir.socket();
         let mut cmd = Command::new(&opts.qemu);
         cmd.args(["-M", "netduinoplus2", "-nographic", "-monitor", "none"])
             .arg("-kernel")
@@ -95,8 +106,12 @@ impl QemuBoard {
                 "-serial",
                 "chardev:s0",
             ])
+            // `wait=off`: QEMU runs the image without waiting for us to connect.
             .arg("-qmp")
-            .arg(format!("tcp:127.0.0.1:{qmp_port},server=on,wait=off"));
+            .arg(format!(
+                "unix:{},server=on,wait=off",
+                qemu_option_value(&qmp_socket)?
+            ));
         if let Some(shift) = opts.icount_shift {
             cmd.arg("-icount").arg(format!("shift={shift}"));
         }
@@ -126,7 +141,7 @@ impl QemuBoard {
         };
         let usart_tx = File::from(std::os::fd::OwnedFd::from(tx));
         let usart_rx = File::from(std::os::fd::OwnedFd::from(rx));
-        let qmp = connect(&mut child.0, qmp_port, deadline, &stderr)
+        let qmp = connect(&mut child.0, &qmp_socket, deadline, &stderr)
             .and_then(|s| Qmp::handshake(s, opts.qmp_timeout))
             .context("QMP socket")?;
         let mut board = Self {
@@ -136,6 +151,7 @@ impl QemuBoard {
             qmp,
             boot_frame: Vec::new(),
             stderr,
+            monitor_dir,
         };
         board.boot_frame = board
             .read_frame(deadline)
@@ -165,6 +181,11 @@ impl QemuBoard {
     /// QEMU's process id.
     pub fn pid(&self) -> u32 {
         self.child.0.id()
+    }
+
+    /// The QMP socket (QEMU takes one client; this board is connected to it).
+    pub fn qmp_socket(&self) -> PathBuf {
+        self.monitor_dir.socket()
     }
 
     /// TIM3 CCR1–CCR4 as the emulated timer holds them. In lockstep, read after an
@@ -232,20 +253,84 @@ impl Drop for Process {
     }
 }
 
-/// A port the OS just handed out on loopback. Another process could take it before QEMU binds
-/// it; QEMU then fails to start and the error says so.
-fn free_port() -> Result<u16> {
-    let listener = TcpListener::bind((Ipv4Addr::LOCALHOST, 0)).context("finding a free port")?;
-    Ok(listener.local_addr()?.port())
+/// A directory of mode 0700 under the temporary directory, made by this process for one board's
+/// QMP socket, and removed (with the socket) on drop.
+struct MonitorDir {
+    path: PathBuf,
+}
+
+/// `sun_path` holds 108 bytes, the terminating NUL included.
+const MAX_SOCKET_PATH: usize = 107;
+
+impl MonitorDir {
+    const SOCKET: &str = "qmp.sock";
+
+    fn create() -> Result<Self> {
+        Self::create_in(&std::env::temp_dir())
+    }
+
+    fn create_in(base: &Path) -> Result<Self> {
+        static NEXT: AtomicU32 = AtomicU32::new(0);
+        let pid = std::process::id();
+        // `mkdir` fails on a name that exists, so a directory someone else made beforehand is
+        // never used; a few such names are skipped, more are an error.
+        for _ in 0..16 {
+            let n = NEXT.fetch_add(1, Ordering::Relaxed);
+            let path = base.join(format!("hilrig-qmp-{pid}-{n}"));
+            match std::fs::DirBuilder::new().mode(0o700).create(&path) {
+                Ok(()) => {
+                    let dir = Self { path };
+                    // Exactly 0700 whatever the umask.
+                    std::fs::set_permissions(&dir.path, std::fs::Permissions::from_mode(0o700))
+                        .with_context(|| format!("setting the mode of {}", dir.path.display()))?;
+                    let socket = dir.socket();
+                    ensure!(
+                        socket.as_os_str().len() <= MAX_SOCKET_PATH,
+                        "the QMP socket path {} is longer than a Unix socket allows: set TMPDIR \
+                         to a shorter directory",
+                        socket.display()
+                    );
+                    return Ok(dir);
+                }
+                Err(e) if e.kind() == ErrorKind::AlreadyExists => continue,
+                Err(e) => {
+                    return Err(anyhow!(e).context(format!("creating {}", path.display())));
+                }
+            }
+        }
+        bail!(
+            "could not create a private directory for QEMU's monitor in {}: the names are taken",
+            base.display()
+        )
+    }
+
+    fn socket(&self) -> PathBuf {
+        self.path.join(Self::SOCKET)
+    }
+}
+
+impl Drop for MonitorDir {
+    fn drop(&mut self) {
+        if let Err(e) = std::fs::remove_dir_all(&self.path) {
+            tracing::warn!("removing {}: {e}", self.path.display());
+        }
+    }
+}
+
+/// `path` as a value in a QEMU option list, where a comma is written `,,`.
+fn qemu_option_value(path: &Path) -> Result<String> {
+    let text = path
+        .to_str()
+        .ok_or_else(|| anyhow!("{} is not UTF-8", path.display()))?;
+    Ok(text.replace(',', ",,"))
 }
 
 fn connect(
     child: &mut Child,
-    port: u16,
+    socket: &Path,
     deadline: Instant,
     stderr: &Mutex<String>,
-) -> Result<TcpStream> {
-    let addr = SocketAddr::from((Ipv4Addr::LOCALHOST, port));
+) -> Result<UnixStream> {
     loop {
         if let Some(status) = child.try_wait()? {
             // Let the drain thread catch up with QEMU's last words.
@@ -253,10 +338,10 @@ fn connect(
             let err = stderr.lock().map(|s| s.clone()).unwrap_or_default();
             bail!("qemu-system-arm exited ({status}): {}", err.trim());
         }
-        match TcpStream::connect_timeout(&addr, Duration::from_millis(200)) {
+        match UnixStream::connect(socket) {
             Ok(s) => return Ok(s),
             Err(e) if Instant::now() >= deadline => {
-                return Err(anyhow!(e).context(format!("QEMU did not open 127.0.0.1:{port}")));
+                return Err(anyhow!(e).context(format!("QEMU did not open {}", socket.display())));
             }
             Err(_) => std::thread::sleep(Duration::from_millis(20)),
         }
@@ -283,12 +368,12 @@ fn drain_into(mut pipe: impl Read + Send + 'static, sink: Arc<Mutex<String>>) {
 
 /// The QEMU Machine Protocol: one JSON object per line, asynchronous events interleaved.
 struct Qmp {
-    reader: BufReader<TcpStream>,
-    writer: TcpStream,
+    reader: BufReader<UnixStream>,
+    writer: UnixStream,
 }
 
 impl Qmp {
-    fn handshake(stream: TcpStream, timeout: Duration) -> Result<Self> {
+    fn handshake(stream: UnixStream, timeout: Duration) -> Result<Self> {
         stream.set_read_timeout(Some(timeout))?;
         let writer = stream.try_clone()?;
         let mut qmp = Self {
@@ -471,8 +556,7 @@ mod tests {
 
     /// Needs qemu-system-arm and the built image; fails (does not skip) without them, because CI
     /// installs both and a silently skipped emulator test would hide a broken image.
-    #[test]
-    fn image_boots_and_tim3_reads_back_through_qmp() {
+    fn launch_test_board() -> QemuBoard {
         let status = Command::new("qemu-system-arm").arg("--version").output();
         assert!(
             status.is_ok_and(|o| o.status.success()),
@@ -485,7 +569,12 @@ mod tests {
             "{} missing: run `cargo xtask firmware` (or set HILRIG_QEMU_ELF)",
             elf.display()
         );
-        let mut board = QemuBoard::launch(&elf, &QemuOptions::default()).unwrap();
+        QemuBoard::launch(&elf, &QemuOptions::default()).unwrap()
+    }
+
+    #[test]
+    fn image_boots_and_tim3_reads_back_through_qmp() {
+        let mut board = launch_test_board();
         let frame = board.boot_frame();
         assert!(
             frame.len() > 3 && frame.ends_with(&[0]),
@@ -500,5 +589,132 @@ mod tests {
         assert!(ccr.iter().all(|&c| c <= PWM_PERIOD_TICKS), "{ccr:?}");
         let status = board.hmp("info status").unwrap();
         assert!(status.contains("running"), "{status}");
+    }
+
+    /// The socket inodes (`socket:[N]`) among the open descriptors of process `pid`.
+    fn socket_inodes(pid: u32) -> std::collections::BTreeSet<u64> {
+        std::fs::read_dir(format!("/proc/{pid}/fd"))
+            .unwrap()
+            .filter_map(|e| std::fs::read_link(e.ok()?.path()).ok())
+            .filter_map(|target| {
+                let target = target.to_str()?;
+                target
+                    .strip_prefix("socket:[")?
+                    .strip_suffix(']')?
+                    .parse()
+                    .ok()
+            })
+            .collect()
+    }
+
+    /// The inodes of the TCP sockets (any state) in the network namespace of process `pid`.
+    fn tcp_inodes(pid: u32) -> std::collections::BTreeSet<u64> {
+        let mut inodes = std::collections::BTreeSet::new();
+        for table in ["tcp", "tcp6"] {
+            let Ok(text) = std::fs::read_to_string(format!("/proc/{pid}/net/{table}")) else {
+                continue; // no IPv6
+            };
+            for line in text.lines().skip(1) {
+                // sl local rem st queues timer retrnsmt uid timeout inode ...
+                if let Some(inode) = line.split_whitespace().nth(9) {
+                    inodes.insert(inode.parse().unwrap());
+                }
+            }
+        }
+        inodes
+    }
+
+    /// A TCP monitor on loopback is open to every local user; QEMU must hold no TCP socket.
+    #[test]
+    fn qemu_opens_no_tcp_socket() {
+        let board = launch_test_board();
+        let pid = board.pid();
+        let sockets = socket_inodes(pid);
+        assert!(!sockets.is_empty(), "QEMU holds its QMP socket");
+        let tcp_sockets = tcp_inodes(pid);
+        let tcp: Vec<_> = sockets.intersection(&tcp_sockets).collect();
+        assert!(tcp.is_empty(), "QEMU has TCP sockets open: inodes {tcp:?}");
+    }
+
+    #[test]
+    fn qmp_socket_is_alone_in_a_private_directory_removed_on_drop() {
+        use std::os::unix::fs::{FileTypeExt, MetadataExt};
+        let mut board = launch_test_board();
+        let socket = board.qmp_socket();
+        let dir = socket.parent().unwrap().to_path_buf();
+        let meta = std::fs::symlink_metadata(&dir).unwrap();
+        assert!(meta.is_dir(), "{}", dir.display());
+        assert_eq!(meta.mode() & 0o7777, 0o700, "mode of {}", dir.display());
+        let me = std::fs::metadata("/proc/self").unwrap().uid();
+        assert_eq!(meta.uid(), me, "{} belongs to this user", dir.display());
+        let entries: Vec<_> = std::fs::read_dir(&dir)
+            .unwrap()
+            .map(|e| e.unwrap())
+            .collect();
+        assert_eq!(entries.len(), 1, "{entries:?}");
+        assert_eq!(entries[0].path(), socket);
+        assert!(entries[0].file_type().unwrap().is_socket(), "{entries:?}");
+        // The board's own connection is the one QEMU serves.
+        assert!(board.hmp("info status").unwrap().contains("running"));
+        drop(board);
+        assert!(!dir.exists(), "{} left behind", dir.display());
+    }
+
+    #[test]
+    fn monitor_dirs_are_fresh_private_and_removed() {
+        use std::os::unix::fs::MetadataExt;
+        let a = MonitorDir::create().unwrap();
+        let b = MonitorDir::create().unwrap();
+        assert_ne!(a.path, b.path);
+        for d in [&a, &b] {
+            let meta = std::fs::symlink_metadata(&d.path).unwrap();
+            assert!(meta.is_dir());
+            assert_eq!(meta.mode() & 0o7777, 0o700, "{}", d.path.display());
+            assert!(d.path.starts_with(std::env::temp_dir()));
+            assert_eq!(d.socket().parent(), Some(d.path.as_path()));
+        }
+        std::fs::write(a.path.join("left-over"), b"x").unwrap();
+        let (pa, pb) = (a.path.clone(), b.path.clone());
+        drop(a);
+        drop(b);
+        assert!(!pa.exists() && !pb.exists());
+    }
+
+    #[test]
+    fn directories_made_beforehand_are_skipped() {
+        use std::os::unix::fs::PermissionsExt;
+        let base = tempfile::tempdir().unwrap();
+        // The names the next `create_in` would try first, made world-writable as another user
+        // could make them.
+        let next = {
+            let probe = MonitorDir::create_in(base.path()).unwrap();
+            let name = probe.path.file_name().unwrap().to_str().unwrap();
+            name.rsplit('-').next().unwrap().parse::<u32>().unwrap() + 1
+        };
+        let squatted: Vec<PathBuf> = (next..next + 4)
+            .map(|n| {
+                let p = base
+                    .path()
+                    .join(format!("hilrig-qmp-{}-{n}", std::process::id()));
+                std::fs::create_dir(&p).unwrap();
+                std::fs::set_permissions(&p, std::fs::Permissions::from_mode(0o777)).unwrap();
+                p
+            })
+            .collect();
+        let dir = MonitorDir::create_in(base.path()).unwrap();
+        assert!(!squatted.contains(&dir.path), "{}", dir.path.display());
+        drop(dir);
+        for p in &squatted {
+            let mode = std::fs::metadata(p).unwrap().permissions().mode();
+            assert_eq!(mode & 0o777, 0o777, "{} is left as it was", p.display());
+        }
+    }
+
+    #[test]
+    fn commas_in_the_socket_path_are_escaped_for_qemu() {
+        assert_eq!(
+            qemu_option_value(Path::new("/tmp/a,b/qmp.sock")).unwrap(),
+            "/tmp/a,,b/qmp.sock"
+        );
     }
 }

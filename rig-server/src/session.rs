@@ -43,6 +43,8 @@ pub enum SessionError {
         command: String,
         /// Its reason, readable.
         reason: String,
+        /// Its reason as the board sent it.
+        nack: NackReason,
     },
     /// A command was not answered.
     #[error("no answer to {command} within {waited_ms} ms")]
@@ -222,6 +224,7 @@ impl<'l> Session<'l> {
                     return Err(SessionError::Refused {
                         command: command_name(&command),
                         reason: describe_nack(reason),
+                        nack: reason,
                     });
                 }
                 other => self.side_frames.push(other),

@@ -6,6 +6,7 @@ use serde::{Deserialize, Serialize};
 
 use hilrig_archive::{EventRecord, PeriodRecord, Recorder, RecorderHandle, TrialMetadata};
 
+use crate::abort::{Abort, AbortCode};
 use crate::boards::{self, BoardOptions};
 use crate::config::TrialSpec;
 use crate::engine::{self, LiveSample, TrialControl, TrialReport, TrialSink, TrialStatus};
@@ -157,14 +158,17 @@ pub fn run(
             engine::run_trial(spec, board.link.as_mut(), ctl, &mut sink)
         }
         Err(e) => {
-            let reason = format!("opening board {board_name}: {e:#}");
+            let abort = Abort::new(
+                AbortCode::BoardOpen,
+                format!("opening board {board_name}: {e:#}"),
+            );
             let _ = recorder.event(EventRecord {
                 t_sim_ns: 0,
                 wall_ns: 0,
                 kind: "abort".into(),
-                detail: reason.clone(),
+                detail: abort.to_string(),
             });
-            TrialReport::aborted(spec, reason)
+            TrialReport::aborted(spec, abort)
         }
     };
     let mut report = report;
@@ -182,12 +186,17 @@ pub fn run(
 
 impl TrialReport {
     /// The report of a trial that never flew.
-    pub fn aborted(spec: &TrialSpec, reason: String) -> Self {
-        Self {
-            status: TrialStatus::Aborted,
-            abort_reason: Some(reason),
-            ..Self::empty(spec)
-        }
+    pub fn aborted(spec: &TrialSpec, abort: Abort) -> Self {
+        let mut r = Self::empty(spec);
+        r.set_abort(abort);
+        r
+    }
+
+    /// Mark the report aborted.
+    pub fn set_abort(&mut self, abort: Abort) {
+        self.status = TrialStatus::Aborted;
+        self.abort_reason = Some(abort.message);
+        self.abort_code = Some(abort.code);
     }
 
     /// A report with nothing flown yet.
@@ -195,6 +204,7 @@ impl TrialReport {
         Self {
             status: TrialStatus::Completed,
             abort_reason: None,
+            abort_code: None,
             controller: spec.controller.name().into(),
             scenario: spec.scenario_name.clone(),
             seed: spec.seed,

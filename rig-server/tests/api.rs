@@ -14,6 +14,8 @@ use serde_json::{Value, json};
 
 use common::{get, send};
 use rig_server::boards::BoardOptions;
+use rig_server::config::BoardSpec;
+use rig_server::server::guard::BoardAllowList;
 use rig_server::server::{AppState, ServerConfig, app};
 
 const TOKEN: &str = "test-token-0123456789";
@@ -24,15 +26,31 @@ fn board_opts() -> BoardOptions {
     BoardOptions::with_rig_binary(env!("CARGO_BIN_EXE_rig-server"))
 }
 
-fn server(token: Option<&str>) -> (Router, AppState, tempfile::TempDir) {
-    let dir = tempfile::tempdir().unwrap();
-    let state = AppState::start(ServerConfig {
-        data_dir: dir.path().to_path_buf(),
-        token: token.map(str::to_string),
+fn config(dir: &std::path::Path) -> ServerConfig {
+    ServerConfig {
         board_opts: board_opts(),
-    })
-    .unwrap();
+        ..ServerConfig::new(dir.to_path_buf())
+    }
+}
+
+fn server(token: Option<&str>) -> (Router, AppState, tempfile::TempDir) {
+    server_with(|c| c.token = token.map(str::to_string))
+}
+
+fn server_with(set: impl FnOnce(&mut ServerConfig)) -> (Router, AppState, tempfile::TempDir) {
+    let dir = tempfile::tempdir().unwrap();
+    let mut c = config(dir.path());
+    set(&mut c);
+    let state = AppState::start(c).unwrap();
     (app(state.clone()), state, dir)
+}
+
+fn allowing(boards: &[&str]) -> impl FnOnce(&mut ServerConfig) {
+    let specs: Vec<BoardSpec> = boards
+        .iter()
+        .map(|b| BoardSpec::parse(b).unwrap())
+        .collect();
+    move |c: &mut ServerConfig| c.allowed_boards = BoardAllowList::with(&specs)
 }
 
 async fn post_json(app: &Router, uri: &str, body: &Value) -> (StatusCode, Value) {
@@ -277,50 +295,132 @@ async fn stop_ends_a_running_trial_and_cancels_a_queued_one() {
 }
 
 #[tokio::test]
-async fn estop_stops_the_trial_clears_the_queue_and_latches() {
+async fn estop_stops_the_trial_holds_the_queue_and_latches_until_released() {
     let (app, _state, _dir) = server(None);
     let long = json!({"board": "in-process", "timing": "realtime", "duration_s": 20.0});
-    let running = create(&app, long.clone()).await;
-    let q1 = create(&app, long.clone()).await;
-    let q2 = create(&app, long).await;
+    let short = json!({"board": "in-process", "duration_s": 0.3});
+    let running = create(&app, long).await;
+    let q1 = create(&app, short.clone()).await;
+    let q2 = create(&app, short.clone()).await;
     wait_status(&app, &running, |s| s == "running").await;
 
     let (s, v) = post_empty(&app, "/api/estop").await;
     assert_eq!(s, StatusCode::OK, "{v}");
     assert_eq!(v["stopped_trial"], running.as_str());
+    assert_eq!(v["queued"], 2, "{v}");
+    assert_eq!(v["persisted"], true, "{v}");
     assert!(
         v["idle_board"].is_null(),
         "a running trial stops its own board: {v}"
     );
-    let mut cancelled: Vec<&str> = v["aborted_queued"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|x| x.as_str().unwrap())
-        .collect();
-    cancelled.sort();
-    let mut expect = [q1.as_str(), q2.as_str()];
-    expect.sort();
-    assert_eq!(cancelled, expect);
-
     let t = wait_final(&app, &running).await;
     assert_eq!(t["status"], "aborted");
-    assert_eq!(t["abort_reason"], "emergency stop");
-    for q in [&q1, &q2] {
+    // Mid-flight, or before arming if the press beat the handshake: the same code either way.
+    assert_eq!(t["abort_code"], "emergency_stop", "{t}");
+    assert!(
+        t["abort_reason"]
+            .as_str()
+            .unwrap()
+            .contains("emergency stop"),
+        "{t}"
+    );
+    assert!(t["report"]["periods"].as_u64().unwrap() < 20_000);
+
+    // Queued work stays queued, and queuing more does not release the latch.
+    let q3 = create(&app, short).await;
+    tokio::time::sleep(Duration::from_millis(800)).await;
+    for q in [&q1, &q2, &q3] {
         let (_, v) = get(&app, &format!("/api/trials/{q}")).await;
-        assert_eq!(v["status"], "aborted");
-        assert_eq!(v["abort_reason"], "emergency stop");
+        assert_eq!(v["status"], "queued", "{v}");
     }
     let (_, b) = get(&app, "/api/board").await;
     assert_eq!(b["estop_latched"], true, "{b}");
     assert_eq!(b["armed"], false);
-    assert_eq!(b["queued"], 0);
+    assert_eq!(b["queued"], 3);
+    assert_eq!(b["estop"]["latched"], true, "{b}");
+    let (s, v) = post_empty(&app, "/api/queue/resume").await;
+    assert_eq!(s, StatusCode::CONFLICT, "resume while latched: {v}");
+    assert!(v["error"].as_str().unwrap().contains("release"), "{v}");
 
-    // The latch holds until a trial is queued explicitly, which then flies.
-    let next = create(&app, json!({"board": "in-process", "duration_s": 0.3})).await;
+    // Released by a person; the queue is then held until resumed.
+    let (s, v) = post_empty(&app, "/api/estop/release").await;
+    assert_eq!(s, StatusCode::OK, "{v}");
+    assert_eq!(
+        (v["estop_latched"].clone(), v["queue_paused"].clone()),
+        (json!(false), json!(true))
+    );
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    let (_, v) = get(&app, &format!("/api/trials/{q1}")).await;
+    assert_eq!(v["status"], "queued", "a release alone flies nothing: {v}");
     let (_, b) = get(&app, "/api/board").await;
-    assert_eq!(b["estop_latched"], false);
-    assert_eq!(wait_final(&app, &next).await["status"], "completed");
+    assert_eq!(
+        (b["estop_latched"].clone(), b["queue_paused"].clone()),
+        (json!(false), json!(true)),
+        "{b}"
+    );
+    let (s, v) = post_empty(&app, "/api/queue/resume").await;
+    assert_eq!(s, StatusCode::OK, "{v}");
+    for q in [&q1, &q2, &q3] {
+        assert_eq!(wait_final(&app, q).await["status"], "completed");
+    }
+}
+
+#[tokio::test]
+async fn the_latch_outlives_a_restart_and_the_queue_waits_for_a_person() {
+    let dir = tempfile::tempdir().unwrap();
+    let queued = {
+        let state = AppState::start(config(dir.path())).unwrap();
+        let app = app(state.clone());
+        let (s, _) = post_empty(&app, "/api/estop").await;
+        assert_eq!(s, StatusCode::OK);
+        let id = create(&app, json!({"board": "in-process", "duration_s": 0.3})).await;
+        state.shutdown();
+        id
+    };
+    let state = AppState::start(config(dir.path())).unwrap();
+    assert!(state.estop_latched(), "the latch came back");
+    let app = app(state.clone());
+    tokio::time::sleep(Duration::from_millis(800)).await;
+    let (_, v) = get(&app, &format!("/api/trials/{queued}")).await;
+    assert_eq!(v["status"], "queued", "{v}");
+    let (_, b) = get(&app, "/api/board").await;
+    assert_eq!(b["estop_latched"], true, "{b}");
+    let (s, _) = post_empty(&app, "/api/estop/release").await;
+    assert_eq!(s, StatusCode::OK);
+    let (s, _) = post_empty(&app, "/api/queue/resume").await;
+    assert_eq!(s, StatusCode::OK);
+    assert_eq!(wait_final(&app, &queued).await["status"], "completed");
+    state.shutdown();
+    // Released is what the next start finds.
+    let again = AppState::start(config(dir.path())).unwrap();
+    assert!(!again.estop_latched());
+    again.shutdown();
+}
+
+#[tokio::test]
+async fn a_press_from_another_process_on_the_data_directory_stops_the_trial() {
+    let (app, state, dir) = server(None);
+    let long = json!({"board": "in-process", "timing": "realtime", "duration_s": 20.0});
+    let running = create(&app, long).await;
+    wait_status(&app, &running, |s| s == "running").await;
+    // What `rig-server estop press --data-dir DIR` does.
+    rig_server::catalog::Catalog::open(dir.path())
+        .unwrap()
+        .set_estop_latch(true, "cli", "rig-server estop press")
+        .unwrap();
+    let t = wait_final(&app, &running).await;
+    assert_eq!(t["abort_code"], "emergency_stop", "{t}");
+    assert!(state.estop_latched());
+    // And a release there, newer than the press, releases this server too.
+    rig_server::catalog::Catalog::open(dir.path())
+        .unwrap()
+        .set_estop_latch(false, "cli", "rig-server estop release")
+        .unwrap();
+    let deadline = Instant::now() + Duration::from_secs(5);
+    while state.estop_latched() {
+        assert!(Instant::now() < deadline, "the release was not followed");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
 }
 
 #[tokio::test]
@@ -440,11 +540,21 @@ async fn with_a_token_every_api_call_needs_it() {
         "{cookie}"
     );
     let pair = cookie.split(';').next().unwrap().to_string();
+    assert!(
+        !pair.contains(TOKEN),
+        "the cookie carries the token itself: {pair}"
+    );
     let req = Request::get("/api/board")
         .header(header::COOKIE, pair)
         .body(Body::empty())
         .unwrap();
     assert_eq!(send(&app, req).await.0, StatusCode::OK);
+    // The raw token as a cookie is no session.
+    let req = Request::get("/api/board")
+        .header(header::COOKIE, format!("hilrig_token={TOKEN}"))
+        .body(Body::empty())
+        .unwrap();
+    assert_eq!(send(&app, req).await.0, StatusCode::UNAUTHORIZED);
 
     // The page itself carries no secret and shows the login form.
     let (s, h, b) = send(&app, Request::get("/").body(Body::empty()).unwrap()).await;
@@ -514,7 +624,7 @@ async fn a_restart_aborts_the_running_trial_and_resumes_the_queue() {
     let spec = cfg.check().unwrap();
     {
         let c = rig_server::catalog::Catalog::open(dir.path()).unwrap();
-        assert_eq!(c.schema_version().unwrap(), 1);
+        assert_eq!(c.schema_version().unwrap(), 2);
         for id in ["t1-000001-00000000", "t1-000002-00000000"] {
             c.enqueue(&rig_server::catalog::NewTrial {
                 id,
@@ -527,21 +637,29 @@ async fn a_restart_aborts_the_running_trial_and_resumes_the_queue() {
         // A server that died mid-trial left the first one running.
         assert_eq!(c.start_next(&[]).unwrap().unwrap().id, "t1-000001-00000000");
     }
-    let state = AppState::start(ServerConfig {
-        data_dir: dir.path().to_path_buf(),
-        token: None,
-        board_opts: board_opts(),
-    })
-    .unwrap();
+    let state = AppState::start(config(dir.path())).unwrap();
     let app = app(state);
     let (_, crashed) = get(&app, "/api/trials/t1-000001-00000000").await;
     assert_eq!(crashed["status"], "aborted");
+    assert_eq!(crashed["abort_code"], "interrupted");
     assert!(
         crashed["abort_reason"]
             .as_str()
             .unwrap()
             .contains("stopped while the trial was running")
     );
+    // Nobody is known to be at the rig after a restart: the queue waits for a person.
+    tokio::time::sleep(Duration::from_millis(800)).await;
+    let (_, waiting) = get(&app, "/api/trials/t1-000002-00000000").await;
+    assert_eq!(waiting["status"], "queued", "{waiting}");
+    let (_, b) = get(&app, "/api/board").await;
+    assert_eq!(b["queue_paused"], true, "{b}");
+    assert!(
+        b["paused_reason"].as_str().unwrap().contains("restarted"),
+        "{b}"
+    );
+    let (s, v) = post_empty(&app, "/api/queue/resume").await;
+    assert_eq!(s, StatusCode::OK, "{v}");
     let resumed = wait_final(&app, "t1-000002-00000000").await;
     assert_eq!(resumed["status"], "completed", "{resumed}");
 }
@@ -608,11 +726,24 @@ fn powered_tcp_board() -> (String, std::sync::Arc<std::sync::Mutex<Vec<u8>>>) {
 
 #[tokio::test]
 async fn estop_with_no_trial_running_reaches_an_idle_physical_board() {
-    let (app, _state, _dir) = server(None);
     let (addr, heard) = powered_tcp_board();
     let board = format!("tcp:{addr}");
+    let (app, _state, _dir) = server_with(allowing(&[&board]));
     let id = create(&app, json!({"board": board, "duration_s": 0.2})).await;
     assert_eq!(wait_final(&app, &id).await["status"], "completed");
+    let heard_commands = |heard: &std::sync::Mutex<Vec<u8>>| {
+        let mut commands = Vec::new();
+        protocol::Decoder::<protocol::HostFrame>::new().feed(&heard.lock().unwrap(), |f| {
+            if let Ok(protocol::HostFrame::Command(c)) = f {
+                commands.push(c.command);
+            }
+        });
+        commands
+    };
+    assert!(
+        !heard_commands(&heard).contains(&protocol::Command::ClearEmergencyStop),
+        "a trial never clears the board's latch"
+    );
     heard.lock().unwrap().clear();
 
     let (s, v) = post_empty(&app, "/api/estop").await;
@@ -620,26 +751,31 @@ async fn estop_with_no_trial_running_reaches_an_idle_physical_board() {
     assert!(v["stopped_trial"].is_null(), "{v}");
     assert_eq!(v["idle_board"]["board"], board.as_str(), "{v}");
     assert_eq!(v["idle_board"]["acknowledged"], true, "{v}");
-    let mut commands = Vec::new();
-    protocol::Decoder::<protocol::HostFrame>::new().feed(&heard.lock().unwrap(), |f| {
-        if let Ok(protocol::HostFrame::Command(c)) = f {
-            commands.push(c.command);
-        }
-    });
     assert_eq!(
-        commands,
+        heard_commands(&heard),
         [protocol::Command::EmergencyStop],
         "what the idle board heard"
     );
+
+    // The board latched its own stop. Released on the page, the rig clears it there too, and
+    // only then.
+    heard.lock().unwrap().clear();
+    let (s, v) = post_empty(&app, "/api/estop/release").await;
+    assert_eq!(s, StatusCode::OK, "{v}");
+    assert_eq!(v["board"]["acknowledged"], true, "{v}");
+    assert_eq!(
+        heard_commands(&heard),
+        [protocol::Command::ClearEmergencyStop],
+        "what the released board heard"
+    );
+    let id = create(&app, json!({"board": board, "duration_s": 0.2})).await;
+    assert_eq!(wait_final(&app, &id).await["status"], "completed");
 
     // A board nobody can reach: the latch still holds, and the answer says the board was not told.
     let dead = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
     let dead_addr = dead.local_addr().unwrap();
     drop(dead);
-    let (_state2, app2, _dir2) = {
-        let (app2, state2, dir2) = server(None);
-        (state2, app2, dir2)
-    };
+    let (app2, _state2, _dir2) = server_with(allowing(&[&format!("tcp:{dead_addr}")]));
     let failing = create(
         &app2,
         json!({"board": format!("tcp:{dead_addr}"), "duration_s": 0.2}),
@@ -657,4 +793,130 @@ async fn estop_with_no_trial_running_reaches_an_idle_physical_board() {
             .contains("could not tell"),
         "{v}"
     );
+}
+
+#[tokio::test]
+async fn only_boards_the_operator_named_are_opened() {
+    let (app, _state, _dir) = server(None);
+    for board in [
+        "serial:/dev/watchdog",
+        "serial:/dev/ttyS0@115200",
+        "tcp:127.0.0.1:22",
+    ] {
+        let (s, v) = post_json(&app, "/api/trials", &json!({"board": board})).await;
+        assert_eq!(s, StatusCode::FORBIDDEN, "{board}: {v}");
+        let msg = v["error"].as_str().unwrap();
+        assert!(
+            msg.contains("--allow-board") && msg.contains(board.split('@').next().unwrap()),
+            "{msg}"
+        );
+        let plan = json!({"name": "p", "board": board, "seeds": 1,
+            "controllers": [{"controller": "pid"}], "scenarios": [{"scenario": "paper-exp1"}]});
+        let (s, v) = post_json(&app, "/api/batches", &plan).await;
+        assert_eq!(s, StatusCode::FORBIDDEN, "{board}: {v}");
+    }
+    let (_, list) = get(&app, "/api/trials").await;
+    assert_eq!(
+        list["trials"].as_array().unwrap().len(),
+        0,
+        "nothing was queued"
+    );
+}
+
+#[tokio::test]
+async fn what_a_client_queues_is_bounded() {
+    let (app, _state, _dir) = server_with(|c| c.limits.max_queued = 2);
+    // An hour at 4 kHz: over the per-trial cap, named by field.
+    let (s, v) = post_json(
+        &app,
+        "/api/trials",
+        &json!({"board": "in-process",
+        "duration_s": 3600.0, "rate_hz": 4000.0}),
+    )
+    .await;
+    assert_eq!(s, StatusCode::UNPROCESSABLE_ENTITY, "{v}");
+    assert_eq!(fields(&v), ["duration_s"]);
+    // A seed count of 2^40 is a 422 naming `seeds`, at once, and the server lives on.
+    let plan = json!({"name": "huge", "board": "in-process", "seeds": 1_099_511_627_776u64,
+        "controllers": [{"controller": "pid"}], "scenarios": [{"scenario": "paper-exp1"}]});
+    let started = Instant::now();
+    let (s, v) = post_json(&app, "/api/batches", &plan).await;
+    assert_eq!(s, StatusCode::UNPROCESSABLE_ENTITY, "{v}");
+    assert_eq!(fields(&v), ["seeds"]);
+    assert!(
+        started.elapsed() < Duration::from_secs(2),
+        "{:?}",
+        started.elapsed()
+    );
+    // The queue cap: hold the queue so nothing drains it, then fill it.
+    let (s, _) = post_empty(&app, "/api/queue/pause").await;
+    assert_eq!(s, StatusCode::OK);
+    let short = json!({"board": "in-process", "duration_s": 0.3});
+    create(&app, short.clone()).await;
+    create(&app, short.clone()).await;
+    let (s, v) = post_json(&app, "/api/trials", &short).await;
+    assert_eq!(s, StatusCode::TOO_MANY_REQUESTS, "{v}");
+    assert!(v["error"].as_str().unwrap().contains("--max-queued"), "{v}");
+    let plan = json!({"name": "two", "board": "in-process", "seeds": 1,
+        "controllers": [{"controller": "pid"}], "scenarios": [{"scenario": "paper-exp1"}]});
+    let (s, _) = post_json(&app, "/api/batches", &plan).await;
+    assert_eq!(s, StatusCode::TOO_MANY_REQUESTS);
+    let (_, b) = get(&app, "/api/board").await;
+    assert_eq!(b["queued"], 2);
+}
+
+#[tokio::test]
+async fn a_page_on_another_origin_cannot_press_stop_or_listen() {
+    let (app, state, _dir) = server(None);
+    let foreign = |uri: &str, origin: Option<&str>, site: Option<&str>| {
+        let mut r = Request::post(uri).header(header::HOST, "127.0.0.1:8080");
+        if let Some(o) = origin {
+            r = r.header(header::ORIGIN, o);
+        }
+        if let Some(s) = site {
+            r = r.header("sec-fetch-site", s);
+        }
+        r.body(Body::empty()).unwrap()
+    };
+    for (origin, site) in [
+        (Some("http://evil.example"), None),
+        (Some("null"), None),
+        (Some("http://127.0.0.1:9999"), Some("same-site")),
+        (None, Some("cross-site")),
+    ] {
+        for uri in [
+            "/api/estop",
+            "/api/trials/t1-000001-00000000/stop",
+            "/api/estop/release",
+        ] {
+            let (s, _, b) = send(&app, foreign(uri, origin, site)).await;
+            assert_eq!(s, StatusCode::FORBIDDEN, "{uri} from {origin:?}/{site:?}");
+            let text = String::from_utf8_lossy(&b);
+            assert!(text.contains("same-origin rule"), "{text}");
+        }
+        assert!(!state.estop_latched(), "a foreign page latched the stop");
+    }
+    // The live feed: a WebSocket upgrade from another origin.
+    let req = Request::get("/api/live")
+        .header(header::HOST, "127.0.0.1:8080")
+        .header(header::ORIGIN, "http://evil.example")
+        .header(header::UPGRADE, "websocket")
+        .header(header::CONNECTION, "upgrade")
+        .header("sec-websocket-version", "13")
+        .header("sec-websocket-key", "dGhlIHNhbXBsZSBub25jZQ==")
+        .body(Body::empty())
+        .unwrap();
+    assert_eq!(send(&app, req).await.0, StatusCode::FORBIDDEN);
+    // The rig's own page, and a client that is not a browser, still press it.
+    let (s, _, _) = send(
+        &app,
+        foreign(
+            "/api/estop",
+            Some("http://127.0.0.1:8080"),
+            Some("same-origin"),
+        ),
+    )
+    .await;
+    assert_eq!(s, StatusCode::OK);
+    assert!(state.estop_latched());
 }

@@ -19,12 +19,7 @@ use rig_server::catalog::CatalogStatus;
 use rig_server::server::{AppState, ServerConfig, app};
 
 fn start(dir: &std::path::Path) -> (Router, AppState) {
-    let state = AppState::start(ServerConfig {
-        data_dir: dir.to_path_buf(),
-        token: None,
-        board_opts: BoardOptions::default(),
-    })
-    .unwrap();
+    let state = AppState::start(ServerConfig::new(dir.to_path_buf())).unwrap();
     (app(state.clone()), state)
 }
 
@@ -223,6 +218,16 @@ async fn a_restart_resumes_an_interrupted_batch() {
     };
 
     let (app, state) = start(dir.path());
+    // The restart found work queued: it waits for a person to resume it.
+    tokio::time::sleep(Duration::from_millis(700)).await;
+    let (_, v) = get(&app, &format!("/api/batches/{batch_id}")).await;
+    assert_eq!(v["completed"], 1, "nothing flew before the resume: {v}");
+    let (_, b) = get(&app, "/api/board").await;
+    assert_eq!(b["queue_paused"], true, "{b}");
+    let req = Request::post("/api/queue/resume")
+        .body(Body::empty())
+        .unwrap();
+    assert_eq!(send(&app, req).await.0, StatusCode::OK);
     let done = wait_done(&app, &batch_id).await;
     assert_eq!(done["completed"], 4, "{done}");
     assert_eq!(done["reruns"], 1, "the interrupted slot flew again: {done}");

@@ -8,15 +8,13 @@ use futures_util::StreamExt;
 use serde_json::{Value, json};
 use tokio_tungstenite::tungstenite::Message;
 
-use rig_server::boards::BoardOptions;
 use rig_server::server::{AppState, ServerConfig, app};
 
 async fn bound(token: Option<&str>) -> (std::net::SocketAddr, AppState, tempfile::TempDir) {
     let dir = tempfile::tempdir().unwrap();
     let state = AppState::start(ServerConfig {
-        data_dir: dir.path().to_path_buf(),
         token: token.map(str::to_string),
-        board_opts: BoardOptions::default(),
+        ..ServerConfig::new(dir.path().to_path_buf())
     })
     .unwrap();
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
@@ -116,8 +114,36 @@ async fn live_needs_the_token_when_one_is_set() {
     let mut req = format!("ws://{addr}/api/live")
         .into_client_request()
         .unwrap();
+    // The raw token is no session; the login's cookie is.
     req.headers_mut()
         .insert("Cookie", format!("hilrig_token={token}").parse().unwrap());
+    let err = tokio_tungstenite::connect_async(req.clone())
+        .await
+        .unwrap_err();
+    assert!(err.to_string().contains("401"), "{err}");
+    let session = rig_server::server::session_value(token);
+    req.headers_mut()
+        .insert("Cookie", format!("hilrig_token={session}").parse().unwrap());
+    let (mut ws, _) = tokio_tungstenite::connect_async(req).await.unwrap();
+    let first = ws.next().await.unwrap().unwrap();
+    assert_eq!(first, Message::Text(r#"{"type":"hello"}"#.into()));
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_page_on_another_origin_cannot_open_the_live_feed() {
+    let (addr, _state, _dir) = bound(None).await;
+    use tokio_tungstenite::tungstenite::client::IntoClientRequest;
+    let mut req = format!("ws://{addr}/api/live")
+        .into_client_request()
+        .unwrap();
+    req.headers_mut()
+        .insert("Origin", "http://evil.example".parse().unwrap());
+    let err = tokio_tungstenite::connect_async(req.clone())
+        .await
+        .unwrap_err();
+    assert!(err.to_string().contains("403"), "{err}");
+    req.headers_mut()
+        .insert("Origin", format!("http://{addr}").parse().unwrap());
     let (mut ws, _) = tokio_tungstenite::connect_async(req).await.unwrap();
     let first = ws.next().await.unwrap().unwrap();
     assert_eq!(first, Message::Text(r#"{"type":"hello"}"#.into()));

@@ -213,3 +213,107 @@ fn dropped_frames_and_delay_are_counted_and_seeded() {
         "same seed, same faults"
     );
 }
+
+/// A sink that panics at one period, standing in for any bug in the loop's path.
+struct PanickingSink {
+    at: u64,
+    seen: u64,
+}
+
+impl rig_server::engine::TrialSink for PanickingSink {
+    fn wants_periods(&self) -> bool {
+        true
+    }
+    fn period(&mut self, _: hilrig_archive::PeriodRecord) {
+        self.seen += 1;
+        if self.seen == self.at {
+            panic!("a bug at period {}", self.at);
+        }
+    }
+    fn event(&mut self, _: hilrig_archive::EventRecord) {}
+}
+
+#[test]
+fn a_panic_mid_trial_disarms_the_board_and_reports_it() {
+    let spec = TrialConfig {
+        board: Some("in-process".into()),
+        duration_s: Some(1.0),
+        ..TrialConfig::default()
+    }
+    .check()
+    .unwrap();
+    let mut link = InProcessLink::new(boards::in_process_info());
+    let mut sink = PanickingSink { at: 200, seen: 0 };
+    // The panic is expected; keep its message out of the test output.
+    let hook = std::panic::take_hook();
+    std::panic::set_hook(Box::new(|_| {}));
+    let report = run_trial(&spec, &mut link, &TrialControl::default(), &mut sink);
+    std::panic::set_hook(hook);
+    assert_eq!(report.status, TrialStatus::Aborted);
+    assert_eq!(
+        report.abort_code,
+        Some(rig_server::abort::AbortCode::Panic),
+        "{report:?}"
+    );
+    assert!(
+        report
+            .abort_reason
+            .as_deref()
+            .is_some_and(|r| r.contains("a bug at period 200")),
+        "{:?}",
+        report.abort_reason
+    );
+    assert!(
+        report.periods < 400,
+        "stopped at the panic: {}",
+        report.periods
+    );
+    assert!(!link.board().is_armed(), "the board was left armed");
+    let stop = link.board().core().mixer().pwm_stop();
+    assert_eq!(
+        link.board().pwm(),
+        [stop; 4],
+        "outputs not at the stop value"
+    );
+}
+
+#[test]
+fn a_board_whose_own_stop_is_latched_is_not_cleared_and_never_armed() {
+    let spec = TrialConfig {
+        board: Some("in-process".into()),
+        duration_s: Some(0.5),
+        ..TrialConfig::default()
+    }
+    .check()
+    .unwrap();
+    let mut link = InProcessLink::new(boards::in_process_info());
+    // Someone else latched it (its own button, another rig, `rig-server estop press --board`).
+    {
+        let mut session = rig_server::session::Session::new(&mut link);
+        session.handshake(Duration::from_secs(1)).unwrap();
+        session
+            .command(protocol::Command::EmergencyStop, Duration::from_millis(500))
+            .unwrap();
+    }
+    let report = run_trial(&spec, &mut link, &TrialControl::default(), &mut NullSink);
+    assert_eq!(report.status, TrialStatus::Aborted);
+    assert_eq!(
+        report.abort_code,
+        Some(rig_server::abort::AbortCode::EmergencyStop)
+    );
+    assert!(
+        report
+            .abort_reason
+            .as_deref()
+            .unwrap()
+            .contains("board's own"),
+        "{:?}",
+        report.abort_reason
+    );
+    assert_eq!(report.frames_sent, 0, "no period was flown");
+    assert!(!link.board().is_armed());
+    assert!(
+        link.board().status().has(protocol::Status::ESTOP_LATCHED),
+        "the trial cleared the board's latch"
+    );
+}

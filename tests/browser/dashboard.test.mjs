@@ -50,6 +50,16 @@ async function apiGet(p) {
   return r.json();
 }
 
+async function apiPost(p, body) {
+  const r = await fetch(base + p, {
+    method: "POST",
+    headers: { "Content-Type": "application/json" },
+    body: JSON.stringify(body),
+  });
+  assert.ok(r.status === 200 || r.status === 201, `${p}: ${r.status}`);
+  return r.json();
+}
+
 before(async () => {
   const bin = process.env.HILRIG_BIN;
   assert.ok(bin, "set HILRIG_BIN to the rig-server binary");
@@ -165,12 +175,61 @@ test("the emergency stop disarms the board and latches", async () => {
   const { trials } = await apiGet("/api/trials?limit=1");
   assert.equal(trials[0].status, "aborted");
   assert.equal(trials[0].abort_reason, "emergency stop");
+  assert.equal(trials[0].abort_code, "emergency_stop");
   assert.ok(trials[0].report.periods < 30000);
   await shot("07-estop");
+
+  // Queuing does not release it: the new trial waits, queued.
+  const queued = await apiPost("/api/trials", { board: "in-process", duration_s: 0.3 });
+  await new Promise((r) => setTimeout(r, 700));
+  assert.equal((await apiGet(`/api/trials/${queued.id}`)).status, "queued");
+  assert.equal((await apiGet("/api/board")).estop_latched, true);
+
+  // Only the release does; the queue is then held until resumed, so nothing starts by itself.
+  await page.click("#estop-release");
+  await page.waitForSelector("#estop-banner", { state: "hidden", timeout: 5000 });
+  await page.waitForSelector("#queue-banner:not([hidden])", { timeout: 5000 });
+  assert.equal((await apiGet(`/api/trials/${queued.id}`)).status, "queued");
+  await shot("07b-queue-held");
+  await page.click("#queue-resume");
+  await page.waitForSelector("#queue-banner", { state: "hidden", timeout: 5000 });
+  const deadline = Date.now() + 15000;
+  let t;
+  do {
+    t = await apiGet(`/api/trials/${queued.id}`);
+    if (t.status === "completed") break;
+    await new Promise((r) => setTimeout(r, 100));
+  } while (Date.now() < deadline);
+  assert.equal(t.status, "completed");
+});
+
+test("a page on another origin cannot press the e-stop or stop a trial", async () => {
+  // The same rig's page under another name (localhost rather than 127.0.0.1) is another
+  // origin, as any foreign page is; it posts with `no-cors`, which needs no preflight, exactly
+  // as a hostile page would.
+  const other = await context.newPage();
+  await other.goto(base.replace("127.0.0.1", "localhost") + "/");
+  const before = await apiGet("/api/board");
+  const status = await other.evaluate(async (url) => {
+    try {
+      const r = await fetch(url + "/api/estop", { method: "POST", mode: "cors" });
+      return r.status;
+    } catch (e) {
+      return String(e);
+    }
+  }, base);
+  await other.evaluate(async (url) => {
+    try { await fetch(url + "/api/estop", { method: "POST", mode: "no-cors" }); } catch (_) { /* opaque */ }
+  }, base);
+  await new Promise((r) => setTimeout(r, 300));
+  const after = await apiGet("/api/board");
+  assert.equal(before.estop_latched, false);
+  assert.equal(after.estop_latched, false, `a foreign page latched the e-stop (status ${status})`);
+  await other.close();
 });
 
 test("a two-trial batch from the batch panel reaches 2/2 with a report", async () => {
-  // After the emergency stop above: queuing a batch is the explicit act that releases the latch.
+  // After the emergency stop above was released and the queue resumed.
   await page.click("nav a[data-view=batches]");
   await page.waitForSelector("#batch-form");
   await page.fill("#batch-form input[name=board]", "in-process");

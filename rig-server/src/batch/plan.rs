@@ -21,7 +21,20 @@ pub enum Seeds {
 }
 
 impl Seeds {
-    /// The seeds in plan order.
+    /// How many seeds, without listing them (a count may be anything a client sends).
+    pub fn len(&self) -> u64 {
+        match self {
+            Self::Count(n) => *n,
+            Self::List(v) => v.len() as u64,
+        }
+    }
+
+    /// Whether there are none.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// The seeds in plan order. Call only on a checked plan: a count is listed in full.
     pub fn to_vec(&self) -> Vec<u64> {
         match self {
             Self::Count(n) => (1..=*n).collect(),
@@ -200,6 +213,27 @@ impl Plan {
         if let Err(e) = BoardSpec::parse(&self.board) {
             bad("board".into(), e);
         }
+        // The size first, in checked arithmetic, before anything is listed: a count of 2^40
+        // seeds must be an error, not an allocation.
+        let total = [
+            self.repeats as u64,
+            self.controllers.len() as u64,
+            self.scenarios.len() as u64,
+        ]
+        .into_iter()
+        .try_fold(self.seeds.len(), u64::checked_mul);
+        let too_many = total.is_none_or(|t| t > MAX_TRIALS as u64);
+        if too_many {
+            let shown = total.map_or_else(|| "more than 2^64".to_string(), |t| t.to_string());
+            bad(
+                "seeds".into(),
+                format!(
+                    "the plan has {shown} trials (seeds × repeats × controllers × scenarios); \
+                     at most {MAX_TRIALS}"
+                ),
+            );
+            return Err(PlanErrors(errs));
+        }
         let seeds = self.seeds.to_vec();
         if seeds.is_empty() {
             bad(
@@ -283,14 +317,6 @@ impl Plan {
                 }
             }
         }
-        let total =
-            seeds.len() * self.repeats as usize * self.controllers.len() * self.scenarios.len();
-        if total > MAX_TRIALS {
-            bad(
-                "seeds".into(),
-                format!("the plan has {total} trials; at most {MAX_TRIALS}"),
-            );
-        }
         if !errs.is_empty() {
             return Err(PlanErrors(errs));
         }
@@ -320,7 +346,7 @@ impl Plan {
         if !errs.is_empty() {
             return Err(PlanErrors(errs));
         }
-        let mut slots = Vec::with_capacity(total);
+        let mut slots = Vec::with_capacity(total.map_or(0, |t| t as usize));
         for repeat in 0..self.repeats {
             for &seed in &seeds {
                 for (ci, si, config) in &combined {
@@ -344,9 +370,14 @@ impl Plan {
 
     /// The plan with its seeds written out, as stored in the catalog (so a resumed batch runs
     /// exactly what was planned, whatever `--seeds` says the second time).
+    /// A count too large for any plan is left as it is, for [`Plan::expand`] to refuse.
     pub fn resolved(&self) -> Self {
+        let seeds = match &self.seeds {
+            Seeds::Count(n) if *n > MAX_TRIALS as u64 => Seeds::Count(*n),
+            s => Seeds::List(s.to_vec()),
+        };
         Self {
-            seeds: Seeds::List(self.seeds.to_vec()),
+            seeds,
             ..self.clone()
         }
     }
@@ -484,5 +515,23 @@ scenario = "paper-exp1"
         let json = serde_json::to_string(&plan).unwrap();
         let back: Plan = serde_json::from_str(&json).unwrap();
         assert_eq!(back, plan);
+    }
+
+    #[test]
+    fn a_huge_seed_count_is_an_error_before_anything_is_listed() {
+        for seeds in [1u64 << 40, u64::MAX] {
+            let mut plan = Plan::paper(1);
+            plan.seeds = Seeds::Count(seeds);
+            // A wrapping product (2^64 / 6 × 6 seeds) must not come out small either.
+            let e = plan.expand().unwrap_err();
+            assert_eq!(e.0.len(), 1, "{e}");
+            assert_eq!(e.0[0].field, "seeds");
+            assert!(e.0[0].message.contains("at most"), "{e}");
+            assert_eq!(plan.resolved().seeds, Seeds::Count(seeds));
+        }
+        let mut plan = Plan::paper(1);
+        plan.repeats = u32::MAX;
+        plan.seeds = Seeds::Count(u64::MAX / u64::from(u32::MAX) + 1);
+        assert_eq!(plan.expand().unwrap_err().0[0].field, "seeds");
     }
 }

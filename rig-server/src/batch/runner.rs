@@ -9,6 +9,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 
+use crate::abort::{Abort, AbortCode};
 use crate::boards::BoardOptions;
 use crate::catalog::CatalogStatus;
 use crate::config::BoardSpec;
@@ -135,16 +136,22 @@ pub fn run(
             .unwrap_or_else(std::sync::PoisonError::into_inner)
     };
     let worker = || -> Result<(), BatchError> {
-        while !ctl.stop.load(Ordering::Relaxed) {
+        // An emergency stop ends the batch's flying; its queued trials stay for a resume.
+        while !ctl.stop.load(Ordering::Relaxed) && !ctl.estop.load(Ordering::SeqCst) {
             let Some((trial_id, config)) = lock().claim_next(batch_id)? else {
                 return Ok(());
             };
             let outcome = config
                 .check()
-                .map_err(|e| format!("configuration no longer valid: {e}"))
+                .map_err(|e| {
+                    Abort::new(
+                        AbortCode::Config,
+                        format!("configuration no longer valid: {e}"),
+                    )
+                })
                 .and_then(|spec| {
                     crate::trial::run(&spec, &trial_id, &mcap_dir, &opts.board_opts, ctl, None)
-                        .map_err(|e| format!("{e:#}"))
+                        .map_err(|e| Abort::new(AbortCode::Archive, format!("{e:#}")))
                 });
             let status = match outcome {
                 Ok(o) => {

@@ -139,8 +139,8 @@ impl BatchStore {
 
     /// Record a new batch, its slots and its queued trials; returns the batch id.
     pub fn create(&mut self, plan: &Plan) -> Result<String, BatchError> {
-        let plan = plan.resolved();
         let slots = plan.expand()?;
+        let plan = plan.resolved();
         let id = new_batch_id();
         let json = serde_json::to_string(&plan).map_err(|e| BatchError::Json(e.to_string()))?;
         self.catalog.create_batch(&id, &plan.name, &json)?;
@@ -248,11 +248,12 @@ impl BatchStore {
             let mut st = self
                 .conn
                 .prepare(
-                    "UPDATE trials SET status = 'aborted', abort_reason = ?2, finished_ms = ?3
-                     WHERE batch_id = ?1 AND status = 'running' RETURNING id",
+                    "UPDATE trials SET status = 'aborted', abort_reason = ?2, finished_ms = ?3,
+                     abort_code = ?4 WHERE batch_id = ?1 AND status = 'running' RETURNING id",
                 )
                 .map_err(|e| self.sql(e))?;
-            st.query_map(params![batch_id, INTERRUPTED, now_ms()], |r| r.get(0))
+            let code = crate::abort::AbortCode::Interrupted.name();
+            st.query_map(params![batch_id, INTERRUPTED, now_ms(), code], |r| r.get(0))
                 .and_then(Iterator::collect)
                 .map_err(|e| self.sql(e))?
         };
@@ -366,8 +367,8 @@ impl BatchStore {
     }
 
     /// Mark a trial aborted (it failed before producing a report).
-    pub fn abort(&self, trial_id: &str, reason: &str) -> Result<(), BatchError> {
-        self.catalog.abort(trial_id, reason)?;
+    pub fn abort(&self, trial_id: &str, abort: &crate::abort::Abort) -> Result<(), BatchError> {
+        self.catalog.abort(trial_id, abort)?;
         Ok(())
     }
 
@@ -487,10 +488,12 @@ impl BatchStore {
             .map_err(|e| self.sql(e))?
             .ok_or_else(|| BatchError::NotFound(batch_id.into()))?;
         let plan = self.plan(batch_id)?;
-        let total = plan.seeds.to_vec().len() as u64
-            * u64::from(plan.repeats)
-            * plan.controllers.len() as u64
-            * plan.scenarios.len() as u64;
+        let total = plan
+            .seeds
+            .len()
+            .saturating_mul(u64::from(plan.repeats))
+            .saturating_mul(plan.controllers.len() as u64)
+            .saturating_mul(plan.scenarios.len() as u64);
         let trials = self.trials(batch_id)?;
         Ok(summarize_status(
             batch_id,

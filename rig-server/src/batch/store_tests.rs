@@ -110,7 +110,12 @@ fn resume_reruns_interrupted_slots_up_to_the_attempt_limit() {
     // Abort every attempt of every slot until the limit.
     for _ in 0..MAX_ATTEMPTS + 1 {
         while let Some((tid, _)) = store.claim_next(&id).unwrap() {
-            store.abort(&tid, "board on fire").unwrap();
+            store
+                .abort(
+                    &tid,
+                    &crate::abort::Abort::new(crate::abort::AbortCode::LinkLost, "board on fire"),
+                )
+                .unwrap();
         }
         store.resume(&id).unwrap();
     }

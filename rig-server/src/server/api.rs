@@ -12,13 +12,13 @@ use serde::Serialize;
 use serde::de::DeserializeOwned;
 use tower::ServiceExt;
 
+use crate::abort::{Abort, AbortCode};
 use crate::catalog::{CatalogStatus, NewTrial, TrialFilter, TrialRow};
 use crate::config::{FieldError, TrialConfig};
 
 use super::AppState;
 use super::error::ApiError;
 use super::state::{BoardState, lock};
-use super::worker::LiveMessage;
 
 /// A checked trial id from the path; never build a path from anything else.
 pub fn trial_id(p: Result<Path<String>, PathRejection>) -> Result<String, ApiError> {
@@ -117,13 +117,20 @@ pub async fn create_trial(
             e.0,
         )
     })?;
+    state.shared.allowed_boards.check(&spec.board, "board")?;
+    let over = state.shared.limits.check_trial(&spec, "");
+    if !over.is_empty() {
+        let names: Vec<&str> = over.iter().map(|f| f.field.as_str()).collect();
+        return Err(ApiError::invalid(
+            format!("trial over this rig's limits: {}", names.join(", ")),
+            over,
+        ));
+    }
     let id = crate::trial::new_trial_id();
     let row = {
-        // Under `running`, so an emergency stop is wholly before or after this.
-        let _running = lock(&state.shared.running);
-        // Queuing a trial is the explicit act that releases a latched emergency stop.
-        lock(&state.shared.board).estop_latched = false;
+        // Queuing never touches the emergency stop: a latched stop holds the new trial queued.
         let catalog = lock(&state.shared.catalog);
+        state.shared.limits.check_queue(catalog.queued()?, 1)?;
         catalog.enqueue(&NewTrial {
             id: &id,
             config: &config,
@@ -235,7 +242,10 @@ pub async fn stop_trial(
         .get(&id)?
         .ok_or_else(|| ApiError::not_found(format!("no trial {id}")))?;
     if row.status == CatalogStatus::Queued {
-        catalog.abort(&id, "stopped before it started")?;
+        catalog.abort(
+            &id,
+            &Abort::new(AbortCode::OperatorStop, "stopped before it started"),
+        )?;
         let row = catalog.get(&id)?.unwrap_or(row);
         return Ok((StatusCode::OK, Json(row)).into_response());
     }
@@ -243,104 +253,6 @@ pub async fn stop_trial(
         StatusCode::CONFLICT,
         format!("trial {id} is already {}", row.status.name()),
     ))
-}
-
-#[derive(Serialize)]
-struct EstopResult {
-    estop_latched: bool,
-    stopped_trial: Option<String>,
-    aborted_queued: Vec<String>,
-    /// With no trial running, a physical board (serial or TCP) is told directly; `None` when
-    /// there is no such board (a virtual or QEMU board exists only during a trial).
-    idle_board: Option<IdleBoardStop>,
-}
-
-/// What telling an idle board to stop came to.
-#[derive(Serialize)]
-struct IdleBoardStop {
-    board: String,
-    acknowledged: bool,
-    detail: String,
-}
-
-/// How long an idle board has to acknowledge the EmergencyStop.
-const IDLE_ESTOP_ACK: std::time::Duration = std::time::Duration::from_millis(500);
-
-/// Open the link to an idle physical board, send EmergencyStop, wait for its Ack.
-fn stop_idle_board(
-    spec: &crate::config::BoardSpec,
-    opts: &crate::boards::BoardOptions,
-) -> IdleBoardStop {
-    let board = spec.to_string();
-    let result = crate::boards::open(spec, opts).and_then(|mut open| {
-        crate::session::Session::new(open.link.as_mut())
-            .command(protocol::Command::EmergencyStop, IDLE_ESTOP_ACK)
-            .map_err(anyhow::Error::from)
-    });
-    match result {
-        Ok(()) => IdleBoardStop {
-            detail: format!("{board} acknowledged the emergency stop and latched it"),
-            board,
-            acknowledged: true,
-        },
-        Err(e) => IdleBoardStop {
-            detail: format!("could not tell {board}: {e:#}"),
-            board,
-            acknowledged: false,
-        },
-    }
-}
-
-/// `POST /api/estop`: the running trial sends EmergencyStop at its next period; every queued
-/// trial is cancelled; the latch holds until a trial is queued explicitly. With no trial
-/// running, a physical board the last trial flew is sent EmergencyStop over a link opened for
-/// it, under the `running` lock so no trial can open the port meanwhile.
-pub async fn estop(State(state): State<AppState>) -> Result<Json<impl Serialize>, ApiError> {
-    let shared = std::sync::Arc::clone(&state.shared);
-    let (stopped_trial, aborted_queued, idle_board) = tokio::task::spawn_blocking(move || {
-        let running = lock(&shared.running);
-        // First: the flag the engine checks every period.
-        let stopped = running.as_ref().map(|r| {
-            r.ctl.estop.store(true, Ordering::Relaxed);
-            r.id.clone()
-        });
-        let board = {
-            let mut b = lock(&shared.board);
-            b.estop_latched = true;
-            b.board.clone()
-        };
-        let aborted = lock(&shared.catalog).abort_queued("emergency stop")?;
-        let idle = match crate::config::BoardSpec::parse(&board) {
-            Ok(
-                spec @ (crate::config::BoardSpec::Serial { .. }
-                | crate::config::BoardSpec::Tcp { .. }),
-            ) if stopped.is_none() => Some(stop_idle_board(&spec, &shared.board_opts)),
-            _ => None,
-        };
-        drop(running);
-        Ok::<_, ApiError>((stopped, aborted, idle))
-    })
-    .await
-    .map_err(|e| ApiError::internal("running the emergency stop", &e))??;
-    tracing::warn!(
-        "emergency stop: trial {:?} stopped, {} queued trial(s) cancelled{}",
-        stopped_trial,
-        aborted_queued.len(),
-        idle_board
-            .as_ref()
-            .map(|i| format!("; {}", i.detail))
-            .unwrap_or_default()
-    );
-    state.shared.broadcast(&LiveMessage::Estop {
-        stopped_trial: stopped_trial.as_deref(),
-        aborted_queued: &aborted_queued,
-    });
-    Ok(Json(EstopResult {
-        estop_latched: true,
-        stopped_trial,
-        aborted_queued,
-        idle_board,
-    }))
 }
 
 #[derive(Serialize)]
@@ -352,7 +264,10 @@ struct BoardPanel {
 
 /// `GET /api/board`.
 pub async fn board(State(state): State<AppState>) -> Result<Json<impl Serialize>, ApiError> {
-    let board = lock(&state.shared.board).clone();
+    let mut board = lock(&state.shared.board).clone();
+    // The flags themselves, not a copy that could lag them.
+    board.estop_latched = state.shared.estop_latched();
+    board.queue_paused = state.shared.paused.load(Ordering::SeqCst);
     let queued = lock(&state.shared.catalog).queued()?;
     Ok(Json(BoardPanel { board, queued }))
 }

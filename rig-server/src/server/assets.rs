@@ -1,9 +1,11 @@
-//! The page, embedded at build time so the binary serves it with no network and no npm.
+//! The page, embedded at build time so the binary serves it with no network and no npm, and
+//! the headers that keep browsers from framing, sniffing or injecting into what the rig serves.
 
 use axum::Router;
-use axum::http::{HeaderValue, header};
+use axum::http::{HeaderMap, HeaderName, HeaderValue, header};
 use axum::response::{IntoResponse, Response};
 use axum::routing::get;
+use tower::util::MapResponseLayer;
 
 use super::AppState;
 
@@ -41,20 +43,59 @@ const FILES: &[(&str, &str, &[u8])] = &[
     ),
 ];
 
+/// The page's policy: its scripts and styles are the files above (none inline, no `eval`), it
+/// talks only to its own origin (`fetch` and the `/api/live` WebSocket — CSP Level 3 lets
+/// `'self'` match `ws:`/`wss:` to the same host and port), its one form posts to `/api/login`,
+/// and no other site may frame it.
+pub const PAGE_CSP: &str = "default-src 'none'; script-src 'self'; style-src 'self'; \
+     connect-src 'self'; img-src 'self'; object-src 'none'; base-uri 'none'; \
+     form-action 'self'; frame-ancestors 'none'";
+
+/// Every other response's policy: no scripts, nothing loaded, no framing. The batch report
+/// (`/api/batches/{id}/report`) is an HTML page with its stylesheet and SVG figures inline,
+/// hence inline styles and nothing else.
+pub const DOCUMENT_CSP: &str = "default-src 'none'; style-src 'unsafe-inline'; \
+     object-src 'none'; base-uri 'none'; form-action 'none'; frame-ancestors 'none'";
+
+/// Insert the security headers `resp` lacks; `csp` is its policy unless it has one.
+fn add_security_headers(headers: &mut HeaderMap, csp: &'static str) {
+    let wanted: [(HeaderName, &'static str); 4] = [
+        (header::CONTENT_SECURITY_POLICY, csp),
+        (header::X_FRAME_OPTIONS, "DENY"),
+        (header::X_CONTENT_TYPE_OPTIONS, "nosniff"),
+        (header::REFERRER_POLICY, "no-referrer"),
+    ];
+    for (name, value) in wanted {
+        headers
+            .entry(name)
+            .or_insert_with(|| HeaderValue::from_static(value));
+    }
+}
+
 fn file(content_type: &'static str, bytes: &'static [u8]) -> Response {
-    (
+    let mut resp = (
         [
             (header::CONTENT_TYPE, HeaderValue::from_static(content_type)),
             // The page changes with the binary; never serve a stale one after an upgrade.
             (header::CACHE_CONTROL, HeaderValue::from_static("no-cache")),
-            (
-                header::X_CONTENT_TYPE_OPTIONS,
-                HeaderValue::from_static("nosniff"),
-            ),
         ],
         bytes,
     )
-        .into_response()
+        .into_response();
+    add_security_headers(resp.headers_mut(), PAGE_CSP);
+    resp
+}
+
+fn with_security_headers(mut resp: Response) -> Response {
+    add_security_headers(resp.headers_mut(), DOCUMENT_CSP);
+    resp
+}
+
+/// A layer for the whole router: every response gets `X-Frame-Options: DENY`,
+/// `X-Content-Type-Options: nosniff`, `Referrer-Policy: no-referrer` and, unless it carries its
+/// own (the page's files carry [`PAGE_CSP`]), the Content-Security-Policy [`DOCUMENT_CSP`].
+pub fn security_headers() -> MapResponseLayer<fn(Response) -> Response> {
+    MapResponseLayer::new(with_security_headers as fn(Response) -> Response)
 }
 
 /// Routes for every embedded file.
@@ -62,4 +103,145 @@ pub fn router() -> Router<AppState> {
     FILES.iter().fold(Router::new(), |r, &(path, ct, bytes)| {
         r.route(path, get(move || async move { file(ct, bytes) }))
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The page's policy names every directive the page relies on and nothing looser.
+    #[test]
+    fn page_policy_allows_only_the_origin() {
+        let directives: Vec<&str> = PAGE_CSP.split(';').map(str::trim).collect();
+        for d in [
+            "default-src 'none'",
+            "script-src 'self'",
+            "style-src 'self'",
+            "connect-src 'self'",
+            "object-src 'none'",
+            "base-uri 'none'",
+            "form-action 'self'",
+            "frame-ancestors 'none'",
+        ] {
+            assert!(directives.contains(&d), "{d} missing from {PAGE_CSP}");
+        }
+        let sources: Vec<&str> = PAGE_CSP.split([' ', ';']).collect();
+        for loose in [
+            "'unsafe-inline'",
+            "'unsafe-eval'",
+            "*",
+            "data:",
+            "http:",
+            "https:",
+        ] {
+            assert!(!sources.contains(&loose), "{loose} in {PAGE_CSP}");
+        }
+        assert!(!DOCUMENT_CSP.contains("script-src"));
+        assert!(DOCUMENT_CSP.contains("default-src 'none'"));
+    }
+
+    /// The page's own files must load under its policy: no inline script or style, no inline
+    /// event handler, no `javascript:` URL, and every `src`/`href` on the page's own origin.
+    #[test]
+    fn the_page_has_nothing_inline_or_foreign() {
+        assert_eq!(FILES[0].0, "/");
+        let html = std::str::from_utf8(FILES[0].2)
+            .unwrap()
+            .to_ascii_lowercase();
+        assert!(!html.contains("<style"), "inline <style> in index.html");
+        assert!(!html.contains(" style="), "style attribute in index.html");
+        assert!(
+            !html.contains("javascript:"),
+            "javascript: URL in index.html"
+        );
+        for (i, _) in html.match_indices("<script") {
+            let tag = &html[i..i + html[i..].find('>').unwrap()];
+            assert!(tag.contains(" src=\"/"), "inline script: {tag}");
+        }
+        for (i, _) in html.match_indices(" on") {
+            let rest = &html[i + 3..];
+            let name: String = rest.chars().take_while(char::is_ascii_alphabetic).collect();
+            assert!(
+                name.is_empty() || !rest[name.len()..].starts_with('='),
+                "inline event handler on{name} in index.html"
+            );
+        }
+        for attr in [" src=\"", " href=\""] {
+            for (i, _) in html.match_indices(attr) {
+                let url = &html[i + attr.len()..];
+                assert!(
+                    url.starts_with('/') && !url.starts_with("//") || url.starts_with('#'),
+                    "index.html loads {}",
+                    &url[..url.find('"').unwrap()]
+                );
+            }
+        }
+        for &(path, ct, bytes) in FILES {
+            if ct.starts_with("text/css") {
+                let css = String::from_utf8_lossy(bytes);
+                assert!(!css.contains("url("), "{path} loads a url()");
+                assert!(!css.contains("@import"), "{path} imports a stylesheet");
+            }
+        }
+    }
+
+    #[test]
+    fn the_page_files_carry_the_page_policy() {
+        for &(path, ct, bytes) in FILES {
+            let resp = file(ct, bytes);
+            let h = resp.headers();
+            assert_eq!(h[header::CONTENT_SECURITY_POLICY], PAGE_CSP, "{path}");
+            assert_eq!(h[header::X_FRAME_OPTIONS], "DENY", "{path}");
+            assert_eq!(h[header::X_CONTENT_TYPE_OPTIONS], "nosniff", "{path}");
+            assert_eq!(h[header::REFERRER_POLICY], "no-referrer", "{path}");
+        }
+    }
+
+    #[test]
+    fn the_layer_keeps_a_policy_a_response_has() {
+        let page = with_security_headers(file("text/html", b""));
+        assert_eq!(page.headers()[header::CONTENT_SECURITY_POLICY], PAGE_CSP);
+        assert_eq!(
+            page.headers()
+                .get_all(header::X_FRAME_OPTIONS)
+                .iter()
+                .count(),
+            1
+        );
+        let other = with_security_headers("{}".into_response());
+        assert_eq!(
+            other.headers()[header::CONTENT_SECURITY_POLICY],
+            DOCUMENT_CSP
+        );
+        assert_eq!(other.headers()[header::X_FRAME_OPTIONS], "DENY");
+        assert_eq!(other.headers()[header::REFERRER_POLICY], "no-referrer");
+    }
+
+    /// Through a router, as `app` would layer it: a route's response, the fallback's 404, and a
+    /// page file all come out with the headers, the page file with its own policy.
+    #[tokio::test]
+    async fn the_layer_covers_routes_and_the_fallback() {
+        use axum::body::Body;
+        use axum::http::{Request, StatusCode};
+        use tower::ServiceExt;
+
+        let app: Router = Router::new()
+            .route("/api/thing", get(|| async { "{}" }))
+            .route("/page", get(|| async { file("text/html", b"<p>") }))
+            .layer(security_headers());
+        for (uri, status, csp) in [
+            ("/api/thing", StatusCode::OK, DOCUMENT_CSP),
+            ("/nowhere", StatusCode::NOT_FOUND, DOCUMENT_CSP),
+            ("/page", StatusCode::OK, PAGE_CSP),
+        ] {
+            let req = Request::get(uri).body(Body::empty()).unwrap();
+            let resp = app.clone().oneshot(req).await.unwrap();
+            assert_eq!(resp.status(), status, "{uri}");
+            let h = resp.headers();
+            assert_eq!(h[header::CONTENT_SECURITY_POLICY], csp, "{uri}");
+            assert_eq!(h[header::X_FRAME_OPTIONS], "DENY", "{uri}");
+            assert_eq!(h[header::X_CONTENT_TYPE_OPTIONS], "nosniff", "{uri}");
+            assert_eq!(h[header::REFERRER_POLICY], "no-referrer", "{uri}");
+        }
+    }
 }

@@ -5,10 +5,16 @@
 use std::net::SocketAddr;
 
 use axum::extract::{Request, State};
-use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
+use axum::http::{HeaderMap, Method, StatusCode, header};
 use axum::middleware::Next;
-use axum::response::{IntoResponse, Response};
+use axum::response::{IntoResponse, Redirect, Response};
+use axum_extra::extract::cookie::{Cookie, CookieJar, SameSite};
+use axum_extra::headers::authorization::Bearer;
+use axum_extra::headers::{Authorization, HeaderMapExt};
+use hmac::{Hmac, KeyInit, Mac};
 use serde::Deserialize;
+use sha2::Sha256;
+use subtle::ConstantTimeEq;
 
 use super::AppState;
 use super::error::ApiError;
@@ -57,25 +63,36 @@ pub fn check_bind(addr: &SocketAddr, token: Option<&str>) -> Result<(), BindErro
     }
 }
 
-/// Compares without stopping at the first differing byte, so timing does not leak the token.
+/// Equal in constant time (for equal lengths; a length difference shows, a token's content
+/// does not).
 fn same(a: &[u8], b: &[u8]) -> bool {
-    a.len() == b.len() && a.iter().zip(b).fold(0u8, |acc, (x, y)| acc | (x ^ y)) == 0
+    a.ct_eq(b).into()
+}
+
+/// The login cookie's value: an HMAC of a fixed label keyed by the token, so the cookie never
+/// carries the token itself (a leaked cookie does not give the bearer token), it outlives a
+/// restart, and changing the token ends every session.
+pub fn session_value(token: &str) -> String {
+    let Ok(mut mac) = Hmac::<Sha256>::new_from_slice(token.as_bytes()) else {
+        // HMAC takes keys of any length; this branch cannot be reached.
+        return String::new();
+    };
+    mac.update(b"hilrig dashboard session v1");
+    mac.finalize()
+        .into_bytes()
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect()
 }
 
 fn presented(headers: &HeaderMap, token: &str) -> bool {
     let bearer = headers
-        .get(header::AUTHORIZATION)
-        .and_then(|v| v.to_str().ok())
-        .and_then(|v| v.strip_prefix("Bearer "))
-        .is_some_and(|v| same(v.trim().as_bytes(), token.as_bytes()));
+        .typed_get::<Authorization<Bearer>>()
+        .is_some_and(|a| same(a.token().as_bytes(), token.as_bytes()));
     bearer
-        || headers
-            .get_all(header::COOKIE)
-            .iter()
-            .filter_map(|v| v.to_str().ok())
-            .flat_map(|v| v.split(';'))
-            .filter_map(|kv| kv.trim().split_once('='))
-            .any(|(k, v)| k == COOKIE && same(v.as_bytes(), token.as_bytes()))
+        || CookieJar::from_headers(headers)
+            .get(COOKIE)
+            .is_some_and(|c| same(c.value().as_bytes(), session_value(token).as_bytes()))
 }
 
 fn loopback_host(headers: &HeaderMap) -> bool {
@@ -122,6 +139,66 @@ pub async fn require(State(state): State<AppState>, req: Request, next: Next) ->
     next.run(req).await
 }
 
+/// Why a request from a browser page is refused, if it is: a request that changes state, or a
+/// WebSocket upgrade, must come from the rig's own page. `Sec-Fetch-Site: cross-site` or
+/// `same-site`, or an `Origin` other than the one the request is addressed to, is refused.
+/// Clients that send neither header (curl, scripts) are not browsers and keep the other rules.
+pub fn cross_origin_refusal(method: &Method, headers: &HeaderMap) -> Option<String> {
+    let changes_state = !matches!(*method, Method::GET | Method::HEAD | Method::OPTIONS);
+    let upgrade = headers
+        .get(header::UPGRADE)
+        .and_then(|v| v.to_str().ok())
+        .is_some_and(|v| v.eq_ignore_ascii_case("websocket"));
+    if !changes_state && !upgrade {
+        return None;
+    }
+    if let Some(site) = headers.get("sec-fetch-site") {
+        let site = site.to_str().unwrap_or("unreadable");
+        if site.eq_ignore_ascii_case("cross-site") || site.eq_ignore_ascii_case("same-site") {
+            return Some(format!(
+                "refused by the same-origin rule: Sec-Fetch-Site is {site}; this rig takes \
+                 commands only from its own page"
+            ));
+        }
+    }
+    let origin = headers.get(header::ORIGIN)?;
+    let origin = origin.to_str().unwrap_or("unreadable");
+    let host = headers.get(header::HOST).and_then(|h| h.to_str().ok());
+    let own = host.is_some_and(|host| {
+        ["http://", "https://"].iter().any(|scheme| {
+            origin.len() == scheme.len() + host.len()
+                && origin[..scheme.len()].eq_ignore_ascii_case(scheme)
+                && origin[scheme.len()..].eq_ignore_ascii_case(host)
+        })
+    });
+    if own {
+        None
+    } else {
+        Some(format!(
+            "refused by the same-origin rule: Origin {origin} is not this rig's page (http://{}); \
+             other pages may not drive the rig",
+            host.unwrap_or("?")
+        ))
+    }
+}
+
+/// Middleware on every route: [`cross_origin_refusal`] as a 403.
+pub async fn same_origin(req: Request, next: Next) -> Response {
+    if let Some(why) = cross_origin_refusal(req.method(), req.headers()) {
+        return ApiError::new(StatusCode::FORBIDDEN, why).into_response();
+    }
+    next.run(req).await
+}
+
+/// Whether the browser reached us over TLS (directly or through a proxy that says so): the
+/// cookie is then `Secure`.
+fn over_tls(headers: &HeaderMap) -> bool {
+    headers
+        .get("x-forwarded-proto")
+        .and_then(|v| v.to_str().ok())
+        .is_some_and(|v| v.eq_ignore_ascii_case("https"))
+}
+
 /// The login form.
 #[derive(Deserialize)]
 pub struct Login {
@@ -129,40 +206,41 @@ pub struct Login {
     pub token: String,
 }
 
-/// `POST /api/login` (form `token=...`): sets the cookie and sends the browser to the page.
-pub async fn login(State(state): State<AppState>, form: axum::Form<Login>) -> Response {
+/// `POST /api/login` (form `token=...`): sets the session cookie and sends the browser to the
+/// page.
+pub async fn login(
+    State(state): State<AppState>,
+    headers: HeaderMap,
+    jar: CookieJar,
+    form: axum::Form<Login>,
+) -> Response {
     let Some(token) = state.token() else {
-        return (StatusCode::SEE_OTHER, [(header::LOCATION, "/")]).into_response();
+        return Redirect::to("/").into_response();
     };
     if !same(form.token.as_bytes(), token.as_bytes()) {
         return ApiError::new(StatusCode::UNAUTHORIZED, "wrong token").into_response();
     }
-    let cookie = format!("{COOKIE}={token}; Path=/; HttpOnly; SameSite=Strict");
-    let Ok(cookie) = HeaderValue::from_str(&cookie) else {
-        return ApiError::new(StatusCode::BAD_REQUEST, "token cannot be a cookie").into_response();
-    };
-    (
-        StatusCode::SEE_OTHER,
-        [
-            (header::SET_COOKIE, cookie),
-            (header::LOCATION, HeaderValue::from_static("/")),
-        ],
-    )
-        .into_response()
+    let cookie = Cookie::build((COOKIE, session_value(token)))
+        .path("/")
+        .http_only(true)
+        .same_site(SameSite::Strict)
+        .secure(over_tls(&headers));
+    (jar.add(cookie), Redirect::to("/")).into_response()
 }
 
 /// `POST /api/logout`: clears the cookie.
-pub async fn logout() -> Response {
-    let cookie = format!("{COOKIE}=; Path=/; HttpOnly; SameSite=Strict; Max-Age=0");
-    match HeaderValue::from_str(&cookie) {
-        Ok(v) => (StatusCode::NO_CONTENT, [(header::SET_COOKIE, v)]).into_response(),
-        Err(_) => StatusCode::NO_CONTENT.into_response(),
-    }
+pub async fn logout(jar: CookieJar) -> Response {
+    let gone = Cookie::build((COOKIE, ""))
+        .path("/")
+        .http_only(true)
+        .same_site(SameSite::Strict);
+    (StatusCode::NO_CONTENT, jar.remove(gone)).into_response()
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use axum::http::HeaderValue;
 
     #[test]
     fn loopback_needs_no_token_but_anything_else_does() {
@@ -210,11 +288,60 @@ mod tests {
         );
         assert!(!presented(&h, t));
         h.remove(header::AUTHORIZATION);
+        // The raw token is not a session.
         h.insert(
             header::COOKIE,
             HeaderValue::from_static("a=b; hilrig_token=0123456789abcdef"),
         );
+        assert!(!presented(&h, t));
+        let session = session_value(t);
+        assert_eq!(session.len(), 64);
+        assert!(!session.contains(t));
+        assert_ne!(session, session_value("0123456789abcdeX"));
+        h.insert(
+            header::COOKIE,
+            HeaderValue::from_str(&format!("a=b; hilrig_token={session}")).unwrap(),
+        );
         assert!(presented(&h, t));
+    }
+
+    #[test]
+    fn browsers_on_other_origins_may_not_change_anything() {
+        let post = Method::POST;
+        let mut h = HeaderMap::new();
+        h.insert(header::HOST, HeaderValue::from_static("127.0.0.1:8080"));
+        // curl: neither header.
+        assert_eq!(cross_origin_refusal(&post, &h), None);
+        h.insert(
+            header::ORIGIN,
+            HeaderValue::from_static("http://127.0.0.1:8080"),
+        );
+        assert_eq!(cross_origin_refusal(&post, &h), None);
+        h.insert("sec-fetch-site", HeaderValue::from_static("same-origin"));
+        assert_eq!(cross_origin_refusal(&post, &h), None);
+        for (origin, site) in [
+            ("http://evil.example", "cross-site"),
+            ("http://127.0.0.1:9999", "same-site"),
+            ("null", "cross-site"),
+        ] {
+            h.insert(header::ORIGIN, HeaderValue::from_str(origin).unwrap());
+            h.insert("sec-fetch-site", HeaderValue::from_static("same-origin"));
+            let why = cross_origin_refusal(&post, &h).unwrap();
+            assert!(why.contains("Origin"), "{why}");
+            h.remove(header::ORIGIN);
+            h.insert("sec-fetch-site", HeaderValue::from_str(site).unwrap());
+            let why = cross_origin_refusal(&post, &h).unwrap();
+            assert!(why.contains("Sec-Fetch-Site"), "{why}");
+        }
+        // A GET reads; only a WebSocket upgrade among GETs is held to the rule.
+        h.insert(
+            header::ORIGIN,
+            HeaderValue::from_static("http://evil.example"),
+        );
+        h.remove("sec-fetch-site");
+        assert_eq!(cross_origin_refusal(&Method::GET, &h), None);
+        h.insert(header::UPGRADE, HeaderValue::from_static("websocket"));
+        assert!(cross_origin_refusal(&Method::GET, &h).is_some());
     }
 
     #[test]

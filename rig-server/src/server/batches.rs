@@ -62,13 +62,34 @@ pub async fn create_batch(
 ) -> Result<Response, ApiError> {
     let plan: Plan = parse_json(&headers, &body, "batch plan")?;
     // Checked here, so a bad plan is a 422 whatever `create` does with it.
-    plan.expand().map_err(BatchError::from)?;
+    let slots = plan.expand().map_err(BatchError::from)?;
     let shared = &state.shared;
+    let board = plan.board_spec().map_err(BatchError::from)?;
+    shared.allowed_boards.check(&board, "board")?;
+    let mut over = Vec::new();
+    // Every slot of one (controller, scenario) has the same length; report each pair once.
+    let mut seen = std::collections::HashSet::new();
+    for slot in &slots {
+        if !seen.insert((slot.controller.clone(), slot.scenario.clone())) {
+            continue;
+        }
+        if let Ok(spec) = slot.config.check() {
+            let prefix = format!("{} × {}: ", slot.controller, slot.scenario);
+            over.extend(shared.limits.check_trial(&spec, &prefix));
+        }
+    }
+    if !over.is_empty() {
+        let names: Vec<&str> = over.iter().map(|f| f.field.as_str()).collect();
+        return Err(ApiError::invalid(
+            format!("batch over this rig's limits: {}", names.join(", ")),
+            over,
+        ));
+    }
     let status = {
-        // As for a single trial: under `running`, so an emergency stop is wholly before or after,
-        // and queuing is the explicit act that releases a latched stop.
-        let _running = lock(&shared.running);
-        lock(&shared.board).estop_latched = false;
+        // Queuing never touches the emergency stop: a latched stop holds the batch queued. The
+        // e-stop takes no lock held here before it acts.
+        let queued = lock(&shared.catalog).queued()?;
+        shared.limits.check_queue(queued, slots.len() as u64)?;
         let mut store = lock(&shared.batches);
         let id = store.create(&plan)?;
         // Held while the server lives, so `rig-server batch --resume` elsewhere cannot fly the

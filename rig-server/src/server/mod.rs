@@ -8,6 +8,8 @@ mod assets;
 mod auth;
 mod batches;
 mod error;
+mod estop;
+pub mod guard;
 mod presets;
 mod series;
 mod state;
@@ -16,7 +18,7 @@ mod ws;
 
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::Ordering;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 
@@ -29,12 +31,14 @@ use crate::batch::BatchStore;
 use crate::batch::runner::BatchLock;
 use crate::boards::BoardOptions;
 use crate::catalog::Catalog;
+use crate::config::BoardSpec;
 
-pub use auth::{BindError, COOKIE, check_bind};
+pub use auth::{BindError, COOKIE, check_bind, session_value};
 pub use error::ApiError;
 pub use state::{BoardState, LIVE_BUFFER, LinkCounters, LinkState};
 pub use worker::LiveMessage;
 
+use guard::{BoardAllowList, Limits};
 use state::{Shared, lock};
 
 /// `rig-server serve`.
@@ -50,8 +54,34 @@ pub struct ServeArgs {
     #[arg(long, env = "HILRIG_DATA_DIR")]
     pub data_dir: Option<PathBuf>,
     /// The STM32 image for `qemu` trials (default: HILRIG_QEMU_ELF or the xtask build).
-    #[arg(long)]
+    #[arg(long, env = "HILRIG_QEMU_ELF")]
     pub qemu_elf: Option<PathBuf>,
+    /// A serial port or TCP board clients may ask for, besides virtual, in-process and qemu
+    /// (repeatable, or comma-separated in the variable): `serial:/dev/ttyACM0` (any baud),
+    /// `tcp:127.0.0.1:5760`. Nothing else is opened for a client.
+    #[arg(long = "allow-board", env = "HILRIG_ALLOW_BOARD", value_delimiter = ',',
+          value_parser = parse_board)]
+    pub allow_board: Vec<BoardSpec>,
+    /// Most trials queued at once, single trials and batches together.
+    #[arg(long, default_value_t = Limits::default().max_queued)]
+    pub max_queued: u64,
+    /// Most control periods in one trial (duration × rate).
+    #[arg(long, default_value_t = Limits::default().max_periods)]
+    pub max_periods: u64,
+    /// Largest archive one trial may write, MiB (estimated before it is queued).
+    #[arg(long, default_value_t = Limits::default().max_archive_bytes >> 20)]
+    pub max_archive_mib: u64,
+    /// Free disk kept beyond a trial's archive, MiB: a trial that would leave less does not start.
+    #[arg(long, default_value_t = Limits::default().reserve_disk_bytes >> 20)]
+    pub reserve_disk_mib: u64,
+    /// Fly trials found queued at start at once, instead of holding the queue until someone
+    /// resumes it on the page (for a compute node with no motors).
+    #[arg(long)]
+    pub resume_queue: bool,
+}
+
+fn parse_board(s: &str) -> Result<BoardSpec, String> {
+    BoardSpec::parse(s.trim())
 }
 
 /// The platform's data directory for hilrig.
@@ -70,6 +100,27 @@ pub struct ServerConfig {
     pub token: Option<String>,
     /// How to start boards.
     pub board_opts: BoardOptions,
+    /// The boards clients may ask for.
+    pub allowed_boards: BoardAllowList,
+    /// Bounds on what clients may queue.
+    pub limits: Limits,
+    /// Fly what is queued at start without waiting for a resume.
+    pub resume_queue: bool,
+}
+
+impl ServerConfig {
+    /// A server on `data_dir` with the defaults: no token, the default boards and limits, the
+    /// queue held at start.
+    pub fn new(data_dir: PathBuf) -> Self {
+        Self {
+            data_dir,
+            token: None,
+            board_opts: BoardOptions::default(),
+            allowed_boards: BoardAllowList::default(),
+            limits: Limits::default(),
+            resume_queue: false,
+        }
+    }
 }
 
 /// The handlers' state; clones share one server.
@@ -102,6 +153,28 @@ impl AppState {
             board.board = name;
             board.hello = serde_json::from_value(hello).ok();
         }
+        // The latch as the last process left it: an emergency stop outlives a restart.
+        let latch = catalog.estop_latch()?;
+        if latch.latched {
+            tracing::warn!(
+                "the emergency stop is latched (since {} ms, by {}: {}); nothing arms until it \
+                 is released",
+                latch.changed_ms,
+                latch.by,
+                latch.note
+            );
+        }
+        let paused = queued > 0 && !config.resume_queue;
+        if paused {
+            tracing::warn!(
+                "{queued} trial(s) were queued when rig-server stopped; the queue is held until \
+                 someone resumes it (the page's Resume, POST /api/queue/resume)"
+            );
+            board.paused_reason = Some(format!(
+                "rig-server restarted with {queued} trial(s) queued; resume to fly them"
+            ));
+        }
+        board.estop = Some(latch.clone());
         let (live, _) = broadcast::channel(LIVE_BUFFER);
         let (kick, kicked) = std::sync::mpsc::sync_channel(1);
         let shared = Arc::new(Shared {
@@ -112,6 +185,10 @@ impl AppState {
             data_dir: config.data_dir,
             token: config.token,
             board_opts: config.board_opts,
+            allowed_boards: config.allowed_boards,
+            limits: config.limits,
+            estop: Arc::new(AtomicBool::new(latch.latched)),
+            paused: AtomicBool::new(paused),
             live,
             board: Mutex::new(board),
             running: Mutex::new(None),
@@ -123,6 +200,11 @@ impl AppState {
             .name("trial-worker".into())
             .spawn(move || worker::run(for_worker, kicked))
             .context("starting the trial worker thread")?;
+        let for_watch = Arc::clone(&shared);
+        std::thread::Builder::new()
+            .name("estop-watch".into())
+            .spawn(move || estop::watch(&for_watch))
+            .context("starting the emergency-stop watcher")?;
         Ok(Self {
             shared,
             worker: Arc::new(Mutex::new(Some(handle))),
@@ -143,19 +225,31 @@ impl AppState {
         self.shared.live.subscribe()
     }
 
+    /// Tell the running trial to stop (the engine disarms the board at its next period) and
+    /// the worker to take nothing more. Returns at once; [`AppState::shutdown`] also waits.
+    pub fn stop_flying(&self) {
+        self.shared.shutdown.store(true, Ordering::SeqCst);
+        if let Some(r) = lock(&self.shared.running).as_ref() {
+            r.ctl.shutting_down.store(true, Ordering::SeqCst);
+            r.ctl.stop.store(true, Ordering::SeqCst);
+        }
+        self.shared.kick();
+    }
+
     /// Stop the running trial (the engine disarms the board), leave the queue for the next start,
     /// and wait for the worker to exit.
     pub fn shutdown(&self) {
-        self.shared.shutdown.store(true, Ordering::Relaxed);
-        if let Some(r) = lock(&self.shared.running).as_ref() {
-            r.ctl.stop.store(true, Ordering::Relaxed);
-        }
-        self.shared.kick();
+        self.stop_flying();
         if let Some(h) = lock(&self.worker).take() {
             let _ = h.join();
         }
         // Nothing of ours flies any more: a CLI runner (or the next server) may take them.
         lock(&self.shared.batch_locks).clear();
+    }
+
+    /// Whether the emergency stop is latched.
+    pub fn estop_latched(&self) -> bool {
+        self.shared.estop_latched()
     }
 }
 
@@ -200,7 +294,10 @@ pub fn app(state: AppState) -> Router {
         .route("/trials/{id}/mcap", get(api::trial_mcap))
         .route("/trials/{id}/series", get(series::trial_series))
         .route("/trials/{id}/stop", post(api::stop_trial))
-        .route("/estop", post(api::estop))
+        .route("/estop", post(estop::press))
+        .route("/estop/release", post(estop::release))
+        .route("/queue/resume", post(estop::resume))
+        .route("/queue/pause", post(estop::pause))
         .route("/board", get(api::board))
         .route("/presets", get(presets::presets))
         .route(
@@ -221,11 +318,22 @@ pub fn app(state: AppState) -> Router {
     Router::new()
         .nest("/api", api)
         .merge(assets::router())
+        // Outermost: a page on another origin is refused before anything else runs.
+        .layer(axum::middleware::from_fn(auth::same_origin))
+        .layer(assets::security_headers())
         .with_state(state)
 }
 
+/// How long HTTP clients get to finish after a stop signal, once the trial is told to stop.
+const DRAIN: std::time::Duration = std::time::Duration::from_secs(3);
+
 /// Run the server until Ctrl-C / SIGTERM. Prints `LISTENING http://ADDR` on stdout once bound.
+///
+/// On the first signal the running trial is told to stop before anything else (the engine
+/// disarms the board at its next period), then HTTP clients get [`DRAIN`] to finish; a second
+/// signal exits at once.
 pub fn serve(args: ServeArgs) -> anyhow::Result<()> {
+    use std::future::IntoFuture;
     check_bind(&args.bind, args.token.as_deref())?;
     let data_dir = args.data_dir.clone().unwrap_or_else(default_data_dir);
     eprintln!("data directory: {}", data_dir.display());
@@ -233,16 +341,33 @@ pub fn serve(args: ServeArgs) -> anyhow::Result<()> {
     if let Some(elf) = &args.qemu_elf {
         board_opts.qemu_elf = elf.clone();
     }
+    let limits = Limits {
+        max_queued: args.max_queued,
+        max_periods: args.max_periods,
+        max_archive_bytes: args.max_archive_mib.saturating_mul(1 << 20),
+        reserve_disk_bytes: args.reserve_disk_mib.saturating_mul(1 << 20),
+    };
+    let allowed_boards = BoardAllowList::with(&args.allow_board);
+    let names: Vec<String> = allowed_boards
+        .entries()
+        .iter()
+        .map(ToString::to_string)
+        .collect();
+    eprintln!("boards clients may ask for: {}", names.join(", "));
     let state = AppState::start(ServerConfig {
-        data_dir,
         token: args.token.clone(),
         board_opts,
+        allowed_boards,
+        limits,
+        resume_queue: args.resume_queue,
+        ..ServerConfig::new(data_dir)
     })?;
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
         .build()
         .context("starting the async runtime")?;
+    let stopping = Arc::new(tokio::sync::Notify::new());
     let result = rt.block_on(async {
         let listener = tokio::net::TcpListener::bind(args.bind)
             .await
@@ -253,17 +378,46 @@ pub fn serve(args: ServeArgs) -> anyhow::Result<()> {
         if args.token.is_some() {
             eprintln!("the API needs the token (Bearer header, or log in on the page)");
         }
-        axum::serve(listener, app(state.clone()))
-            .with_graceful_shutdown(shutdown_signal())
-            .await
-            .context("serving")
+        let on_signal = {
+            let state = state.clone();
+            let stopping = Arc::clone(&stopping);
+            async move {
+                stop_signal().await;
+                // The motors first: HTTP clients wait.
+                state.stop_flying();
+                eprintln!(
+                    "shutting down: the running trial is told to stop and disarm; \
+                     a second Ctrl-C or SIGTERM exits at once"
+                );
+                stopping.notify_one();
+                tokio::spawn(async {
+                    stop_signal().await;
+                    eprintln!("second stop signal: exiting now");
+                    std::process::exit(130);
+                });
+            }
+        };
+        let served = axum::serve(listener, app(state.clone())).with_graceful_shutdown(on_signal);
+        let drain_deadline = async {
+            stopping.notified().await;
+            tokio::time::sleep(DRAIN).await;
+        };
+        tokio::select! {
+            r = served.into_future() => r.context("serving"),
+            () = drain_deadline => {
+                eprintln!("HTTP clients still open after {} s; closing them", DRAIN.as_secs());
+                Ok(())
+            }
+        }
     });
-    eprintln!("shutting down: stopping the running trial");
     state.shutdown();
+    // Connections the drain left open are dropped with the runtime, without waiting on them.
+    rt.shutdown_background();
     result
 }
 
-async fn shutdown_signal() {
+/// The first Ctrl-C or SIGTERM.
+async fn stop_signal() {
     let ctrl_c = async {
         let _ = tokio::signal::ctrl_c().await;
     };

@@ -1,19 +1,21 @@
 //! What the handlers and the worker share.
 
 use std::path::PathBuf;
-use std::sync::atomic::AtomicBool;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard, PoisonError};
 
 use axum::extract::ws::Utf8Bytes;
 use serde::Serialize;
 use tokio::sync::broadcast;
 
+use crate::abort::AbortCode;
 use crate::batch::BatchStore;
 use crate::batch::runner::BatchLock;
 use crate::boards::BoardOptions;
 use crate::catalog::Catalog;
 use crate::engine::{TrialControl, TrialReport};
 
+use super::guard::{BoardAllowList, Limits};
 use super::worker::LiveMessage;
 
 /// Live messages buffered per viewer; a viewer further behind skips ahead (the trial never waits).
@@ -71,8 +73,16 @@ pub struct BoardState {
     pub failsafe: bool,
     /// The board reports its own emergency-stop latch set.
     pub board_estop: bool,
-    /// The emergency stop is latched: nothing flies until a trial is queued explicitly.
+    /// The emergency stop is latched: nothing arms until a person releases it
+    /// (`POST /api/estop/release`, `rig-server estop release`); kept across restarts.
     pub estop_latched: bool,
+    /// When the latch last changed and who changed it.
+    pub estop: Option<crate::catalog::EstopLatch>,
+    /// The queue is held: queued trials wait for `POST /api/queue/resume` (after a restart that
+    /// found work queued, after a release of the emergency stop, or on request).
+    pub queue_paused: bool,
+    /// Why the queue is held.
+    pub paused_reason: Option<String>,
     /// The trial on the board.
     pub running_trial: Option<String>,
     /// Period reached and periods planned of the running trial.
@@ -95,6 +105,9 @@ impl BoardState {
             failsafe: false,
             board_estop: false,
             estop_latched: false,
+            estop: None,
+            queue_paused: false,
+            paused_reason: None,
             running_trial: None,
             progress: None,
             last_rtt_us: None,
@@ -104,23 +117,19 @@ impl BoardState {
     }
 
     /// The engine disarmed the board (or could not reach it) at the end of a trial.
-    pub fn after_trial(&mut self, r: &TrialReport, estopped: bool) {
+    pub fn after_trial(&mut self, r: &TrialReport) {
         if r.hello.is_some() {
             self.hello = r.hello;
         }
-        let reason = r.abort_reason.as_deref().unwrap_or("");
+        let code = r.abort_code;
         // The flag from the board's last answer (set per sample by the worker), or silence.
-        self.failsafe |= reason.contains("stopped answering");
-        self.link = if reason.starts_with("link lost")
-            || reason.starts_with("opening board")
-            || self.failsafe
-        {
+        self.failsafe |= code == Some(AbortCode::BoardSilent);
+        self.link = if code.is_some_and(AbortCode::loses_the_link) || self.failsafe {
             LinkState::Lost
         } else {
             LinkState::Idle
         };
         self.armed = false;
-        self.estop_latched |= estopped;
         self.running_trial = None;
         self.counters = Some(LinkCounters {
             frames_sent: r.frames_sent,
@@ -161,6 +170,15 @@ pub struct Shared {
     pub token: Option<String>,
     /// How to start boards.
     pub board_opts: BoardOptions,
+    /// The boards clients may ask for.
+    pub allowed_boards: BoardAllowList,
+    /// Bounds on what clients may queue.
+    pub limits: Limits,
+    /// The emergency-stop latch. Set first, before any lock is taken; every trial the worker
+    /// flies checks it each period and before arming; only a release clears it.
+    pub estop: Arc<AtomicBool>,
+    /// The queue is held (see [`BoardState::queue_paused`]).
+    pub paused: AtomicBool,
     /// Live messages, serialised once.
     pub live: broadcast::Sender<Utf8Bytes>,
     /// Board panel.
@@ -188,5 +206,23 @@ impl Shared {
 
     pub(super) fn new_board_state() -> BoardState {
         BoardState::new()
+    }
+
+    /// Whether the emergency stop is latched.
+    pub fn estop_latched(&self) -> bool {
+        self.estop.load(Ordering::SeqCst)
+    }
+
+    /// Hold the queue, saying why.
+    pub fn pause(&self, why: &str) {
+        self.paused.store(true, Ordering::SeqCst);
+        lock(&self.board).paused_reason = Some(why.to_string());
+    }
+
+    /// Let queued trials fly again.
+    pub fn unpause(&self) {
+        self.paused.store(false, Ordering::SeqCst);
+        lock(&self.board).paused_reason = None;
+        self.kick();
     }
 }

@@ -9,6 +9,7 @@ use std::time::Duration;
 use axum::extract::ws::Utf8Bytes;
 use serde::Serialize;
 
+use crate::abort::{Abort, AbortCode};
 use crate::catalog::{CatalogStatus, TrialRow};
 use crate::engine::{LiveSample, TrialControl, TrialReport};
 
@@ -52,6 +53,8 @@ pub enum LiveMessage<'a> {
         status: CatalogStatus,
         /// Why it was aborted.
         abort_reason: Option<&'a str>,
+        /// Why it was aborted, as a stable code.
+        abort_code: Option<AbortCode>,
         /// Its metrics.
         report: Option<&'a TrialReport>,
     },
@@ -59,8 +62,20 @@ pub enum LiveMessage<'a> {
     Estop {
         /// The trial it stopped.
         stopped_trial: Option<&'a str>,
-        /// Queued trials it cancelled.
-        aborted_queued: &'a [String],
+        /// Queued trials it holds (they stay queued until a release and a resume).
+        queued: u64,
+    },
+    /// The emergency stop was released; the queue stays held until it is resumed.
+    EstopReleased {
+        /// Queued trials waiting for a resume.
+        queued: u64,
+    },
+    /// The queue was held or let go.
+    Queue {
+        /// Held.
+        paused: bool,
+        /// Why, when held.
+        reason: Option<&'a str>,
     },
 }
 
@@ -76,7 +91,25 @@ pub fn run(shared: Arc<Shared>, kick: std::sync::mpsc::Receiver<()>) {
     while !shared.shutdown.load(Ordering::Relaxed) {
         match take_next(&shared) {
             Some((row, ctl)) => {
-                fly(&shared, &row, &ctl);
+                // A panic in the trial (the engine, a board adapter, the recorder) must not take
+                // the worker with it: the engine's guard has told the board to disarm while
+                // unwinding; here the trial is recorded as aborted and the worker goes on.
+                let flown = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                    fly(&shared, &row, &ctl);
+                }));
+                if let Err(panic) = flown {
+                    let what = panic_message(panic.as_ref());
+                    finish_failed(
+                        &shared,
+                        &row.id,
+                        &Abort::new(
+                            AbortCode::Panic,
+                            format!(
+                                "the trial's thread panicked: {what}; the board was told to disarm"
+                            ),
+                        ),
+                    );
+                }
                 *lock(&shared.running) = None;
             }
             None => match kick.recv_timeout(POLL) {
@@ -91,8 +124,9 @@ pub fn run(shared: Arc<Shared>, kick: std::sync::mpsc::Receiver<()>) {
 /// control installed, never one in between.
 fn take_next(shared: &Shared) -> Option<(TrialRow, Arc<TrialControl>)> {
     let mut running = lock(&shared.running);
-    if lock(&shared.board).estop_latched {
-        // Nothing flies after an emergency stop until someone queues a trial explicitly.
+    if shared.estop_latched() || shared.paused.load(Ordering::SeqCst) {
+        // Queued work stays queued: nothing flies while the emergency stop is latched or the
+        // queue is held.
         return None;
     }
     let owned: Vec<String> = lock(&shared.batch_locks)
@@ -107,7 +141,7 @@ fn take_next(shared: &Shared) -> Option<(TrialRow, Arc<TrialControl>)> {
             return None;
         }
     };
-    let ctl = std::sync::Arc::new(crate::engine::TrialControl::default());
+    let ctl = Arc::new(TrialControl::with_estop(Arc::clone(&shared.estop)));
     *running = Some(Running {
         id: row.id.clone(),
         ctl: Arc::clone(&ctl),
@@ -128,10 +162,29 @@ fn fly(shared: &Shared, row: &TrialRow, ctl: &TrialControl) {
         Ok(s) => s,
         Err(e) => {
             // Only possible if the rules changed since it was queued (a resumed queue).
-            finish_failed(shared, id, &format!("configuration no longer valid: {e}"));
+            let a = Abort::new(
+                AbortCode::Config,
+                format!("configuration no longer valid: {e}"),
+            );
+            finish_failed(shared, id, &a);
             return;
         }
     };
+    if !shared.allowed_boards.allows(&spec.board) {
+        let a = Abort::new(
+            AbortCode::BoardOpen,
+            format!(
+                "board {} is not allowed on this rig any more (rig-server serve --allow-board)",
+                spec.board
+            ),
+        );
+        finish_failed(shared, id, &a);
+        return;
+    }
+    if let Err(e) = shared.limits.check_disk(&spec, &shared.mcap_dir) {
+        finish_failed(shared, id, &Abort::new(AbortCode::Resources, e));
+        return;
+    }
     shared.broadcast(&LiveMessage::Started {
         trial_id: id,
         board: &row.board,
@@ -169,10 +222,7 @@ fn fly(shared: &Shared, row: &TrialRow, ctl: &TrialControl) {
             let r = &outcome.report;
             // Board state first: whoever sees the trial finished in the catalog must also see
             // the board disarmed.
-            {
-                let mut b = lock(&shared.board);
-                b.after_trial(r, ctl.estop.load(Ordering::Relaxed));
-            }
+            lock(&shared.board).after_trial(r);
             if let Err(e) = lock(&shared.catalog).finish(&outcome) {
                 tracing::error!("recording trial {id}: {e}");
             }
@@ -180,28 +230,44 @@ fn fly(shared: &Shared, row: &TrialRow, ctl: &TrialControl) {
                 trial_id: id,
                 status: r.status.into(),
                 abort_reason: r.abort_reason.as_deref(),
+                abort_code: r.abort_code,
                 report: Some(r),
             });
         }
-        Err(e) => finish_failed(shared, id, &format!("{e:#}")),
+        Err(e) => finish_failed(
+            shared,
+            id,
+            &Abort::new(AbortCode::Archive, format!("{e:#}")),
+        ),
     }
 }
 
-fn finish_failed(shared: &Shared, id: &str, reason: &str) {
-    tracing::error!("trial {id}: {reason}");
+/// What a panic said, if it said it as text.
+fn panic_message(panic: &(dyn std::any::Any + Send)) -> String {
+    panic
+        .downcast_ref::<&str>()
+        .map(|s| (*s).to_string())
+        .or_else(|| panic.downcast_ref::<String>().cloned())
+        .unwrap_or_else(|| "a panic without a message".into())
+}
+
+fn finish_failed(shared: &Shared, id: &str, abort: &Abort) {
+    let reason = abort.message.as_str();
+    tracing::error!("trial {id}: {abort}");
     {
         let mut b = lock(&shared.board);
         b.link = LinkState::Lost;
         b.armed = false;
         b.running_trial = None;
     }
-    if let Err(e) = lock(&shared.catalog).abort(id, reason) {
+    if let Err(e) = lock(&shared.catalog).abort(id, abort) {
         tracing::error!("recording trial {id}: {e}");
     }
     shared.broadcast(&LiveMessage::Finished {
         trial_id: id,
         status: CatalogStatus::Aborted,
         abort_reason: Some(reason),
+        abort_code: Some(abort.code),
         report: None,
     });
 }

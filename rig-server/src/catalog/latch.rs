@@ -1,0 +1,114 @@
+//! The emergency-stop latch as the catalog keeps it: one row, so a latch outlives the process
+//! that set it (a restart, a crash, `kill -9`) and every process on the data directory — the
+//! server, `rig-server batch`, `rig-server estop` — sees the same one.
+
+use rusqlite::params;
+use serde::Serialize;
+
+use super::{Catalog, CatalogError, now_ms};
+
+/// The latch and who last changed it.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+pub struct EstopLatch {
+    /// Latched: nothing arms until a person releases it.
+    pub latched: bool,
+    /// When it last changed, ms since the Unix epoch (0: never).
+    pub changed_ms: i64,
+    /// Who changed it (`api`, `cli`, ...).
+    pub by: String,
+    /// Why, as they said.
+    pub note: String,
+}
+
+impl Catalog {
+    /// The latch as stored.
+    pub fn estop_latch(&self) -> Result<EstopLatch, CatalogError> {
+        self.conn
+            .query_row(
+                "SELECT latched, changed_ms, by, note FROM estop WHERE id = 1",
+                [],
+                |r| {
+                    Ok(EstopLatch {
+                        latched: r.get::<_, i64>(0)? != 0,
+                        changed_ms: r.get(1)?,
+                        by: r.get(2)?,
+                        note: r.get(3)?,
+                    })
+                },
+            )
+            .map_err(|e| self.sql(e))
+    }
+
+    /// Set or release the latch; returns what is now stored.
+    pub fn set_estop_latch(
+        &self,
+        latched: bool,
+        by: &str,
+        note: &str,
+    ) -> Result<EstopLatch, CatalogError> {
+        self.conn
+            .execute(
+                "UPDATE estop SET latched = ?1, changed_ms = ?2, by = ?3, note = ?4 WHERE id = 1",
+                params![i64::from(latched), now_ms(), by, note],
+            )
+            .map_err(|e| self.sql(e))?;
+        self.estop_latch()
+    }
+}
+
+/// Follow the latch of the catalog in `dir` into `flag` every `every` until `stop` is set: a
+/// press anywhere on the data directory (the server, `rig-server estop press`) stops this
+/// process's trials. Only latches; releasing is for the process that releases.
+pub fn follow_latch(
+    dir: &std::path::Path,
+    flag: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    every: std::time::Duration,
+) -> Result<std::thread::JoinHandle<()>, CatalogError> {
+    use std::sync::atomic::Ordering;
+    let catalog = Catalog::open(dir)?;
+    if catalog.estop_latch()?.latched {
+        flag.store(true, Ordering::SeqCst);
+    }
+    let spawned = std::thread::Builder::new()
+        .name("estop-follow".into())
+        .spawn(move || {
+            while !stop.load(Ordering::SeqCst) {
+                if catalog.estop_latch().is_ok_and(|l| l.latched) {
+                    flag.store(true, Ordering::SeqCst);
+                }
+                std::thread::sleep(every);
+            }
+        });
+    spawned.map_err(CatalogError::Thread)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_latch_is_released_until_set_and_survives_reopening() {
+        let dir = tempfile::tempdir().unwrap();
+        let c = Catalog::open(dir.path()).unwrap();
+        assert!(!c.estop_latch().unwrap().latched);
+        let set = c.set_estop_latch(true, "api", "operator").unwrap();
+        assert!(set.latched);
+        assert!(set.changed_ms > 0);
+        drop(c);
+        let c = Catalog::open(dir.path()).unwrap();
+        let l = c.estop_latch().unwrap();
+        assert_eq!(
+            (l.latched, l.by.as_str(), l.note.as_str()),
+            (true, "api", "operator")
+        );
+        assert!(!c.set_estop_latch(false, "cli", "released").unwrap().latched);
+        assert!(
+            !Catalog::open(dir.path())
+                .unwrap()
+                .estop_latch()
+                .unwrap()
+                .latched
+        );
+    }
+}

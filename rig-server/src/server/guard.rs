@@ -1,0 +1,283 @@
+//! What the operator lets clients ask for: which boards the server may open, and how much a
+//! client may queue. Both are set on the server's command line, never by a request.
+
+use std::path::Path;
+
+use axum::http::StatusCode;
+
+use crate::config::{BoardSpec, FieldError, TrialSpec};
+
+use super::error::ApiError;
+
+/// Boards a client may name. `virtual`, `in-process` and `qemu` open nothing the client chose
+/// (a process of ours, or the server's own STM32 image); a serial port or a TCP endpoint is a
+/// device or a host, so it must be named by the operator (`--allow-board`).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct BoardAllowList {
+    entries: Vec<BoardSpec>,
+}
+
+impl Default for BoardAllowList {
+    fn default() -> Self {
+        Self {
+            entries: vec![BoardSpec::Virtual, BoardSpec::InProcess, BoardSpec::Qemu],
+        }
+    }
+}
+
+impl BoardAllowList {
+    /// The defaults and `extra`.
+    pub fn with(extra: &[BoardSpec]) -> Self {
+        let mut l = Self::default();
+        for b in extra {
+            if !l.entries.contains(b) {
+                l.entries.push(b.clone());
+            }
+        }
+        l
+    }
+
+    /// Exactly `entries` (an operator who wants no QEMU, say).
+    pub fn only(entries: Vec<BoardSpec>) -> Self {
+        Self { entries }
+    }
+
+    /// The entries, as the operator wrote them.
+    pub fn entries(&self) -> &[BoardSpec] {
+        &self.entries
+    }
+
+    /// Whether `board` may be opened. A serial port is allowed by its path at any baud rate; a
+    /// TCP board by its exact `host:port`.
+    pub fn allows(&self, board: &BoardSpec) -> bool {
+        self.entries.iter().any(|e| match (e, board) {
+            (BoardSpec::Serial { path: a, .. }, BoardSpec::Serial { path: b, .. }) => a == b,
+            (a, b) => a == b,
+        })
+    }
+
+    /// A 403 naming the rule, or nothing.
+    pub fn check(&self, board: &BoardSpec, field: &str) -> Result<(), ApiError> {
+        if self.allows(board) {
+            return Ok(());
+        }
+        let allowed: Vec<String> = self.entries.iter().map(ToString::to_string).collect();
+        Err(ApiError::new(
+            StatusCode::FORBIDDEN,
+            format!(
+                "{field}: board {board} is not allowed on this rig (allowed: {}); a serial or TCP \
+                 board is opened only when the operator names it when starting the server \
+                 (`rig-server serve --allow-board {board}`)",
+                allowed.join(", ")
+            ),
+        ))
+    }
+}
+
+/// Rough size of one period in a trial's MCAP file (zstd chunks), bytes: the largest measured
+/// over the built-in scenarios with realistic sensors, rounded up.
+pub const ARCHIVE_BYTES_PER_PERIOD: u64 = 400;
+
+/// Bounds on what clients may ask for. Defaults fit a small machine; the operator raises them
+/// on the command line.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Limits {
+    /// Queued trials at most, all batches and single trials together.
+    pub max_queued: u64,
+    /// Control periods of one trial at most (`duration_s × rate_hz`).
+    pub max_periods: u64,
+    /// One trial's archive at most, bytes (estimated from its periods before it is queued).
+    pub max_archive_bytes: u64,
+    /// Free disk kept beyond a trial's archive, bytes: a trial that would leave less does not
+    /// start.
+    pub reserve_disk_bytes: u64,
+}
+
+impl Default for Limits {
+    fn default() -> Self {
+        Self {
+            max_queued: 10_000,
+            // 30 minutes at 1 kHz.
+            max_periods: 1_800_000,
+            max_archive_bytes: 1 << 30,
+            reserve_disk_bytes: 256 << 20,
+        }
+    }
+}
+
+fn mib(bytes: u64) -> String {
+    format!("{:.0} MiB", bytes as f64 / f64::from(1u32 << 20))
+}
+
+impl Limits {
+    /// The archive a trial of `spec` may write, bytes (an upper estimate).
+    pub fn archive_estimate(spec: &TrialSpec) -> u64 {
+        spec.periods().saturating_mul(ARCHIVE_BYTES_PER_PERIOD)
+    }
+
+    /// The bad fields of one trial, each naming the limit and the flag that sets it.
+    pub fn check_trial(&self, spec: &TrialSpec, prefix: &str) -> Vec<FieldError> {
+        let mut errs = Vec::new();
+        let periods = spec.periods();
+        if periods > self.max_periods {
+            errs.push(FieldError {
+                field: format!("{prefix}duration_s"),
+                message: format!(
+                    "{} s at {} Hz is {periods} control periods; this rig allows at most {} \
+                     per trial (rig-server serve --max-periods)",
+                    spec.duration_s, spec.rate_hz, self.max_periods
+                ),
+            });
+        } else if Self::archive_estimate(spec) > self.max_archive_bytes {
+            errs.push(FieldError {
+                field: format!("{prefix}duration_s"),
+                message: format!(
+                    "the trial's archive would be about {}; this rig allows at most {} per trial \
+                     (rig-server serve --max-archive-mib)",
+                    mib(Self::archive_estimate(spec)),
+                    mib(self.max_archive_bytes)
+                ),
+            });
+        }
+        errs
+    }
+
+    /// A 429 if `adding` more trials would pass the queue cap.
+    pub fn check_queue(&self, queued: u64, adding: u64) -> Result<(), ApiError> {
+        if queued.saturating_add(adding) <= self.max_queued {
+            return Ok(());
+        }
+        Err(ApiError::new(
+            StatusCode::TOO_MANY_REQUESTS,
+            format!(
+                "the queue holds {queued} trial(s); {adding} more would pass this rig's cap of {} \
+                 (rig-server serve --max-queued)",
+                self.max_queued
+            ),
+        ))
+    }
+
+    /// Why a trial of `spec` may not start for lack of disk under `dir`, if it may not.
+    pub fn check_disk(&self, spec: &TrialSpec, dir: &Path) -> Result<(), String> {
+        let need = Self::archive_estimate(spec).saturating_add(self.reserve_disk_bytes);
+        let free = free_bytes(dir).map_err(|e| {
+            format!(
+                "cannot tell the free disk space under {}: {e}",
+                dir.display()
+            )
+        })?;
+        if free < need {
+            return Err(format!(
+                "not enough free disk under {}: {} free, the trial needs up to {} for its \
+                 archive and {} kept free",
+                dir.display(),
+                mib(free),
+                mib(Self::archive_estimate(spec)),
+                mib(self.reserve_disk_bytes)
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// Bytes an unprivileged writer may still use on the file system holding `dir`.
+pub fn free_bytes(dir: &Path) -> std::io::Result<u64> {
+    let st = nix::sys::statvfs::statvfs(dir).map_err(std::io::Error::from)?;
+    #[allow(clippy::useless_conversion)] // the field types differ between platforms
+    Ok(u64::from(st.blocks_available()).saturating_mul(u64::from(st.fragment_size())))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::TrialConfig;
+
+    fn spec(duration_s: f64, rate_hz: f64) -> TrialSpec {
+        TrialConfig {
+            duration_s: Some(duration_s),
+            rate_hz: Some(rate_hz),
+            ..TrialConfig::default()
+        }
+        .check()
+        .unwrap()
+    }
+
+    #[test]
+    fn only_the_operators_serial_and_tcp_boards_are_allowed() {
+        let l = BoardAllowList::default();
+        for b in ["virtual", "in-process", "qemu"] {
+            assert!(l.allows(&BoardSpec::parse(b).unwrap()), "{b}");
+        }
+        for b in [
+            "serial:/dev/watchdog",
+            "serial:/dev/ttyACM0",
+            "tcp:127.0.0.1:22",
+        ] {
+            let spec = BoardSpec::parse(b).unwrap();
+            assert!(!l.allows(&spec), "{b}");
+            let e = l.check(&spec, "board").unwrap_err();
+            assert_eq!(e.status, StatusCode::FORBIDDEN);
+            assert!(e.message.contains("--allow-board"), "{}", e.message);
+        }
+        let l = BoardAllowList::with(&[
+            BoardSpec::parse("serial:/dev/ttyACM0@115200").unwrap(),
+            BoardSpec::parse("tcp:127.0.0.1:5760").unwrap(),
+        ]);
+        assert!(l.allows(&BoardSpec::parse("serial:/dev/ttyACM0@921600").unwrap()));
+        assert!(!l.allows(&BoardSpec::parse("serial:/dev/ttyACM1").unwrap()));
+        assert!(l.allows(&BoardSpec::parse("tcp:127.0.0.1:5760").unwrap()));
+        assert!(!l.allows(&BoardSpec::parse("tcp:127.0.0.1:5761").unwrap()));
+        let only = BoardAllowList::only(vec![BoardSpec::InProcess]);
+        assert!(!only.allows(&BoardSpec::Qemu));
+    }
+
+    #[test]
+    fn an_hour_at_4_khz_is_over_the_default_limits_and_names_the_flag() {
+        let l = Limits::default();
+        assert!(l.check_trial(&spec(3.5, 1000.0), "").is_empty());
+        let e = l.check_trial(&spec(3600.0, 4000.0), "");
+        assert_eq!(e.len(), 1);
+        assert_eq!(e[0].field, "duration_s");
+        assert!(e[0].message.contains("--max-periods"), "{}", e[0].message);
+        let small = Limits {
+            max_archive_bytes: 1 << 20,
+            ..Limits::default()
+        };
+        let e = small.check_trial(&spec(60.0, 1000.0), "controllers[0]: ");
+        assert_eq!(e[0].field, "controllers[0]: duration_s");
+        assert!(
+            e[0].message.contains("--max-archive-mib"),
+            "{}",
+            e[0].message
+        );
+    }
+
+    #[test]
+    fn the_queue_cap_counts_what_is_queued_and_what_is_added() {
+        let l = Limits {
+            max_queued: 10,
+            ..Limits::default()
+        };
+        assert!(l.check_queue(4, 6).is_ok());
+        let e = l.check_queue(4, 7).unwrap_err();
+        assert_eq!(e.status, StatusCode::TOO_MANY_REQUESTS);
+        assert!(l.check_queue(u64::MAX, 1).is_err());
+    }
+
+    #[test]
+    fn a_disk_too_small_for_the_archive_refuses_the_trial() {
+        let dir = tempfile::tempdir().unwrap();
+        let free = free_bytes(dir.path()).unwrap();
+        assert!(free > 0);
+        let l = Limits::default();
+        assert!(l.check_disk(&spec(1.0, 1000.0), dir.path()).is_ok());
+        let greedy = Limits {
+            reserve_disk_bytes: free.saturating_add(1 << 30),
+            ..Limits::default()
+        };
+        let e = greedy
+            .check_disk(&spec(1.0, 1000.0), dir.path())
+            .unwrap_err();
+        assert!(e.contains("not enough free disk"), "{e}");
+    }
+}
