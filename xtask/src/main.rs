@@ -4,6 +4,8 @@
 //! - `firmware`: build the STM32 image (hardware and QEMU flavours).
 //! - `fuzz [SECONDS]`: build (and optionally run) the protocol decoder's fuzz target.
 
+#![forbid(unsafe_code)]
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, ExitCode};
 use std::time::Instant;
@@ -174,6 +176,19 @@ fn test() -> Result {
             "warnings",
         ])
         .env("CARGO_TARGET_DIR", root.join("target/stm32/qemu")))?;
+    // firmware-core's target-only code (its one `unsafe` block is ARM-only) is linted for the
+    // target too.
+    run(Command::new(cargo()).current_dir(&root).args([
+        "clippy",
+        "-p",
+        "firmware-core",
+        "--target",
+        TARGET,
+        "--locked",
+        "--",
+        "-D",
+        "warnings",
+    ]))?;
     let elf = firmware()?;
     run(Command::new(cargo())
         .current_dir(&root)

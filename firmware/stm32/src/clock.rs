@@ -25,17 +25,19 @@ pub fn init(rcc: &RCC, flash: &FLASH) {
 
     // Voltage scale 1 is required above 144 MHz.
     rcc.apb1enr().modify(|_, w| w.pwren().set_bit());
-    // SAFETY: PWR_CR.VOS (bit 14) = 1, scale 1; the other bits keep their reset values.
+    // SAFETY: PWR::ptr is the peripheral's fixed, always-mapped address, and nothing else uses
+    // PWR (the `Peripherals` singleton's PWR is never taken).
     let pwr = unsafe { &*stm32f4::stm32f405::PWR::ptr() };
+    // SAFETY: PWR_CR.VOS (bit 14) = 1, scale 1; the other bits keep the values read.
     pwr.cr()
         .modify(|r, w| unsafe { w.bits(r.bits() | (1 << 14)) });
 
     // PLL: VCO = 8 MHz / M(4) × N(168) = 336 MHz (2 MHz at the VCO input, as RM0090 advises
     // for the least jitter); SYSCLK = VCO / P(2) = 168 MHz, USB = VCO / Q(7) = 48 MHz.
-    // SAFETY: RM0090 RCC_PLLCFGR encoding: PLLM [5:0], PLLN [14:6], PLLP [17:16] = 0b00 (÷2),
-    // PLLSRC (bit 22) = HSE, PLLQ [27:24]; the reserved bits keep their reset values.
     const FIELDS: u32 = 0x3f | (0x1ff << 6) | (0b11 << 16) | (1 << 22) | (0xf << 24);
     const VALUE: u32 = 4 | (168 << 6) | (1 << 22) | (7 << 24);
+    // SAFETY: RM0090 RCC_PLLCFGR encoding: PLLM [5:0], PLLN [14:6], PLLP [17:16] = 0b00 (÷2),
+    // PLLSRC (bit 22) = HSE, PLLQ [27:24]; the reserved bits keep their reset values.
     rcc.pllcfgr()
         .modify(|r, w| unsafe { w.bits((r.bits() & !FIELDS) | VALUE) });
     rcc.cr().modify(|_, w| w.pllon().set_bit());
@@ -49,9 +51,11 @@ pub fn init(rcc: &RCC, flash: &FLASH) {
     while flash.acr().read().bits() & 0xf != 5 {}
 
     // AHB ÷1, APB1 ÷4 (PPRE1 = 0b101), APB2 ÷2 (PPRE2 = 0b100), then SYSCLK from PLL (SW = 0b10).
-    // SAFETY: RM0090 RCC_CFGR encoding.
+    // SAFETY: RM0090 RCC_CFGR encoding: PPRE2 [15:13] = 0b100, PPRE1 [12:10] = 0b101, HPRE,
+    // SW and the MCO/RTC fields 0 as at reset.
     rcc.cfgr()
         .write(|w| unsafe { w.bits((0b100 << 13) | (0b101 << 10)) });
+    // SAFETY: RCC_CFGR.SW [1:0] = 0b10 (PLL); the other bits keep the values just written.
     rcc.cfgr()
         .modify(|r, w| unsafe { w.bits((r.bits() & !0b11) | 0b10) });
     while (rcc.cfgr().read().bits() >> 2) & 0b11 != 0b10 {}

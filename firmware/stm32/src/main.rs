@@ -8,6 +8,7 @@
 
 #![no_std]
 #![no_main]
+#![deny(clippy::undocumented_unsafe_blocks)]
 
 mod clock;
 mod pwm;

@@ -35,30 +35,41 @@ pub fn init(rcc: &RCC, gpioa: &GPIOA, usart: &USART1) {
 
     // PA9, PA10: alternate function, AF7; pull-up on RX so an unplugged line idles high instead
     // of producing framing-error noise.
-    // SAFETY (all `bits` writes below): RM0090 field encodings, no reserved bit set.
+    // Each raw `bits` write below is unsafe only because the value is unchecked against the
+    // register's fields; each is RM0090's encoding for the fields it names, and every other
+    // bit keeps what it read (or its reset value), so no reserved bit is set.
+    // SAFETY: GPIOA_MODER MODER9/MODER10 (bits 18–21) = 0b10 each; other pins untouched.
     gpioa
         .moder()
         .modify(|r, w| unsafe { w.bits((r.bits() & !(0xf << 18)) | (0b1010 << 18)) });
+    // SAFETY: GPIOA_OSPEEDR OSPEEDR9/OSPEEDR10 (bits 18–21) = 0b11 each.
     gpioa
         .ospeedr()
         .modify(|r, w| unsafe { w.bits(r.bits() | (0b1111 << 18)) });
+    // SAFETY: GPIOA_PUPDR PUPDR10 (bits 20–21) = 0b01, pull-up.
     gpioa
         .pupdr()
         .modify(|r, w| unsafe { w.bits((r.bits() & !(0b11 << 20)) | (0b01 << 20)) });
+    // SAFETY: GPIOA_AFRH AFRH9/AFRH10 (bits 4–11) = 7 (AF7) each.
     gpioa
         .afrh()
         .modify(|r, w| unsafe { w.bits((r.bits() & !(0xff << 4)) | (0x77 << 4)) });
 
+    // SAFETY: USART_BRR is the 16-bit mantissa:fraction divisor `brr` computes.
     usart
         .brr()
         .write(|w| unsafe { w.bits(brr(clock::APB2_HZ, BAUD)) });
+    // SAFETY: USART_CR2 = 0: one stop bit, no clock output, no LIN, as at reset.
     usart.cr2().write(|w| unsafe { w.bits(0) });
+    // SAFETY: USART_CR3 = 0: no flow control, DMA or IrDA, as at reset.
     usart.cr3().write(|w| unsafe { w.bits(0) });
+    // SAFETY: USART_CR1: UE, TE, RE, RXNEIE (bits 13, 3, 2, 5); 8N1, oversampling by 16.
     usart
         .cr1()
         .write(|w| unsafe { w.bits(CR1_UE | CR1_TE | CR1_RE | CR1_RXNEIE) });
 
-    // SAFETY: the handler below only touches USART1 and the ring's producer side.
+    // SAFETY: unmasking can break a critical section that relies on USART1 being masked; none
+    // does. The handler below only touches USART1 and the ring's producer side.
     unsafe { NVIC::unmask(Interrupt::USART1) };
 }
 
@@ -72,14 +83,16 @@ pub fn write(usart: &USART1, bytes: &[u8]) {
         if !cfg!(feature = "qemu") {
             while usart.sr().read().bits() & SR_TXE == 0 {}
         }
+        // SAFETY: USART_DR.DR [8:0] takes a data byte; the upper bits are reserved and 0.
         usart.dr().write(|w| unsafe { w.bits(u16::from(b)) });
     }
 }
 
 #[interrupt]
 fn USART1() {
-    // SAFETY: the main loop only writes DR (transmit) and reads SR; reading DR here is what
-    // clears RXNE and, after the SR read, any overrun/framing/noise flag.
+    // SAFETY: USART1::ptr is the peripheral's fixed, always-mapped address. The main loop only
+    // writes DR (transmit) and reads SR; reading DR here is what clears RXNE and, after the SR
+    // read, any overrun/framing/noise flag, so the two never undo each other's access.
     let usart = unsafe { &*USART1::ptr() };
     if cfg!(feature = "qemu") {
         // QEMU raises this interrupt for RXNE only and models no overrun or line errors, and an

@@ -2,6 +2,8 @@
 //! pseudo-terminal or TCP. `rig-server` runs it when no board is named — through its own
 //! binary (`rig-server board-virtual`), so the rig never depends on a second build artefact.
 
+#![forbid(unsafe_code)]
+
 mod link;
 pub mod pty;
 

@@ -1,5 +1,7 @@
 //! `firmware-virtual`: the virtual board as a program of its own.
 
+#![forbid(unsafe_code)]
+
 use clap::Parser;
 
 fn main() -> anyhow::Result<()> {
