@@ -57,7 +57,8 @@ pub const PAGE_CSP: &str = "default-src 'none'; script-src 'self'; style-src 'se
 pub const DOCUMENT_CSP: &str = "default-src 'none'; style-src 'unsafe-inline'; \
      object-src 'none'; base-uri 'none'; form-action 'none'; frame-ancestors 'none'";
 
-/// Insert the security headers `resp` lacks; `csp` is its policy unless it has one.
+/// Insert whichever of the security headers `headers` lacks; `csp` is the policy unless it
+/// already has one.
 fn add_security_headers(headers: &mut HeaderMap, csp: &'static str) {
     let wanted: [(HeaderName, &'static str); 4] = [
         (header::CONTENT_SECURITY_POLICY, csp),
