@@ -143,6 +143,16 @@ pub struct TrialReport {
     pub settle_time_s: Option<f64>,
     /// RMS attitude error after onset, deg.
     pub rms_error_deg: f64,
+    /// Peak error of the board's own attitude estimate (`q_est` of its answers) after onset,
+    /// deg: the measure a flight log gives. `None` when no answer carried one.
+    #[serde(default)]
+    pub peak_error_est_deg: Option<f64>,
+    /// RMS error of the board's estimate after onset, deg.
+    #[serde(default)]
+    pub rms_error_est_deg: Option<f64>,
+    /// Settling time of the board's estimate into the 2° band, s.
+    #[serde(default)]
+    pub settle_time_est_s: Option<f64>,
     /// Σ‖τ‖²·T after onset.
     pub effort: f64,
     /// Largest ‖τ‖, N·m.
@@ -444,6 +454,8 @@ fn fly(lp: &mut Loop<'_>, session: &mut Session<'_>, mut plant: Plant) {
     let truth_mode = spec.estimator == EstimatorMode::Truth;
     let mut faults = FaultInjector::new(spec.link_faults, spec.seed);
     let mut metrics = MetricsAccumulator::new(spec.scenario.onset_secs);
+    // The same metrics on the board's own estimate, as a flight log records it.
+    let mut metrics_est = MetricsAccumulator::new(spec.scenario.onset_secs);
     let mut input = if spec.ideal_actuators {
         ActuatorInput::Torque([0.0; 3])
     } else {
@@ -666,6 +678,17 @@ fn fly(lp: &mut Loop<'_>, session: &mut Session<'_>, mut plant: Plant) {
             saturated,
             dt,
         );
+        if let Some(r) = &reply {
+            // The estimate the board formed from the sample of time t (the reply to period k).
+            metrics_est.push(
+                t,
+                r.q_est.to_quat().map(f64::from),
+                [0.0; 3],
+                torque_cmd,
+                saturated,
+                dt,
+            );
+        }
         lp.report.periods = k + 1;
 
         if lp.sink.wants_periods() {
@@ -752,6 +775,14 @@ fn fly(lp: &mut Loop<'_>, session: &mut Session<'_>, mut plant: Plant) {
         .settle_time_s
         .map(|s| if s.abs() < 1e-9 { 0.0 } else { s });
     lp.report.rms_error_deg = m.rms_error_deg;
+    let e = metrics_est.finish();
+    if e.samples > 0 {
+        lp.report.peak_error_est_deg = Some(e.peak_error_deg);
+        lp.report.rms_error_est_deg = Some(e.rms_error_deg);
+        lp.report.settle_time_est_s = e
+            .settle_time_s
+            .map(|s| if s.abs() < 1e-9 { 0.0 } else { s });
+    }
     lp.report.effort = m.effort;
     lp.report.max_torque_nm = m.max_torque_nm;
     lp.report.saturated_s = m.saturated_s;

@@ -62,3 +62,43 @@ fn identical_seeds_give_identical_trials() {
     assert_eq!(a.rms_error_deg, b.rms_error_deg);
     assert_eq!(a.effort, b.effort);
 }
+
+/// The board's own estimate is measured beside the truth, as the paper's flight log measured it.
+#[test]
+fn the_estimate_is_measured_beside_the_truth() {
+    // Truth estimator: the board's estimate is the state it was sent, quantised to i16 on the
+    // wire, so both measures agree to a small fraction of a degree.
+    let r = fly("clf", "paper-exp1", 1000.0);
+    let est = r.peak_error_est_deg.expect("answers carry an estimate");
+    assert!(
+        (est - r.peak_error_deg).abs() < 0.05,
+        "truth {} vs estimate {est}",
+        r.peak_error_deg
+    );
+    assert!(r.rms_error_est_deg.is_some());
+    // Madgwick on realistic sensors: the estimate's tilt error (gyro bias) differs from the
+    // truth's, and the report keeps both.
+    let spec = TrialConfig {
+        board: Some("in-process".into()),
+        controller: Some("clf".into()),
+        scenario: Some("paper-exp2".into()),
+        sensors: Some("realistic".into()),
+        ..TrialConfig::default()
+    }
+    .check()
+    .unwrap();
+    let mut link = InProcessLink::new(rig_server::boards::in_process_info());
+    let r = run_trial(&spec, &mut link, &TrialControl::default(), &mut NullSink);
+    assert_eq!(r.status, TrialStatus::Completed, "{r:?}");
+    let est = r.peak_error_est_deg.unwrap();
+    assert!(est.is_finite() && est > 0.0);
+    assert!(
+        (est - r.peak_error_deg).abs() > 1e-3,
+        "the estimate is not the truth: {est} vs {}",
+        r.peak_error_deg
+    );
+    eprintln!(
+        "paper-exp2, clf, realistic sensors: peak {:.3}° true, {est:.3}° as the board saw it",
+        r.peak_error_deg
+    );
+}
