@@ -486,12 +486,15 @@ async function showTrial(id, otherId) {
   kvTable($("#t-config"), [
     ["controller", t.controller], ["scenario", t.scenario], ["board", t.board], ["seed", String(t.seed)],
     ["rate", `${t.rate_hz} Hz`], ["length", `${t.duration_s} s`], ["queued", when(t.created_ms)],
-    ["finished", when(t.finished_ms)], ["abort reason", t.abort_reason || "—"],
+    ["finished", when(t.finished_ms)],
+    ["abort reason", t.abort_reason ? `${t.abort_reason}${t.abort_code ? ` (${t.abort_code})` : ""}` : "—"],
     ["firmware", r.hello ? `${r.hello.board} ${r.hello.firmware_version.join(".")}` : "—"],
   ]);
   kvTable($("#t-metrics"), [
     ["peak error", `${fmt(r.peak_error_deg, 3)} °`], ["settle time", r.settle_time_s == null ? "never" : `${fmt(r.settle_time_s, 3)} s`],
-    ["RMS error", `${fmt(r.rms_error_deg, 3)} °`], ["effort Σ‖τ‖²T", fmt(r.effort, 9)],
+    ["RMS error", `${fmt(r.rms_error_deg, 3)} °`],
+    ["peak / RMS error as the board saw it", `${fmt(r.peak_error_est_deg, 3)} / ${fmt(r.rms_error_est_deg, 3)} °`],
+    ["effort Σ‖τ‖²T", fmt(r.effort, 9)],
     ["max torque", `${fmt(r.max_torque_nm, 5)} N·m`], ["saturated", `${fmt(r.saturated_s, 3)} s`],
     ["periods", String(r.periods ?? "—")], ["deadline misses", String(r.deadline_misses ?? "—")],
     ["RTT p50 / p99", `${fmt(r.rtt_us_p50, 0)} / ${fmt(r.rtt_us_p99, 0)} µs`],
