@@ -376,6 +376,37 @@ impl Catalog {
         Ok(())
     }
 
+    /// Run `f` in one transaction on this connection: many inserts cost one commit (queuing
+    /// ten thousand trials one commit each takes ~15 s of the catalog; in one, a fraction of a
+    /// second). Rolled back if `f` fails.
+    pub fn in_transaction<T, E: From<CatalogError>>(
+        &self,
+        f: impl FnOnce(&Self) -> Result<T, E>,
+    ) -> Result<T, E> {
+        let tx = self.conn.unchecked_transaction().map_err(|e| self.sql(e))?;
+        let out = f(self)?;
+        tx.commit().map_err(|e| self.sql(e))?;
+        Ok(out)
+    }
+
+    /// Record attempt `attempt` of a batch's slot as trial `trial_id` (the batch tables live in
+    /// the same file; see `batch::store`).
+    pub fn record_attempt(
+        &self,
+        trial_id: &str,
+        batch_id: &str,
+        slot: u32,
+        attempt: u32,
+    ) -> Result<(), CatalogError> {
+        self.conn
+            .execute(
+                "INSERT INTO batch_attempts (trial_id, batch_id, slot, attempt) VALUES (?1, ?2, ?3, ?4)",
+                params![trial_id, batch_id, slot, attempt],
+            )
+            .map_err(|e| self.sql(e))?;
+        Ok(())
+    }
+
     /// Create a batch (for the batch runner; trials then name it in [`NewTrial::batch_id`]).
     pub fn create_batch(
         &self,

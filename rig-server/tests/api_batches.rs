@@ -258,3 +258,49 @@ async fn a_restart_resumes_an_interrupted_batch() {
     assert_eq!(v["reruns"], 1);
     state.shutdown();
 }
+
+/// Queuing a large batch takes the catalog for a while; the emergency stop must not wait for it.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_estop_latches_at_once_while_a_large_batch_is_being_queued() {
+    let dir = tempfile::tempdir().unwrap();
+    let (app, state) = start(dir.path());
+    let req = Request::post("/api/queue/pause")
+        .body(Body::empty())
+        .unwrap();
+    assert_eq!(send(&app, req).await.0, StatusCode::OK);
+    let mut plan = small_plan();
+    plan["seeds"] = json!(4000); // 8000 trials
+    let creating = {
+        let app = app.clone();
+        tokio::spawn(async move {
+            let t0 = Instant::now();
+            let (s, v) = post_plan(&app, &plan).await;
+            (s, v["total"].clone(), t0.elapsed())
+        })
+    };
+    tokio::time::sleep(Duration::from_millis(30)).await;
+    let pressed = Instant::now();
+    let estop = {
+        let app = app.clone();
+        tokio::spawn(async move {
+            let req = Request::post("/api/estop").body(Body::empty()).unwrap();
+            send(&app, req).await.0
+        })
+    };
+    while !state.estop_latched() {
+        assert!(
+            pressed.elapsed() < Duration::from_millis(200),
+            "the e-stop waited for the batch"
+        );
+        tokio::task::yield_now().await;
+    }
+    let latched_after = pressed.elapsed();
+    let (s, total, took) = creating.await.unwrap();
+    assert_eq!(s, StatusCode::CREATED);
+    assert_eq!(total, 8000);
+    assert_eq!(estop.await.unwrap(), StatusCode::OK);
+    eprintln!(
+        "queuing 8000 trials took {took:?}; the e-stop latched {latched_after:?} after the press"
+    );
+    state.shutdown();
+}

@@ -90,6 +90,24 @@ pub struct BatchStore {
     data_dir: PathBuf,
 }
 
+fn enqueue(
+    catalog: &Catalog,
+    batch_id: &str,
+    trial_id: &str,
+    config: &TrialConfig,
+) -> Result<(), BatchError> {
+    let spec = config
+        .check()
+        .map_err(|e| BatchError::Json(format!("slot configuration of trial {trial_id}: {e}")))?;
+    catalog.enqueue(&NewTrial {
+        id: trial_id,
+        config,
+        spec: &spec,
+        batch_id: Some(batch_id),
+    })?;
+    Ok(())
+}
+
 fn config_json(c: &TrialConfig) -> Result<String, BatchError> {
     serde_json::to_string(c).map_err(|e| BatchError::Json(e.to_string()))
 }
@@ -269,53 +287,34 @@ impl BatchStore {
         for t in self.trials(batch_id)? {
             by_slot.entry(t.slot).or_default().push(t);
         }
-        for (slot, config) in slots {
-            let attempts = by_slot.remove(&slot).unwrap_or_default();
-            for orphan in attempts.iter().filter(|t| t.status.is_none()) {
-                self.enqueue(batch_id, &orphan.trial_id, &config)?;
-            }
-            let has_result_or_pending = attempts.iter().any(|t| {
-                matches!(
-                    t.status,
-                    None | Some(
-                        CatalogStatus::Completed
-                            | CatalogStatus::Crashed
-                            | CatalogStatus::Queued
-                            | CatalogStatus::Running
+        // One transaction on the catalog's connection for every attempt and trial row.
+        let catalog = &self.catalog;
+        catalog.in_transaction(|catalog| -> Result<(), BatchError> {
+            for (slot, config) in slots {
+                let attempts = by_slot.remove(&slot).unwrap_or_default();
+                for orphan in attempts.iter().filter(|t| t.status.is_none()) {
+                    enqueue(catalog, batch_id, &orphan.trial_id, &config)?;
+                }
+                let has_result_or_pending = attempts.iter().any(|t| {
+                    matches!(
+                        t.status,
+                        None | Some(
+                            CatalogStatus::Completed
+                                | CatalogStatus::Crashed
+                                | CatalogStatus::Queued
+                                | CatalogStatus::Running
+                        )
                     )
-                )
-            });
-            let next = attempts.iter().map(|t| t.attempt).max().unwrap_or(0) + 1;
-            if !has_result_or_pending && next <= MAX_ATTEMPTS {
-                let trial_id = crate::trial::new_trial_id();
-                self.conn
-                    .execute(
-                        "INSERT INTO batch_attempts (trial_id, batch_id, slot, attempt) VALUES (?1, ?2, ?3, ?4)",
-                        params![trial_id, batch_id, slot, next],
-                    )
-                    .map_err(|e| self.sql(e))?;
-                self.enqueue(batch_id, &trial_id, &config)?;
+                });
+                let next = attempts.iter().map(|t| t.attempt).max().unwrap_or(0) + 1;
+                if !has_result_or_pending && next <= MAX_ATTEMPTS {
+                    let trial_id = crate::trial::new_trial_id();
+                    catalog.record_attempt(&trial_id, batch_id, slot, next)?;
+                    enqueue(catalog, batch_id, &trial_id, &config)?;
+                }
             }
-        }
-        Ok(())
-    }
-
-    fn enqueue(
-        &self,
-        batch_id: &str,
-        trial_id: &str,
-        config: &TrialConfig,
-    ) -> Result<(), BatchError> {
-        let spec = config.check().map_err(|e| {
-            BatchError::Json(format!("slot configuration of trial {trial_id}: {e}"))
-        })?;
-        self.catalog.enqueue(&NewTrial {
-            id: trial_id,
-            config,
-            spec: &spec,
-            batch_id: Some(batch_id),
-        })?;
-        Ok(())
+            Ok(())
+        })
     }
 
     fn slot_configs(&self, batch_id: &str) -> Result<Vec<(u32, TrialConfig)>, BatchError> {
