@@ -57,6 +57,9 @@ pub struct TrialConfig {
     /// Faults injected on the host side of the link.
     #[serde(default)]
     pub link_faults: LinkFaults,
+    /// A calibrated vehicle (`rig-server calibrate` writes one; `--vehicle FILE` reads it):
+    /// sets the plant and, through `SetVehicle`, the board. Unset keys keep Table 1.
+    pub vehicle: Option<crate::vehicle::VehicleProfile>,
 }
 
 /// CLF parameter overrides.
@@ -251,6 +254,8 @@ pub struct TrialSpec {
     pub poll_idle: bool,
     /// Link faults.
     pub link_faults: LinkFaults,
+    /// The calibrated vehicle, if the trial names one (else Table 1).
+    pub vehicle: Option<crate::vehicle::Vehicle>,
 }
 
 impl TrialSpec {
@@ -387,6 +392,7 @@ impl TrialConfig {
             } else {
                 self.link_faults
             },
+            vehicle: self.vehicle.or(base.vehicle),
         }
     }
 
@@ -562,6 +568,17 @@ impl TrialConfig {
             c.bad("link_faults", "drop_pct + corrupt_pct exceeds 100");
         }
 
+        let vehicle = match &self.vehicle {
+            None => None,
+            Some(p) => match p.check("vehicle.") {
+                Ok(v) => Some(v),
+                Err(errs) => {
+                    c.0.extend(errs);
+                    None
+                }
+            },
+        };
+
         if !c.0.is_empty() {
             return Err(ConfigErrors(c.0));
         }
@@ -583,6 +600,7 @@ impl TrialConfig {
             pin_cpu: self.pin_cpu,
             poll_idle,
             link_faults: f,
+            vehicle,
         })
     }
 }

@@ -17,6 +17,7 @@ pub mod qemu;
 pub mod server;
 pub mod session;
 pub mod trial;
+pub mod vehicle;
 
 /// The rig's version, recorded in every archive.
 pub const RIG_VERSION: &str = env!("CARGO_PKG_VERSION");
@@ -31,6 +32,10 @@ pub fn plant_config(spec: &config::TrialSpec) -> plant_model::PlantConfig {
         config::SensorPreset::Ideal => plant_model::SensorParams::ideal(),
         config::SensorPreset::Realistic => plant_model::SensorParams::realistic(),
     };
+    if let Some(v) = &spec.vehicle {
+        v.apply(&mut c);
+    }
+    // The trial's own lag wins over the profile's.
     if let Some(tau) = spec.motor_time_constant_s {
         c.motors.time_constant_secs = tau;
     }

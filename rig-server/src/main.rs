@@ -124,6 +124,9 @@ struct TrialArgs {
     /// The QEMU image (default: HILRIG_QEMU_ELF or the xtask build).
     #[arg(long)]
     qemu_elf: Option<PathBuf>,
+    /// A vehicle profile (TOML, as `rig-server calibrate` writes): sets the plant and the board.
+    #[arg(long, value_name = "FILE")]
+    vehicle: Option<PathBuf>,
 }
 
 #[derive(Args)]
@@ -229,6 +232,9 @@ impl TrialArgs {
             motor_time_constant_s: self.motor_time_constant_s,
             ..TrialConfig::default()
         };
+        if let Some(p) = &self.vehicle {
+            over.vehicle = Some(read_vehicle(p)?);
+        }
         over.clf.delta = self.clf_delta;
         over.clf.rho = self.clf_rho.clone();
         let f = base.link_faults;
@@ -240,6 +246,18 @@ impl TrialArgs {
         };
         Ok(over.over(base))
     }
+}
+
+/// A vehicle profile file; its name defaults to the file's stem.
+fn read_vehicle(path: &std::path::Path) -> anyhow::Result<rig_server::vehicle::VehicleProfile> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let mut p = rig_server::vehicle::VehicleProfile::from_toml(&text)
+        .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    if p.name.is_none() {
+        p.name = path.file_stem().map(|s| s.to_string_lossy().into_owned());
+    }
+    Ok(p)
 }
 
 fn main() -> ExitCode {

@@ -133,6 +133,15 @@ pub fn run(
         hello_json: String::new(),
         extra: [("board".to_string(), board_name.clone())]
             .into_iter()
+            .chain(spec.vehicle.as_ref().map(|v| {
+                (
+                    "vehicle".to_string(),
+                    v.profile
+                        .name
+                        .clone()
+                        .unwrap_or_else(|| "unnamed profile".into()),
+                )
+            }))
             .collect(),
     };
     // The recorder's thread first, so that it does not share a pinned trial's CPU.

@@ -202,3 +202,73 @@ fn a_mask_left_moved_by_a_killed_rig_is_restored_by_the_next_pinned_trial() {
     assert!(!kept.exists(), "the kept value is used up");
     assert_eq!(std::fs::read_to_string(WQ).unwrap(), before, "restored");
 }
+
+/// A calibrated vehicle reaches both sides: the plant hovers at the profile's rotor speed, and
+/// the board (told through `SetVehicle`) commands the profile's PWM for it. With Table 1 on
+/// either side the two would disagree by ~1800 rpm or ~2 % duty.
+#[test]
+fn a_vehicle_profile_sets_the_plant_and_the_boards_mixer() {
+    let profile = rig_server::vehicle::VehicleProfile::from_toml(
+        r#"
+        name = "bench-quad"
+        kappa1_n_per_rpm2 = 7.0e-9
+        pwm_slope_pct_per_rpm = 0.0011
+        pwm_intercept_pct = 4.0
+        [provenance]
+        files = ["stand-run-1.csv"]
+        "#,
+    )
+    .unwrap();
+    let spec = TrialConfig {
+        board: Some("virtual".into()),
+        controller: Some("clf-no-attenuation".into()),
+        scenario: Some("paper-exp2".into()),
+        sensors: Some("ideal".into()),
+        estimator: Some("truth".into()),
+        duration_s: Some(0.4),
+        vehicle: Some(profile),
+        ..TrialConfig::default()
+    }
+    .check()
+    .unwrap();
+    let hover_rpm = (0.308f64 * 9.81 / (4.0 * 7.0e-9)).sqrt();
+    let hover_pwm = 0.0011 * hover_rpm + 4.0;
+    let opts = BoardOptions::with_rig_binary(env!("CARGO_BIN_EXE_rig-server"));
+    let dir = tempfile::tempdir().unwrap();
+    let outcome = rig_server::trial::run(
+        &spec,
+        "vehicle",
+        dir.path(),
+        &opts,
+        &TrialControl::default(),
+        None,
+    )
+    .unwrap();
+    assert_eq!(
+        outcome.report.status,
+        TrialStatus::Completed,
+        "{:?}",
+        outcome.report
+    );
+    let archive = hilrig_archive::read_trial(&outcome.mcap).unwrap();
+    assert!(archive.metadata.config_json.contains("stand-run-1.csv"));
+    assert_eq!(
+        archive.metadata.extra.get("vehicle").map(String::as_str),
+        Some("bench-quad")
+    );
+    // Before the onset (0.5 s), after the rotors settle: hovering on the profile's numbers.
+    let late = &archive.periods[archive.periods.len() - 1];
+    for rpm in late.truth.rotor_rpm {
+        assert!(
+            (rpm - hover_rpm).abs() < 0.01 * hover_rpm,
+            "rotor at {rpm}, hover {hover_rpm}"
+        );
+    }
+    let pwm = late.actuators.as_ref().unwrap().pwm_pct;
+    for p in pwm {
+        assert!(
+            (p - hover_pwm).abs() < 0.3,
+            "board commands {p} %, the profile's hover is {hover_pwm} %"
+        );
+    }
+}

@@ -1,0 +1,260 @@
+//! A vehicle profile: the calibrated numbers of one quadrotor (what `rig-server calibrate`
+//! writes), applied to the plant and, through `SetVehicle`, to the board — so the controller's
+//! mixer and the simulated vehicle come from the same numbers. What a profile leaves out keeps
+//! the paper's Table 1 value.
+
+use serde::{Deserialize, Serialize};
+
+use plant_model::{MotorParams, PwmLaw, VehicleParams};
+
+use crate::config::FieldError;
+
+/// A profile as written (TOML file, `vehicle` table of a trial or plan, JSON in the API).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct VehicleProfile {
+    /// A name for the record (the file's stem when read with `--vehicle`).
+    pub name: Option<String>,
+    /// Thrust coefficient κ1: thrust = κ1 w², N/rpm².
+    pub kappa1_n_per_rpm2: Option<f64>,
+    /// Reaction-torque coefficient κ2: |τ| = κ2 w², N·m/rpm².
+    pub kappa2_nm_per_rpm2: Option<f64>,
+    /// PWM law Pw = a·w + b: a, %/rpm.
+    pub pwm_slope_pct_per_rpm: Option<f64>,
+    /// PWM law: b, %.
+    pub pwm_intercept_pct: Option<f64>,
+    /// Lowest usable rotor speed, rpm.
+    pub rpm_min: Option<f64>,
+    /// Highest usable rotor speed, rpm.
+    pub rpm_max: Option<f64>,
+    /// ESC + rotor first-order time constant, s.
+    pub motor_time_constant_s: Option<f64>,
+    /// diag(J) about body x, y, z, kg·m².
+    pub inertia_diag_kg_m2: Option<[f64; 3]>,
+    /// Mass, kg.
+    pub mass_kg: Option<f64>,
+    /// Centre to rotor axis, m.
+    pub arm_length_m: Option<f64>,
+    /// Where the numbers came from (input files and their hashes, tool version); kept as is.
+    pub provenance: Option<serde_json::Value>,
+    /// How good each fit is (standard errors, R²); kept as is.
+    pub quality: Option<serde_json::Value>,
+}
+
+/// A profile, checked and filled from Table 1.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Vehicle {
+    /// The rigid body and rotor coefficients.
+    pub params: VehicleParams,
+    /// The ESC law.
+    pub pwm_law: PwmLaw,
+    /// The rotor speed range (and lag, if the profile gives one).
+    pub motors: MotorParams,
+    /// Whether the profile set the lag (a trial's own `motor_time_constant_s` still wins).
+    pub sets_time_constant: bool,
+    /// The profile as given, for the archive's metadata.
+    pub profile: VehicleProfile,
+}
+
+impl VehicleProfile {
+    /// Parse a profile file's text.
+    pub fn from_toml(text: &str) -> Result<Self, String> {
+        toml::from_str(text).map_err(|e| e.to_string())
+    }
+
+    /// Check every value; errors name `prefix` + the key (`vehicle.kappa1_n_per_rpm2`).
+    pub fn check(&self, prefix: &str) -> Result<Vehicle, Vec<FieldError>> {
+        let mut errs = Vec::new();
+        let mut bad = |key: &str, message: String| {
+            errs.push(FieldError {
+                field: format!("{prefix}{key}"),
+                message,
+            })
+        };
+        let mut positive = |key: &str, v: Option<f64>, default: f64| match v {
+            None => default,
+            Some(x) if x.is_finite() && x > 0.0 => x,
+            Some(x) => {
+                bad(key, format!("{x} must be a finite number > 0"));
+                default
+            }
+        };
+        let d = VehicleParams::default();
+        let dl = PwmLaw::default();
+        let dm = MotorParams::default();
+        let mut params = VehicleParams {
+            kappa1_n_per_rpm2: positive(
+                "kappa1_n_per_rpm2",
+                self.kappa1_n_per_rpm2,
+                d.kappa1_n_per_rpm2,
+            ),
+            kappa2_nm_per_rpm2: positive(
+                "kappa2_nm_per_rpm2",
+                self.kappa2_nm_per_rpm2,
+                d.kappa2_nm_per_rpm2,
+            ),
+            mass_kg: positive("mass_kg", self.mass_kg, d.mass_kg),
+            arm_length_m: positive("arm_length_m", self.arm_length_m, d.arm_length_m),
+            ..d
+        };
+        let slope = positive(
+            "pwm_slope_pct_per_rpm",
+            self.pwm_slope_pct_per_rpm,
+            dl.slope,
+        );
+        let rpm_max = positive("rpm_max", self.rpm_max, dm.rpm_max);
+        if let Some(j) = self.inertia_diag_kg_m2 {
+            for (axis, x) in ["x", "y", "z"].iter().zip(j) {
+                if !(x.is_finite() && x > 0.0) {
+                    bad(
+                        "inertia_diag_kg_m2",
+                        format!("J{axis} = {x} must be a finite number > 0"),
+                    );
+                }
+            }
+            if errs_ok(&j) {
+                params.inertia_diag_kg_m2 = j;
+            }
+        }
+        let intercept = match self.pwm_intercept_pct {
+            None => dl.intercept,
+            Some(x) if x.is_finite() && x.abs() < 100.0 => x,
+            Some(x) => {
+                bad("pwm_intercept_pct", format!("{x} % is outside (−100, 100)"));
+                dl.intercept
+            }
+        };
+        let rpm_min = match self.rpm_min {
+            None => dm.rpm_min,
+            Some(x) if x.is_finite() && x >= 0.0 && x < rpm_max => x,
+            Some(x) => {
+                bad(
+                    "rpm_min",
+                    format!("{x} must be ≥ 0 and below rpm_max = {rpm_max}"),
+                );
+                dm.rpm_min
+            }
+        };
+        let time_constant_secs = match self.motor_time_constant_s {
+            None => dm.time_constant_secs,
+            Some(x) if x.is_finite() && (0.0..=1.0).contains(&x) => x,
+            Some(x) => {
+                bad(
+                    "motor_time_constant_s",
+                    format!("{x} s is outside [0, 1] s"),
+                );
+                dm.time_constant_secs
+            }
+        };
+        if !errs.is_empty() {
+            return Err(errs);
+        }
+        let motors = MotorParams {
+            time_constant_secs,
+            rpm_min,
+            rpm_max,
+        };
+        let hover = params.hover_rpm();
+        if hover >= rpm_max {
+            return Err(vec![FieldError {
+                field: format!("{prefix}rpm_max"),
+                message: format!(
+                    "the vehicle cannot hover: it needs {hover:.0} rpm per rotor (m g / 4 κ1), \
+                     above rpm_max = {rpm_max}"
+                ),
+            }]);
+        }
+        Ok(Vehicle {
+            params,
+            pwm_law: PwmLaw { slope, intercept },
+            motors,
+            sets_time_constant: self.motor_time_constant_s.is_some(),
+            profile: self.clone(),
+        })
+    }
+}
+
+fn errs_ok(j: &[f64; 3]) -> bool {
+    j.iter().all(|x| x.is_finite() && *x > 0.0)
+}
+
+impl Vehicle {
+    /// Apply to a plant configuration.
+    pub fn apply(&self, c: &mut plant_model::PlantConfig) {
+        c.vehicle = self.params;
+        c.pwm_law = self.pwm_law;
+        c.motors = self.motors;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn an_empty_profile_is_table_1() {
+        let v = VehicleProfile::default().check("vehicle.").unwrap();
+        assert_eq!(v.params, VehicleParams::default());
+        assert_eq!(v.pwm_law, PwmLaw::default());
+        assert_eq!(v.motors, MotorParams::default());
+        assert!(!v.sets_time_constant);
+    }
+
+    #[test]
+    fn a_calibrated_profile_sets_plant_and_names_bad_keys() {
+        let text = r#"
+            name = "bench-quad"
+            kappa1_n_per_rpm2 = 6.0e-9
+            kappa2_nm_per_rpm2 = 5.0e-11
+            pwm_slope_pct_per_rpm = 0.0011
+            pwm_intercept_pct = 4.0
+            rpm_min = 1500.0
+            rpm_max = 20000.0
+            motor_time_constant_s = 0.035
+            inertia_diag_kg_m2 = [1.1e-3, 1.0e-3, 1.7e-3]
+            [provenance]
+            files = ["a.csv"]
+            [quality]
+            kappa1_r2 = 0.998
+        "#;
+        let p = VehicleProfile::from_toml(text).unwrap();
+        let v = p.check("vehicle.").unwrap();
+        assert_eq!(v.params.kappa1_n_per_rpm2, 6.0e-9);
+        assert_eq!(v.params.inertia_diag_kg_m2, [1.1e-3, 1.0e-3, 1.7e-3]);
+        assert_eq!(v.pwm_law.slope, 0.0011);
+        assert_eq!(v.motors.rpm_min, 1500.0);
+        assert!(v.sets_time_constant);
+        let mut c = plant_model::PlantConfig::default();
+        v.apply(&mut c);
+        assert_eq!(c.motors.time_constant_secs, 0.035);
+
+        let bad = VehicleProfile {
+            kappa1_n_per_rpm2: Some(-1.0),
+            rpm_min: Some(30_000.0),
+            inertia_diag_kg_m2: Some([1e-3, f64::NAN, 1e-3]),
+            ..VehicleProfile::default()
+        };
+        let e = bad.check("vehicle.").unwrap_err();
+        let fields: Vec<&str> = e.iter().map(|f| f.field.as_str()).collect();
+        assert_eq!(
+            fields,
+            [
+                "vehicle.kappa1_n_per_rpm2",
+                "vehicle.inertia_diag_kg_m2",
+                "vehicle.rpm_min"
+            ]
+        );
+        let unknown = VehicleProfile::from_toml("kapa1_n_per_rpm2 = 1e-9\n").unwrap_err();
+        assert!(unknown.contains("kapa1"), "{unknown}");
+        // A vehicle that cannot hover inside its rotor range is refused.
+        let heavy = VehicleProfile {
+            mass_kg: Some(5.0),
+            ..VehicleProfile::default()
+        };
+        assert!(
+            heavy.check("vehicle.").unwrap_err()[0]
+                .message
+                .contains("cannot hover")
+        );
+    }
+}
