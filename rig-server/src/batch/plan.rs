@@ -168,7 +168,7 @@ impl Plan {
                 ..TrialConfig::default()
             },
             controllers: ["clf", "clf-no-attenuation", "pid"].map(controller).into(),
-            // δ = 0.12 in Experiment 1 and 0.5 in Experiment 2 (paper, Sec. 5; CONTROLLER.md).
+            // δ = 0.12 in Experiment 1, 0.5 in Experiment 2 (docs/controller.md §12).
             scenarios: vec![scenario("paper-exp1", 0.12), scenario("paper-exp2", 0.5)],
         }
     }
@@ -533,5 +533,24 @@ scenario = "paper-exp1"
         plan.repeats = u32::MAX;
         plan.seeds = Seeds::Count(u64::MAX / u64::from(u32::MAX) + 1);
         assert_eq!(plan.expand().unwrap_err().0[0].field, "seeds");
+    }
+
+    #[test]
+    fn the_shipped_motor_lag_study_expands_to_every_controller_and_lag() {
+        let plan = Plan::from_toml(include_str!(
+            "../../../docs/examples/motor-lag-sensitivity.toml"
+        ))
+        .unwrap();
+        let slots = plan.expand().unwrap();
+        assert_eq!(slots.len(), 3 * 10 * 3, "3 controllers × 10 scenarios × 3 seeds");
+        let lags: std::collections::BTreeSet<String> = slots
+            .iter()
+            .map(|s| format!("{:?}", s.config.motor_time_constant_s))
+            .collect();
+        assert_eq!(lags.len(), 5, "{lags:?}");
+        for s in &slots {
+            let want = if s.scenario.starts_with("exp1") { 0.12 } else { 0.5 };
+            assert_eq!(s.config.clf.delta, Some(want), "{}", s.scenario);
+        }
     }
 }
