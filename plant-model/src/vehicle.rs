@@ -242,12 +242,23 @@ mod tests {
     use super::*;
     use approx::assert_relative_eq;
 
+    /// `"parameters"` of the committed checkpoint fixture (docs/controller.md §13).
+    fn fixture_parameter<T: serde::de::DeserializeOwned>(name: &str) -> T {
+        let text = include_str!("../../firmware/core/tests/fixtures/checkpoints.json");
+        let fixture: serde_json::Value = serde_json::from_str(text).unwrap();
+        serde_json::from_value(fixture["parameters"][name].clone())
+            .unwrap_or_else(|e| panic!("fixture parameters.{name}: {e}"))
+    }
+
     #[test]
     fn hover_matches_the_paper() {
         let v = VehicleParams::default();
-        // controller-checkpoints.json: "hover_rpm": 12230.217406971235
-        assert_relative_eq!(v.hover_rpm(), 12230.217406971235, max_relative = 1e-12);
-        // CONTROLLER.md: hover is Pw ≈ 17.3 %.
+        // The fixture's vehicle is Table 1's, and its "hover_rpm" is sqrt(m g / 4κ1).
+        let inertia: Vec3 = fixture_parameter("J");
+        assert_eq!(v.inertia_diag_kg_m2, inertia);
+        let hover_rpm: f64 = fixture_parameter("hover_rpm");
+        assert_relative_eq!(v.hover_rpm(), hover_rpm, max_relative = 1e-12);
+        // docs/controller.md §4: hover is Pw ≈ 17.3 %.
         assert_relative_eq!(
             PwmLaw::default().pwm_from_rpm(v.hover_rpm()),
             17.332,
@@ -292,8 +303,8 @@ mod tests {
 
     #[test]
     fn largest_roll_torque_at_hover_thrust_is_about_0_17_nm() {
-        // CONTROLLER.md: "The most roll torque the rotors can give at hover thrust is about
-        // 0.17 N·m" — motor 2 stopped, motor 4 at rpm_max, motors 1 and 3 at hover.
+        // docs/controller.md §4: the most roll torque at hover thrust is 2lκ1w_h² ≈ 0.17 N·m —
+        // motor 2 stopped, motor 4 at √2·w_h, motors 1 and 3 at hover.
         let v = VehicleParams::default();
         let m = MotorParams::default();
         let w_h = v.hover_rpm();
@@ -306,28 +317,27 @@ mod tests {
 
     #[test]
     fn paper_pseudo_disturbance_as_hover_torque() {
-        // controller-checkpoints.json: d_exp1_pair (ΔPw = +0.4 on motor 4, −0.4 on motor 2) and
-        // d_exp2_pair (±0.5); d_exp1_single (+0.4 on motor 4 only).
+        // The fixture's d_exp1_pair (ΔPw = +0.4 on motor 4, −0.4 on motor 2) and d_exp2_pair
+        // (±0.5); d_exp1_single / d_exp2_single (+0.4 / +0.5 on motor 4 only); docs/controller.md
+        // §12–§13.
         let v = VehicleParams::default();
         let law = PwmLaw::default();
-        let cases: [([f64; 4], [f64; 3]); 3] = [
-            (
-                [0.0, -0.4, 0.0, 0.4],
-                [0.011274125014442152, 0.0, 1.4802217183167726e-05],
-            ),
-            (
-                [0.0, -0.5, 0.0, 0.5],
-                [0.014092656268052643, 0.0, 2.312846434870106e-05],
-            ),
-            (
-                [0.0, 0.0, 0.0, 0.4],
-                [0.005728513439445806, 0.0, 0.0004636076309151148],
-            ),
+        let cases = [
+            ([0.0, -0.4, 0.0, 0.4], "d_exp1_pair"),
+            ([0.0, -0.5, 0.0, 0.5], "d_exp2_pair"),
+            ([0.0, 0.0, 0.0, 0.4], "d_exp1_single"),
+            ([0.0, 0.0, 0.0, 0.5], "d_exp2_single"),
         ];
-        for (offsets, want) in cases {
+        for (offsets, name) in cases {
+            let want: Vec3 = fixture_parameter(name);
             let got = pwm_offset_torque_at_hover(&v, &law, offsets);
             for i in 0..3 {
-                assert_relative_eq!(got[i], want[i], epsilon = 1e-15, max_relative = 1e-9);
+                assert!(
+                    approx::relative_eq!(got[i], want[i], epsilon = 1e-15, max_relative = 1e-9),
+                    "{name}[{i}]: {:e} against the fixture's {:e}",
+                    got[i],
+                    want[i]
+                );
             }
         }
     }

@@ -195,16 +195,17 @@ fn realistic_torque_input_reaches_the_commanded_torque_after_the_lag() {
 
 #[test]
 fn paper_pulse_under_ideal_actuators_is_the_checkpoint_torque() {
-    // controller-checkpoints.json: d_exp1_pair / d_exp2_pair.
+    // The committed fixture's d_exp1_pair / d_exp2_pair (docs/controller.md §12–§13).
+    let fixture: serde_json::Value = serde_json::from_str(include_str!(
+        "../../firmware/core/tests/fixtures/checkpoints.json"
+    ))
+    .unwrap();
+    let pair = |name: &str| -> [f64; 3] {
+        serde_json::from_value(fixture["parameters"][name].clone()).unwrap()
+    };
     let cases = [
-        (
-            "paper-exp1",
-            [0.011274125014442152, 0.0, 1.4802217183167726e-05],
-        ),
-        (
-            "paper-exp2",
-            [0.014092656268052643, 0.0, 2.312846434870106e-05],
-        ),
+        ("paper-exp1", pair("d_exp1_pair")),
+        ("paper-exp2", pair("d_exp2_pair")),
     ];
     for (preset, want) in cases {
         let mut plant = Plant::new(

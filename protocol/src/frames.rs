@@ -184,7 +184,7 @@ impl ControllerKind {
     }
 }
 
-/// Which form of ρ⁻¹ the `clf` controller uses (CONTROLLER.md, eq. 5–7).
+/// Which form of ρ⁻¹ the `clf` controller uses (eq. 5–7; docs/controller.md §6).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub enum RhoForm {
     /// `ρ⁻¹ = δ|r0 + 1| + ‖Ω‖`, as printed in the paper.

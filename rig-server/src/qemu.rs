@@ -476,7 +476,7 @@ mod tests {
         assert_eq!(ccr_from_pwm(0), 0);
         assert_eq!(ccr_from_pwm(65535), PWM_PERIOD_TICKS);
         assert_eq!(ccr_from_pwm(32768), 4200);
-        // Paper's hover, Pw ≈ 17.3 % (CONTROLLER.md): 0.173 × 65535 = 11337.6 → 11338.
+        // Paper's hover, Pw ≈ 17.3 % (docs/controller.md §4): 0.173 × 65535 = 11337.6 → 11338.
         assert_eq!(ccr_from_pwm(11338), 1453);
         // Monotone, and never more than one tick per step.
         for pwm in 1..=u16::MAX {

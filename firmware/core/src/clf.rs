@@ -1,4 +1,4 @@
-//! The CLF-based robust adaptive controller (paper eq. 5–7, 17–20; CONTROLLER.md).
+//! The CLF-based robust adaptive controller (paper eq. 5–7, 17–20; docs/controller.md §5–§7).
 
 use crate::Real;
 use crate::vec3::{Vec3, add, cross, dot, hadamard, scale, sub};
@@ -103,7 +103,7 @@ pub fn clf_terms<T: Real>(
         lf_v + lg_v_sq.square_root() * rho_inv
     };
 
-    // eq. (5), rearranged so neither branch cancels (CONTROLLER.md).
+    // eq. (5), rearranged so neither branch cancels (docs/controller.md §6).
     let s = (omega * omega + lg_v_sq * lg_v_sq).square_root();
     // Written with `==` so that a NaN anywhere above stays NaN and the board sees it.
     let p = if lg_v_sq == T::zero() {
@@ -188,3 +188,5 @@ impl<T: Real> ClfController<T> {
 
 #[cfg(test)]
 mod checkpoints;
+#[cfg(test)]
+mod sampling;

@@ -29,7 +29,7 @@ pub const fn clf() -> ClfParams {
     }
 }
 
-/// eq. (25) in SI units (CONTROLLER.md reads the second "K_I1" of each axis as K_I2).
+/// eq. (25) in SI units, the second "K_I1" of each axis read as K_I2 (docs/controller.md §12).
 pub const fn pid() -> PidParams {
     PidParams {
         kp1: [1e-3, 1e-3, 1.5e-3],

@@ -139,7 +139,7 @@ mod tests {
     use super::*;
     use crate::pid::euler_zyx;
 
-    /// Accelerometer reading `R(q)ᵀ e_z` at attitude `q` (CONTROLLER.md's R).
+    /// Accelerometer reading `R(q)ᵀ e_z` at attitude `q` (R of docs/controller.md §2).
     fn gravity_in_body(q: [f64; 4]) -> [f64; 3] {
         let [q0, q1, q2, q3] = q;
         [

@@ -242,7 +242,7 @@ mod tests {
 
     #[test]
     fn level_and_still_hovers_with_every_controller() {
-        let hover = 12230.217406971235; // controller-checkpoints.json "hover_rpm"
+        let hover = crate::fixture::get().parameters.hover_rpm; // docs/controller.md §4, §13
         for kind in ControllerKind::ALL {
             let mut core = FlightCore::<f64>::new();
             core.select_controller(kind);

@@ -10,6 +10,8 @@ mod board;
 pub mod clf;
 pub mod defaults;
 pub mod estimator;
+#[cfg(test)]
+mod fixture;
 mod flight;
 pub mod mixer;
 pub mod params;

@@ -160,10 +160,11 @@ mod tests {
     fn hover_speed_is_the_papers() {
         let m = Mixer::<f64>::new(&defaults::vehicle()).unwrap();
         let out = m.mix([0.0; 3]);
-        // CONTROLLER.md / controller-checkpoints.json: w_h = sqrt(m g / 4κ1) = 12230.217 rpm
-        // (g = 9.81; the parameters are f32 on the wire, hence 1e-6).
+        // docs/controller.md §4: w_h = sqrt(m g / 4κ1), the fixture's "hover_rpm" (g = 9.81; the
+        // parameters are f32 on the wire, hence 1e-6).
+        let hover_rpm = crate::fixture::get().parameters.hover_rpm;
         for w in out.rpm {
-            assert_relative_eq!(w, 12230.217406971235, max_relative = 1e-6);
+            assert_relative_eq!(w, hover_rpm, max_relative = 1e-6);
         }
         assert!(!out.saturated);
     }
@@ -198,7 +199,7 @@ mod tests {
     fn large_torque_saturates_and_clamps_to_the_rotor_limits() {
         let v = defaults::vehicle();
         let m = Mixer::<f32>::new(&v).unwrap();
-        // CONTROLLER.md: about 0.17 N·m is the most roll torque at hover thrust.
+        // docs/controller.md §4: about 0.17 N·m is the most roll torque at hover thrust.
         let out = m.mix([1.0, 0.0, 0.0]);
         assert!(out.saturated);
         assert_eq!(out.rpm[3], v.rpm_max);
@@ -224,7 +225,7 @@ mod tests {
             );
         }
         assert_eq!(m.pwm_stop(), 3279); // 5.004 % of 65535 = 3279.37
-        // An offset of ΔPw = 0.4 % is Δw ≈ 396.8 rpm (CONTROLLER.md).
+        // An offset of ΔPw = 0.4 % is Δw ≈ 396.8 rpm (docs/controller.md §4).
         let dw = 0.4 / 0.001008;
         assert_relative_eq!(dw, 396.825, max_relative = 1e-4);
         // Saturating at both ends instead of wrapping.

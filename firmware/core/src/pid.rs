@@ -86,7 +86,7 @@ impl<T: Real> Pid<T> {
         omega_body_rad_s: Vec3<T>,
         dt_secs: Option<T>,
     ) -> Vec3<T> {
-        // Reference minus measurement (CONTROLLER.md: the other sign is positive feedback).
+        // Reference minus measurement (docs/controller.md §8: the other sign is positive feedback).
         let angle_error = euler_zyx(q).map(|a| -a);
         let dt = match (dt_secs, self.rate_error_prev) {
             (Some(dt), Some(_)) if dt > T::zero() => Some(dt),
