@@ -8,6 +8,9 @@ use serde::{Deserialize, Serialize};
 
 use protocol::{ClfParams, ControllerKind, EstimatorMode, PidParams, RhoForm};
 
+/// Most events one disturbance schedule may hold (checking a schedule compares every pair).
+pub const MAX_EVENTS: usize = 1000;
+
 /// Lowest and highest control rate the rig runs, Hz.
 pub const RATE_HZ_RANGE: (f64, f64) = (250.0, 4000.0);
 
@@ -445,6 +448,16 @@ impl TrialConfig {
                 c.bad(
                     "schedule",
                     "give either scenario (a preset) or schedule, not both",
+                );
+                default_scenario()
+            }
+            (_, Some(s)) if s.events.len() > MAX_EVENTS => {
+                c.bad(
+                    "schedule.events",
+                    format!(
+                        "{} events; a schedule holds at most {MAX_EVENTS}",
+                        s.events.len()
+                    ),
                 );
                 default_scenario()
             }

@@ -920,3 +920,31 @@ async fn a_page_on_another_origin_cannot_press_stop_or_listen() {
     assert_eq!(s, StatusCode::OK);
     assert!(state.estop_latched());
 }
+
+#[tokio::test]
+async fn a_body_that_would_take_long_to_check_is_refused_at_once() {
+    let (app, _state, _dir) = server(None);
+    // 5 000 events: checking them pairwise took seconds of a server worker (16 000, 1.2 MB,
+    // took 8 s; that body is now over the 1 MiB limit too).
+    let event = json!({"kind": "torque-pulse", "start_secs": 0.6, "duration_secs": 0.001,
+        "torque_body_nm": [0.01, 0.0, 0.0]});
+    let events: Vec<Value> = (0..5_000).map(|_| event.clone()).collect();
+    let body = json!({"board": "in-process", "schedule": {"name": "s", "onset_secs": 0.5,
+        "duration_secs": 1.0, "events": events}});
+    let t0 = Instant::now();
+    let (s, v) = post_json(&app, "/api/trials", &body).await;
+    assert!(t0.elapsed() < Duration::from_secs(2), "{:?}", t0.elapsed());
+    assert_eq!(s, StatusCode::UNPROCESSABLE_ENTITY, "{v}");
+    assert_eq!(fields(&v), ["schedule.events"]);
+    // 1000 scenario entries: the same for a plan (40 000 took 15 s).
+    let scenarios: Vec<Value> = (0..1_000)
+        .map(|i| json!({"name": format!("s{i}"), "scenario": "paper-exp1"}))
+        .collect();
+    let plan = json!({"name": "wide", "board": "in-process", "seeds": 1,
+        "controllers": [{"controller": "pid"}], "scenarios": scenarios});
+    let t0 = Instant::now();
+    let (s, v) = post_json(&app, "/api/batches", &plan).await;
+    assert!(t0.elapsed() < Duration::from_secs(3), "{:?}", t0.elapsed());
+    assert_eq!(s, StatusCode::UNPROCESSABLE_ENTITY, "{v}");
+    assert_eq!(fields(&v), ["scenarios"]);
+}

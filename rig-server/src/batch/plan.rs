@@ -9,6 +9,8 @@ use crate::config::{BoardSpec, FieldError, TrialConfig};
 
 /// Most trials one plan may expand to (a typo in `seeds` should not queue a million).
 pub const MAX_TRIALS: usize = 100_000;
+/// Most `[[controllers]]` and `[[scenarios]]` entries of one plan, each.
+pub const MAX_ENTRIES: usize = 256;
 
 /// Seeds of a plan: a count `N` (meaning `1..=N`) or an explicit list.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
@@ -214,14 +216,23 @@ impl Plan {
             bad("board".into(), e);
         }
         // The size first, in checked arithmetic, before anything is listed: a count of 2^40
-        // seeds must be an error, not an allocation.
-        let total = [
-            self.repeats as u64,
-            self.controllers.len() as u64,
-            self.scenarios.len() as u64,
+        // seeds must be an error, not an allocation; nor may the entries be so many that
+        // checking them takes the server's time.
+        let crowded: Vec<FieldError> = [
+            ("controllers", self.controllers.len()),
+            ("scenarios", self.scenarios.len()),
         ]
         .into_iter()
-        .try_fold(self.seeds.len(), u64::checked_mul);
+        .filter(|(_, n)| *n > MAX_ENTRIES)
+        .map(|(field, n)| FieldError {
+            field: field.into(),
+            message: format!("{n} entries; a plan holds at most {MAX_ENTRIES}"),
+        })
+        .collect();
+        if !crowded.is_empty() {
+            return Err(PlanErrors(crowded));
+        }
+        let total = self.trial_count();
         let too_many = total.is_none_or(|t| t > MAX_TRIALS as u64);
         if too_many {
             let shown = total.map_or_else(|| "more than 2^64".to_string(), |t| t.to_string());
@@ -366,6 +377,18 @@ impl Plan {
             }
         }
         Ok(slots)
+    }
+
+    /// Trials the plan expands to (seeds × repeats × controllers × scenarios); `None` past
+    /// `u64`.
+    pub fn trial_count(&self) -> Option<u64> {
+        [
+            u64::from(self.repeats),
+            self.controllers.len() as u64,
+            self.scenarios.len() as u64,
+        ]
+        .into_iter()
+        .try_fold(self.seeds.len(), u64::checked_mul)
     }
 
     /// The plan with its seeds written out, as stored in the catalog (so a resumed batch runs
@@ -542,14 +565,22 @@ scenario = "paper-exp1"
         ))
         .unwrap();
         let slots = plan.expand().unwrap();
-        assert_eq!(slots.len(), 3 * 10 * 3, "3 controllers × 10 scenarios × 3 seeds");
+        assert_eq!(
+            slots.len(),
+            3 * 10 * 3,
+            "3 controllers × 10 scenarios × 3 seeds"
+        );
         let lags: std::collections::BTreeSet<String> = slots
             .iter()
             .map(|s| format!("{:?}", s.config.motor_time_constant_s))
             .collect();
         assert_eq!(lags.len(), 5, "{lags:?}");
         for s in &slots {
-            let want = if s.scenario.starts_with("exp1") { 0.12 } else { 0.5 };
+            let want = if s.scenario.starts_with("exp1") {
+                0.12
+            } else {
+                0.5
+            };
             assert_eq!(s.config.clf.delta, Some(want), "{}", s.scenario);
         }
     }

@@ -71,8 +71,12 @@ pub fn parse_json<T: DeserializeOwned>(
         ));
     }
     let de = &mut serde_json::Deserializer::from_slice(body);
-    match serde_path_to_error::deserialize::<_, T>(de) {
-        Ok(c) => Ok(c),
+    match serde_path_to_error::deserialize::<_, T>(&mut *de) {
+        // Only whitespace may follow the value: not a second document, not garbage.
+        Ok(c) => match de.end() {
+            Ok(()) => Ok(c),
+            Err(e) => Err(ApiError::bad_request(format!("malformed JSON: {e}"))),
+        },
         Err(e) => {
             let path = e.path().to_string();
             let inner = e.into_inner();
@@ -109,14 +113,21 @@ pub async fn create_trial(
     headers: HeaderMap,
     body: Bytes,
 ) -> Result<Response, ApiError> {
-    let config = parse_config(&headers, &body)?;
-    let spec = config.check().map_err(|e| {
-        let names: Vec<&str> = e.0.iter().map(|f| f.field.as_str()).collect();
-        ApiError::invalid(
-            format!("invalid trial configuration: {}", names.join(", ")),
-            e.0,
-        )
-    })?;
+    // Parsing and checking take CPU in proportion to the body: off the async workers, so a
+    // large body cannot hold up the e-stop.
+    let (config, spec) = tokio::task::spawn_blocking(move || {
+        let config = parse_config(&headers, &body)?;
+        let spec = config.check().map_err(|e| {
+            let names: Vec<&str> = e.0.iter().map(|f| f.field.as_str()).collect();
+            ApiError::invalid(
+                format!("invalid trial configuration: {}", names.join(", ")),
+                e.0,
+            )
+        })?;
+        Ok::<_, ApiError>((config, spec))
+    })
+    .await
+    .map_err(|e| ApiError::internal("checking the trial", &e))??;
     state.shared.allowed_boards.check(&spec.board, "board")?;
     let over = state.shared.limits.check_trial(&spec, "");
     if !over.is_empty() {

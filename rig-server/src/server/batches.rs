@@ -10,6 +10,7 @@ use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use serde::Serialize;
 
+use crate::batch::plan::MAX_TRIALS;
 use crate::batch::runner::BatchLock;
 use crate::batch::{BatchError, BatchStatus, BatchStore, Plan, batch_dir};
 
@@ -60,10 +61,23 @@ pub async fn create_batch(
     headers: HeaderMap,
     body: Bytes,
 ) -> Result<Response, ApiError> {
-    let plan: Plan = parse_json(&headers, &body, "batch plan")?;
-    // Checked here, so a bad plan is a 422 whatever `create` does with it.
-    let slots = plan.expand().map_err(BatchError::from)?;
     let shared = &state.shared;
+    let limits = shared.limits.clone();
+    let queued = lock(&shared.catalog).queued()?;
+    // Parsing and expanding take CPU in proportion to the plan: off the async workers, so a
+    // large plan cannot hold up the e-stop. The queue cap is checked on the plan's size before
+    // anything is expanded.
+    let (plan, slots) = tokio::task::spawn_blocking(move || {
+        let plan: Plan = parse_json(&headers, &body, "batch plan")?;
+        if let Some(n) = plan.trial_count().filter(|n| *n <= MAX_TRIALS as u64) {
+            limits.check_queue(queued, n)?;
+        }
+        // Checked here, so a bad plan is a 422 whatever `create` does with it.
+        let slots = plan.expand().map_err(BatchError::from)?;
+        Ok::<_, ApiError>((plan, slots))
+    })
+    .await
+    .map_err(|e| ApiError::internal("checking the batch plan", &e))??;
     let board = plan.board_spec().map_err(BatchError::from)?;
     shared.allowed_boards.check(&board, "board")?;
     let mut over = Vec::new();

@@ -80,3 +80,61 @@ impl From<crate::catalog::CatalogError> for ApiError {
         Self::internal("the trial catalog", &e)
     }
 }
+
+/// Largest request body the API reads (a trial with a schedule of [`crate::config::MAX_EVENTS`]
+/// events is ~80 KiB).
+pub const MAX_BODY: usize = 1 << 20;
+
+/// Middleware: an error answer under `/api` that is not already the API's JSON (axum's own
+/// 405, 413, extractor rejections, a file server's 416, `/api/` itself) becomes
+/// `{"error": ...}` with the same status and the headers that explain it (`Allow`,
+/// `Content-Range`, `Retry-After`). The page's answers are left alone.
+pub async fn json_errors(req: axum::extract::Request, next: axum::middleware::Next) -> Response {
+    use axum::http::header;
+    let api = req.uri().path().starts_with("/api");
+    let resp = next.run(req).await;
+    let status = resp.status();
+    if !api || !(status.is_client_error() || status.is_server_error()) {
+        return resp;
+    }
+    let is_json = resp
+        .headers()
+        .get(header::CONTENT_TYPE)
+        .and_then(|v| v.to_str().ok())
+        .is_some_and(|v| v.starts_with("application/json"));
+    if is_json {
+        return resp;
+    }
+    let (parts, body) = resp.into_parts();
+    let text = axum::body::to_bytes(body, 4096)
+        .await
+        .ok()
+        .map(|b| String::from_utf8_lossy(&b).trim().to_string())
+        .filter(|t| !t.is_empty());
+    let allow = parts
+        .headers
+        .get(header::ALLOW)
+        .and_then(|v| v.to_str().ok())
+        .map(str::to_string);
+    let message = match (status, allow) {
+        (StatusCode::METHOD_NOT_ALLOWED, Some(allow)) => {
+            format!("this route takes {allow} only")
+        }
+        (StatusCode::PAYLOAD_TOO_LARGE, _) => {
+            format!("the request body is over {} KiB", MAX_BODY >> 10)
+        }
+        (_, _) => text.unwrap_or_else(|| {
+            status
+                .canonical_reason()
+                .unwrap_or("request refused")
+                .to_string()
+        }),
+    };
+    let mut out = ApiError::new(status, message).into_response();
+    for h in [header::ALLOW, header::CONTENT_RANGE, header::RETRY_AFTER] {
+        if let Some(v) = parts.headers.get(&h) {
+            out.headers_mut().insert(h, v.clone());
+        }
+    }
+    out
+}

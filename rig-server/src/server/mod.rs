@@ -314,10 +314,13 @@ pub fn app(state: AppState) -> Router {
         ))
         // Outside the token check: how one gets the cookie.
         .route("/login", post(auth::login))
-        .route("/logout", post(auth::logout));
+        .route("/logout", post(auth::logout))
+        .layer(axum::extract::DefaultBodyLimit::max(error::MAX_BODY));
     Router::new()
         .nest("/api", api)
         .merge(assets::router())
+        // Every error under /api is the API's JSON, whoever wrote it (axum, a file server).
+        .layer(axum::middleware::from_fn(error::json_errors))
         // Outermost: a page on another origin is refused before anything else runs.
         .layer(axum::middleware::from_fn(auth::same_origin))
         .layer(assets::security_headers())
