@@ -33,7 +33,7 @@ impl Metric {
 }
 
 /// Every metric of the report, in display order.
-pub const METRICS: [Metric; 6] = [
+pub const METRICS: [Metric; 9] = [
     Metric {
         key: "peak_error_deg",
         label: "peak error",
@@ -69,6 +69,25 @@ pub const METRICS: [Metric; 6] = [
         label: "saturation time",
         unit: " s",
         get: |r| Some(r.saturated_s),
+    },
+    // The same trajectory as the board saw it (its own estimate), as a flight log measures it.
+    Metric {
+        key: "peak_error_est_deg",
+        label: "peak error as the board saw it",
+        unit: "°",
+        get: |r| r.peak_error_est_deg,
+    },
+    Metric {
+        key: "settle_time_est_s",
+        label: "settle time as the board saw it",
+        unit: " s",
+        get: |r| r.settle_time_est_s,
+    },
+    Metric {
+        key: "rms_error_est_deg",
+        label: "RMS error as the board saw it",
+        unit: "°",
+        get: |r| r.rms_error_est_deg,
     },
 ];
 

@@ -31,6 +31,9 @@ fn attempts() -> Vec<BatchTrial> {
             let mut r = TrialReport::empty(&spec);
             r.peak_error_deg = seed as f64 + if c == "pid" { 50.0 } else { 1.0 };
             r.settle_time_s = (c == "clf").then_some(0.1 * seed as f64);
+            r.peak_error_est_deg = Some(r.peak_error_deg / 2.0);
+            r.rms_error_est_deg = Some(0.3 * seed as f64);
+            r.settle_time_est_s = r.settle_time_s;
             let crashed = c == "pid" && seed == 6;
             let t = BatchTrial {
                 trial_id: format!("t{slot}"),
@@ -152,8 +155,8 @@ fn the_report_is_reproducible_and_seeds_differ_per_summary() {
         .collect();
     assert_eq!(
         seeds.len(),
-        11,
-        "2 groups × 6 metrics, minus pid's settle time"
+        16,
+        "2 groups × 9 metrics, minus pid's two settle times"
     );
     let mut other = plan();
     other.batch_seed = 2;
