@@ -1,4 +1,4 @@
-//! The report of a 1,000-trial batch: 3 controllers × 2 scenarios × 167 seeds, six metrics,
+//! The report of a 1,000-trial batch: 3 controllers × 2 scenarios × 167 seeds, nine metrics (the truth's six and the board estimate's three),
 //! 10,000 bootstrap resamples per interval, plus the HTML and CSV. Target: under 1 s.
 //!
 //! `cargo bench -p rig-server --bench batch_report`

@@ -114,9 +114,15 @@ fn a_small_batch_runs_and_reports() {
         assert_eq!(peak["summary"]["n"], 5);
         assert_eq!(peak["summary"]["mean_ci"]["resamples"], 10_000);
     }
-    // One pair × six metrics.
+    // One pair × nine metrics (six of the truth, three of the board's estimate).
     let comparisons = report["comparisons"].as_array().unwrap();
-    assert_eq!(comparisons.len(), 6);
+    assert_eq!(comparisons.len(), 9);
+    assert!(
+        comparisons
+            .iter()
+            .any(|c| c["metric"] == "peak_error_est_deg"),
+        "the estimate's peak is compared too"
+    );
     let peak = &comparisons[0];
     assert_eq!(
         (peak["a"].as_str(), peak["b"].as_str()),
