@@ -59,6 +59,9 @@ fn trials(plan: &Plan) -> Vec<BatchTrial> {
             r.effort = next();
             r.max_torque_nm = 0.01 + 0.01 * next();
             r.saturated_s = 0.1 * next();
+            r.peak_error_est_deg = Some(base / 2.0 + 5.0 * next());
+            r.settle_time_est_s = Some(0.1 + next());
+            r.rms_error_est_deg = Some(base / 6.0 + next());
             BatchTrial {
                 trial_id: format!("t{}", s.index),
                 slot: s.index,
