@@ -261,6 +261,9 @@ async function submitTrial(ev) {
   ev.preventDefault();
   let cfg;
   try { cfg = formConfig(); } catch (e) { showFieldErrors([], e.message); return; }
+  // The profile file's TOML goes as it is; the rig parses and checks it.
+  const vehicle = $("#vehicle-file").files[0];
+  if (vehicle) cfg.vehicle = await vehicle.text();
   try {
     const row = await api("POST", "/api/trials", cfg);
     showFieldErrors([], "");

@@ -61,7 +61,9 @@ pub struct TrialConfig {
     #[serde(default)]
     pub link_faults: LinkFaults,
     /// A calibrated vehicle (`rig-server calibrate` writes one; `--vehicle FILE` reads it):
-    /// sets the plant and, through `SetVehicle`, the board. Unset keys keep Table 1.
+    /// sets the plant and, through `SetVehicle`, the board. Unset keys keep Table 1. A table,
+    /// or (from the page's file picker) the profile file's TOML text as one string.
+    #[serde(default, deserialize_with = "crate::vehicle::table_or_toml")]
     pub vehicle: Option<crate::vehicle::VehicleProfile>,
 }
 

@@ -174,6 +174,25 @@ impl VehicleProfile {
     }
 }
 
+/// A profile given as a table, or as the TOML text of a profile file.
+pub fn table_or_toml<'de, D: serde::Deserializer<'de>>(
+    d: D,
+) -> Result<Option<VehicleProfile>, D::Error> {
+    use serde::de::Error as _;
+    match Option::<serde_json::Value>::deserialize(d)? {
+        None | Some(serde_json::Value::Null) => Ok(None),
+        Some(serde_json::Value::String(text)) => VehicleProfile::from_toml(&text)
+            .map(Some)
+            .map_err(|e| D::Error::custom(format!("the vehicle profile's TOML: {e}"))),
+        Some(v @ serde_json::Value::Object(_)) => serde_json::from_value(v)
+            .map(Some)
+            .map_err(D::Error::custom),
+        Some(other) => Err(D::Error::custom(format!(
+            "a vehicle profile is a table or its TOML text, not {other}"
+        ))),
+    }
+}
+
 fn errs_ok(j: &[f64; 3]) -> bool {
     j.iter().all(|x| x.is_finite() && *x > 0.0)
 }
@@ -244,6 +263,18 @@ mod tests {
                 "vehicle.rpm_min"
             ]
         );
+        // In a trial: as a table, or as a profile file's text (the page's file picker).
+        let t: crate::config::TrialConfig =
+            serde_json::from_value(serde_json::json!({"vehicle": text})).unwrap();
+        assert_eq!(t.vehicle.as_ref().unwrap().kappa1_n_per_rpm2, Some(6.0e-9));
+        let t: crate::config::TrialConfig =
+            toml::from_str("[vehicle]\nmass_kg = 0.4\n").unwrap();
+        assert_eq!(t.vehicle.unwrap().mass_kg, Some(0.4));
+        let e = serde_json::from_value::<crate::config::TrialConfig>(
+            serde_json::json!({"vehicle": {"kapa1_n_per_rpm2": 1.0}}),
+        )
+        .unwrap_err();
+        assert!(e.to_string().contains("kapa1"), "{e}");
         let unknown = VehicleProfile::from_toml("kapa1_n_per_rpm2 = 1e-9\n").unwrap_err();
         assert!(unknown.contains("kapa1"), "{unknown}");
         // A vehicle that cannot hover inside its rotor range is refused.

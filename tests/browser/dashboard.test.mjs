@@ -112,6 +112,39 @@ test("a bad field is shown next to the form, not queued", async () => {
   await page.fill("input[name=rate_hz]", "1000");
 });
 
+test("a vehicle profile file is checked by field and then flies with the trial", async () => {
+  await page.setInputFiles("#vehicle-file", {
+    name: "typo.toml", mimeType: "text/plain", buffer: Buffer.from("kapa1_n_per_rpm2 = 7e-9\n"),
+  });
+  await page.click("#run");
+  await page.waitForSelector("#form-errors:not([hidden])");
+  assert.match(await page.textContent("#form-errors"), /vehicle/);
+  assert.match(await page.textContent("#form-errors"), /kapa1/);
+  const profile = 'name = "bench-quad"\nkappa1_n_per_rpm2 = 7.0e-9\n';
+  await page.setInputFiles("#vehicle-file", {
+    name: "bench-quad.toml", mimeType: "text/plain", buffer: Buffer.from(profile),
+  });
+  await page.fill("input[name=duration_s]", "0.5");
+  await page.click("#run");
+  await page.waitForFunction(() => /queued t/.test(document.querySelector("#run-msg").textContent));
+  const id = (await page.textContent("#run-msg")).match(/queued (\S+)/)[1];
+  const deadline = Date.now() + 20000;
+  let t;
+  do {
+    t = await apiGet(`/api/trials/${id}`);
+    if (["completed", "crashed", "aborted"].includes(t.status)) break;
+    await new Promise((r) => setTimeout(r, 100));
+  } while (Date.now() < deadline);
+  assert.equal(t.status, "completed");
+  assert.equal(t.config.vehicle.name, "bench-quad");
+  assert.equal(t.config.vehicle.kappa1_n_per_rpm2, 7e-9);
+  await page.setInputFiles("#vehicle-file", []);
+  await page.fill("input[name=duration_s]", "");
+  // The next test watches the live panel for its own trial's end.
+  await page.waitForSelector(`#live[data-finished="${id}"]`, { timeout: 5000 });
+  await page.evaluate(() => { delete document.querySelector("#live").dataset.finished; });
+});
+
 test("a trial on the virtual board moves the live charts and completes", async () => {
   // Real time, so 6 s of flight take 6 s to watch whatever the machine's speed (lockstep over a
   // pty runs at 40-100x real time on an idle machine: the trial would end before the first
