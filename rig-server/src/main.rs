@@ -2,6 +2,7 @@
 
 #![forbid(unsafe_code)]
 
+mod calibrate_cmd;
 mod tools;
 
 use std::path::PathBuf;
@@ -32,6 +33,9 @@ enum Cmd {
     Trial(Box<TrialArgs>),
     /// Run a batch plan (or resume one): many seeded trials, then the statistical report.
     Batch(BatchArgs),
+    /// The plant from the bench: thrust-stand logs and bifilar periods into a vehicle profile.
+    #[command(subcommand)]
+    Calibrate(calibrate_cmd::CalibrateCmd),
     /// Write the report (HTML, JSON, CSV) of a batch in the catalog.
     Report(ReportArgs),
     /// Draw Fig. 8-style panels from trial archives (one, or several overlaid).
@@ -277,6 +281,7 @@ fn main() -> ExitCode {
         Some(Cmd::Flash(args)) => tools::flash(args),
         Some(Cmd::Probes(args)) => tools::probes(args),
         Some(Cmd::Estop(args)) => estop(args),
+        Some(Cmd::Calibrate(cmd)) => calibrate_cmd::run(cmd),
         Some(Cmd::BoardVirtual(args)) => firmware_virtual::run(args).map(|()| ExitCode::SUCCESS),
         Some(Cmd::Serve(args)) => rig_server::server::serve(args).map(|()| ExitCode::SUCCESS),
         None => default_job(),

@@ -311,3 +311,162 @@ fn a_batch_killed_mid_trial_resumes_without_losing_or_repeating_trials() {
     assert!(listed["mcap"].is_string());
     assert_eq!(report["groups"][0]["metrics"][0]["summary"]["n"], 5);
 }
+
+/// A steady-step log in the RCbenchmark software's format (BOM, trailing commas, `µ` and `·`),
+/// from a known rotor and ESC: κ1, κ2 and the PWM law `Pw = a·w + b` at a 2500 µs PWM period.
+fn stand_log(kappa1: f64, kappa2: f64, a: f64, b: f64) -> String {
+    let mut s = String::from(
+        "\u{feff}Time (s),ESC signal (µs),Servo 1 (µs),Servo 2 (µs),Servo 3 (µs),AccX (g),AccY (g),\
+         AccZ (g),Torque (N·m),Thrust (gf),Voltage (V),Current (A),Motor Electrical Speed (RPM),\
+         Motor Optical Speed (RPM),Electrical Power (W),Mechanical Power (W),Motor Efficiency (%),\
+         Propeller Mech. Efficiency (gf/W),Overall Efficiency (gf/W),Vibration (g),App message,\n",
+    );
+    let mut t = 0.0;
+    let mut jitter = 0u32;
+    for pulse in (1100..=1900).step_by(50) {
+        for _ in 0..3 {
+            // A small, deterministic wobble so the fits have residuals.
+            jitter = jitter.wrapping_mul(1_103_515_245).wrapping_add(12_345);
+            let e = f64::from(jitter >> 16) / 65536.0 - 0.5;
+            let duty = 100.0 * f64::from(pulse) / 2500.0;
+            let w = (duty - b) / a * (1.0 + 0.002 * e);
+            let thrust_gf = kappa1 * w * w / 9.80665 * 1000.0 * (1.0 + 0.004 * e);
+            let torque = -kappa2 * w * w * (1.0 - 0.004 * e);
+            s.push_str(&format!(
+                "{t:.3},{pulse},,,,0.01,0.02,-1.0,{torque:.6e},{thrust_gf:.3},12.1,3.2,{:.1},0,30,20,66,4.1,2.7,0.3,,\n",
+                w * 7.0
+            ));
+            t += 0.7;
+        }
+    }
+    s
+}
+
+#[test]
+fn a_stand_calibration_becomes_a_profile_that_flies() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("stand.csv");
+    std::fs::write(&log, stand_log(6.0e-9, 5.5e-11, 0.0025, 20.0)).unwrap();
+    let profile = dir.path().join("bench-quad.toml");
+    let out = rig()
+        .args(["calibrate", "stand"])
+        .arg(&log)
+        .args(["--poles", "14", "--pwm-period-us", "2500", "--out"])
+        .arg(&profile)
+        .arg("--report")
+        .arg(dir.path().join("report"))
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(dir.path().join("report/calibration.html").is_file());
+    let text = std::fs::read_to_string(&profile).unwrap();
+    let p = rig_server::vehicle::VehicleProfile::from_toml(&text).unwrap();
+    let near = |got: Option<f64>, want: f64, tol: f64, what: &str| {
+        let got = got.unwrap_or_else(|| panic!("{what} missing from {text}"));
+        assert!(
+            (got - want).abs() <= tol * want.abs(),
+            "{what}: {got} vs {want}"
+        );
+    };
+    near(p.kappa1_n_per_rpm2, 6.0e-9, 0.01, "kappa1");
+    near(p.kappa2_nm_per_rpm2, 5.5e-11, 0.01, "kappa2");
+    near(p.pwm_slope_pct_per_rpm, 0.0025, 0.01, "pwm slope");
+    near(p.pwm_intercept_pct, 20.0, 0.02, "pwm intercept");
+    assert!(
+        text.contains("stand.csv"),
+        "provenance names the log: {text}"
+    );
+
+    // The profile flies: the archive records it, and the trial hovers on its numbers.
+    let out = rig()
+        .args([
+            "trial",
+            "--board",
+            "in-process",
+            "--duration-s",
+            "0.3",
+            "--json",
+            "--out",
+        ])
+        .arg(dir.path().join("trials"))
+        .arg("--vehicle")
+        .arg(&profile)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v = last_json_line(&out.stdout);
+    assert_eq!(v["status"], "completed", "{v}");
+    let archive = hilrig_archive::read_trial(v["mcap"].as_str().unwrap()).unwrap();
+    assert_eq!(
+        archive.metadata.extra.get("vehicle").map(String::as_str),
+        Some("bench-quad")
+    );
+    assert!(archive.metadata.config_json.contains("stand.csv"));
+
+    // A log it cannot read is an error naming the file and the column.
+    let bad = dir.path().join("bad.csv");
+    std::fs::write(
+        &bad,
+        "Time (s),ESC signal (µs),Thrust (lb-ish),\n0,1000,1,\n",
+    )
+    .unwrap();
+    let out = rig()
+        .args(["calibrate", "stand"])
+        .arg(&bad)
+        .arg("--out")
+        .arg(dir.path().join("never.toml"))
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let msg = String::from_utf8_lossy(&out.stderr);
+    assert!(msg.contains("bad.csv") && msg.contains("Thrust"), "{msg}");
+    assert!(
+        !dir.path().join("never.toml").exists(),
+        "nothing written on an error"
+    );
+}
+
+#[test]
+fn bifilar_periods_give_j_with_its_uncertainty() {
+    let out = rig()
+        .args([
+            "calibrate",
+            "bifilar",
+            "--pendulum-mass-kg",
+            "0.308",
+            "--pendulum-mass-std-kg",
+            "0.001",
+            "--wire-separation-m",
+            "0.2",
+            "--wire-length-m",
+            "0.8",
+            "--period-s",
+            "1.0",
+            "--axis",
+            "z",
+            "--timing-std-s",
+            "0.01",
+            "--json",
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v = last_json_line(&out.stdout);
+    // m g d² T² / (16 π² L) = 0.308 · 9.81 · 0.04 · 1 / (16 π² · 0.8)
+    let want = 0.308 * 9.81 * 0.04 / (16.0 * std::f64::consts::PI.powi(2) * 0.8);
+    let j = v["jz"]["kg_m2"].as_f64().unwrap();
+    assert!((j - want).abs() < 1e-12, "{j} vs {want}");
+    let std = v["jz"]["std_kg_m2"].as_f64().unwrap();
+    // σ_J/J from σ_m/m and 2 σ_T/T: sqrt((1/308)² + (0.02)²).
+    let rel = ((0.001f64 / 0.308).powi(2) + 0.02f64.powi(2)).sqrt();
+    assert!((std / j - rel).abs() < 1e-6, "{} vs {rel}", std / j);
+}
