@@ -267,8 +267,7 @@ mod tests {
         let t: crate::config::TrialConfig =
             serde_json::from_value(serde_json::json!({"vehicle": text})).unwrap();
         assert_eq!(t.vehicle.as_ref().unwrap().kappa1_n_per_rpm2, Some(6.0e-9));
-        let t: crate::config::TrialConfig =
-            toml::from_str("[vehicle]\nmass_kg = 0.4\n").unwrap();
+        let t: crate::config::TrialConfig = toml::from_str("[vehicle]\nmass_kg = 0.4\n").unwrap();
         assert_eq!(t.vehicle.unwrap().mass_kg, Some(0.4));
         let e = serde_json::from_value::<crate::config::TrialConfig>(
             serde_json::json!({"vehicle": {"kapa1_n_per_rpm2": 1.0}}),
