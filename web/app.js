@@ -466,9 +466,12 @@ function kvTable(table, rows) {
 }
 
 function seriesOf(s, name) {
+  // The attitude as it was (the plant's truth), or as the board saw it (its own estimate, what
+  // a flight log records).
+  const est = $("#t-attitude").value === "est";
   return {
     name,
-    euler: { name, t: s.t_s, ys: s.euler_deg },
+    euler: { name, t: s.t_s, ys: est ? s.euler_est_deg : s.euler_deg },
     omega: { name, t: s.t_s, ys: s.omega_rad_s },
     torque: { name, t: s.t_s, ys: s.torque_nm },
     pwm: { name, t: s.t_s, ys: s.pwm_pct },
@@ -510,6 +513,7 @@ async function showTrial(id, otherId) {
     ov.value = otherId;
   }
   ov.onchange = () => { location.hash = ov.value ? `#/trial/${id}/vs/${ov.value}` : `#/trial/${id}`; };
+  $("#t-attitude").onchange = () => showTrial(id, otherId);
   if (!t.has_mcap) return;
   const s = await api("GET", `/api/trials/${id}/series`);
   const main = seriesOf(s, id.slice(-8));
@@ -518,7 +522,8 @@ async function showTrial(id, otherId) {
     try { other = seriesOf(await api("GET", `/api/trials/${otherId}/series`), otherId.slice(-8)); } catch (_) { other = null; }
   }
   const { figure, AXIS_COLORS, MOTOR_COLORS } = window.hilCharts;
-  figure($("#fig-euler"), "(a) Euler angles", "deg", ["roll", "pitch", "yaw"], AXIS_COLORS, main.euler, other && other.euler);
+  const seen = $("#t-attitude").value === "est" ? " as the board saw it" : "";
+  figure($("#fig-euler"), `(a) Euler angles${seen}`, "deg", ["roll", "pitch", "yaw"], AXIS_COLORS, main.euler, other && other.euler);
   figure($("#fig-omega"), "(b) Body rates", "rad/s", ["p", "q", "r"], AXIS_COLORS, main.omega, other && other.omega);
   figure($("#fig-torque"), "(c) Control torques", "N·m", ["τx", "τy", "τz"], AXIS_COLORS, main.torque, other && other.torque);
   figure($("#fig-pwm"), "PWM", "% duty", ["m1", "m2", "m3", "m4"], MOTOR_COLORS, main.pwm, other && other.pwm);

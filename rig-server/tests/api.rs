@@ -254,7 +254,7 @@ async fn the_mcap_downloads_and_the_series_reads_back() {
     assert_eq!(v["periods"], 600);
     let n = v["t_s"].as_array().unwrap().len();
     assert!((100..=101).contains(&n), "{n} points");
-    for ch in ["euler_deg", "omega_rad_s", "torque_nm"] {
+    for ch in ["euler_deg", "euler_est_deg", "omega_rad_s", "torque_nm"] {
         for axis in v[ch].as_array().unwrap() {
             assert_eq!(axis.as_array().unwrap().len(), n, "{ch}");
         }

@@ -183,6 +183,11 @@ test("the trial is in the list with its metrics, and its page has the figures an
   await page.waitForSelector("#fig-torque canvas");
   assert.match(await page.textContent("#t-metrics"), /peak error/);
   await shot("06-trial-page");
+  // The attitude as the board saw it (its estimate), as the paper's flight log shows it.
+  await page.selectOption("#t-attitude", "est");
+  await page.waitForFunction(() => /as the board saw it/.test(document.querySelector("#fig-euler").textContent));
+  await page.selectOption("#t-attitude", "truth");
+  await page.waitForFunction(() => !/as the board saw it/.test(document.querySelector("#fig-euler").textContent));
 
   const [download] = await Promise.all([page.waitForEvent("download"), page.click("#t-mcap")]);
   const file = path.join(tmp, "download.mcap");

@@ -52,6 +52,8 @@ pub struct Series {
     pub t_s: Vec<f64>,
     /// True roll, pitch, yaw, deg.
     pub euler_deg: [Vec<f64>; 3],
+    /// Roll, pitch, yaw of the board's own estimate, deg (`None` where it did not answer).
+    pub euler_est_deg: [Vec<Option<f64>>; 3],
     /// True body rates, rad/s.
     pub omega_rad_s: [Vec<f64>; 3],
     /// Commanded torque (the board's τ), N·m.
@@ -161,6 +163,12 @@ pub fn read_series(
             })
             .collect()
     });
+    let euler_est_deg = std::array::from_fn(|i| {
+        picked
+            .iter()
+            .map(|p| p.actuators.as_ref().map(|a| a.euler_est_deg[i]))
+            .collect()
+    });
     let pwm_pct = std::array::from_fn(|i| {
         picked
             .iter()
@@ -184,6 +192,7 @@ pub fn read_series(
         truncated: a.truncated,
         t_s,
         euler_deg,
+        euler_est_deg,
         omega_rad_s,
         torque_nm,
         disturbance_torque_nm,
