@@ -218,3 +218,58 @@ fn a_control_step_under_icount_is_a_steady_count_within_budget() {
         "a count should not scatter like a clock: p1 {lo}, p50 {mid}, p99 {hi}"
     );
 }
+
+/// A calibrated vehicle reaches the STM32 image: told through `SetVehicle`, its mixer commands
+/// the profile's PWM for the profile's hover speed (with Table 1 it would be ~2 % duty off).
+#[test]
+fn a_vehicle_profile_sets_the_stm32_images_mixer() {
+    let profile = rig_server::vehicle::VehicleProfile::from_toml(
+        "name = \"bench-quad\"\nkappa1_n_per_rpm2 = 7.0e-9\npwm_slope_pct_per_rpm = 0.0011\n\
+         pwm_intercept_pct = 4.0\n",
+    )
+    .unwrap();
+    let spec = TrialConfig {
+        board: Some("qemu".into()),
+        controller: Some("clf-no-attenuation".into()),
+        scenario: Some("paper-exp2".into()),
+        sensors: Some("ideal".into()),
+        estimator: Some("truth".into()),
+        duration_s: Some(0.3),
+        vehicle: Some(profile),
+        ..TrialConfig::default()
+    }
+    .check()
+    .unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let out = rig_server::trial::run(
+        &spec,
+        "qemu-vehicle",
+        dir.path(),
+        &options(),
+        &TrialControl::default(),
+        None,
+    )
+    .unwrap();
+    assert_eq!(
+        out.report.status,
+        TrialStatus::Completed,
+        "{:?}",
+        out.report
+    );
+    let hover_rpm = (0.308f64 * 9.81 / (4.0 * 7.0e-9)).sqrt();
+    let hover_pwm = 0.0011 * hover_rpm + 4.0;
+    let archive = read_trial(&out.mcap).unwrap();
+    let last = archive.periods.last().unwrap();
+    for rpm in last.truth.rotor_rpm {
+        assert!(
+            (rpm - hover_rpm).abs() < 0.01 * hover_rpm,
+            "rotor at {rpm}, hover {hover_rpm}"
+        );
+    }
+    for p in last.actuators.as_ref().unwrap().pwm_pct {
+        assert!(
+            (p - hover_pwm).abs() < 0.3,
+            "the image commands {p} %, the profile's hover is {hover_pwm} %"
+        );
+    }
+}
