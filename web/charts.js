@@ -1,10 +1,10 @@
-// Thin wrappers around uPlot: live strip charts and the trial figures.
-"use strict";
+// Thin wrappers around uPlot (the vendored global, loaded by its own classic script before the
+// modules run): live strip charts and the trial figures.
 
-const AXIS_COLORS = ["#d62728", "#2ca02c", "#1f77b4"];
-const MOTOR_COLORS = ["#d62728", "#ff7f0e", "#2ca02c", "#1f77b4"];
+export const AXIS_COLORS = ["#d62728", "#2ca02c", "#1f77b4"];
+export const MOTOR_COLORS = ["#d62728", "#ff7f0e", "#2ca02c", "#1f77b4"];
 
-function chartWidth(el) {
+export function chartWidth(el) {
   return Math.max(320, Math.floor(el.clientWidth || el.parentElement.clientWidth || 600) - 4);
 }
 
@@ -43,7 +43,7 @@ function lineSeries(labels, colors, dash) {
 }
 
 // A strip chart fed one sample at a time; redraws at most once per animation frame.
-class StripChart {
+export class StripChart {
   constructor(el, title, unit, labels, colors, maxPoints) {
     this.el = el;
     this.maxPoints = maxPoints || 3000;
@@ -75,7 +75,7 @@ class StripChart {
 }
 
 // A static figure of one trial, optionally with a second trial overlaid (dashed).
-function figure(el, title, unit, labels, colors, main, overlay) {
+export function figure(el, title, unit, labels, colors, main, overlay) {
   el.innerHTML = "";
   let data = [main.t].concat(main.ys);
   let series = lineSeries(labels.map((l) => `${l} (${main.name})`), colors);
@@ -89,5 +89,3 @@ function figure(el, title, unit, labels, colors, main, overlay) {
   el._plot = plot;
   return plot;
 }
-
-window.hilCharts = { StripChart, figure, AXIS_COLORS, MOTOR_COLORS, chartWidth };

@@ -27,6 +27,51 @@ const FILES: &[(&str, &str, &[u8])] = &[
         include_bytes!("../../../web/charts.js"),
     ),
     (
+        "/js/api.js",
+        "text/javascript; charset=utf-8",
+        include_bytes!("../../../web/js/api.js"),
+    ),
+    (
+        "/js/batches.js",
+        "text/javascript; charset=utf-8",
+        include_bytes!("../../../web/js/batches.js"),
+    ),
+    (
+        "/js/board.js",
+        "text/javascript; charset=utf-8",
+        include_bytes!("../../../web/js/board.js"),
+    ),
+    (
+        "/js/dom.js",
+        "text/javascript; charset=utf-8",
+        include_bytes!("../../../web/js/dom.js"),
+    ),
+    (
+        "/js/form.js",
+        "text/javascript; charset=utf-8",
+        include_bytes!("../../../web/js/form.js"),
+    ),
+    (
+        "/js/live.js",
+        "text/javascript; charset=utf-8",
+        include_bytes!("../../../web/js/live.js"),
+    ),
+    (
+        "/js/state.js",
+        "text/javascript; charset=utf-8",
+        include_bytes!("../../../web/js/state.js"),
+    ),
+    (
+        "/js/trial.js",
+        "text/javascript; charset=utf-8",
+        include_bytes!("../../../web/js/trial.js"),
+    ),
+    (
+        "/js/trials.js",
+        "text/javascript; charset=utf-8",
+        include_bytes!("../../../web/js/trials.js"),
+    ),
+    (
         "/style.css",
         "text/css; charset=utf-8",
         include_bytes!("../../../web/style.css"),
@@ -182,6 +227,115 @@ mod tests {
                 let css = String::from_utf8_lossy(bytes);
                 assert!(!css.contains("url("), "{path} loads a url()");
                 assert!(!css.contains("@import"), "{path} imports a stylesheet");
+            }
+        }
+    }
+
+    /// The module specifiers of one script: `import ... from "x"`, `import "x"` and
+    /// `export ... from "x"`, one statement's `from` on the line that ends it.
+    fn import_specifiers(js: &str) -> Vec<&str> {
+        let mut out = Vec::new();
+        for line in js.lines().map(str::trim_start) {
+            if !(line.starts_with("import") || line.starts_with("export") || line.starts_with('}'))
+            {
+                continue;
+            }
+            let rest = line
+                .find(" from ")
+                .map(|i| &line[i + " from ".len()..])
+                .or_else(|| line.strip_prefix("import "));
+            let Some(rest) = rest else { continue };
+            let Some(quote) = rest.chars().next().filter(|&c| c == '"' || c == '\'') else {
+                continue;
+            };
+            let spec = &rest[1..];
+            out.push(&spec[..spec.find(quote).expect("closing quote of a specifier")]);
+        }
+        out
+    }
+
+    /// `spec` resolved against the URL path of the script that imports it.
+    fn resolve(from: &str, spec: &str) -> String {
+        assert!(
+            spec.starts_with("./") || spec.starts_with("../") || spec.starts_with('/'),
+            "{from} imports {spec:?}: only paths on the page's origin (no bare names, no URLs)"
+        );
+        assert!(!spec.starts_with("//"), "{from} imports {spec:?}");
+        let mut parts: Vec<&str> = if spec.starts_with('/') {
+            Vec::new()
+        } else {
+            let dir = &from[..from.rfind('/').unwrap()];
+            dir.split('/').filter(|p| !p.is_empty()).collect()
+        };
+        for p in spec.split('/').filter(|p| !p.is_empty()) {
+            match p {
+                "." => {}
+                ".." => {
+                    assert!(
+                        parts.pop().is_some(),
+                        "{from} imports {spec:?}: above the root"
+                    );
+                }
+                p => parts.push(p),
+            }
+        }
+        format!("/{}", parts.join("/"))
+    }
+
+    /// The page loads its scripts with no bundler: classic and module `<script src>` in
+    /// index.html and modules importing one another by path. Every script so named must be
+    /// embedded as JavaScript, every embedded script must be loaded by the page, and no script
+    /// may use what the page's policy forbids (`eval`, `new Function`) or import at run time.
+    #[test]
+    fn every_script_the_page_loads_is_embedded_and_loaded() {
+        let scripts: std::collections::BTreeMap<&str, &str> = FILES
+            .iter()
+            .filter(|(_, ct, _)| ct.starts_with("text/javascript"))
+            .map(|&(path, _, bytes)| (path, std::str::from_utf8(bytes).unwrap()))
+            .collect();
+        let html = std::str::from_utf8(FILES[0].2).unwrap();
+        let mut modules = Vec::new();
+        let mut loaded = std::collections::BTreeSet::new();
+        for (i, _) in html.match_indices("<script") {
+            let tag = &html[i..i + html[i..].find('>').unwrap()];
+            let src = tag.split("src=\"").nth(1).expect("a script's src");
+            let src = &src[..src.find('"').unwrap()];
+            assert!(
+                scripts.contains_key(src),
+                "index.html loads {src}, not embedded"
+            );
+            assert!(
+                loaded.insert(src.to_owned()),
+                "index.html loads {src} twice"
+            );
+            if tag.contains("type=\"module\"") {
+                modules.push(src.to_owned());
+            }
+        }
+        assert!(!modules.is_empty(), "index.html loads no module");
+        while let Some(module) = modules.pop() {
+            let js = scripts[module.as_str()];
+            for spec in import_specifiers(js) {
+                let path = resolve(&module, spec);
+                assert!(
+                    scripts.contains_key(path.as_str()),
+                    "{module} imports {spec} ({path}), not embedded"
+                );
+                if loaded.insert(path.clone()) {
+                    modules.push(path);
+                }
+            }
+        }
+        for (&path, js) in &scripts {
+            assert!(
+                loaded.contains(path),
+                "{path} is embedded but nothing loads it"
+            );
+            if path.starts_with("/vendor/") {
+                continue;
+            }
+            for banned in ["eval(", "new Function(", "import("] {
+                assert!(!js.contains(banned), "{path} uses {banned}");
             }
         }
     }

@@ -152,6 +152,42 @@ const ROUTES: &[Route] = &[
         methods: &[("GET", Input::Page)],
     },
     Route {
+        path: "/js/api.js",
+        methods: &[("GET", Input::Page)],
+    },
+    Route {
+        path: "/js/batches.js",
+        methods: &[("GET", Input::Page)],
+    },
+    Route {
+        path: "/js/board.js",
+        methods: &[("GET", Input::Page)],
+    },
+    Route {
+        path: "/js/dom.js",
+        methods: &[("GET", Input::Page)],
+    },
+    Route {
+        path: "/js/form.js",
+        methods: &[("GET", Input::Page)],
+    },
+    Route {
+        path: "/js/live.js",
+        methods: &[("GET", Input::Page)],
+    },
+    Route {
+        path: "/js/state.js",
+        methods: &[("GET", Input::Page)],
+    },
+    Route {
+        path: "/js/trial.js",
+        methods: &[("GET", Input::Page)],
+    },
+    Route {
+        path: "/js/trials.js",
+        methods: &[("GET", Input::Page)],
+    },
+    Route {
         path: "/style.css",
         methods: &[("GET", Input::Page)],
     },
