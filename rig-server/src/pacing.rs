@@ -21,6 +21,33 @@ pub fn wait_until(due: Instant) {
     }
 }
 
+/// SCHED_FIFO on the calling thread while it lives, the normal scheduler again after: for the
+/// server's worker thread, which flies real-time trials among lockstep ones.
+pub struct RealtimeGuard {
+    /// What happened, for the log.
+    pub note: String,
+    raised: bool,
+}
+
+/// Raise the calling thread to SCHED_FIFO until the guard drops.
+pub fn realtime_while() -> RealtimeGuard {
+    let note = try_realtime_priority();
+    let raised = note.starts_with("real-time thread runs under SCHED_FIFO");
+    RealtimeGuard { note, raised }
+}
+
+impl Drop for RealtimeGuard {
+    fn drop(&mut self) {
+        if self.raised {
+            // SAFETY: sched_param is plain data; sched_setscheduler only reads it.
+            unsafe {
+                let param = libc::sched_param { sched_priority: 0 };
+                libc::sched_setscheduler(0, libc::SCHED_OTHER, &param);
+            }
+        }
+    }
+}
+
 /// Ask for SCHED_FIFO on the calling thread. Returns a sentence saying what happened, for the
 /// log: a rig that silently runs without real-time priority misleads its user.
 pub fn try_realtime_priority() -> String {

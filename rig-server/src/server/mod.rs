@@ -176,6 +176,12 @@ impl AppState {
         }
         board.estop = Some(latch.clone());
         let (live, _) = broadcast::channel(LIVE_BUFFER);
+        let (samples, to_forward) = std::sync::mpsc::sync_channel(LIVE_BUFFER);
+        let forwarded = live.clone();
+        std::thread::Builder::new()
+            .name("live-forward".into())
+            .spawn(move || worker::forward_samples(to_forward, forwarded))
+            .context("starting the live forwarder")?;
         let (kick, kicked) = std::sync::mpsc::sync_channel(1);
         let shared = Arc::new(Shared {
             catalog: Mutex::new(catalog),
@@ -190,6 +196,7 @@ impl AppState {
             estop: Arc::new(AtomicBool::new(latch.latched)),
             paused: AtomicBool::new(paused),
             live,
+            samples,
             board: Mutex::new(board),
             running: Mutex::new(None),
             kick,

@@ -181,6 +181,8 @@ pub struct Shared {
     pub paused: AtomicBool,
     /// Live messages, serialised once.
     pub live: broadcast::Sender<Utf8Bytes>,
+    /// Samples from the trial thread to the live forwarder (bounded; never blocks the trial).
+    pub samples: std::sync::mpsc::SyncSender<(Arc<str>, crate::engine::LiveSample)>,
     /// Board panel.
     pub board: Mutex<BoardState>,
     /// The trial on the board.

@@ -86,6 +86,22 @@ impl LiveMessage<'_> {
     }
 }
 
+/// Serialise and broadcast the samples the trial thread hands over, until every sender is gone.
+pub fn forward_samples(
+    samples: std::sync::mpsc::Receiver<(Arc<str>, LiveSample)>,
+    live: tokio::sync::broadcast::Sender<Utf8Bytes>,
+) {
+    for (trial_id, sample) in samples {
+        let msg = LiveMessage::Sample {
+            trial_id: &trial_id,
+            sample: &sample,
+        };
+        if let Some(text) = msg.to_text() {
+            let _ = live.send(text);
+        }
+    }
+}
+
 /// Run until `shared.shutdown`.
 pub fn run(shared: Arc<Shared>, kick: std::sync::mpsc::Receiver<()>) {
     while !shared.shutdown.load(Ordering::Relaxed) {
@@ -193,9 +209,18 @@ fn fly(shared: &Shared, row: &TrialRow, ctl: &TrialControl) {
         rate_hz: spec.rate_hz,
         duration_s: spec.duration_s,
     });
+    // Real-time trials run under SCHED_FIFO, as `rig-server trial` runs them.
+    let _realtime = (spec.timing == crate::config::Timing::RealTime).then(|| {
+        let g = crate::pacing::realtime_while();
+        tracing::info!("trial {id}: {}", g.note);
+        g
+    });
+    let trial_id: Arc<str> = Arc::from(id);
+    // The trial thread never waits for a viewer or a handler: the board panel is updated only
+    // when its lock is free (it is read once a second), and the sample is handed to the live
+    // forwarder through a bounded queue (a full queue drops it; viewers skip anyway).
     let mut on_sample = |s: &LiveSample| {
-        {
-            let mut b = lock(&shared.board);
+        if let Ok(mut b) = shared.board.try_lock() {
             b.link = LinkState::Up;
             b.armed = s.armed;
             b.failsafe = s.failsafe;
@@ -204,10 +229,7 @@ fn fly(shared: &Shared, row: &TrialRow, ctl: &TrialControl) {
             b.last_lateness_us = Some(s.lateness_us);
             b.progress = Some((s.k, s.periods));
         }
-        shared.broadcast(&LiveMessage::Sample {
-            trial_id: id,
-            sample: s,
-        });
+        let _ = shared.samples.try_send((Arc::clone(&trial_id), s.clone()));
     };
     let result = crate::trial::run(
         &spec,
