@@ -22,6 +22,10 @@ pub struct BoardOptions {
     pub qemu_elf: PathBuf,
     /// Run QEMU with `-icount shift=N` (then the image's `cycles` count instructions).
     pub qemu_icount_shift: Option<u8>,
+    /// Give a spawned virtual board SCHED_FIFO (a real-time trial: the board stands in for a
+    /// microcontroller that nothing else on the host preempts). Needs root or CAP_SYS_NICE;
+    /// refused, the board runs under the normal scheduler and the trial says so in its log.
+    pub realtime_board: bool,
 }
 
 impl Default for BoardOptions {
@@ -41,6 +45,7 @@ impl BoardOptions {
             virtual_board: vec![exe.into(), "board-virtual".into()],
             qemu_elf: default_qemu_elf(),
             qemu_icount_shift: None,
+            realtime_board: false,
         }
     }
 }
@@ -139,6 +144,21 @@ fn spawn_virtual(opts: &BoardOptions) -> anyhow::Result<OpenBoard> {
         .stderr(Stdio::inherit())
         .spawn()
         .with_context(|| format!("starting the virtual board ({program})"))?;
+    if opts.realtime_board {
+        // One step below the trial thread's priority (50): the board answers within the period.
+        // SAFETY: sched_param is plain data; sched_setscheduler only reads it, for a child we
+        // just spawned.
+        let rc = unsafe {
+            let param = libc::sched_param { sched_priority: 49 };
+            libc::sched_setscheduler(child.id() as libc::pid_t, libc::SCHED_FIFO, &param)
+        };
+        if rc != 0 {
+            tracing::warn!(
+                "the virtual board runs under the normal scheduler: SCHED_FIFO refused ({})",
+                std::io::Error::last_os_error()
+            );
+        }
+    }
     let stdout = child
         .stdout
         .take()

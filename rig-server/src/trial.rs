@@ -156,7 +156,12 @@ pub fn run(
             detail: note.clone(),
         });
     }
-    let open = boards::open(&spec.board, opts);
+    // A real-time trial's virtual board is not preempted by the host's other work either.
+    let opts = BoardOptions {
+        realtime_board: spec.timing == crate::config::Timing::RealTime,
+        ..opts.clone()
+    };
+    let open = boards::open(&spec.board, &opts);
     let report = match open {
         Ok(mut board) => {
             let mut sink = ArchiveSink {

@@ -194,6 +194,19 @@ fn test() -> Result {
         .current_dir(&root)
         .args(["test", "--workspace", "--locked"])
         .env("HILRIG_QEMU_ELF", &elf))?;
+    // The soak judges real-time deadlines: it runs alone, once everything else is done.
+    run(Command::new(cargo()).current_dir(&root).args([
+        "test",
+        "-p",
+        "rig-server",
+        "--locked",
+        "--test",
+        "reliability",
+        "soak",
+        "--",
+        "--ignored",
+        "--test-threads=1",
+    ]))?;
     browser(&root)
 }
 

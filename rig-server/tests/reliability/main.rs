@@ -8,4 +8,6 @@
 mod common;
 
 mod hostile_http;
+mod kill;
 mod shutdown;
+mod soak;
