@@ -150,6 +150,9 @@ struct BatchArgs {
     /// Start a new batch even if an unfinished one has exactly this plan (default: resume it).
     #[arg(long, conflicts_with = "resume")]
     fresh: bool,
+    /// A vehicle profile (TOML, as `rig-server calibrate` writes) for every trial of the plan.
+    #[arg(long, value_name = "FILE", conflicts_with = "resume")]
+    vehicle: Option<PathBuf>,
     /// Trials at once on in-process and virtual boards (default: all cores).
     #[arg(long)]
     jobs: Option<usize>,
@@ -388,6 +391,14 @@ fn batch(args: BatchArgs) -> anyhow::Result<ExitCode> {
         .plan
         .as_deref()
         .map(|p| load_plan(p, args.seeds))
+        .transpose()?
+        .map(|mut plan| -> anyhow::Result<Plan> {
+            if let Some(v) = &args.vehicle {
+                plan.base.vehicle = Some(read_vehicle(v)?);
+                plan.expand()?;
+            }
+            Ok(plan)
+        })
         .transpose()?;
     let batch_id = match (&args.resume, &plan) {
         (Some(id), plan) => {

@@ -408,6 +408,38 @@ fn a_stand_calibration_becomes_a_profile_that_flies() {
     );
     assert!(archive.metadata.config_json.contains("stand.csv"));
 
+    // And a batch: every trial of the plan flies the profile.
+    let plan_file = dir.path().join("plan.toml");
+    std::fs::write(&plan_file, plan("")).unwrap();
+    let data = dir.path().join("data");
+    let out = batch_cmd(&plan_file, &data, 2)
+        .arg("--vehicle")
+        .arg(&profile)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let store = BatchStore::open(&data).unwrap();
+    let id = last_json_line(&out.stdout)["batch_id"]
+        .as_str()
+        .unwrap()
+        .to_string();
+    let trials = store.trials(&id).unwrap();
+    assert_eq!(trials.len(), 10);
+    for t in &trials {
+        let row = store.catalog().get(&t.trial_id).unwrap().unwrap();
+        let v = row
+            .config
+            .vehicle
+            .as_ref()
+            .expect("the trial carries the profile");
+        assert_eq!(v.name.as_deref(), Some("bench-quad"));
+        assert_eq!(row.status, CatalogStatus::Completed, "{row:?}");
+    }
+
     // A log it cannot read is an error naming the file and the column.
     let bad = dir.path().join("bad.csv");
     std::fs::write(
