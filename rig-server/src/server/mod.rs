@@ -388,11 +388,14 @@ pub fn serve(args: ServeArgs) -> anyhow::Result<()> {
         if args.token.is_some() {
             eprintln!("the API needs the token (Bearer header, or log in on the page)");
         }
+        // Both signals are listened for from here on, so a second one is never lost between
+        // the first and the listener that waits for it.
+        let mut signals = StopSignals::new().context("listening for SIGINT and SIGTERM")?;
         let on_signal = {
             let state = state.clone();
             let stopping = Arc::clone(&stopping);
             async move {
-                stop_signal().await;
+                signals.next().await;
                 // The motors first: HTTP clients wait.
                 state.stop_flying();
                 eprintln!(
@@ -400,8 +403,8 @@ pub fn serve(args: ServeArgs) -> anyhow::Result<()> {
                      a second Ctrl-C or SIGTERM exits at once"
                 );
                 stopping.notify_one();
-                tokio::spawn(async {
-                    stop_signal().await;
+                tokio::spawn(async move {
+                    signals.next().await;
                     eprintln!("second stop signal: exiting now");
                     std::process::exit(130);
                 });
@@ -426,21 +429,27 @@ pub fn serve(args: ServeArgs) -> anyhow::Result<()> {
     result
 }
 
-/// The first Ctrl-C or SIGTERM.
-async fn stop_signal() {
-    let ctrl_c = async {
-        let _ = tokio::signal::ctrl_c().await;
-    };
-    let term = async {
-        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
-            Ok(mut s) => {
-                s.recv().await;
-            }
-            Err(_) => std::future::pending::<()>().await,
+/// SIGINT (Ctrl-C) and SIGTERM, registered once: a signal that comes while nobody awaits is
+/// kept for the next [`StopSignals::next`].
+struct StopSignals {
+    interrupt: tokio::signal::unix::Signal,
+    terminate: tokio::signal::unix::Signal,
+}
+
+impl StopSignals {
+    fn new() -> std::io::Result<Self> {
+        use tokio::signal::unix::{SignalKind, signal};
+        Ok(Self {
+            interrupt: signal(SignalKind::interrupt())?,
+            terminate: signal(SignalKind::terminate())?,
+        })
+    }
+
+    /// The next SIGINT or SIGTERM.
+    async fn next(&mut self) {
+        tokio::select! {
+            _ = self.interrupt.recv() => {}
+            _ = self.terminate.recv() => {}
         }
-    };
-    tokio::select! {
-        () = ctrl_c => {}
-        () = term => {}
     }
 }

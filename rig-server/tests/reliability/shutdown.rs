@@ -185,9 +185,16 @@ fn a_second_signal_exits_at_once() {
     let dir = tempfile::tempdir().unwrap();
     let mut server = Server::start(dir.path());
     fly_long_trial(&server);
+    // The held request keeps the first signal's drain going (3 s), so the second comes while
+    // the server would still be waiting; give the server time to take the request first.
     let _held = slow_client(server.addr);
+    std::thread::sleep(Duration::from_millis(500));
     server.signal(libc::SIGTERM);
     std::thread::sleep(Duration::from_millis(100));
+    assert!(
+        server.child.try_wait().unwrap().is_none(),
+        "the server ended before the second signal: the held request did not hold the drain"
+    );
     let t0 = Instant::now();
     server.signal(libc::SIGINT);
     let (code, _) = server.wait_exit(EXIT_WITHIN);
