@@ -374,6 +374,14 @@ pub fn serve(args: ServeArgs) -> anyhow::Result<()> {
     })?;
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
+        // HTTP work (a series read back from an archive, a report) yields to the trial and to
+        // the kernel's tty work that carries the board's replies.
+        .on_thread_start(|| {
+            // SAFETY: setpriority only changes the calling thread's nice value.
+            unsafe {
+                libc::setpriority(libc::PRIO_PROCESS, 0, 10);
+            }
+        })
         .enable_all()
         .build()
         .context("starting the async runtime")?;
