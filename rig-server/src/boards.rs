@@ -131,6 +131,19 @@ pub fn open(spec: &BoardSpec, opts: &BoardOptions) -> anyhow::Result<OpenBoard> 
     }
 }
 
+/// Open `spec`, send `command` and wait `ack` for its Ack: telling an idle physical board to
+/// latch or clear its emergency stop (the server's e-stop, `rig-server estop --board`).
+pub fn tell(
+    spec: &BoardSpec,
+    opts: &BoardOptions,
+    command: protocol::Command,
+    ack: Duration,
+) -> anyhow::Result<()> {
+    let mut board = open(spec, opts)?;
+    crate::session::Session::new(board.link.as_mut()).command(command, ack)?;
+    Ok(())
+}
+
 fn spawn_virtual(opts: &BoardOptions) -> anyhow::Result<OpenBoard> {
     let (program, args) = opts
         .virtual_board

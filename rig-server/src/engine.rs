@@ -415,11 +415,7 @@ pub fn run_trial(
     if let Err(panic) = flown {
         // Disarm first: recording the abort goes through the sink, which may be what panicked.
         let _ = session.command(Command::Disarm, ACK_TIMEOUT);
-        let what = panic
-            .downcast_ref::<&str>()
-            .map(|s| (*s).to_string())
-            .or_else(|| panic.downcast_ref::<String>().cloned())
-            .unwrap_or_else(|| "a panic without a message".into());
+        let what = crate::abort::panic_message(panic.as_ref());
         let t = lp.report.periods as f64 * spec.dt_secs();
         lp.abort(t, AbortCode::Panic, format!("the trial panicked: {what}"));
     }
@@ -771,17 +767,14 @@ fn fly(lp: &mut Loop<'_>, session: &mut Session<'_>, mut plant: Plant) {
     let m = metrics.finish();
     lp.report.peak_error_deg = m.peak_error_deg;
     // Settling at the onset itself comes out as a rounding residue of the time difference.
-    lp.report.settle_time_s = m
-        .settle_time_s
-        .map(|s| if s.abs() < 1e-9 { 0.0 } else { s });
+    let settled = |s: Option<f64>| s.map(|s| if s.abs() < 1e-9 { 0.0 } else { s });
+    lp.report.settle_time_s = settled(m.settle_time_s);
     lp.report.rms_error_deg = m.rms_error_deg;
     let e = metrics_est.finish();
     if e.samples > 0 {
         lp.report.peak_error_est_deg = Some(e.peak_error_deg);
         lp.report.rms_error_est_deg = Some(e.rms_error_deg);
-        lp.report.settle_time_est_s = e
-            .settle_time_s
-            .map(|s| if s.abs() < 1e-9 { 0.0 } else { s });
+        lp.report.settle_time_est_s = settled(e.settle_time_s);
     }
     lp.report.effort = m.effort;
     lp.report.max_torque_nm = m.max_torque_nm;

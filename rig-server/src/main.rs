@@ -538,10 +538,13 @@ fn estop(args: EstopArgs) -> anyhow::Result<ExitCode> {
             EstopAction::Release => protocol::Command::ClearEmergencyStop,
             EstopAction::Status => return Ok(ExitCode::SUCCESS),
         };
-        let mut open = rig_server::boards::open(&spec, &BoardOptions::default())?;
-        rig_server::session::Session::new(open.link.as_mut())
-            .command(command, std::time::Duration::from_millis(500))
-            .with_context(|| format!("telling {spec}"))?;
+        rig_server::boards::tell(
+            &spec,
+            &BoardOptions::default(),
+            command,
+            std::time::Duration::from_millis(500),
+        )
+        .with_context(|| format!("telling {spec}"))?;
         println!("{spec} acknowledged");
     }
     Ok(ExitCode::SUCCESS)

@@ -104,15 +104,17 @@ impl VehicleProfile {
         );
         let rpm_max = positive("rpm_max", self.rpm_max, dm.rpm_max);
         if let Some(j) = self.inertia_diag_kg_m2 {
+            let mut all_good = true;
             for (axis, x) in ["x", "y", "z"].iter().zip(j) {
                 if !(x.is_finite() && x > 0.0) {
+                    all_good = false;
                     bad(
                         "inertia_diag_kg_m2",
                         format!("J{axis} = {x} must be a finite number > 0"),
                     );
                 }
             }
-            if errs_ok(&j) {
+            if all_good {
                 params.inertia_diag_kg_m2 = j;
             }
         }
@@ -191,10 +193,6 @@ pub fn table_or_toml<'de, D: serde::Deserializer<'de>>(
             "a vehicle profile is a table or its TOML text, not {other}"
         ))),
     }
-}
-
-fn errs_ok(j: &[f64; 3]) -> bool {
-    j.iter().all(|x| x.is_finite() && *x > 0.0)
 }
 
 impl Vehicle {

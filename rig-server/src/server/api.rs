@@ -270,17 +270,25 @@ pub async fn stop_trial(
 struct BoardPanel {
     #[serde(flatten)]
     board: BoardState,
+    /// The emergency stop is latched: nothing arms until a person releases it
+    /// (`POST /api/estop/release`, `rig-server estop release`); kept across restarts.
+    estop_latched: bool,
+    /// The queue is held: queued trials wait for `POST /api/queue/resume` (after a restart that
+    /// found work queued, after a release of the emergency stop, or on request).
+    queue_paused: bool,
     queued: u64,
 }
 
 /// `GET /api/board`.
 pub async fn board(State(state): State<AppState>) -> Result<Json<impl Serialize>, ApiError> {
-    let mut board = lock(&state.shared.board).clone();
-    // The flags themselves, not a copy that could lag them.
-    board.estop_latched = state.shared.estop_latched();
-    board.queue_paused = state.shared.paused.load(Ordering::SeqCst);
+    let board = lock(&state.shared.board).clone();
     let queued = lock(&state.shared.catalog).queued()?;
-    Ok(Json(BoardPanel { board, queued }))
+    Ok(Json(BoardPanel {
+        board,
+        estop_latched: state.shared.estop_latched(),
+        queue_paused: state.shared.paused.load(Ordering::SeqCst),
+        queued,
+    }))
 }
 
 /// Unknown `/api/...` path.

@@ -66,12 +66,7 @@ pub fn tell_idle_board(
     done: &str,
 ) -> IdleBoard {
     let board = spec.to_string();
-    let result = crate::boards::open(spec, opts).and_then(|mut open| {
-        crate::session::Session::new(open.link.as_mut())
-            .command(command, IDLE_ACK)
-            .map_err(anyhow::Error::from)
-    });
-    match result {
+    match crate::boards::tell(spec, opts, command, IDLE_ACK) {
         Ok(()) => IdleBoard {
             detail: format!("{board} {done}"),
             board,

@@ -73,15 +73,9 @@ pub struct BoardState {
     pub failsafe: bool,
     /// The board reports its own emergency-stop latch set.
     pub board_estop: bool,
-    /// The emergency stop is latched: nothing arms until a person releases it
-    /// (`POST /api/estop/release`, `rig-server estop release`); kept across restarts.
-    pub estop_latched: bool,
-    /// When the latch last changed and who changed it.
+    /// When the emergency-stop latch last changed and who changed it.
     pub estop: Option<crate::catalog::EstopLatch>,
-    /// The queue is held: queued trials wait for `POST /api/queue/resume` (after a restart that
-    /// found work queued, after a release of the emergency stop, or on request).
-    pub queue_paused: bool,
-    /// Why the queue is held.
+    /// Why the queue is held, while it is (see [`Shared::paused`]).
     pub paused_reason: Option<String>,
     /// The trial on the board.
     pub running_trial: Option<String>,
@@ -104,9 +98,7 @@ impl BoardState {
             armed: false,
             failsafe: false,
             board_estop: false,
-            estop_latched: false,
             estop: None,
-            queue_paused: false,
             paused_reason: None,
             running_trial: None,
             progress: None,

@@ -9,7 +9,7 @@ use std::time::Duration;
 use axum::extract::ws::Utf8Bytes;
 use serde::Serialize;
 
-use crate::abort::{Abort, AbortCode};
+use crate::abort::{Abort, AbortCode, panic_message};
 use crate::catalog::{CatalogStatus, TrialRow};
 use crate::engine::{LiveSample, TrialControl, TrialReport};
 
@@ -262,15 +262,6 @@ fn fly(shared: &Shared, row: &TrialRow, ctl: &TrialControl) {
             &Abort::new(AbortCode::Archive, format!("{e:#}")),
         ),
     }
-}
-
-/// What a panic said, if it said it as text.
-fn panic_message(panic: &(dyn std::any::Any + Send)) -> String {
-    panic
-        .downcast_ref::<&str>()
-        .map(|s| (*s).to_string())
-        .or_else(|| panic.downcast_ref::<String>().cloned())
-        .unwrap_or_else(|| "a panic without a message".into())
 }
 
 fn finish_failed(shared: &Shared, id: &str, abort: &Abort) {
