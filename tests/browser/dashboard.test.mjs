@@ -21,6 +21,7 @@ const chromiumPath = process.env.CHROMIUM || "/usr/bin/chromium";
 const MCAP_MAGIC = Buffer.from([0x89, 0x4d, 0x43, 0x41, 0x50, 0x30, 0x0d, 0x0a]); // "\x89MCAP0\r\n"
 
 let server, base, context, page, tmp;
+let liveId; // the trial the live-chart test flew, which the list test then finds
 const pageErrors = [];
 
 async function shot(name) {
@@ -42,6 +43,17 @@ function startServer(bin, dataDir) {
       if (m) { clearTimeout(timer); resolve({ child, url: m[1] }); }
     });
   });
+}
+
+/// Press Run and wait for this press's answer: the page clears the last one when pressed and
+/// says `queued` or `refused` on the form when the rig has answered.
+async function submit(expect) {
+  await page.click("#run");
+  await page.waitForSelector("#trial-form:not([data-submit=pending])[data-submit]", { timeout: 10000 });
+  assert.equal(await page.getAttribute("#trial-form", "data-submit"), expect,
+    `the rig's answer: ${await page.textContent("#form-errors")} ${await page.textContent("#run-msg")}`);
+  if (expect === "refused") assert.ok(await page.isVisible("#form-errors"));
+  else return (await page.textContent("#run-msg")).match(/^queued (\S+)$/)[1];
 }
 
 async function apiGet(p) {
@@ -104,8 +116,7 @@ test("the page loads with the board panel and the form from the presets", async 
 
 test("a bad field is shown next to the form, not queued", async () => {
   await page.fill("input[name=rate_hz]", "10");
-  await page.click("#run");
-  await page.waitForSelector("#form-errors:not([hidden])");
+  await submit("refused");
   assert.match(await page.textContent("#form-errors"), /rate_hz/);
   assert.ok(await page.locator("input[name=rate_hz].invalid").count(), "the field is marked");
   await shot("02-field-error");
@@ -116,8 +127,7 @@ test("a vehicle profile file is checked by field and then flies with the trial",
   await page.setInputFiles("#vehicle-file", {
     name: "typo.toml", mimeType: "text/plain", buffer: Buffer.from("kapa1_n_per_rpm2 = 7e-9\n"),
   });
-  await page.click("#run");
-  await page.waitForSelector("#form-errors:not([hidden])");
+  await submit("refused");
   assert.match(await page.textContent("#form-errors"), /vehicle/);
   assert.match(await page.textContent("#form-errors"), /kapa1/);
   const profile = 'name = "bench-quad"\nkappa1_n_per_rpm2 = 7.0e-9\n';
@@ -125,9 +135,7 @@ test("a vehicle profile file is checked by field and then flies with the trial",
     name: "bench-quad.toml", mimeType: "text/plain", buffer: Buffer.from(profile),
   });
   await page.fill("input[name=duration_s]", "0.5");
-  await page.click("#run");
-  await page.waitForFunction(() => /queued t/.test(document.querySelector("#run-msg").textContent));
-  const id = (await page.textContent("#run-msg")).match(/queued (\S+)/)[1];
+  const id = await submit("queued");
   const deadline = Date.now() + 20000;
   let t;
   do {
@@ -150,19 +158,25 @@ test("a trial on the virtual board moves the live charts and completes", async (
   // pty runs at 40-100x real time on an idle machine: the trial would end before the first
   // look). clf-no-attenuation keeps a wide stability margin, so a late reply on a loaded CI
   // machine cannot turn the verdict.
+  await page.setInputFiles("#vehicle-file", []); // whatever the test before left
   await page.selectOption("select[name=controller]", "clf-no-attenuation");
   await page.selectOption("select[name=timing]", "realtime");
   await page.fill("input[name=duration_s]", "6");
-  await page.click("#run");
-  await page.waitForFunction(() => Number(document.querySelector("#live").dataset.samples || 0) > 25, null, { timeout: 15000 });
+  liveId = await submit("queued");
+  // This trial's samples, not the last one's still on the charts.
+  await page.waitForFunction((id) => document.querySelector("#live-trial").textContent === id &&
+    Number(document.querySelector("#live").dataset.samples || 0) > 25, liveId, { timeout: 15000 });
   const n1 = Number(await page.getAttribute("#live", "data-samples"));
   assert.equal(await page.getAttribute("#b-armed", "data-armed"), "true");
   await shot("03-live-running");
   await page.waitForTimeout(600);
   const n2 = Number(await page.getAttribute("#live", "data-samples"));
   assert.ok(n2 > n1, `the chart moved: ${n1} → ${n2} samples`);
-  await page.waitForSelector("#live[data-finished]", { timeout: 20000 });
+  await page.waitForSelector(`#live[data-finished="${liveId}"]`, { timeout: 20000 });
   assert.match(await page.textContent("#live-status"), /completed — peak error/);
+  // paper-exp1 under clf-no-attenuation: a fraction of a degree (0.13° from the CLI run).
+  const { report } = await apiGet(`/api/trials/${liveId}`);
+  assert.ok(report.peak_error_deg > 0.05 && report.peak_error_deg < 2, `the trial's report: ${JSON.stringify(report)}`);
   // 6 s at one sample per 20 ms of simulated time.
   const n = Number(await page.getAttribute("#live", "data-samples"));
   assert.ok(n >= 298 && n <= 302, `${n} live samples`);
@@ -171,11 +185,10 @@ test("a trial on the virtual board moves the live charts and completes", async (
 
 test("the trial is in the list with its metrics, and its page has the figures and the MCAP", async () => {
   await page.click("nav a[data-view=trials]");
-  const row = page.locator("#trials tbody tr[data-status=completed]").first();
+  const row = page.locator(`#trials tbody tr[data-id="${liveId}"][data-status=completed]`);
   await row.waitFor({ timeout: 5000 });
-  // paper-exp1 under clf-no-attenuation: a fraction of a degree (0.12° from the CLI run).
-  const peak = Number(await row.locator("td.peak").textContent());
-  assert.ok(peak > 0 && peak < 2, `peak error ${peak}`);
+  const { report } = await apiGet(`/api/trials/${liveId}`);
+  assert.equal(Number(await row.locator("td.peak").textContent()), Number(report.peak_error_deg.toFixed(2)));
   await shot("05-trials");
 
   await row.locator("a").click();

@@ -1,16 +1,24 @@
 // The board panel (polled each second), the emergency stop and its release, and the queue resume.
 import { $, el, fmt } from "./dom.js";
 import { api } from "./api.js";
+import { state } from "./state.js";
 
-function showBoard(b) {
+/// `asked`: when the request left. The answer to an older request than one already shown is
+/// dropped, and the armed lamp keeps what the live stream said after the request left.
+let shownAsked = -1;
+function showBoard(b, asked) {
+  if (asked < shownAsked) return;
+  shownAsked = asked;
   const h = b.hello;
   const kind = h ? h.board.toLowerCase() : b.board;
   $("#b-kind").textContent = kind === b.board ? kind : `${kind} (${b.board})`;
   $("#b-fw").textContent = h ? `${h.firmware_version.join(".")} · proto ${h.protocol_version}` : "—";
   $("#b-link").textContent = b.link;
   $("#b-link-dot").className = `dot ${b.link}`;
-  $("#b-armed").textContent = b.armed ? "ARMED" : "disarmed";
-  $("#b-armed").dataset.armed = String(b.armed);
+  if (asked >= state.armedSeenAt) {
+    $("#b-armed").textContent = b.armed ? "ARMED" : "disarmed";
+    $("#b-armed").dataset.armed = String(b.armed);
+  }
   $("#b-rtt").textContent = b.last_rtt_us == null ? "—" : `${fmt(b.last_rtt_us, 0)} µs`;
   $("#b-queue").textContent = String(b.queued ?? 0);
   const flags = $("#b-flags");
@@ -26,7 +34,8 @@ function showBoard(b) {
 }
 
 export async function refreshBoard() {
-  try { showBoard(await api("GET", "/api/board")); } catch (_) { /* shown elsewhere */ }
+  const asked = performance.now();
+  try { showBoard(await api("GET", "/api/board"), asked); } catch (_) { /* shown elsewhere */ }
 }
 
 export async function emergencyStop() {

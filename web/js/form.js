@@ -146,21 +146,32 @@ export function showErrors(formSel, boxSel, fields, message) {
 
 const showFieldErrors = (fields, message) => showErrors("#trial-form", "#form-errors", fields, message);
 
+/// One submission at a time. The last answer's errors and message go as soon as the button is
+/// pressed, so what shows after it is always this submission's answer, never the one before;
+/// the form's `data-submit` says where it is (`pending`, `queued`, `refused`).
 export async function submitTrial(ev) {
   ev.preventDefault();
-  let cfg;
-  try { cfg = formConfig(); } catch (e) { showFieldErrors([], e.message); return; }
-  // The profile file's TOML goes as it is; the rig parses and checks it.
-  const vehicle = $("#vehicle-file").files[0];
-  if (vehicle) cfg.vehicle = await vehicle.text();
+  const f = $("#trial-form");
+  if (f.dataset.submit === "pending") return;
+  showFieldErrors([], "");
+  $("#run-msg").textContent = "";
+  f.dataset.submit = "pending";
+  $("#run").disabled = true;
   try {
+    const cfg = formConfig();
+    // The profile file's TOML goes as it is; the rig parses and checks it.
+    const vehicle = $("#vehicle-file").files[0];
+    if (vehicle) cfg.vehicle = await vehicle.text();
     const row = await api("POST", "/api/trials", cfg);
-    showFieldErrors([], "");
     $("#run-msg").textContent = `queued ${row.id}`;
+    f.dataset.submit = "queued";
     refreshBoard();
     refreshTrials();
   } catch (e) {
     showFieldErrors(e.fields || [], e.message);
+    f.dataset.submit = "refused";
+  } finally {
+    $("#run").disabled = false;
   }
 }
 

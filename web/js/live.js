@@ -47,6 +47,7 @@ function onLive(msg) {
       $("#live").dataset.samples = String(charts.euler.count);
       $("#b-armed").textContent = msg.armed ? "ARMED" : "disarmed";
       $("#b-armed").dataset.armed = String(msg.armed);
+      state.armedSeenAt = performance.now();
       if (msg.rtt_us != null) $("#b-rtt").textContent = `${fmt(msg.rtt_us, 0)} µs`;
       break;
     case "finished": {

@@ -8,4 +8,7 @@ export const state = {
   charts: null,
   /// The trial the live panel follows.
   currentLive: null,
+  /// When (`performance.now()`) the live stream last said whether the board is armed: a board
+  /// poll sent before then is older news and leaves the armed lamp alone.
+  armedSeenAt: 0,
 };
