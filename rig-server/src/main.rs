@@ -50,6 +50,37 @@ enum Cmd {
     /// Run the virtual board (firmware/core on the host) on a pty, TCP or stdio.
     #[command(hide = true)]
     BoardVirtual(firmware_virtual::Args),
+    /// Print a trial's decimated series as JSON (the server runs this for `/series`).
+    #[command(hide = true)]
+    ArchiveSeries(ArchiveSeriesArgs),
+}
+
+#[derive(Args)]
+struct ArchiveSeriesArgs {
+    /// The trial's MCAP file.
+    path: PathBuf,
+    /// Its id.
+    #[arg(long)]
+    trial_id: String,
+    /// Points per channel.
+    #[arg(long)]
+    max_points: usize,
+    /// Periods the file should hold.
+    #[arg(long)]
+    expected: usize,
+    /// Run at this nice value (0–19).
+    #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(i32).range(0..=19))]
+    nice: i32,
+}
+
+fn archive_series(a: ArchiveSeriesArgs) -> anyhow::Result<ExitCode> {
+    use std::io::Write;
+    rig_server::pacing::set_nice(a.nice);
+    let json = rig_server::server::series_json(&a.trial_id, &a.path, a.max_points, a.expected)?;
+    let mut out = std::io::stdout().lock();
+    out.write_all(&json)?;
+    out.flush()?;
+    Ok(ExitCode::SUCCESS)
 }
 
 #[derive(Args)]
@@ -285,6 +316,7 @@ fn main() -> ExitCode {
         Some(Cmd::Probes(args)) => tools::probes(args),
         Some(Cmd::Estop(args)) => estop(args),
         Some(Cmd::Calibrate(cmd)) => calibrate_cmd::run(cmd),
+        Some(Cmd::ArchiveSeries(args)) => archive_series(args),
         Some(Cmd::BoardVirtual(args)) => firmware_virtual::run(args).map(|()| ExitCode::SUCCESS),
         Some(Cmd::Serve(args)) => rig_server::server::serve(args).map(|()| ExitCode::SUCCESS),
         None => default_job(),

@@ -1,10 +1,29 @@
 //! Real-time pacing: absolute deadlines on the monotonic clock, sleep then spin.
 
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::{Duration, Instant};
+
+/// Real-time trials flying in this process now (guards alive).
+static REALTIME_FLYING: AtomicUsize = AtomicUsize::new(0);
+
+/// Whether a real-time trial is flying in this process: background work (the server's archive
+/// reader) then steps out of its way.
+pub fn realtime_flying() -> bool {
+    REALTIME_FLYING.load(Ordering::SeqCst) > 0
+}
 
 /// Sleep until this close to a deadline, then spin: the kernel's sleep overshoots by 50–100 µs
 /// on a loaded VM, spinning does not.
 const SPIN: Duration = Duration::from_micros(300);
+
+/// Set the calling thread's nice value (a process's only thread: the process's). Raising it
+/// needs no privilege; a refusal leaves it as it was.
+pub fn set_nice(nice: i32) {
+    // SAFETY: setpriority only changes the calling thread's nice value.
+    unsafe {
+        libc::setpriority(libc::PRIO_PROCESS, 0, nice);
+    }
+}
 
 /// Return at `due` (or at once if it passed).
 pub fn wait_until(due: Instant) {
@@ -29,8 +48,10 @@ pub struct RealtimeGuard {
     raised: bool,
 }
 
-/// Raise the calling thread to SCHED_FIFO until the guard drops.
+/// Raise the calling thread to SCHED_FIFO until the guard drops; [`realtime_flying`] says so
+/// meanwhile (whether or not the raise was allowed).
 pub fn realtime_while() -> RealtimeGuard {
+    REALTIME_FLYING.fetch_add(1, Ordering::SeqCst);
     let note = try_realtime_priority();
     let raised = note.starts_with("real-time thread runs under SCHED_FIFO");
     RealtimeGuard { note, raised }
@@ -38,6 +59,7 @@ pub fn realtime_while() -> RealtimeGuard {
 
 impl Drop for RealtimeGuard {
     fn drop(&mut self) {
+        REALTIME_FLYING.fetch_sub(1, Ordering::SeqCst);
         if self.raised {
             // SAFETY: sched_param is plain data; sched_setscheduler only reads it.
             unsafe {

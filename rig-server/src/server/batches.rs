@@ -161,23 +161,27 @@ pub async fn batch_report(
     // 404 before anything touches the disk.
     lock(&state.shared.batches).status(&id)?;
     let data_dir = state.shared.data_dir.clone();
-    // Bootstrap resampling takes a while on a big batch: off the async workers, on a store of
-    // its own so progress requests are not held behind it.
-    let html = tokio::task::spawn_blocking(move || -> Result<String, BatchError> {
-        let store = BatchStore::open(&data_dir)?;
-        let out = batch_dir(&data_dir, &id).join("report");
-        let mut report = crate::batch::write_report(&store, &id, &out)?;
-        // The files on disk link each MCAP relative to the report directory; served from
-        // `/api/batches/<id>/report`, the same page links through the API instead.
-        for t in &mut report.trials {
-            if t.mcap.is_some() {
-                t.mcap = Some(t.mcap_api.clone());
+    // Bootstrap resampling takes a while on a big batch: on the archive reader (off the async
+    // workers, out of a real-time trial's way), on a store of its own so progress requests are
+    // not held behind it.
+    let html = state
+        .shared
+        .reader
+        .run(move || -> Result<String, BatchError> {
+            let store = BatchStore::open(&data_dir)?;
+            let out = batch_dir(&data_dir, &id).join("report");
+            let mut report = crate::batch::write_report(&store, &id, &out)?;
+            // The files on disk link each MCAP relative to the report directory; served from
+            // `/api/batches/<id>/report`, the same page links through the API instead.
+            for t in &mut report.trials {
+                if t.mcap.is_some() {
+                    t.mcap = Some(t.mcap_api.clone());
+                }
             }
-        }
-        Ok(crate::batch::html::render(&report))
-    })
-    .await
-    .map_err(|e| ApiError::internal("writing the batch report", &e))??;
+            Ok(crate::batch::html::render(&report))
+        })
+        .await?
+        .map_err(|e| ApiError::internal("writing the batch report", &e))??;
     Ok((
         [(
             header::CONTENT_TYPE,

@@ -71,7 +71,20 @@ impl IntoResponse for ApiError {
             error: &self.message,
             fields: &self.fields,
         };
-        (self.status, Json(body)).into_response()
+        let mut resp = (self.status, Json(body)).into_response();
+        if self.status == StatusCode::SERVICE_UNAVAILABLE {
+            resp.headers_mut().insert(
+                axum::http::header::RETRY_AFTER,
+                axum::http::HeaderValue::from_static("1"),
+            );
+        }
+        resp
+    }
+}
+
+impl From<super::reader::Busy> for ApiError {
+    fn from(e: super::reader::Busy) -> Self {
+        Self::new(StatusCode::SERVICE_UNAVAILABLE, e.to_string())
     }
 }
 

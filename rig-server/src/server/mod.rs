@@ -11,7 +11,9 @@ mod error;
 mod estop;
 pub mod guard;
 mod presets;
+mod reader;
 mod series;
+pub use series::series_json;
 mod state;
 mod worker;
 mod ws;
@@ -201,6 +203,12 @@ impl AppState {
             running: Mutex::new(None),
             kick,
             shutdown: std::sync::atomic::AtomicBool::new(false),
+            reader: reader::Reader::start().context("starting the report reader")?,
+            series_admitted: tokio::sync::Semaphore::new(
+                series::SERIES_AT_ONCE + series::SERIES_WAITING,
+            ),
+            series_running: tokio::sync::Semaphore::new(series::SERIES_AT_ONCE),
+            series_cache: Mutex::new(series::SeriesCache::default()),
         });
         let for_worker = Arc::clone(&shared);
         let handle = std::thread::Builder::new()
@@ -377,10 +385,7 @@ pub fn serve(args: ServeArgs) -> anyhow::Result<()> {
         // HTTP work (a series read back from an archive, a report) yields to the trial and to
         // the kernel's tty work that carries the board's replies.
         .on_thread_start(|| {
-            // SAFETY: setpriority only changes the calling thread's nice value.
-            unsafe {
-                libc::setpriority(libc::PRIO_PROCESS, 0, 10);
-            }
+            crate::pacing::set_nice(10);
         })
         .enable_all()
         .build()

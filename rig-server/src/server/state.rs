@@ -183,6 +183,14 @@ pub struct Shared {
     pub kick: std::sync::mpsc::SyncSender<()>,
     /// Ends the worker.
     pub shutdown: AtomicBool,
+    /// Batch reports, one at a time.
+    pub reader: super::reader::Reader,
+    /// Series requests running or waiting, at most `SERIES_AT_ONCE + SERIES_WAITING`.
+    pub series_admitted: tokio::sync::Semaphore,
+    /// Series reads running now (child processes), at most `SERIES_AT_ONCE`.
+    pub series_running: tokio::sync::Semaphore,
+    /// Series answers of finished trials.
+    pub series_cache: Mutex<super::series::SeriesCache>,
 }
 
 impl Shared {

@@ -50,7 +50,11 @@ impl RigServer {
             .append(true)
             .open(log)
             .unwrap();
-        let mut child = Command::new(env!("CARGO_BIN_EXE_rig-server"))
+        // HILRIG_SERVER_BIN: another build of the server, to measure it against this one in
+        // the same run (docs/reliability.md).
+        let bin = std::env::var_os("HILRIG_SERVER_BIN")
+            .unwrap_or_else(|| env!("CARGO_BIN_EXE_rig-server").into());
+        let mut child = Command::new(bin)
             .args(["serve", "--bind", "127.0.0.1:0", "--data-dir"])
             .arg(data_dir)
             .args(extra)

@@ -4,7 +4,7 @@
 //! One server flies the same trial three times: with nobody watching (the baseline), then with
 //! 50 WebSocket viewers on `/api/live` (10 of them connect and never read) and a client sending
 //! `GET /api/board`, `/api/trials`, `/api/presets` and `/api/trials/{baseline}/series` one after
-//! another on fresh connections, then with nobody again (a second baseline, so that a change in
+//! another on fresh connections, 50 a second, then with nobody again (a second baseline, so that a change in
 //! the machine's other load over the run counts against the reference, not against the server).
 //! Should the loaded trial end early, more trials keep the load on for its planned length. The
 //! server's resident memory (`VmRSS`) and open file descriptors are sampled from `/proc` at
@@ -54,6 +54,12 @@ const FD_SLACK_LOADED: u64 = 24;
 /// trial's traffic (40 readers × 50 Hz × ~0.5 KiB, ≥ 1 MiB/s) outgrows the rest within a
 /// minute.
 const RSS_GROWTH_MIB: u64 = 64;
+/// The API client starts a request this often at most (50 a second: 25 times what the
+/// dashboard asks while a trial flies, and a series among every four). Unpaced, a client on the
+/// rig's own two cores goes as fast as the server answers — ~600 requests a second once
+/// finished trials' series are kept — and the load it puts on the machine is then its own
+/// speed, not the server's behaviour (docs/reliability.md).
+const HAMMER_EVERY: Duration = Duration::from_millis(20);
 /// Most requests the API client sends.
 const MAX_REQUESTS: u64 = 1_000_000;
 /// Between the sampler's readings.
@@ -61,11 +67,10 @@ const SAMPLE_EVERY: Duration = Duration::from_secs(2);
 
 /// Extra deadline misses the loaded trial may have over the worse baseline `reference`: half
 /// of it, plus 10, plus 1 % of its periods. A miss is a reply later than 0.9 of a period
-/// (0.9 ms at 1 kHz). On the shared 2-core VM the unloaded trial itself misses 0.04–3 % from one
-/// run to the next (other tenants' builds, the debug build's plant and board). The 1 % is what
-/// the API client still costs: reading archives back as fast as the server answers (7 series a
-/// second in a debug build) adds 0.6–0.9 % misses on an idle machine — a known gap
-/// (docs/reliability.md), not noise; the viewers alone add none. A server whose viewers or
+/// (0.9 ms at 1 kHz). On the shared 2-core VM the unloaded trial itself misses 0.03–1 % from one
+/// run to the next (other tenants' builds, the hypervisor's steal, the debug build's plant and
+/// board). The 1 % covers what the API client may still cost — 0.1–0.3 % in the runs measured,
+/// a known gap (docs/reliability.md); the viewers alone add none. A server whose viewers or
 /// requests hold up the control loop or starve the board misses 5–46 % and crashes, which this
 /// bound still catches.
 fn miss_allowance(reference: u64, periods: u64) -> u64 {
@@ -309,6 +314,9 @@ fn hammer(addr: SocketAddr, baseline_id: &str, stop: &AtomicBool, until: Instant
         }
         h.slowest_ms = h.slowest_ms.max(t.elapsed().as_millis());
         h.requests += 1;
+        if let Some(rest) = HAMMER_EVERY.checked_sub(t.elapsed()) {
+            std::thread::sleep(rest);
+        }
     }
     h
 }
