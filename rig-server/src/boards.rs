@@ -18,6 +18,8 @@ use crate::link::{InProcessLink, Link, SerialLink, TcpLink};
 pub struct BoardOptions {
     /// Program and arguments that run the virtual board; `--pty` is appended.
     pub virtual_board: Vec<String>,
+    /// The `rig-server` binary, which also runs the server's helpers (`archive-series`).
+    pub rig_binary: PathBuf,
     /// The STM32 image built with the `qemu` feature.
     pub qemu_elf: PathBuf,
     /// Run QEMU with `-icount shift=N` (then the image's `cycles` count instructions).
@@ -43,6 +45,7 @@ impl BoardOptions {
     pub fn with_rig_binary(exe: &str) -> Self {
         Self {
             virtual_board: vec![exe.into(), "board-virtual".into()],
+            rig_binary: exe.into(),
             qemu_elf: default_qemu_elf(),
             qemu_icount_shift: None,
             realtime_board: false,

@@ -316,7 +316,7 @@ pub async fn trial_series(
     } else {
         10
     };
-    let mut cmd = tokio::process::Command::new(&state.shared.board_opts.virtual_board[0]);
+    let mut cmd = tokio::process::Command::new(&state.shared.board_opts.rig_binary);
     cmd.arg("archive-series")
         .args(["--trial-id", &id])
         .args(["--max-points", &max_points.to_string()])
