@@ -151,6 +151,10 @@ pub mod event_kind {
     pub const LINK_FAULT: &str = "link_fault";
     /// A disturbance window started; figures use the first one as the time origin.
     pub const DISTURBANCE_ONSET: &str = "disturbance_onset";
+    /// A line a board program (`exec:`, the virtual board) wrote on its standard error.
+    pub const BOARD_STDERR: &str = "board_stderr";
+    /// A board program exited during its trial: how, and its last lines.
+    pub const BOARD_EXIT: &str = "board_exit";
 }
 
 /// Who ran what: written as the MCAP metadata record [`TrialMetadata::RECORD_NAME`] before the

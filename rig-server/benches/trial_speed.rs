@@ -58,6 +58,31 @@ fn over_board(spec: &TrialSpec, opts: &BoardOptions) -> anyhow::Result<TrialRepo
     ))
 }
 
+/// A trial against the virtual board started as before `exec:` boards: it opens the pty itself
+/// (`board-virtual --pty`, holding the master) and the rig opens the slave it names.
+fn over_own_pty(spec: &TrialSpec) -> anyhow::Result<TrialReport> {
+    use std::io::BufRead;
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_rig-server"))
+        .args(["board-virtual", "--pty"])
+        .stdout(std::process::Stdio::piped())
+        .spawn()?;
+    let mut line = String::new();
+    std::io::BufReader::new(child.stdout.take().expect("piped stdout")).read_line(&mut line)?;
+    let path = line
+        .trim()
+        .strip_prefix("PTY ")
+        .ok_or_else(|| anyhow::anyhow!("the virtual board said {line:?}"))?;
+    let mut link = rig_server::link::SerialLink::open(path, 921_600)?;
+    let tuning = rig_server::affinity::tune(spec);
+    for note in &tuning.notes {
+        eprintln!("  own pty: {note}");
+    }
+    let r = run_trial(spec, &mut link, &TrialControl::default(), &mut NullSink);
+    drop(link);
+    let _ = child.wait();
+    Ok(r)
+}
+
 /// Round trips per second over a raw pty, as 1 kHz periods: `out` bytes from the master to a
 /// thread that answers each with `back` bytes on the slave. Both ends block in `read`, as the rig
 /// and the virtual board do.
@@ -107,6 +132,7 @@ fn main() -> anyhow::Result<()> {
     let opts = options();
     let dir = tempfile::tempdir()?;
     let mut rows: Vec<(String, TrialReport)> = Vec::new();
+    let mut exec_vs_own = None;
 
     let name = "lockstep, in process, no recording";
     if wanted(name) {
@@ -152,6 +178,35 @@ fn main() -> anyhow::Result<()> {
     if wanted(name) {
         let s = spec("virtual", None, 20.0);
         rows.push((name.into(), over_board(&s, &opts)?));
+    }
+
+    // A board program on a pty the rig makes (`exec:`, how the virtual board runs now) against
+    // the virtual board on a pty it opens itself (how it ran before `exec:`), alternated three
+    // times so that a noisy neighbour hits both alike; the ratio of the medians is the figure.
+    let name = "lockstep, board program (exec:) vs the board's own pty";
+    if wanted(name) {
+        let own = spec("virtual", None, 10.0);
+        let mut exec = own.clone();
+        exec.board = rig_server::config::BoardSpec::Exec {
+            program: env!("CARGO_BIN_EXE_rig-server").into(),
+            args: vec!["board-virtual".into()],
+        };
+        let (mut a, mut b) = (Vec::new(), Vec::new());
+        for run in 1..=3 {
+            let r = over_own_pty(&own)?;
+            a.push(r.realtime_factor);
+            rows.push((format!("lockstep, virtual board on the pty it opens itself (board-virtual --pty, the path before exec:), run {run}"), r));
+            let r = over_board(&exec, &opts)?;
+            b.push(r.realtime_factor);
+            rows.push((format!("lockstep, the virtual board as exec:PROGRAM board-virtual (pty made by the rig), run {run}"), r));
+        }
+        let median = |v: &mut Vec<f64>| {
+            v.sort_by(f64::total_cmp);
+            v[v.len() / 2]
+        };
+        let ratio = median(&mut b) / median(&mut a);
+        println!("exec: board / own pty, median × real time of 3 alternated runs each: {ratio:.3}");
+        exec_vs_own = Some(ratio);
     }
 
     let name = "lockstep, virtual board over a pty, pinned to one CPU (pin_cpu)";
@@ -252,7 +307,8 @@ fn main() -> anyhow::Result<()> {
     }
     let out = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../bench");
     std::fs::create_dir_all(&out)?;
-    let doc = serde_json::json!({"paths": json, "stm32_instructions_per_step": instructions});
+    let doc = serde_json::json!({"paths": json, "stm32_instructions_per_step": instructions,
+        "exec_over_own_pty_median_ratio": exec_vs_own});
     std::fs::write(
         out.join("trial_speed.json"),
         serde_json::to_string_pretty(&doc)?,

@@ -1,11 +1,16 @@
 //! Opening a board: the link to it, and whatever process stands behind it.
 
+use std::collections::VecDeque;
 use std::io::{BufRead, BufReader};
-use std::path::PathBuf;
+use std::os::unix::process::CommandExt;
+use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex, PoisonError};
 use std::time::{Duration, Instant};
 
-use anyhow::{Context, anyhow, bail};
+use anyhow::{Context, anyhow};
+use hilrig_archive::{EventRecord, RecorderHandle, event_kind};
 
 use firmware_core::BoardInfo;
 use protocol::BoardKind;
@@ -16,7 +21,7 @@ use crate::link::{InProcessLink, Link, SerialLink, TcpLink};
 /// How to start the boards that the rig starts itself.
 #[derive(Debug, Clone)]
 pub struct BoardOptions {
-    /// Program and arguments that run the virtual board; `--pty` is appended.
+    /// Program and arguments that run the virtual board (a board program like any `exec:` one).
     pub virtual_board: Vec<String>,
     /// The `rig-server` binary, which also runs the server's helpers (`archive-series`).
     pub rig_binary: PathBuf,
@@ -62,28 +67,35 @@ pub fn default_qemu_elf() -> PathBuf {
         .join("../target/stm32/qemu/thumbv7em-none-eabihf/release/firmware-stm32")
 }
 
-/// An open board: its link and the process behind it, killed on drop.
+/// An open board: its link and whatever stands behind it. Dropped in field order: the link
+/// closes first (a board program reads its end of the pty hang up and exits), then QEMU and the
+/// board program are ended.
 pub struct OpenBoard {
     /// The byte link.
     pub link: Box<dyn Link>,
-    child: Option<Child>,
     /// Kept alive for the trial (QEMU is killed when this drops).
     pub qemu: Option<crate::qemu::QemuBoard>,
+    process: Option<BoardProcess>,
 }
 
 impl OpenBoard {
     /// The process id of the board's process, if the rig started one.
     pub fn pid(&self) -> Option<u32> {
-        self.child.as_ref().map(Child::id)
+        self.process.as_ref().map(|p| p.child.id())
     }
-}
 
-impl Drop for OpenBoard {
-    fn drop(&mut self) {
-        if let Some(mut c) = self.child.take() {
-            let _ = c.kill();
-            let _ = c.wait();
+    /// Relay the board program's standard error into the trial's archive from now on (lines
+    /// already captured first). Boards without a program of their own have nothing to relay.
+    pub fn relay_stderr(&mut self, to: RecorderHandle) {
+        if let Some(p) = &self.process {
+            p.stderr.relay(to);
         }
+    }
+
+    /// If the board program has exited, or exits within `wait`: how, and its last lines on
+    /// standard error — what an aborted trial quotes.
+    pub fn exit_note(&mut self, wait: Duration) -> Option<String> {
+        self.process.as_mut().and_then(|p| p.exit_note(wait))
     }
 }
 
@@ -101,37 +113,54 @@ pub fn open(spec: &BoardSpec, opts: &BoardOptions) -> anyhow::Result<OpenBoard> 
     match spec {
         BoardSpec::InProcess => Ok(OpenBoard {
             link: Box::new(InProcessLink::new(in_process_info())),
-            child: None,
             qemu: None,
+            process: None,
         }),
-        BoardSpec::Virtual => spawn_virtual(opts),
+        BoardSpec::Virtual => {
+            let (program, args) = opts
+                .virtual_board
+                .split_first()
+                .ok_or_else(|| anyhow!("no virtual board program configured"))?;
+            spawn_program(program, args, opts.realtime_board).context("starting the virtual board")
+        }
+        BoardSpec::Exec { program, args } => spawn_program(program, args, false),
         BoardSpec::Serial { path, baud } => Ok(OpenBoard {
             link: Box::new(SerialLink::open(path, *baud)?),
-            child: None,
             qemu: None,
+            process: None,
         }),
         BoardSpec::Tcp { addr } => Ok(OpenBoard {
             link: Box::new(TcpLink::connect(addr)?),
-            child: None,
             qemu: None,
+            process: None,
         }),
-        BoardSpec::Qemu => {
-            let q = crate::qemu::QemuBoard::launch(
-                &opts.qemu_elf,
-                &crate::qemu::QemuOptions {
-                    icount_shift: opts.qemu_icount_shift,
-                    ..crate::qemu::QemuOptions::default()
-                },
-            )
-            .with_context(|| format!("starting the QEMU board with {}", opts.qemu_elf.display()))?;
-            let link = q.link()?;
-            Ok(OpenBoard {
-                link: Box::new(link),
-                child: None,
-                qemu: Some(q),
-            })
+        BoardSpec::Qemu => launch_qemu(&opts.qemu_elf, opts),
+        BoardSpec::QemuElf { elf } => {
+            // Checked here: QEMU's own message would point at the shipped image's build.
+            anyhow::ensure!(
+                Path::new(elf).is_file(),
+                "firmware image {elf} not found (or not a file)"
+            );
+            launch_qemu(Path::new(elf), opts)
         }
     }
+}
+
+fn launch_qemu(elf: &Path, opts: &BoardOptions) -> anyhow::Result<OpenBoard> {
+    let q = crate::qemu::QemuBoard::launch(
+        elf,
+        &crate::qemu::QemuOptions {
+            icount_shift: opts.qemu_icount_shift,
+            ..crate::qemu::QemuOptions::default()
+        },
+    )
+    .with_context(|| format!("starting the QEMU board with {}", elf.display()))?;
+    let link = q.link()?;
+    Ok(OpenBoard {
+        link: Box::new(link),
+        qemu: Some(q),
+        process: None,
+    })
 }
 
 /// Open `spec`, send `command` and wait `ack` for its Ack: telling an idle physical board to
@@ -147,20 +176,264 @@ pub fn tell(
     Ok(())
 }
 
-fn spawn_virtual(opts: &BoardOptions) -> anyhow::Result<OpenBoard> {
-    let (program, args) = opts
-        .virtual_board
-        .split_first()
-        .ok_or_else(|| anyhow!("no virtual board program configured"))?;
-    let mut child = Command::new(program)
-        .args(args)
-        .arg("--pty")
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::inherit())
-        .spawn()
-        .with_context(|| format!("starting the virtual board ({program})"))?;
-    if opts.realtime_board {
+/// Lines of a board program's standard error kept for an abort's message.
+const STDERR_TAIL_LINES: usize = 8;
+/// Lines relayed into one trial's archive; a program that says more has the rest counted.
+const STDERR_RELAY_LINES: u64 = 10_000;
+/// A longer line is cut (the rest is counted in the note that says so).
+const STDERR_LINE_BYTES: usize = 1_000;
+/// How long a board program has to exit by itself after its link closed, before it is killed.
+const EXIT_GRACE: Duration = Duration::from_millis(500);
+
+/// A board program's standard error: the last lines, and where they are relayed.
+#[derive(Default)]
+struct StderrState {
+    tail: VecDeque<String>,
+    relay: Option<RecorderHandle>,
+    relayed: u64,
+    dropped: u64,
+}
+
+/// Shared between the thread that reads the pipe and the trial.
+#[derive(Clone)]
+struct StderrLog {
+    state: Arc<Mutex<StderrState>>,
+    /// The simulation time of the period in flight (µs), to stamp relayed lines with.
+    sim_time_us: Arc<AtomicU64>,
+    /// When the program started (wall times in the archive count from the trial's start).
+    started: Instant,
+}
+
+impl StderrLog {
+    fn new() -> Self {
+        Self {
+            state: Arc::default(),
+            sim_time_us: Arc::default(),
+            started: Instant::now(),
+        }
+    }
+
+    fn wall_ns(&self) -> u64 {
+        u64::try_from(self.started.elapsed().as_nanos()).unwrap_or(u64::MAX)
+    }
+
+    fn lock(&self) -> std::sync::MutexGuard<'_, StderrState> {
+        self.state.lock().unwrap_or_else(PoisonError::into_inner)
+    }
+
+    fn send(&self, state: &mut StderrState, line: &str) {
+        let Some(to) = &state.relay else { return };
+        if state.relayed >= STDERR_RELAY_LINES {
+            state.dropped += 1;
+            return;
+        }
+        state.relayed += 1;
+        let t_sim_ns = self
+            .sim_time_us
+            .load(Ordering::Relaxed)
+            .saturating_mul(1000);
+        let _ = to.event(EventRecord {
+            t_sim_ns,
+            wall_ns: self.wall_ns(),
+            kind: event_kind::BOARD_STDERR.into(),
+            detail: line.to_string(),
+        });
+    }
+
+    fn line(&self, line: String) {
+        tracing::debug!(target: "hilrig::board", "{line}");
+        let mut s = self.lock();
+        self.send(&mut s, &line);
+        if s.tail.len() == STDERR_TAIL_LINES {
+            s.tail.pop_front();
+        }
+        s.tail.push_back(line);
+    }
+
+    fn relay(&self, to: RecorderHandle) {
+        let mut s = self.lock();
+        s.relay = Some(to);
+        let earlier: Vec<String> = s.tail.iter().cloned().collect();
+        for line in &earlier {
+            self.send(&mut s, line);
+        }
+    }
+
+    fn finish(&self) {
+        let mut s = self.lock();
+        if s.dropped > 0
+            && let Some(to) = &s.relay
+        {
+            let _ = to.event(EventRecord {
+                t_sim_ns: self
+                    .sim_time_us
+                    .load(Ordering::Relaxed)
+                    .saturating_mul(1000),
+                wall_ns: self.wall_ns(),
+                kind: event_kind::BOARD_STDERR.into(),
+                detail: format!(
+                    "({} more lines on the board's standard error were not archived: the limit \
+                     is {STDERR_RELAY_LINES} a trial)",
+                    s.dropped
+                ),
+            });
+        }
+        s.relay = None;
+    }
+
+    fn tail(&self) -> Vec<String> {
+        self.lock().tail.iter().cloned().collect()
+    }
+}
+
+/// Read `pipe` line by line into `log` until the program closes it.
+fn drain_stderr(pipe: std::process::ChildStderr, log: StderrLog) {
+    std::thread::Builder::new()
+        .name("board-stderr".into())
+        .spawn(move || {
+            let mut reader = BufReader::new(pipe);
+            let mut buf = Vec::new();
+            loop {
+                buf.clear();
+                match reader.read_until(b'\n', &mut buf) {
+                    Ok(0) | Err(_) => break,
+                    Ok(n) => {
+                        let text = String::from_utf8_lossy(&buf[..n.min(STDERR_LINE_BYTES)]);
+                        let mut line = text.trim_end().to_string();
+                        if n > STDERR_LINE_BYTES {
+                            line.push_str(&format!(" … ({} bytes cut)", n - STDERR_LINE_BYTES));
+                        }
+                        log.line(line);
+                    }
+                }
+            }
+        })
+        .map(drop)
+        .unwrap_or_else(|e| tracing::warn!("no thread to read the board's standard error: {e}"));
+}
+
+/// A board program the rig started, in a process group of its own.
+struct BoardProcess {
+    child: Child,
+    /// How the trial names it.
+    what: String,
+    stderr: StderrLog,
+    /// How it ended, once known.
+    exit: Option<std::process::ExitStatus>,
+}
+
+impl BoardProcess {
+    fn exit_note(&mut self, wait: Duration) -> Option<String> {
+        let deadline = Instant::now() + wait;
+        while self.exit.is_none() {
+            match self.child.try_wait() {
+                Ok(Some(status)) => self.exit = Some(status),
+                Ok(None) if Instant::now() < deadline => {
+                    std::thread::sleep(Duration::from_millis(5));
+                }
+                _ => return None,
+            }
+        }
+        let status = self.exit?;
+        // The pipe closes with the process; give the reader its last lines.
+        std::thread::sleep(Duration::from_millis(20));
+        let tail = self.stderr.tail();
+        let said = if tail.is_empty() {
+            "it wrote nothing on standard error".to_string()
+        } else {
+            format!("its last lines on standard error: «{}»", tail.join("» «"))
+        };
+        Some(format!("{} exited ({status}); {said}", self.what))
+    }
+}
+
+impl Drop for BoardProcess {
+    fn drop(&mut self) {
+        // The link is closed by now (`OpenBoard`'s field order): a well-behaved program has
+        // read the hangup and is on its way out.
+        let deadline = Instant::now() + EXIT_GRACE;
+        while self.exit.is_none() && Instant::now() < deadline {
+            match self.child.try_wait() {
+                Ok(Some(status)) => self.exit = Some(status),
+                Ok(None) => std::thread::sleep(Duration::from_millis(2)),
+                Err(_) => break,
+            }
+        }
+        if self.exit.is_none() {
+            tracing::warn!(
+                "{} did not exit within {} ms of its link closing; killed",
+                self.what,
+                EXIT_GRACE.as_millis()
+            );
+        }
+        // The whole group, so that nothing the program started outlives the trial.
+        if let Ok(pid) = i32::try_from(self.child.id()) {
+            let _ = nix::sys::signal::killpg(
+                nix::unistd::Pid::from_raw(pid),
+                nix::sys::signal::Signal::SIGKILL,
+            );
+        }
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+        self.stderr.finish();
+    }
+}
+
+/// The link to a board program: its pty, with the period's simulation time shared with the
+/// thread that stamps its standard-error lines.
+struct ProgramLink {
+    pty: SerialLink,
+    sim_time_us: Arc<AtomicU64>,
+    what: String,
+}
+
+impl Link for ProgramLink {
+    fn send(&mut self, bytes: &[u8]) -> std::io::Result<()> {
+        self.pty.send(bytes)
+    }
+    fn recv(&mut self, buf: &mut [u8], deadline: Instant) -> std::io::Result<usize> {
+        self.pty.recv(buf, deadline)
+    }
+    fn describe(&self) -> String {
+        format!("{} ({})", self.what, self.pty.describe())
+    }
+    fn set_sim_time_us(&mut self, t_us: u64) {
+        self.sim_time_us.store(t_us, Ordering::Relaxed);
+    }
+}
+
+/// Start `program args` with its standard input and output on the master side of a new raw
+/// pseudo-terminal (`isatty` is true for both; every byte crosses untouched) and the rig on the
+/// slave side, exactly as a serial port; its standard error is captured. With `realtime`, the
+/// program (ours: the virtual board) gets SCHED_FIFO one step below the trial thread.
+fn spawn_program(program: &str, args: &[String], realtime: bool) -> anyhow::Result<OpenBoard> {
+    let what = format!(
+        "board program {}",
+        shlex::try_join(std::iter::once(program).chain(args.iter().map(String::as_str)))
+            .unwrap_or_else(|_| program.to_string())
+    );
+    let pty = firmware_virtual::pty::Pty::open().context("opening a pseudo-terminal")?;
+    let slave_path = pty.slave_path().display().to_string();
+    // The rig's end first: the program can never read a hangup before the rig is there.
+    let link = SerialLink::open(&slave_path, 921_600)?;
+    let (master_in, master_out, slave) = pty.into_parts().context("splitting the pty")?;
+    drop(slave);
+    let mut cmd = Command::new(program);
+    cmd.args(args)
+        .stdin(Stdio::from(master_in))
+        .stdout(Stdio::from(master_out))
+        .stderr(Stdio::piped())
+        .process_group(0);
+    let mut child = cmd.spawn().map_err(|e| {
+        if e.kind() == std::io::ErrorKind::NotFound {
+            anyhow!("{what}: {program} not found")
+        } else {
+            anyhow!("{what}: could not start it: {e}")
+        }
+    })?;
+    // The rig keeps no copy of the master: when the program exits, the rig's read hangs up.
+    drop(cmd);
+    if realtime {
         // One step below the trial thread's priority (50): the board answers within the period.
         // SAFETY: sched_param is plain data; sched_setscheduler only reads it, for a child we
         // just spawned.
@@ -175,47 +448,23 @@ fn spawn_virtual(opts: &BoardOptions) -> anyhow::Result<OpenBoard> {
             );
         }
     }
-    let stdout = child
-        .stdout
-        .take()
-        .ok_or_else(|| anyhow!("virtual board has no stdout"))?;
-    // Its first line names the pty; read it on a thread so a silent child cannot hang us.
-    let (tx, rx) = std::sync::mpsc::channel();
-    std::thread::spawn(move || {
-        let mut line = String::new();
-        let mut reader = BufReader::new(stdout);
-        let _ = tx.send(reader.read_line(&mut line).map(|_| line));
-        // Keep draining so the child never blocks on a full pipe.
-        let mut sink = String::new();
-        while matches!(reader.read_line(&mut sink), Ok(n) if n > 0) {
-            sink.clear();
-        }
-    });
-    let deadline = Instant::now() + Duration::from_secs(5);
-    let line = loop {
-        match rx.recv_timeout(Duration::from_millis(50)) {
-            Ok(Ok(l)) => break l,
-            Ok(Err(e)) => bail!("reading the virtual board's pty line: {e}"),
-            Err(_) if Instant::now() > deadline => {
-                let _ = child.kill();
-                bail!("the virtual board printed no PTY line within 5 s");
-            }
-            Err(_) => {
-                if let Ok(Some(status)) = child.try_wait() {
-                    bail!("the virtual board exited with {status} before naming its pty");
-                }
-            }
-        }
-    };
-    let path = line
-        .trim()
-        .strip_prefix("PTY ")
-        .ok_or_else(|| anyhow!("the virtual board said {line:?}, expected `PTY /dev/pts/N`"))?
-        .to_string();
-    let link = SerialLink::open(&path, 921_600)?;
+    let stderr = StderrLog::new();
+    if let Some(pipe) = child.stderr.take() {
+        drain_stderr(pipe, stderr.clone());
+    }
+    let sim_time_us = Arc::clone(&stderr.sim_time_us);
     Ok(OpenBoard {
-        link: Box::new(link),
-        child: Some(child),
+        link: Box::new(ProgramLink {
+            pty: link,
+            sim_time_us,
+            what: what.clone(),
+        }),
         qemu: None,
+        process: Some(BoardProcess {
+            child,
+            what,
+            stderr,
+            exit: None,
+        }),
     })
 }

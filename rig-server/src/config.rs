@@ -126,8 +126,21 @@ pub enum BoardSpec {
     Virtual,
     /// `firmware/core` in this process, behind an in-memory byte link.
     InProcess,
-    /// The STM32 image under QEMU.
+    /// The shipped STM32 image under QEMU.
     Qemu,
+    /// Any STM32F405 image under QEMU (`qemu:ELF`): the user's own firmware.
+    QemuElf {
+        /// The image.
+        elf: String,
+    },
+    /// Any program that speaks the protocol on its standard input and output (`exec:PATH ARGS`),
+    /// which the rig connects to a raw pseudo-terminal: the user's own board program.
+    Exec {
+        /// The program (looked up on `PATH` when it has no `/`).
+        program: String,
+        /// Its arguments.
+        args: Vec<String>,
+    },
     /// A serial port.
     Serial {
         /// Device path.
@@ -145,13 +158,33 @@ pub enum BoardSpec {
 impl BoardSpec {
     /// Parse the `board` field.
     pub fn parse(s: &str) -> Result<Self, String> {
-        let allowed = "allowed: virtual, in-process, qemu, serial:PATH[@BAUD], tcp:HOST:PORT";
+        let allowed = "allowed: virtual, in-process, qemu, qemu:ELF, exec:PROGRAM [ARGS...], \
+                       serial:PATH[@BAUD], tcp:HOST:PORT";
         match s {
             "virtual" => Ok(Self::Virtual),
             "in-process" => Ok(Self::InProcess),
             "qemu" => Ok(Self::Qemu),
             _ => {
-                if let Some(rest) = s.strip_prefix("serial:") {
+                if let Some(elf) = s.strip_prefix("qemu:") {
+                    if elf.trim().is_empty() {
+                        return Err(format!("{s:?} names no image; {allowed}"));
+                    }
+                    Ok(Self::QemuElf { elf: elf.into() })
+                } else if let Some(command) = s.strip_prefix("exec:") {
+                    let words = shlex::split(command).ok_or_else(|| {
+                        format!("{s:?}: unbalanced quotes or a trailing backslash in the command")
+                    })?;
+                    let Some((program, args)) = words.split_first() else {
+                        return Err(format!("{s:?} names no program; {allowed}"));
+                    };
+                    if words.iter().any(|w| w.contains('\0')) {
+                        return Err(format!("{s:?}: a NUL byte in the command"));
+                    }
+                    Ok(Self::Exec {
+                        program: program.clone(),
+                        args: args.to_vec(),
+                    })
+                } else if let Some(rest) = s.strip_prefix("serial:") {
                     let (path, baud) = match rest.rsplit_once('@') {
                         Some((p, b)) => (
                             p,
@@ -184,7 +217,11 @@ impl BoardSpec {
     /// Whether the board's clock is ours to pace (lockstep is exact).
     pub fn default_timing(&self) -> Timing {
         match self {
-            Self::Virtual | Self::InProcess | Self::Qemu => Timing::Lockstep,
+            Self::Virtual
+            | Self::InProcess
+            | Self::Qemu
+            | Self::QemuElf { .. }
+            | Self::Exec { .. } => Timing::Lockstep,
             Self::Serial { .. } | Self::Tcp { .. } => Timing::RealTime,
         }
     }
@@ -196,6 +233,16 @@ impl fmt::Display for BoardSpec {
             Self::Virtual => write!(f, "virtual"),
             Self::InProcess => write!(f, "in-process"),
             Self::Qemu => write!(f, "qemu"),
+            Self::QemuElf { elf } => write!(f, "qemu:{elf}"),
+            Self::Exec { program, args } => {
+                // Quoted so that the text parses back to the same words.
+                let words =
+                    std::iter::once(program.as_str()).chain(args.iter().map(String::as_str));
+                match shlex::try_join(words) {
+                    Ok(line) => write!(f, "exec:{line}"),
+                    Err(_) => write!(f, "exec:{program} {}", args.join(" ")),
+                }
+            }
             Self::Serial { path, baud } => write!(f, "serial:{path}@{baud}"),
             Self::Tcp { addr } => write!(f, "tcp:{addr}"),
         }
@@ -552,7 +599,7 @@ impl TrialConfig {
                     "only for lockstep trials: in real time the rig's spinning thread would \
                      starve a board on its CPU",
                 );
-            } else if board == BoardSpec::Qemu {
+            } else if matches!(board, BoardSpec::Qemu | BoardSpec::QemuElf { .. }) {
                 c.bad(
                     "pin_cpu",
                     "not with the qemu board: QEMU's I/O and vCPU threads need a CPU each \
@@ -719,6 +766,37 @@ mod tests {
             BoardSpec::parse("tcp:h:1").unwrap().default_timing(),
             Timing::RealTime
         );
+    }
+
+    #[test]
+    fn exec_boards_parse_shell_words_and_print_back_to_the_same_board() {
+        let b = BoardSpec::parse("exec:./board --gain '1.5 2' \"a b\"").unwrap();
+        assert_eq!(
+            b,
+            BoardSpec::Exec {
+                program: "./board".into(),
+                args: vec!["--gain".into(), "1.5 2".into(), "a b".into()],
+            }
+        );
+        assert_eq!(BoardSpec::parse(&b.to_string()).unwrap(), b, "{b}");
+        assert_eq!(b.default_timing(), Timing::Lockstep);
+        for (bad, says) in [
+            ("exec:", "names no program"),
+            ("exec:   ", "names no program"),
+            ("exec:./b 'open", "unbalanced quotes"),
+            ("qemu:", "names no image"),
+        ] {
+            let e = BoardSpec::parse(bad).unwrap_err();
+            assert!(e.contains(says), "{bad}: {e}");
+        }
+        let q = BoardSpec::parse("qemu:/srv/fw.elf").unwrap();
+        assert_eq!(
+            q,
+            BoardSpec::QemuElf {
+                elf: "/srv/fw.elf".into()
+            }
+        );
+        assert_eq!(q.to_string(), "qemu:/srv/fw.elf");
     }
 
     #[test]

@@ -94,7 +94,7 @@ struct TrialArgs {
     /// Print the result as one JSON object on the last line of stdout.
     #[arg(long)]
     json: bool,
-    /// Board: virtual, in-process, qemu, serial:/dev/ttyACM0@921600, tcp:HOST:PORT.
+    /// Board: virtual, in-process, qemu, qemu:ELF (your STM32F405 image), exec:"PROGRAM ARGS" (your board program on a pty), serial:/dev/ttyACM0@921600, tcp:HOST:PORT.
     #[arg(long)]
     board: Option<String>,
     /// Controller: clf, clf-no-attenuation, pid.

@@ -164,12 +164,27 @@ pub fn run(
     let open = boards::open(&spec.board, &opts);
     let report = match open {
         Ok(mut board) => {
+            board.relay_stderr(recorder.handle());
             let mut sink = ArchiveSink {
                 recorder: recorder.handle(),
                 live,
                 error: None,
             };
-            engine::run_trial(spec, board.link.as_mut(), ctl, &mut sink)
+            let mut report = engine::run_trial(spec, board.link.as_mut(), ctl, &mut sink);
+            // A board program that died is the reason, whatever the link said about it.
+            if report.status == TrialStatus::Aborted
+                && let Some(note) = board.exit_note(std::time::Duration::from_millis(300))
+            {
+                let reason = report.abort_reason.take().unwrap_or_default();
+                let _ = recorder.event(EventRecord {
+                    t_sim_ns: 0,
+                    wall_ns: 0,
+                    kind: hilrig_archive::event_kind::BOARD_EXIT.into(),
+                    detail: note.clone(),
+                });
+                report.abort_reason = Some(format!("{reason}; {note}"));
+            }
+            report
         }
         Err(e) => {
             let abort = Abort::new(

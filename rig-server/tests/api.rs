@@ -616,6 +616,25 @@ async fn a_trial_flies_the_default_virtual_board() {
     assert_eq!(b["board"], "virtual");
 }
 
+/// An `exec:` board the operator named is offered on the form and flies from the API; the form
+/// offers exactly the boards this rig allows.
+#[tokio::test]
+async fn an_allowed_board_program_is_offered_and_flies() {
+    let board = format!("exec:{} board-virtual", env!("CARGO_BIN_EXE_rig-server"));
+    let (app, _state, _dir) = server_with(allowing(&[&board]));
+    let (_, p) = get(&app, "/api/presets").await;
+    assert_eq!(
+        p["options"]["board"],
+        json!(["virtual", "in-process", "qemu", board]),
+        "{p}"
+    );
+    let id = create(&app, json!({"board": board, "duration_s": 0.3})).await;
+    let t = wait_final(&app, &id).await;
+    assert_eq!(t["status"], "completed", "{t}");
+    assert_eq!(t["board"], board.as_str());
+    assert_eq!(t["report"]["periods"], 300);
+}
+
 #[tokio::test]
 async fn a_restart_aborts_the_running_trial_and_resumes_the_queue() {
     let dir = tempfile::tempdir().unwrap();
@@ -802,12 +821,14 @@ async fn only_boards_the_operator_named_are_opened() {
         "serial:/dev/watchdog",
         "serial:/dev/ttyS0@115200",
         "tcp:127.0.0.1:22",
+        "exec:sh -c reboot",
+        "qemu:/tmp/x.elf",
     ] {
         let (s, v) = post_json(&app, "/api/trials", &json!({"board": board})).await;
         assert_eq!(s, StatusCode::FORBIDDEN, "{board}: {v}");
         let msg = v["error"].as_str().unwrap();
         assert!(
-            msg.contains("--allow-board") && msg.contains(board.split('@').next().unwrap()),
+            msg.contains("--allow-board") && msg.contains(board.split(['@', ' ']).next().unwrap()),
             "{msg}"
         );
         let plan = json!({"name": "p", "board": board, "seeds": 1,

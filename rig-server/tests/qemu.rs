@@ -273,3 +273,45 @@ fn a_vehicle_profile_sets_the_stm32_images_mixer() {
         );
     }
 }
+
+/// `qemu:ELF` flies an image the operator names, not only the shipped one: here the shipped
+/// image copied elsewhere (the default image path pointed at nothing, so only the named one can
+/// have flown), against a missing one, which is an abort naming the path.
+#[test]
+fn a_named_image_flies_under_qemu_and_a_missing_one_is_named() {
+    let dir = tempfile::tempdir().unwrap();
+    let elf_copy = dir.path().join("users-firmware.elf");
+    std::fs::copy(elf(), &elf_copy).unwrap();
+    let opts = BoardOptions {
+        qemu_elf: dir.path().join("no-such-default.elf"),
+        ..options()
+    };
+    let fly = |board: String| {
+        let spec = TrialConfig {
+            board: Some(board),
+            scenario: Some("paper-exp2".into()),
+            duration_s: Some(1.0),
+            ..TrialConfig::default()
+        }
+        .check()
+        .unwrap();
+        rig_server::trial::run(
+            &spec,
+            &rig_server::trial::new_trial_id(),
+            dir.path(),
+            &opts,
+            &TrialControl::default(),
+            None,
+        )
+        .unwrap()
+        .report
+    };
+    let r = fly(format!("qemu:{}", elf_copy.display()));
+    assert_eq!(r.status, TrialStatus::Completed, "{r:?}");
+    assert_eq!(r.frames_received, r.periods);
+    assert_eq!(r.hello.unwrap().board.name(), "qemu");
+    let r = fly(format!("qemu:{}", dir.path().join("typo.elf").display()));
+    assert_eq!(r.status, TrialStatus::Aborted);
+    let reason = r.abort_reason.unwrap();
+    assert!(reason.contains("typo.elf not found"), "{reason}");
+}

@@ -9,6 +9,7 @@ pub mod pty;
 
 use std::io::{self, Write};
 use std::net::{SocketAddr, TcpListener};
+use std::os::fd::AsFd;
 use std::time::Duration;
 
 use anyhow::{Context, Result};
@@ -20,7 +21,8 @@ use protocol::BoardKind;
 
 /// hilrig virtual board: the flight-control core behind a byte link.
 ///
-/// Without `--pty` or `--tcp` the link is stdin/stdout. The board exits with status 0 when its
+/// Without `--pty` or `--tcp` the link is stdin/stdout (how the rig runs it: a board program on
+/// a pseudo-terminal, like any `--board exec:` one). The board exits with status 0 when its
 /// link closes (EOF, hangup, peer gone).
 #[derive(Debug, Clone, Parser)]
 #[command(version, about)]
@@ -79,6 +81,20 @@ pub fn run(cli: Args) -> Result<()> {
         let reader = stream.try_clone().context("cloning the TCP stream")?;
         link::serve(info(), reader, stream, None)
     } else {
-        link::serve(info(), io::stdin(), io::stdout(), None)
+        // The descriptors themselves, not Rust's buffered handles: stdout's line buffering
+        // would hold every frame (frames have no newline) until the next flush.
+        let input = std::fs::File::from(
+            io::stdin()
+                .as_fd()
+                .try_clone_to_owned()
+                .context("duplicating standard input")?,
+        );
+        let output = std::fs::File::from(
+            io::stdout()
+                .as_fd()
+                .try_clone_to_owned()
+                .context("duplicating standard output")?,
+        );
+        link::serve(info(), input, output, None)
     }
 }

@@ -11,7 +11,8 @@ use super::error::ApiError;
 
 /// Boards a client may name. `virtual`, `in-process` and `qemu` open nothing the client chose
 /// (a process of ours, or the server's own STM32 image); a serial port or a TCP endpoint is a
-/// device or a host, so it must be named by the operator (`--allow-board`).
+/// device or a host, and `exec:` and `qemu:ELF` run a program or an image, so each must be
+/// named by the operator (`--allow-board`).
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct BoardAllowList {
     entries: Vec<BoardSpec>,
@@ -48,7 +49,8 @@ impl BoardAllowList {
     }
 
     /// Whether `board` may be opened. A serial port is allowed by its path at any baud rate; a
-    /// TCP board by its exact `host:port`.
+    /// TCP board by its exact `host:port`; an `exec:` board by its exact program and arguments
+    /// (other arguments could make an allowed program do anything); a `qemu:ELF` by its path.
     pub fn allows(&self, board: &BoardSpec) -> bool {
         self.entries.iter().any(|e| match (e, board) {
             (BoardSpec::Serial { path: a, .. }, BoardSpec::Serial { path: b, .. }) => a == b,
@@ -65,9 +67,9 @@ impl BoardAllowList {
         Err(ApiError::new(
             StatusCode::FORBIDDEN,
             format!(
-                "{field}: board {board} is not allowed on this rig (allowed: {}); a serial or TCP \
-                 board is opened only when the operator names it when starting the server \
-                 (`rig-server serve --allow-board {board}`)",
+                "{field}: board {board} is not allowed on this rig (allowed: {}); a serial, TCP, \
+                 exec: or qemu:ELF board is opened only when the operator names it when starting \
+                 the server (`rig-server serve --allow-board '{board}'`)",
                 allowed.join(", ")
             ),
         ))
@@ -229,6 +231,32 @@ mod tests {
         assert!(!l.allows(&BoardSpec::parse("tcp:127.0.0.1:5761").unwrap()));
         let only = BoardAllowList::only(vec![BoardSpec::InProcess]);
         assert!(!only.allows(&BoardSpec::Qemu));
+    }
+
+    #[test]
+    fn exec_and_qemu_image_boards_are_allowed_only_exactly_as_the_operator_named_them() {
+        let l = BoardAllowList::default();
+        for b in [
+            "exec:/bin/sh -c 'reboot'",
+            "exec:./my-board",
+            "qemu:/tmp/any.elf",
+        ] {
+            let spec = BoardSpec::parse(b).unwrap();
+            assert!(!l.allows(&spec), "{b}");
+            assert_eq!(
+                l.check(&spec, "board").unwrap_err().status,
+                StatusCode::FORBIDDEN
+            );
+        }
+        let l = BoardAllowList::with(&[
+            BoardSpec::parse("exec:/opt/fc/board --rate 1000").unwrap(),
+            BoardSpec::parse("qemu:/opt/fc/fw.elf").unwrap(),
+        ]);
+        assert!(l.allows(&BoardSpec::parse("exec:/opt/fc/board  --rate '1000'").unwrap()));
+        assert!(!l.allows(&BoardSpec::parse("exec:/opt/fc/board").unwrap()));
+        assert!(!l.allows(&BoardSpec::parse("exec:/opt/fc/board --rate 1000 --evil").unwrap()));
+        assert!(l.allows(&BoardSpec::parse("qemu:/opt/fc/fw.elf").unwrap()));
+        assert!(!l.allows(&BoardSpec::parse("qemu:/opt/fc/other.elf").unwrap()));
     }
 
     #[test]

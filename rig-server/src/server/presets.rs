@@ -3,12 +3,15 @@
 //! from the schema), controller parameter schemas with the paper's defaults, and the choices.
 
 use axum::Json;
+use axum::extract::State;
 use serde::Serialize;
 use serde_json::{Value, json};
 
 use plant_model::{Axis, Event, ImuSensor, MotorOffset, Scenario};
 
 use crate::config::RATE_HZ_RANGE;
+
+use super::AppState;
 
 /// One scalar or 3-vector parameter of a controller.
 #[derive(Debug, Serialize)]
@@ -241,8 +244,8 @@ pub fn event_examples() -> Vec<Event> {
     ]
 }
 
-/// The whole document.
-pub fn document() -> Value {
+/// The whole document; `boards` are the boards a client may name on this rig.
+pub fn document(boards: &[String]) -> Value {
     let scenarios: Vec<Value> = plant_model::PRESETS
         .iter()
         .filter_map(|name| {
@@ -256,7 +259,7 @@ pub fn document() -> Value {
         "event_examples": event_examples(),
         "controllers": controllers(),
         "options": {
-            "board": ["virtual", "in-process", "qemu", "serial:/dev/ttyACM0@921600", "tcp:HOST:PORT"],
+            "board": boards,
             "sensors": ["ideal", "realistic"],
             "actuators": ["realistic", "ideal"],
             "estimator": ["madgwick", "truth"],
@@ -277,6 +280,14 @@ pub fn document() -> Value {
 }
 
 /// The handler.
-pub async fn presets() -> Json<Value> {
-    Json(document())
+pub async fn presets(State(state): State<AppState>) -> Json<Value> {
+    // What this rig's operator allows, so the form offers only boards that can fly.
+    let boards: Vec<String> = state
+        .shared
+        .allowed_boards
+        .entries()
+        .iter()
+        .map(ToString::to_string)
+        .collect();
+    Json(document(&boards))
 }
