@@ -1,6 +1,6 @@
 //! Encode and decode throughput of the two frames sent every control period.
 //!
-//! `cargo bench -p protocol`; criterion reports time per frame and frames/s (`thrpt`).
+//! `cargo bench -p hilrig-protocol`; criterion reports time per frame and frames/s (`thrpt`).
 use std::hint::black_box;
 use std::time::Duration;
 

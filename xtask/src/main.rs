@@ -181,7 +181,7 @@ fn test() -> Result {
     run(Command::new(cargo()).current_dir(&root).args([
         "clippy",
         "-p",
-        "firmware-core",
+        "hilrig-firmware-core",
         "--target",
         TARGET,
         "--locked",
