@@ -1,0 +1,704 @@
+//! The board's link state machine without the control law: the same answers, flags and safety
+//! rules as `firmware_core::Board`, with the estimator and controller left to the caller, who
+//! sees samples and commands as events and answers samples with a reply.
+//!
+//! Main-loop context only: nothing here is touched by the receive interrupt except through
+//! [`RxRing`].
+
+use core::fmt::Write as _;
+
+use firmware_core::defaults::{self, GRAVITY_M_S2};
+use firmware_core::{MAX_FRAME_GAP_US, Mixer, params};
+use heapless::Deque;
+use protocol::{
+    Actuators, BoardFrame, BoardKind, Command, CommandFrame, ControllerKind, Decoder,
+    EstimatorMode, Hello, HostFrame, Log, LogLevel, MAX_WIRE, NackReason, Outcome,
+    PROTOCOL_VERSION, QuatVec, RhoForm, SensorScale, Status, encode,
+};
+
+use crate::ring::RxRing;
+use crate::types::*;
+
+use crate::types::HILRIG_TX_CAPACITY as TX_CAPACITY;
+
+/// Events waiting for `hilrig_poll`. Decoding stops while one waits, so two are the most there
+/// can be: a failsafe trip and the sample that found it.
+const EVENT_QUEUE: usize = 4;
+
+/// ±32768 counts = ± full scale.
+const COUNTS_FULL_SCALE: f32 = 32768.0;
+
+const IDENTITY: [f32; 4] = [1.0, 0.0, 0.0, 0.0];
+
+/// What the SDK tells the application, before it is laid out as `hilrig_event_t`.
+#[derive(Clone, Copy)]
+pub enum Event {
+    Imu(hilrig_imu_t),
+    State(hilrig_state_t),
+    Arm,
+    Disarm,
+    EmergencyStop,
+    EmergencyStopCleared,
+    Reset,
+    Failsafe(u16),
+    NonFinite,
+    SelectController(u8),
+    SetClf(hilrig_clf_t),
+    SetPid(hilrig_pid_t),
+    SetVehicle(hilrig_vehicle_t),
+    SetSensorScale(hilrig_sensor_scale_t),
+    SetEstimator(hilrig_estimator_t),
+    SetFailsafe(u16),
+}
+
+impl Event {
+    pub fn to_c(self) -> hilrig_event_t {
+        use hilrig_event_kind_t::*;
+        let none = hilrig_event_data_t {
+            imu: hilrig_imu_t {
+                seq: 0,
+                t_us: 0,
+                gyro_counts: [0; 3],
+                accel_counts: [0; 3],
+                gyro_rad_s: [0.0; 3],
+                accel_m_s2: [0.0; 3],
+                dt_s: 0.0,
+            },
+        };
+        let (kind, data) = match self {
+            Self::Imu(imu) => (HILRIG_EVENT_IMU, hilrig_event_data_t { imu }),
+            Self::State(state) => (HILRIG_EVENT_STATE, hilrig_event_data_t { state }),
+            Self::Arm => (HILRIG_EVENT_ARM, none),
+            Self::Disarm => (HILRIG_EVENT_DISARM, none),
+            Self::EmergencyStop => (HILRIG_EVENT_EMERGENCY_STOP, none),
+            Self::EmergencyStopCleared => (HILRIG_EVENT_EMERGENCY_STOP_CLEARED, none),
+            Self::Reset => (HILRIG_EVENT_RESET, none),
+            Self::Failsafe(timeout_ms) => (
+                HILRIG_EVENT_FAILSAFE,
+                hilrig_event_data_t {
+                    failsafe: hilrig_failsafe_t { timeout_ms },
+                },
+            ),
+            Self::NonFinite => (HILRIG_EVENT_NON_FINITE, none),
+            Self::SelectController(controller) => (
+                HILRIG_EVENT_SELECT_CONTROLLER,
+                hilrig_event_data_t { controller },
+            ),
+            Self::SetClf(clf) => (HILRIG_EVENT_SET_CLF, hilrig_event_data_t { clf }),
+            Self::SetPid(pid) => (HILRIG_EVENT_SET_PID, hilrig_event_data_t { pid }),
+            Self::SetVehicle(vehicle) => {
+                (HILRIG_EVENT_SET_VEHICLE, hilrig_event_data_t { vehicle })
+            }
+            Self::SetSensorScale(sensor_scale) => (
+                HILRIG_EVENT_SET_SENSOR_SCALE,
+                hilrig_event_data_t { sensor_scale },
+            ),
+            Self::SetEstimator(estimator) => (
+                HILRIG_EVENT_SET_ESTIMATOR,
+                hilrig_event_data_t { estimator },
+            ),
+            Self::SetFailsafe(timeout_ms) => (
+                HILRIG_EVENT_SET_FAILSAFE,
+                hilrig_event_data_t {
+                    failsafe: hilrig_failsafe_t { timeout_ms },
+                },
+            ),
+        };
+        hilrig_event_t { kind, data }
+    }
+}
+
+/// Encoded frames for the UART. A frame that does not fit is dropped whole, so what is sent
+/// is always whole frames.
+struct TxBuffer {
+    bytes: [u8; TX_CAPACITY],
+    len: usize,
+    dropped_frames: u32,
+}
+
+impl TxBuffer {
+    const fn new() -> Self {
+        Self {
+            bytes: [0; TX_CAPACITY],
+            len: 0,
+            dropped_frames: 0,
+        }
+    }
+
+    fn send(&mut self, frame: &BoardFrame) -> bool {
+        let mut wire = [0u8; MAX_WIRE];
+        let sent = match encode(frame, &mut wire) {
+            // Every frame fits MAX_WIRE by construction.
+            Ok(n) => match (wire.get(..n), self.bytes.get_mut(self.len..self.len + n)) {
+                (Some(src), Some(dst)) => {
+                    dst.copy_from_slice(src);
+                    self.len += n;
+                    true
+                }
+                _ => false,
+            },
+            Err(_) => false,
+        };
+        if !sent {
+            self.dropped_frames = self.dropped_frames.wrapping_add(1);
+        }
+        sent
+    }
+
+    fn take(&mut self, out: &mut [u8]) -> usize {
+        let n = out.len().min(self.len);
+        if let (Some(dst), Some(src)) = (out.get_mut(..n), self.bytes.get(..n)) {
+            dst.copy_from_slice(src);
+        }
+        self.bytes.copy_within(n..self.len, 0);
+        self.len -= n;
+        n
+    }
+}
+
+/// The sample whose answer the application owes.
+#[derive(Clone, Copy)]
+struct Pending {
+    seq: u16,
+}
+
+/// Everything the main loop owns.
+pub struct Machine {
+    hello: Hello,
+    decoder: Decoder<HostFrame>,
+    tx: TxBuffer,
+    events: Deque<Event, EVENT_QUEUE>,
+    pending: Option<Pending>,
+    controller: ControllerKind,
+    estimator_mode: EstimatorMode,
+    armed: bool,
+    failsafe_tripped: bool,
+    estop_latched: bool,
+    non_finite: bool,
+    saturated: bool,
+    wrong_kind_warned: bool,
+    failsafe_timeout_us: u64,
+    last_valid_frame_us: u64,
+    last_t_us: Option<u32>,
+    pwm: [u16; 4],
+    pwm_stop: u16,
+    gyro_rad_s_per_count: f32,
+    accel_m_s2_per_count: f32,
+    /// The last attitude estimate the application replied with (for answers the SDK makes).
+    q_est: [f32; 4],
+    unanswered: u32,
+    ignored: u32,
+}
+
+fn gyro_scale(s: &SensorScale) -> f32 {
+    f32::from(s.gyro_dps) * (core::f32::consts::PI / 180.0) / COUNTS_FULL_SCALE
+}
+
+fn accel_scale(s: &SensorScale) -> f32 {
+    f32::from(s.accel_g) * GRAVITY_M_S2 / COUNTS_FULL_SCALE
+}
+
+fn all_finite(a: &[f32]) -> bool {
+    a.iter().all(|x| x.is_finite())
+}
+
+fn nack(e: params::ParamError) -> NackReason {
+    NackReason::InvalidParameter(e.param())
+}
+
+fn rho_index(r: RhoForm) -> u8 {
+    match r {
+        RhoForm::Printed => 0,
+        RhoForm::Grouped => 1,
+    }
+}
+
+fn estimator_index(m: EstimatorMode) -> u8 {
+    match m {
+        EstimatorMode::Madgwick => HILRIG_ESTIMATOR_IMU,
+        EstimatorMode::Truth => HILRIG_ESTIMATOR_TRUTH,
+    }
+}
+
+/// The board's identity as `hilrig_info_t` gives it, checked.
+pub fn hello_from_info(info: &hilrig_info_t) -> Option<(Hello, ControllerKind)> {
+    let board = match info.board_kind {
+        0 => BoardKind::Virtual,
+        1 => BoardKind::Qemu,
+        2 => BoardKind::Stm32,
+        _ => return None,
+    };
+    let all = ControllerKind::ALL.iter().fold(0, |bits, k| bits | k.bit());
+    if info.controllers == 0 || info.controllers & !all != 0 {
+        return None;
+    }
+    let first = ControllerKind::ALL
+        .into_iter()
+        .find(|k| info.controllers & k.bit() != 0)?;
+    let hello = Hello {
+        protocol_version: PROTOCOL_VERSION,
+        firmware_version: info.firmware_version,
+        build_hash: info.build_hash,
+        board,
+        controllers: info.controllers,
+    };
+    Some((hello, first))
+}
+
+impl Machine {
+    /// Disarmed, the defaults of `firmware_core::defaults`, the `Hello` queued.
+    pub fn new(hello: Hello, controller: ControllerKind) -> Self {
+        let scale = defaults::sensor_scale();
+        // The defaults pass the vehicle check; 0 would only be seen if they stopped passing.
+        let pwm_stop = Mixer::<f32>::new(&defaults::vehicle()).map_or(0, |m| m.pwm_stop());
+        let mut m = Self {
+            hello,
+            decoder: Decoder::new(),
+            tx: TxBuffer::new(),
+            events: Deque::new(),
+            pending: None,
+            controller,
+            estimator_mode: defaults::estimator().mode,
+            armed: false,
+            failsafe_tripped: false,
+            estop_latched: false,
+            non_finite: false,
+            saturated: false,
+            wrong_kind_warned: false,
+            failsafe_timeout_us: u64::from(defaults::FAILSAFE_TIMEOUT_MS) * 1000,
+            last_valid_frame_us: 0,
+            last_t_us: None,
+            pwm: [pwm_stop; 4],
+            pwm_stop,
+            gyro_rad_s_per_count: gyro_scale(&scale),
+            accel_m_s2_per_count: accel_scale(&scale),
+            q_est: IDENTITY,
+            unanswered: 0,
+            ignored: 0,
+        };
+        m.send_hello();
+        m
+    }
+
+    pub fn is_armed(&self) -> bool {
+        self.armed
+    }
+
+    pub fn pwm_stop(&self) -> u16 {
+        self.pwm_stop
+    }
+
+    /// What the motor outputs should be driven to now.
+    pub fn pwm(&self) -> [u16; 4] {
+        self.pwm
+    }
+
+    pub fn status(&self) -> Status {
+        let flags = [
+            (self.armed, Status::ARMED),
+            (self.failsafe_tripped, Status::FAILSAFE),
+            (self.saturated, Status::SATURATED),
+            (self.estop_latched, Status::ESTOP_LATCHED),
+            (self.non_finite, Status::NON_FINITE),
+            (self.estimator_mode == EstimatorMode::Truth, Status::TRUTH),
+        ]
+        .iter()
+        .fold(0, |acc, (on, bit)| if *on { acc | bit } else { acc });
+        Status::new(flags, self.controller)
+    }
+
+    pub fn stats(&self, rx: &RxRing) -> hilrig_stats_t {
+        let link = self.decoder.stats();
+        hilrig_stats_t {
+            frames_ok: link.frames_ok,
+            frames_bad: link.bad_frames(),
+            crc_errors: link.crc_errors,
+            rx_dropped_bytes: rx.dropped(),
+            tx_dropped_frames: self.tx.dropped_frames,
+            unanswered_samples: self.unanswered,
+            ignored_samples: self.ignored,
+        }
+    }
+
+    pub fn tx_take(&mut self, out: &mut [u8]) -> usize {
+        self.tx.take(out)
+    }
+
+    /// A log line from the application.
+    pub fn log(&mut self, level: LogLevel, text: &str) -> bool {
+        self.tx.send(&BoardFrame::Log(Log::new(level, text)))
+    }
+
+    /// One step of the main loop; `Some` is the next event for the application.
+    pub fn poll(&mut self, rx: &RxRing, now_us: u64) -> Option<Event> {
+        if let Some(p) = self.pending.take() {
+            // The host counts on one answer per frame.
+            self.unanswered = self.unanswered.wrapping_add(1);
+            self.pwm = [self.pwm_stop; 4];
+            self.saturated = false;
+            self.send_actuators(p.seq, [0.0; 3], [0.0; 3], 0, self.q_est);
+        }
+        if self.events.is_empty() {
+            rx.drain(|byte| {
+                if let Outcome::Frame(frame) = self.decoder.push(byte) {
+                    self.on_frame(frame, now_us);
+                }
+                // Stop at the first event: a sample's answer must go out before anything
+                // decoded after it, and the queue stays short.
+                self.events.is_empty()
+            });
+            if rx.is_empty() {
+                self.check_failsafe(now_us);
+            }
+        }
+        let event = self.events.pop_front()?;
+        if let Event::Imu(hilrig_imu_t { seq, .. }) | Event::State(hilrig_state_t { seq, .. }) =
+            event
+        {
+            self.pending = Some(Pending { seq });
+        }
+        Some(event)
+    }
+
+    /// The application's answer to the sample it was given.
+    pub fn reply(&mut self, r: &hilrig_reply_t) -> Result<(), i32> {
+        let Some(p) = self.pending.take() else {
+            return Err(HILRIG_ERR_NO_SAMPLE);
+        };
+        let mut finite = all_finite(&r.q_est);
+        let mut torque_nm = [0.0; 3];
+        let mut dhat_nm = [0.0; 3];
+        self.saturated = false;
+        if finite && self.armed {
+            if all_finite(&r.torque_nm) && all_finite(&r.dhat_nm) {
+                torque_nm = r.torque_nm;
+                dhat_nm = r.dhat_nm;
+                self.saturated = r.saturated;
+                self.pwm = r.pwm;
+            } else {
+                finite = false;
+            }
+        }
+        if finite {
+            self.q_est = r.q_est;
+        } else {
+            self.trip_non_finite();
+        }
+        if !self.armed {
+            self.pwm = [self.pwm_stop; 4];
+        }
+        self.send_actuators(p.seq, torque_nm, dhat_nm, r.cycles, r.q_est);
+        Ok(())
+    }
+
+    fn push_event(&mut self, event: Event) {
+        // The queue never holds more than two (see EVENT_QUEUE); a full one drops the event
+        // rather than stall the link.
+        let _ = self.events.push_back(event);
+    }
+
+    fn send(&mut self, frame: &BoardFrame) {
+        self.tx.send(frame);
+    }
+
+    fn log_fmt(&mut self, level: LogLevel, args: core::fmt::Arguments<'_>) {
+        let mut line = Log::new(level, "");
+        // Truncation is fine: the text is for a human.
+        let _ = line.text.write_fmt(args);
+        self.send(&BoardFrame::Log(line));
+    }
+
+    fn send_hello(&mut self) {
+        let hello = self.hello;
+        self.send(&BoardFrame::Hello(hello));
+    }
+
+    fn send_actuators(
+        &mut self,
+        seq: u16,
+        torque_nm: [f32; 3],
+        dhat_nm: [f32; 3],
+        cycles: u16,
+        q: [f32; 4],
+    ) {
+        let frame = Actuators {
+            seq,
+            pwm: self.pwm,
+            status: self.status(),
+            torque_nm,
+            dhat_nm,
+            q_est: QuatVec::from_quat(q),
+            cycles,
+        };
+        self.send(&BoardFrame::Actuators(frame));
+    }
+
+    fn disarm(&mut self) {
+        self.armed = false;
+        self.saturated = false;
+        self.pwm = [self.pwm_stop; 4];
+    }
+
+    fn failsafe_timeout_ms(&self) -> u16 {
+        u16::try_from(self.failsafe_timeout_us / 1000).unwrap_or(u16::MAX)
+    }
+
+    fn check_failsafe(&mut self, now_us: u64) {
+        if self.armed && now_us.saturating_sub(self.last_valid_frame_us) > self.failsafe_timeout_us
+        {
+            self.disarm();
+            self.failsafe_tripped = true;
+            let ms = self.failsafe_timeout_ms();
+            self.log_fmt(
+                LogLevel::Warn,
+                format_args!("failsafe: no valid frame for {ms} ms, disarmed"),
+            );
+            self.push_event(Event::Failsafe(ms));
+        }
+    }
+
+    fn trip_non_finite(&mut self) {
+        let news = self.armed || !self.non_finite;
+        self.disarm();
+        self.non_finite = true;
+        self.q_est = IDENTITY;
+        if news {
+            self.log_fmt(
+                LogLevel::Error,
+                format_args!("non-finite number in the board's state, disarmed"),
+            );
+            self.push_event(Event::NonFinite);
+        }
+    }
+
+    /// Time since the previous frame, or 0 for a first sample.
+    fn frame_dt_secs(&mut self, t_us: u32) -> f32 {
+        let gap_us = self.last_t_us.map(|prev| t_us.wrapping_sub(prev));
+        self.last_t_us = Some(t_us);
+        match gap_us {
+            Some(gap) if gap > 0 && gap <= MAX_FRAME_GAP_US => gap as f32 * 1e-6,
+            _ => 0.0,
+        }
+    }
+
+    fn on_frame(&mut self, frame: HostFrame, now_us: u64) {
+        match frame {
+            HostFrame::Imu(f) => {
+                self.check_failsafe(now_us);
+                if self.estimator_mode != EstimatorMode::Madgwick {
+                    return self.ignore_sample(f.seq);
+                }
+                self.last_valid_frame_us = now_us;
+                let dt_s = self.frame_dt_secs(f.t_us);
+                let g = self.gyro_rad_s_per_count;
+                let a = self.accel_m_s2_per_count;
+                let imu = hilrig_imu_t {
+                    seq: f.seq,
+                    t_us: f.t_us,
+                    gyro_counts: f.gyro,
+                    accel_counts: f.accel,
+                    gyro_rad_s: f.gyro.map(|c| f32::from(c) * g),
+                    accel_m_s2: f.accel.map(|c| f32::from(c) * a),
+                    dt_s,
+                };
+                self.push_event(Event::Imu(imu));
+            }
+            HostFrame::State(f) => {
+                self.check_failsafe(now_us);
+                if self.estimator_mode != EstimatorMode::Truth {
+                    return self.ignore_sample(f.seq);
+                }
+                self.last_valid_frame_us = now_us;
+                let dt_s = self.frame_dt_secs(f.t_us);
+                if !(all_finite(&f.q) && all_finite(&f.omega_rad_s)) {
+                    // Answered here: the application never sees a non-finite state.
+                    self.saturated = false;
+                    self.trip_non_finite();
+                    self.send_actuators(f.seq, [0.0; 3], [0.0; 3], 0, f.q);
+                    return;
+                }
+                let state = hilrig_state_t {
+                    seq: f.seq,
+                    t_us: f.t_us,
+                    q: f.q,
+                    omega_rad_s: f.omega_rad_s,
+                    dt_s,
+                };
+                self.push_event(Event::State(state));
+            }
+            HostFrame::Command(c) => self.on_command(c, now_us),
+        }
+    }
+
+    /// A sample of the kind the estimator mode does not use: answered (the host counts on one
+    /// answer per frame) but not acted on, and it does not feed the failsafe.
+    fn ignore_sample(&mut self, seq: u16) {
+        self.ignored = self.ignored.wrapping_add(1);
+        if !self.wrong_kind_warned {
+            self.wrong_kind_warned = true;
+            self.log_fmt(
+                LogLevel::Warn,
+                format_args!("ignoring frames of the kind the estimator mode does not use"),
+            );
+        }
+        self.send_actuators(seq, [0.0; 3], [0.0; 3], 0, self.q_est);
+    }
+
+    fn on_command(&mut self, frame: CommandFrame, now_us: u64) {
+        let result = self.apply(frame.command, now_us);
+        let answer = match result {
+            Ok(_) => BoardFrame::Ack { id: frame.id },
+            Err(reason) => BoardFrame::Nack {
+                id: frame.id,
+                reason,
+            },
+        };
+        // The answer first, so a host waiting for it is not held up by the event's Log line.
+        self.send(&answer);
+        if let Ok(Some((level, text))) = result {
+            self.log_fmt(level, format_args!("{text}"));
+        }
+        if result.is_ok() && frame.command == Command::Ping {
+            self.send_hello();
+        }
+    }
+
+    /// Carry out `command`; `Ok(Some(..))` is a line to log after the `Ack`.
+    fn apply(
+        &mut self,
+        command: Command,
+        now_us: u64,
+    ) -> Result<Option<(LogLevel, &'static str)>, NackReason> {
+        match command {
+            Command::Ping => {}
+            Command::Arm => {
+                if self.estop_latched {
+                    return Err(NackReason::EstopLatched);
+                }
+                // A repeated Arm (a host retrying) is acknowledged and changes nothing.
+                if !self.armed {
+                    if self.non_finite {
+                        self.q_est = IDENTITY;
+                        self.non_finite = false;
+                    }
+                    self.failsafe_tripped = false;
+                    self.armed = true;
+                    // The timeout counts from the arm, not from a frame before it.
+                    self.last_valid_frame_us = now_us;
+                    self.push_event(Event::Arm);
+                }
+            }
+            Command::Disarm => {
+                self.disarm();
+                self.push_event(Event::Disarm);
+            }
+            Command::EmergencyStop => {
+                self.disarm();
+                self.push_event(Event::EmergencyStop);
+                if !self.estop_latched {
+                    self.estop_latched = true;
+                    return Ok(Some((
+                        LogLevel::Warn,
+                        "emergency stop: disarmed and latched",
+                    )));
+                }
+            }
+            Command::ClearEmergencyStop => {
+                if self.estop_latched {
+                    self.estop_latched = false;
+                    self.push_event(Event::EmergencyStopCleared);
+                    return Ok(Some((LogLevel::Info, "emergency stop cleared; Arm to fly")));
+                }
+            }
+            Command::Reset => {
+                self.disarm();
+                self.q_est = IDENTITY;
+                self.last_t_us = None;
+                self.push_event(Event::Reset);
+            }
+            Command::SelectController(kind) => {
+                if self.hello.controllers & kind.bit() == 0 {
+                    return Err(NackReason::UnknownController);
+                }
+                self.controller = kind;
+                self.push_event(Event::SelectController(kind as u8));
+            }
+            Command::SetClf(p) => {
+                params::clf_gains::<f32>(&p).map_err(nack)?;
+                self.push_event(Event::SetClf(hilrig_clf_t {
+                    alpha: p.alpha,
+                    beta: p.beta,
+                    delta: p.delta,
+                    gamma: p.gamma,
+                    lambda: p.lambda,
+                    rho: rho_index(p.rho),
+                }));
+            }
+            Command::SetPid(p) => {
+                params::pid_gains::<f32>(&p).map_err(nack)?;
+                self.push_event(Event::SetPid(hilrig_pid_t {
+                    kp1: p.kp1,
+                    ki1: p.ki1,
+                    kd1: p.kd1,
+                    kp2: p.kp2,
+                    ki2: p.ki2,
+                }));
+            }
+            Command::SetVehicle(v) => {
+                if self.armed {
+                    return Err(NackReason::Armed);
+                }
+                let mixer = Mixer::<f32>::new(&v).map_err(nack)?;
+                // The stop point may have moved with the PWM law.
+                self.pwm_stop = mixer.pwm_stop();
+                self.disarm();
+                self.push_event(Event::SetVehicle(hilrig_vehicle_t {
+                    inertia_kg_m2: v.inertia_kg_m2,
+                    mass_kg: v.mass_kg,
+                    arm_m: v.arm_m,
+                    kappa1: v.kappa1,
+                    kappa2: v.kappa2,
+                    rpm_min: v.rpm_min,
+                    rpm_max: v.rpm_max,
+                    pwm_slope: v.pwm_slope,
+                    pwm_intercept: v.pwm_intercept,
+                    pwm_stop: self.pwm_stop,
+                }));
+            }
+            Command::SetSensorScale(s) => {
+                if self.armed {
+                    return Err(NackReason::Armed);
+                }
+                params::check_sensor_scale(&s).map_err(nack)?;
+                self.gyro_rad_s_per_count = gyro_scale(&s);
+                self.accel_m_s2_per_count = accel_scale(&s);
+                self.push_event(Event::SetSensorScale(hilrig_sensor_scale_t {
+                    gyro_dps: s.gyro_dps,
+                    accel_g: s.accel_g,
+                }));
+            }
+            Command::SetEstimator(cfg) => {
+                if self.armed {
+                    return Err(NackReason::Armed);
+                }
+                params::check_estimator(&cfg).map_err(nack)?;
+                if cfg.mode != self.estimator_mode {
+                    self.q_est = IDENTITY;
+                    self.last_t_us = None;
+                }
+                self.estimator_mode = cfg.mode;
+                self.wrong_kind_warned = false;
+                self.push_event(Event::SetEstimator(hilrig_estimator_t {
+                    mode: estimator_index(cfg.mode),
+                    gain: cfg.gain,
+                }));
+            }
+            Command::SetFailsafe { timeout_ms } => {
+                params::check_failsafe_ms(timeout_ms).map_err(nack)?;
+                self.failsafe_timeout_us = u64::from(timeout_ms) * 1000;
+                self.push_event(Event::SetFailsafe(timeout_ms));
+            }
+        }
+        Ok(None)
+    }
+}
