@@ -184,7 +184,9 @@ pub struct Machine {
     pwm_stop: u16,
     gyro_rad_s_per_count: f32,
     accel_m_s2_per_count: f32,
-    /// The last attitude estimate the application replied with (for answers the SDK makes).
+    /// The last attitude estimate the application replied to an IMU sample with, identity after
+    /// a reset; the answers the SDK makes itself carry it, as the Rust board's carry its
+    /// filter's estimate.
     q_est: [f32; 4],
     unanswered: u32,
     ignored: u32,
@@ -379,10 +381,11 @@ impl Machine {
                 finite = false;
             }
         }
-        if finite {
-            self.q_est = r.q_est;
-        } else {
+        if !finite {
             self.trip_non_finite();
+        } else if self.estimator_mode == EstimatorMode::Madgwick {
+            // The board's own estimate (truth mode leaves it where the mode change put it).
+            self.q_est = r.q_est;
         }
         if !self.armed {
             self.pwm = [self.pwm_stop; 4];
