@@ -189,6 +189,18 @@ fn test() -> Result {
         "-D",
         "warnings",
     ]))?;
+    // The C SDK's panic handler exists only for the target: lint it there as well.
+    run(Command::new(cargo()).current_dir(&root).args([
+        "clippy",
+        "-p",
+        "hilrig-board-sdk",
+        "--target",
+        TARGET,
+        "--locked",
+        "--",
+        "-D",
+        "warnings",
+    ]))?;
     let elf = firmware()?;
     run(Command::new(cargo())
         .current_dir(&root)

@@ -1,3 +1,31 @@
+/*
+ * hilrig board SDK: the board side of the hilrig protocol for C flight-controller firmware.
+ * Link libhilrig.a; the library frames and answers the link exactly as the Rust board does,
+ * and the control law is yours.
+ *
+ *   static hilrig_board_t board;           // caller-allocated, no heap
+ *   hilrig_init(&board, &info);            // before the UART receive interrupt is enabled
+ *   // UART RX interrupt or DMA callback:  hilrig_rx_push(&board, bytes, n);
+ *   // main loop, every millisecond or so:
+ *   hilrig_event_t ev;
+ *   while (hilrig_poll(&board, now_us, &ev)) {
+ *       if (ev.kind == HILRIG_EVENT_IMU) { ...estimate, control...; hilrig_reply(&board, &r); }
+ *       else { ...arm, disarm, parameters... }
+ *   }
+ *   n = hilrig_tx_take(&board, buf, sizeof buf);  // write to the UART
+ *   hilrig_outputs(&board, pwm);                  // drive the motors
+ *
+ * Interrupt safety: hilrig_rx_push is the only function that may run in an interrupt while
+ * the main loop is inside another hilrig_* call. It writes a lock-free single-producer
+ * single-consumer ring (atomic indices, release/acquire ordering), never blocks, and drops and
+ * counts what does not fit. There must be one producer context. Every other function is
+ * main-loop context: not reentrant, not called from an interrupt that can preempt another
+ * hilrig_* call. hilrig_init must not overlap anything.
+ *
+ * No function panics or aborts on bad input: pointers are checked (NULL, alignment, storage
+ * that hilrig_init did not set up) and errors come back as the HILRIG_ERR_* codes.
+ */
+
 #ifndef HILRIG_H
 #define HILRIG_H
 

@@ -408,7 +408,7 @@ pub unsafe extern "C" fn hilrig_log(b: *mut hilrig_board_t, level: u8, text: *co
     for slot in bytes.iter_mut() {
         // SAFETY: the string is NUL-terminated and we stop at the NUL, so `text + len` is
         // within it.
-        let c = unsafe { *text.add(len) } as u8;
+        let c = unsafe { *text.cast::<u8>().add(len) };
         if c == 0 {
             break;
         }
