@@ -15,8 +15,10 @@ DEFAULT_SDK_LIB := $(ROOT)/target/$(RUST_TARGET)/release/libhilrig.a
 # Point SDK_LIB at a prebuilt library to skip the cargo build.
 SDK_LIB  ?= $(DEFAULT_SDK_LIB)
 SDK_INC  ?= $(ROOT)/sdk/c/include
-COMMON   := $(ROOT)/sdk/c/examples/common
+COMMON   ?= $(ROOT)/sdk/c/examples/common
 HILRIG_QEMU ?= 1
+# Hello.build_hash: the first 32 bits of the git commit, 0 when unknown.
+BUILD_HASH ?= $(or $(shell git -C $(ROOT) rev-parse --short=8 HEAD 2>/dev/null),0)
 
 CROSS    ?= arm-none-eabi-
 CC       := $(CROSS)gcc
@@ -29,17 +31,19 @@ QEMU     ?= qemu-system-arm
 CPU      := -mcpu=cortex-m4 -mthumb -mfpu=fpv4-sp-d16 -mfloat-abi=hard
 CFLAGS   ?= -O2 -g
 CFLAGS   += $(CPU) -std=gnu11 -Wall -Wextra -ffunction-sections -fdata-sections \
-            -fno-math-errno -DHILRIG_QEMU=$(HILRIG_QEMU) -I$(HERE) -I$(SDK_INC) -I$(COMMON) \
+            -fno-math-errno -DHILRIG_QEMU=$(HILRIG_QEMU) -DHILRIG_BUILD_HASH=0x$(BUILD_HASH)u -I$(HERE) -I$(SDK_INC) -I$(COMMON) \
             -MMD -MP
-# No C library and no crt0: startup.c is the reset path, mem.c the four mem* functions;
-# libgcc for the compiler's helpers (64-bit division).
+# No C library and no crt0: startup.c is the reset path. libhilrig.a carries Rust's
+# compiler_builtins, which defines memcpy, memmove, memset, memcmp and the float functions pd.c
+# calls (sqrtf, sinf, cosf, atan2f) as weak symbols; the SDK-free hello image links mem.c
+# instead. libgcc for the compiler's helpers (64-bit division).
 LDFLAGS  := $(CPU) -nostartfiles -nodefaultlibs -T$(HERE)/stm32f405.ld -Wl,--gc-sections \
-            -Wl,--no-warn-rwx-segments
+            -Wl,--no-warn-rwx-segments -Wl,--no-warn-execstack
 LDLIBS   := -lgcc
 
-PLATFORM := startup.o platform.o mem.o
+PLATFORM := startup.o platform.o
 PD_OBJS  := $(addprefix $(OUT)/obj/,$(PLATFORM) main.o pd.o)
-HELLO_OBJS := $(addprefix $(OUT)/obj/,$(PLATFORM) hello.o)
+HELLO_OBJS := $(addprefix $(OUT)/obj/,$(PLATFORM) mem.o hello.o)
 
 vpath %.c $(HERE) $(COMMON)
 

@@ -1,7 +1,7 @@
-/* The four C library functions the compiler (and the Rust library) may call, so no C library
- * is linked. Byte loops: small, and fast enough for frames of at most 101 bytes. Built with
- * -fno-tree-loop-distribute-patterns, or GCC would turn these loops back into calls to
- * themselves. */
+/* The four C library functions the compiler may call, for the image built without the SDK
+ * (libhilrig.a brings its own). Byte loops: small, and fast enough for what hello.c does.
+ * Built with -fno-tree-loop-distribute-patterns, or GCC would turn these loops back into calls
+ * to themselves. */
 #include <stddef.h>
 #include <stdint.h>
 
