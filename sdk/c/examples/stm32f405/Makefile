@@ -9,14 +9,15 @@
 
 ROOT     := $(abspath $(dir $(lastword $(MAKEFILE_LIST)))/../../../..)
 HERE     := $(ROOT)/sdk/c/examples/stm32f405
-OUT      ?= $(ROOT)/target/sdk-c/stm32f405
+HILRIG_QEMU ?= 1
+# The hardware build gets its own directory, so both images can sit side by side.
+OUT      ?= $(ROOT)/target/sdk-c/stm32f405$(if $(filter 0,$(HILRIG_QEMU)),-hw)
 RUST_TARGET := thumbv7em-none-eabihf
 DEFAULT_SDK_LIB := $(ROOT)/target/$(RUST_TARGET)/release/libhilrig.a
 # Point SDK_LIB at a prebuilt library to skip the cargo build.
 SDK_LIB  ?= $(DEFAULT_SDK_LIB)
 SDK_INC  ?= $(ROOT)/sdk/c/include
 COMMON   ?= $(ROOT)/sdk/c/examples/common
-HILRIG_QEMU ?= 1
 # Hello.build_hash: the first 32 bits of the git commit, 0 when unknown.
 BUILD_HASH ?= $(or $(shell git -C $(ROOT) rev-parse --short=8 HEAD 2>/dev/null),0)
 
@@ -69,7 +70,11 @@ $(OUT)/hello.elf: $(HELLO_OBJS) $(HERE)/stm32f405.ld
 # GCC would otherwise recognise mem.c's loops as memcpy/memset and call them from themselves.
 $(OUT)/obj/mem.o: CFLAGS += -fno-tree-loop-distribute-patterns
 
-$(OUT)/obj/%.o: %.c $(MAKEFILE_LIST) | $(OUT)/obj
+# Objects are rebuilt when the flags change (HILRIG_QEMU, BUILD_HASH, ...): cflags holds the
+# last ones and is rewritten only when they differ.
+$(shell mkdir -p $(OUT)/obj && echo '$(CFLAGS)' | cmp -s - $(OUT)/obj/cflags || echo '$(CFLAGS)' > $(OUT)/obj/cflags)
+
+$(OUT)/obj/%.o: %.c $(MAKEFILE_LIST) $(OUT)/obj/cflags | $(OUT)/obj
 	$(CC) $(CFLAGS) -c -o $@ $<
 
 $(OUT)/obj:
