@@ -3,6 +3,7 @@
 //! - `test`: provision what the suite needs, then fmt check, clippy, firmware build, host tests.
 //! - `firmware`: build the STM32 image (hardware and QEMU flavours).
 //! - `fuzz [SECONDS]`: build (and optionally run) the protocol decoder's fuzz target.
+//! - `sdk-c`: build the C SDK and its two example boards (host program and STM32F405 image).
 
 #![forbid(unsafe_code)]
 
@@ -15,6 +16,9 @@ const TARGET: &str = "thumbv7em-none-eabihf";
 const DEBIAN_PACKAGES: &[(&str, &str)] = &[
     ("qemu-system-arm", "qemu-system-arm"),
     ("chromium", "chromium"),
+    ("gcc-arm-none-eabi", "arm-none-eabi-gcc"),
+    ("make", "make"),
+    ("gcc", "cc"),
 ];
 
 type Result<T = ()> = std::result::Result<T, String>;
@@ -26,9 +30,10 @@ fn main() -> ExitCode {
         Some("test") => test(),
         Some("firmware") => firmware().map(|_| ()),
         Some("fuzz") => fuzz(args.get(1).map(String::as_str)),
+        Some("sdk-c") => sdk_c().map(|_| ()),
         Some("provision") => provision(),
         _ => {
-            eprintln!("usage: cargo xtask <test | firmware | fuzz [SECONDS] | provision>");
+            eprintln!("usage: cargo xtask <test | firmware | sdk-c | fuzz [SECONDS] | provision>");
             return ExitCode::from(2);
         }
     };
@@ -202,10 +207,26 @@ fn test() -> Result {
         "warnings",
     ]))?;
     let elf = firmware()?;
+    let c_boards = sdk_c()?;
+    // The crates a user's Rust firmware depends on by version package and build as published.
+    run(Command::new(cargo()).current_dir(&root).args([
+        "publish",
+        "--dry-run",
+        "--allow-dirty",
+        "--locked",
+        "-p",
+        "hilrig-protocol",
+        "-p",
+        "hilrig-firmware-core",
+        "-p",
+        "hilrig-board-sdk",
+    ]))?;
     run(Command::new(cargo())
         .current_dir(&root)
         .args(["test", "--workspace", "--locked"])
-        .env("HILRIG_QEMU_ELF", &elf))?;
+        .env("HILRIG_QEMU_ELF", &elf)
+        .env("HILRIG_C_BOARD", &c_boards.host)
+        .env("HILRIG_C_STM32_ELF", &c_boards.stm32))?;
     // The soak judges real-time deadlines: it runs alone, once everything else is done.
     run(Command::new(cargo()).current_dir(&root).args([
         "test",
@@ -220,6 +241,42 @@ fn test() -> Result {
         "--test-threads=1",
     ]))?;
     browser(&root)
+}
+
+/// The C SDK's example boards, built.
+struct CBoards {
+    /// The host board program (`--board exec:`).
+    host: PathBuf,
+    /// The STM32F405 image (`--board qemu:`).
+    stm32: PathBuf,
+}
+
+/// Build `libhilrig.a` for the host and for the STM32, and the example boards on each (their
+/// Makefiles, with Debian's `cc` and `arm-none-eabi-gcc`), into `target/sdk-c/`.
+fn sdk_c() -> Result<CBoards> {
+    let root = root();
+    run(Command::new(cargo()).current_dir(&root).args([
+        "build",
+        "-p",
+        "hilrig-board-sdk",
+        "--release",
+        "--locked",
+    ]))?;
+    run(Command::new("make")
+        .current_dir(root.join("sdk/c/examples/host"))
+        .arg("PROFILE=release"))?;
+    // Its Makefile builds the library for the target itself.
+    run(Command::new("make").current_dir(root.join("sdk/c/examples/stm32f405")))?;
+    let boards = CBoards {
+        host: root.join("target/sdk-c/host/pd_board"),
+        stm32: root.join("target/sdk-c/stm32f405/pd_board.elf"),
+    };
+    for p in [&boards.host, &boards.stm32] {
+        if !p.is_file() {
+            return Err(format!("the C SDK build did not produce {}", p.display()));
+        }
+    }
+    Ok(boards)
 }
 
 /// The dashboard in headless Chromium, driven by playwright-core (tests/browser). Uses the

@@ -1,0 +1,99 @@
+//! The C SDK's example boards (sdk/c/examples): one controller written in C, built as a host
+//! program flown over `--board exec:` and as an STM32F405 image flown over `--board qemu:ELF`.
+//! Both complete the paper's Experiment 2 with a bounded error and fly the same trajectory.
+//! `cargo xtask test` builds them (`cargo xtask sdk-c`) and names them in `HILRIG_C_BOARD` and
+//! `HILRIG_C_STM32_ELF`; without them these tests fail, naming the command that builds them.
+
+#![allow(clippy::unwrap_used)] // test code: a failed unwrap is a failed test
+
+use std::path::PathBuf;
+
+use rig_server::boards::BoardOptions;
+use rig_server::config::TrialConfig;
+use rig_server::engine::{TrialControl, TrialReport, TrialStatus};
+
+fn built(var: &str, default: &str) -> PathBuf {
+    let path = std::env::var_os(var).map_or_else(
+        || {
+            PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+                .join("..")
+                .join(default)
+        },
+        PathBuf::from,
+    );
+    assert!(
+        path.is_file(),
+        "{} is missing: build it with `cargo xtask sdk-c` (or name it in {var})",
+        path.display()
+    );
+    path
+}
+
+fn fly(board: String, estimator: &str) -> TrialReport {
+    let spec = TrialConfig {
+        board: Some(board),
+        // The example offers one controller index (its own PD law answers to it).
+        controller: Some("pid".into()),
+        scenario: Some("paper-exp2".into()),
+        sensors: Some("realistic".into()),
+        estimator: Some(estimator.into()),
+        ..TrialConfig::default()
+    }
+    .check()
+    .unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let opts = BoardOptions::with_rig_binary(env!("CARGO_BIN_EXE_rig-server"));
+    rig_server::trial::run(
+        &spec,
+        &rig_server::trial::new_trial_id(),
+        dir.path(),
+        &opts,
+        &TrialControl::default(),
+        None,
+    )
+    .unwrap()
+    .report
+}
+
+#[test]
+fn the_c_board_flies_experiment_2_as_a_host_program_and_as_an_stm32_image_alike() {
+    let host = built("HILRIG_C_BOARD", "target/sdk-c/host/pd_board");
+    let elf = built("HILRIG_C_STM32_ELF", "target/sdk-c/stm32f405/pd_board.elf");
+    for estimator in ["madgwick", "truth"] {
+        let on_host = fly(format!("exec:{}", host.display()), estimator);
+        let on_stm32 = fly(format!("qemu:{}", elf.display()), estimator);
+        for (name, r) in [("exec", &on_host), ("qemu", &on_stm32)] {
+            assert_eq!(
+                r.status,
+                TrialStatus::Completed,
+                "{name} {estimator}: {r:?}"
+            );
+            assert_eq!(r.periods, 3500, "{name}");
+            assert_eq!(r.frames_received, r.periods, "{name}: one answer a period");
+            assert_eq!(r.rx_bad_frames, 0, "{name}");
+            assert!(!r.crashed, "{name}");
+            // A PD law without disturbance attenuation: a few degrees under the paper's
+            // 0.1 N·m step, recovered within half a second.
+            assert!(
+                r.peak_error_deg > 0.5 && r.peak_error_deg < 6.0,
+                "{name} {estimator}: peak {}°",
+                r.peak_error_deg
+            );
+            assert!(
+                r.settle_time_s.is_some_and(|s| s < 0.5),
+                "{name} {estimator}: {r:?}"
+            );
+        }
+        assert_eq!(on_stm32.hello.unwrap().board.name(), "qemu");
+        // The same C on x86-64 and on the Cortex-M4F, lockstep on the same seed.
+        assert!(
+            (on_host.peak_error_deg - on_stm32.peak_error_deg).abs() < 1e-3
+                && (on_host.rms_error_deg - on_stm32.rms_error_deg).abs() < 1e-3,
+            "{estimator}: host {} / {} °, stm32 {} / {} °",
+            on_host.peak_error_deg,
+            on_host.rms_error_deg,
+            on_stm32.peak_error_deg,
+            on_stm32.rms_error_deg
+        );
+    }
+}
