@@ -266,6 +266,64 @@ fn main() -> anyhow::Result<()> {
         );
     }
 
+    // The C SDK's example image under -icount shift=0: its `cycles` counts guest instructions
+    // of the C control step, and in its measurement build (HILRIG_CYCLES_SDK=1) those of the
+    // previous period's SDK calls: decoding, failsafe checks, encoding the answer.
+    let mut c_instructions = serde_json::Map::new();
+    let name = "C SDK image under QEMU -icount";
+    if wanted(name) {
+        let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
+        let icount = BoardOptions {
+            qemu_icount_shift: Some(0),
+            ..opts.clone()
+        };
+        for (key, elf, what) in [
+            (
+                "c_control_step",
+                "target/sdk-c/stm32f405/pd_board.elf",
+                "C PD image, filter + PD law + mixer",
+            ),
+            (
+                "c_sdk_per_period",
+                "target/sdk-c/stm32f405-sdk-cycles/pd_board.elf",
+                "C PD image, SDK calls per period (poll, reply, tx_take, outputs)",
+            ),
+        ] {
+            let elf = root.join(elf);
+            if !elf.is_file() {
+                eprintln!(
+                    "{what}: skipped, {} not built (cargo xtask sdk-c)",
+                    elf.display()
+                );
+                continue;
+            }
+            let mut s = spec("qemu", None, 2.0);
+            s.board = rig_server::config::BoardSpec::QemuElf {
+                elf: elf.display().to_string(),
+            };
+            s.controller = protocol::ControllerKind::Pid;
+            let out = rig_server::trial::run(
+                &s,
+                &format!("bench-{key}"),
+                dir.path(),
+                &icount,
+                &TrialControl::default(),
+                None,
+            )?;
+            let c = hilrig_archive::read_trial(&out.mcap)?.armed_step_cycles();
+            if let (Some(mid), Some(max)) = (c.get(c.len() / 2), c.last()) {
+                println!(
+                    "{what}: {mid} instructions (p50), {max} max, over {} periods",
+                    c.len()
+                );
+                c_instructions.insert(
+                    key.into(),
+                    serde_json::json!({"p50": mid, "max": max, "periods": c.len()}),
+                );
+            }
+        }
+    }
+
     let Some(base) = rows.first().map(|(_, r)| r.realtime_factor) else {
         anyhow::bail!("no row matches {filter:?}");
     };
@@ -308,7 +366,8 @@ fn main() -> anyhow::Result<()> {
     let out = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../bench");
     std::fs::create_dir_all(&out)?;
     let doc = serde_json::json!({"paths": json, "stm32_instructions_per_step": instructions,
-        "exec_over_own_pty_median_ratio": exec_vs_own});
+        "exec_over_own_pty_median_ratio": exec_vs_own,
+        "c_sdk_image_instructions": c_instructions});
     std::fs::write(
         out.join("trial_speed.json"),
         serde_json::to_string_pretty(&doc)?,

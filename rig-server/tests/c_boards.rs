@@ -97,3 +97,84 @@ fn the_c_board_flies_experiment_2_as_a_host_program_and_as_an_stm32_image_alike(
         );
     }
 }
+
+/// A batch compares the C board with the paper's controllers: its entry names its own board, the
+/// others fly on the plan's, and the report groups, summarises and compares them by label.
+#[test]
+fn a_batch_compares_the_c_board_with_the_papers_controllers() {
+    let host = built("HILRIG_C_BOARD", "target/sdk-c/host/pd_board");
+    let dir = tempfile::tempdir().unwrap();
+    let plan = format!(
+        r#"
+name = "c-pd-vs-paper"
+board = "in-process"
+seeds = 3
+[base]
+sensors = "realistic"
+duration_s = 1.5
+[[controllers]]
+controller = "clf"
+[[controllers]]
+name = "C PD (exec)"
+controller = "pid"
+board = "exec:{}"
+[[scenarios]]
+scenario = "paper-exp2"
+"#,
+        host.display()
+    );
+    let plan_file = dir.path().join("plan.toml");
+    std::fs::write(&plan_file, plan).unwrap();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_rig-server"))
+        .arg("batch")
+        .arg(&plan_file)
+        .arg("--data-dir")
+        .arg(dir.path().join("data"))
+        .arg("--quiet")
+        .env_remove("HILRIG_DATA_DIR")
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("in-process, exec:"),
+        "the batch names both boards: {stderr}"
+    );
+    let text = String::from_utf8_lossy(&out.stdout);
+    let result: serde_json::Value = serde_json::from_str(text.lines().last().unwrap()).unwrap();
+    assert_eq!(result["trials"], 6, "{result}");
+    assert_eq!(result["aborted"], 0, "{result}");
+    let report_dir = std::path::PathBuf::from(result["report_dir"].as_str().unwrap());
+    let report: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(report_dir.join("report.json")).unwrap()).unwrap();
+    let labels: Vec<&str> = report["groups"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|g| g["controller"].as_str().unwrap())
+        .collect();
+    assert_eq!(labels, ["clf", "C PD (exec)"], "{}", report["groups"]);
+    let peak = &report["comparisons"][0];
+    assert_eq!(peak["metric"], "peak_error_deg");
+    assert_eq!(
+        (peak["a"].as_str(), peak["b"].as_str()),
+        (Some("clf"), Some("C PD (exec)"))
+    );
+    // The CLF with disturbance attenuation holds the paper's step better than a plain PD law:
+    // seed by seed, not only on average.
+    let mut peaks: std::collections::BTreeMap<(u64, String), f64> = Default::default();
+    for t in report["trials"].as_array().unwrap() {
+        peaks.insert(
+            (
+                t["seed"].as_u64().unwrap(),
+                t["controller"].as_str().unwrap().to_string(),
+            ),
+            t["metrics"]["peak_error_deg"].as_f64().unwrap(),
+        );
+    }
+    for seed in 1..=3 {
+        let clf = peaks[&(seed, "clf".to_string())];
+        let pd = peaks[&(seed, "C PD (exec)".to_string())];
+        assert!(clf < pd, "seed {seed}: clf {clf}°, C PD {pd}°");
+    }
+}

@@ -265,8 +265,13 @@ fn sdk_c() -> Result<CBoards> {
     run(Command::new("make")
         .current_dir(root.join("sdk/c/examples/host"))
         .arg("PROFILE=release"))?;
-    // Its Makefile builds the library for the target itself.
-    run(Command::new("make").current_dir(root.join("sdk/c/examples/stm32f405")))?;
+    // Its Makefile builds the library for the target itself. The second build is the one whose
+    // `cycles` counts the SDK's instructions per period (for the trial_speed bench).
+    let stm32 = root.join("sdk/c/examples/stm32f405");
+    run(Command::new("make").current_dir(&stm32))?;
+    run(Command::new("make")
+        .current_dir(&stm32)
+        .arg("HILRIG_CYCLES_SDK=1"))?;
     let boards = CBoards {
         host: root.join("target/sdk-c/host/pd_board"),
         stm32: root.join("target/sdk-c/stm32f405/pd_board.elf"),

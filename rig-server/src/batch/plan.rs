@@ -1,4 +1,5 @@
-//! Batch plans: controllers (with parameter sets) × scenarios × seeds × repeats on one board,
+//! Batch plans: controllers (with parameter sets, each on the plan's board or its own) ×
+//! scenarios × seeds × repeats,
 //! as TOML (`rig-server batch PLAN.toml`) or JSON (`POST /api/batches`), checked once and
 //! expanded into [`Slot`]s, one per planned trial.
 
@@ -51,7 +52,8 @@ impl Seeds {
 pub struct Plan {
     /// Name shown in the report and the dashboard.
     pub name: String,
-    /// The one board every trial flies against (default `in-process`).
+    /// The board every trial flies against (default `in-process`), unless its controller entry
+    /// names one of its own.
     #[serde(default = "default_board")]
     pub board: String,
     /// Seeds of sensor noise, turbulence and initial attitude.
@@ -185,6 +187,24 @@ impl Plan {
         })
     }
 
+    /// Every board the plan flies on, the plan's first, each once, checked.
+    pub fn boards(&self) -> Result<Vec<BoardSpec>, PlanErrors> {
+        let mut boards = vec![self.board_spec()?];
+        for (i, c) in self.controllers.iter().enumerate() {
+            let Some(b) = &c.config.board else { continue };
+            let spec = BoardSpec::parse(b).map_err(|message| {
+                PlanErrors(vec![FieldError {
+                    field: format!("controllers[{i}].board"),
+                    message,
+                }])
+            })?;
+            if !boards.contains(&spec) {
+                boards.push(spec);
+            }
+        }
+        Ok(boards)
+    }
+
     /// Controller labels in plan order.
     pub fn controller_labels(&self) -> Vec<String> {
         self.controllers
@@ -270,10 +290,12 @@ impl Plan {
             bad("scenarios".into(), "no scenarios".into());
         }
         let owned = |c: &TrialConfig, path: &str, bad: &mut dyn FnMut(String, String)| {
-            if c.board.is_some() {
+            // A controller entry may fly on a board of its own (a user's board program
+            // against the paper's controllers on the rig's board); base and scenarios may not.
+            if c.board.is_some() && !path.starts_with("controllers[") {
                 bad(
                     format!("{path}.board"),
-                    "the board is set once, at the top of the plan".into(),
+                    "the board is set at the top of the plan, or per controller entry".into(),
                 );
             }
             if c.seed.is_some() {
@@ -341,7 +363,9 @@ impl Plan {
                     .config
                     .clone()
                     .over(s.config.clone().over(self.base.clone()));
-                config.board = Some(self.board.clone());
+                if config.board.is_none() {
+                    config.board = Some(self.board.clone());
+                }
                 config.seed = seeds.first().copied();
                 if let Err(e) = config.check() {
                     for fe in e.0 {

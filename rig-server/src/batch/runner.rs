@@ -99,9 +99,14 @@ pub fn run(
         );
     }
     let plan = store.plan(batch_id)?;
-    let board = plan.board_spec()?;
+    let boards = plan.boards()?;
+    let board = boards
+        .iter()
+        .map(ToString::to_string)
+        .collect::<Vec<_>>()
+        .join(", ");
     let start = store.status(batch_id)?;
-    let jobs = if parallel(&board) {
+    let jobs = if boards.iter().all(parallel) {
         opts.jobs
             .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
             .max(1)

@@ -78,8 +78,15 @@ pub async fn create_batch(
     })
     .await
     .map_err(|e| ApiError::internal("checking the batch plan", &e))??;
-    let board = plan.board_spec().map_err(BatchError::from)?;
-    shared.allowed_boards.check(&board, "board")?;
+    let boards = plan.boards().map_err(BatchError::from)?;
+    for (i, board) in boards.iter().enumerate() {
+        let field = if i == 0 {
+            "board"
+        } else {
+            "controllers[].board"
+        };
+        shared.allowed_boards.check(board, field)?;
+    }
     let mut over = Vec::new();
     // Every slot of one (controller, scenario) has the same length; report each pair once.
     let mut seen = std::collections::HashSet::new();

@@ -10,8 +10,12 @@
 ROOT     := $(abspath $(dir $(lastword $(MAKEFILE_LIST)))/../../../..)
 HERE     := $(ROOT)/sdk/c/examples/stm32f405
 HILRIG_QEMU ?= 1
+# HILRIG_CYCLES_SDK=1: the reply's `cycles` carries the previous period's instructions inside SDK
+# calls (poll, reply, tx_take, outputs) instead of the control step's: the SDK's cost per period
+# under QEMU -icount (rig-server's trial_speed bench reads it).
+HILRIG_CYCLES_SDK ?= 0
 # The hardware build gets its own directory, so both images can sit side by side.
-OUT      ?= $(ROOT)/target/sdk-c/stm32f405$(if $(filter 0,$(HILRIG_QEMU)),-hw)
+OUT      ?= $(ROOT)/target/sdk-c/stm32f405$(if $(filter 0,$(HILRIG_QEMU)),-hw)$(if $(filter 1,$(HILRIG_CYCLES_SDK)),-sdk-cycles)
 RUST_TARGET := thumbv7em-none-eabihf
 DEFAULT_SDK_LIB := $(ROOT)/target/$(RUST_TARGET)/release/libhilrig.a
 # Point SDK_LIB at a prebuilt library to skip the cargo build.
@@ -32,7 +36,7 @@ QEMU     ?= qemu-system-arm
 CPU      := -mcpu=cortex-m4 -mthumb -mfpu=fpv4-sp-d16 -mfloat-abi=hard
 CFLAGS   ?= -O2 -g
 CFLAGS   += $(CPU) -std=gnu11 -Wall -Wextra -ffunction-sections -fdata-sections \
-            -fno-math-errno -DHILRIG_QEMU=$(HILRIG_QEMU) -DHILRIG_BUILD_HASH=0x$(BUILD_HASH)u -I$(HERE) -I$(SDK_INC) -I$(COMMON) \
+            -fno-math-errno -DHILRIG_QEMU=$(HILRIG_QEMU) -DHILRIG_CYCLES_SDK=$(HILRIG_CYCLES_SDK) -DHILRIG_BUILD_HASH=0x$(BUILD_HASH)u -I$(HERE) -I$(SDK_INC) -I$(COMMON) \
             -MMD -MP
 # No C library and no crt0: startup.c is the reset path. libhilrig.a carries Rust's
 # compiler_builtins, which defines memcpy, memmove, memset, memcmp and the float functions pd.c

@@ -3,7 +3,7 @@
  *
  * USART1's receive interrupt hands every byte to hilrig_rx_push; the main loop polls the SDK,
  * runs the controller on each sample event, replies, drives TIM3 from hilrig_outputs and
- * writes what hilrig_tx_take gives to USART1. Between rounds it waits for a byte or the next
+ * writes what hilrig_tx_take gives to USART1. Between rounds it waits for a frame or the next
  * SysTick (so the SDK's failsafe is checked every millisecond without traffic). */
 #include <stdint.h>
 
@@ -13,6 +13,28 @@
 
 #ifndef HILRIG_BUILD_HASH
 #define HILRIG_BUILD_HASH 0u
+#endif
+
+#ifndef HILRIG_CYCLES_SDK
+#define HILRIG_CYCLES_SDK 0
+#endif
+
+#if HILRIG_CYCLES_SDK
+/* Measurement build: time spent inside SDK calls, summed from one sample event to the next
+   (one period: the polls that decoded the frame and checked the failsafe, the reply that
+   encoded the answer, the take that handed it to the UART, the outputs), less the cost of
+   reading the clock twice. The receive interrupt's hilrig_rx_push is not counted. */
+static uint32_t sdk_spent, sdk_period, clock_cost;
+#define SDK(call)                                                                            \
+    __extension__({                                                                          \
+        uint32_t t0_ = time_cycles();                                                        \
+        __typeof__(call) r_ = (call);                                                        \
+        uint32_t dt_ = time_cycles() - t0_;                                                  \
+        sdk_spent += dt_ > clock_cost ? dt_ - clock_cost : 0u;                               \
+        r_;                                                                                  \
+    })
+#else
+#define SDK(call) (call)
 #endif
 
 /* The SDK's state: 2 KiB, 8-byte aligned (it is an array of uint64_t). */
@@ -30,7 +52,7 @@ static void transmit(void)
 {
     uint8_t buf[64];
     size_t n;
-    while ((n = hilrig_tx_take(&board, buf, sizeof buf)) > 0) {
+    while ((n = SDK(hilrig_tx_take(&board, buf, sizeof buf))) > 0) {
         usart1_write(buf, (uint32_t)n);
     }
 }
@@ -40,7 +62,7 @@ static void transmit(void)
 static void drive_outputs(void)
 {
     uint16_t pwm[4];
-    if (hilrig_outputs(&board, pwm) != HILRIG_OK) {
+    if (SDK(hilrig_outputs(&board, pwm)) != HILRIG_OK) {
         return;
     }
     if (pwm[0] != outputs[0] || pwm[1] != outputs[1] || pwm[2] != outputs[2] ||
@@ -64,8 +86,11 @@ static void control_step(const hilrig_event_t *ev)
     }
     pd_control(&pd, hilrig_pwm_stop(&board), &reply);
     uint32_t spent = time_cycles() - start;
+#if HILRIG_CYCLES_SDK
+    spent = sdk_period;
+#endif
     reply.cycles = spent > 0xffffu ? 0xffffu : (uint16_t)spent;
-    hilrig_reply(&board, &reply);
+    SDK(hilrig_reply(&board, &reply));
 }
 
 static void handle(const hilrig_event_t *ev)
@@ -98,6 +123,13 @@ int main(void)
     pwm_init();
     time_init();
     pd_init(&pd);
+#if HILRIG_CYCLES_SDK
+    {
+        uint32_t a = time_cycles();
+        uint32_t b = time_cycles();
+        clock_cost = b - a;
+    }
+#endif
 
     const hilrig_info_t info = {
         .board_kind = HILRIG_QEMU ? 1 : 2, /* qemu : stm32 */
@@ -115,18 +147,26 @@ int main(void)
     transmit(); /* Hello */
 
     for (;;) {
-        /* Counted before polling, so a byte that lands during the round ends the wait. */
-        uint32_t rx_seen = usart1_rx_count();
+        /* Counted before polling, so a frame that ends during the round ends the wait. A frame
+           is decoded when its delimiter is in, so the loop wakes per frame (or per SysTick,
+           for the failsafe), not per byte. */
+        uint32_t rx_seen = usart1_rx_frames();
         uint32_t tick_seen = time_tick_count();
         hilrig_event_t ev;
-        while (hilrig_poll(&board, time_now_us(), &ev)) {
+        while (SDK(hilrig_poll(&board, time_now_us(), &ev))) {
+#if HILRIG_CYCLES_SDK
+            if (ev.kind == HILRIG_EVENT_IMU || ev.kind == HILRIG_EVENT_STATE) {
+                sdk_period = sdk_spent;
+                sdk_spent = 0;
+            }
+#endif
             handle(&ev);
         }
         drive_outputs();
         transmit();
         /* Wait on RAM, not a peripheral register: under QEMU a loop of register reads starves
            the I/O thread that delivers the bytes. (A physical board could sleep in WFI.) */
-        while (usart1_rx_count() == rx_seen && time_tick_count() == tick_seen) {
+        while (usart1_rx_frames() == rx_seen && time_tick_count() == tick_seen) {
         }
     }
 }

@@ -119,6 +119,8 @@ uint32_t time_cycles(void)
 #define BAUD 921600u
 
 static volatile uint32_t rx_count;
+/* Frame delimiters (0x00) received: the main loop wakes per frame, not per byte. */
+static volatile uint32_t rx_frames;
 
 void usart1_init(void)
 {
@@ -155,12 +157,21 @@ uint32_t usart1_rx_count(void)
     return rx_count;
 }
 
+uint32_t usart1_rx_frames(void)
+{
+    return rx_frames;
+}
+
 void USART1_IRQHandler(void)
 {
 #if HILRIG_QEMU
     /* QEMU raises this interrupt for RXNE only and models no line errors: DR alone. */
-    board_rx_byte((uint8_t)USART1_DR);
+    uint8_t byte = (uint8_t)USART1_DR;
+    board_rx_byte(byte);
     rx_count = rx_count + 1;
+    if (byte == 0u) {
+        rx_frames = rx_frames + 1;
+    }
 #else
     /* Reading SR then DR clears RXNE and any overrun, framing or noise flag. */
     uint32_t sr = USART1_SR;
@@ -168,6 +179,9 @@ void USART1_IRQHandler(void)
     if (sr & USART_SR_RXNE) {
         board_rx_byte(byte);
         rx_count = rx_count + 1;
+        if (byte == 0u) {
+            rx_frames = rx_frames + 1;
+        }
     }
 #endif
 }

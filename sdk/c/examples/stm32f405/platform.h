@@ -37,6 +37,8 @@ void usart1_init(void);
 void usart1_write(const uint8_t *bytes, uint32_t len);
 /* Bytes the receive interrupt has taken so far, wrapping. Reads RAM only. */
 uint32_t usart1_rx_count(void);
+/* Frame delimiters (0x00 bytes) received so far. */
+uint32_t usart1_rx_frames(void);
 /* Called from the USART1 interrupt with each received byte; the application defines it. */
 void board_rx_byte(uint8_t byte);
 
