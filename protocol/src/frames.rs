@@ -154,11 +154,19 @@ pub enum ControllerKind {
     ClfNoAttenuation = 1,
     /// Cascaded PID (paper eq. 23).
     Pid = 2,
+    /// The board's own control law: a user's controller, whatever it is. Added after the first
+    /// boards were written; a board that does not offer it never receives it, so those boards
+    /// are unchanged.
+    Board = 3,
 }
 
 impl ControllerKind {
     /// Every kind, in wire order.
-    pub const ALL: [ControllerKind; 3] = [Self::Clf, Self::ClfNoAttenuation, Self::Pid];
+    pub const ALL: [ControllerKind; 4] =
+        [Self::Clf, Self::ClfNoAttenuation, Self::Pid, Self::Board];
+
+    /// The paper's three controllers (what the rig's own firmware implements).
+    pub const PAPER: [ControllerKind; 3] = [Self::Clf, Self::ClfNoAttenuation, Self::Pid];
 
     /// The name used in configuration files, the CLI and the API.
     pub const fn name(self) -> &'static str {
@@ -166,6 +174,7 @@ impl ControllerKind {
             Self::Clf => "clf",
             Self::ClfNoAttenuation => "clf-no-attenuation",
             Self::Pid => "pid",
+            Self::Board => "board",
         }
     }
 

@@ -331,9 +331,9 @@ fn malformed_bodies_with_valid_crc_are_counted() {
     assert_malformed::<HostFrame>(v | kind::IMU, &[]);
     // State: a float cut in half.
     assert_malformed::<HostFrame>(v | kind::STATE, &[0; 32]);
-    // Command: variant 13 does not exist; SelectController(3) neither; id varint never ends.
+    // Command: variant 13 does not exist; SelectController(4) neither; id varint never ends.
     assert_malformed::<HostFrame>(v | kind::COMMAND, &[0x2a, 13]);
-    assert_malformed::<HostFrame>(v | kind::COMMAND, &[0x2a, 6, 3]);
+    assert_malformed::<HostFrame>(v | kind::COMMAND, &[0x2a, 6, 4]);
     assert_malformed::<HostFrame>(v | kind::COMMAND, &[0xff, 0xff, 0xff, 0xff]);
     // Arm with a trailing byte.
     assert_malformed::<HostFrame>(v | kind::COMMAND, &[0x2a, 1, 0]);

@@ -164,7 +164,9 @@ fn controller_kind_names_and_status_bits() {
     assert_eq!(ControllerKind::from_name("lqr"), None);
     assert_eq!(
         Status(0xc0).controller(),
-        None,
-        "bits 6–7 = 3 name no controller"
+        Some(ControllerKind::Board),
+        "bits 6–7 = 3: the board's own law"
     );
+    assert_eq!(ControllerKind::Board.bit(), 0b1000);
+    assert!(!ControllerKind::PAPER.contains(&ControllerKind::Board));
 }

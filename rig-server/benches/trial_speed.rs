@@ -301,7 +301,7 @@ fn main() -> anyhow::Result<()> {
             s.board = rig_server::config::BoardSpec::QemuElf {
                 elf: elf.display().to_string(),
             };
-            s.controller = protocol::ControllerKind::Pid;
+            s.controller = protocol::ControllerKind::Board;
             let out = rig_server::trial::run(
                 &s,
                 &format!("bench-{key}"),

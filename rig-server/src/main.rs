@@ -97,7 +97,7 @@ struct TrialArgs {
     /// Board: virtual, in-process, qemu, qemu:ELF (your STM32F405 image), exec:"PROGRAM ARGS" (your board program on a pty), serial:/dev/ttyACM0@921600, tcp:HOST:PORT.
     #[arg(long)]
     board: Option<String>,
-    /// Controller: clf, clf-no-attenuation, pid.
+    /// Controller: clf, clf-no-attenuation, pid, or board (the board's own law, if it offers one).
     #[arg(long)]
     controller: Option<String>,
     /// Scenario preset: paper-exp1, paper-exp2, const-torque, random-attitude.

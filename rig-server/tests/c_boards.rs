@@ -32,8 +32,8 @@ fn built(var: &str, default: &str) -> PathBuf {
 fn fly(board: String, estimator: &str) -> TrialReport {
     let spec = TrialConfig {
         board: Some(board),
-        // The example offers one controller index (its own PD law answers to it).
-        controller: Some("pid".into()),
+        // The example offers its own law only.
+        controller: Some("board".into()),
         scenario: Some("paper-exp2".into()),
         sensors: Some("realistic".into()),
         estimator: Some(estimator.into()),
@@ -116,7 +116,7 @@ duration_s = 1.5
 controller = "clf"
 [[controllers]]
 name = "C PD (exec)"
-controller = "pid"
+controller = "board"
 board = "exec:{}"
 [[scenarios]]
 scenario = "paper-exp2"

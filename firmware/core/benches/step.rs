@@ -13,9 +13,10 @@ const ACCEL: [i16; 3] = [-180, 700, 1910];
 
 fn step(c: &mut Criterion) {
     let mut group = c.benchmark_group("step_imu_f32");
-    for kind in ControllerKind::ALL {
+    for kind in ControllerKind::PAPER {
         let mut core = FlightCore::<f32>::new();
-        core.select_controller(kind);
+        core.select_controller(kind)
+            .expect("the paper's controllers are always offered");
         core.step_imu(GYRO, ACCEL, None);
         let mut k = 0i16;
         group.bench_function(kind.name(), |b| {

@@ -3,11 +3,12 @@
 use core::fmt::Write as _;
 
 use protocol::{
-    Actuators, BoardFrame, BoardKind, Command, CommandFrame, ControllerKind, Decoder,
-    EstimatorMode, Hello, HostFrame, LinkStats, Log, LogLevel, MAX_WIRE, NackReason, Outcome,
-    PROTOCOL_VERSION, QuatVec, Status, encode,
+    Actuators, BoardFrame, BoardKind, Command, CommandFrame, Decoder, EstimatorMode, Hello,
+    HostFrame, LinkStats, Log, LogLevel, MAX_WIRE, NackReason, Outcome, PROTOCOL_VERSION, QuatVec,
+    Status, encode,
 };
 
+use crate::controller::{Controller, NoController};
 use crate::estimator::flip_to_negative_hemisphere;
 use crate::flight::FlightCore;
 use crate::params::{self, ParamError};
@@ -41,10 +42,10 @@ enum Sample {
 ///
 /// A few hundred bytes; no allocation, no interior references, so it can live in a `static`.
 #[derive(Debug, Clone)]
-pub struct Board {
+pub struct Board<U = NoController> {
     info: BoardInfo,
     decoder: Decoder<HostFrame>,
-    core: FlightCore<f32>,
+    core: FlightCore<f32, U>,
     estimator_mode: EstimatorMode,
     armed: bool,
     failsafe_tripped: bool,
@@ -81,9 +82,18 @@ fn nack(e: ParamError) -> NackReason {
 }
 
 impl Board {
-    /// Disarmed, paper defaults ([`crate::defaults`]), minimum PWM.
+    /// Disarmed, paper defaults ([`crate::defaults`]), minimum PWM; the paper's three
+    /// controllers.
     pub fn new(info: BoardInfo) -> Self {
-        let core = FlightCore::new();
+        Self::with_controller(info, NoController)
+    }
+}
+
+impl<U: Controller<f32>> Board<U> {
+    /// [`Board::new`] with `user` as the board's own law, offered as `ControllerKind::Board`
+    /// (`--controller board`) beside the paper's three.
+    pub fn with_controller(info: BoardInfo, user: U) -> Self {
+        let core = FlightCore::with_controller(user);
         let stop = core.mixer().pwm_stop();
         Self {
             info,
@@ -166,7 +176,7 @@ impl Board {
     }
 
     /// The control core (parameters, estimate).
-    pub fn core(&self) -> &FlightCore<f32> {
+    pub fn core(&self) -> &FlightCore<f32, U> {
         &self.core
     }
 
@@ -200,7 +210,7 @@ impl Board {
     }
 
     fn send_hello(&self, io: &mut impl BoardIo) {
-        let controllers = ControllerKind::ALL.iter().fold(0, |bits, k| bits | k.bit());
+        let controllers = self.core.offered_bits();
         let hello = Hello {
             protocol_version: PROTOCOL_VERSION,
             firmware_version: self.info.firmware_version,
@@ -424,7 +434,10 @@ impl Board {
                 self.core.reset_controllers();
                 self.last_t_us = None;
             }
-            Command::SelectController(kind) => self.core.select_controller(kind),
+            Command::SelectController(kind) => self
+                .core
+                .select_controller(kind)
+                .map_err(|_| NackReason::UnknownController)?,
             Command::SetClf(p) => self.core.set_clf(&p).map_err(nack)?,
             Command::SetPid(p) => self.core.set_pid(&p).map_err(nack)?,
             Command::SetVehicle(v) => {

@@ -2,7 +2,8 @@
 
 use protocol::{ClfParams, ControllerKind, PidParams, SensorScale, VehicleParams};
 
-use crate::clf::{Attenuation, ClfController, ClfGains};
+use crate::clf::{ClfController, ClfGains};
+use crate::controller::{ClfLaw, ControlInput, Controller, NoController, PidLaw};
 use crate::estimator::{Madgwick, flip_to_negative_hemisphere};
 use crate::mixer::{MixOutput, Mixer};
 use crate::params::{self, ParamError};
@@ -24,20 +25,20 @@ pub struct Control<T> {
     pub mix: MixOutput<T>,
 }
 
-/// Estimator, the three controllers, mixer and their parameters, generic over the float type.
+/// Estimator, the paper's three controllers, an optional law of the board's own (`U`, offered
+/// as `ControllerKind::Board`), mixer and their parameters, generic over the float type.
 #[derive(Debug, Clone, Copy)]
-pub struct FlightCore<T> {
+pub struct FlightCore<T, U = NoController> {
     controller: ControllerKind,
-    clf_gains: ClfGains<T>,
-    pid_gains: PidGains<T>,
     inertia_kg_m2: Vec3<T>,
     mixer: Mixer<T>,
     gyro_rad_s_per_count: T,
     accel_g_per_count: T,
     estimator_gain_rad_s: T,
     madgwick: Madgwick<T>,
-    clf: ClfController<T>,
-    pid: Pid<T>,
+    clf: ClfLaw<T>,
+    pid: PidLaw<T>,
+    user: U,
 }
 
 impl<T: Real> Default for FlightCore<T> {
@@ -45,6 +46,10 @@ impl<T: Real> Default for FlightCore<T> {
         Self::new()
     }
 }
+
+/// The controller was not offered: `ControllerKind::Board` on a core without a law of its own.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct NotOffered;
 
 fn gyro_scale<T: Real>(s: &SensorScale) -> T {
     T::from_f32(f32::from(s.gyro_dps) * (core::f32::consts::PI / 180.0) / COUNTS_FULL_SCALE)
@@ -55,23 +60,50 @@ fn accel_scale<T: Real>(s: &SensorScale) -> T {
 }
 
 impl<T: Real> FlightCore<T> {
-    /// Everything at [`crate::defaults`].
+    /// Everything at [`crate::defaults`], the paper's controllers only.
     pub fn new() -> Self {
+        Self::with_controller(NoController)
+    }
+}
+
+impl<T: Real, U: Controller<T>> FlightCore<T, U> {
+    /// Everything at [`crate::defaults`], with `user` as the board's own law.
+    pub fn with_controller(user: U) -> Self {
         let vehicle = defaults::vehicle();
         let scale = defaults::sensor_scale();
         Self {
             controller: defaults::CONTROLLER,
-            clf_gains: params::clf_gains_unchecked(&defaults::clf()),
-            pid_gains: params::pid_gains_unchecked(&defaults::pid()),
             inertia_kg_m2: from_f32(vehicle.inertia_kg_m2),
             mixer: Mixer::new_unchecked(&vehicle),
             gyro_rad_s_per_count: gyro_scale(&scale),
             accel_g_per_count: accel_scale(&scale),
             estimator_gain_rad_s: T::from_f32(defaults::estimator().gain),
             madgwick: Madgwick::new(),
-            clf: ClfController::new(),
-            pid: Pid::new(),
+            clf: ClfLaw {
+                state: ClfController::new(),
+                gains: params::clf_gains_unchecked(&defaults::clf()),
+                attenuate: true,
+            },
+            pid: PidLaw {
+                state: Pid::new(),
+                gains: params::pid_gains_unchecked(&defaults::pid()),
+            },
+            user,
         }
+    }
+
+    /// Whether this core offers `kind`: the paper's three always, `Board` with a law of its
+    /// own.
+    pub fn offers(&self, kind: ControllerKind) -> bool {
+        kind != ControllerKind::Board || U::OFFERED
+    }
+
+    /// Bit set for `Hello::controllers`.
+    pub fn offered_bits(&self) -> u8 {
+        ControllerKind::ALL
+            .iter()
+            .filter(|k| self.offers(**k))
+            .fold(0, |bits, k| bits | k.bit())
     }
 
     /// The running controller.
@@ -80,20 +112,30 @@ impl<T: Real> FlightCore<T> {
     }
 
     /// Switch controller; the new one starts from a clean state (no stale integrator or d̂).
-    pub fn select_controller(&mut self, kind: ControllerKind) {
+    /// A controller this core does not offer leaves the running one.
+    pub fn select_controller(&mut self, kind: ControllerKind) -> Result<(), NotOffered> {
+        if !self.offers(kind) {
+            return Err(NotOffered);
+        }
         self.controller = kind;
         self.reset_controllers();
+        Ok(())
+    }
+
+    /// The board's own law.
+    pub fn user_controller(&self) -> &U {
+        &self.user
     }
 
     /// Replace the CLF gains atomically: all of `p` or, on error, none of it.
     pub fn set_clf(&mut self, p: &ClfParams) -> Result<(), ParamError> {
-        self.clf_gains = params::clf_gains(p)?;
+        self.clf.gains = params::clf_gains(p)?;
         Ok(())
     }
 
     /// Replace the PID gains atomically.
     pub fn set_pid(&mut self, p: &PidParams) -> Result<(), ParamError> {
-        self.pid_gains = params::pid_gains(p)?;
+        self.pid.gains = params::pid_gains(p)?;
         Ok(())
     }
 
@@ -129,12 +171,12 @@ impl<T: Real> FlightCore<T> {
 
     /// The CLF gains in use.
     pub fn clf_gains(&self) -> &ClfGains<T> {
-        &self.clf_gains
+        &self.clf.gains
     }
 
     /// The PID gains in use.
     pub fn pid_gains(&self) -> &PidGains<T> {
-        &self.pid_gains
+        &self.pid.gains
     }
 
     /// Forget the attitude estimate.
@@ -142,10 +184,12 @@ impl<T: Real> FlightCore<T> {
         self.madgwick.reset();
     }
 
-    /// Zero d̂ and the PID's integrators; the next sample is a first sample.
+    /// Zero d̂, the PID's integrators and the board's own law's state; the next sample is a
+    /// first sample.
     pub fn reset_controllers(&mut self) {
         self.clf.reset();
         self.pid.reset();
+        self.user.reset();
     }
 
     /// Feed one IMU sample to the estimator; returns the body rate in rad/s.
@@ -176,29 +220,21 @@ impl<T: Real> FlightCore<T> {
         omega_body_rad_s: Vec3<T>,
         dt_secs: Option<T>,
     ) -> Control<T> {
-        let q = flip_to_negative_hemisphere(q);
-        let (torque_nm, dhat_nm) = match self.controller {
-            ControllerKind::Clf | ControllerKind::ClfNoAttenuation => {
-                let attenuation = if self.controller == ControllerKind::Clf {
-                    self.clf_gains.rho
-                } else {
-                    Attenuation::Off
-                };
-                let (tau, _) = self.clf.step(
-                    &self.clf_gains,
-                    attenuation,
-                    self.inertia_kg_m2,
-                    q,
-                    omega_body_rad_s,
-                    dt_secs,
-                );
-                (tau, self.clf.dhat_nm())
-            }
-            ControllerKind::Pid => {
-                let tau = self.pid.step(&self.pid_gains, q, omega_body_rad_s, dt_secs);
-                (tau, [T::zero(); 3])
-            }
+        let input = ControlInput {
+            q: flip_to_negative_hemisphere(q),
+            omega_rad_s: omega_body_rad_s,
+            dt_secs,
+            inertia_kg_m2: self.inertia_kg_m2,
         };
+        let out = match self.controller {
+            ControllerKind::Clf | ControllerKind::ClfNoAttenuation => {
+                self.clf.attenuate = self.controller == ControllerKind::Clf;
+                self.clf.step(&input)
+            }
+            ControllerKind::Pid => self.pid.step(&input),
+            ControllerKind::Board => self.user.step(&input),
+        };
+        let (torque_nm, dhat_nm) = (out.torque_nm, out.dhat_nm);
         Control {
             torque_nm,
             dhat_nm,
@@ -243,9 +279,9 @@ mod tests {
     #[test]
     fn level_and_still_hovers_with_every_controller() {
         let hover = crate::fixture::get().parameters.hover_rpm; // docs/controller.md §4, §13
-        for kind in ControllerKind::ALL {
+        for kind in ControllerKind::PAPER {
             let mut core = FlightCore::<f64>::new();
-            core.select_controller(kind);
+            core.select_controller(kind).unwrap();
             let out = core.step_imu([0; 3], [0, 0, 2048], None);
             for w in out.mix.rpm {
                 assert_relative_eq!(w, hover, max_relative = 1e-6);

@@ -8,6 +8,7 @@ extern crate std;
 
 mod board;
 pub mod clf;
+pub mod controller;
 pub mod defaults;
 pub mod estimator;
 #[cfg(test)]
@@ -21,8 +22,9 @@ mod vec3;
 
 pub use board::{Board, BoardInfo, MAX_FRAME_GAP_US};
 pub use clf::{Attenuation, ClfController, ClfGains, ClfTerms, clf_terms};
+pub use controller::{ControlInput, ControlOutput, Controller, NoController};
 pub use estimator::Madgwick;
-pub use flight::{Control, FlightCore};
+pub use flight::{Control, FlightCore, NotOffered};
 pub use mixer::{MixOutput, Mixer};
 pub use params::ParamError;
 pub use pid::{Pid, PidGains};

@@ -15,8 +15,8 @@ use std::time::Duration;
 use anyhow::{Context, Result};
 use clap::Parser;
 
-use firmware_core::BoardInfo;
-pub use link::serve;
+use firmware_core::{Board, BoardInfo, Controller, NoController};
+pub use link::{serve, serve_board};
 use protocol::BoardKind;
 
 /// hilrig virtual board: the flight-control core behind a byte link.
@@ -64,12 +64,19 @@ fn announce(line: &str) -> Result<()> {
 
 /// Serve the board on the link `cli` names until it closes.
 pub fn run(cli: Args) -> Result<()> {
+    run_with(cli, NoController)
+}
+
+/// [`run`] with `controller` as the board's own law (`--controller board`): how a user's
+/// controller crate becomes a board program (`firmware/examples/controller-template`).
+pub fn run_with<U: Controller<f32> + Send>(cli: Args, controller: U) -> Result<()> {
+    let board = Board::with_controller(info(), controller);
     if cli.pty {
         let pty = pty::Pty::open().context("opening a pseudo-terminal")?;
         announce(&format!("PTY {}", pty.slave_path().display()))?;
         let (reader, writer, keepalive) = pty.into_parts().context("splitting the pty")?;
         let grace = Duration::from_millis(cli.pty_open_ms);
-        link::serve(info(), reader, writer, Some((keepalive, grace)))
+        link::serve_board(board, reader, writer, Some((keepalive, grace)))
     } else if let Some(addr) = cli.tcp {
         let listener = TcpListener::bind(addr).with_context(|| format!("binding {addr}"))?;
         let local = listener.local_addr().context("reading the bound address")?;
@@ -79,7 +86,7 @@ pub fn run(cli: Args) -> Result<()> {
         // Small frames, one per period: never wait to coalesce them.
         stream.set_nodelay(true).context("setting TCP_NODELAY")?;
         let reader = stream.try_clone().context("cloning the TCP stream")?;
-        link::serve(info(), reader, stream, None)
+        link::serve_board(board, reader, stream, None)
     } else {
         // The descriptors themselves, not Rust's buffered handles: stdout's line buffering
         // would hold every frame (frames have no newline) until the next flush.
@@ -95,6 +102,6 @@ pub fn run(cli: Args) -> Result<()> {
                 .try_clone_to_owned()
                 .context("duplicating standard output")?,
         );
-        link::serve(info(), input, output, None)
+        link::serve_board(board, input, output, None)
     }
 }

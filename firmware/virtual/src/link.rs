@@ -17,7 +17,7 @@ use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
 use anyhow::Result;
-use firmware_core::{Board, BoardInfo, BoardIo};
+use firmware_core::{Board, BoardInfo, BoardIo, Controller};
 
 /// How often the watchdog checks the failsafe once it could trip.
 const WATCHDOG_PERIOD: Duration = Duration::from_millis(1);
@@ -57,8 +57,8 @@ impl<W: Write> HostIo<W> {
 }
 
 /// What both threads touch.
-struct Shared<W: Write> {
-    board: Board,
+struct Shared<W: Write, U> {
+    board: Board<U>,
     io: HostIo<W>,
     /// The pty slave held open until the peer is in, and until when.
     keepalive: Option<(OwnedFd, Instant)>,
@@ -76,6 +76,16 @@ struct Shared<W: Write> {
 /// ends the board.
 pub fn serve(
     info: BoardInfo,
+    reader: impl Read,
+    writer: impl Write + Send,
+    keepalive: Option<(OwnedFd, Duration)>,
+) -> Result<()> {
+    serve_board(Board::new(info), reader, writer, keepalive)
+}
+
+/// [`serve`] for a board already built (with a controller of its own, say).
+pub fn serve_board<U: Controller<f32> + Send>(
+    mut board: Board<U>,
     mut reader: impl Read,
     writer: impl Write + Send,
     keepalive: Option<(OwnedFd, Duration)>,
@@ -85,7 +95,6 @@ pub fn serve(
         started: Instant::now(),
         failed: None,
     };
-    let mut board = Board::new(info);
     board.boot(&mut io);
     let shared = Mutex::new(Shared {
         board,

@@ -312,7 +312,7 @@ impl Plan {
             if c.config.controller.is_none() {
                 bad(
                     format!("{path}.controller"),
-                    "missing: clf, clf-no-attenuation or pid".into(),
+                    "missing: clf, clf-no-attenuation, pid or board".into(),
                 );
             }
             if c.config.scenario.is_some() || c.config.schedule.is_some() {

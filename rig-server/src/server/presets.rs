@@ -147,6 +147,9 @@ pub fn controllers() -> Vec<ControllerSchema> {
         protocol::ControllerKind::Clf => "CLF robust adaptive (eq. 5–7, 17–20)",
         protocol::ControllerKind::ClfNoAttenuation => "CLF without attenuation (ρ ≡ 0)",
         protocol::ControllerKind::Pid => "cascaded PID (eq. 23, gains eq. 25)",
+        protocol::ControllerKind::Board => {
+            "the board's own law (a board that offers one: exec:, qemu:ELF, serial)"
+        }
     };
     protocol::ControllerKind::ALL
         .iter()
@@ -155,6 +158,8 @@ pub fn controllers() -> Vec<ControllerSchema> {
             label: label(k),
             params: match k {
                 protocol::ControllerKind::Pid => pid_params(),
+                // Its gains are the board's own business.
+                protocol::ControllerKind::Board => Vec::new(),
                 _ => clf_params(),
             },
         })

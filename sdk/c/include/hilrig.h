@@ -80,6 +80,9 @@
 // Controller index 2 (`pid`).
 #define HILRIG_CONTROLLER_PID 2
 
+// Controller index 3 (`board`): the board's own law, whatever it is (`--controller board`).
+#define HILRIG_CONTROLLER_BOARD 3
+
 // Estimator mode 0: the board estimates attitude from `HILRIG_EVENT_IMU` samples.
 #define HILRIG_ESTIMATOR_IMU 0
 
@@ -347,7 +350,7 @@ extern "C" {
 // while `hilrig_rx_push` may. Calling it again starts the board afresh.
 //
 // Returns `HILRIG_OK`, `HILRIG_ERR_NULL`, `HILRIG_ERR_MISALIGNED`, or `HILRIG_ERR_INVALID`
-// (board kind over 2, or a controller set that is empty or has bits above 2).
+// (board kind over 2, or a controller set that is empty or has bits above 3).
 //
 // # Safety
 //

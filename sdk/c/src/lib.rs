@@ -113,7 +113,7 @@ unsafe fn with_machine<R>(s: &Sdk, f: impl FnOnce(&mut Machine) -> R) -> R {
 /// while `hilrig_rx_push` may. Calling it again starts the board afresh.
 ///
 /// Returns `HILRIG_OK`, `HILRIG_ERR_NULL`, `HILRIG_ERR_MISALIGNED`, or `HILRIG_ERR_INVALID`
-/// (board kind over 2, or a controller set that is empty or has bits above 2).
+/// (board kind over 2, or a controller set that is empty or has bits above 3).
 ///
 /// # Safety
 ///

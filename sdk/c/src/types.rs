@@ -37,6 +37,8 @@ pub const HILRIG_CONTROLLER_CLF: u8 = 0;
 pub const HILRIG_CONTROLLER_CLF_NO_ATTENUATION: u8 = 1;
 /// Controller index 2 (`pid`).
 pub const HILRIG_CONTROLLER_PID: u8 = 2;
+/// Controller index 3 (`board`): the board's own law, whatever it is (`--controller board`).
+pub const HILRIG_CONTROLLER_BOARD: u8 = 3;
 
 /// Estimator mode 0: the board estimates attitude from `HILRIG_EVENT_IMU` samples.
 pub const HILRIG_ESTIMATOR_IMU: u8 = 0;

@@ -108,7 +108,8 @@ fn invalid_info_is_refused() {
             ..INFO
         },
         hilrig_info_t {
-            controllers: 0b1001,
+            // Bit 4 names no controller (bit 3 is the board's own law).
+            controllers: 0b1_0001,
             ..INFO
         },
     ] {

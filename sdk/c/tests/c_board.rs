@@ -151,7 +151,7 @@ fn the_c_example_board_flies_a_level_still_vehicle() {
     let BoardFrame::Hello(hello) = link.next() else {
         panic!("no Hello at boot")
     };
-    assert!(hello.offers(ControllerKind::Pid));
+    assert!(hello.offers(ControllerKind::Board));
     let ping = host.command(Command::Ping);
     assert_eq!(link.next(), BoardFrame::Ack { id: ping });
     assert_eq!(link.next(), BoardFrame::Hello(hello));
@@ -171,7 +171,7 @@ fn the_c_example_board_flies_a_level_still_vehicle() {
         }),
         // Lock-step over pipes on a shared machine: give the failsafe room.
         Command::SetFailsafe { timeout_ms: 1000 },
-        Command::SelectController(ControllerKind::Pid),
+        Command::SelectController(ControllerKind::Board),
         Command::Reset,
     ] {
         let i = host.command(c);
@@ -198,7 +198,7 @@ fn the_c_example_board_flies_a_level_still_vehicle() {
         assert!(a.status.has(Status::ARMED), "sample {seq}: {:?}", a.status);
         let bad = Status::FAILSAFE | Status::SATURATED | Status::NON_FINITE | Status::ESTOP_LATCHED;
         assert_eq!(a.status.0 & bad, 0, "sample {seq}");
-        assert_eq!(a.status.controller(), Some(ControllerKind::Pid));
+        assert_eq!(a.status.controller(), Some(ControllerKind::Board));
         for (p, h) in a.pwm.iter().zip(hover) {
             assert!(
                 p.abs_diff(h) <= 2,

@@ -1,7 +1,9 @@
 use core::cell::Cell;
 use std::vec::Vec;
 
-use protocol::{ClfParams, Imu, LogLevel, ParamId, SensorScale, State, VehicleParams};
+use protocol::{
+    ClfParams, ControllerKind, Imu, LogLevel, ParamId, SensorScale, State, VehicleParams,
+};
 
 use super::*;
 
@@ -169,7 +171,8 @@ fn boot_drives_the_stop_point_and_says_hello() {
     assert_eq!(h.firmware_version, [1, 2, 3]);
     assert_eq!(h.build_hash, 0xdead_beef);
     assert_eq!(h.board, BoardKind::Virtual);
-    assert!(ControllerKind::ALL.iter().all(|k| h.offers(*k)));
+    assert!(ControllerKind::PAPER.iter().all(|k| h.offers(*k)));
+    assert!(!h.offers(ControllerKind::Board), "no law of its own");
     let s = board.status();
     assert!(!s.has(Status::ARMED));
     assert_eq!(s.controller(), Some(ControllerKind::Clf));
@@ -640,4 +643,64 @@ fn reset_disarms_and_forgets_the_estimate() {
     assert_eq!(command(&mut board, &mut io, 2, Command::Reset), ack(2));
     assert!(!board.is_armed());
     assert_eq!(board.core().estimate(), [-1.0, 0.0, 0.0, 0.0]);
+}
+
+/// A law of the board's own: a constant torque, counting its resets.
+#[derive(Debug, Clone, Default)]
+struct ConstantTorque {
+    resets: u32,
+}
+
+impl Controller<f32> for ConstantTorque {
+    fn reset(&mut self) {
+        self.resets += 1;
+    }
+    fn step(&mut self, x: &crate::ControlInput<f32>) -> crate::ControlOutput<f32> {
+        assert!(x.q[0] <= 0.0, "the law sees r0 ≤ 0");
+        crate::ControlOutput {
+            torque_nm: [0.01, 0.0, 0.0],
+            dhat_nm: [0.0, 0.0, 0.002],
+        }
+    }
+}
+
+#[test]
+fn a_law_of_the_boards_own_is_offered_selected_and_flown_and_others_refuse_it() {
+    let mut io = FakeIo::default();
+    let mut board = Board::with_controller(INFO, ConstantTorque::default());
+    board.boot(&mut io);
+    let frames = io.take();
+    let [BoardFrame::Hello(h)] = frames.as_slice() else {
+        panic!("no Hello: {frames:?}")
+    };
+    assert!(ControllerKind::ALL.iter().all(|k| h.offers(*k)), "{h:?}");
+    let send = |board: &mut Board<ConstantTorque>, io: &mut FakeIo, id, command| {
+        board.on_bytes(&wire(&HostFrame::Command(CommandFrame { id, command })), io);
+        io.take()
+    };
+    let select = Command::SelectController(ControllerKind::Board);
+    assert_eq!(send(&mut board, &mut io, 1, select), ack(1));
+    let resets = board.core().user_controller().resets;
+    assert!(resets >= 1, "selecting starts the law clean");
+    assert_eq!(send(&mut board, &mut io, 2, Command::Arm), ack(2));
+    board.on_bytes(&imu_frame(1, 1000, [0, 0, 2048]), &mut io);
+    let a = only_actuators(io.take());
+    assert_eq!(a.status.controller(), Some(ControllerKind::Board));
+    assert!(a.status.has(Status::ARMED));
+    assert_eq!(a.torque_nm, [0.01, 0.0, 0.0]);
+    assert_eq!(a.dhat_nm, [0.0, 0.0, 0.002]);
+    // Roll torque through the '+' mixer, as for the paper's laws: motor 4 faster than motor 2.
+    assert!(a.pwm[3] > a.pwm[1] && a.pwm[0] == a.pwm[2], "{:?}", a.pwm);
+    assert!(
+        board.core().user_controller().resets > resets,
+        "arming resets it"
+    );
+
+    // The paper's board has no fourth law: refused, the running controller kept.
+    let (mut plain, mut io) = booted();
+    assert_eq!(
+        command(&mut plain, &mut io, 3, select),
+        nack(3, NackReason::UnknownController)
+    );
+    assert_eq!(plain.status().controller(), Some(ControllerKind::Clf));
 }

@@ -138,12 +138,12 @@ static void service(void)
 
 int main(void)
 {
-    /* A PD law is the nearest of the rig's controllers to the PID, so that is what it offers. */
+    /* Its own law, none of the paper's: it offers controller index 3, `board`. */
     const hilrig_info_t info = {
         .board_kind = 0,
         .firmware_version = {0, 1, 0},
         .build_hash = 0,
-        .controllers = 1u << HILRIG_CONTROLLER_PID,
+        .controllers = 1u << HILRIG_CONTROLLER_BOARD, /* its own PD law */
     };
     int rc = hilrig_init(&board, &info);
     if (rc != HILRIG_OK) {

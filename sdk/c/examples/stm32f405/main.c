@@ -135,7 +135,7 @@ int main(void)
         .board_kind = HILRIG_QEMU ? 1 : 2, /* qemu : stm32 */
         .firmware_version = {0, 1, 0},
         .build_hash = HILRIG_BUILD_HASH,
-        .controllers = 1u << HILRIG_CONTROLLER_PID,
+        .controllers = 1u << HILRIG_CONTROLLER_BOARD, /* its own PD law */
     };
     /* Before the receive interrupt is enabled: the one SDK call that must not race it. */
     if (hilrig_init(&board, &info) != HILRIG_OK) {
