@@ -209,6 +209,7 @@ fn test() -> Result {
     let elf = firmware()?;
     let c_boards = sdk_c()?;
     // The crates a user's Rust firmware depends on by version package and build as published.
+    forget_packaged_sources()?;
     run(Command::new(cargo()).current_dir(&root).args([
         "publish",
         "--dry-run",
@@ -241,6 +242,37 @@ fn test() -> Result {
         "--test-threads=1",
     ]))?;
     browser(&root)
+}
+
+/// `cargo publish --dry-run` verifies each crate against the others through a local overlay
+/// registry, and cargo unpacks that overlay's crates under `$CARGO_HOME/registry/src` keyed by
+/// the overlay's path, never again once unpacked: a second dry run from the same checkout path
+/// would build against the first run's sources (same name, same version). Remove our crates'
+/// unpacked copies from every overlay first (crates.io's own directory holds none of them).
+fn forget_packaged_sources() -> Result {
+    let home = std::env::var_os("CARGO_HOME")
+        .map(PathBuf::from)
+        .or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".cargo")))
+        .ok_or("neither CARGO_HOME nor HOME is set")?;
+    let Ok(registries) = std::fs::read_dir(home.join("registry/src")) else {
+        return Ok(());
+    };
+    for registry in registries.flatten() {
+        let Ok(crates) = std::fs::read_dir(registry.path()) else {
+            continue;
+        };
+        for krate in crates.flatten() {
+            let name = krate.file_name().to_string_lossy().into_owned();
+            if ["hilrig-protocol-", "hilrig-firmware-core-", "hilrig-board-sdk-"]
+                .iter()
+                .any(|p| name.starts_with(p))
+            {
+                std::fs::remove_dir_all(krate.path())
+                    .map_err(|e| format!("removing {}: {e}", krate.path().display()))?;
+            }
+        }
+    }
+    Ok(())
 }
 
 /// The C SDK's example boards, built.
