@@ -263,9 +263,13 @@ fn forget_packaged_sources() -> Result {
         };
         for krate in crates.flatten() {
             let name = krate.file_name().to_string_lossy().into_owned();
-            if ["hilrig-protocol-", "hilrig-firmware-core-", "hilrig-board-sdk-"]
-                .iter()
-                .any(|p| name.starts_with(p))
+            if [
+                "hilrig-protocol-",
+                "hilrig-firmware-core-",
+                "hilrig-board-sdk-",
+            ]
+            .iter()
+            .any(|p| name.starts_with(p))
             {
                 std::fs::remove_dir_all(krate.path())
                     .map_err(|e| format!("removing {}: {e}", krate.path().display()))?;
