@@ -209,7 +209,7 @@ fn test() -> Result {
     let elf = firmware()?;
     let c_boards = sdk_c()?;
     // The crates a user's Rust firmware depends on by version package and build as published.
-    forget_packaged_sources()?;
+    forget_packaged_sources(&root)?;
     run(Command::new(cargo()).current_dir(&root).args([
         "publish",
         "--dry-run",
@@ -245,11 +245,20 @@ fn test() -> Result {
 }
 
 /// `cargo publish --dry-run` verifies each crate against the others through a local overlay
-/// registry, and cargo unpacks that overlay's crates under `$CARGO_HOME/registry/src` keyed by
-/// the overlay's path, never again once unpacked: a second dry run from the same checkout path
-/// would build against the first run's sources (same name, same version). Remove our crates'
-/// unpacked copies from every overlay first (crates.io's own directory holds none of them).
-fn forget_packaged_sources() -> Result {
+/// registry. Cargo takes registry crates to be immutable: it unpacks the overlay's crates under
+/// `$CARGO_HOME/registry/src` once, and keeps what it compiled of them under `target/package`,
+/// so a second dry run (same names, same versions) would build against the first run's sources.
+/// Remove both first: our crates' unpacked copies (crates.io's own directory holds none of
+/// them) and the packaging directory.
+fn forget_packaged_sources(root: &Path) -> Result {
+    let target = std::env::var_os("CARGO_TARGET_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| root.join("target"));
+    let packaged = target.join("package");
+    if packaged.exists() {
+        std::fs::remove_dir_all(&packaged)
+            .map_err(|e| format!("removing {}: {e}", packaged.display()))?;
+    }
     let home = std::env::var_os("CARGO_HOME")
         .map(PathBuf::from)
         .or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".cargo")))
