@@ -209,19 +209,22 @@ fn test() -> Result {
     let elf = firmware()?;
     let c_boards = sdk_c()?;
     // The crates a user's Rust firmware depends on by version package and build as published.
-    forget_packaged_sources(&root)?;
-    run(Command::new(cargo()).current_dir(&root).args([
-        "publish",
-        "--dry-run",
-        "--allow-dirty",
-        "--locked",
-        "-p",
-        "hilrig-protocol",
-        "-p",
-        "hilrig-firmware-core",
-        "-p",
-        "hilrig-board-sdk",
-    ]))?;
+    let verify_dir = forget_packaged_sources(&root)?;
+    run(Command::new(cargo())
+        .current_dir(&root)
+        .args([
+            "publish",
+            "--dry-run",
+            "--allow-dirty",
+            "--locked",
+            "-p",
+            "hilrig-protocol",
+            "-p",
+            "hilrig-firmware-core",
+            "-p",
+            "hilrig-board-sdk",
+        ])
+        .env("CARGO_TARGET_DIR", &verify_dir))?;
     run(Command::new(cargo())
         .current_dir(&root)
         .args(["test", "--workspace", "--locked"])
@@ -246,25 +249,26 @@ fn test() -> Result {
 
 /// `cargo publish --dry-run` verifies each crate against the others through a local overlay
 /// registry. Cargo takes registry crates to be immutable: it unpacks the overlay's crates under
-/// `$CARGO_HOME/registry/src` once, and keeps what it compiled of them under `target/package`,
-/// so a second dry run (same names, same versions) would build against the first run's sources.
-/// Remove both first: our crates' unpacked copies (crates.io's own directory holds none of
-/// them) and the packaging directory.
-fn forget_packaged_sources(root: &Path) -> Result {
+/// `$CARGO_HOME/registry/src` once, and reuses what it compiled of them from the target
+/// directory without looking at their sources again, so a second dry run (same names, same
+/// versions) would build against the first run's code. So: our crates' unpacked copies are
+/// removed (crates.io's own directory holds none of them), and the dry run gets a target
+/// directory of its own, emptied first, which this returns.
+fn forget_packaged_sources(root: &Path) -> Result<PathBuf> {
     let target = std::env::var_os("CARGO_TARGET_DIR")
         .map(PathBuf::from)
         .unwrap_or_else(|| root.join("target"));
-    let packaged = target.join("package");
-    if packaged.exists() {
-        std::fs::remove_dir_all(&packaged)
-            .map_err(|e| format!("removing {}: {e}", packaged.display()))?;
+    let verify_dir = target.join("publish-dry-run");
+    if verify_dir.exists() {
+        std::fs::remove_dir_all(&verify_dir)
+            .map_err(|e| format!("removing {}: {e}", verify_dir.display()))?;
     }
     let home = std::env::var_os("CARGO_HOME")
         .map(PathBuf::from)
         .or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".cargo")))
         .ok_or("neither CARGO_HOME nor HOME is set")?;
     let Ok(registries) = std::fs::read_dir(home.join("registry/src")) else {
-        return Ok(());
+        return Ok(verify_dir);
     };
     for registry in registries.flatten() {
         let Ok(crates) = std::fs::read_dir(registry.path()) else {
@@ -285,7 +289,7 @@ fn forget_packaged_sources(root: &Path) -> Result {
             }
         }
     }
-    Ok(())
+    Ok(verify_dir)
 }
 
 /// The C SDK's example boards, built.
