@@ -83,6 +83,29 @@ fn over_own_pty(spec: &TrialSpec) -> anyhow::Result<TrialReport> {
     Ok(r)
 }
 
+/// A QEMU trial under `-icount shift=0` (`opts`), archived: the image's `cycles` of the armed
+/// periods are guest instructions. Prints and returns their p50 and max.
+fn icount_instructions(
+    spec: &TrialSpec,
+    id: &str,
+    what: &str,
+    dir: &std::path::Path,
+    opts: &BoardOptions,
+) -> anyhow::Result<Option<serde_json::Value>> {
+    let out = rig_server::trial::run(spec, id, dir, opts, &TrialControl::default(), None)?;
+    let c = hilrig_archive::read_trial(&out.mcap)?.armed_step_cycles();
+    let (Some(mid), Some(max)) = (c.get(c.len() / 2), c.last()) else {
+        return Ok(None);
+    };
+    println!(
+        "{what}: {mid} instructions (p50), {max} max, over {} periods",
+        c.len()
+    );
+    Ok(Some(
+        serde_json::json!({"p50": mid, "max": max, "periods": c.len()}),
+    ))
+}
+
 /// Round trips per second over a raw pty, as 1 kHz periods: `out` bytes from the master to a
 /// thread that answers each with `back` bytes on the slave. Both ends block in `read`, as the rig
 /// and the virtual board do.
@@ -242,23 +265,13 @@ fn main() -> anyhow::Result<()> {
             qemu_icount_shift: Some(0),
             ..opts.clone()
         };
-        let s = spec("qemu", None, 2.0);
-        let out = rig_server::trial::run(
-            &s,
+        instructions = icount_instructions(
+            &spec("qemu", None, 2.0),
             "bench-icount",
+            "STM32 image, Madgwick + clf + mixer",
             dir.path(),
             &icount,
-            &TrialControl::default(),
-            None,
         )?;
-        let c = hilrig_archive::read_trial(&out.mcap)?.armed_step_cycles();
-        if let (Some(mid), Some(max)) = (c.get(c.len() / 2), c.last()) {
-            println!(
-                "STM32 image, Madgwick + clf + mixer: {mid} instructions per step (p50), {max} max, over {} periods",
-                c.len()
-            );
-            instructions = Some(serde_json::json!({"p50": mid, "max": max, "periods": c.len()}));
-        }
     } else if wanted(name) {
         eprintln!(
             "QEMU row skipped: {} not built (cargo xtask firmware)",
@@ -302,24 +315,10 @@ fn main() -> anyhow::Result<()> {
                 elf: elf.display().to_string(),
             };
             s.controller = protocol::ControllerKind::Board;
-            let out = rig_server::trial::run(
-                &s,
-                &format!("bench-{key}"),
-                dir.path(),
-                &icount,
-                &TrialControl::default(),
-                None,
-            )?;
-            let c = hilrig_archive::read_trial(&out.mcap)?.armed_step_cycles();
-            if let (Some(mid), Some(max)) = (c.get(c.len() / 2), c.last()) {
-                println!(
-                    "{what}: {mid} instructions (p50), {max} max, over {} periods",
-                    c.len()
-                );
-                c_instructions.insert(
-                    key.into(),
-                    serde_json::json!({"p50": mid, "max": max, "periods": c.len()}),
-                );
+            if let Some(v) =
+                icount_instructions(&s, &format!("bench-{key}"), what, dir.path(), &icount)?
+            {
+                c_instructions.insert(key.into(), v);
             }
         }
     }

@@ -6,7 +6,7 @@ use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::{Arc, Mutex, PoisonError};
+use std::sync::{Arc, Condvar, Mutex, PoisonError};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, anyhow};
@@ -192,12 +192,16 @@ struct StderrState {
     relay: Option<RecorderHandle>,
     relayed: u64,
     dropped: u64,
+    /// The pipe reached EOF: every line the program wrote is in.
+    closed: bool,
 }
 
 /// Shared between the thread that reads the pipe and the trial.
 #[derive(Clone)]
 struct StderrLog {
     state: Arc<Mutex<StderrState>>,
+    /// Signalled when `closed` is set.
+    closed: Arc<Condvar>,
     /// The simulation time of the period in flight (µs), to stamp relayed lines with.
     sim_time_us: Arc<AtomicU64>,
     /// When the program started (wall times in the archive count from the trial's start).
@@ -208,6 +212,7 @@ impl StderrLog {
     fn new() -> Self {
         Self {
             state: Arc::default(),
+            closed: Arc::default(),
             sim_time_us: Arc::default(),
             started: Instant::now(),
         }
@@ -228,16 +233,20 @@ impl StderrLog {
             return;
         }
         state.relayed += 1;
-        let t_sim_ns = self
-            .sim_time_us
-            .load(Ordering::Relaxed)
-            .saturating_mul(1000);
-        let _ = to.event(EventRecord {
-            t_sim_ns,
+        let _ = to.event(self.event(line.to_string()));
+    }
+
+    /// A `board_stderr` event at the period in flight.
+    fn event(&self, detail: String) -> EventRecord {
+        EventRecord {
+            t_sim_ns: self
+                .sim_time_us
+                .load(Ordering::Relaxed)
+                .saturating_mul(1000),
             wall_ns: self.wall_ns(),
             kind: event_kind::BOARD_STDERR.into(),
-            detail: line.to_string(),
-        });
+            detail,
+        }
     }
 
     fn line(&self, line: String) {
@@ -264,25 +273,28 @@ impl StderrLog {
         if s.dropped > 0
             && let Some(to) = &s.relay
         {
-            let _ = to.event(EventRecord {
-                t_sim_ns: self
-                    .sim_time_us
-                    .load(Ordering::Relaxed)
-                    .saturating_mul(1000),
-                wall_ns: self.wall_ns(),
-                kind: event_kind::BOARD_STDERR.into(),
-                detail: format!(
-                    "({} more lines on the board's standard error were not archived: the limit \
+            let _ = to.event(self.event(format!(
+                "({} more lines on the board's standard error were not archived: the limit \
                      is {STDERR_RELAY_LINES} a trial)",
-                    s.dropped
-                ),
-            });
+                s.dropped
+            )));
         }
         s.relay = None;
     }
 
-    fn tail(&self) -> Vec<String> {
-        self.lock().tail.iter().cloned().collect()
+    fn close(&self) {
+        self.lock().closed = true;
+        self.closed.notify_all();
+    }
+
+    /// The last lines, once the pipe has closed or `wait` has passed (a child of the program
+    /// may hold the pipe open after the program itself has exited).
+    fn tail(&self, wait: Duration) -> Vec<String> {
+        let s = self
+            .closed
+            .wait_timeout_while(self.lock(), wait, |s| !s.closed)
+            .map_or_else(|e| e.into_inner().0, |(s, _)| s);
+        s.tail.iter().cloned().collect()
     }
 }
 
@@ -296,7 +308,10 @@ fn drain_stderr(pipe: std::process::ChildStderr, log: StderrLog) {
             loop {
                 buf.clear();
                 match reader.read_until(b'\n', &mut buf) {
-                    Ok(0) | Err(_) => break,
+                    Ok(0) | Err(_) => {
+                        log.close();
+                        break;
+                    }
                     Ok(n) => {
                         let text = String::from_utf8_lossy(&buf[..n.min(STDERR_LINE_BYTES)]);
                         let mut line = text.trim_end().to_string();
@@ -335,9 +350,7 @@ impl BoardProcess {
             }
         }
         let status = self.exit?;
-        // The pipe closes with the process; give the reader its last lines.
-        std::thread::sleep(Duration::from_millis(20));
-        let tail = self.stderr.tail();
+        let tail = self.stderr.tail(Duration::from_millis(200));
         let said = if tail.is_empty() {
             "it wrote nothing on standard error".to_string()
         } else {
