@@ -231,11 +231,12 @@ fn test() -> Result {
         .env("HILRIG_QEMU_ELF", &elf)
         .env("HILRIG_C_BOARD", &c_boards.host)
         .env("HILRIG_C_STM32_ELF", &c_boards.stm32))?;
-    // The soak judges real-time deadlines: it runs alone, once everything else is done.
+    // The soak judges real-time deadlines: it runs alone, once everything else is done. It is
+    // selected from the whole workspace, not with `-p rig-server`: a single package resolves its
+    // dependencies' features differently, and cargo would build them all a second time.
     run(Command::new(cargo()).current_dir(&root).args([
         "test",
-        "-p",
-        "rig-server",
+        "--workspace",
         "--locked",
         "--test",
         "reliability",

@@ -337,7 +337,7 @@ fn misses(row: &Value) -> u64 {
 
 #[test]
 #[ignore = "needs the machine to itself: `cargo xtask test` runs it alone after the other tests \
-            (cargo test -p rig-server --test reliability soak -- --ignored)"]
+            (cargo test --workspace --test reliability soak -- --ignored)"]
 fn soak_50_viewers_and_an_api_client_leave_memory_fds_and_deadlines_bounded() {
     let secs = soak_secs();
     let dir = tempfile::tempdir().unwrap();
