@@ -8,7 +8,7 @@
 
 use core::marker::PhantomData;
 
-use crate::PROTOCOL_VERSION;
+use crate::FRAME_VERSION;
 use crate::stats::{ByteStats, LinkStats};
 
 /// Bytes before the body.
@@ -71,7 +71,7 @@ impl core::error::Error for EncodeError {}
 /// Encode `frame` into `out`, delimiter included; returns the number of bytes written.
 pub fn encode<F: WireFrame>(frame: &F, out: &mut [u8]) -> Result<usize, EncodeError> {
     let mut raw = [0u8; MAX_RAW];
-    raw[0] = (PROTOCOL_VERSION << 5) | (frame.kind() & 0x1f);
+    raw[0] = (FRAME_VERSION << 5) | (frame.kind() & 0x1f);
     let body_len = frame
         .encode_body(&mut raw[HEADER_BYTES..HEADER_BYTES + MAX_BODY])
         .map_err(|_| EncodeError::BodyTooLarge)?;
@@ -102,7 +102,7 @@ pub enum DecodeError {
     Oversize,
     /// A kind this side does not know.
     UnknownKind(u8),
-    /// Another protocol version.
+    /// Another framing version ([`crate::FRAME_VERSION`]).
     VersionMismatch {
         /// The version in the frame's header.
         received: u8,
@@ -123,10 +123,9 @@ impl core::fmt::Display for DecodeError {
             }
             Self::Oversize => write!(f, "frame longer than {MAX_WIRE} bytes"),
             Self::UnknownKind(k) => write!(f, "unknown frame kind {k:#04x}"),
-            Self::VersionMismatch { received } => write!(
-                f,
-                "protocol version {received}, expected {PROTOCOL_VERSION}"
-            ),
+            Self::VersionMismatch { received } => {
+                write!(f, "framing version {received}, expected {FRAME_VERSION}")
+            }
             Self::Malformed => write!(f, "malformed frame body"),
         }
     }
@@ -297,7 +296,7 @@ impl<F: WireFrame> Decoder<F> {
         }
         let header = data[0];
         let version = header >> 5;
-        if version != PROTOCOL_VERSION {
+        if version != FRAME_VERSION {
             return Err(DecodeError::VersionMismatch { received: version });
         }
         F::decode_body(header & 0x1f, &data[HEADER_BYTES..])

@@ -61,6 +61,8 @@ pub mod kind {
     pub const NACK: u8 = 0x13;
     pub const HELLO: u8 = 0x14;
     pub const LOG: u8 = 0x15;
+    pub const CONTROLLER: u8 = 0x16;
+    pub const PARAM: u8 = 0x17;
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -141,6 +143,22 @@ pub enum Command {
     SetFailsafe {
         /// Timeout, ms (1–1000).
         timeout_ms: u16,
+    },
+    /// Version 2. Describe the board's own controller ([`ControllerKind::Board`]): answered
+    /// with a [`BoardFrame::Controller`], then `Ack`; `Nack(UnknownController)` on a board
+    /// without one.
+    DescribeController,
+    /// Version 2. Describe parameter `index` (from 0) of the board's own controller: answered
+    /// with a [`BoardFrame::Param`], then `Ack`; `Nack(UnknownParam(index))` past the last.
+    DescribeParam(u8),
+    /// Version 2. Set parameter `index` of the board's own controller. Refused with
+    /// `Nack(UnknownParam(index))` or `Nack(ParamOutOfRange(index))` (a value outside the
+    /// announced range, or not finite); nothing changes then.
+    SetParam {
+        /// Which parameter, as [`ParamInfo::index`].
+        index: u8,
+        /// Its new value, in the announced unit.
+        value: f32,
     },
 }
 
@@ -508,6 +526,10 @@ pub enum NackReason {
     EstopLatched,
     /// The command cannot be applied while armed (disarm first).
     Armed,
+    /// Version 2: the board's own controller has no parameter of this index.
+    UnknownParam(u8),
+    /// Version 2: the value is not finite or outside the parameter's announced range.
+    ParamOutOfRange(u8),
 }
 
 /// Severity of a [`Log`] line.
@@ -531,17 +553,60 @@ pub struct Log {
     pub text: heapless::String<LOG_TEXT_MAX>,
 }
 
+/// `text` truncated at a character boundary to `N` bytes.
+pub fn short_string<const N: usize>(text: &str) -> heapless::String<N> {
+    let mut s = heapless::String::new();
+    for c in text.chars() {
+        if s.push(c).is_err() {
+            break;
+        }
+    }
+    s
+}
+
 impl Log {
     /// A log line, truncated to fit.
     pub fn new(level: LogLevel, text: &str) -> Self {
-        let mut s = heapless::String::new();
-        for c in text.chars() {
-            if s.push(c).is_err() {
-                break;
-            }
+        Self {
+            level,
+            text: short_string(text),
         }
-        Self { level, text: s }
     }
+}
+
+/// Longest controller or parameter name, bytes.
+pub const NAME_MAX: usize = 16;
+/// Longest unit, bytes.
+pub const UNIT_MAX: usize = 8;
+
+/// Version 2: the board's own controller, in answer to [`Command::DescribeController`].
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ControllerInfo {
+    /// Its name (for the operator: the rig still selects it as `board`).
+    pub name: heapless::String<NAME_MAX>,
+    /// How many parameters it has; [`Command::DescribeParam`] takes 0 to `params − 1`.
+    pub params: u8,
+}
+
+/// Version 2: one parameter of the board's own controller, in answer to
+/// [`Command::DescribeParam`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ParamInfo {
+    /// Its index, as [`Command::SetParam`] names it.
+    pub index: u8,
+    /// Its name, as a trial's `params` table and `--param NAME=VALUE` name it (lower case,
+    /// digits and `_`).
+    pub name: heapless::String<NAME_MAX>,
+    /// Its unit (`rad/s`, `N·m`, empty when dimensionless).
+    pub unit: heapless::String<UNIT_MAX>,
+    /// Smallest value the board accepts.
+    pub min: f32,
+    /// Largest value the board accepts.
+    pub max: f32,
+    /// The value it starts with.
+    pub default: f32,
+    /// The value it has now.
+    pub value: f32,
 }
 
 /// A frame from a board.
@@ -565,6 +630,10 @@ pub enum BoardFrame {
     Hello(Hello),
     /// Text.
     Log(Log),
+    /// Version 2: the board's own controller.
+    Controller(ControllerInfo),
+    /// Version 2: one of its parameters.
+    Param(ParamInfo),
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -626,6 +695,8 @@ impl WireFrame for BoardFrame {
             Self::Nack { .. } => kind::NACK,
             Self::Hello(_) => kind::HELLO,
             Self::Log(_) => kind::LOG,
+            Self::Controller(_) => kind::CONTROLLER,
+            Self::Param(_) => kind::PARAM,
         }
     }
     fn encode_body(&self, out: &mut [u8]) -> Result<usize, postcard::Error> {
@@ -641,6 +712,8 @@ impl WireFrame for BoardFrame {
             ),
             Self::Hello(f) => put(f, out),
             Self::Log(f) => put(f, out),
+            Self::Controller(f) => put(f, out),
+            Self::Param(f) => put(f, out),
         }
     }
     fn decode_body(k: u8, body: &[u8]) -> Result<Self, DecodeError> {
@@ -653,6 +726,8 @@ impl WireFrame for BoardFrame {
             }),
             kind::HELLO => take(body).map(Self::Hello),
             kind::LOG => take(body).map(Self::Log),
+            kind::CONTROLLER => take(body).map(Self::Controller),
+            kind::PARAM => take(body).map(Self::Param),
             other => Err(DecodeError::UnknownKind(other)),
         }
     }

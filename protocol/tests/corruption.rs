@@ -246,7 +246,7 @@ fn longest_run_kept_is_max_wire_minus_the_delimiter() {
 
 #[test]
 fn other_versions_are_counted_as_version_mismatch() {
-    for version in (0..8u8).filter(|&v| v != PROTOCOL_VERSION) {
+    for version in (0..8u8).filter(|&v| v != FRAME_VERSION) {
         let mut stream = hand_frame((version << 5) | kind::IMU, &IMU_BODY);
         stream.extend(wire(&imu()));
         let (got, stats) = stats_after::<HostFrame>(&stream);
@@ -270,13 +270,15 @@ fn other_versions_are_counted_as_version_mismatch() {
 
 #[test]
 fn unknown_kinds_with_valid_crc_are_counted() {
-    let v = PROTOCOL_VERSION << 5;
+    let v = FRAME_VERSION << 5;
     let board_kinds = [
         kind::ACTUATORS,
         kind::ACK,
         kind::NACK,
         kind::HELLO,
         kind::LOG,
+        kind::CONTROLLER,
+        kind::PARAM,
     ];
     let host_kinds = [kind::IMU, kind::STATE, kind::COMMAND];
     for k in 0..0x20u8 {
@@ -322,7 +324,7 @@ fn assert_malformed<F: WireFrame + std::fmt::Debug + PartialEq>(header: u8, body
 
 #[test]
 fn malformed_bodies_with_valid_crc_are_counted() {
-    let v = PROTOCOL_VERSION << 5;
+    let v = FRAME_VERSION << 5;
     // Imu: one byte short, one byte long, empty.
     assert_malformed::<HostFrame>(v | kind::IMU, &IMU_BODY[..17]);
     let mut long = IMU_BODY.to_vec();
@@ -331,16 +333,24 @@ fn malformed_bodies_with_valid_crc_are_counted() {
     assert_malformed::<HostFrame>(v | kind::IMU, &[]);
     // State: a float cut in half.
     assert_malformed::<HostFrame>(v | kind::STATE, &[0; 32]);
-    // Command: variant 13 does not exist; SelectController(4) neither; id varint never ends.
-    assert_malformed::<HostFrame>(v | kind::COMMAND, &[0x2a, 13]);
+    // Command: variant 16 does not exist; SelectController(4) neither; id varint never ends;
+    // SetParam's value cut short.
+    assert_malformed::<HostFrame>(v | kind::COMMAND, &[0x2a, 16]);
+    assert_malformed::<HostFrame>(v | kind::COMMAND, &[0x2a, 15, 0, 0, 0]);
     assert_malformed::<HostFrame>(v | kind::COMMAND, &[0x2a, 6, 4]);
     assert_malformed::<HostFrame>(v | kind::COMMAND, &[0xff, 0xff, 0xff, 0xff]);
     // Arm with a trailing byte.
     assert_malformed::<HostFrame>(v | kind::COMMAND, &[0x2a, 1, 0]);
     // Actuators one byte short.
     assert_malformed::<BoardFrame>(v | kind::ACTUATORS, &[0x11; 42]);
-    // Nack: ParamId 23 does not exist.
+    // Nack: ParamId 23 does not exist, nor reason 6.
     assert_malformed::<BoardFrame>(v | kind::NACK, &[0x2b, 0, 23]);
+    assert_malformed::<BoardFrame>(v | kind::NACK, &[0x2b, 6, 0]);
+    // Controller: a name longer than NAME_MAX.
+    let mut long_name = vec![17];
+    long_name.extend([b'a'; 17]);
+    long_name.push(2);
+    assert_malformed::<BoardFrame>(v | kind::CONTROLLER, &long_name);
     // Hello: BoardKind 3 does not exist.
     assert_malformed::<BoardFrame>(v | kind::HELLO, &[1, 0, 1, 0, 0, 3, 7]);
     // Log: invalid UTF-8; text longer than LOG_TEXT_MAX; length past the end.

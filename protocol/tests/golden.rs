@@ -115,7 +115,7 @@ fn frames() -> BTreeMap<&'static str, Frame> {
         (
             "hello",
             Board(BoardFrame::Hello(Hello {
-                protocol_version: PROTOCOL_VERSION,
+                protocol_version: 1,
                 firmware_version: [0, 1, 0],
                 build_hash: 0xdead_beef,
                 board: BoardKind::Virtual,
@@ -126,7 +126,71 @@ fn frames() -> BTreeMap<&'static str, Frame> {
             "log",
             Board(BoardFrame::Log(Log::new(LogLevel::Warn, "failsafe"))),
         ),
+        // Version 2.
+        (
+            "command-describe-param",
+            Host(HostFrame::Command(CommandFrame {
+                id: 44,
+                command: Command::DescribeParam(1),
+            })),
+        ),
+        (
+            "command-set-param",
+            Host(HostFrame::Command(CommandFrame {
+                id: 45,
+                command: Command::SetParam {
+                    index: 0,
+                    value: 15.0,
+                },
+            })),
+        ),
+        (
+            "controller",
+            Board(BoardFrame::Controller(ControllerInfo {
+                name: short_string("quat-pd"),
+                params: 2,
+            })),
+        ),
+        (
+            "param",
+            Board(BoardFrame::Param(ParamInfo {
+                index: 0,
+                name: short_string("omega_n"),
+                unit: short_string("rad/s"),
+                min: 0.5,
+                max: 100.0,
+                default: 12.0,
+                value: 15.0,
+            })),
+        ),
+        (
+            "nack-param",
+            Board(BoardFrame::Nack {
+                id: 45,
+                reason: NackReason::ParamOutOfRange(0),
+            }),
+        ),
     ])
+}
+
+/// The README block for `frame`, to paste where one is missing.
+fn block(name: &str, frame: &Frame) -> String {
+    let hex = |b: &[u8]| {
+        b.iter()
+            .map(|x| format!("{x:02x}"))
+            .collect::<Vec<_>>()
+            .join(" ")
+    };
+    let w = match frame {
+        Frame::Host(f) => wire(f),
+        Frame::Board(f) => wire(f),
+    };
+    let raw = model::cobs_decode(&w[..w.len() - 1]).unwrap_or_default();
+    format!(
+        "```text\ngolden {name}\nraw   {}\nwire  {}\n```\n",
+        hex(&raw),
+        hex(&w)
+    )
 }
 
 fn check<F: WireFrame + PartialEq + Clone + std::fmt::Debug>(name: &str, frame: &F, g: &Golden) {
@@ -144,7 +208,7 @@ fn check<F: WireFrame + PartialEq + Clone + std::fmt::Debug>(name: &str, frame: 
     );
     assert_eq!(
         g.raw[0],
-        (PROTOCOL_VERSION << 5) | frame.kind(),
+        (FRAME_VERSION << 5) | frame.kind(),
         "{name}: header"
     );
     let (data, crc) = g.raw.split_at(g.raw.len() - 2);
@@ -157,10 +221,15 @@ fn check<F: WireFrame + PartialEq + Clone + std::fmt::Debug>(name: &str, frame: 
 fn readme_hex_examples_are_what_the_codec_produces() {
     let goldens = goldens();
     let frames = frames();
+    let missing: String = frames
+        .iter()
+        .filter(|(name, _)| !goldens.contains_key(**name))
+        .map(|(name, f)| block(name, f))
+        .collect();
     assert_eq!(
         goldens.keys().map(String::as_str).collect::<Vec<_>>(),
         frames.keys().copied().collect::<Vec<_>>(),
-        "README golden blocks and this test's frames differ"
+        "README golden blocks and this test's frames differ; the README lacks:\n{missing}"
     );
     for (name, frame) in &frames {
         let g = &goldens[*name];

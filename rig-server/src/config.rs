@@ -2,6 +2,7 @@
 //! flags over it), converted once into the checked [`TrialSpec`]. Every bad value is reported
 //! with the field it came from and what is allowed, all at once.
 
+use std::collections::BTreeMap;
 use std::fmt;
 
 use serde::{Deserialize, Serialize};
@@ -57,6 +58,11 @@ pub struct TrialConfig {
     /// Gains of the PID; unset fields keep eq. 25.
     #[serde(default)]
     pub pid: PidConfig,
+    /// Parameters of the board's own controller (`controller = "board"`), by the names the
+    /// board announces (protocol version 2): `params = { omega_n = 15.0 }`, or
+    /// `--param omega_n=15`. Those left out are set to the board's announced defaults.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub params: BTreeMap<String, f64>,
     /// Faults injected on the host side of the link.
     #[serde(default)]
     pub link_faults: LinkFaults,
@@ -280,6 +286,8 @@ pub struct TrialSpec {
     pub clf: ClfParams,
     /// PID gains.
     pub pid: PidParams,
+    /// Parameters of the board's own controller by name; the rest get its defaults.
+    pub params: BTreeMap<String, f32>,
     /// Scenario name (preset) or `"schedule"`.
     pub scenario_name: String,
     /// The disturbance schedule.
@@ -438,6 +446,12 @@ impl TrialConfig {
                 kd1: self.pid.kd1.or(base.pid.kd1),
                 kp2: self.pid.kp2.or(base.pid.kp2),
                 ki2: self.pid.ki2.or(base.pid.ki2),
+            },
+            params: {
+                // Per name: the flag (or entry) over the file (or plan base).
+                let mut params = base.params;
+                params.extend(self.params);
+                params
             },
             link_faults: if self.link_faults == LinkFaults::default() {
                 base.link_faults
@@ -630,6 +644,8 @@ impl TrialConfig {
             c.bad("link_faults", "drop_pct + corrupt_pct exceeds 100");
         }
 
+        let params = check_params(&mut c, &self.params, controller);
+
         let vehicle = match &self.vehicle {
             None => None,
             Some(p) => match p.check("vehicle.") {
@@ -649,6 +665,7 @@ impl TrialConfig {
             controller,
             clf,
             pid,
+            params,
             scenario_name,
             scenario,
             seed,
@@ -665,6 +682,59 @@ impl TrialConfig {
             vehicle,
         })
     }
+}
+
+/// Names and values of a board controller's parameters; their ranges are the board's, checked
+/// when it has announced them.
+fn check_params(
+    c: &mut Checker,
+    params: &BTreeMap<String, f64>,
+    controller: ControllerKind,
+) -> BTreeMap<String, f32> {
+    let mut out = BTreeMap::new();
+    if params.is_empty() {
+        return out;
+    }
+    if controller != ControllerKind::Board {
+        c.bad(
+            "params",
+            format!(
+                "parameters are for the board's own controller (controller = \"board\"), not \
+                 {}: its gains are set in [clf] and [pid]",
+                controller.name()
+            ),
+        );
+        return out;
+    }
+    if params.len() > usize::from(u8::MAX) {
+        c.bad(
+            "params",
+            format!("{} parameters; a board announces at most 255", params.len()),
+        );
+        return out;
+    }
+    for (name, v) in params {
+        let field = format!("params.{name}");
+        let name_ok = !name.is_empty()
+            && name.len() <= protocol::NAME_MAX
+            && name
+                .bytes()
+                .all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-' || b == b'.');
+        if !name_ok {
+            c.bad(
+                &field,
+                format!(
+                    "a parameter name is 1–{} letters, digits, '_', '-' or '.'",
+                    protocol::NAME_MAX
+                ),
+            );
+        } else if !(v.is_finite() && v.abs() <= f64::from(f32::MAX)) {
+            c.bad(&field, format!("{v} is not a finite 32-bit float"));
+        } else {
+            out.insert(name.clone(), *v as f32);
+        }
+    }
+    out
 }
 
 fn default_scenario() -> (String, plant_model::Scenario) {

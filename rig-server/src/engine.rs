@@ -14,8 +14,8 @@ use hilrig_archive::{
 };
 use plant_model::{ActuatorInput, MetricsAccumulator, Plant};
 use protocol::{
-    Actuators, BoardFrame, Command, EstimatorConfig, EstimatorMode, Hello, HostFrame, Imu,
-    MAX_WIRE, NackReason, State, Status,
+    Actuators, BoardFrame, Command, ControllerKind, EstimatorConfig, EstimatorMode, Hello,
+    HostFrame, Imu, MAX_WIRE, NackReason, State, Status,
 };
 
 use crate::abort::{Abort, AbortCode};
@@ -117,6 +117,58 @@ impl TrialSink for NullSink {
     fn event(&mut self, _: EventRecord) {}
 }
 
+/// A board's own controller, as it announced itself (protocol version 2).
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct BoardController {
+    /// Its name.
+    pub name: String,
+    /// Its parameters in index order, with the values the trial flew.
+    pub params: Vec<BoardParam>,
+}
+
+/// One parameter of a board's own controller.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct BoardParam {
+    /// Name.
+    pub name: String,
+    /// Unit, empty when dimensionless.
+    pub unit: String,
+    /// Smallest accepted value.
+    pub min: f32,
+    /// Largest accepted value.
+    pub max: f32,
+    /// The board's default.
+    pub default: f32,
+    /// The value flown.
+    pub value: f32,
+}
+
+impl BoardParam {
+    fn from_info(p: &protocol::ParamInfo) -> Self {
+        Self {
+            name: p.name.to_string(),
+            unit: p.unit.to_string(),
+            min: p.min,
+            max: p.max,
+            default: p.default,
+            value: p.value,
+        }
+    }
+
+    /// `omega_n (rad/s, 0.1–200, default 12)`.
+    pub fn describe(&self) -> String {
+        let unit = if self.unit.is_empty() {
+            String::new()
+        } else {
+            format!("{}, ", self.unit)
+        };
+        format!(
+            "{} ({unit}{}–{}, default {})",
+            self.name, self.min, self.max, self.default
+        )
+    }
+}
+
 /// Everything a trial measured (the CLI's JSON line, the catalog's row).
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 pub struct TrialReport {
@@ -187,6 +239,13 @@ pub struct TrialReport {
     pub realtime_factor: f64,
     /// The board's greeting.
     pub hello: Option<Hello>,
+    /// The protocol version the rig spoke with the board (the one its `Hello` announced).
+    #[serde(default)]
+    pub protocol_version: Option<u8>,
+    /// The board's own controller as it described itself (protocol version 2, `--controller
+    /// board`), with every parameter's value as set for the trial.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub board_controller: Option<BoardController>,
     /// Bad frames the rig heard from the board.
     pub rx_bad_frames: u64,
     /// What the host did for the trial (idle polling, CPU pin) or could not do, one line each:
@@ -339,6 +398,82 @@ fn configure(
     Ok(())
 }
 
+/// Why the board's own controller's parameters could not be set.
+#[derive(Debug, thiserror::Error)]
+enum ParamsError {
+    #[error(transparent)]
+    Session(#[from] SessionError),
+    #[error(
+        "the board speaks protocol version {0}, which cannot set its controller's parameters \
+         (params need version 2); fly it without params"
+    )]
+    TooOld(u8),
+    #[error("params.{name}: {message}")]
+    Field { name: String, message: String },
+}
+
+/// Protocol version 2, `--controller board`: ask the board for its controller and parameters,
+/// set each to the trial's value or the announced default (so a trial never inherits the last
+/// one's), and read back what was set.
+fn set_board_params(
+    session: &mut Session<'_>,
+    spec: &TrialSpec,
+) -> Result<Option<BoardController>, ParamsError> {
+    if spec.controller != ControllerKind::Board {
+        return Ok(None);
+    }
+    if session.version < 2 {
+        return match spec.params.is_empty() {
+            true => Ok(None),
+            false => Err(ParamsError::TooOld(session.version)),
+        };
+    }
+    let (info, announced) = crate::session::describe_board_controller(session, ACK_TIMEOUT)?;
+    let described: Vec<BoardParam> = announced.iter().map(BoardParam::from_info).collect();
+    let list = || {
+        if described.is_empty() {
+            "it announces none".to_string()
+        } else {
+            let all: Vec<String> = described.iter().map(BoardParam::describe).collect();
+            format!("it has {}", all.join(", "))
+        }
+    };
+    for name in spec.params.keys() {
+        if !described.iter().any(|p| &p.name == name) {
+            return Err(ParamsError::Field {
+                name: name.clone(),
+                message: format!(
+                    "the board's controller {} has no such parameter; {}",
+                    info.name,
+                    list()
+                ),
+            });
+        }
+    }
+    let mut params = Vec::with_capacity(described.len());
+    for (p, wire) in described.iter().zip(&announced) {
+        let value = spec.params.get(&p.name).copied().unwrap_or(p.default);
+        if !(value.is_finite() && p.min <= value && value <= p.max) {
+            return Err(ParamsError::Field {
+                name: p.name.clone(),
+                message: format!("{value} is outside the board's range for {}", p.describe()),
+            });
+        }
+        session.command(
+            Command::SetParam {
+                index: wire.index,
+                value,
+            },
+            ACK_TIMEOUT,
+        )?;
+        params.push(BoardParam { value, ..p.clone() });
+    }
+    Ok(Some(BoardController {
+        name: info.name.to_string(),
+        params,
+    }))
+}
+
 /// Run one trial over `link`. Never panics on anything the board says; every way out ends with
 /// the board told to disarm (when the link still works) and a report.
 pub fn run_trial(
@@ -392,6 +527,18 @@ pub fn run_trial(
                 return lp.report;
             }
             lp.report.hello = Some(h);
+            lp.report.protocol_version = Some(session.version);
+            lp.event(
+                0.0,
+                "protocol",
+                format!(
+                    "speaking protocol version {} with the board (its Hello's; this rig speaks \
+                     versions {}–{})",
+                    session.version,
+                    protocol::OLDEST_PROTOCOL_VERSION,
+                    protocol::PROTOCOL_VERSION
+                ),
+            );
         }
         Err(e) => {
             lp.abort(0.0, AbortCode::Handshake, e.to_string());
@@ -405,6 +552,22 @@ pub fn run_trial(
             format!("configuring the board: {e}"),
         );
         return lp.report;
+    }
+    match set_board_params(&mut session, spec) {
+        Ok(None) => {}
+        Ok(Some(c)) => {
+            let detail = serde_json::to_string(&c).unwrap_or_default();
+            lp.event(0.0, "board_controller", detail);
+            lp.report.board_controller = Some(c);
+        }
+        Err(e) => {
+            lp.abort(
+                0.0,
+                AbortCode::Configure,
+                format!("configuring the board's controller: {e}"),
+            );
+            return lp.report;
+        }
     }
 
     // A panic while flying (the plant, a sink, a fault model) is caught here, while the link

@@ -138,6 +138,11 @@ struct TrialArgs {
     /// ESC + rotor time constant, s (realistic actuators).
     #[arg(long)]
     motor_time_constant_s: Option<f64>,
+    /// A parameter of the board's own controller (`--controller board`), by the name the board
+    /// announces: `--param omega_n=15`; repeat for more. Unnamed ones get the board's defaults;
+    /// a name the board does not have is an error that lists the ones it has.
+    #[arg(long = "param", value_name = "NAME=VALUE", value_parser = parse_param)]
+    params: Vec<(String, f64)>,
     /// CLF δ.
     #[arg(long)]
     clf_delta: Option<f32>,
@@ -275,6 +280,7 @@ impl TrialArgs {
         }
         over.clf.delta = self.clf_delta;
         over.clf.rho = self.clf_rho.clone();
+        over.params = self.params.iter().cloned().collect();
         let f = base.link_faults;
         over.link_faults = LinkFaults {
             drop_pct: self.drop_pct.unwrap_or(f.drop_pct),
@@ -284,6 +290,18 @@ impl TrialArgs {
         };
         Ok(over.over(base))
     }
+}
+
+/// `NAME=VALUE` of `--param`.
+fn parse_param(s: &str) -> Result<(String, f64), String> {
+    let (name, value) = s
+        .split_once('=')
+        .ok_or_else(|| format!("{s:?} is not NAME=VALUE"))?;
+    let value: f64 = value
+        .trim()
+        .parse()
+        .map_err(|_| format!("{:?} (of {}) is not a number", value.trim(), name.trim()))?;
+    Ok((name.trim().to_string(), value))
 }
 
 /// A vehicle profile file; its name defaults to the file's stem.

@@ -4,8 +4,8 @@
 use std::time::{Duration, Instant};
 
 use protocol::{
-    BoardFrame, Command, CommandFrame, DecodeError, Decoder, Hello, HostFrame, LinkStats, MAX_WIRE,
-    NackReason, PROTOCOL_VERSION, encode,
+    BoardFrame, Command, CommandFrame, ControllerInfo, DecodeError, Decoder, Hello, HostFrame,
+    LinkStats, MAX_WIRE, NackReason, OLDEST_PROTOCOL_VERSION, PROTOCOL_VERSION, ParamInfo, encode,
 };
 
 use crate::link::Link;
@@ -26,15 +26,34 @@ pub enum SessionError {
         /// What was heard instead.
         heard: String,
     },
-    /// The board speaks another protocol version.
-    #[error("{link} speaks protocol version {board}, this rig speaks {rig}")]
+    /// The board speaks a protocol version this rig does not.
+    #[error(
+        "{link} speaks protocol version {board}, this rig speaks versions {OLDEST_PROTOCOL_VERSION} \
+         to {PROTOCOL_VERSION}"
+    )]
     VersionMismatch {
         /// Which link.
         link: String,
-        /// The board's version.
+        /// The board's version (of its `Hello`, or of a frame's header).
         board: u8,
-        /// Ours.
-        rig: u8,
+    },
+    /// The command is not in the version the board speaks.
+    #[error("{command} needs protocol version {needs}; the board speaks version {board}")]
+    TooOld {
+        /// The command.
+        command: String,
+        /// The version it was added in.
+        needs: u8,
+        /// The board's.
+        board: u8,
+    },
+    /// The board answered a command with something else than what the protocol says.
+    #[error("the board answered {command} without {expected}")]
+    NoDescription {
+        /// The command.
+        command: String,
+        /// The frame that should have come before the `Ack`.
+        expected: &'static str,
     },
     /// A command was refused.
     #[error("the board refused {command}: {reason}")]
@@ -65,6 +84,10 @@ pub fn describe_nack(reason: NackReason) -> String {
         NackReason::UnknownController => "the board does not offer that controller".into(),
         NackReason::EstopLatched => "the emergency stop is latched".into(),
         NackReason::Armed => "not allowed while armed".into(),
+        NackReason::UnknownParam(i) => format!("its controller has no parameter {i}"),
+        NackReason::ParamOutOfRange(i) => {
+            format!("parameter {i}'s value is not finite or outside its announced range")
+        }
     }
 }
 
@@ -82,6 +105,8 @@ pub struct Session<'l> {
     pub foreign_version: Option<u8>,
     /// Bytes written.
     pub bytes_sent: u64,
+    /// The protocol version in use: the board's, from its `Hello` (1 until then).
+    pub version: u8,
 }
 
 impl<'l> Session<'l> {
@@ -97,6 +122,7 @@ impl<'l> Session<'l> {
             side_frames: Vec::new(),
             foreign_version: None,
             bytes_sent: 0,
+            version: OLDEST_PROTOCOL_VERSION,
         }
     }
 
@@ -159,7 +185,8 @@ impl<'l> Session<'l> {
         }
     }
 
-    /// Ping until a `Hello` arrives, within `timeout`; refuse another protocol version.
+    /// Ping until a `Hello` arrives, within `timeout`. From then on the session speaks the
+    /// board's protocol version; one this rig does not speak is refused.
     pub fn handshake(&mut self, timeout: Duration) -> Result<Hello, SessionError> {
         let start = Instant::now();
         let deadline = start + timeout;
@@ -174,9 +201,10 @@ impl<'l> Session<'l> {
             while let Some(frame) = self.next_frame(retry)? {
                 heard += 1;
                 if let BoardFrame::Hello(h) = frame {
-                    if h.protocol_version != PROTOCOL_VERSION {
+                    if !(OLDEST_PROTOCOL_VERSION..=PROTOCOL_VERSION).contains(&h.protocol_version) {
                         return Err(self.version_error(h.protocol_version));
                     }
+                    self.version = h.protocol_version;
                     return Ok(h);
                 }
             }
@@ -202,7 +230,6 @@ impl<'l> Session<'l> {
         SessionError::VersionMismatch {
             link: self.link.describe(),
             board,
-            rig: PROTOCOL_VERSION,
         }
     }
 
@@ -214,6 +241,15 @@ impl<'l> Session<'l> {
 
     /// Send a command and wait for its `Ack`.
     pub fn command(&mut self, command: Command, timeout: Duration) -> Result<(), SessionError> {
+        let needs = command_version(&command);
+        if needs > self.version {
+            // Never sent: a board of an older version could not decode it.
+            return Err(SessionError::TooOld {
+                command: command_name(&command),
+                needs,
+                board: self.version,
+            });
+        }
         let id = self.take_id();
         self.send(&HostFrame::Command(CommandFrame { id, command }))?;
         let deadline = Instant::now() + timeout;
@@ -237,6 +273,67 @@ impl<'l> Session<'l> {
     }
 }
 
+/// Version 2: the board's own controller, and its parameters with their current values.
+pub fn describe_board_controller(
+    session: &mut Session<'_>,
+    timeout: Duration,
+) -> Result<(ControllerInfo, Vec<ParamInfo>), SessionError> {
+    let controller =
+        session.command_answered(Command::DescribeController, timeout, |f| match f {
+            BoardFrame::Controller(c) => Some(c.clone()),
+            _ => None,
+        })?;
+    let mut params = Vec::with_capacity(usize::from(controller.params));
+    for index in 0..controller.params {
+        let p = session.command_answered(Command::DescribeParam(index), timeout, |f| match f {
+            BoardFrame::Param(p) if p.index == index => Some(p.clone()),
+            _ => None,
+        })?;
+        params.push(p);
+    }
+    Ok((controller, params))
+}
+
+impl Session<'_> {
+    /// Send a command whose answer is a frame before its `Ack`; `pick` recognises it among
+    /// the frames that arrived meanwhile (the others stay in `side_frames`).
+    fn command_answered<T>(
+        &mut self,
+        command: Command,
+        timeout: Duration,
+        pick: impl Fn(&BoardFrame) -> Option<T>,
+    ) -> Result<T, SessionError> {
+        let before = self.side_frames.len();
+        self.command(command, timeout)?;
+        let found = self.side_frames[before..]
+            .iter()
+            .enumerate()
+            .rev()
+            .find_map(|(i, f)| pick(f).map(|t| (before + i, t)));
+        match found {
+            Some((i, t)) => {
+                self.side_frames.remove(i);
+                Ok(t)
+            }
+            None => Err(SessionError::NoDescription {
+                command: command_name(&command),
+                expected: match command {
+                    Command::DescribeController => "a Controller frame",
+                    _ => "a Param frame",
+                },
+            }),
+        }
+    }
+}
+
+/// The protocol version a command first appeared in.
+pub fn command_version(c: &Command) -> u8 {
+    match c {
+        Command::DescribeController | Command::DescribeParam(_) | Command::SetParam { .. } => 2,
+        _ => 1,
+    }
+}
+
 /// A short name for a command, for messages.
 pub fn command_name(c: &Command) -> String {
     match c {
@@ -253,5 +350,8 @@ pub fn command_name(c: &Command) -> String {
         Command::SetSensorScale(_) => "SetSensorScale".into(),
         Command::SetEstimator(_) => "SetEstimator".into(),
         Command::SetFailsafe { .. } => "SetFailsafe".into(),
+        Command::DescribeController => "DescribeController".into(),
+        Command::DescribeParam(i) => format!("DescribeParam({i})"),
+        Command::SetParam { index, value } => format!("SetParam({index} = {value})"),
     }
 }

@@ -262,6 +262,8 @@ impl TrialReport {
             wall_s: 0.0,
             realtime_factor: 0.0,
             hello: None,
+            protocol_version: None,
+            board_controller: None,
             rx_bad_frames: 0,
             host_tuning: Vec::new(),
         }

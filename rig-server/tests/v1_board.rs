@@ -83,6 +83,8 @@ fn check_flight(r: &Value, said: &[String], peak_bound_deg: f64) {
     // The board's Hello: protocol version 1, offering its own law (bit 3) only.
     assert_eq!(r["hello"]["protocol_version"], 1, "{r:#}");
     assert_eq!(r["hello"]["controllers"], 8, "{r:#}");
+    // The rig spoke the board's version, and says so.
+    assert_eq!(r["protocol_version"], 1, "{r:#}");
     // Every period of the 3 s flown (1 kHz by default) and answered: one Actuators per frame.
     let periods = (3.0 * r["rate_hz"].as_f64().unwrap()).round();
     assert_eq!(r["periods"].as_f64(), Some(periods), "{r:#}");
@@ -117,4 +119,27 @@ fn the_v1_board_flies_the_default_scenario_on_its_own_estimate_from_imu_frames()
     // Measured: peak 1.65–1.80°, RMS 0.9–1.14° over seeds 1–5 (gyro bias and noise; the
     // board's complementary filter is not the rig's Madgwick); 4° leaves margin.
     check_flight(&r, &said, 4.0);
+}
+
+#[test]
+fn parameters_for_a_v1_board_are_refused_before_anything_it_cannot_decode_is_sent() {
+    let (r, said) = fly(&["--estimator", "truth", "--param", "omega_n=15"]);
+    assert_eq!(r["status"], "aborted", "{r:#}");
+    assert_eq!(r["abort_code"], "configure", "{r:#}");
+    let why = r["abort_reason"].as_str().unwrap();
+    assert!(
+        why.contains("protocol version 1") && why.contains("params need version 2"),
+        "{why}"
+    );
+    assert_eq!(r["periods"], 0, "{r:#}");
+    // It was never sent a frame it could not decode: its counters, logged at the end, say so.
+    assert!(
+        said.iter()
+            .any(|l| l.contains("link closed") && l.contains("malformed 0, frames_ok")),
+        "board_stderr events: {said:#?}"
+    );
+    assert!(
+        !said.iter().any(|l| l.contains("malformed frame")),
+        "board_stderr events: {said:#?}"
+    );
 }

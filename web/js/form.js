@@ -17,6 +17,8 @@ function renderGains() {
       const v = el("span", { class: "vec3" });
       p.default.forEach((d, i) => v.append(el("input", { type: "number", step: "any", "data-param": p.field, "data-index": i, value: d })));
       row.append(v);
+    } else if (p.shape === "pairs") {
+      row.append(el("input", { type: "text", "data-param": p.field, "data-shape": "pairs", placeholder: "omega_n=15, zeta=0.7", value: p.default }));
     } else if (p.shape === "choice") {
       const s = el("select", { "data-param": p.field });
       fillSelect(s, p.options, p.default);
@@ -32,6 +34,19 @@ function renderGains() {
 function gainsConfig() {
   const out = {};
   for (const input of document.querySelectorAll("#gains [data-param]")) {
+    if (input.dataset.shape === "pairs") {
+      // `a=1, b=2` → { a: 1, b: 2 }; a value that is not a number goes as written, for the
+      // rig to refuse by name.
+      const pairs = input.value.split(/[,;\s]+/).filter((x) => x.includes("="));
+      if (pairs.length) {
+        out[input.dataset.param] = Object.fromEntries(pairs.map((x) => {
+          const [k, v] = x.split("=");
+          const n = Number(v);
+          return [k.trim(), v.trim() !== "" && Number.isFinite(n) ? n : v.trim()];
+        }));
+      }
+      continue;
+    }
     const [group, key] = input.dataset.param.split(".");
     out[group] = out[group] || {};
     if (input.dataset.index !== undefined) {

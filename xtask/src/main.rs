@@ -128,8 +128,17 @@ fn provision() -> Result {
     Ok(())
 }
 
-/// Build the STM32 image, hardware and QEMU flavours; returns the QEMU ELF.
-fn firmware() -> Result<PathBuf> {
+/// The QEMU images a test run flies.
+struct Images {
+    /// The rig's own (`--board qemu`).
+    rig: PathBuf,
+    /// The controller template's, its law as the board's own (`--board qemu:ELF`).
+    template: PathBuf,
+}
+
+/// Build the STM32 image, hardware and QEMU flavours, and the controller template's image for
+/// QEMU (a user's controller crate on the firmware library).
+fn firmware() -> Result<Images> {
     let dir = root().join("firmware/stm32");
     let target_dir = root().join("target/stm32");
     for features in [&[][..], &["--features", "qemu"][..]] {
@@ -140,14 +149,23 @@ fn firmware() -> Result<PathBuf> {
             .args(features)
             .env("CARGO_TARGET_DIR", target_dir.join(flavour)))?;
     }
-    let elf = target_dir.join(format!("qemu/{TARGET}/release/firmware-stm32"));
-    if !elf.exists() {
-        return Err(format!(
-            "the firmware build did not produce {}",
-            elf.display()
-        ));
+    run(Command::new(cargo())
+        .current_dir(root().join("firmware/examples/controller-template/stm32"))
+        .args(["build", "--release", "--locked", "--features", "qemu"])
+        .env("CARGO_TARGET_DIR", target_dir.join("template")))?;
+    let images = Images {
+        rig: target_dir.join(format!("qemu/{TARGET}/release/firmware-stm32")),
+        template: target_dir.join(format!("template/{TARGET}/release/template-stm32")),
+    };
+    for elf in [&images.rig, &images.template] {
+        if !elf.exists() {
+            return Err(format!(
+                "the firmware build did not produce {}",
+                elf.display()
+            ));
+        }
     }
-    Ok(elf)
+    Ok(images)
 }
 
 fn test() -> Result {
@@ -156,9 +174,14 @@ fn test() -> Result {
     run(Command::new(cargo())
         .current_dir(&root)
         .args(["fmt", "--all", "--check"]))?;
-    run(Command::new(cargo())
-        .current_dir(root.join("firmware/stm32"))
-        .args(["fmt", "--check"]))?;
+    for dir in [
+        "firmware/stm32",
+        "firmware/examples/controller-template/stm32",
+    ] {
+        run(Command::new(cargo())
+            .current_dir(root.join(dir))
+            .args(["fmt", "--check"]))?;
+    }
     run(Command::new(cargo()).current_dir(&root).args([
         "clippy",
         "--workspace",
@@ -206,7 +229,7 @@ fn test() -> Result {
         "-D",
         "warnings",
     ]))?;
-    let elf = firmware()?;
+    let images = firmware()?;
     let c_boards = sdk_c()?;
     // The crates a user's Rust firmware depends on by version package and build as published.
     let verify_dir = forget_packaged_sources(&root)?;
@@ -228,7 +251,8 @@ fn test() -> Result {
     run(Command::new(cargo())
         .current_dir(&root)
         .args(["test", "--workspace", "--locked"])
-        .env("HILRIG_QEMU_ELF", &elf)
+        .env("HILRIG_QEMU_ELF", &images.rig)
+        .env("HILRIG_TEMPLATE_STM32_ELF", &images.template)
         .env("HILRIG_C_BOARD", &c_boards.host)
         .env("HILRIG_C_STM32_ELF", &c_boards.stm32))?;
     // The soak judges real-time deadlines: it runs alone, once everything else is done. It is

@@ -367,8 +367,34 @@ impl<U: Controller<f32>> Board<U> {
         send(io, &BoardFrame::Actuators(frame));
     }
 
+    /// The answer a version-2 `Describe…` command sends before its `Ack`.
+    fn description(&self, command: Command) -> Option<Result<BoardFrame, NackReason>> {
+        match command {
+            Command::DescribeController => Some(
+                self.core
+                    .describe_user_controller()
+                    .map(BoardFrame::Controller)
+                    .ok_or(NackReason::UnknownController),
+            ),
+            Command::DescribeParam(index) => Some(
+                self.core
+                    .describe_user_param(index)
+                    .map(BoardFrame::Param)
+                    .ok_or(NackReason::UnknownParam(index)),
+            ),
+            _ => None,
+        }
+    }
+
     fn on_command(&mut self, frame: CommandFrame, io: &mut impl BoardIo) {
-        let result = self.apply(frame.command, io);
+        let result = match self.description(frame.command) {
+            Some(Ok(description)) => {
+                send(io, &description);
+                Ok(None)
+            }
+            Some(Err(reason)) => Err(reason),
+            None => self.apply(frame.command, io),
+        };
         let answer = match result {
             Ok(_) => BoardFrame::Ack { id: frame.id },
             Err(reason) => BoardFrame::Nack {
@@ -471,6 +497,9 @@ impl<U: Controller<f32>> Board<U> {
                 params::check_failsafe_ms(timeout_ms).map_err(nack)?;
                 self.failsafe_timeout_us = u64::from(timeout_ms) * 1000;
             }
+            // Answered in `on_command`, before this.
+            Command::DescribeController | Command::DescribeParam(_) => {}
+            Command::SetParam { index, value } => self.core.set_user_param(index, value)?,
         }
         Ok(None)
     }

@@ -32,11 +32,53 @@ pub struct ControlOutput<T> {
     pub dhat_nm: Vec3<T>,
 }
 
+/// One parameter of a law, as the board announces it (protocol version 2,
+/// `protocol::ParamInfo`): the host sets it by name (`--param NAME=VALUE`), the board checks
+/// the value against `min..=max` before the law sees it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ParamSpec {
+    /// Lower case, digits and `_`, at most `protocol::NAME_MAX` bytes.
+    pub name: &'static str,
+    /// Unit (`rad/s`), empty when dimensionless; at most `protocol::UNIT_MAX` bytes.
+    pub unit: &'static str,
+    /// Smallest accepted value.
+    pub min: f32,
+    /// Largest accepted value.
+    pub max: f32,
+    /// The value the law starts with.
+    pub default: f32,
+}
+
+impl ParamSpec {
+    /// Whether `value` is finite and in `min..=max`.
+    pub fn accepts(&self, value: f32) -> bool {
+        value.is_finite() && self.min <= value && value <= self.max
+    }
+}
+
 /// A control law.
 pub trait Controller<T: Real> {
     /// Whether the board offers this law (in its `Hello`) as `ControllerKind::Board`. Only
     /// [`NoController`] says no.
     const OFFERED: bool = true;
+
+    /// Its name, as the board announces it (at most `protocol::NAME_MAX` bytes).
+    const NAME: &'static str = "board";
+
+    /// Its parameters, in index order (at most 255). The board answers `DescribeParam` and
+    /// checks `SetParam` from this list; [`Controller::set_param`] only ever sees an index in
+    /// it and a value its spec accepts.
+    const PARAMS: &'static [ParamSpec] = &[];
+
+    /// The current value of parameter `index` (of [`Controller::PARAMS`]).
+    fn param(&self, index: usize) -> f32 {
+        Self::PARAMS.get(index).map_or(0.0, |p| p.default)
+    }
+
+    /// Set parameter `index` to `value` (already checked against its spec).
+    fn set_param(&mut self, index: usize, value: f32) {
+        let _ = (index, value);
+    }
 
     /// Forget integrators and adaptive estimates: called on arming, on `Reset`, when the law is
     /// selected and after a non-finite number.

@@ -127,6 +127,42 @@ impl<T: Real, U: Controller<T>> FlightCore<T, U> {
         &self.user
     }
 
+    /// Protocol version 2: the board's own law and how many parameters it has, or `None`
+    /// without one.
+    pub fn describe_user_controller(&self) -> Option<protocol::ControllerInfo> {
+        U::OFFERED.then(|| protocol::ControllerInfo {
+            name: protocol::short_string(U::NAME),
+            params: u8::try_from(U::PARAMS.len()).unwrap_or(u8::MAX),
+        })
+    }
+
+    /// Protocol version 2: parameter `index` of the board's own law, with its current value.
+    pub fn describe_user_param(&self, index: u8) -> Option<protocol::ParamInfo> {
+        let spec = U::PARAMS.get(usize::from(index))?;
+        Some(protocol::ParamInfo {
+            index,
+            name: protocol::short_string(spec.name),
+            unit: protocol::short_string(spec.unit),
+            min: spec.min,
+            max: spec.max,
+            default: spec.default,
+            value: self.user.param(usize::from(index)),
+        })
+    }
+
+    /// Protocol version 2: set parameter `index` of the board's own law, if its spec accepts
+    /// `value`; otherwise nothing changes.
+    pub fn set_user_param(&mut self, index: u8, value: f32) -> Result<(), protocol::NackReason> {
+        let spec = U::PARAMS
+            .get(usize::from(index))
+            .ok_or(protocol::NackReason::UnknownParam(index))?;
+        if !spec.accepts(value) {
+            return Err(protocol::NackReason::ParamOutOfRange(index));
+        }
+        self.user.set_param(usize::from(index), value);
+        Ok(())
+    }
+
     /// Replace the CLF gains atomically: all of `p` or, on error, none of it.
     pub fn set_clf(&mut self, p: &ClfParams) -> Result<(), ParamError> {
         self.clf.gains = params::clf_gains(p)?;

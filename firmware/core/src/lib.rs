@@ -22,7 +22,7 @@ mod vec3;
 
 pub use board::{Board, BoardInfo, MAX_FRAME_GAP_US};
 pub use clf::{Attenuation, ClfController, ClfGains, ClfTerms, clf_terms};
-pub use controller::{ControlInput, ControlOutput, Controller, NoController};
+pub use controller::{ControlInput, ControlOutput, Controller, NoController, ParamSpec};
 pub use estimator::Madgwick;
 pub use flight::{Control, FlightCore, NotOffered};
 pub use mixer::{MixOutput, Mixer};

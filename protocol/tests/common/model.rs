@@ -2,7 +2,7 @@
 //! sharing no code with `codec.rs` except `crc16` and the body parsers. The tests assert the real
 //! decoder reports exactly what this model predicts, outcome by outcome and counter by counter.
 
-use protocol::{DecodeError, LinkStats, MAX_WIRE, PROTOCOL_VERSION, WireFrame, crc16};
+use protocol::{DecodeError, FRAME_VERSION, LinkStats, MAX_WIRE, WireFrame, crc16};
 
 /// Longest run of non-zero bytes the decoder keeps; one more is oversize.
 pub const MAX_RUN: usize = MAX_WIRE - 1;
@@ -68,7 +68,7 @@ pub fn classify<F: WireFrame>(run: &[u8]) -> Result<F, DecodeError> {
         return Err(DecodeError::Crc { received, computed });
     }
     let version = data[0] >> 5;
-    if version != PROTOCOL_VERSION {
+    if version != FRAME_VERSION {
         return Err(DecodeError::VersionMismatch { received: version });
     }
     F::decode_body(data[0] & 0x1f, &data[1..])

@@ -111,11 +111,14 @@ pub fn command() -> BoxedStrategy<Command> {
         )
             .prop_map(|(mode, gain)| Command::SetEstimator(EstimatorConfig { mode, gain })),
         any::<u16>().prop_map(|timeout_ms| Command::SetFailsafe { timeout_ms }),
+        Just(Command::DescribeController),
+        any::<u8>().prop_map(Command::DescribeParam),
+        (any::<u8>(), f32_bits()).prop_map(|(index, value)| Command::SetParam { index, value }),
     ]
     .boxed()
 }
 
-pub const COMMAND_VARIANTS: usize = 13;
+pub const COMMAND_VARIANTS: usize = 16;
 pub fn command_variant(c: &Command) -> usize {
     match c {
         Command::Ping => 0,
@@ -131,6 +134,9 @@ pub fn command_variant(c: &Command) -> usize {
         Command::SetSensorScale(_) => 10,
         Command::SetEstimator(_) => 11,
         Command::SetFailsafe { .. } => 12,
+        Command::DescribeController => 13,
+        Command::DescribeParam(_) => 14,
+        Command::SetParam { .. } => 15,
     }
 }
 
@@ -239,16 +245,20 @@ pub fn nack_reason() -> impl Strategy<Value = NackReason> {
         Just(NackReason::UnknownController),
         Just(NackReason::EstopLatched),
         Just(NackReason::Armed),
+        any::<u8>().prop_map(NackReason::UnknownParam),
+        any::<u8>().prop_map(NackReason::ParamOutOfRange),
     ]
 }
 
-pub const NACK_VARIANTS: usize = 4;
+pub const NACK_VARIANTS: usize = 6;
 pub fn nack_variant(r: &NackReason) -> usize {
     match r {
         NackReason::InvalidParameter(_) => 0,
         NackReason::UnknownController => 1,
         NackReason::EstopLatched => 2,
         NackReason::Armed => 3,
+        NackReason::UnknownParam(_) => 4,
+        NackReason::ParamOutOfRange(_) => 5,
     }
 }
 
@@ -295,11 +305,41 @@ pub fn board_frame() -> BoxedStrategy<BoardFrame> {
         (any::<u16>(), nack_reason()).prop_map(|(id, reason)| BoardFrame::Nack { id, reason }),
         hello().prop_map(BoardFrame::Hello),
         log().prop_map(BoardFrame::Log),
+        controller_info().prop_map(BoardFrame::Controller),
+        param_info().prop_map(BoardFrame::Param),
     ]
     .boxed()
 }
 
-pub const BOARD_VARIANTS: usize = 5;
+/// Names longer than NAME_MAX and multi-byte characters, so truncation is exercised.
+fn controller_info() -> impl Strategy<Value = ControllerInfo> {
+    ("\\PC{0,24}", any::<u8>()).prop_map(|(name, params)| ControllerInfo {
+        name: short_string(&name),
+        params,
+    })
+}
+
+fn param_info() -> impl Strategy<Value = ParamInfo> {
+    (
+        any::<u8>(),
+        "\\PC{0,24}",
+        "\\PC{0,12}",
+        prop::array::uniform4(f32_bits()),
+    )
+        .prop_map(
+            |(index, name, unit, [min, max, default, value])| ParamInfo {
+                index,
+                name: short_string(&name),
+                unit: short_string(&unit),
+                min,
+                max,
+                default,
+                value,
+            },
+        )
+}
+
+pub const BOARD_VARIANTS: usize = 7;
 pub fn board_variant(f: &BoardFrame) -> usize {
     match f {
         BoardFrame::Actuators(_) => 0,
@@ -307,5 +347,7 @@ pub fn board_variant(f: &BoardFrame) -> usize {
         BoardFrame::Nack { .. } => 2,
         BoardFrame::Hello(_) => 3,
         BoardFrame::Log(_) => 4,
+        BoardFrame::Controller(_) => 5,
+        BoardFrame::Param(_) => 6,
     }
 }

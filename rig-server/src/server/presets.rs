@@ -22,7 +22,7 @@ pub struct ParamSchema {
     pub label: &'static str,
     /// What it is.
     pub help: &'static str,
-    /// `scalar`, `vec3` or `choice`.
+    /// `scalar`, `vec3`, `choice` or `pairs` (`NAME=VALUE, …`, a board controller's own).
     pub shape: &'static str,
     /// The paper's value.
     pub default: Value,
@@ -141,6 +141,21 @@ fn pid_params() -> Vec<ParamSchema> {
     ]
 }
 
+/// The board's own controller's parameters: free `NAME=VALUE` pairs, checked against what
+/// the board announces when the trial starts (protocol version 2).
+fn board_params() -> ParamSchema {
+    ParamSchema {
+        field: "params",
+        label: "Parameters",
+        help: "NAME=VALUE, … by the names the board announces (protocol version 2); unnamed ones \
+               get the board's defaults, and a name it lacks is refused with the list it has",
+        shape: "pairs",
+        default: json!(""),
+        allow_zero: true,
+        options: Vec::new(),
+    }
+}
+
 /// The controllers the form offers.
 pub fn controllers() -> Vec<ControllerSchema> {
     let label = |k: protocol::ControllerKind| match k {
@@ -158,8 +173,8 @@ pub fn controllers() -> Vec<ControllerSchema> {
             label: label(k),
             params: match k {
                 protocol::ControllerKind::Pid => pid_params(),
-                // Its gains are the board's own business.
-                protocol::ControllerKind::Board => Vec::new(),
+                // Its gains are the board's own: named as it announces them.
+                protocol::ControllerKind::Board => vec![board_params()],
                 _ => clf_params(),
             },
         })

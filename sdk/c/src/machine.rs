@@ -12,14 +12,19 @@ use firmware_core::{MAX_FRAME_GAP_US, Mixer, params};
 use heapless::Deque;
 use protocol::{
     Actuators, BoardFrame, BoardKind, Command, CommandFrame, ControllerKind, Decoder,
-    EstimatorMode, Hello, HostFrame, Log, LogLevel, MAX_WIRE, NackReason, Outcome,
-    PROTOCOL_VERSION, QuatVec, RhoForm, SensorScale, Status, encode,
+    EstimatorMode, Hello, HostFrame, Log, LogLevel, MAX_WIRE, NackReason, Outcome, QuatVec,
+    RhoForm, SensorScale, Status, encode,
 };
 
 use crate::ring::RxRing;
 use crate::types::*;
 
 use crate::types::HILRIG_TX_CAPACITY as TX_CAPACITY;
+
+/// The message set the SDK speaks: version 1. Its boards announce it in `Hello`, so a host
+/// never sends them the version-2 commands (a board's own parameters), which the SDK does not
+/// answer, as a version-1 board that cannot decode them would not.
+pub const SDK_PROTOCOL_VERSION: u8 = 1;
 
 /// Events waiting for `hilrig_poll`. Decoding stops while one waits, so two are the most there
 /// can be: a failsafe trip and the sample that found it.
@@ -238,7 +243,7 @@ pub fn hello_from_info(info: &hilrig_info_t) -> Option<(Hello, ControllerKind)> 
         .into_iter()
         .find(|k| info.controllers & k.bit() != 0)?;
     let hello = Hello {
-        protocol_version: PROTOCOL_VERSION,
+        protocol_version: SDK_PROTOCOL_VERSION,
         firmware_version: info.firmware_version,
         build_hash: info.build_hash,
         board,
@@ -548,6 +553,13 @@ impl Machine {
     }
 
     fn on_command(&mut self, frame: CommandFrame, now_us: u64) {
+        if matches!(
+            frame.command,
+            Command::DescribeController | Command::DescribeParam(_) | Command::SetParam { .. }
+        ) {
+            // Not in version 1: no answer, as from a board that could not decode the frame.
+            return;
+        }
         let result = self.apply(frame.command, now_us);
         let answer = match result {
             Ok(_) => BoardFrame::Ack { id: frame.id },
@@ -701,6 +713,8 @@ impl Machine {
                 self.failsafe_timeout_us = u64::from(timeout_ms) * 1000;
                 self.push_event(Event::SetFailsafe(timeout_ms));
             }
+            // Version 2, never reaches here (see `on_command`).
+            Command::DescribeController | Command::DescribeParam(_) | Command::SetParam { .. } => {}
         }
         Ok(None)
     }

@@ -377,3 +377,38 @@ fn interrupt_and_main_loop_on_two_threads_lose_nothing_uncounted() {
         assert!(stats.frames_bad > 0 || seqs.len() < 20_000);
     }
 }
+
+#[test]
+fn the_sdk_speaks_version_1_and_leaves_version_2_commands_unanswered() {
+    let mut b = CBoard::new(&INFO);
+    b.push(&cmd(1, Command::Ping));
+    while b.poll(0).is_some() {}
+    let hello = b.take();
+    assert!(
+        hello
+            .iter()
+            .any(|f| matches!(f, BoardFrame::Hello(h) if h.protocol_version == 1)),
+        "{hello:?}"
+    );
+    // A host never sends these to a version-1 board; if one did, the board would stay silent
+    // (as a version-1 board that cannot decode them) and change nothing.
+    for (id, c) in [
+        (2, Command::DescribeController),
+        (3, Command::DescribeParam(0)),
+        (
+            4,
+            Command::SetParam {
+                index: 0,
+                value: 1.0,
+            },
+        ),
+    ] {
+        b.push(&cmd(id, c));
+        assert!(b.poll(0).is_none(), "{c:?} raised an event");
+        assert_eq!(b.take(), [], "{c:?} was answered");
+    }
+    // And it still answers what it knows.
+    b.push(&cmd(5, Command::Arm));
+    while b.poll(0).is_some() {}
+    assert_eq!(b.take(), [BoardFrame::Ack { id: 5 }]);
+}

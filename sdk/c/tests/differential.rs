@@ -66,6 +66,24 @@ fn state(seq: u16, t_us: u32, q: [f32; 4], omega_rad_s: [f32; 3]) -> Vec<u8> {
     }))
 }
 
+/// The Rust board speaks protocol version 2, the SDK version 1; in version 1's frames they must
+/// not differ otherwise.
+fn as_v1(frames: Vec<BoardFrame>) -> Vec<BoardFrame> {
+    frames
+        .into_iter()
+        .map(|f| match f {
+            BoardFrame::Hello(h) => {
+                assert_eq!(h.protocol_version, protocol::PROTOCOL_VERSION);
+                BoardFrame::Hello(protocol::Hello {
+                    protocol_version: 1,
+                    ..h
+                })
+            }
+            other => other,
+        })
+        .collect()
+}
+
 impl Pair {
     fn new() -> Self {
         let mut io = FakeIo {
@@ -79,7 +97,7 @@ impl Pair {
         });
         rust.boot(&mut io);
         let mut sdk = CBoard::new(&INFO);
-        let want = decode_all(&std::mem::take(&mut io.out));
+        let want = as_v1(decode_all(&std::mem::take(&mut io.out)));
         assert_eq!(sdk.take(), want, "boot");
         Self {
             rust,
@@ -98,7 +116,7 @@ impl Pair {
         self.io.now_us = self.now_us;
         self.rust.on_bytes(bytes, &mut self.io);
         self.rust.poll(&mut self.io);
-        let want = decode_all(&std::mem::take(&mut self.io.out));
+        let want = as_v1(decode_all(&std::mem::take(&mut self.io.out)));
         let answers: HashMap<u16, Actuators> = want
             .iter()
             .filter_map(|f| match f {

@@ -704,3 +704,127 @@ fn a_law_of_the_boards_own_is_offered_selected_and_flown_and_others_refuse_it() 
     );
     assert_eq!(plain.status().controller(), Some(ControllerKind::Clf));
 }
+
+/// A law with one parameter, to see the board describe and set it.
+#[derive(Debug, Default)]
+struct Gain {
+    k: f32,
+}
+
+impl crate::Controller<f32> for Gain {
+    const NAME: &'static str = "gain-law-with-a-long-name";
+    const PARAMS: &'static [crate::ParamSpec] = &[crate::ParamSpec {
+        name: "k",
+        unit: "N·m/rad",
+        min: 0.0,
+        max: 2.0,
+        default: 1.0,
+    }];
+    fn param(&self, _: usize) -> f32 {
+        self.k
+    }
+    fn set_param(&mut self, _: usize, value: f32) {
+        self.k = value;
+    }
+    fn reset(&mut self) {}
+    fn step(&mut self, _: &crate::ControlInput<f32>) -> crate::ControlOutput<f32> {
+        crate::ControlOutput {
+            torque_nm: [self.k * 1e-3, 0.0, 0.0],
+            dhat_nm: [0.0; 3],
+        }
+    }
+}
+
+#[test]
+fn version_2_the_boards_own_law_describes_itself_and_takes_checked_values() {
+    let mut io = FakeIo::default();
+    let mut board = Board::with_controller(INFO, Gain { k: 1.0 });
+    board.boot(&mut io);
+    let hello = io.take();
+    assert!(
+        matches!(&hello[..], [BoardFrame::Hello(h)] if h.protocol_version == 2 && h.controllers == 0b1111),
+        "{hello:?}"
+    );
+    fn cmd(board: &mut Board<Gain>, io: &mut FakeIo, id: u16, command: Command) -> Vec<BoardFrame> {
+        board.on_bytes(&wire(&HostFrame::Command(CommandFrame { id, command })), io);
+        io.take()
+    }
+    let c = cmd(&mut board, &mut io, 1, Command::DescribeController);
+    let [BoardFrame::Controller(info), BoardFrame::Ack { id: 1 }] = &c[..] else {
+        panic!("{c:?}")
+    };
+    assert_eq!(
+        info.name.as_str(),
+        "gain-law-with-a-",
+        "truncated to NAME_MAX"
+    );
+    assert_eq!(info.params, 1);
+    let p = cmd(&mut board, &mut io, 2, Command::DescribeParam(0));
+    let [BoardFrame::Param(p), BoardFrame::Ack { id: 2 }] = &p[..] else {
+        panic!("{p:?}")
+    };
+    assert_eq!(
+        (p.index, p.name.as_str(), p.unit.as_str()),
+        (0, "k", "N·m/rad")
+    );
+    assert_eq!((p.min, p.max, p.default, p.value), (0.0, 2.0, 1.0, 1.0));
+    assert_eq!(
+        cmd(&mut board, &mut io, 3, Command::DescribeParam(1)),
+        nack(3, NackReason::UnknownParam(1))
+    );
+    // Out of range, not finite, or no such index: refused, nothing changed.
+    for (id, index, value, reason) in [
+        (4, 0, 2.5, NackReason::ParamOutOfRange(0)),
+        (5, 0, f32::NAN, NackReason::ParamOutOfRange(0)),
+        (6, 0, -0.0 - 1e-9, NackReason::ParamOutOfRange(0)),
+        (7, 1, 0.5, NackReason::UnknownParam(1)),
+    ] {
+        assert_eq!(
+            cmd(&mut board, &mut io, id, Command::SetParam { index, value }),
+            nack(id, reason)
+        );
+        assert_eq!(board.core().user_controller().k, 1.0);
+    }
+    assert_eq!(
+        cmd(
+            &mut board,
+            &mut io,
+            8,
+            Command::SetParam {
+                index: 0,
+                value: 0.25
+            }
+        ),
+        ack(8)
+    );
+    assert_eq!(board.core().user_controller().k, 0.25);
+    // The law flies with it.
+    cmd(
+        &mut board,
+        &mut io,
+        9,
+        Command::SelectController(ControllerKind::Board),
+    );
+    cmd(&mut board, &mut io, 10, Command::Arm);
+    board.on_bytes(&imu_frame(1, 1000, [0, 0, 2048]), &mut io);
+    let a = only_actuators(io.take());
+    assert_eq!(a.torque_nm, [0.25e-3, 0.0, 0.0]);
+    // A board without a law of its own has nothing to describe.
+    let (mut plain, mut io) = booted();
+    assert_eq!(
+        command(&mut plain, &mut io, 11, Command::DescribeController),
+        nack(11, NackReason::UnknownController)
+    );
+    assert_eq!(
+        command(
+            &mut plain,
+            &mut io,
+            12,
+            Command::SetParam {
+                index: 0,
+                value: 1.0
+            }
+        ),
+        nack(12, NackReason::UnknownParam(0))
+    );
+}

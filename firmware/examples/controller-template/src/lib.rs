@@ -14,7 +14,7 @@
 #![no_std]
 #![forbid(unsafe_code)]
 
-use firmware_core::{ControlInput, ControlOutput, Controller};
+use firmware_core::{ControlInput, ControlOutput, Controller, ParamSpec};
 
 /// Gains of the law, per axis: natural frequency ω_n (rad/s) and damping ratio ζ.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -35,6 +35,40 @@ impl Default for QuatPd {
 }
 
 impl Controller<f32> for QuatPd {
+    // What the board announces (protocol version 2): the rig sets these by name, from
+    // `--param omega_n=15`, a trial file's `params` table, a batch plan or the page.
+    const NAME: &'static str = "quat-pd";
+    const PARAMS: &'static [ParamSpec] = &[
+        ParamSpec {
+            name: "omega_n",
+            unit: "rad/s",
+            min: 0.5,
+            max: 100.0,
+            default: 12.0,
+        },
+        ParamSpec {
+            name: "zeta",
+            unit: "",
+            min: 0.0,
+            max: 5.0,
+            default: 0.8,
+        },
+    ];
+
+    fn param(&self, index: usize) -> f32 {
+        match index {
+            0 => self.omega_n,
+            _ => self.zeta,
+        }
+    }
+
+    fn set_param(&mut self, index: usize, value: f32) {
+        match index {
+            0 => self.omega_n = value,
+            _ => self.zeta = value,
+        }
+    }
+
     fn reset(&mut self) {}
 
     fn step(&mut self, x: &ControlInput<f32>) -> ControlOutput<f32> {
