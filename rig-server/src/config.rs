@@ -760,6 +760,41 @@ mod tests {
     }
 
     #[test]
+    fn params_are_for_the_boards_own_controller_and_each_bad_one_is_named() {
+        let cfg = |controller: &str, params: &[(&str, f64)]| TrialConfig {
+            controller: Some(controller.into()),
+            params: params.iter().map(|(k, v)| (k.to_string(), *v)).collect(),
+            ..TrialConfig::default()
+        };
+        let errs = cfg("clf", &[("omega_n", 1.0)]).check().unwrap_err().0;
+        assert_eq!(errs.len(), 1, "{errs:?}");
+        assert_eq!(errs[0].field, "params");
+        assert!(
+            errs[0].message.contains("controller = \"board\""),
+            "{errs:?}"
+        );
+
+        let bad = [("", 1.0), ("a b", 1.0), ("k", f64::NAN), ("big", 1e300)];
+        let errs = cfg("board", &bad).check().unwrap_err().0;
+        let fields: Vec<&str> = errs.iter().map(|e| e.field.as_str()).collect();
+        assert_eq!(fields, ["params.", "params.a b", "params.big", "params.k"]);
+
+        let spec = cfg("board", &[("omega_n", 15.0)]).check().unwrap();
+        assert_eq!(spec.params.get("omega_n"), Some(&15.0));
+        // Flags over a file: per name.
+        let file = cfg("board", &[("omega_n", 15.0), ("zeta", 0.7)]);
+        let flags = TrialConfig {
+            params: [("zeta".to_string(), 0.9)].into(),
+            ..TrialConfig::default()
+        };
+        let merged = flags.over(file).check().unwrap();
+        assert_eq!(
+            merged.params.into_iter().collect::<Vec<_>>(),
+            [("omega_n".to_string(), 15.0), ("zeta".to_string(), 0.9)]
+        );
+    }
+
+    #[test]
     fn every_bad_field_is_named_at_once() {
         let cfg = TrialConfig {
             rate_hz: Some(100.0),

@@ -168,6 +168,23 @@ async fn a_bad_configuration_is_a_422_naming_every_field() {
     let (s, v) = post_json(&app, "/api/trials", &json!({"seed": "seven"})).await;
     assert_eq!(s, StatusCode::UNPROCESSABLE_ENTITY, "{v}");
     assert_eq!(fields(&v), ["seed"]);
+    // A board controller's parameters: only for `board`, numbers only, named one by one.
+    let (s, v) = post_json(
+        &app,
+        "/api/trials",
+        &json!({"controller": "pid", "params": {"omega_n": 15}}),
+    )
+    .await;
+    assert_eq!(s, StatusCode::UNPROCESSABLE_ENTITY, "{v}");
+    assert_eq!(fields(&v), ["params"]);
+    let (s, v) = post_json(
+        &app,
+        "/api/trials",
+        &json!({"controller": "board", "params": {"omega_n": "fast"}}),
+    )
+    .await;
+    assert_eq!(s, StatusCode::UNPROCESSABLE_ENTITY, "{v}");
+    assert_eq!(fields(&v), ["params.omega_n"]);
 
     let (_, list) = get(&app, "/api/trials").await;
     assert!(

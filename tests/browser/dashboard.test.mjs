@@ -123,6 +123,18 @@ test("a bad field is shown next to the form, not queued", async () => {
   await page.fill("input[name=rate_hz]", "1000");
 });
 
+test("the board's own controller takes NAME=VALUE parameters, each checked by name", async () => {
+  await page.selectOption("select[name=controller]", "board");
+  const field = page.locator("#gains [data-param='params']");
+  assert.equal(await field.count(), 1, "a Parameters field for the board's own law");
+  await field.fill("omega_n=fast, zeta=0.7");
+  await submit("refused");
+  assert.match(await page.textContent("#form-errors"), /params\.omega_n/);
+  await page.selectOption("select[name=controller]", "clf");
+  assert.equal(await page.locator("#gains [data-param='params']").count(), 0);
+  assert.equal(await page.locator("#gains [data-param='clf.alpha']").inputValue(), "0.26");
+});
+
 test("a vehicle profile file is checked by field and then flies with the trial", async () => {
   await page.setInputFiles("#vehicle-file", {
     name: "typo.toml", mimeType: "text/plain", buffer: Buffer.from("kapa1_n_per_rpm2 = 7e-9\n"),

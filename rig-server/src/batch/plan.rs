@@ -521,6 +521,31 @@ scenario = "paper-exp1"
     }
 
     #[test]
+    fn a_board_controller_entry_carries_its_params_and_a_stray_one_is_named() {
+        let text = format!(
+            "{SKETCH}[[controllers]]\nname = \"mine\"\ncontroller = \"board\"\n\
+             board = \"exec:my-board\"\nparams = {{ omega_n = 15.0 }}\n"
+        );
+        let slots = Plan::from_toml(&text).unwrap().expand().unwrap();
+        let mine = slots.iter().find(|s| s.controller == "mine").unwrap();
+        assert_eq!(mine.config.params.get("omega_n"), Some(&15.0));
+        assert!(
+            slots
+                .iter()
+                .filter(|s| s.controller != "mine")
+                .all(|s| s.config.params.is_empty())
+        );
+        // On a paper controller the table is an error naming the entry.
+        let text = SKETCH.replace(
+            "controller = \"pid\"\n",
+            "controller = \"pid\"\nparams = { kp = 1.0 }\n",
+        );
+        let errs = Plan::from_toml(&text).unwrap().expand().unwrap_err();
+        assert_eq!(errs.0.len(), 1, "{errs}");
+        assert_eq!(errs.0[0].field, "controllers[1] × scenarios[0]: params");
+    }
+
+    #[test]
     fn controller_parameters_override_scenario_parameters() {
         let text = format!("{SKETCH}clf = {{ delta = 0.5, alpha = 3.0 }}\n");
         let slots = Plan::from_toml(&text).unwrap().expand().unwrap();
