@@ -20,12 +20,18 @@ fn record(c: &mut Criterion) {
     group.throughput(Throughput::Elements(PERIODS));
     group.sample_size(10);
     group.measurement_time(Duration::from_secs(8));
-    for zstd_level in [1, 3] {
+    // The last row is the baseline of the first: the same recorder without Foxglove's schemas.
+    for (name, zstd_level, foxglove) in [
+        ("periods_zstd1", 1, true),
+        ("periods_zstd3", 3, true),
+        ("periods_zstd1_without_foxglove", 1, false),
+    ] {
         let options = RecorderOptions {
             zstd_level,
+            foxglove,
             ..RecorderOptions::default()
         };
-        group.bench_function(format!("periods_zstd{zstd_level}"), |b| {
+        group.bench_function(name, |b| {
             b.iter_batched(
                 || periods.clone(),
                 |batch| {

@@ -4,6 +4,7 @@
 
 mod error;
 mod figure;
+pub mod foxglove;
 pub mod proto;
 mod reader;
 mod recorder;

@@ -15,6 +15,7 @@ use mcap::records::{MessageHeader, Metadata};
 use mcap::{WriteOptions, Writer};
 
 use crate::error::ArchiveError;
+use crate::foxglove::FoxgloveChannels;
 use crate::proto::messages::{self, EVENTS, TOPICS, Topic};
 use crate::proto::wire::Encoder;
 use crate::proto::{PERIOD_TOPICS, descriptor_set};
@@ -40,6 +41,9 @@ pub struct RecorderOptions {
     pub queue_capacity: usize,
     /// Target uncompressed chunk size.
     pub chunk_size_bytes: u64,
+    /// Also write Foxglove's well-known schemas (`/foxglove/tf`, `/foxglove/scene`,
+    /// `/foxglove/log`; see `crate::foxglove`).
+    pub foxglove: bool,
 }
 
 impl Default for RecorderOptions {
@@ -49,6 +53,7 @@ impl Default for RecorderOptions {
             zstd_level: 1,
             queue_capacity: 4096,
             chunk_size_bytes: 1 << 20,
+            foxglove: true,
         }
     }
 }
@@ -166,6 +171,12 @@ impl Recorder {
                 .add_channel(schema, topic.topic, "protobuf", &BTreeMap::new())
                 .map_err(mcap_err("channel", &path))?;
         }
+        let arm_m = metadata.extra.get("arm_m").and_then(|a| a.parse().ok());
+        let foxglove = if options.foxglove {
+            Some(FoxgloveChannels::add(&mut writer, arm_m).map_err(mcap_err("channel", &path))?)
+        } else {
+            None
+        };
         writer
             .write_metadata(&Metadata {
                 name: TrialMetadata::RECORD_NAME.into(),
@@ -181,6 +192,8 @@ impl Recorder {
             writer,
             path: path.clone(),
             channel_ids,
+            foxglove,
+            foxglove_sequence: 0,
             encoder: Encoder::default(),
             flush_interval: options.flush_interval,
             periods: 0,
@@ -247,6 +260,8 @@ struct WriterState {
     writer: Writer<BufWriter<File>>,
     path: PathBuf,
     channel_ids: [u16; TOPICS.len()],
+    foxglove: Option<FoxgloveChannels>,
+    foxglove_sequence: u32,
     encoder: Encoder,
     flush_interval: Duration,
     periods: u64,
@@ -320,7 +335,35 @@ impl WriterState {
                 self.write(index, sequence, p.t_sim_ns)?;
             }
         }
+        let viz = self
+            .foxglove
+            .as_mut()
+            .map(|f| f.period(p))
+            .unwrap_or_default();
+        for (channel_id, bytes) in viz {
+            self.write_foxglove(channel_id, p.t_sim_ns, &bytes)?;
+        }
         self.periods += 1;
+        Ok(())
+    }
+
+    fn write_foxglove(
+        &mut self,
+        channel_id: u16,
+        t_ns: u64,
+        bytes: &[u8],
+    ) -> Result<(), ArchiveError> {
+        let header = MessageHeader {
+            channel_id,
+            sequence: self.foxglove_sequence,
+            log_time: t_ns,
+            publish_time: t_ns,
+        };
+        self.foxglove_sequence = self.foxglove_sequence.wrapping_add(1);
+        self.writer
+            .write_to_known_channel(&header, bytes)
+            .map_err(|e| mcap_error(&self.path, "message", e))?;
+        self.messages += 1;
         Ok(())
     }
 
@@ -328,6 +371,9 @@ impl WriterState {
         messages::encode_event(&mut self.encoder, e);
         let index = topic_index(EVENTS);
         self.write(index, self.events as u32, e.t_sim_ns)?;
+        if let Some((channel_id, bytes)) = self.foxglove.as_mut().and_then(|f| f.event(e)) {
+            self.write_foxglove(channel_id, e.t_sim_ns, &bytes)?;
+        }
         self.events += 1;
         Ok(())
     }

@@ -87,6 +87,7 @@ fn every_recorded_message_decodes_against_its_schema() {
     let mut pools = BTreeMap::new();
     let mut per_topic: BTreeMap<String, u64> = BTreeMap::new();
     let mut events = Vec::new();
+    let mut foxglove = Vec::new();
     for message in mcap::MessageStream::new(&bytes).unwrap() {
         let message = message.unwrap();
         let schema = message.channel.schema.as_ref().unwrap();
@@ -100,6 +101,15 @@ fn every_recorded_message_decodes_against_its_schema() {
         *per_topic.entry(topic.to_string()).or_default() += 1;
         assert_eq!(message.log_time, message.publish_time);
 
+        if topic.starts_with("/foxglove/") {
+            foxglove.push((
+                topic.to_string(),
+                schema.name.clone(),
+                message.log_time,
+                msg,
+            ));
+            continue;
+        }
         if topic == "/events" {
             events.push((
                 message.log_time,
@@ -186,6 +196,10 @@ fn every_recorded_message_decodes_against_its_schema() {
         ("/board/actuators", n - missed),
         ("/disturbance", n),
         ("/events", 3),
+        // Foxglove's schemas: every 10 ms of the 300 ms, and every event.
+        ("/foxglove/log", 3),
+        ("/foxglove/scene", 30),
+        ("/foxglove/tf", 30),
         ("/imu", n),
         ("/link", n),
         ("/truth/attitude", n),
@@ -200,4 +214,83 @@ fn every_recorded_message_decodes_against_its_schema() {
         .map(|e| (e.t_sim_ns, e.kind, e.detail))
         .collect();
     assert_eq!(events, want);
+    check_foxglove(&foxglove, &want);
+}
+
+/// The Foxglove channels, decoded against the schemas they carry (Foxglove's own protobuf
+/// descriptors), hold what the periods and events say.
+fn check_foxglove(
+    messages: &[(String, String, u64, DynamicMessage)],
+    events: &[(u64, String, String)],
+) {
+    let mut logs = Vec::new();
+    for (topic, schema, t, msg) in messages {
+        let k = (t - 5_000_000_000) / 1_000_000;
+        let p = common::period(k);
+        match topic.as_str() {
+            "/foxglove/tf" => {
+                assert_eq!(schema, "foxglove.FrameTransforms");
+                let list = at(msg, "transforms");
+                let list = list.as_list().unwrap();
+                let tf = |i: usize| list[i].as_message().unwrap().clone();
+                let truth = tf(0);
+                assert_eq!(at(&truth, "parent_frame_id").as_str(), Some("world"));
+                assert_eq!(at(&truth, "child_frame_id").as_str(), Some("body"));
+                assert_eq!(f(&truth, "rotation.w"), p.truth.q[0]);
+                assert_eq!(f(&truth, "rotation.x"), p.truth.q[1]);
+                assert_eq!(f(&truth, "rotation.y"), p.truth.q[2]);
+                assert_eq!(f(&truth, "rotation.z"), p.truth.q[3]);
+                assert_eq!(at(&truth, "timestamp.seconds").as_i64(), Some(5));
+                match &p.actuators {
+                    Some(a) => {
+                        assert_eq!(list.len(), 2, "k {k}");
+                        let est = tf(1);
+                        assert_eq!(at(&est, "child_frame_id").as_str(), Some("body_est"));
+                        let q = a.q_est.map(f64::from);
+                        let norm = q.iter().map(|c| c * c).sum::<f64>().sqrt();
+                        assert!((f(&est, "rotation.w") - q[0] / norm).abs() < 1e-12);
+                        assert!((f(&est, "rotation.y") - q[2] / norm).abs() < 1e-12);
+                    }
+                    None => assert_eq!(list.len(), 1, "no estimate without an answer"),
+                }
+            }
+            "/foxglove/scene" => {
+                assert_eq!(schema, "foxglove.SceneUpdate");
+                let entities = at(msg, "entities");
+                let e = entities.as_list().unwrap()[0].as_message().unwrap().clone();
+                assert_eq!(at(&e, "frame_id").as_str(), Some("body"));
+                let rotors = at(&e, "cylinders");
+                let rotors = rotors.as_list().unwrap();
+                assert_eq!(rotors.len(), 4);
+                let rotor = |i: usize| rotors[i].as_message().unwrap().clone();
+                // Motor 1 on +x, 2 on −y (Table 1's 0.115 m arm: the metadata names none).
+                assert_eq!(f(&rotor(0), "pose.position.x"), 0.115);
+                assert_eq!(f(&rotor(1), "pose.position.y"), -0.115);
+                if let Some(a) = &p.actuators {
+                    // Coloured by command: more duty, more red.
+                    let (lo, hi) = if a.pwm[0] < a.pwm[2] { (0, 2) } else { (2, 0) };
+                    if a.pwm[lo] != a.pwm[hi] {
+                        assert!(f(&rotor(lo), "color.r") <= f(&rotor(hi), "color.r"));
+                    }
+                }
+                let arrows = at(&e, "arrows");
+                let disturbed = p.disturbance.torque_nm.iter().any(|c| c.abs() > 1e-9);
+                assert_eq!(
+                    arrows.as_list().unwrap().len(),
+                    usize::from(disturbed),
+                    "k {k}"
+                );
+            }
+            "/foxglove/log" => {
+                assert_eq!(schema, "foxglove.Log");
+                logs.push((
+                    *t,
+                    at(msg, "name").as_str().unwrap().to_string(),
+                    at(msg, "message").as_str().unwrap().to_string(),
+                ));
+            }
+            other => panic!("unexpected topic {other}"),
+        }
+    }
+    assert_eq!(logs, events, "every event is a Foxglove log line");
 }

@@ -17,7 +17,9 @@ fn periods_events_and_metadata_read_back_equal() {
     assert_eq!(summary.periods, n);
     assert_eq!(summary.events, 3);
     let missed = (0..n).filter(|k| k % 97 == 13).count() as u64;
-    assert_eq!(summary.messages, 6 * n - missed + 3);
+    // Six channels per period (no actuators when missed), the events twice (ours and
+    // foxglove.Log), and Foxglove's transforms and scene every 10 ms of the 2.5 s.
+    assert_eq!(summary.messages, 6 * n - missed + 2 * 3 + 2 * 250);
     assert_eq!(summary.bytes, std::fs::metadata(&path).unwrap().len());
 
     let archive = read_trial(&path).unwrap();
@@ -59,22 +61,28 @@ fn channels_and_schemas_are_as_documented() {
         ("/board/actuators", "Actuators"),
         ("/disturbance", "Disturbance"),
         ("/events", "Event"),
+        ("/foxglove/log", "foxglove.Log"),
+        ("/foxglove/scene", "foxglove.SceneUpdate"),
+        ("/foxglove/tf", "foxglove.FrameTransforms"),
         ("/imu", "Imu"),
         ("/link", "Link"),
         ("/truth/attitude", "Attitude"),
         ("/truth/rates", "Rates"),
     ]
     .map(|(t, m)| {
-        (
-            t.to_string(),
-            "protobuf".to_string(),
-            format!("hilrig.archive.{m}"),
-        )
+        let schema = if m.starts_with("foxglove.") {
+            m.to_string()
+        } else {
+            format!("hilrig.archive.{m}")
+        };
+        (t.to_string(), "protobuf".to_string(), schema)
     });
     assert_eq!(topics, expected);
     for schema in summary.schemas.values() {
         assert_eq!(schema.encoding, "protobuf");
-        assert_eq!(&schema.data[..], &descriptor_set()[..]);
+        if schema.name.starts_with("hilrig.") {
+            assert_eq!(&schema.data[..], &descriptor_set()[..]);
+        }
     }
     // Log and publish time are simulation time: periods from 5 s, the last event at 5.7 s.
     let stats = summary.stats.unwrap();
@@ -213,4 +221,25 @@ fn an_unwritable_file_fails_at_create() {
         matches!(err, ArchiveError::Mcap { .. } | ArchiveError::Io { .. }),
         "{err}"
     );
+}
+
+#[test]
+fn foxglove_channels_can_be_left_out() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("trial.mcap");
+    let options = RecorderOptions {
+        foxglove: false,
+        ..RecorderOptions::default()
+    };
+    let summary = common::write_trial(&path, 100, &options);
+    let missed = (0..100).filter(|k| k % 97 == 13).count() as u64;
+    assert_eq!(summary.messages, 6 * 100 - missed + 3);
+    let bytes = std::fs::read(&path).unwrap();
+    let mcap = mcap::Summary::read(&bytes).unwrap().unwrap();
+    assert!(
+        mcap.channels
+            .values()
+            .all(|c| !c.topic.starts_with("/foxglove/"))
+    );
+    assert_eq!(read_trial(&path).unwrap().periods.len(), 100);
 }

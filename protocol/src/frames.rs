@@ -119,7 +119,7 @@ pub enum Command {
     Ping,
     /// Arm: outputs follow the controller. Refused while the emergency stop is latched.
     Arm,
-    /// Disarm: minimum PWM on every output.
+    /// Disarm: the stop PWM (the PWM law at 0 rpm) on every output.
     Disarm,
     /// Disarm at once and latch until [`Command::ClearEmergencyStop`].
     EmergencyStop,

@@ -122,6 +122,7 @@ pub fn run(
     let config_json = serde_json::to_string(spec)?;
     let board_name = spec.board.to_string();
 
+    let plant = crate::plant_config(spec);
     let metadata = TrialMetadata {
         trial_id: trial_id.to_string(),
         config_json,
@@ -131,18 +132,31 @@ pub fn run(
         // The board's Hello arrives after the file is opened; it is also the trial's first
         // event, and the catalog keeps it.
         hello_json: String::new(),
-        extra: [("board".to_string(), board_name.clone())]
-            .into_iter()
-            .chain(spec.vehicle.as_ref().map(|v| {
-                (
-                    "vehicle".to_string(),
-                    v.profile
-                        .name
-                        .clone()
-                        .unwrap_or_else(|| "unnamed profile".into()),
-                )
-            }))
-            .collect(),
+        extra: [
+            ("board".to_string(), board_name.clone()),
+            // The vehicle the plant flies, for Foxglove's metadata panel and its 3D scene.
+            ("arm_m".to_string(), plant.vehicle.arm_length_m.to_string()),
+            (
+                "vehicle_json".to_string(),
+                serde_json::json!({
+                    "vehicle": plant.vehicle,
+                    "motors": plant.motors,
+                    "pwm_law": plant.pwm_law,
+                })
+                .to_string(),
+            ),
+        ]
+        .into_iter()
+        .chain(spec.vehicle.as_ref().map(|v| {
+            (
+                "vehicle".to_string(),
+                v.profile
+                    .name
+                    .clone()
+                    .unwrap_or_else(|| "unnamed profile".into()),
+            )
+        }))
+        .collect(),
     };
     // The recorder's thread first, so that it does not share a pinned trial's CPU.
     let recorder = Recorder::create(&mcap, &metadata)?;

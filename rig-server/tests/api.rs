@@ -609,6 +609,7 @@ async fn the_page_and_its_vendored_charts_are_served() {
         ("/charts.js", "text/javascript"),
         ("/vendor/uPlot.iife.min.js", "text/javascript"),
         ("/vendor/uPlot.min.css", "text/css"),
+        ("/foxglove/hilrig.json", "application/json"),
     ] {
         let (s, h, b) = send(&app, Request::get(uri).body(Body::empty()).unwrap()).await;
         assert_eq!(s, StatusCode::OK, "{uri}");

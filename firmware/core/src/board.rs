@@ -82,7 +82,7 @@ fn nack(e: ParamError) -> NackReason {
 }
 
 impl Board {
-    /// Disarmed, paper defaults ([`crate::defaults`]), minimum PWM; the paper's three
+    /// Disarmed, paper defaults ([`crate::defaults`]), the stop PWM (the PWM law at 0 rpm); the paper's three
     /// controllers.
     pub fn new(info: BoardInfo) -> Self {
         Self::with_controller(info, NoController)
@@ -113,7 +113,7 @@ impl<U: Controller<f32>> Board<U> {
         }
     }
 
-    /// Drive minimum PWM and announce the board with `Hello`.
+    /// Drive the stop PWM and announce the board with `Hello`.
     pub fn boot(&mut self, io: &mut impl BoardIo) {
         io.set_pwm(self.pwm);
         self.send_hello(io);

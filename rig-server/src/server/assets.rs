@@ -86,6 +86,12 @@ const FILES: &[(&str, &str, &[u8])] = &[
         "text/css; charset=utf-8",
         include_bytes!("../../../web/vendor/uPlot.min.css"),
     ),
+    // The Foxglove layout for a trial's MCAP (docs/foxglove.md).
+    (
+        "/foxglove/hilrig.json",
+        "application/json",
+        include_bytes!("../../../docs/foxglove/hilrig.json"),
+    ),
 ];
 
 /// The page's policy: its scripts and styles are the files above (none inline, no `eval`), it
