@@ -47,6 +47,19 @@ enum Cmd {
     /// The emergency-stop latch of a data directory: press it, release it, or show it. A
     /// server and batches on the same data directory follow it within a fraction of a second.
     Estop(EstopArgs),
+    /// Print a completion script for a shell: `rig-server completions bash >
+    /// ~/.local/share/bash-completion/completions/rig-server`.
+    Completions {
+        /// The shell.
+        #[arg(value_enum)]
+        shell: clap_complete::Shell,
+    },
+    /// Write the manual pages (rig-server.1 and one per command) into a directory.
+    Man {
+        /// Where (created if missing).
+        #[arg(long, default_value = "man")]
+        out: PathBuf,
+    },
     /// Run the virtual board (firmware/core on the host) on a pty, TCP or stdio.
     #[command(hide = true)]
     BoardVirtual(firmware_virtual::Args),
@@ -97,11 +110,12 @@ struct TrialArgs {
     /// Board: virtual, in-process, qemu, qemu:ELF (your STM32F405 image), exec:"PROGRAM ARGS" (your board program on a pty), serial:/dev/ttyACM0@921600, tcp:HOST:PORT.
     #[arg(long)]
     board: Option<String>,
-    /// Controller: clf, clf-no-attenuation, pid, or board (the board's own law, if it offers one).
-    #[arg(long)]
+    /// Controller (board: the board's own law, if it offers one).
+    #[arg(long, value_parser = clap::builder::PossibleValuesParser::new(
+        protocol::ControllerKind::ALL.map(protocol::ControllerKind::name)))]
     controller: Option<String>,
-    /// Scenario preset: paper-exp1, paper-exp2, const-torque, random-attitude.
-    #[arg(long)]
+    /// Scenario preset (or --schedule for a disturbance schedule of your own).
+    #[arg(long, value_parser = clap::builder::PossibleValuesParser::new(plant_model::PRESETS))]
     scenario: Option<String>,
     /// Disturbance schedule file (TOML) instead of a preset.
     #[arg(long)]
@@ -115,17 +129,17 @@ struct TrialArgs {
     /// Trial length, s (default: the scenario's).
     #[arg(long)]
     duration_s: Option<f64>,
-    /// Sensors: ideal or realistic.
-    #[arg(long)]
+    /// Sensors: datasheet noise and bias, or none.
+    #[arg(long, value_parser = ["ideal", "realistic"])]
     sensors: Option<String>,
-    /// Actuators: ideal or realistic.
-    #[arg(long)]
+    /// Actuators: PWM → ESC → rotors, or the commanded torque applied directly.
+    #[arg(long, value_parser = ["ideal", "realistic"])]
     actuators: Option<String>,
-    /// Estimator: madgwick or truth.
-    #[arg(long)]
+    /// Estimator on the board: Madgwick on IMU frames, or the true state.
+    #[arg(long, value_parser = ["madgwick", "truth"])]
     estimator: Option<String>,
-    /// Timing: lockstep or realtime.
-    #[arg(long)]
+    /// Timing (default: lockstep for boards the rig runs, realtime for serial and TCP).
+    #[arg(long, value_parser = ["lockstep", "realtime"])]
     timing: Option<String>,
     /// Lockstep: run the trial, its board and the kernel's unbound work on this CPU (the last
     /// needs root). Over a pty on a VM ~1.5× faster than the default, ~4× without idle polling.
@@ -146,8 +160,8 @@ struct TrialArgs {
     /// CLF δ.
     #[arg(long)]
     clf_delta: Option<f32>,
-    /// CLF ρ⁻¹ form: printed or grouped.
-    #[arg(long)]
+    /// CLF ρ⁻¹ form: as printed in the paper, or grouped.
+    #[arg(long, value_parser = ["printed", "grouped"])]
     clf_rho: Option<String>,
     /// Drop this percentage of host → board frames.
     #[arg(long)]
@@ -161,8 +175,8 @@ struct TrialArgs {
     /// Added uniform link jitter, µs.
     #[arg(long)]
     jitter_us: Option<f64>,
-    /// The QEMU image (default: HILRIG_QEMU_ELF or the xtask build).
-    #[arg(long)]
+    /// The QEMU image (default: the one `cargo xtask firmware` builds).
+    #[arg(long, env = "HILRIG_QEMU_ELF")]
     qemu_elf: Option<PathBuf>,
     /// A vehicle profile (TOML, as `rig-server calibrate` writes): sets the plant and the board.
     #[arg(long, value_name = "FILE")]
@@ -198,8 +212,8 @@ struct BatchArgs {
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
-    /// The QEMU image (default: HILRIG_QEMU_ELF or the xtask build).
-    #[arg(long)]
+    /// The QEMU image (default: the one `cargo xtask firmware` builds).
+    #[arg(long, env = "HILRIG_QEMU_ELF")]
     qemu_elf: Option<PathBuf>,
 }
 
@@ -316,6 +330,20 @@ fn read_vehicle(path: &std::path::Path) -> anyhow::Result<rig_server::vehicle::V
     Ok(p)
 }
 
+/// `rig-server man`: the pages of the command and of every visible subcommand.
+fn man_pages(out: &std::path::Path) -> anyhow::Result<ExitCode> {
+    use clap::CommandFactory;
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    clap_mangen::generate_to(Cli::command().name("rig-server"), out)
+        .with_context(|| format!("writing manual pages into {}", out.display()))?;
+    eprintln!(
+        "manual pages in {} (man -l {}/rig-server.1)",
+        out.display(),
+        out.display()
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     tracing_subscriber::fmt()
@@ -333,6 +361,17 @@ fn main() -> ExitCode {
         Some(Cmd::Flash(args)) => tools::flash(args),
         Some(Cmd::Probes(args)) => tools::probes(args),
         Some(Cmd::Estop(args)) => estop(args),
+        Some(Cmd::Completions { shell }) => {
+            use clap::CommandFactory;
+            clap_complete::generate(
+                shell,
+                &mut Cli::command(),
+                "rig-server",
+                &mut std::io::stdout(),
+            );
+            Ok(ExitCode::SUCCESS)
+        }
+        Some(Cmd::Man { out }) => man_pages(&out),
         Some(Cmd::Calibrate(cmd)) => calibrate_cmd::run(cmd),
         Some(Cmd::ArchiveSeries(args)) => archive_series(args),
         Some(Cmd::BoardVirtual(args)) => firmware_virtual::run(args).map(|()| ExitCode::SUCCESS),

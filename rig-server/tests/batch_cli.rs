@@ -502,3 +502,64 @@ fn bifilar_periods_give_j_with_its_uncertainty() {
     let rel = ((0.001f64 / 0.308).powi(2) + 0.02f64.powi(2)).sqrt();
     assert!((std / j - rel).abs() < 1e-6, "{} vs {rel}", std / j);
 }
+
+/// The CLI explains itself: the choices of a flag are listed (and completed), the environment
+/// variables a flag reads are shown, and the manual pages come from the same definitions.
+#[test]
+fn the_cli_lists_its_choices_completes_them_and_writes_its_manual() {
+    let bin = env!("CARGO_BIN_EXE_rig-server");
+    let help = Command::new(bin)
+        .args(["trial", "--help"])
+        .output()
+        .unwrap();
+    let help = String::from_utf8_lossy(&help.stdout);
+    for want in [
+        "[possible values: clf, clf-no-attenuation, pid, board]",
+        "[possible values: paper-exp1, paper-exp2, const-torque, random-attitude]",
+        "[env: HILRIG_QEMU_ELF=]",
+        "[env: HILRIG_OUT=]",
+        "--param <NAME=VALUE>",
+    ] {
+        assert!(
+            help.contains(want),
+            "`trial --help` lacks {want:?}:\n{help}"
+        );
+    }
+    let wrong = Command::new(bin)
+        .args(["trial", "--controller", "lqr"])
+        .output()
+        .unwrap();
+    assert!(!wrong.status.success());
+    assert!(
+        String::from_utf8_lossy(&wrong.stderr).contains("possible values: clf"),
+        "{wrong:?}"
+    );
+    let bash = Command::new(bin)
+        .args(["completions", "bash"])
+        .output()
+        .unwrap();
+    assert!(bash.status.success());
+    let bash = String::from_utf8_lossy(&bash.stdout);
+    assert!(
+        bash.contains("complete -F _rig-server") || bash.contains("_rig__server"),
+        "{bash}"
+    );
+    assert!(bash.contains("clf-no-attenuation") && bash.contains("paper-exp2"));
+    let dir = tempfile::tempdir().unwrap();
+    let man = Command::new(bin)
+        .args(["man", "--out"])
+        .arg(dir.path())
+        .output()
+        .unwrap();
+    assert!(man.status.success(), "{man:?}");
+    let trial = std::fs::read_to_string(dir.path().join("rig-server-trial.1")).unwrap();
+    assert!(
+        trial.contains("HILRIG_QEMU_ELF") && trial.contains("paper\\-exp2"),
+        "{trial}"
+    );
+    assert!(dir.path().join("rig-server.1").is_file());
+    assert!(
+        !dir.path().join("rig-server-board-virtual.1").exists(),
+        "hidden commands have no page"
+    );
+}
