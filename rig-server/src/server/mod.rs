@@ -339,6 +339,9 @@ pub fn app(state: AppState) -> Router {
         // Outermost: a page on another origin is refused before anything else runs.
         .layer(axum::middleware::from_fn(auth::same_origin))
         .layer(assets::security_headers())
+        // Each request and its answer as a tracing span and events, at debug level:
+        // `RUST_LOG=tower_http=debug rig-server serve`.
+        .layer(tower_http::trace::TraceLayer::new_for_http())
         .with_state(state)
 }
 
