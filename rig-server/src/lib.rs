@@ -13,6 +13,7 @@ pub mod faults;
 pub mod flash;
 pub mod link;
 pub mod pacing;
+pub mod progress;
 pub mod qemu;
 pub mod server;
 pub mod session;

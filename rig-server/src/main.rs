@@ -351,7 +351,8 @@ fn main() -> ExitCode {
             tracing_subscriber::EnvFilter::try_from_default_env()
                 .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
         )
-        .with_writer(std::io::stderr)
+        // Log lines hide the progress bars while they print (rig_server::progress).
+        .with_writer(rig_server::progress::LogWriter)
         .init();
     let result = match cli.command {
         Some(Cmd::Trial(args)) => trial(*args),
@@ -429,7 +430,30 @@ fn trial(args: TrialArgs) -> anyhow::Result<ExitCode> {
         spec.rate_hz,
         spec.seed
     );
-    let outcome = rig_server::trial::run(&spec, &id, &args.out, &opts, &ctl, None)?;
+    // A bar for a trial that takes more than a few seconds (none for a quick one, none when
+    // standard error is not a terminal).
+    let started = std::time::Instant::now();
+    let mut bar: Option<indicatif::ProgressBar> = None;
+    let mut progress = |s: &rig_server::engine::LiveSample| {
+        if bar.is_none() && started.elapsed() >= std::time::Duration::from_secs(2) {
+            let b = rig_server::progress::bar(s.periods);
+            if let Ok(style) = indicatif::ProgressStyle::with_template(
+                "{bar:40} {pos}/{len} periods · {msg} · {elapsed_precise} elapsed · ETA {eta}",
+            ) {
+                b.set_style(style);
+            }
+            bar = Some(b);
+        }
+        if let Some(b) = &bar {
+            b.set_position(s.k);
+            b.set_message(format!("t = {:.2} s", s.t_s));
+        }
+    };
+    let outcome = rig_server::trial::run(&spec, &id, &args.out, &opts, &ctl, Some(&mut progress));
+    if let Some(b) = &bar {
+        b.finish_and_clear();
+    }
+    let outcome = outcome?;
     let r = &outcome.report;
     eprintln!(
         "trial {id}: {:?}{} — peak error {:.2}°, settle {}, {} periods at {:.0}× real time; MCAP: {}",

@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicU64, Ordering};
 
-use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::abort::{Abort, AbortCode};
 use crate::boards::BoardOptions;
@@ -121,7 +121,7 @@ pub fn run(
     );
 
     let bar = if opts.progress {
-        ProgressBar::with_draw_target(Some(start.total), ProgressDrawTarget::stderr())
+        crate::progress::bar(start.total)
     } else {
         ProgressBar::hidden()
     };
