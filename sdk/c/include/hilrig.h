@@ -36,6 +36,11 @@
 #include <stddef.h>
 #include <stdbool.h>
 
+// The message set the SDK speaks: version 1. Its boards announce it in `Hello`, so a host
+// never sends them the version-2 commands (a board's own parameters), which the SDK does not
+// answer, as a version-1 board that cannot decode them would not.
+#define HILRIG_PROTOCOL_VERSION 1
+
 // Success.
 #define HILRIG_OK 0
 

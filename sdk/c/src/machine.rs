@@ -24,7 +24,7 @@ use crate::types::HILRIG_TX_CAPACITY as TX_CAPACITY;
 /// The message set the SDK speaks: version 1. Its boards announce it in `Hello`, so a host
 /// never sends them the version-2 commands (a board's own parameters), which the SDK does not
 /// answer, as a version-1 board that cannot decode them would not.
-pub const SDK_PROTOCOL_VERSION: u8 = 1;
+pub const HILRIG_PROTOCOL_VERSION: u8 = 1;
 
 /// Events waiting for `hilrig_poll`. Decoding stops while one waits, so two are the most there
 /// can be: a failsafe trip and the sample that found it.
@@ -243,7 +243,7 @@ pub fn hello_from_info(info: &hilrig_info_t) -> Option<(Hello, ControllerKind)> 
         .into_iter()
         .find(|k| info.controllers & k.bit() != 0)?;
     let hello = Hello {
-        protocol_version: SDK_PROTOCOL_VERSION,
+        protocol_version: HILRIG_PROTOCOL_VERSION,
         firmware_version: info.firmware_version,
         build_hash: info.build_hash,
         board,
