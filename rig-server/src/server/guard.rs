@@ -77,8 +77,10 @@ impl BoardAllowList {
 }
 
 /// Rough size of one period in a trial's MCAP file (zstd chunks), bytes: the largest measured
-/// over the built-in scenarios with realistic sensors, rounded up.
-pub const ARCHIVE_BYTES_PER_PERIOD: u64 = 400;
+/// over the built-in scenarios with realistic sensors, rounded up. With Foxglove's channels
+/// (written every 10 ms, so the most per period at the slowest rate) 474 B at 250 Hz and 432 B
+/// at 1 kHz were measured.
+pub const ARCHIVE_BYTES_PER_PERIOD: u64 = 500;
 
 /// Bounds on what clients may ask for. Defaults fit a small machine; the operator raises them
 /// on the command line.
