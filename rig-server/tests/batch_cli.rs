@@ -508,8 +508,11 @@ fn bifilar_periods_give_j_with_its_uncertainty() {
 #[test]
 fn the_cli_lists_its_choices_completes_them_and_writes_its_manual() {
     let bin = env!("CARGO_BIN_EXE_rig-server");
+    // Unset, so the help shows the variables' names and not the values this run has.
     let help = Command::new(bin)
         .args(["trial", "--help"])
+        .env_remove("HILRIG_QEMU_ELF")
+        .env_remove("HILRIG_OUT")
         .output()
         .unwrap();
     let help = String::from_utf8_lossy(&help.stdout);
