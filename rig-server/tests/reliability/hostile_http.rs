@@ -199,6 +199,10 @@ const ROUTES: &[Route] = &[
         path: "/vendor/uPlot.min.css",
         methods: &[("GET", Input::Page)],
     },
+    Route {
+        path: "/foxglove/hilrig.json",
+        methods: &[("GET", Input::Page)],
+    },
 ];
 
 /// Every method a request is tried with; a route answers the ones it lists with anything but
