@@ -162,7 +162,10 @@ fn a_mask_left_moved_by_a_killed_rig_is_restored_by_the_next_pinned_trial() {
         .unwrap();
     let kept = std::path::PathBuf::from(format!("/run/hilrig/wq-cpumask.{}", rig.id()));
     let deadline = std::time::Instant::now() + std::time::Duration::from_secs(20);
-    while !kept.exists() {
+    // The rig keeps the old mask first, then moves it: wait for both, or the kill can land in
+    // between (the mask not yet moved, nothing to recover).
+    let moved = || std::fs::read_to_string(WQ).is_ok_and(|m| m.trim() == "1");
+    while !(kept.exists() && moved()) {
         if std::time::Instant::now() > deadline || rig.try_wait().unwrap().is_some() {
             let _ = rig.kill();
             let _ = rig.wait();
