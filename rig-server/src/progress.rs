@@ -16,11 +16,6 @@ pub fn bar(len: u64) -> ProgressBar {
     BARS.add(ProgressBar::new(len))
 }
 
-/// Run `f` with the bars cleared (for text written to standard error another way).
-pub fn suspend<R>(f: impl FnOnce() -> R) -> R {
-    BARS.suspend(f)
-}
-
 /// Standard error behind the bars, for `tracing_subscriber::fmt().with_writer(LogWriter)`.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct LogWriter;
