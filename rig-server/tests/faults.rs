@@ -5,10 +5,10 @@
 
 use std::time::Duration;
 
-use hilrig_archive::{Recorder, TrialMetadata, read_trial};
+use hilrig_archive::{EventRecord, PeriodRecord, Recorder, TrialMetadata, read_trial};
 use rig_server::boards::{self, BoardOptions};
 use rig_server::config::{BoardSpec, LinkFaults, TrialConfig};
-use rig_server::engine::{NullSink, TrialControl, TrialStatus, run_trial};
+use rig_server::engine::{NullSink, TrialControl, TrialSink, TrialStatus, run_trial};
 use rig_server::link::InProcessLink;
 use rig_server::trial::ArchiveSink;
 
@@ -28,15 +28,36 @@ fn metadata(id: &str) -> TrialMetadata {
     }
 }
 
-/// Send `signal` to `pid` after `after`.
-fn signal_later(pid: u32, signal: i32, after: Duration) -> std::thread::JoinHandle<()> {
-    std::thread::spawn(move || {
-        std::thread::sleep(after);
-        // SAFETY: kill(2) with a pid we spawned; no memory is touched.
-        unsafe {
-            libc::kill(pid as i32, signal);
+/// A sink that passes everything on and sends `signal` to `pid` when the trial has flown
+/// `at_period` periods: the fault lands mid-trial however fast or slow the machine is.
+struct SignalAt<S> {
+    inner: S,
+    pid: u32,
+    signal: i32,
+    at_period: u64,
+    seen: u64,
+}
+
+impl<S: TrialSink> TrialSink for SignalAt<S> {
+    fn wants_periods(&self) -> bool {
+        true
+    }
+    fn period(&mut self, record: PeriodRecord) {
+        self.seen += 1;
+        if self.seen == self.at_period {
+            // SAFETY: kill(2) with a pid we spawned; no memory is touched.
+            unsafe {
+                libc::kill(self.pid as i32, self.signal);
+            }
         }
-    })
+        self.inner.period(record);
+    }
+    fn event(&mut self, record: EventRecord) {
+        self.inner.event(record);
+    }
+    fn failure(&self) -> Option<String> {
+        self.inner.failure()
+    }
 }
 
 fn fly_virtual_with(
@@ -60,11 +81,16 @@ fn fly_virtual_with(
     let pid = board.pid().expect("the rig started the virtual board");
     let path = dir.join(format!("fault-{signal}.mcap"));
     let recorder = Recorder::create(&path, &metadata("fault")).unwrap();
-    let killer = signal_later(pid, signal, Duration::from_millis(600));
-    let mut sink = ArchiveSink {
-        recorder: recorder.handle(),
-        live: None,
-        error: None,
+    let mut sink = SignalAt {
+        inner: ArchiveSink {
+            recorder: recorder.handle(),
+            live: None,
+            error: None,
+        },
+        pid,
+        signal,
+        at_period: 600,
+        seen: 0,
     };
     let report = run_trial(
         &spec,
@@ -72,7 +98,6 @@ fn fly_virtual_with(
         &TrialControl::default(),
         &mut sink,
     );
-    killer.join().unwrap();
     if signal == libc::SIGSTOP {
         // SAFETY: as above.
         unsafe {
