@@ -12,11 +12,14 @@ use std::process::{Command, ExitCode};
 use std::time::Instant;
 
 const TARGET: &str = "thumbv7em-none-eabihf";
-/// Debian packages the suite needs and the program each one provides.
+/// Debian packages the suite needs and what each one provides: a program on `PATH`, or (an
+/// absolute path) a file.
 const DEBIAN_PACKAGES: &[(&str, &str)] = &[
     ("qemu-system-arm", "qemu-system-arm"),
     ("chromium", "chromium"),
     ("gcc-arm-none-eabi", "arm-none-eabi-gcc"),
+    // The C library of the STM32 C board (`math.h`); only a Recommends of the compiler.
+    ("libnewlib-arm-none-eabi", "/usr/lib/arm-none-eabi/include/math.h"),
     ("make", "make"),
     ("gcc", "cc"),
 ];
@@ -78,6 +81,9 @@ fn run(cmd: &mut Command) -> Result {
 }
 
 fn have(program: &str) -> bool {
+    if program.starts_with('/') {
+        return Path::new(program).exists();
+    }
     Command::new("sh")
         .args(["-c", &format!("command -v {program}")])
         .output()
