@@ -124,6 +124,7 @@ pub fn open(spec: &BoardSpec, opts: &BoardOptions) -> anyhow::Result<OpenBoard> 
             spawn_program(program, args, opts.realtime_board).context("starting the virtual board")
         }
         BoardSpec::Exec { program, args } => spawn_program(program, args, false),
+        BoardSpec::Betaflight { elf, cli } => open_betaflight(elf, cli, opts),
         BoardSpec::Serial { path, baud } => Ok(OpenBoard {
             link: Box::new(SerialLink::open(path, *baud)?),
             qemu: None,
@@ -419,6 +420,37 @@ impl Link for ProgramLink {
 /// pseudo-terminal (`isatty` is true for both; every byte crosses untouched) and the rig on the
 /// slave side, exactly as a serial port; its standard error is captured. With `realtime`, the
 /// program (ours: the virtual board) gets SCHED_FIFO one step below the trial thread.
+/// How long Betaflight SITL may take from start until it would arm: provisioning, its boot
+/// grace time (~4 s) and the rest of its arming checks.
+const BETAFLIGHT_READY: Duration = Duration::from_secs(45);
+
+/// The bridge (`rig-server board-betaflight`) as a board program, once Betaflight would arm:
+/// the bridge says `Hello` only then, so the trial's own handshake finds it ready.
+fn open_betaflight(elf: &str, cli: &[String], opts: &BoardOptions) -> anyhow::Result<OpenBoard> {
+    let mut args = vec![
+        "board-betaflight".to_string(),
+        "--sitl".to_string(),
+        elf.to_string(),
+    ];
+    // `--cli=LINE`: a line that starts with '-' stays a value.
+    args.extend(cli.iter().map(|l| format!("--cli={l}")));
+    let rig = opts.rig_binary.display().to_string();
+    let mut board = spawn_program(&rig, &args, opts.realtime_board)
+        .context("starting the Betaflight bridge")?;
+    let hello = crate::session::Session::new(board.link.as_mut()).handshake(BETAFLIGHT_READY);
+    match hello {
+        Ok(_) => Ok(board),
+        Err(e) => {
+            let note = board
+                .exit_note(Duration::from_millis(500))
+                .unwrap_or_else(|| {
+                    format!("no Hello within {} s ({e})", BETAFLIGHT_READY.as_secs())
+                });
+            Err(anyhow!("betaflight: {note}"))
+        }
+    }
+}
+
 fn spawn_program(program: &str, args: &[String], realtime: bool) -> anyhow::Result<OpenBoard> {
     let what = format!(
         "board program {}",

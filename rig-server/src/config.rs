@@ -63,6 +63,11 @@ pub struct TrialConfig {
     /// `--param omega_n=15`. Those left out are set to the board's announced defaults.
     #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
     pub params: BTreeMap<String, f64>,
+    /// Betaflight CLI commands for a `betaflight:` board, one per entry, applied after the
+    /// bridge's own (mixer, modes) and saved before SITL starts: a PID tune, rates, filters
+    /// (`["set p_roll = 60", "set angle_limit = 45"]`).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub betaflight_cli: Vec<String>,
     /// Faults injected on the host side of the link.
     #[serde(default)]
     pub link_faults: LinkFaults,
@@ -147,6 +152,14 @@ pub enum BoardSpec {
         /// Its arguments.
         args: Vec<String>,
     },
+    /// Betaflight's SITL build (`betaflight:ELF`), behind the rig's bridge: stock Betaflight
+    /// flying the plant in real time (docs/betaflight.md).
+    Betaflight {
+        /// The SITL binary.
+        elf: String,
+        /// The trial's Betaflight CLI lines (`betaflight_cli`), after the bridge's own.
+        cli: Vec<String>,
+    },
     /// A serial port.
     Serial {
         /// Device path.
@@ -165,7 +178,7 @@ impl BoardSpec {
     /// Parse the `board` field.
     pub fn parse(s: &str) -> Result<Self, String> {
         let allowed = "allowed: virtual, in-process, qemu, qemu:ELF, exec:PROGRAM [ARGS...], \
-                       serial:PATH[@BAUD], tcp:HOST:PORT";
+                       betaflight:SITL_ELF, serial:PATH[@BAUD], tcp:HOST:PORT";
         match s {
             "virtual" => Ok(Self::Virtual),
             "in-process" => Ok(Self::InProcess),
@@ -176,6 +189,14 @@ impl BoardSpec {
                         return Err(format!("{s:?} names no image; {allowed}"));
                     }
                     Ok(Self::QemuElf { elf: elf.into() })
+                } else if let Some(elf) = s.strip_prefix("betaflight:") {
+                    if elf.trim().is_empty() {
+                        return Err(format!("{s:?} names no SITL binary; {allowed}"));
+                    }
+                    Ok(Self::Betaflight {
+                        elf: elf.into(),
+                        cli: Vec::new(),
+                    })
                 } else if let Some(command) = s.strip_prefix("exec:") {
                     let words = shlex::split(command).ok_or_else(|| {
                         format!("{s:?}: unbalanced quotes or a trailing backslash in the command")
@@ -228,7 +249,7 @@ impl BoardSpec {
             | Self::Qemu
             | Self::QemuElf { .. }
             | Self::Exec { .. } => Timing::Lockstep,
-            Self::Serial { .. } | Self::Tcp { .. } => Timing::RealTime,
+            Self::Serial { .. } | Self::Tcp { .. } | Self::Betaflight { .. } => Timing::RealTime,
         }
     }
 }
@@ -249,6 +270,7 @@ impl fmt::Display for BoardSpec {
                     Err(_) => write!(f, "exec:{program} {}", args.join(" ")),
                 }
             }
+            Self::Betaflight { elf, .. } => write!(f, "betaflight:{elf}"),
             Self::Serial { path, baud } => write!(f, "serial:{path}@{baud}"),
             Self::Tcp { addr } => write!(f, "tcp:{addr}"),
         }
@@ -453,6 +475,11 @@ impl TrialConfig {
                 params.extend(self.params);
                 params
             },
+            betaflight_cli: if self.betaflight_cli.is_empty() {
+                base.betaflight_cli
+            } else {
+                self.betaflight_cli
+            },
             link_faults: if self.link_faults == LinkFaults::default() {
                 base.link_faults
             } else {
@@ -475,12 +502,28 @@ impl TrialConfig {
         };
         let controllers: Vec<(&str, ControllerKind)> =
             ControllerKind::ALL.iter().map(|k| (k.name(), *k)).collect();
+        let betaflight = matches!(board, BoardSpec::Betaflight { .. });
         let controller = c.choice(
             "controller",
             self.controller.as_deref(),
-            ControllerKind::Clf,
+            if betaflight {
+                ControllerKind::Board
+            } else {
+                ControllerKind::Clf
+            },
             &controllers,
         );
+        if betaflight && controller != ControllerKind::Board {
+            c.bad(
+                "controller",
+                format!(
+                    "{}: a betaflight board flies Betaflight's own controller; use board \
+                     (the default for it)",
+                    controller.name()
+                ),
+            );
+        }
+        let board = check_betaflight_cli(&mut c, board, &self.betaflight_cli);
 
         let d = firmware_core::defaults::clf();
         let clf = ClfParams {
@@ -644,6 +687,20 @@ impl TrialConfig {
             c.bad("link_faults", "drop_pct + corrupt_pct exceeds 100");
         }
 
+        if betaflight {
+            if timing != Timing::RealTime {
+                c.bad(
+                    "timing",
+                    "a betaflight board runs on the wall clock (stock SITL): realtime only",
+                );
+            }
+            if ideal_actuators {
+                c.bad(
+                    "actuators",
+                    "a betaflight board commands motors, not torques: realistic only",
+                );
+            }
+        }
         let params = check_params(&mut c, &self.params, controller);
 
         let vehicle = match &self.vehicle {
@@ -681,6 +738,62 @@ impl TrialConfig {
             link_faults: f,
             vehicle,
         })
+    }
+}
+
+/// Longest Betaflight CLI line, and most lines, a trial may give.
+const BETAFLIGHT_CLI_MAX: (usize, usize) = (200, 200);
+
+/// A `betaflight:` board with the trial's CLI lines; lines for any other board are an error.
+fn check_betaflight_cli(c: &mut Checker, board: BoardSpec, lines: &[String]) -> BoardSpec {
+    match board {
+        BoardSpec::Betaflight { elf, .. } => {
+            if lines.len() > BETAFLIGHT_CLI_MAX.1 {
+                c.bad(
+                    "betaflight_cli",
+                    format!("{} lines; at most {}", lines.len(), BETAFLIGHT_CLI_MAX.1),
+                );
+            }
+            for (i, line) in lines.iter().enumerate() {
+                let field = format!("betaflight_cli[{i}]");
+                let word = line.split_whitespace().next().unwrap_or("");
+                if line.trim().is_empty() {
+                    c.bad(&field, "an empty line");
+                } else if line.len() > BETAFLIGHT_CLI_MAX.0 || line.contains(['\n', '\r', '\0']) {
+                    c.bad(
+                        &field,
+                        format!(
+                            "one Betaflight CLI command of at most {} characters, without \
+                             line breaks",
+                            BETAFLIGHT_CLI_MAX.0
+                        ),
+                    );
+                } else if ["save", "exit", "defaults", "bl", "dfu", "msc"]
+                    .contains(&word.to_ascii_lowercase().as_str())
+                {
+                    c.bad(
+                        &field,
+                        format!(
+                            "{word:?} is the rig's to give (it saves last); allowed: set, \
+                                 mixer, aux, rateprofile, profile, feature, map and the like"
+                        ),
+                    );
+                }
+            }
+            BoardSpec::Betaflight {
+                elf,
+                cli: lines.to_vec(),
+            }
+        }
+        other => {
+            if !lines.is_empty() {
+                c.bad(
+                    "betaflight_cli",
+                    format!("only for a betaflight:SITL_ELF board, not {other}"),
+                );
+            }
+            other
+        }
     }
 }
 

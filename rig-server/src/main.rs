@@ -63,6 +63,10 @@ enum Cmd {
     /// Run the virtual board (firmware/core on the host) on a pty, TCP or stdio.
     #[command(hide = true)]
     BoardVirtual(firmware_virtual::Args),
+    /// Run the Betaflight bridge: a board program that flies Betaflight SITL (what
+    /// `--board betaflight:ELF` starts).
+    #[command(hide = true)]
+    BoardBetaflight(betaflight_bridge::Args),
     /// Print a trial's decimated series as JSON (the server runs this for `/series`).
     #[command(hide = true)]
     ArchiveSeries(ArchiveSeriesArgs),
@@ -157,6 +161,10 @@ struct TrialArgs {
     /// a name the board does not have is an error that lists the ones it has.
     #[arg(long = "param", value_name = "NAME=VALUE", value_parser = parse_param)]
     params: Vec<(String, f64)>,
+    /// With `--board betaflight:ELF`: one Betaflight CLI command, applied after the rig's own
+    /// and saved before SITL starts (`--betaflight-cli 'set p_roll = 60'`); repeat for more.
+    #[arg(long = "betaflight-cli", value_name = "LINE")]
+    betaflight_cli: Vec<String>,
     /// CLF δ.
     #[arg(long)]
     clf_delta: Option<f32>,
@@ -295,6 +303,7 @@ impl TrialArgs {
         over.clf.delta = self.clf_delta;
         over.clf.rho = self.clf_rho.clone();
         over.params = self.params.iter().cloned().collect();
+        over.betaflight_cli = self.betaflight_cli.clone();
         let f = base.link_faults;
         over.link_faults = LinkFaults {
             drop_pct: self.drop_pct.unwrap_or(f.drop_pct),
@@ -376,6 +385,9 @@ fn main() -> ExitCode {
         Some(Cmd::Calibrate(cmd)) => calibrate_cmd::run(cmd),
         Some(Cmd::ArchiveSeries(args)) => archive_series(args),
         Some(Cmd::BoardVirtual(args)) => firmware_virtual::run(args).map(|()| ExitCode::SUCCESS),
+        Some(Cmd::BoardBetaflight(args)) => {
+            betaflight_bridge::run(args).map(|()| ExitCode::SUCCESS)
+        }
         Some(Cmd::Serve(args)) => rig_server::server::serve(args).map(|()| ExitCode::SUCCESS),
         None => default_job(),
     };

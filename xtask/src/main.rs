@@ -19,7 +19,10 @@ const DEBIAN_PACKAGES: &[(&str, &str)] = &[
     ("chromium", "chromium"),
     ("gcc-arm-none-eabi", "arm-none-eabi-gcc"),
     // The C library of the STM32 C board (`math.h`); only a Recommends of the compiler.
-    ("libnewlib-arm-none-eabi", "/usr/lib/arm-none-eabi/include/math.h"),
+    (
+        "libnewlib-arm-none-eabi",
+        "/usr/lib/arm-none-eabi/include/math.h",
+    ),
     ("make", "make"),
     ("gcc", "cc"),
 ];

@@ -1,0 +1,754 @@
+//! The board side: the hilrig protocol on the rig's link, Betaflight SITL behind it.
+//!
+//! Each `Imu` or `State` frame becomes one flight-dynamics packet; the motor packet SITL sends
+//! back becomes the `Actuators` answer. SITL runs on the wall clock, so the bridge never waits
+//! long for it: it answers with the freshest motor packet that came within 0.75 of a period
+//! (or late, since the last answer), and answers nothing when none came — the rig counts that
+//! period as a miss and holds the previous command. Between trials, and before the first, the
+//! bridge feeds SITL a level, still vehicle at 1 kHz itself, as a simulator does, and RC at
+//! 100 Hz throughout.
+
+use std::fs::File;
+use std::io::{Read, Write};
+use std::os::fd::AsFd;
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result, bail};
+use nix::poll::{PollFd, PollFlags, PollTimeout, poll};
+use protocol::{
+    Actuators, BoardFrame, BoardKind, Command, CommandFrame, ControllerInfo, ControllerKind,
+    Decoder, Hello, HostFrame, Log, LogLevel, MAX_WIRE, NackReason, Outcome, QuatVec, SensorScale,
+    Status, VehicleParams, short_string,
+};
+
+use crate::fdm::{self, Fdm, channel};
+use crate::msp;
+use crate::sitl::Sitl;
+
+const IDLE_PERIOD: Duration = Duration::from_millis(1);
+/// Without a host frame for this long, the bridge feeds SITL itself.
+const IDLE_AFTER: Duration = Duration::from_millis(20);
+const RC_PERIOD: Duration = Duration::from_millis(10);
+const STATUS_PERIOD: Duration = Duration::from_millis(50);
+const ATTITUDE_PERIOD: Duration = Duration::from_millis(10);
+/// How long Betaflight may take from start until it would arm (its boot grace is ~4 s).
+const READY_TIMEOUT: Duration = Duration::from_secs(30);
+/// How long Betaflight may take to arm once AUX1 is high (the rig waits 500 ms for the Ack).
+const ARM_TIMEOUT: Duration = Duration::from_millis(400);
+/// How long after a sample the bridge waits for SITL's motor packet, in periods (the rig waits
+/// until 0.9 of the period from its start).
+const REPLY_BUDGET: f64 = 0.75;
+/// Betaflight's motor output when armed at zero throttle.
+const MOTOR_IDLE: f64 = 0.055;
+
+/// What the bridge says in its `Hello`.
+pub fn hello() -> Hello {
+    Hello {
+        protocol_version: protocol::PROTOCOL_VERSION,
+        firmware_version: [0, 1, 0],
+        build_hash: 0,
+        board: BoardKind::Virtual,
+        controllers: ControllerKind::Board.bit(),
+    }
+}
+
+/// The RC throttle (µs) at which Betaflight's motors turn the rotors at hover speed, through an
+/// ESC that maps its 0..1 linearly onto 0..`rpm_max`.
+pub fn hover_throttle_us(v: &VehicleParams) -> u16 {
+    let hover_rpm = (f64::from(v.mass_kg) * 9.81 / (4.0 * f64::from(v.kappa1))).sqrt();
+    let m = hover_rpm / f64::from(v.rpm_max);
+    let us = 1000.0 + 1000.0 * (m - MOTOR_IDLE) / (1.0 - MOTOR_IDLE);
+    us.round().clamp(1000.0, 2000.0) as u16
+}
+
+/// Rotor speeds (rpm) for Betaflight motor values in the rig's order.
+pub fn rotor_rpm(v: &VehicleParams, m: [f32; 4]) -> [f64; 4] {
+    m.map(|x| f64::from(x.clamp(0.0, 1.0)) * f64::from(v.rpm_max))
+}
+
+/// The rig's PWM field for a rotor speed, by the vehicle's PWM law.
+pub fn pwm_counts(v: &VehicleParams, rpm: f64) -> u16 {
+    let pct = f64::from(v.pwm_slope) * rpm + f64::from(v.pwm_intercept);
+    (pct / 100.0 * 65535.0).round().clamp(0.0, 65535.0) as u16
+}
+
+/// The body torque four rotor speeds make on the rig's '+' vehicle, N·m.
+pub fn torque(v: &VehicleParams, w: [f64; 4]) -> [f64; 3] {
+    let s = w.map(|x| x * x);
+    let lk = f64::from(v.arm_m) * f64::from(v.kappa1);
+    [
+        lk * (s[3] - s[1]),
+        lk * (s[2] - s[0]),
+        f64::from(v.kappa2) * (-s[0] + s[1] - s[2] + s[3]),
+    ]
+}
+
+/// Betaflight's attitude estimate as a rig quaternion (body FLU → world NWU, ZYX Euler).
+pub fn estimate_quat(a: &msp::Attitude) -> [f64; 4] {
+    let roll = a.roll_deg.to_radians();
+    // Betaflight's pitch is positive nose up; the rig's, about its y (left), nose down.
+    let pitch = -a.pitch_deg.to_radians();
+    // Heading clockwise from north; the rig's yaw counter-clockwise from its x (north).
+    let yaw = -a.heading_deg.to_radians();
+    let (sr, cr) = (roll / 2.0).sin_cos();
+    let (sp, cp) = (pitch / 2.0).sin_cos();
+    let (sy, cy) = (yaw / 2.0).sin_cos();
+    [
+        cy * cp * cr + sy * sp * sr,
+        cy * cp * sr - sy * sp * cr,
+        cy * sp * cr + sy * cp * sr,
+        sy * cp * cr - cy * sp * sr,
+    ]
+}
+
+/// Integrate `q` by body rate `omega` over `dt` (for the synthetic magnetometer on `Imu` frames).
+fn integrate(q: [f64; 4], omega: [f64; 3], dt: f64) -> [f64; 4] {
+    let n = (omega[0] * omega[0] + omega[1] * omega[1] + omega[2] * omega[2]).sqrt();
+    if n * dt < 1e-12 {
+        return q;
+    }
+    let (s, c) = (n * dt / 2.0).sin_cos();
+    let d = [c, omega[0] / n * s, omega[1] / n * s, omega[2] / n * s];
+    let r = fdm::quat_mul(q, d);
+    let norm = r.iter().map(|x| x * x).sum::<f64>().sqrt();
+    r.map(|x| x / norm)
+}
+
+/// The bridge's state.
+struct Bridge {
+    sitl: Option<Sitl>,
+    input: File,
+    output: File,
+    decoder: Decoder<HostFrame>,
+    msp: msp::Parser,
+    status: Option<msp::Status>,
+    attitude: Option<msp::Attitude>,
+    ready: bool,
+    armed: bool,
+    failsafe: bool,
+    estop: bool,
+    bf_disarm_noted: bool,
+    vehicle: VehicleParams,
+    scale: SensorScale,
+    failsafe_ms: u16,
+    channels: [u16; 16],
+    /// The FDM clock: the time of the last packet sent, and when it was sent.
+    fdm_time: f64,
+    fdm_wall: Instant,
+    /// Host sim time → FDM time, set at a trial's first frame.
+    offset: Option<f64>,
+    last_frame: Option<Instant>,
+    last_t_us: Option<u32>,
+    dt: f64,
+    q_mag: [f64; 4],
+    /// A motor packet not yet given to the rig.
+    late: Option<[f32; 4]>,
+    last_motors: [f32; 4],
+    next_idle: Instant,
+    next_rc: Instant,
+    next_status: Instant,
+    next_attitude: Instant,
+    started: Instant,
+    answered: u64,
+    unanswered: u64,
+}
+
+fn default_vehicle() -> VehicleParams {
+    // The rig always sends its vehicle before arming; these only stand until it does.
+    VehicleParams {
+        inertia_kg_m2: [1.0e-3; 3],
+        mass_kg: 0.308,
+        arm_m: 0.085,
+        kappa1: 5.05e-9,
+        kappa2: 1.0e-10,
+        rpm_min: 0.0,
+        rpm_max: 17_300.0,
+        pwm_slope: 1.0e-3,
+        pwm_intercept: 5.0,
+    }
+}
+
+impl Bridge {
+    fn send(&mut self, frame: &BoardFrame) -> Result<()> {
+        let mut buf = [0u8; MAX_WIRE];
+        let n = protocol::encode(frame, &mut buf).context("encoding a frame")?;
+        self.output
+            .write_all(&buf[..n])
+            .context("writing to the rig")?;
+        Ok(())
+    }
+
+    fn log(&mut self, level: LogLevel, text: &str) -> Result<()> {
+        eprintln!("betaflight: {text}");
+        self.send(&BoardFrame::Log(Log::new(level, text)))
+    }
+
+    fn sitl(&mut self) -> Option<&mut Sitl> {
+        self.sitl.as_mut()
+    }
+
+    fn send_rc(&mut self) -> Result<()> {
+        let t = self.fdm_time + self.fdm_wall.elapsed().as_secs_f64();
+        let bytes = fdm::encode_rc(t, &self.channels);
+        if let Some(s) = self.sitl() {
+            s.send_rc(&bytes).context("sending RC to SITL")?;
+        }
+        self.next_rc = Instant::now() + RC_PERIOD;
+        Ok(())
+    }
+
+    fn send_fdm(&mut self, packet: &Fdm) -> Result<()> {
+        self.fdm_time = packet.time_s;
+        self.fdm_wall = Instant::now();
+        let bytes = packet.encode();
+        if let Some(s) = self.sitl() {
+            s.send_state(&bytes)
+                .context("sending flight dynamics to SITL")?;
+        }
+        Ok(())
+    }
+
+    fn idle_fdm(&mut self) -> Result<()> {
+        let t = self.fdm_time + self.fdm_wall.elapsed().as_secs_f64();
+        let level = [1.0, 0.0, 0.0, 0.0];
+        let p = Fdm::from_rig(t, level, [0.0; 3], fdm::specific_force(level, fdm::G));
+        self.send_fdm(&p)?;
+        self.next_idle = Instant::now() + IDLE_PERIOD;
+        Ok(())
+    }
+
+    /// Take every motor packet waiting; the newest one is kept.
+    fn drain_motors(&mut self) -> Result<Option<[f32; 4]>> {
+        let Some(s) = self.sitl.as_mut() else {
+            return Ok(None);
+        };
+        let mut buf = [0u8; 64];
+        let mut newest = None;
+        loop {
+            match s.motors.recv(&mut buf) {
+                Ok(n) => {
+                    if let Some(m) = fdm::decode_servo(&buf[..n]) {
+                        newest = Some(fdm::rig_motors(m));
+                    }
+                }
+                Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => break,
+                Err(e) if e.kind() == std::io::ErrorKind::ConnectionRefused => {}
+                Err(e) => return Err(e).context("reading motor packets"),
+            }
+        }
+        Ok(newest)
+    }
+
+    fn poll_msp(&mut self) -> Result<()> {
+        let now = Instant::now();
+        let armed = self.armed;
+        let Some(s) = self.sitl.as_mut() else {
+            return Ok(());
+        };
+        if now >= self.next_status {
+            s.msp_request(&msp::request(msp::MSP_STATUS))
+                .context("writing to Betaflight's MSP port")?;
+            self.next_status = now + STATUS_PERIOD;
+        }
+        if armed && now >= self.next_attitude {
+            s.msp_request(&msp::request(msp::MSP_ATTITUDE))
+                .context("writing to Betaflight's MSP port")?;
+            self.next_attitude = now + ATTITUDE_PERIOD;
+        }
+        let bytes = s.msp_read().context("reading Betaflight's MSP port")?;
+        for reply in self.msp.feed(&bytes) {
+            match reply.command {
+                msp::MSP_STATUS => self.status = msp::Status::parse(&reply.payload),
+                msp::MSP_ATTITUDE => self.attitude = msp::Attitude::parse(&reply.payload),
+                _ => {}
+            }
+        }
+        Ok(())
+    }
+
+    /// The periodic work: idle packets, RC, MSP, the failsafe, SITL's health.
+    fn tick(&mut self) -> Result<()> {
+        let now = Instant::now();
+        let feeding = self.last_frame.is_some_and(|t| now - t < IDLE_AFTER);
+        if !feeding {
+            self.offset = None;
+            if now >= self.next_idle {
+                self.idle_fdm()?;
+            }
+        }
+        if now >= self.next_rc {
+            self.send_rc()?;
+        }
+        self.poll_msp()?;
+        if self.armed
+            && self
+                .last_frame
+                .is_some_and(|t| now - t > Duration::from_millis(u64::from(self.failsafe_ms)))
+        {
+            self.disarm()?;
+            self.failsafe = true;
+            self.log(LogLevel::Warn, "failsafe: no frame from the rig; disarmed")?;
+        }
+        if let Some(st) = self.status
+            && self.armed
+            && !st.armed
+            && self.last_frame.is_some()
+            && !self.bf_disarm_noted
+        {
+            self.bf_disarm_noted = true;
+            let flags = msp::flag_names(st.arming_disable).join(", ");
+            self.log(
+                LogLevel::Warn,
+                &format!("Betaflight disarmed itself (flags: {flags})"),
+            )?;
+        }
+        if let Some(s) = self.sitl.as_mut()
+            && let Some(how) = s.exited()
+        {
+            bail!(
+                "Betaflight SITL exited ({how}); it said: {}",
+                crate::sitl::log_tail(s.dir(), 5)
+            );
+        }
+        Ok(())
+    }
+
+    fn disarm(&mut self) -> Result<()> {
+        self.channels[channel::ARM] = 1000;
+        self.channels[channel::THROTTLE] = 1000;
+        self.armed = false;
+        self.send_rc()
+    }
+
+    fn arm(&mut self) -> Result<bool> {
+        self.channels[channel::THROTTLE] = 1000;
+        self.channels[channel::ARM] = 2000;
+        self.send_rc()?;
+        let until = Instant::now() + ARM_TIMEOUT;
+        self.next_status = Instant::now();
+        self.status = None;
+        while Instant::now() < until {
+            self.tick_idle_only()?;
+            if self.status.is_some_and(|s| s.armed) {
+                self.channels[channel::THROTTLE] = hover_throttle_us(&self.vehicle);
+                self.armed = true;
+                self.failsafe = false;
+                self.bf_disarm_noted = false;
+                self.q_mag = [1.0, 0.0, 0.0, 0.0];
+                self.send_rc()?;
+                eprintln!(
+                    "betaflight: armed; throttle {} µs (hover)",
+                    self.channels[channel::THROTTLE]
+                );
+                return Ok(true);
+            }
+            std::thread::sleep(Duration::from_micros(500));
+        }
+        self.channels[channel::ARM] = 1000;
+        self.send_rc()?;
+        let flags = self
+            .status
+            .map(|s| msp::flag_names(s.arming_disable).join(", "))
+            .unwrap_or_else(|| "no MSP status".into());
+        self.log(
+            LogLevel::Error,
+            &format!("Betaflight did not arm; flags: {flags}"),
+        )?;
+        Ok(false)
+    }
+
+    /// [`Bridge::tick`] while the rig waits for an answer (no host frames are read).
+    fn tick_idle_only(&mut self) -> Result<()> {
+        let now = Instant::now();
+        if now >= self.next_idle {
+            self.idle_fdm()?;
+        }
+        if now >= self.next_rc {
+            self.send_rc()?;
+        }
+        self.poll_msp()
+    }
+
+    fn command(&mut self, c: CommandFrame) -> Result<()> {
+        let id = c.id;
+        let nack = |reason| BoardFrame::Nack { id, reason };
+        let reply = match c.command {
+            Command::Ping => {
+                self.send(&BoardFrame::Hello(hello()))?;
+                return Ok(());
+            }
+            Command::Arm if self.estop => nack(NackReason::EstopLatched),
+            Command::Arm if self.sitl.is_none() => {
+                self.log(
+                    LogLevel::Error,
+                    "Betaflight was stopped by the emergency stop; a new trial starts it again",
+                )?;
+                return Ok(());
+            }
+            Command::Arm => {
+                if self.arm()? {
+                    BoardFrame::Ack { id }
+                } else {
+                    return Ok(());
+                }
+            }
+            Command::Disarm | Command::Reset => {
+                self.disarm()?;
+                BoardFrame::Ack { id }
+            }
+            Command::EmergencyStop => {
+                self.disarm()?;
+                self.estop = true;
+                if let Some(mut s) = self.sitl.take() {
+                    s.stop();
+                }
+                eprintln!("betaflight: emergency stop: disarmed and SITL stopped");
+                BoardFrame::Ack { id }
+            }
+            Command::ClearEmergencyStop => {
+                self.estop = false;
+                BoardFrame::Ack { id }
+            }
+            Command::SelectController(ControllerKind::Board) => BoardFrame::Ack { id },
+            Command::SelectController(_) => nack(NackReason::UnknownController),
+            Command::SetVehicle(v) => {
+                self.vehicle = v;
+                BoardFrame::Ack { id }
+            }
+            Command::SetSensorScale(s) => {
+                self.scale = s;
+                BoardFrame::Ack { id }
+            }
+            Command::SetFailsafe { timeout_ms } => {
+                self.failsafe_ms = timeout_ms;
+                BoardFrame::Ack { id }
+            }
+            Command::DescribeController => {
+                self.send(&BoardFrame::Controller(ControllerInfo {
+                    name: short_string("betaflight"),
+                    params: 0,
+                }))?;
+                BoardFrame::Ack { id }
+            }
+            Command::DescribeParam(i) | Command::SetParam { index: i, .. } => {
+                nack(NackReason::UnknownParam(i))
+            }
+            // Gains of the rig's own laws and its estimator: Betaflight has its own.
+            Command::SetClf(_) | Command::SetPid(_) | Command::SetEstimator(_) => {
+                BoardFrame::Ack { id }
+            }
+        };
+        self.send(&reply)
+    }
+
+    fn sample(
+        &mut self,
+        seq: u16,
+        t_us: u32,
+        omega: [f64; 3],
+        accel: [f64; 3],
+        q: Option<[f64; 4]>,
+    ) -> Result<()> {
+        let now = Instant::now();
+        if let Some(last) = self.last_t_us {
+            let d = f64::from(t_us.wrapping_sub(last)) * 1e-6;
+            if d > 0.0 && d < 0.1 {
+                self.dt = d;
+            }
+        }
+        self.last_t_us = Some(t_us);
+        self.last_frame = Some(now);
+        let t = f64::from(t_us) * 1e-6;
+        let offset = match self.offset {
+            Some(o) => o,
+            None => {
+                let o = self.fdm_time + self.fdm_wall.elapsed().as_secs_f64() - t;
+                self.offset = Some(o);
+                o
+            }
+        };
+        let q_mag = match q {
+            Some(q) => q,
+            None => {
+                self.q_mag = integrate(self.q_mag, omega, self.dt);
+                self.q_mag
+            }
+        };
+        let time = (offset + t).max(self.fdm_time + 1e-6);
+        let late = self.drain_motors()?.or(self.late.take());
+        if self.sitl.is_some() {
+            self.send_fdm(&Fdm::from_rig(time, q_mag, omega, accel))?;
+        }
+        let deadline = now + Duration::from_secs_f64(self.dt * REPLY_BUDGET);
+        let mut fresh = None;
+        while fresh.is_none() && self.sitl.is_some() {
+            let left = deadline.saturating_duration_since(Instant::now());
+            if left.is_zero() {
+                break;
+            }
+            let ready = {
+                let s = self.sitl.as_ref().map(|s| s.motors.as_fd());
+                let Some(fd) = s else { break };
+                let mut fds = [PollFd::new(fd, PollFlags::POLLIN)];
+                let ms = PollTimeout::try_from(left.as_millis().max(1) as u64)
+                    .unwrap_or(PollTimeout::MAX);
+                // Sub-millisecond waits spin on the non-blocking socket instead.
+                if left < Duration::from_millis(1) {
+                    true
+                } else {
+                    poll(&mut fds, ms).context("waiting for a motor packet")? > 0
+                }
+            };
+            if ready {
+                fresh = self.drain_motors()?;
+            }
+        }
+        let motors = if self.estop || self.sitl.is_none() {
+            Some([0.0; 4])
+        } else {
+            fresh.or(late)
+        };
+        let Some(m) = motors else {
+            self.unanswered += 1;
+            return Ok(());
+        };
+        self.answered += 1;
+        self.last_motors = m;
+        let v = self.vehicle;
+        let w = rotor_rpm(&v, m);
+        let tau = torque(&v, w);
+        let bf_armed = self.status.is_none_or(|s| s.armed);
+        let mut flags = 0;
+        if self.armed && bf_armed {
+            flags |= Status::ARMED;
+        }
+        if self.failsafe {
+            flags |= Status::FAILSAFE;
+        }
+        if self.estop {
+            flags |= Status::ESTOP_LATCHED;
+        }
+        if m.iter().any(|&x| x >= 0.999) {
+            flags |= Status::SATURATED;
+        }
+        let q_est = self
+            .attitude
+            .map(|a| estimate_quat(&a).map(|x| x as f32))
+            .unwrap_or([1.0, 0.0, 0.0, 0.0]);
+        self.send(&BoardFrame::Actuators(Actuators {
+            seq,
+            pwm: w.map(|x| pwm_counts(&v, x)),
+            status: Status::new(flags, ControllerKind::Board),
+            torque_nm: tau.map(|x| x as f32),
+            dhat_nm: [0.0; 3],
+            q_est: QuatVec::from_quat(q_est),
+            cycles: 0,
+        }))
+    }
+
+    fn frame(&mut self, f: HostFrame) -> Result<()> {
+        match f {
+            // Until Betaflight would arm, the bridge is still booting: it answers nothing.
+            _ if !self.ready => Ok(()),
+            HostFrame::Command(c) => self.command(c),
+            HostFrame::Imu(imu) => {
+                let g = f64::from(self.scale.gyro_dps) / 32768.0 * std::f64::consts::PI / 180.0;
+                let a = f64::from(self.scale.accel_g) / 32768.0 * fdm::G;
+                let omega = imu.gyro.map(|c| f64::from(c) * g);
+                let accel = imu.accel.map(|c| f64::from(c) * a);
+                self.sample(imu.seq, imu.t_us, omega, accel, None)
+            }
+            HostFrame::State(s) => {
+                let q = s.q.map(f64::from);
+                let omega = s.omega_rad_s.map(f64::from);
+                let accel = fdm::specific_force(q, fdm::G);
+                self.sample(s.seq, s.t_us, omega, accel, Some(q))
+            }
+        }
+    }
+}
+
+/// Run the bridge: start SITL, wait until it would arm, then serve the rig on `input`/`output`
+/// until the link closes.
+pub fn serve(sitl: Sitl, input: File, output: File) -> Result<()> {
+    let now = Instant::now();
+    let mut channels = [1500u16; 16];
+    channels[channel::THROTTLE] = 1000;
+    channels[channel::ARM] = 1000;
+    channels[channel::ANGLE] = 2000;
+    let mut b = Bridge {
+        sitl: Some(sitl),
+        input,
+        output,
+        decoder: Decoder::new(),
+        msp: msp::Parser::default(),
+        status: None,
+        attitude: None,
+        ready: false,
+        armed: false,
+        failsafe: false,
+        estop: false,
+        bf_disarm_noted: false,
+        vehicle: default_vehicle(),
+        scale: SensorScale {
+            gyro_dps: 2000,
+            accel_g: 16,
+        },
+        failsafe_ms: 50,
+        channels,
+        fdm_time: 0.0,
+        fdm_wall: now,
+        offset: None,
+        last_frame: None,
+        last_t_us: None,
+        dt: 1e-3,
+        q_mag: [1.0, 0.0, 0.0, 0.0],
+        late: None,
+        last_motors: [0.0; 4],
+        next_idle: now,
+        next_rc: now,
+        next_status: now,
+        next_attitude: now,
+        started: now,
+        answered: 0,
+        unanswered: 0,
+    };
+    let mut buf = [0u8; 512];
+    let mut last_flags = None;
+    loop {
+        if !b.ready {
+            if let Some(st) = b.status {
+                if last_flags != Some(st.arming_disable) {
+                    last_flags = Some(st.arming_disable);
+                    eprintln!(
+                        "betaflight: arming-disable flags: {}",
+                        if st.arming_disable == 0 {
+                            "none".to_string()
+                        } else {
+                            msp::flag_names(st.arming_disable).join(", ")
+                        }
+                    );
+                }
+                if st.arming_disable == 0 {
+                    b.ready = true;
+                    eprintln!(
+                        "betaflight: ready to arm after {:.1} s",
+                        b.started.elapsed().as_secs_f64()
+                    );
+                    b.send(&BoardFrame::Hello(hello()))?;
+                }
+            }
+            if !b.ready && b.started.elapsed() > READY_TIMEOUT {
+                let flags = b
+                    .status
+                    .map(|s| msp::flag_names(s.arming_disable).join(", "))
+                    .unwrap_or_else(|| "no MSP status received".into());
+                bail!(
+                    "betaflight: not ready to arm after {} s; arming-disable flags still set: {flags}",
+                    READY_TIMEOUT.as_secs()
+                );
+            }
+        }
+        b.tick()?;
+        let next = [b.next_rc, b.next_status, b.next_idle]
+            .into_iter()
+            .min()
+            .unwrap_or(now);
+        let wait = next.saturating_duration_since(Instant::now());
+        let readable = {
+            let mut fds = [PollFd::new(b.input.as_fd(), PollFlags::POLLIN)];
+            let ms = PollTimeout::try_from(wait.as_millis() as u64).unwrap_or(PollTimeout::ZERO);
+            poll(&mut fds, ms).context("waiting for the rig")? > 0
+        };
+        if !readable {
+            continue;
+        }
+        let n = match b.input.read(&mut buf) {
+            Ok(0) => break,
+            Ok(n) => n,
+            // A pty whose other end has gone reads EIO.
+            Err(e) if e.raw_os_error() == Some(nix::libc::EIO) => break,
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
+            Err(e) => return Err(e).context("reading from the rig"),
+        };
+        for &byte in &buf[..n] {
+            if let Outcome::Frame(f) = b.decoder.push(byte) {
+                b.frame(f)?;
+            }
+        }
+    }
+    let _ = b.disarm();
+    eprintln!(
+        "betaflight: link closed; {} samples answered, {} not",
+        b.answered, b.unanswered
+    );
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_default_vehicle_hovers_at_a_throttle_inside_the_stick_range() {
+        let v = default_vehicle();
+        let us = hover_throttle_us(&v);
+        // Hover is 12 230 rpm of 17 300: motor 0.707, throttle 1690 µs.
+        assert!((1680..=1700).contains(&us), "{us}");
+    }
+
+    #[test]
+    fn a_stopped_motor_sends_the_pwm_laws_stop_value() {
+        let mut v = default_vehicle();
+        v.pwm_slope = 0.001_008;
+        assert_eq!(pwm_counts(&v, 0.0), 3277);
+        assert_eq!(pwm_counts(&v, 1.0e9), 65535);
+    }
+
+    #[test]
+    fn a_faster_left_motor_rolls_right_wing_down_and_front_rear_yaw_one_way() {
+        let v = default_vehicle();
+        let h = 12_000.0;
+        // Rig order: front, right, rear, left.
+        let t = torque(&v, [h, h, h, h + 100.0]);
+        assert!(t[0] > 0.0 && t[1].abs() < 1e-12, "{t:?}");
+        let t = torque(&v, [h, h, h + 100.0, h]);
+        assert!(t[1] > 0.0, "rear faster pitches nose down (+y): {t:?}");
+        let t = torque(&v, [h + 100.0, h, h + 100.0, h]);
+        assert!(t[2] < 0.0, "front and rear spin counter-clockwise: {t:?}");
+    }
+
+    #[test]
+    fn betaflights_estimate_becomes_the_same_rotation_as_its_euler_angles() {
+        let level = estimate_quat(&msp::Attitude {
+            roll_deg: 0.0,
+            pitch_deg: 0.0,
+            heading_deg: 0.0,
+        });
+        assert!((level[0] - 1.0).abs() < 1e-12);
+        // 10° right wing down: a rotation about the rig's +x by +10°.
+        let r = estimate_quat(&msp::Attitude {
+            roll_deg: 10.0,
+            pitch_deg: 0.0,
+            heading_deg: 0.0,
+        });
+        assert!((r[1] - (5f64).to_radians().sin()).abs() < 1e-12, "{r:?}");
+        // Heading 90° (east, clockwise) is the rig's yaw −90°.
+        let y = estimate_quat(&msp::Attitude {
+            roll_deg: 0.0,
+            pitch_deg: 0.0,
+            heading_deg: 90.0,
+        });
+        assert!((y[3] + (45f64).to_radians().sin()).abs() < 1e-12, "{y:?}");
+    }
+
+    #[test]
+    fn integrating_a_rate_turns_the_magnetometers_attitude() {
+        let mut q = [1.0, 0.0, 0.0, 0.0];
+        for _ in 0..1000 {
+            q = integrate(q, [0.0, 0.0, 1.0], 1e-3);
+        }
+        // 1 rad about z.
+        assert!((q[3] - 0.5f64.sin()).abs() < 1e-9, "{q:?}");
+    }
+}

@@ -1,0 +1,285 @@
+//! The Betaflight SITL process: provisioned in a private directory, started, stopped.
+
+use std::fs;
+use std::io::{self, Read, Write};
+use std::net::{Ipv4Addr, SocketAddrV4, TcpStream, UdpSocket};
+use std::os::unix::process::CommandExt;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result, bail, ensure};
+
+use crate::fdm::{PORT_MOTORS, PORT_MSP, PORT_RC, PORT_STATE};
+
+/// The configuration lines the bridge always gives Betaflight, before the trial's own: the '+'
+/// mixer in the rig's motor order, ARM on AUX1 and ANGLE on AUX2 (both high from 1700 µs).
+/// Betaflight's `QUADP` spins front and rear the way the rig's vehicle does, so the yaw needs
+/// no reversal (`betaflight/tests` holds a yaw step to its sign).
+pub const BASE_CLI: &[&str] = &[
+    "mixer QUADP",
+    "aux 0 0 0 1700 2100 0 0",
+    "aux 1 1 1 1700 2100 0 0",
+];
+
+/// How long provisioning (`--config`, which saves and exits) may take.
+const PROVISION_TIMEOUT: Duration = Duration::from_secs(20);
+/// How long SITL may take to open its MSP port.
+const MSP_CONNECT_TIMEOUT: Duration = Duration::from_secs(10);
+
+/// A running SITL and the sockets to it.
+pub struct Sitl {
+    child: Child,
+    /// Its working directory (`eeprom.bin`, the configuration file); removed on drop.
+    dir: tempfile::TempDir,
+    /// Sends flight-dynamics and RC packets.
+    pub tx: UdpSocket,
+    /// Receives motor packets (bound to the port SITL sends them to).
+    pub motors: UdpSocket,
+    /// MSP on SITL's first UART.
+    pub msp: TcpStream,
+}
+
+/// Bind the port SITL sends motor packets to, or say who holds it.
+fn bind_motors() -> Result<UdpSocket> {
+    UdpSocket::bind(SocketAddrV4::new(Ipv4Addr::LOCALHOST, PORT_MOTORS)).map_err(|e| {
+        if e.kind() == io::ErrorKind::AddrInUse {
+            anyhow::anyhow!(
+                "UDP port {PORT_MOTORS} is in use: another Betaflight SITL trial (or simulator) \
+                 runs on this host; Betaflight's simulator ports are fixed, so one at a time"
+            )
+        } else {
+            anyhow::Error::new(e).context(format!("binding UDP port {PORT_MOTORS}"))
+        }
+    })
+}
+
+/// SITL's own output, in its working directory.
+pub const LOG_FILE: &str = "sitl.log";
+
+fn spawn(elf: &Path, dir: &Path, args: &[&str]) -> Result<Child> {
+    // Never our stdout: that is the protocol's link. SITL prints a line per flash word while
+    // it saves, so its output goes to a file; what it said last is quoted when it fails.
+    let log = fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(dir.join(LOG_FILE))
+        .context("opening SITL's log file")?;
+    let mut cmd = Command::new(elf);
+    cmd.args(args)
+        .current_dir(dir)
+        .stdin(Stdio::null())
+        .stdout(log.try_clone().context("duplicating the log file")?)
+        .stderr(log)
+        .process_group(0);
+    cmd.spawn()
+        .with_context(|| format!("starting Betaflight SITL {}", elf.display()))
+}
+
+impl Sitl {
+    /// Write `cli` (after [`BASE_CLI`]) as Betaflight's configuration in a new private
+    /// directory, let SITL save it (`--config FILE` saves and exits), then start SITL there
+    /// and connect to its MSP port.
+    pub fn start(elf: &Path, cli: &[String]) -> Result<Self> {
+        ensure!(
+            elf.is_file(),
+            "betaflight: {} is not a file (build one with `cargo xtask betaflight --src DIR`)",
+            elf.display()
+        );
+        let motors = bind_motors()?;
+        motors
+            .set_nonblocking(true)
+            .context("making the motor socket non-blocking")?;
+        let dir = tempfile::Builder::new()
+            .prefix("hilrig-betaflight-")
+            .tempdir()
+            .context("creating SITL's working directory")?;
+        let config = dir.path().join("hilrig.cli");
+        let mut text = String::new();
+        for line in BASE_CLI
+            .iter()
+            .copied()
+            .chain(cli.iter().map(String::as_str))
+        {
+            ensure!(
+                !line.contains('\n') && !line.trim().eq_ignore_ascii_case("save"),
+                "betaflight_cli: {line:?}: one Betaflight CLI command per entry, and not `save` \
+                 (the rig saves last)"
+            );
+            text.push_str(line);
+            text.push('\n');
+        }
+        text.push_str("save\n");
+        fs::write(&config, text).context("writing SITL's configuration file")?;
+        eprintln!(
+            "betaflight: provisioning in {} ({} lines)",
+            dir.path().display(),
+            BASE_CLI.len() + cli.len()
+        );
+        let elf: PathBuf = elf.canonicalize().context("resolving the SITL binary")?;
+        let mut prov = spawn(&elf, dir.path(), &["--config", "hilrig.cli"])?;
+        let until = Instant::now() + PROVISION_TIMEOUT;
+        let status = loop {
+            if let Some(s) = prov.try_wait().context("waiting for provisioning")? {
+                break s;
+            }
+            if Instant::now() > until {
+                let _ = prov.kill();
+                let _ = prov.wait();
+                bail!(
+                    "betaflight: provisioning did not finish in {} s",
+                    PROVISION_TIMEOUT.as_secs()
+                );
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        };
+        let eeprom = dir.path().join("eeprom.bin");
+        ensure!(
+            eeprom.is_file() && status.success(),
+            "betaflight: provisioning ended ({status}){}; SITL said: {}",
+            if eeprom.is_file() {
+                ""
+            } else {
+                " without writing eeprom.bin"
+            },
+            log_tail(dir.path(), 5)
+        );
+        // What Betaflight made of each line (it echoes them, with an error for a bad one).
+        if let Some(bad) = config_errors(dir.path()) {
+            bail!("betaflight_cli: Betaflight refused a line: {bad}");
+        }
+
+        let mut child = spawn(&elf, dir.path(), &[])?;
+        let msp = match connect_msp() {
+            Ok(s) => s,
+            Err(e) => {
+                let _ = child.kill();
+                let _ = child.wait();
+                return Err(e);
+            }
+        };
+        let sitl = Self {
+            child,
+            dir,
+            tx: UdpSocket::bind(SocketAddrV4::new(Ipv4Addr::LOCALHOST, 0))
+                .context("binding the sending socket")?,
+            motors,
+            msp,
+        };
+        sitl.msp
+            .set_nonblocking(true)
+            .context("making the MSP socket non-blocking")?;
+        sitl.msp.set_nodelay(true).context("setting TCP_NODELAY")?;
+        Ok(sitl)
+    }
+
+    /// Send a flight-dynamics packet.
+    pub fn send_state(&self, bytes: &[u8]) -> io::Result<()> {
+        self.tx
+            .send_to(bytes, SocketAddrV4::new(Ipv4Addr::LOCALHOST, PORT_STATE))
+            .map(drop)
+    }
+
+    /// Send an RC packet.
+    pub fn send_rc(&self, bytes: &[u8]) -> io::Result<()> {
+        self.tx
+            .send_to(bytes, SocketAddrV4::new(Ipv4Addr::LOCALHOST, PORT_RC))
+            .map(drop)
+    }
+
+    /// Write an MSP request (non-blocking; a full socket drops it, the next one follows).
+    pub fn msp_request(&mut self, bytes: &[u8]) -> io::Result<()> {
+        match self.msp.write(bytes) {
+            Ok(_) => Ok(()),
+            Err(e) if e.kind() == io::ErrorKind::WouldBlock => Ok(()),
+            Err(e) => Err(e),
+        }
+    }
+
+    /// Read what MSP has sent; `Ok(empty)` when nothing is waiting.
+    pub fn msp_read(&mut self) -> io::Result<Vec<u8>> {
+        let mut buf = [0u8; 512];
+        match self.msp.read(&mut buf) {
+            Ok(0) => Err(io::Error::new(
+                io::ErrorKind::UnexpectedEof,
+                "Betaflight closed its MSP port",
+            )),
+            Ok(n) => Ok(buf[..n].to_vec()),
+            Err(e) if e.kind() == io::ErrorKind::WouldBlock => Ok(Vec::new()),
+            Err(e) => Err(e),
+        }
+    }
+
+    /// If SITL has exited: how.
+    pub fn exited(&mut self) -> Option<std::process::ExitStatus> {
+        self.child.try_wait().ok().flatten()
+    }
+
+    /// The working directory.
+    pub fn dir(&self) -> &Path {
+        self.dir.path()
+    }
+
+    /// Stop SITL now (its process group), and reap it.
+    pub fn stop(&mut self) {
+        // SITL is in a process group of its own (`process_group(0)`): the group id is its pid.
+        if let Ok(pid) = i32::try_from(self.child.id()) {
+            let _ = nix::sys::signal::killpg(
+                nix::unistd::Pid::from_raw(pid),
+                nix::sys::signal::Signal::SIGKILL,
+            );
+        }
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+impl Drop for Sitl {
+    fn drop(&mut self) {
+        self.stop();
+    }
+}
+
+/// The last `n` lines of SITL's log, flash-write lines left out, joined by " / ".
+pub fn log_tail(dir: &Path, n: usize) -> String {
+    let text = fs::read_to_string(dir.join(LOG_FILE)).unwrap_or_default();
+    let lines: Vec<&str> = text
+        .lines()
+        .filter(|l| !l.trim().is_empty() && !l.contains("FLASH_ProgramWord"))
+        .collect();
+    let from = lines.len().saturating_sub(n);
+    lines[from..].join(" / ")
+}
+
+/// The first configuration line Betaflight's CLI answered with an error, and the error.
+fn config_errors(dir: &Path) -> Option<String> {
+    let text = fs::read_to_string(dir.join(LOG_FILE)).ok()?;
+    let mut last_command = "";
+    for line in text.lines() {
+        if let Some(cmd) = line.strip_prefix("# ") {
+            last_command = cmd;
+        }
+        let l = line.to_ascii_lowercase();
+        if l.contains("###error") || l.contains("invalid name") || l.contains("unknown command") {
+            return Some(format!("{last_command:?}: {}", line.trim()));
+        }
+    }
+    None
+}
+
+fn connect_msp() -> Result<TcpStream> {
+    let until = Instant::now() + MSP_CONNECT_TIMEOUT;
+    let addr = SocketAddrV4::new(Ipv4Addr::LOCALHOST, PORT_MSP);
+    loop {
+        match TcpStream::connect(addr) {
+            Ok(s) => return Ok(s),
+            Err(e) if Instant::now() > until => {
+                return Err(anyhow::Error::new(e).context(format!(
+                    "betaflight: SITL's MSP port {PORT_MSP} did not open in {} s",
+                    MSP_CONNECT_TIMEOUT.as_secs()
+                )));
+            }
+            Err(_) => std::thread::sleep(Duration::from_millis(50)),
+        }
+    }
+}
