@@ -6,7 +6,7 @@ import { api } from "./js/api.js";
 import { state } from "./js/state.js";
 import { refreshBoard, emergencyStop, releaseEstop, resumeQueue } from "./js/board.js";
 import { initForm, submitTrial } from "./js/form.js";
-import { makeLiveCharts, resizeLiveCharts, connectLive, stopLive } from "./js/live.js";
+import { makeLiveCharts, resizeLiveCharts, connectLive, stopLive, injectLive } from "./js/live.js";
 import { refreshTrials } from "./js/trials.js";
 import { showTrial } from "./js/trial.js";
 import { renderBatchForm, submitBatch, refreshBatches } from "./js/batches.js";
@@ -29,6 +29,7 @@ async function init() {
   $("#estop-release").addEventListener("click", releaseEstop);
   $("#queue-resume").addEventListener("click", resumeQueue);
   $("#stop").addEventListener("click", stopLive);
+  $("#inject-form").addEventListener("submit", injectLive);
   $("#trial-form").addEventListener("submit", submitTrial);
   $("#batch-form").addEventListener("submit", submitBatch);
   $("#f-status").addEventListener("change", refreshTrials);

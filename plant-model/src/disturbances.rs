@@ -56,65 +56,68 @@ pub(crate) struct Disturbances {
 
 impl Disturbances {
     pub fn new(events: &[Event], seed: u64) -> Self {
-        let mut torques = Vec::new();
-        let mut turbulence = Vec::new();
-        let mut others = Vec::new();
+        let mut d = Self {
+            torques: Vec::new(),
+            turbulence: Vec::new(),
+            others: Vec::new(),
+            turbulence_rng: rng_stream(seed, streams::TURBULENCE),
+        };
         for event in events {
-            let (start_secs, end_secs) = event.window();
-            let shape = match *event {
-                Event::TorquePulse { torque_body_nm, .. }
-                | Event::TorqueStep { torque_body_nm, .. }
-                | Event::TorqueConstant { torque_body_nm, .. } => {
-                    Some(TorqueShape::Rect(torque_body_nm))
-                }
-                Event::TorqueRamp {
-                    torque_body_nm,
-                    duration_secs,
-                    ..
-                } => Some(TorqueShape::Ramp {
-                    torque_body_nm,
-                    rise_secs: duration_secs,
-                }),
-                Event::TorqueSine {
-                    amplitude_body_nm,
-                    frequency_hz,
-                    phase_rad,
-                    ..
-                } => Some(TorqueShape::Sine {
-                    amplitude_body_nm,
-                    omega_rad_s: std::f64::consts::TAU * frequency_hz,
-                    phase_rad,
-                }),
-                _ => None,
-            };
-            if let Some(shape) = shape {
-                torques.push(TorqueEvent {
-                    start_secs,
-                    end_secs,
-                    shape,
-                });
-            } else if let Event::Turbulence {
+            d.push(event);
+        }
+        d
+    }
+
+    /// Add one event (at the start, or while the trial flies: an injected disturbance).
+    pub fn push(&mut self, event: &Event) {
+        let (start_secs, end_secs) = event.window();
+        let shape = match *event {
+            Event::TorquePulse { torque_body_nm, .. }
+            | Event::TorqueStep { torque_body_nm, .. }
+            | Event::TorqueConstant { torque_body_nm, .. } => {
+                Some(TorqueShape::Rect(torque_body_nm))
+            }
+            Event::TorqueRamp {
+                torque_body_nm,
+                duration_secs,
+                ..
+            } => Some(TorqueShape::Ramp {
+                torque_body_nm,
+                rise_secs: duration_secs,
+            }),
+            Event::TorqueSine {
+                amplitude_body_nm,
+                frequency_hz,
+                phase_rad,
+                ..
+            } => Some(TorqueShape::Sine {
+                amplitude_body_nm,
+                omega_rad_s: std::f64::consts::TAU * frequency_hz,
+                phase_rad,
+            }),
+            _ => None,
+        };
+        if let Some(shape) = shape {
+            self.torques.push(TorqueEvent {
+                start_secs,
+                end_secs,
+                shape,
+            });
+        } else if let Event::Turbulence {
+            rms_torque_body_nm,
+            correlation_time_secs,
+            ..
+        } = *event
+        {
+            self.turbulence.push(TurbulenceState {
+                start_secs,
+                end_secs,
                 rms_torque_body_nm,
                 correlation_time_secs,
-                ..
-            } = *event
-            {
-                turbulence.push(TurbulenceState {
-                    start_secs,
-                    end_secs,
-                    rms_torque_body_nm,
-                    correlation_time_secs,
-                    value_body_nm: None,
-                });
-            } else {
-                others.push(event.clone());
-            }
-        }
-        Self {
-            torques,
-            turbulence,
-            others,
-            turbulence_rng: rng_stream(seed, streams::TURBULENCE),
+                value_body_nm: None,
+            });
+        } else {
+            self.others.push(event.clone());
         }
     }
 

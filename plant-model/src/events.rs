@@ -314,6 +314,26 @@ impl Event {
         }
     }
 
+    /// The same event, `by` seconds later (an event injected mid-trial: its `start_secs` counts
+    /// from the moment it is injected).
+    pub fn delayed(&self, by: f64) -> Self {
+        let mut e = self.clone();
+        match &mut e {
+            Self::TorquePulse { start_secs, .. }
+            | Self::TorqueStep { start_secs, .. }
+            | Self::TorqueConstant { start_secs, .. }
+            | Self::TorqueRamp { start_secs, .. }
+            | Self::TorqueSine { start_secs, .. }
+            | Self::PwmOffset { start_secs, .. }
+            | Self::Turbulence { start_secs, .. }
+            | Self::MotorLoss { start_secs, .. }
+            | Self::GyroBiasStep { start_secs, .. }
+            | Self::NoiseBurst { start_secs, .. }
+            | Self::StuckAxis { start_secs, .. } => *start_secs += by,
+        }
+        e
+    }
+
     /// `[start, end)` in trial seconds; `end` is infinite for events that last to the end.
     pub fn window(&self) -> (f64, f64) {
         let open =

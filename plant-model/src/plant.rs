@@ -235,6 +235,12 @@ impl Plant {
         &self.config.scenario
     }
 
+    /// Add a disturbance while the trial flies (its times are trial times, as in a schedule).
+    /// The caller validates it ([`Event::validate`]).
+    pub fn inject(&mut self, event: &crate::events::Event) {
+        self.disturbances.push(event);
+    }
+
     /// Trial time (s).
     pub fn time_secs(&self) -> f64 {
         self.time_secs

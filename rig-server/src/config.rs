@@ -1018,6 +1018,61 @@ mod tests {
     }
 
     #[test]
+    fn a_betaflight_board_flies_its_own_controller_in_real_time_with_its_cli_lines() {
+        let cfg = |extra: &str| {
+            TrialConfig::from_toml(&format!("board = \"betaflight:/opt/bf.elf\"\n{extra}")).unwrap()
+        };
+        let spec = cfg("betaflight_cli = [\"set p_roll = 60\"]")
+            .check()
+            .unwrap();
+        assert_eq!(spec.controller, ControllerKind::Board);
+        assert_eq!(spec.timing, Timing::RealTime);
+        assert_eq!(
+            spec.board,
+            BoardSpec::Betaflight {
+                elf: "/opt/bf.elf".into(),
+                cli: vec!["set p_roll = 60".into()],
+            }
+        );
+        assert_eq!(spec.board.to_string(), "betaflight:/opt/bf.elf");
+        for (extra, field, says) in [
+            ("timing = \"lockstep\"", "timing", "realtime only"),
+            (
+                "controller = \"clf\"",
+                "controller",
+                "Betaflight's own controller",
+            ),
+            ("actuators = \"ideal\"", "actuators", "realistic only"),
+            (
+                "betaflight_cli = [\"save\"]",
+                "betaflight_cli[0]",
+                "the rig's to give",
+            ),
+            ("betaflight_cli = [\"\"]", "betaflight_cli[0]", "empty"),
+            (
+                "betaflight_cli = [\"set a = 1\\nsave\"]",
+                "betaflight_cli[0]",
+                "line breaks",
+            ),
+        ] {
+            let e = cfg(extra).check().unwrap_err();
+            let hit = e.0.iter().find(|f| f.field == field);
+            assert!(
+                hit.is_some_and(|f| f.message.contains(says)),
+                "{extra}: {e:?}"
+            );
+        }
+        let other = TrialConfig::from_toml("betaflight_cli = [\"set p_roll = 60\"]").unwrap();
+        let e = other.check().unwrap_err();
+        assert!(e.0.iter().any(|f| f.field == "betaflight_cli"), "{e:?}");
+        assert!(
+            BoardSpec::parse("betaflight:")
+                .unwrap_err()
+                .contains("names no SITL")
+        );
+    }
+
+    #[test]
     fn pinning_is_for_lockstep_on_a_cpu_that_exists_and_not_for_qemu() {
         let cfg = |board: &str, timing: &str, cpu: usize| TrialConfig {
             board: Some(board.into()),

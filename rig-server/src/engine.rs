@@ -46,7 +46,13 @@ pub struct TrialControl {
     /// Send an emergency stop to the board at once and end the trial; while it is set no trial
     /// arms. Shared: the server hands every trial its one latch, which only a person releases.
     pub estop: Arc<AtomicBool>,
+    /// Disturbances to add at the next period (`POST /api/trials/{id}/inject`), their times
+    /// counted from then. The trial takes them only when the lock is free: it never waits.
+    pub inject: std::sync::Mutex<Vec<plant_model::Event>>,
 }
+
+/// Most disturbances waiting to be injected into one trial at a time.
+pub const MAX_PENDING_INJECTIONS: usize = 16;
 
 impl TrialControl {
     /// Controls whose emergency stop is `latch`.
@@ -55,6 +61,7 @@ impl TrialControl {
             stop: AtomicBool::new(false),
             shutting_down: AtomicBool::new(false),
             estop: latch,
+            inject: std::sync::Mutex::new(Vec::new()),
         }
     }
 }
@@ -74,6 +81,8 @@ pub struct LiveSample {
     pub omega_rad_s: [f64; 3],
     /// Commanded torque, N·m.
     pub torque_nm: [f64; 3],
+    /// Disturbance torque the plant applied over the period, N·m.
+    pub disturbance_nm: [f64; 3],
     /// PWM commands, % duty.
     pub pwm_pct: [f64; 4],
     /// Last round trip, µs.
@@ -677,6 +686,25 @@ fn fly(lp: &mut Loop<'_>, session: &mut Session<'_>, mut plant: Plant) {
             break;
         }
 
+        // Disturbances injected from outside start now (their start_secs count from here).
+        if let Ok(mut pending) = lp.ctl.inject.try_lock()
+            && !pending.is_empty()
+        {
+            for e in pending.drain(..) {
+                let e = e.delayed(t);
+                plant.inject(&e);
+                lp.event(
+                    t,
+                    "inject",
+                    format!(
+                        "injected {}: {}",
+                        e.kind(),
+                        serde_json::to_string(&e).unwrap_or_default()
+                    ),
+                );
+            }
+        }
+
         // Pace (real time): absolute deadline, sleep then spin the last stretch.
         let lateness_us = if realtime {
             let due = t0 + Duration::from_secs_f64(t);
@@ -897,6 +925,7 @@ fn fly(lp: &mut Loop<'_>, session: &mut Session<'_>, mut plant: Plant) {
                 euler_deg: truth.euler_deg,
                 omega_rad_s: truth.omega_rad_s,
                 torque_nm: torque_cmd,
+                disturbance_nm: step.disturbance_torque_nm,
                 pwm_pct: reply.map(|r| r.pwm.map(pwm_to_pct)).unwrap_or([0.0; 4]),
                 rtt_us: last_rtt,
                 lateness_us,

@@ -312,6 +312,88 @@ async fn stop_ends_a_running_trial_and_cancels_a_queued_one() {
 }
 
 #[tokio::test]
+async fn a_disturbance_injected_into_the_running_trial_is_flown_and_archived() {
+    let (app, _state, _dir) = server(None);
+    let quiet = json!({"name": "quiet", "onset_secs": 0.0, "duration_secs": 3.0, "events": []});
+    let id = create(
+        &app,
+        json!({"board": "in-process", "timing": "realtime", "schedule": quiet}),
+    )
+    .await;
+    wait_status(&app, &id, |s| s == "running").await;
+    let uri = format!("/api/trials/{id}/inject");
+    let pulse = json!({"kind": "torque-pulse", "start_secs": 0.0, "duration_secs": 0.3,
+                       "torque_body_nm": [0.02, 0.0, 0.0]});
+    // Bad ones first: each named, nothing queued.
+    for (bad, field) in [
+        (
+            json!({"kind": "torque-pulse", "start_secs": 100.0, "duration_secs": 0.3,
+                "torque_body_nm": [0.02, 0.0, 0.0]}),
+            "start_secs",
+        ),
+        (
+            json!({"kind": "torque-pulse", "start_secs": 0.0, "duration_secs": -1.0,
+                "torque_body_nm": [0.02, 0.0, 0.0]}),
+            "torque-pulse",
+        ),
+    ] {
+        let (s, v) = post_json(&app, &uri, &bad).await;
+        assert_eq!(s, StatusCode::UNPROCESSABLE_ENTITY, "{bad}: {v}");
+        assert_eq!(fields(&v), [field], "{v}");
+    }
+    let (s, v) = post_json(&app, &uri, &json!({"kind": "earthquake"})).await;
+    assert_eq!(s, StatusCode::UNPROCESSABLE_ENTITY, "{v}");
+    let req = Request::post(&uri)
+        .body(Body::from(pulse.to_string()))
+        .unwrap();
+    let (s, _, _) = send(&app, req).await;
+    assert_eq!(s, StatusCode::UNSUPPORTED_MEDIA_TYPE);
+    let (s, v) = post_json(&app, "/api/trials/t0-000000-00000000/inject", &pulse).await;
+    assert_eq!(s, StatusCode::NOT_FOUND, "{v}");
+
+    let (s, v) = post_json(&app, &uri, &pulse).await;
+    assert_eq!(s, StatusCode::ACCEPTED, "{v}");
+    assert_eq!(v["injected"], "torque-pulse");
+    let t = wait_final(&app, &id).await;
+    assert_eq!(t["status"], "completed", "{t}");
+    let (s, v) = post_json(&app, &uri, &pulse).await;
+    assert_eq!(s, StatusCode::CONFLICT, "{v}");
+
+    let req = Request::get(format!("/api/trials/{id}/mcap"))
+        .body(Body::empty())
+        .unwrap();
+    let (s, _, bytes) = send(&app, req).await;
+    assert_eq!(s, StatusCode::OK);
+    let file = tempfile::NamedTempFile::new().unwrap();
+    std::fs::write(file.path(), &bytes).unwrap();
+    let archive = hilrig_archive::read_trial(file.path()).unwrap();
+    let at = archive
+        .events
+        .iter()
+        .find(|e| e.kind == "inject")
+        .unwrap_or_else(|| panic!("no inject event: {:?}", archive.events));
+    assert!(at.detail.contains("torque-pulse"), "{}", at.detail);
+    // The pulse is flown from the period it landed in, for its 0.3 s, and nowhere else.
+    let pushed: Vec<u64> = archive
+        .periods
+        .iter()
+        .filter(|p| p.disturbance.torque_nm[0] != 0.0)
+        .map(|p| p.k)
+        .collect();
+    assert!(
+        (299..=301).contains(&pushed.len()),
+        "{} periods pushed",
+        pushed.len()
+    );
+    let first = pushed[0];
+    assert_eq!(archive.periods[first as usize].t_sim_ns, at.t_sim_ns);
+    assert!((archive.periods[first as usize].disturbance.torque_nm[0] - 0.02).abs() < 1e-12);
+    // And the vehicle answered it: it rolled.
+    let peak = t["report"]["peak_error_deg"].as_f64().unwrap();
+    assert!(peak > 0.05, "{peak}");
+}
+
+#[tokio::test]
 async fn estop_stops_the_trial_holds_the_queue_and_latches_until_released() {
     let (app, _state, _dir) = server(None);
     let long = json!({"board": "in-process", "timing": "realtime", "duration_s": 20.0});

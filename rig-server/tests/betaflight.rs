@@ -205,6 +205,61 @@ fn a_torque_on_each_axis_is_countered_by_the_motors_that_oppose_it() {
 }
 
 #[test]
+fn held_tilted_betaflight_sees_the_tilt_and_pushes_back_on_both_axes() {
+    let Some(elf) = sitl() else { return };
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    // 10° right wing down and 10° nose down (14° about (1, 1, 0)/√2), held for 3 s.
+    let half = 14f64.to_radians() / 2.0;
+    let s = std::f64::consts::FRAC_1_SQRT_2 * half.sin();
+    let (out, a) = fly(
+        serde_json::json!({
+            "board": format!("betaflight:{}", elf.display()),
+            "estimator": "truth",
+            "schedule": {
+                "name": "held", "onset_secs": 3.0, "duration_secs": 3.2, "hold_until_secs": 3.0,
+                "initial_attitude": {"quaternion": [half.cos(), s, s, 0.0]},
+                "events": [],
+            },
+        }),
+        &TrialControl::default(),
+    );
+    assert_eq!(
+        out.report.status,
+        TrialStatus::Completed,
+        "{:?}",
+        out.report
+    );
+    // Its estimate leans the way the vehicle does, on both axes (Betaflight's filter closes in
+    // over seconds: 6° of the 10° after 4 s, measured)...
+    let late: Vec<_> = a
+        .periods
+        .iter()
+        .filter(|p| (2_000_000_000..3_000_000_000).contains(&p.t_sim_ns))
+        .filter_map(|p| p.actuators.as_ref().map(|x| (p, x)))
+        .collect();
+    assert!(late.len() > 500, "{}", late.len());
+    for (p, x) in &late {
+        let [w, qx, qy, qz] = x.q_est.map(f64::from);
+        let roll = (2.0 * (w * qx + qy * qz)).atan2(1.0 - 2.0 * (qx * qx + qy * qy));
+        let pitch = (2.0 * (w * qy - qz * qx)).clamp(-1.0, 1.0).asin();
+        let (roll, pitch) = (roll.to_degrees(), pitch.to_degrees());
+        assert!(
+            roll > 2.0 && pitch > 2.0 && roll < 12.0 && pitch < 12.0,
+            "at {} ns Betaflight estimates roll {roll:.2}°, pitch {pitch:.2}° for {:?}",
+            p.t_sim_ns,
+            p.truth.euler_deg
+        );
+    }
+    // ...and it pushes back: −x lifts the right wing, −y the nose.
+    let (_, last) = late.last().unwrap();
+    assert!(
+        last.torque_nm[0] < -0.01 && last.torque_nm[1] < -0.01,
+        "Betaflight's torque {:?} does not oppose the tilt",
+        last.torque_nm
+    );
+}
+
+#[test]
 fn a_cli_line_betaflight_refuses_and_an_emergency_stop_both_end_the_trial_cleanly() {
     let Some(elf) = sitl() else { return };
     let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());

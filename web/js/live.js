@@ -13,6 +13,7 @@ export function makeLiveCharts() {
     euler: new StripChart($("#live-euler"), "Attitude", "deg", ["roll", "pitch", "yaw"], AXIS_COLORS),
     omega: new StripChart($("#live-omega"), "Body rates", "rad/s", ["p", "q", "r"], AXIS_COLORS),
     torque: new StripChart($("#live-torque"), "Control torque", "N·m", ["τx", "τy", "τz"], AXIS_COLORS),
+    disturbance: new StripChart($("#live-disturbance"), "Disturbance torque", "N·m", ["dx", "dy", "dz"], AXIS_COLORS),
     pwm: new StripChart($("#live-pwm"), "PWM", "% duty", ["m1", "m2", "m3", "m4"], MOTOR_COLORS),
   };
 }
@@ -31,6 +32,7 @@ function onLive(msg) {
       $("#live-trial").textContent = msg.trial_id;
       $("#live-status").textContent = `running: ${msg.controller} · ${msg.scenario} · ${msg.rate_hz} Hz on ${msg.board}`;
       $("#stop").disabled = false;
+      $("#inject").disabled = false;
       refreshTrials();
       break;
     case "sample":
@@ -38,10 +40,12 @@ function onLive(msg) {
         state.currentLive = msg.trial_id;
         $("#live-trial").textContent = msg.trial_id;
         $("#stop").disabled = false;
+        $("#inject").disabled = false;
       }
       charts.euler.push(msg.t_s, msg.euler_deg);
       charts.omega.push(msg.t_s, msg.omega_rad_s);
       charts.torque.push(msg.t_s, msg.torque_nm);
+      if (msg.disturbance_nm) charts.disturbance.push(msg.t_s, msg.disturbance_nm);
       charts.pwm.push(msg.t_s, msg.pwm_pct);
       $("#live-progress").value = msg.periods ? (msg.k + 1) / msg.periods : 0;
       $("#live").dataset.samples = String(charts.euler.count);
@@ -57,6 +61,7 @@ function onLive(msg) {
         (r ? ` — peak error ${fmt(r.peak_error_deg, 2)}°, settle ${r.settle_time_s == null ? "never" : fmt(r.settle_time_s, 3) + " s"}` : "");
       $("#live").dataset.finished = msg.trial_id;
       $("#stop").disabled = true;
+      $("#inject").disabled = true;
       refreshBoard();
       refreshTrials();
       if (!$("#view-batches").hidden) refreshBatches();
@@ -88,5 +93,23 @@ export function connectLive() {
 export async function stopLive() {
   if (state.currentLive) {
     try { await api("POST", `/api/trials/${state.currentLive}/stop`); } catch (e) { $("#live-status").textContent = e.message; }
+  }
+}
+
+/// The "Disturbance now" form: one event of a schedule into the running trial, from its next
+/// period on. The server checks it like a schedule's and answers with what it took or why not.
+export async function injectLive(ev) {
+  ev.preventDefault();
+  if (!state.currentLive) return;
+  const torque = [0, 0, 0];
+  torque[Number($("#inject-axis").value)] = Number($("#inject-torque").value);
+  const kind = $("#inject-kind").value;
+  const body = { kind, start_secs: 0, torque_body_nm: torque };
+  if (kind === "torque-pulse") body.duration_secs = Number($("#inject-duration").value);
+  try {
+    const r = await api("POST", `/api/trials/${state.currentLive}/inject`, body);
+    $("#inject-msg").textContent = `injected ${r.injected}`;
+  } catch (e) {
+    $("#inject-msg").textContent = e.message;
   }
 }

@@ -38,8 +38,15 @@ fn main() -> ExitCode {
         Some("fuzz") => fuzz(args.get(1).map(String::as_str)),
         Some("sdk-c") => sdk_c().map(|_| ()),
         Some("provision") => provision(),
+        Some("betaflight") => match (args.get(1).map(String::as_str), args.get(2)) {
+            (Some("--src"), Some(dir)) => betaflight(Path::new(dir)).map(|_| ()),
+            _ => Err("usage: cargo xtask betaflight --src BETAFLIGHT_SOURCE_DIR".into()),
+        },
         _ => {
-            eprintln!("usage: cargo xtask <test | firmware | sdk-c | fuzz [SECONDS] | provision>");
+            eprintln!(
+                "usage: cargo xtask <test | firmware | sdk-c | fuzz [SECONDS] | provision | \
+                 betaflight --src DIR>"
+            );
             return ExitCode::from(2);
         }
     };
@@ -257,7 +264,15 @@ fn test() -> Result {
             "hilrig-board-sdk",
         ])
         .env("CARGO_TARGET_DIR", &verify_dir))?;
-    run(Command::new(cargo())
+    let mut tests = Command::new(cargo());
+    // A Betaflight SITL binary built here earlier (`cargo xtask betaflight`) flies the
+    // Betaflight tests; without one they say they were skipped.
+    let sitl = betaflight_elf();
+    if std::env::var_os("HILRIG_BETAFLIGHT_ELF").is_none() && sitl.is_file() {
+        eprintln!("xtask: Betaflight tests fly {}", sitl.display());
+        tests.env("HILRIG_BETAFLIGHT_ELF", &sitl);
+    }
+    run(tests
         .current_dir(&root)
         .args(["test", "--workspace", "--locked"])
         .env("HILRIG_QEMU_ELF", &images.rig)
@@ -419,4 +434,48 @@ fn fuzz(seconds: Option<&str>) -> Result {
         ]))?;
     }
     Ok(())
+}
+
+/// Where `cargo xtask betaflight` puts Betaflight's SITL binary.
+fn betaflight_elf() -> PathBuf {
+    root().join("target/betaflight/betaflight_SITL.elf")
+}
+
+/// Build Betaflight's SITL target from a source tree the user supplies (Betaflight is GPL and
+/// not part of this repository), with the host's gcc: `make TARGET=SITL`. The submodule stamp
+/// variable is cleared, so make does not try to update submodules SITL does not use.
+fn betaflight(src: &Path) -> Result<PathBuf> {
+    if !src.join("Makefile").is_file() || !src.join("src/main").is_dir() {
+        return Err(format!(
+            "{} is not a Betaflight source tree (no Makefile and src/main); clone \
+             https://github.com/betaflight/betaflight and name its directory",
+            src.display()
+        ));
+    }
+    for (package, program) in [("make", "make"), ("gcc", "cc")] {
+        if !have(program) {
+            return Err(format!("{program} is needed (Debian package {package})"));
+        }
+    }
+    let jobs = std::thread::available_parallelism().map_or(1, usize::from);
+    run(Command::new("make").current_dir(src).args([
+        "TARGET=SITL",
+        "AUTOHYDRATE_STAMPS=",
+        &format!("-j{jobs}"),
+    ]))?;
+    let built = src.join("obj/main/betaflight_SITL.elf");
+    if !built.is_file() {
+        return Err(format!("make succeeded but left no {}", built.display()));
+    }
+    let out = betaflight_elf();
+    if let Some(dir) = out.parent() {
+        std::fs::create_dir_all(dir).map_err(|e| format!("creating {}: {e}", dir.display()))?;
+    }
+    std::fs::copy(&built, &out).map_err(|e| format!("copying to {}: {e}", out.display()))?;
+    eprintln!(
+        "xtask: Betaflight SITL at {}\nxtask: fly it: rig-server trial --board betaflight:{}",
+        out.display(),
+        out.display()
+    );
+    Ok(out)
 }

@@ -33,6 +33,11 @@ const STATUS_PERIOD: Duration = Duration::from_millis(50);
 const ATTITUDE_PERIOD: Duration = Duration::from_millis(10);
 /// How long Betaflight may take from start until it would arm (its boot grace is ~4 s).
 const READY_TIMEOUT: Duration = Duration::from_secs(30);
+/// How long the bridge waits for a first MSP answer before it starts SITL again (it answers
+/// within ~0.1 s when it answers at all).
+const MSP_SILENT: Duration = Duration::from_secs(5);
+/// How long Betaflight must report no arming-disable flag before the bridge calls it ready.
+const READY_STABLE: Duration = Duration::from_millis(500);
 /// How long Betaflight may take to arm once AUX1 is high (the rig waits 500 ms for the Ack).
 const ARM_TIMEOUT: Duration = Duration::from_millis(400);
 /// How long after a sample the bridge waits for SITL's motor packet, in periods (the rig waits
@@ -86,8 +91,9 @@ pub fn torque(v: &VehicleParams, w: [f64; 4]) -> [f64; 3] {
 /// Betaflight's attitude estimate as a rig quaternion (body FLU → world NWU, ZYX Euler).
 pub fn estimate_quat(a: &msp::Attitude) -> [f64; 4] {
     let roll = a.roll_deg.to_radians();
-    // Betaflight's pitch is positive nose up; the rig's, about its y (left), nose down.
-    let pitch = -a.pitch_deg.to_radians();
+    // Betaflight reports pitch positive nose down, as the rig's about its y (left) is
+    // (measured: held 10° nose down, it reports +6° and rising).
+    let pitch = a.pitch_deg.to_radians();
     // Heading clockwise from north; the rig's yaw counter-clockwise from its x (north).
     let yaw = -a.heading_deg.to_radians();
     let (sr, cr) = (roll / 2.0).sin_cos();
@@ -138,12 +144,10 @@ struct Bridge {
     /// Host sim time → FDM time, set at a trial's first frame.
     offset: Option<f64>,
     last_frame: Option<Instant>,
+    armed_at: Option<Instant>,
     last_t_us: Option<u32>,
     dt: f64,
     q_mag: [f64; 4],
-    /// A motor packet not yet given to the rig.
-    late: Option<[f32; 4]>,
-    last_motors: [f32; 4],
     next_idle: Instant,
     next_rc: Instant,
     next_status: Instant,
@@ -280,10 +284,11 @@ impl Bridge {
             self.send_rc()?;
         }
         self.poll_msp()?;
+        // From the later of the last frame and the arming: a rig that arms and then says
+        // nothing trips it too.
+        let heard = self.last_frame.max(self.armed_at);
         if self.armed
-            && self
-                .last_frame
-                .is_some_and(|t| now - t > Duration::from_millis(u64::from(self.failsafe_ms)))
+            && heard.is_some_and(|t| now - t > Duration::from_millis(u64::from(self.failsafe_ms)))
         {
             self.disarm()?;
             self.failsafe = true;
@@ -313,6 +318,25 @@ impl Bridge {
         Ok(())
     }
 
+    /// How long the main loop may sleep waiting for the rig: until the next RC packet, status
+    /// poll or idle packet (only while the bridge feeds SITL itself), or the failsafe.
+    fn wake_in(&self) -> Duration {
+        let now = Instant::now();
+        let feeding = self.last_frame.is_some_and(|t| now - t < IDLE_AFTER);
+        let mut next = self.next_rc.min(self.next_status);
+        if !feeding {
+            next = next.min(self.next_idle);
+        } else if let Some(t) = self.last_frame {
+            // Back to idle packets when the rig goes quiet.
+            next = next.min(t + IDLE_AFTER);
+        }
+        if self.armed && self.ready {
+            let heard = self.last_frame.max(self.armed_at).unwrap_or(now);
+            next = next.min(heard + Duration::from_millis(u64::from(self.failsafe_ms)));
+        }
+        next.saturating_duration_since(now)
+    }
+
     fn disarm(&mut self) -> Result<()> {
         self.channels[channel::ARM] = 1000;
         self.channels[channel::THROTTLE] = 1000;
@@ -332,6 +356,7 @@ impl Bridge {
             if self.status.is_some_and(|s| s.armed) {
                 self.channels[channel::THROTTLE] = hover_throttle_us(&self.vehicle);
                 self.armed = true;
+                self.armed_at = Some(Instant::now());
                 self.failsafe = false;
                 self.bf_disarm_noted = false;
                 self.q_mag = [1.0, 0.0, 0.0, 0.0];
@@ -475,11 +500,19 @@ impl Bridge {
             }
         };
         let time = (offset + t).max(self.fdm_time + 1e-6);
-        let late = self.drain_motors()?.or(self.late.take());
+        // Packets that came after the last answer's wait: late, but newer than that answer.
+        let late = self.drain_motors()?;
         if self.sitl.is_some() {
             self.send_fdm(&Fdm::from_rig(time, q_mag, omega, accel))?;
         }
-        let deadline = now + Duration::from_secs_f64(self.dt * REPLY_BUDGET);
+        // A frame already waiting behind this one means this one is stale (the bridge was
+        // descheduled): answer it with what there is and go on to the newer one.
+        let behind = {
+            let mut fds = [PollFd::new(self.input.as_fd(), PollFlags::POLLIN)];
+            poll(&mut fds, PollTimeout::ZERO).context("looking for the next frame")? > 0
+        };
+        let budget = if behind { 0.0 } else { self.dt * REPLY_BUDGET };
+        let deadline = now + Duration::from_secs_f64(budget);
         let mut fresh = None;
         while fresh.is_none() && self.sitl.is_some() {
             let left = deadline.saturating_duration_since(Instant::now());
@@ -490,14 +523,12 @@ impl Bridge {
                 let s = self.sitl.as_ref().map(|s| s.motors.as_fd());
                 let Some(fd) = s else { break };
                 let mut fds = [PollFd::new(fd, PollFlags::POLLIN)];
-                let ms = PollTimeout::try_from(left.as_millis().max(1) as u64)
-                    .unwrap_or(PollTimeout::MAX);
-                // Sub-millisecond waits spin on the non-blocking socket instead.
-                if left < Duration::from_millis(1) {
-                    true
-                } else {
-                    poll(&mut fds, ms).context("waiting for a motor packet")? > 0
-                }
+                // ppoll: waits shorter than a millisecond, without spinning a core that SITL
+                // and the rig's control loop need.
+                let timeout = nix::sys::time::TimeSpec::from_duration(left);
+                nix::poll::ppoll(&mut fds, Some(timeout), None)
+                    .context("waiting for a motor packet")?
+                    > 0
             };
             if ready {
                 fresh = self.drain_motors()?;
@@ -513,7 +544,6 @@ impl Bridge {
             return Ok(());
         };
         self.answered += 1;
-        self.last_motors = m;
         let v = self.vehicle;
         let w = rotor_rpm(&v, m);
         let tau = torque(&v, w);
@@ -600,11 +630,10 @@ pub fn serve(sitl: Sitl, input: File, output: File) -> Result<()> {
         fdm_wall: now,
         offset: None,
         last_frame: None,
+        armed_at: None,
         last_t_us: None,
         dt: 1e-3,
         q_mag: [1.0, 0.0, 0.0, 0.0],
-        late: None,
-        last_motors: [0.0; 4],
         next_idle: now,
         next_rc: now,
         next_status: now,
@@ -615,6 +644,9 @@ pub fn serve(sitl: Sitl, input: File, output: File) -> Result<()> {
     };
     let mut buf = [0u8; 512];
     let mut last_flags = None;
+    // Since when Betaflight has reported no arming-disable flag (they come and go at boot).
+    let mut clear_since: Option<Instant> = None;
+    let mut msp_since = Instant::now();
     loop {
         if !b.ready {
             if let Some(st) = b.status {
@@ -629,7 +661,9 @@ pub fn serve(sitl: Sitl, input: File, output: File) -> Result<()> {
                         }
                     );
                 }
-                if st.arming_disable == 0 {
+                if st.arming_disable != 0 {
+                    clear_since = None;
+                } else if clear_since.get_or_insert_with(Instant::now).elapsed() >= READY_STABLE {
                     b.ready = true;
                     eprintln!(
                         "betaflight: ready to arm after {:.1} s",
@@ -638,44 +672,74 @@ pub fn serve(sitl: Sitl, input: File, output: File) -> Result<()> {
                     b.send(&BoardFrame::Hello(hello()))?;
                 }
             }
+            if b.status.is_none() && msp_since.elapsed() > MSP_SILENT {
+                eprintln!(
+                    "betaflight: no MSP answer {} s after SITL started; starting it again",
+                    MSP_SILENT.as_secs()
+                );
+                if let Some(s) = b.sitl.as_mut() {
+                    s.restart()?;
+                }
+                b.msp = msp::Parser::default();
+                msp_since = Instant::now();
+            }
             if !b.ready && b.started.elapsed() > READY_TIMEOUT {
                 let flags = b
                     .status
                     .map(|s| msp::flag_names(s.arming_disable).join(", "))
                     .unwrap_or_else(|| "no MSP status received".into());
+                let said = b
+                    .sitl
+                    .as_ref()
+                    .map(|s| crate::sitl::log_tail(s.dir(), 5))
+                    .unwrap_or_default();
                 bail!(
-                    "betaflight: not ready to arm after {} s; arming-disable flags still set: {flags}",
+                    "betaflight: not ready to arm after {} s; arming-disable flags still set: \
+                     {flags}; SITL said last: {said}",
                     READY_TIMEOUT.as_secs()
                 );
             }
         }
-        b.tick()?;
-        let next = [b.next_rc, b.next_status, b.next_idle]
-            .into_iter()
-            .min()
-            .unwrap_or(now);
-        let wait = next.saturating_duration_since(Instant::now());
-        let readable = {
-            let mut fds = [PollFd::new(b.input.as_fd(), PollFlags::POLLIN)];
-            let ms = PollTimeout::try_from(wait.as_millis() as u64).unwrap_or(PollTimeout::ZERO);
-            poll(&mut fds, ms).context("waiting for the rig")? > 0
-        };
-        if !readable {
-            continue;
-        }
-        let n = match b.input.read(&mut buf) {
-            Ok(0) => break,
-            Ok(n) => n,
-            // A pty whose other end has gone reads EIO.
-            Err(e) if e.raw_os_error() == Some(nix::libc::EIO) => break,
-            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
-            Err(e) => return Err(e).context("reading from the rig"),
-        };
-        for &byte in &buf[..n] {
-            if let Outcome::Frame(f) = b.decoder.push(byte) {
-                b.frame(f)?;
+        // Everything the rig has sent first, then the periodic work: after the bridge was
+        // descheduled, the failsafe must see the frames that came meanwhile.
+        let mut timeout = b.wake_in();
+        let mut closed = false;
+        loop {
+            let readable = {
+                let mut fds = [PollFd::new(b.input.as_fd(), PollFlags::POLLIN)];
+                let t = nix::sys::time::TimeSpec::from_duration(timeout);
+                nix::poll::ppoll(&mut fds, Some(t), None).context("waiting for the rig")? > 0
+            };
+            if !readable {
+                break;
             }
+            let n = match b.input.read(&mut buf) {
+                Ok(0) => 0,
+                Ok(n) => n,
+                // A pty whose other end has gone reads EIO.
+                Err(e) if e.raw_os_error() == Some(nix::libc::EIO) => 0,
+                Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
+                Err(e) => return Err(e).context("reading from the rig"),
+            };
+            if n == 0 {
+                closed = true;
+                break;
+            }
+            for &byte in &buf[..n] {
+                if let Outcome::Frame(f) = b.decoder.push(byte) {
+                    b.frame(f)?;
+                }
+            }
+            // While the rig streams, frames keep coming and this loop keeps reading: the RC
+            // packets, MSP polls and the failsafe run between them (a trial without RC is an RX
+            // loss to Betaflight, which then disarms).
+            b.tick()?;
+            timeout = Duration::ZERO;
         }
+        if closed {
+            break;
+        }
+        b.tick()?;
     }
     let _ = b.disarm();
     eprintln!(
@@ -733,6 +797,13 @@ mod tests {
             heading_deg: 0.0,
         });
         assert!((r[1] - (5f64).to_radians().sin()).abs() < 1e-12, "{r:?}");
+        // 10° nose down: about the rig's +y (left) by +10°.
+        let p = estimate_quat(&msp::Attitude {
+            roll_deg: 0.0,
+            pitch_deg: 10.0,
+            heading_deg: 0.0,
+        });
+        assert!((p[2] - (5f64).to_radians().sin()).abs() < 1e-12, "{p:?}");
         // Heading 90° (east, clockwise) is the rig's yaw −90°.
         let y = estimate_quat(&msp::Attitude {
             roll_deg: 0.0,

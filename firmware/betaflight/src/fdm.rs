@@ -11,8 +11,12 @@
 //!
 //! Axes ([`Fdm::from_rig`]). The rig's body is FLU (x along motor 1, y along motor 4, z along the
 //! thrust) and its world z up; this bridge takes the rig's world x as north, so the world is
-//! NWU. The packet's gyro and specific force are in an FRD sensor frame: (x, −y, −z) of the
-//! rig's. Level and still, the specific force reads (0, 0, −9.80665). The quaternion is the
+//! NWU. The packet's gyro is in an FRD sensor frame: (x, −y, −z) of the rig's. Its accelerometer
+//! is the specific force negated, in the rig's own FLU axes (Betaflight negates it back into an
+//! FLU accelerometer); level and still it reads (0, 0, −9.80665). Measured: with the FRD form of
+//! the specific force instead, Betaflight's pitch estimate has the wrong sign — held at 10° nose
+//! down it pushes the nose further down, and in a free 60 s trial the pitch runs away while its
+//! estimate stays level. The quaternion is the
 //! Gazebo plug-in's form of the body (FLU) → world attitude, from which Betaflight recovers the
 //! NWU attitude as `Rz(π/2) ⊗ (w, x, −y, −z)`: so a level vehicle facing north sends
 //! (√½, 0, 0, √½). Betaflight estimates its attitude itself from the gyro and accelerometer;
@@ -49,8 +53,9 @@ pub struct Fdm {
     pub time_s: f64,
     /// Body rates in the FRD sensor frame, rad/s.
     pub gyro_frd: [f64; 3],
-    /// Specific force in the FRD sensor frame, m/s².
-    pub accel_frd: [f64; 3],
+    /// The negated specific force in the rig's body axes (FLU), m/s²: what Betaflight takes
+    /// as its accelerometer after negating it.
+    pub accel: [f64; 3],
     /// The attitude in the packet's (Gazebo) form, w, x, y, z.
     pub quat: [f64; 4],
     /// Velocity, m/s (the bench holds the vehicle: zero).
@@ -113,7 +118,7 @@ impl Fdm {
         Self {
             time_s,
             gyro_frd: frd(omega),
-            accel_frd: frd(accel),
+            accel: accel.map(|a| -a),
             quat: packet_quat(q),
             velocity: [0.0; 3],
             // A valid fix (out-of-range coordinates mean "GPS lost" to SITL).
@@ -128,7 +133,7 @@ impl Fdm {
         let values = [self.time_s]
             .iter()
             .chain(&self.gyro_frd)
-            .chain(&self.accel_frd)
+            .chain(&self.accel)
             .chain(&self.quat)
             .chain(&self.velocity)
             .chain(&self.position)
@@ -227,7 +232,7 @@ mod tests {
     }
 
     #[test]
-    fn body_vectors_go_to_frd_and_gravity_reads_minus_g_down() {
+    fn gyro_goes_to_frd_and_the_accelerometer_is_the_negated_specific_force() {
         let level = Fdm::from_rig(
             0.0,
             [1.0, 0.0, 0.0, 0.0],
@@ -235,15 +240,25 @@ mod tests {
             specific_force([1.0, 0.0, 0.0, 0.0], G),
         );
         assert!(
-            close(&level.accel_frd, &[0.0, 0.0, -G], 1e-12),
+            close(&level.accel, &[0.0, 0.0, -G], 1e-12),
             "{:?}",
-            level.accel_frd
+            level.accel
         );
         // A roll rate about the rig's +x (right wing down) is a positive FRD roll; a rig pitch
         // rate about +y (left) is the FRD −y; a rig yaw rate (counter-clockwise from above) is
         // the FRD −z.
         let f = Fdm::from_rig(0.0, [1.0, 0.0, 0.0, 0.0], [0.5, 0.25, 0.125], [0.0; 3]);
         assert_eq!(f.gyro_frd, [0.5, -0.25, -0.125]);
+        // Nose down by θ (about the rig's +y), the specific force is (−sin θ, 0, cos θ) g and
+        // the packet carries its negation.
+        let theta = 10f64.to_radians();
+        let q = axis_angle([0.0, 1.0, 0.0], theta);
+        let p = Fdm::from_rig(0.0, q, [0.0; 3], specific_force(q, G));
+        assert!(
+            close(&p.accel, &[theta.sin() * G, 0.0, -theta.cos() * G], 1e-12),
+            "{:?}",
+            p.accel
+        );
         // Rolled by φ = 30° about the rig's x, the accelerometer reads (0, sin φ, cos φ) g.
         let q = axis_angle([1.0, 0.0, 0.0], 30f64.to_radians());
         let a = specific_force(q, 1.0);
@@ -258,7 +273,7 @@ mod tests {
         let f = Fdm {
             time_s: 1.5,
             gyro_frd: [1.0, 2.0, 3.0],
-            accel_frd: [4.0, 5.0, 6.0],
+            accel: [4.0, 5.0, 6.0],
             quat: [7.0, 8.0, 9.0, 10.0],
             velocity: [11.0, 12.0, 13.0],
             position: [14.0, 15.0, 16.0],

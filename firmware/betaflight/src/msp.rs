@@ -95,7 +95,7 @@ impl Status {
 pub struct Attitude {
     /// Roll, degrees, right wing down positive.
     pub roll_deg: f64,
-    /// Pitch, degrees, as Betaflight reports it.
+    /// Pitch, degrees, nose down positive.
     pub pitch_deg: f64,
     /// Heading, degrees clockwise from north.
     pub heading_deg: f64,

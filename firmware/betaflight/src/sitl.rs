@@ -3,7 +3,6 @@
 use std::fs;
 use std::io::{self, Read, Write};
 use std::net::{Ipv4Addr, SocketAddrV4, TcpStream, UdpSocket};
-use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
@@ -30,6 +29,7 @@ const MSP_CONNECT_TIMEOUT: Duration = Duration::from_secs(10);
 /// A running SITL and the sockets to it.
 pub struct Sitl {
     child: Child,
+    elf: PathBuf,
     /// Its working directory (`eeprom.bin`, the configuration file); removed on drop.
     dir: tempfile::TempDir,
     /// Sends flight-dynamics and RC packets.
@@ -70,8 +70,9 @@ fn spawn(elf: &Path, dir: &Path, args: &[&str]) -> Result<Child> {
         .current_dir(dir)
         .stdin(Stdio::null())
         .stdout(log.try_clone().context("duplicating the log file")?)
-        .stderr(log)
-        .process_group(0);
+        // In the bridge's process group, which the rig ends with the trial: SITL cannot
+        // outlive it even if the bridge is killed.
+        .stderr(log);
     cmd.spawn()
         .with_context(|| format!("starting Betaflight SITL {}", elf.display()))
 }
@@ -160,6 +161,7 @@ impl Sitl {
         };
         let sitl = Self {
             child,
+            elf,
             dir,
             tx: UdpSocket::bind(SocketAddrV4::new(Ipv4Addr::LOCALHOST, 0))
                 .context("binding the sending socket")?,
@@ -210,6 +212,20 @@ impl Sitl {
         }
     }
 
+    /// Start SITL again in the same directory, on the configuration already saved: about one
+    /// start in forty here never answers MSP at all.
+    pub fn restart(&mut self) -> Result<()> {
+        let _ = self.msp.shutdown(std::net::Shutdown::Both);
+        self.stop();
+        self.child = spawn(&self.elf, self.dir.path(), &[])?;
+        self.msp = connect_msp()?;
+        self.msp
+            .set_nonblocking(true)
+            .context("making the MSP socket non-blocking")?;
+        self.msp.set_nodelay(true).context("setting TCP_NODELAY")?;
+        Ok(())
+    }
+
     /// If SITL has exited: how.
     pub fn exited(&mut self) -> Option<std::process::ExitStatus> {
         self.child.try_wait().ok().flatten()
@@ -220,15 +236,8 @@ impl Sitl {
         self.dir.path()
     }
 
-    /// Stop SITL now (its process group), and reap it.
+    /// Stop SITL now, and reap it.
     pub fn stop(&mut self) {
-        // SITL is in a process group of its own (`process_group(0)`): the group id is its pid.
-        if let Ok(pid) = i32::try_from(self.child.id()) {
-            let _ = nix::sys::signal::killpg(
-                nix::unistd::Pid::from_raw(pid),
-                nix::sys::signal::Signal::SIGKILL,
-            );
-        }
         let _ = self.child.kill();
         let _ = self.child.wait();
     }

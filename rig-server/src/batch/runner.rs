@@ -155,6 +155,10 @@ pub fn run(
                     )
                 })
                 .and_then(|spec| {
+                    // Real-time trials (serial, TCP, Betaflight boards) under SCHED_FIFO, as
+                    // `rig-server trial` and the server fly them.
+                    let _realtime = (spec.timing == crate::config::Timing::RealTime)
+                        .then(crate::pacing::realtime_while);
                     crate::trial::run(&spec, &trial_id, &mcap_dir, &opts.board_opts, ctl, None)
                         .map_err(|e| Abort::new(AbortCode::Archive, format!("{e:#}")))
                 });

@@ -266,6 +266,77 @@ pub async fn stop_trial(
     ))
 }
 
+/// Longest delay an injected disturbance may wait before it starts, s.
+const INJECT_MAX_DELAY_S: f64 = 60.0;
+
+/// `POST /api/trials/{id}/inject`: add a disturbance to the running trial at its next period.
+/// The body is one event of a schedule (`{"kind": "torque-pulse", "start_secs": 0,
+/// "duration_secs": 0.2, "torque_body_nm": [0.01, 0, 0]}`), its `start_secs` counted from the
+/// period it lands in. Recorded as an `inject` event in the trial's archive.
+pub async fn inject(
+    State(state): State<AppState>,
+    p: Result<Path<String>, PathRejection>,
+    headers: HeaderMap,
+    body: Bytes,
+) -> Result<Response, ApiError> {
+    let id = trial_id(p)?;
+    let event: plant_model::Event = parse_json(&headers, &body, "disturbance")?;
+    let (start, _) = event.window();
+    if !(start.is_finite() && (0.0..=INJECT_MAX_DELAY_S).contains(&start)) {
+        return Err(ApiError::invalid(
+            "invalid disturbance: start_secs",
+            vec![FieldError {
+                field: "start_secs".into(),
+                message: format!(
+                    "{start} s: an injected disturbance starts 0–{INJECT_MAX_DELAY_S} s after \
+                     the period it lands in"
+                ),
+            }],
+        ));
+    }
+    if let Err(e) = event.validate(f64::INFINITY) {
+        return Err(ApiError::invalid(
+            format!("invalid disturbance: {e}"),
+            vec![FieldError {
+                field: event.kind().into(),
+                message: e.to_string(),
+            }],
+        ));
+    }
+    let running = lock(&state.shared.running);
+    if let Some(r) = running.as_ref().filter(|r| r.id == id) {
+        let mut pending = lock(&r.ctl.inject);
+        if pending.len() >= crate::engine::MAX_PENDING_INJECTIONS {
+            return Err(ApiError::new(
+                StatusCode::TOO_MANY_REQUESTS,
+                format!(
+                    "{} disturbances are already waiting for trial {id}'s next period",
+                    pending.len()
+                ),
+            ));
+        }
+        let kind = event.kind();
+        pending.push(event);
+        return Ok((
+            StatusCode::ACCEPTED,
+            Json(serde_json::json!({ "trial_id": id, "injected": kind })),
+        )
+            .into_response());
+    }
+    drop(running);
+    let catalog = lock(&state.shared.catalog);
+    match catalog.get(&id)? {
+        None => Err(ApiError::not_found(format!("no trial {id}"))),
+        Some(row) => Err(ApiError::new(
+            StatusCode::CONFLICT,
+            format!(
+                "trial {id} is {}: a disturbance goes only into a running trial",
+                row.status.name()
+            ),
+        )),
+    }
+}
+
 #[derive(Serialize)]
 struct BoardPanel {
     #[serde(flatten)]

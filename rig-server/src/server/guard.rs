@@ -50,10 +50,13 @@ impl BoardAllowList {
 
     /// Whether `board` may be opened. A serial port is allowed by its path at any baud rate; a
     /// TCP board by its exact `host:port`; an `exec:` board by its exact program and arguments
-    /// (other arguments could make an allowed program do anything); a `qemu:ELF` by its path.
+    /// (other arguments could make an allowed program do anything); a `qemu:ELF` and a
+    /// `betaflight:ELF` by the binary's path (a Betaflight trial's CLI lines are its own).
     pub fn allows(&self, board: &BoardSpec) -> bool {
         self.entries.iter().any(|e| match (e, board) {
             (BoardSpec::Serial { path: a, .. }, BoardSpec::Serial { path: b, .. }) => a == b,
+            // The binary is the operator's choice; the CLI lines are the trial's (its tune).
+            (BoardSpec::Betaflight { elf: a, .. }, BoardSpec::Betaflight { elf: b, .. }) => a == b,
             (a, b) => a == b,
         })
     }
@@ -68,7 +71,7 @@ impl BoardAllowList {
             StatusCode::FORBIDDEN,
             format!(
                 "{field}: board {board} is not allowed on this rig (allowed: {}); a serial, TCP, \
-                 exec: or qemu:ELF board is opened only when the operator names it when starting \
+                 exec:, qemu:ELF or betaflight:ELF board is opened only when the operator names it when starting \
                  the server (`rig-server serve --allow-board '{board}'`)",
                 allowed.join(", ")
             ),
@@ -259,6 +262,21 @@ mod tests {
         assert!(!l.allows(&BoardSpec::parse("exec:/opt/fc/board --rate 1000 --evil").unwrap()));
         assert!(l.allows(&BoardSpec::parse("qemu:/opt/fc/fw.elf").unwrap()));
         assert!(!l.allows(&BoardSpec::parse("qemu:/opt/fc/other.elf").unwrap()));
+    }
+
+    #[test]
+    fn a_betaflight_binary_is_allowed_by_its_path_whatever_the_trials_tune() {
+        let bf = |elf: &str, cli: &[&str]| BoardSpec::Betaflight {
+            elf: elf.into(),
+            cli: cli.iter().map(|s| (*s).to_string()).collect(),
+        };
+        let l = BoardAllowList::default();
+        assert!(!l.allows(&bf("/opt/bf/sitl.elf", &[])));
+        let l = BoardAllowList::with(&[BoardSpec::parse("betaflight:/opt/bf/sitl.elf").unwrap()]);
+        assert!(l.allows(&bf("/opt/bf/sitl.elf", &["set p_roll = 60"])));
+        assert!(!l.allows(&bf("/tmp/other.elf", &[])));
+        let e = l.check(&bf("/tmp/other.elf", &[]), "board").unwrap_err();
+        assert_eq!(e.status, StatusCode::FORBIDDEN);
     }
 
     #[test]

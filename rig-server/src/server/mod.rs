@@ -309,6 +309,7 @@ pub fn app(state: AppState) -> Router {
         .route("/trials/{id}/mcap", get(api::trial_mcap))
         .route("/trials/{id}/series", get(series::trial_series))
         .route("/trials/{id}/stop", post(api::stop_trial))
+        .route("/trials/{id}/inject", post(api::inject))
         .route("/estop", post(estop::press))
         .route("/estop/release", post(estop::release))
         .route("/queue/resume", post(estop::resume))

@@ -92,6 +92,10 @@ const ROUTES: &[Route] = &[
         methods: &[("POST", Input::Nothing)],
     },
     Route {
+        path: "/api/trials/{id}/inject",
+        methods: &[("POST", Input::Nothing)],
+    },
+    Route {
         path: "/api/estop",
         methods: &[("POST", Input::Nothing)],
     },
@@ -921,6 +925,7 @@ const TRIAL_FIELDS: &[&str] = &[
     "timing",
     "pin_cpu",
     "poll_idle",
+    "betaflight_cli",
     "clf",
     "clf.alpha",
     "clf.beta",
