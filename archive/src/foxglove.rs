@@ -45,6 +45,52 @@ const DEFAULT_ARM_M: f64 = 0.115;
 /// A disturbance torque of this size is drawn as an arrow one arm long, N·m.
 const ARROW_SCALE_NM: f64 = 5e-3;
 
+/// What one frame of the 3D view shows: the attitudes, the rotor commands and the disturbance.
+/// Built from a period of the archive, or from a live sample.
+#[derive(Debug, Clone, PartialEq)]
+pub struct VizFrame {
+    /// Simulation time, ns.
+    pub t_ns: u64,
+    /// True attitude, body → world, `[w, x, y, z]`.
+    pub q: [f64; 4],
+    /// The board's estimate, if it answered.
+    pub q_est: Option<[f64; 4]>,
+    /// Its PWM commands (duty × 65535), if it answered.
+    pub pwm: Option<[u16; 4]>,
+    /// Disturbance torque, body, N·m.
+    pub disturbance_nm: [f64; 3],
+}
+
+impl From<&PeriodRecord> for VizFrame {
+    fn from(p: &PeriodRecord) -> Self {
+        Self {
+            t_ns: p.t_sim_ns,
+            q: p.truth.q,
+            q_est: p.actuators.as_ref().map(|a| a.q_est.map(f64::from)),
+            pwm: p.actuators.as_ref().map(|a| a.pwm),
+            disturbance_nm: p.disturbance.torque_nm,
+        }
+    }
+}
+
+/// The transforms and the scene of one frame, as the archive writes them (a live view sends the
+/// same); `arm_m` sizes the drawn vehicle.
+pub fn frame_messages(f: &VizFrame, arm_m: f64) -> (FrameTransforms, SceneUpdate) {
+    (transforms(f), scene(f, arm_m))
+}
+
+/// An event as a Foxglove log line, as the archive writes it.
+pub fn log_message(t_ns: u64, kind: &str, detail: &str) -> Log {
+    Log {
+        timestamp: Some(timestamp(t_ns)),
+        level: level(kind) as i32,
+        message: detail.to_string(),
+        name: kind.to_string(),
+        file: String::new(),
+        line: 0,
+    }
+}
+
 /// The three channels in one writer, and when the next scene is due.
 pub(crate) struct FoxgloveChannels {
     tf: u16,
@@ -87,9 +133,10 @@ impl FoxgloveChannels {
             return Vec::new();
         }
         self.next_viz_ns = p.t_sim_ns.saturating_add(VIZ_PERIOD_NS);
+        let f = VizFrame::from(p);
         [
-            (self.tf, encode(&transforms(p))),
-            (self.scene, encode(&scene(p, self.arm_m))),
+            (self.tf, encode(&transforms(&f))),
+            (self.scene, encode(&scene(&f, self.arm_m))),
         ]
         .into_iter()
         .filter_map(|(channel, bytes)| Some((channel, bytes?)))
@@ -98,14 +145,7 @@ impl FoxgloveChannels {
 
     /// One event as a log line, `(channel, bytes)`.
     pub(crate) fn event(&mut self, e: &EventRecord) -> Option<(u16, Vec<u8>)> {
-        let log = Log {
-            timestamp: Some(timestamp(e.t_sim_ns)),
-            level: level(&e.kind) as i32,
-            message: e.detail.clone(),
-            name: e.kind.clone(),
-            file: String::new(),
-            line: 0,
-        };
+        let log = log_message(e.t_sim_ns, &e.kind, &e.detail);
         Some((self.log, encode(&log)?))
     }
 }
@@ -154,13 +194,12 @@ fn transform(t_ns: u64, child: &str, q: [f64; 4]) -> FrameTransform {
 }
 
 /// `world → body` (truth) and `world → body_est` (the board's estimate, if it sent one).
-pub(crate) fn transforms(p: &PeriodRecord) -> FrameTransforms {
-    let mut transforms = vec![transform(p.t_sim_ns, BODY_FRAME, p.truth.q)];
-    if let Some(a) = &p.actuators {
-        let q = a.q_est.map(f64::from);
+pub(crate) fn transforms(f: &VizFrame) -> FrameTransforms {
+    let mut transforms = vec![transform(f.t_ns, BODY_FRAME, f.q)];
+    if let Some(q) = f.q_est {
         let norm = q.iter().map(|c| c * c).sum::<f64>().sqrt();
         if norm.is_finite() && norm > 0.5 {
-            transforms.push(transform(p.t_sim_ns, BODY_EST_FRAME, q.map(|c| c / norm)));
+            transforms.push(transform(f.t_ns, BODY_EST_FRAME, q.map(|c| c / norm)));
         }
     }
     FrameTransforms { transforms }
@@ -212,7 +251,7 @@ fn rotation_from_x(d: [f64; 3]) -> [f64; 4] {
 }
 
 /// The quadrotor in `body`.
-pub(crate) fn scene(p: &PeriodRecord, arm_m: f64) -> SceneUpdate {
+pub(crate) fn scene(f: &VizFrame, arm_m: f64) -> SceneUpdate {
     let arm = arm_m;
     let bar = arm * 0.12;
     let cube = |size: Vector3| CubePrimitive {
@@ -225,7 +264,7 @@ pub(crate) fn scene(p: &PeriodRecord, arm_m: f64) -> SceneUpdate {
             a: 1.0,
         }),
     };
-    let pwm = p.actuators.as_ref().map(|a| a.pwm);
+    let pwm = f.pwm;
     // Motor 1 on +x, 2 on −y, 3 on −x, 4 on +y (eq. 21's '+' frame).
     let at = [(arm, 0.0), (0.0, -arm), (-arm, 0.0), (0.0, arm)];
     let cylinders = at
@@ -239,7 +278,7 @@ pub(crate) fn scene(p: &PeriodRecord, arm_m: f64) -> SceneUpdate {
             color: Some(rotor_colour(pwm.and_then(|p| p.get(i).copied()))),
         })
         .collect();
-    let d = p.disturbance.torque_nm;
+    let d = f.disturbance_nm;
     let size = d.iter().map(|c| c * c).sum::<f64>().sqrt();
     let arrows = if size.is_finite() && size > 1e-9 {
         let length = arm * (size / ARROW_SCALE_NM).min(4.0);
@@ -262,7 +301,7 @@ pub(crate) fn scene(p: &PeriodRecord, arm_m: f64) -> SceneUpdate {
     SceneUpdate {
         deletions: Vec::new(),
         entities: vec![SceneEntity {
-            timestamp: Some(timestamp(p.t_sim_ns)),
+            timestamp: Some(timestamp(f.t_ns)),
             frame_id: BODY_FRAME.into(),
             id: "quadrotor".into(),
             lifetime: None,

@@ -77,6 +77,12 @@ pub struct LiveSample {
     pub periods: u64,
     /// True Euler angles (roll, pitch, yaw), deg.
     pub euler_deg: [f64; 3],
+    /// True attitude, body → world, `[w, x, y, z]`.
+    pub q: [f64; 4],
+    /// The board's estimate in its last answer.
+    pub q_est: Option<[f64; 4]>,
+    /// Its PWM commands (duty × 65535) in its last answer.
+    pub pwm: Option<[u16; 4]>,
     /// True body rates, rad/s.
     pub omega_rad_s: [f64; 3],
     /// Commanded torque, N·m.
@@ -924,6 +930,9 @@ fn fly(lp: &mut Loop<'_>, session: &mut Session<'_>, mut plant: Plant) {
                 periods,
                 euler_deg: truth.euler_deg,
                 omega_rad_s: truth.omega_rad_s,
+                q: truth.q,
+                q_est: reply.map(|r| r.q_est.to_quat().map(f64::from)),
+                pwm: reply.map(|r| r.pwm),
                 torque_nm: torque_cmd,
                 disturbance_nm: step.disturbance_torque_nm,
                 pwm_pct: reply.map(|r| r.pwm.map(pwm_to_pct)).unwrap_or([0.0; 4]),

@@ -237,7 +237,12 @@ fn held_tilted_betaflight_sees_the_tilt_and_pushes_back_on_both_axes() {
         .filter(|p| (2_000_000_000..3_000_000_000).contains(&p.t_sim_ns))
         .filter_map(|p| p.actuators.as_ref().map(|x| (p, x)))
         .collect();
-    assert!(late.len() > 500, "{}", late.len());
+    assert!(
+        late.len() > 500,
+        "{} of 1000 periods answered in 2–3 s: {:?}",
+        late.len(),
+        out.report
+    );
     for (p, x) in &late {
         let [w, qx, qy, qz] = x.q_est.map(f64::from);
         let roll = (2.0 * (w * qx + qy * qz)).atan2(1.0 - 2.0 * (qx * qx + qy * qy));

@@ -40,6 +40,14 @@ const MSP_SILENT: Duration = Duration::from_secs(5);
 const READY_STABLE: Duration = Duration::from_millis(500);
 /// How long Betaflight may take to arm once AUX1 is high (the rig waits 500 ms for the Ack).
 const ARM_TIMEOUT: Duration = Duration::from_millis(400);
+/// The step between two flight-dynamics timestamps, s. Stock SITL sets its clock's rate to
+/// (step of the timestamps) / (wall time between two packets' arrival) when the step is under
+/// 20 ms, and keeps the rate it had (1 from the start) otherwise. Packets that reach it in a
+/// burst (its receiving thread was descheduled) would run its clock many times too fast, and
+/// 150 ms of its time without an RC packet is an RX loss that disarms it (measured: in 60 s
+/// trials it disarmed after 5–23 s). With steps of 25 ms its clock is the wall clock: the rig's
+/// real-time trial is paced on the wall clock too.
+const FDM_TIME_STEP_S: f64 = 0.025;
 /// How long after a sample the bridge waits for SITL's motor packet, in periods (the rig waits
 /// until 0.9 of the period from its start).
 const REPLY_BUDGET: f64 = 0.75;
@@ -138,11 +146,8 @@ struct Bridge {
     scale: SensorScale,
     failsafe_ms: u16,
     channels: [u16; 16],
-    /// The FDM clock: the time of the last packet sent, and when it was sent.
-    fdm_time: f64,
-    fdm_wall: Instant,
-    /// Host sim time → FDM time, set at a trial's first frame.
-    offset: Option<f64>,
+    /// Flight-dynamics packets sent ([`FDM_TIME_STEP_S`] apart in their timestamps).
+    fdm_sent: u64,
     last_frame: Option<Instant>,
     armed_at: Option<Instant>,
     last_t_us: Option<u32>,
@@ -192,7 +197,7 @@ impl Bridge {
     }
 
     fn send_rc(&mut self) -> Result<()> {
-        let t = self.fdm_time + self.fdm_wall.elapsed().as_secs_f64();
+        let t = self.started.elapsed().as_secs_f64();
         let bytes = fdm::encode_rc(t, &self.channels);
         if let Some(s) = self.sitl() {
             s.send_rc(&bytes).context("sending RC to SITL")?;
@@ -201,9 +206,13 @@ impl Bridge {
         Ok(())
     }
 
+    /// Send a packet, stamped with the next timestamp (the caller's is replaced).
     fn send_fdm(&mut self, packet: &Fdm) -> Result<()> {
-        self.fdm_time = packet.time_s;
-        self.fdm_wall = Instant::now();
+        self.fdm_sent += 1;
+        let packet = Fdm {
+            time_s: self.fdm_sent as f64 * FDM_TIME_STEP_S,
+            ..*packet
+        };
         let bytes = packet.encode();
         if let Some(s) = self.sitl() {
             s.send_state(&bytes)
@@ -213,9 +222,8 @@ impl Bridge {
     }
 
     fn idle_fdm(&mut self) -> Result<()> {
-        let t = self.fdm_time + self.fdm_wall.elapsed().as_secs_f64();
         let level = [1.0, 0.0, 0.0, 0.0];
-        let p = Fdm::from_rig(t, level, [0.0; 3], fdm::specific_force(level, fdm::G));
+        let p = Fdm::from_rig(0.0, level, [0.0; 3], fdm::specific_force(level, fdm::G));
         self.send_fdm(&p)?;
         self.next_idle = Instant::now() + IDLE_PERIOD;
         Ok(())
@@ -274,11 +282,8 @@ impl Bridge {
     fn tick(&mut self) -> Result<()> {
         let now = Instant::now();
         let feeding = self.last_frame.is_some_and(|t| now - t < IDLE_AFTER);
-        if !feeding {
-            self.offset = None;
-            if now >= self.next_idle {
-                self.idle_fdm()?;
-            }
+        if !feeding && now >= self.next_idle {
+            self.idle_fdm()?;
         }
         if now >= self.next_rc {
             self.send_rc()?;
@@ -483,15 +488,6 @@ impl Bridge {
         }
         self.last_t_us = Some(t_us);
         self.last_frame = Some(now);
-        let t = f64::from(t_us) * 1e-6;
-        let offset = match self.offset {
-            Some(o) => o,
-            None => {
-                let o = self.fdm_time + self.fdm_wall.elapsed().as_secs_f64() - t;
-                self.offset = Some(o);
-                o
-            }
-        };
         let q_mag = match q {
             Some(q) => q,
             None => {
@@ -499,18 +495,17 @@ impl Bridge {
                 self.q_mag
             }
         };
-        let time = (offset + t).max(self.fdm_time + 1e-6);
-        // Packets that came after the last answer's wait: late, but newer than that answer.
-        let late = self.drain_motors()?;
-        if self.sitl.is_some() {
-            self.send_fdm(&Fdm::from_rig(time, q_mag, omega, accel))?;
-        }
         // A frame already waiting behind this one means this one is stale (the bridge was
-        // descheduled): answer it with what there is and go on to the newer one.
+        // descheduled): it is not sent to SITL, and answered with what there is.
         let behind = {
             let mut fds = [PollFd::new(self.input.as_fd(), PollFlags::POLLIN)];
             poll(&mut fds, PollTimeout::ZERO).context("looking for the next frame")? > 0
         };
+        // Packets that came after the last answer's wait: late, but newer than that answer.
+        let late = self.drain_motors()?;
+        if self.sitl.is_some() && !behind {
+            self.send_fdm(&Fdm::from_rig(0.0, q_mag, omega, accel))?;
+        }
         let budget = if behind { 0.0 } else { self.dt * REPLY_BUDGET };
         let deadline = now + Duration::from_secs_f64(budget);
         let mut fresh = None;
@@ -626,9 +621,7 @@ pub fn serve(sitl: Sitl, input: File, output: File) -> Result<()> {
         },
         failsafe_ms: 50,
         channels,
-        fdm_time: 0.0,
-        fdm_wall: now,
-        offset: None,
+        fdm_sent: 0,
         last_frame: None,
         armed_at: None,
         last_t_us: None,

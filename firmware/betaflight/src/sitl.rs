@@ -12,11 +12,15 @@ use anyhow::{Context, Result, bail, ensure};
 use crate::fdm::{PORT_MOTORS, PORT_MSP, PORT_RC, PORT_STATE};
 
 /// The configuration lines the bridge always gives Betaflight, before the trial's own: the '+'
-/// mixer in the rig's motor order, ARM on AUX1 and ANGLE on AUX2 (both high from 1700 µs).
+/// mixer in the rig's motor order, ARM on AUX1 and ANGLE on AUX2 (both high from 1700 µs), and
+/// no magnetometer — the rig's IMU has none, so Betaflight estimates its attitude from the gyro
+/// and accelerometer alone, as every other board does (its SITL would otherwise fuse a perfect
+/// synthetic compass, which no board on the bench has).
 /// Betaflight's `QUADP` spins front and rear the way the rig's vehicle does, so the yaw needs
 /// no reversal (`betaflight/tests` holds a yaw step to its sign).
 pub const BASE_CLI: &[&str] = &[
     "mixer QUADP",
+    "set mag_hardware = NONE",
     "aux 0 0 0 1700 2100 0 0",
     "aux 1 1 1 1700 2100 0 0",
 ];

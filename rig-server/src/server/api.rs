@@ -280,6 +280,13 @@ pub async fn inject(
     body: Bytes,
 ) -> Result<Response, ApiError> {
     let id = trial_id(p)?;
+    // The trial first (404, 409), the body after: as for every route with an id.
+    let is_running = lock(&state.shared.running)
+        .as_ref()
+        .is_some_and(|r| r.id == id);
+    if !is_running {
+        return Err(not_running(&state, &id));
+    }
     let event: plant_model::Event = parse_json(&headers, &body, "disturbance")?;
     let (start, _) = event.window();
     if !(start.is_finite() && (0.0..=INJECT_MAX_DELAY_S).contains(&start)) {
@@ -324,16 +331,21 @@ pub async fn inject(
             .into_response());
     }
     drop(running);
-    let catalog = lock(&state.shared.catalog);
-    match catalog.get(&id)? {
-        None => Err(ApiError::not_found(format!("no trial {id}"))),
-        Some(row) => Err(ApiError::new(
+    // It ended while the body was read.
+    Err(not_running(&state, &id))
+}
+
+/// Why a disturbance cannot go into trial `id`: unknown (404) or not running (409).
+fn not_running(state: &AppState, id: &str) -> ApiError {
+    match find(state, id) {
+        Err(e) => e,
+        Ok(row) => ApiError::new(
             StatusCode::CONFLICT,
             format!(
                 "trial {id} is {}: a disturbance goes only into a running trial",
                 row.status.name()
             ),
-        )),
+        ),
     }
 }
 

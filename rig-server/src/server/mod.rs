@@ -9,6 +9,7 @@ mod auth;
 mod batches;
 mod error;
 mod estop;
+pub mod foxglove_live;
 pub mod guard;
 mod presets;
 mod reader;
@@ -80,6 +81,13 @@ pub struct ServeArgs {
     /// resumes it on the page (for a compute node with no motors).
     #[arg(long)]
     pub resume_queue: bool,
+    /// Also serve the live trial to Foxglove (its WebSocket protocol) on this loopback address,
+    /// e.g. 127.0.0.1:8765 (port 0: any free port; prints `FOXGLOVE ws://ADDR`). Read-only.
+    #[arg(long, env = "HILRIG_FOXGLOVE", value_name = "ADDR")]
+    pub foxglove: Option<SocketAddr>,
+    /// Messages per second of simulated time on each Foxglove channel, up to 50.
+    #[arg(long, default_value_t = foxglove_live::MAX_HZ, value_name = "HZ")]
+    pub foxglove_hz: f64,
 }
 
 fn parse_board(s: &str) -> Result<BoardSpec, String> {
@@ -108,6 +116,8 @@ pub struct ServerConfig {
     pub limits: Limits,
     /// Fly what is queued at start without waiting for a resume.
     pub resume_queue: bool,
+    /// Serve the live trial to Foxglove too.
+    pub foxglove: Option<foxglove_live::FoxgloveConfig>,
 }
 
 impl ServerConfig {
@@ -121,6 +131,7 @@ impl ServerConfig {
             allowed_boards: BoardAllowList::default(),
             limits: Limits::default(),
             resume_queue: false,
+            foxglove: None,
         }
     }
 }
@@ -177,12 +188,22 @@ impl AppState {
             ));
         }
         board.estop = Some(latch.clone());
+        // Started from a thread of its own: it runs its own async runtime, which cannot start
+        // inside the caller's.
+        let foxglove = match config.foxglove {
+            None => None,
+            Some(fc) => Some(Arc::new(
+                std::thread::scope(|s| s.spawn(|| foxglove_live::FoxgloveLive::start(fc)).join())
+                    .map_err(|_| anyhow::anyhow!("the Foxglove server's start panicked"))??,
+            )),
+        };
         let (live, _) = broadcast::channel(LIVE_BUFFER);
         let (samples, to_forward) = std::sync::mpsc::sync_channel(LIVE_BUFFER);
         let forwarded = live.clone();
+        let to_foxglove = foxglove.clone();
         std::thread::Builder::new()
             .name("live-forward".into())
-            .spawn(move || worker::forward_samples(to_forward, forwarded))
+            .spawn(move || worker::forward_samples(to_forward, forwarded, to_foxglove))
             .context("starting the live forwarder")?;
         let (kick, kicked) = std::sync::mpsc::sync_channel(1);
         let shared = Arc::new(Shared {
@@ -198,6 +219,7 @@ impl AppState {
             estop: Arc::new(AtomicBool::new(latch.latched)),
             paused: AtomicBool::new(paused),
             live,
+            foxglove,
             samples,
             board: Mutex::new(board),
             running: Mutex::new(None),
@@ -242,6 +264,12 @@ impl AppState {
 
     /// Tell the running trial to stop (the engine disarms the board at its next period) and
     /// the worker to take nothing more. Returns at once; [`AppState::shutdown`] also waits.
+    /// The Foxglove server's port, when it runs.
+    pub fn foxglove_port(&self) -> Option<u16> {
+        self.shared.foxglove.as_ref().map(|f| f.port())
+    }
+
+    /// Tell the running trial to stop (shutdown): the engine disarms at its next period.
     pub fn stop_flying(&self) {
         self.shared.shutdown.store(true, Ordering::SeqCst);
         if let Some(r) = lock(&self.shared.running).as_ref() {
@@ -382,6 +410,10 @@ pub fn serve(args: ServeArgs) -> anyhow::Result<()> {
         allowed_boards,
         limits,
         resume_queue: args.resume_queue,
+        foxglove: args.foxglove.map(|addr| foxglove_live::FoxgloveConfig {
+            addr,
+            hz: args.foxglove_hz,
+        }),
         ..ServerConfig::new(data_dir)
     })?;
     let rt = tokio::runtime::Builder::new_multi_thread()
@@ -402,6 +434,13 @@ pub fn serve(args: ServeArgs) -> anyhow::Result<()> {
         let addr = listener.local_addr()?;
         // One line a script can read to find the port.
         println!("LISTENING http://{addr}");
+        if let (Some(port), Some(fx)) = (state.foxglove_port(), args.foxglove) {
+            println!("FOXGLOVE ws://{}:{port}", fx.ip());
+            eprintln!(
+                "Foxglove: open a connection to ws://{}:{port} (Foxglove WebSocket)",
+                fx.ip()
+            );
+        }
         if args.token.is_some() {
             eprintln!("the API needs the token (Bearer header, or log in on the page)");
         }

@@ -173,6 +173,8 @@ pub struct Shared {
     pub paused: AtomicBool,
     /// Live messages, serialised once.
     pub live: broadcast::Sender<Utf8Bytes>,
+    /// The Foxglove server, when `serve --foxglove` runs one.
+    pub foxglove: Option<Arc<super::foxglove_live::FoxgloveLive>>,
     /// Samples from the trial thread to the live forwarder (bounded; never blocks the trial).
     pub samples: std::sync::mpsc::SyncSender<(Arc<str>, crate::engine::LiveSample)>,
     /// Board panel.
@@ -198,6 +200,9 @@ impl Shared {
     pub fn broadcast(&self, msg: &LiveMessage<'_>) {
         if let Some(text) = msg.to_text() {
             let _ = self.live.send(text);
+        }
+        if let Some(f) = &self.foxglove {
+            f.message(msg);
         }
     }
 

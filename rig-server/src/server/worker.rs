@@ -90,8 +90,12 @@ impl LiveMessage<'_> {
 pub fn forward_samples(
     samples: std::sync::mpsc::Receiver<(Arc<str>, LiveSample)>,
     live: tokio::sync::broadcast::Sender<Utf8Bytes>,
+    foxglove: Option<Arc<super::foxglove_live::FoxgloveLive>>,
 ) {
     for (trial_id, sample) in samples {
+        if let Some(f) = &foxglove {
+            f.sample(&trial_id, &sample);
+        }
         let msg = LiveMessage::Sample {
             trial_id: &trial_id,
             sample: &sample,

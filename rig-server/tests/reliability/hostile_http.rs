@@ -1724,7 +1724,7 @@ async fn hostile_ids_and_queries_get_a_4xx_and_serve_nothing() {
         .filter(|r| r.path.contains("{id}"))
         .flat_map(|r| r.methods.iter().map(move |&(m, _)| (r.path, m)))
         .collect();
-    assert_eq!(id_routes.len(), 6);
+    assert_eq!(id_routes.len(), 7);
     // The real ones, where they are read: each answers without an error of the server.
     for &(path, m) in &id_routes {
         if m == "GET" {
