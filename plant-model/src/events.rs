@@ -9,6 +9,7 @@ use crate::math::Vec3;
 pub type Schedule = Vec<Event>;
 
 /// A PWM duty offset on one motor.
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct MotorOffset {
@@ -19,6 +20,7 @@ pub struct MotorOffset {
 }
 
 /// Which IMU triad a sensor fault hits.
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum ImuSensor {
@@ -29,6 +31,7 @@ pub enum ImuSensor {
 }
 
 /// A body axis.
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Axis {
@@ -53,6 +56,7 @@ impl Axis {
 
 /// One scheduled disturbance or fault. Times are trial time in seconds from the start (not from
 /// the onset). In TOML, `kind = "torque-pulse"` and so on.
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
 pub enum Event {
@@ -63,6 +67,7 @@ pub enum Event {
         /// Length (s), > 0.
         duration_secs: f64,
         /// Torque, body axes (N·m).
+        #[cfg_attr(feature = "openapi", schema(value_type = [f64; 3]))]
         torque_body_nm: Vec3,
     },
     /// Body torque from `start_secs` to the end of the trial.
@@ -70,6 +75,7 @@ pub enum Event {
         /// Start (s).
         start_secs: f64,
         /// Torque, body axes (N·m).
+        #[cfg_attr(feature = "openapi", schema(value_type = [f64; 3]))]
         torque_body_nm: Vec3,
     },
     /// Constant body torque over a window (default: the whole trial), e.g. a CG offset.
@@ -81,6 +87,7 @@ pub enum Event {
         #[serde(default)]
         duration_secs: Option<f64>,
         /// Torque, body axes (N·m).
+        #[cfg_attr(feature = "openapi", schema(value_type = [f64; 3]))]
         torque_body_nm: Vec3,
     },
     /// Torque rising linearly from 0 at `start_secs` to `torque_body_nm` after `duration_secs`,
@@ -91,6 +98,7 @@ pub enum Event {
         /// Rise time (s), > 0.
         duration_secs: f64,
         /// Final torque, body axes (N·m).
+        #[cfg_attr(feature = "openapi", schema(value_type = [f64; 3]))]
         torque_body_nm: Vec3,
     },
     /// `amplitude · sin(2π f (t − start) + phase)` over a window (default: to the end).
@@ -101,6 +109,7 @@ pub enum Event {
         #[serde(default)]
         duration_secs: Option<f64>,
         /// Amplitude per body axis (N·m).
+        #[cfg_attr(feature = "openapi", schema(value_type = [f64; 3]))]
         amplitude_body_nm: Vec3,
         /// Frequency (Hz), > 0.
         frequency_hz: f64,
@@ -128,6 +137,7 @@ pub enum Event {
         #[serde(default)]
         duration_secs: Option<f64>,
         /// RMS torque per body axis (N·m).
+        #[cfg_attr(feature = "openapi", schema(value_type = [f64; 3]))]
         rms_torque_body_nm: Vec3,
         /// Correlation time `T = L/V` (s), > 0.
         correlation_time_secs: f64,
@@ -147,6 +157,7 @@ pub enum Event {
         /// Start (s).
         start_secs: f64,
         /// Added bias per axis (dps).
+        #[cfg_attr(feature = "openapi", schema(value_type = [f64; 3]))]
         bias_dps: Vec3,
     },
     /// Extra white noise on the gyro and/or accelerometer, per sample.

@@ -22,10 +22,12 @@ pub const PRESET_ONSET_SECS: f64 = 0.5;
 pub const PRESET_AFTER_ONSET_SECS: f64 = 3.0;
 
 /// Where the vehicle starts.
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case", deny_unknown_fields)]
 pub enum InitialAttitude {
     /// A given unit quaternion, scalar first.
+    #[cfg_attr(feature = "openapi", schema(value_type = [f64; 4]))]
     Quaternion(Quat),
     /// Drawn from the trial seed: a rotation of up to `max_angle_deg` (uniform) about a uniformly
     /// random axis, in the `r0 ≤ 0` hemisphere.
@@ -62,6 +64,7 @@ pub fn random_attitude(seed: u64, max_angle_deg: f64) -> Quat {
 }
 
 /// A trial scenario. Times are seconds from the trial start.
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Scenario {
@@ -80,6 +83,7 @@ pub struct Scenario {
     pub initial_attitude: InitialAttitude,
     /// Initial body rate (rad/s).
     #[serde(default)]
+    #[cfg_attr(feature = "openapi", schema(value_type = [f64; 3]))]
     pub initial_omega_rad_s: Vec3,
     /// The schedule.
     #[serde(default)]

@@ -5,7 +5,7 @@ use serde::{Deserialize, Serialize};
 
 /// The class of an abort. Serialised as its snake-case name, which is stable: the catalog
 /// stores it and API clients match on it.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum AbortCode {
     /// The operator's emergency stop (pressed during the trial, or latched before it).

@@ -105,7 +105,7 @@ pub enum CatalogError {
 }
 
 /// Where a trial is in its life.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum CatalogStatus {
     /// Waiting for the board.
@@ -163,7 +163,7 @@ impl From<TrialStatus> for CatalogStatus {
 }
 
 /// One trial as the catalog holds it (and the API returns it).
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
 pub struct TrialRow {
     /// Trial id.
     pub id: String,
@@ -195,7 +195,8 @@ pub struct TrialRow {
     pub started_ms: Option<i64>,
     /// Finished at, ms since the Unix epoch.
     pub finished_ms: Option<i64>,
-    /// Metrics, once finished.
+    /// Metrics, once finished (the fields of `rig-server trial --json`).
+    #[schema(value_type = Option<Object>)]
     pub report: Option<TrialReport>,
     /// Whether an MCAP file was written.
     pub has_mcap: bool,
@@ -215,8 +216,9 @@ pub struct NewTrial<'a> {
 }
 
 /// A filter for [`Catalog::list`]; `None` matches anything.
-#[derive(Debug, Clone, Default, Deserialize)]
+#[derive(Debug, Clone, Default, Deserialize, utoipa::IntoParams)]
 #[serde(deny_unknown_fields)]
+#[into_params(parameter_in = Query)]
 pub struct TrialFilter {
     /// Status.
     pub status: Option<CatalogStatus>,

@@ -16,7 +16,7 @@ pub const MAX_EVENTS: usize = 1000;
 pub const RATE_HZ_RANGE: (f64, f64) = (250.0, 4000.0);
 
 /// A trial as a user writes it. Every field is optional; defaults are the paper's.
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct TrialConfig {
     /// `virtual` (default), `in-process`, `qemu`, `serial:/dev/ttyACM0@921600`, `tcp:HOST:PORT`.
@@ -75,11 +75,12 @@ pub struct TrialConfig {
     /// sets the plant and, through `SetVehicle`, the board. Unset keys keep Table 1. A table,
     /// or (from the page's file picker) the profile file's TOML text as one string.
     #[serde(default, deserialize_with = "crate::vehicle::table_or_toml")]
+    #[schema(value_type = Option<Value>)]
     pub vehicle: Option<crate::vehicle::VehicleProfile>,
 }
 
 /// CLF parameter overrides.
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct ClfConfig {
     /// α (eq. 17).
@@ -97,7 +98,7 @@ pub struct ClfConfig {
 }
 
 /// PID gain overrides (SI: rad, rad/s, N·m).
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct PidConfig {
     /// Inner-loop P.
@@ -113,7 +114,7 @@ pub struct PidConfig {
 }
 
 /// Host-side link faults, seeded from the trial seed.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct LinkFaults {
     /// Host → board frames not sent, percent.
@@ -353,7 +354,7 @@ impl TrialSpec {
 }
 
 /// One bad field.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct FieldError {
     /// Dotted path of the field (`clf.gamma`, `rate_hz`).
     pub field: String,

@@ -141,7 +141,39 @@ fn provision() -> Result {
             .env("DEBIAN_FRONTEND", "noninteractive"))
         .map_err(|e| format!("could not install {}: {e}", missing.join(", ")))?;
     }
+    schemathesis()?;
     Ok(())
+}
+
+/// The schemathesis version the API fuzz test runs (PyPI).
+const SCHEMATHESIS: &str = "schemathesis==4.32.5";
+
+/// schemathesis in a virtual environment of its own under `target/`: the API fuzz test
+/// (`rig-server/tests/reliability/openapi_fuzz.rs`) runs its `st` on the served OpenAPI document.
+fn schemathesis() -> Result<PathBuf> {
+    let venv = root().join("target/schemathesis");
+    let st = venv.join("bin/st");
+    let pinned = venv.join("pinned");
+    if st.is_file() && std::fs::read_to_string(&pinned).is_ok_and(|p| p == SCHEMATHESIS) {
+        return Ok(st);
+    }
+    let python = ["python3", "python"]
+        .into_iter()
+        .find(|p| have(p))
+        .ok_or("schemathesis needs Python 3 (with its venv module) on PATH")?;
+    run(Command::new(python)
+        .args(["-m", "venv", "--clear"])
+        .arg(&venv))
+    .map_err(|e| format!("could not make a Python virtual environment for schemathesis: {e}"))?;
+    run(Command::new(venv.join("bin/pip")).args([
+        "install",
+        "--quiet",
+        "--disable-pip-version-check",
+        SCHEMATHESIS,
+    ]))
+    .map_err(|e| format!("could not install {SCHEMATHESIS} from PyPI: {e}"))?;
+    std::fs::write(&pinned, SCHEMATHESIS).map_err(|e| format!("{}: {e}", pinned.display()))?;
+    Ok(st)
 }
 
 /// The QEMU images a test run flies.
@@ -275,6 +307,7 @@ fn test() -> Result {
     run(tests
         .current_dir(&root)
         .args(["test", "--workspace", "--locked"])
+        .env("HILRIG_SCHEMATHESIS", schemathesis()?)
         .env("HILRIG_QEMU_ELF", &images.rig)
         .env("HILRIG_TEMPLATE_STM32_ELF", &images.template)
         .env("HILRIG_C_BOARD", &c_boards.host)

@@ -14,7 +14,7 @@ pub const MAX_TRIALS: usize = 100_000;
 pub const MAX_ENTRIES: usize = 256;
 
 /// Seeds of a plan: a count `N` (meaning `1..=N`) or an explicit list.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(untagged)]
 pub enum Seeds {
     /// `1..=N`.
@@ -47,7 +47,7 @@ impl Seeds {
 }
 
 /// A batch plan as a user writes it.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Plan {
     /// Name shown in the report and the dashboard.
@@ -84,7 +84,7 @@ fn one_u64() -> u64 {
 }
 
 /// A `[[controllers]]` or `[[scenarios]]` entry: a label and the trial configuration it sets.
-#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, utoipa::ToSchema)]
 pub struct Entry {
     /// Label in the report (default: the controller or scenario name).
     #[serde(skip_serializing_if = "Option::is_none")]

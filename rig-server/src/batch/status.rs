@@ -9,7 +9,7 @@ use crate::catalog::CatalogStatus;
 use super::store::BatchTrial;
 
 /// Progress of a batch (`GET /api/batches/{id}`, the CLI's last line).
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
 pub struct BatchStatus {
     /// Batch id.
     pub batch_id: String,

@@ -8,7 +8,7 @@ use serde::Serialize;
 use super::{Catalog, CatalogError, now_ms};
 
 /// The latch and who last changed it.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, utoipa::ToSchema)]
 pub struct EstopLatch {
     /// Latched: nothing arms until a person releases it.
     pub latched: bool,

@@ -18,6 +18,7 @@ use crate::config::{FieldError, TrialConfig};
 
 use super::AppState;
 use super::error::ApiError;
+use super::error::ErrorBody;
 use super::state::{BoardState, lock};
 
 /// A checked trial id from the path; never build a path from anything else.
@@ -108,6 +109,16 @@ pub fn parse_json<T: DeserializeOwned>(
 }
 
 /// `POST /api/trials`: check and queue; 201 with the row.
+#[utoipa::path(post, path = "/api/trials", tag = "trials",
+    request_body(content = TrialConfig, content_type = "application/json"),
+    responses(
+        (status = 201, description = "Queued", body = TrialRow),
+        (status = 400, description = "Not JSON", body = ErrorBody),
+        (status = 403, description = "A board the operator did not allow, or another origin", body = ErrorBody),
+        (status = 415, description = "Not application/json", body = ErrorBody),
+        (status = 422, description = "Bad fields, each named", body = ErrorBody),
+        (status = 429, description = "The queue is full", body = ErrorBody),
+    ))]
 pub async fn create_trial(
     State(state): State<AppState>,
     headers: HeaderMap,
@@ -163,12 +174,18 @@ pub async fn create_trial(
         .into_response())
 }
 
-#[derive(Serialize)]
-struct TrialList {
+/// `GET /api/trials`.
+#[derive(Serialize, utoipa::ToSchema)]
+pub struct TrialList {
     trials: Vec<TrialRow>,
 }
 
 /// `GET /api/trials?status=&controller=&scenario=&board=&batch_id=&limit=&offset=`.
+#[utoipa::path(get, path = "/api/trials", tag = "trials", params(TrialFilter),
+    responses(
+        (status = 200, description = "Newest first", body = TrialList),
+        (status = 400, description = "A bad query", body = ErrorBody),
+    ))]
 pub async fn list_trials(
     State(state): State<AppState>,
     q: Result<Query<TrialFilter>, QueryRejection>,
@@ -186,6 +203,12 @@ pub async fn list_trials(
 }
 
 /// `GET /api/trials/{id}`.
+#[utoipa::path(get, path = "/api/trials/{id}", tag = "trials", params(("id" = String, Path, description = "Trial id (1–64 characters of a–z, 0–9 and -)")),
+    responses(
+        (status = 200, body = TrialRow),
+        (status = 400, description = "Not a trial id", body = ErrorBody),
+        (status = 404, description = "No such trial", body = ErrorBody),
+    ))]
 pub async fn get_trial(
     State(state): State<AppState>,
     p: Result<Path<String>, PathRejection>,
@@ -195,6 +218,13 @@ pub async fn get_trial(
 }
 
 /// `GET /api/trials/{id}/mcap`: the archive as a download.
+#[utoipa::path(get, path = "/api/trials/{id}/mcap", tag = "trials", params(("id" = String, Path, description = "Trial id (1–64 characters of a–z, 0–9 and -)")),
+    responses(
+        (status = 200, description = "The trial's MCAP archive (opens in Foxglove); Range requests are served",
+         content_type = "application/octet-stream", body = Vec<u8>),
+        (status = 400, description = "Not a trial id", body = ErrorBody),
+        (status = 404, description = "No such trial, or no archive yet", body = ErrorBody),
+    ))]
 pub async fn trial_mcap(
     State(state): State<AppState>,
     p: Result<Path<String>, PathRejection>,
@@ -236,6 +266,14 @@ pub async fn trial_mcap(
 
 /// `POST /api/trials/{id}/stop`: a running trial is told to stop (202); a queued one is
 /// cancelled (200); a finished one is a 409.
+#[utoipa::path(post, path = "/api/trials/{id}/stop", tag = "trials", params(("id" = String, Path, description = "Trial id (1–64 characters of a–z, 0–9 and -)")),
+    responses(
+        (status = 200, description = "A queued trial, cancelled", body = TrialRow),
+        (status = 202, description = "The running trial is told to stop: it disarms at its next period", body = TrialRow),
+        (status = 400, description = "Not a trial id", body = ErrorBody),
+        (status = 404, description = "No such trial", body = ErrorBody),
+        (status = 409, description = "Already finished", body = ErrorBody),
+    ))]
 pub async fn stop_trial(
     State(state): State<AppState>,
     p: Result<Path<String>, PathRejection>,
@@ -273,6 +311,17 @@ const INJECT_MAX_DELAY_S: f64 = 60.0;
 /// The body is one event of a schedule (`{"kind": "torque-pulse", "start_secs": 0,
 /// "duration_secs": 0.2, "torque_body_nm": [0.01, 0, 0]}`), its `start_secs` counted from the
 /// period it lands in. Recorded as an `inject` event in the trial's archive.
+#[utoipa::path(post, path = "/api/trials/{id}/inject", tag = "trials", params(("id" = String, Path, description = "Trial id (1–64 characters of a–z, 0–9 and -)")),
+    request_body(content = plant_model::Event, content_type = "application/json"),
+    responses(
+        (status = 202, description = "Lands at the trial's next period", body = Object),
+        (status = 400, description = "Not a trial id, or not JSON", body = ErrorBody),
+        (status = 404, description = "No such trial", body = ErrorBody),
+        (status = 409, description = "The trial is not running", body = ErrorBody),
+        (status = 415, description = "Not application/json", body = ErrorBody),
+        (status = 422, description = "A bad disturbance, its field named", body = ErrorBody),
+        (status = 429, description = "Too many disturbances wait for the next period", body = ErrorBody),
+    ))]
 pub async fn inject(
     State(state): State<AppState>,
     p: Result<Path<String>, PathRejection>,
@@ -349,8 +398,9 @@ fn not_running(state: &AppState, id: &str) -> ApiError {
     }
 }
 
-#[derive(Serialize)]
-struct BoardPanel {
+/// `GET /api/board`.
+#[derive(Serialize, utoipa::ToSchema)]
+pub struct BoardPanel {
     #[serde(flatten)]
     board: BoardState,
     /// The emergency stop is latched: nothing arms until a person releases it
@@ -363,6 +413,8 @@ struct BoardPanel {
 }
 
 /// `GET /api/board`.
+#[utoipa::path(get, path = "/api/board", tag = "rig",
+    responses((status = 200, description = "The board, its link and the latch", body = BoardPanel)))]
 pub async fn board(State(state): State<AppState>) -> Result<Json<impl Serialize>, ApiError> {
     let board = lock(&state.shared.board).clone();
     let queued = lock(&state.shared.catalog).queued()?;

@@ -18,6 +18,7 @@ use subtle::ConstantTimeEq;
 
 use super::AppState;
 use super::error::ApiError;
+use super::error::ErrorBody;
 
 /// Name of the login cookie.
 pub const COOKIE: &str = "hilrig_token";
@@ -200,7 +201,7 @@ fn over_tls(headers: &HeaderMap) -> bool {
 }
 
 /// The login form.
-#[derive(Deserialize)]
+#[derive(Deserialize, utoipa::ToSchema)]
 pub struct Login {
     /// The token.
     pub token: String,
@@ -208,6 +209,14 @@ pub struct Login {
 
 /// `POST /api/login` (form `token=...`): sets the session cookie and sends the browser to the
 /// page.
+#[utoipa::path(post, path = "/api/login", tag = "auth",
+    request_body(content = Login, content_type = "application/x-www-form-urlencoded"),
+    responses(
+        (status = 303, description = "The cookie is set (or the server has no token); to the page"),
+        (status = 401, description = "Wrong token", body = ErrorBody),
+        (status = 415, description = "Not a form", body = ErrorBody),
+        (status = 422, description = "No token field", body = ErrorBody),
+    ))]
 pub async fn login(
     State(state): State<AppState>,
     headers: HeaderMap,
@@ -229,6 +238,8 @@ pub async fn login(
 }
 
 /// `POST /api/logout`: clears the cookie.
+#[utoipa::path(post, path = "/api/logout", tag = "auth",
+    responses((status = 204, description = "The cookie is cleared")))]
 pub async fn logout(jar: CookieJar) -> Response {
     let gone = Cookie::build((COOKIE, ""))
         .path("/")

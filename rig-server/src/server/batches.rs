@@ -17,6 +17,7 @@ use crate::batch::{BatchError, BatchStatus, BatchStore, Plan, batch_dir};
 use super::AppState;
 use super::api::parse_json;
 use super::error::ApiError;
+use super::error::ErrorBody;
 use super::state::lock;
 
 impl From<BatchError> for ApiError {
@@ -56,6 +57,16 @@ fn batch_id(p: Result<Path<String>, PathRejection>) -> Result<String, ApiError> 
 
 /// `POST /api/batches`: check the plan (every bad field at once, 422) and queue its trials;
 /// 201 with the batch's status.
+#[utoipa::path(post, path = "/api/batches", tag = "batches",
+    request_body(content = Plan, content_type = "application/json"),
+    responses(
+        (status = 201, description = "Its trials are queued", body = BatchStatus),
+        (status = 400, description = "Not JSON", body = ErrorBody),
+        (status = 403, description = "A board the operator did not allow", body = ErrorBody),
+        (status = 415, description = "Not application/json", body = ErrorBody),
+        (status = 422, description = "Bad fields, each named", body = ErrorBody),
+        (status = 429, description = "The queue would be over its limit", body = ErrorBody),
+    ))]
 pub async fn create_batch(
     State(state): State<AppState>,
     headers: HeaderMap,
@@ -132,12 +143,15 @@ pub async fn create_batch(
         .into_response())
 }
 
-#[derive(Serialize)]
-struct BatchList {
+/// `GET /api/batches`.
+#[derive(Serialize, utoipa::ToSchema)]
+pub struct BatchList {
     batches: Vec<BatchStatus>,
 }
 
 /// `GET /api/batches`: every batch with its progress, newest first.
+#[utoipa::path(get, path = "/api/batches", tag = "batches",
+    responses((status = 200, description = "Newest first", body = BatchList)))]
 pub async fn list_batches(State(state): State<AppState>) -> Result<Json<impl Serialize>, ApiError> {
     let store = lock(&state.shared.batches);
     let batches = store
@@ -149,6 +163,12 @@ pub async fn list_batches(State(state): State<AppState>) -> Result<Json<impl Ser
 }
 
 /// `GET /api/batches/{id}`: progress (done/total, failures, ETA).
+#[utoipa::path(get, path = "/api/batches/{id}", tag = "batches", params(("id" = String, Path, description = "Batch id (1–64 characters of a–z, 0–9 and -)")),
+    responses(
+        (status = 200, body = BatchStatus),
+        (status = 400, description = "Not a batch id", body = ErrorBody),
+        (status = 404, description = "No such batch", body = ErrorBody),
+    ))]
 pub async fn get_batch(
     State(state): State<AppState>,
     p: Result<Path<String>, PathRejection>,
@@ -160,6 +180,12 @@ pub async fn get_batch(
 /// `GET /api/batches/{id}/report`: write the report of the batch as it stands into
 /// `DIR/batches/<id>/report/` (HTML, JSON, CSV, as `rig-server report`) and serve the HTML,
 /// its MCAP links pointing at `/api/trials/<id>/mcap`.
+#[utoipa::path(get, path = "/api/batches/{id}/report", tag = "batches", params(("id" = String, Path, description = "Batch id (1–64 characters of a–z, 0–9 and -)")),
+    responses(
+        (status = 200, description = "The statistical report as it stands", content_type = "text/html", body = String),
+        (status = 400, description = "Not a batch id", body = ErrorBody),
+        (status = 404, description = "No such batch", body = ErrorBody),
+    ))]
 pub async fn batch_report(
     State(state): State<AppState>,
     p: Result<Path<String>, PathRejection>,

@@ -27,6 +27,7 @@ use crate::config::BoardSpec;
 
 use super::AppState;
 use super::error::ApiError;
+use super::error::ErrorBody;
 use super::state::{Shared, lock};
 use super::worker::LiveMessage;
 
@@ -37,7 +38,7 @@ pub const WATCH: Duration = Duration::from_millis(200);
 const IDLE_ACK: Duration = Duration::from_millis(500);
 
 /// What `POST /api/estop` did.
-#[derive(Serialize)]
+#[derive(Serialize, utoipa::ToSchema)]
 pub struct EstopResult {
     estop_latched: bool,
     stopped_trial: Option<String>,
@@ -51,7 +52,7 @@ pub struct EstopResult {
 }
 
 /// What telling an idle board came to.
-#[derive(Serialize)]
+#[derive(Serialize, utoipa::ToSchema)]
 pub struct IdleBoard {
     board: String,
     acknowledged: bool,
@@ -94,6 +95,8 @@ fn idle_physical_board(shared: &Shared) -> Option<BoardSpec> {
 }
 
 /// `POST /api/estop`.
+#[utoipa::path(post, path = "/api/estop", tag = "rig",
+    responses((status = 200, description = "Latched: the running trial disarms, nothing arms until a person releases it", body = EstopResult)))]
 pub async fn press(State(state): State<AppState>) -> Result<Json<EstopResult>, ApiError> {
     // First, before any lock or await: the flag every trial checks each period.
     state.shared.estop.store(true, Ordering::SeqCst);
@@ -158,7 +161,7 @@ pub async fn press(State(state): State<AppState>) -> Result<Json<EstopResult>, A
 }
 
 /// What `POST /api/estop/release` did.
-#[derive(Serialize)]
+#[derive(Serialize, utoipa::ToSchema)]
 pub struct ReleaseResult {
     estop_latched: bool,
     /// The queue is held until it is resumed (when anything is queued).
@@ -170,6 +173,11 @@ pub struct ReleaseResult {
 
 /// `POST /api/estop/release`: the person at the rig releases the latch. Refused while the
 /// stopped trial is still winding down.
+#[utoipa::path(post, path = "/api/estop/release", tag = "rig",
+    responses(
+        (status = 200, description = "Released; the queue stays paused until resumed", body = ReleaseResult),
+        (status = 409, description = "The stopped trial is still winding down", body = ErrorBody),
+    ))]
 pub async fn release(State(state): State<AppState>) -> Result<Json<ReleaseResult>, ApiError> {
     let shared = Arc::clone(&state.shared);
     let result = tokio::task::spawn_blocking(move || {
@@ -223,7 +231,7 @@ pub async fn release(State(state): State<AppState>) -> Result<Json<ReleaseResult
 }
 
 /// What the queue is doing.
-#[derive(Serialize)]
+#[derive(Serialize, utoipa::ToSchema)]
 pub struct QueueResult {
     queue_paused: bool,
     queued: u64,
@@ -237,6 +245,11 @@ fn queue_result(shared: &Shared) -> Result<QueueResult, ApiError> {
 }
 
 /// `POST /api/queue/resume`: fly what is queued. Refused while the emergency stop is latched.
+#[utoipa::path(post, path = "/api/queue/resume", tag = "rig",
+    responses(
+        (status = 200, body = QueueResult),
+        (status = 409, description = "The emergency stop is latched", body = ErrorBody),
+    ))]
 pub async fn resume(State(state): State<AppState>) -> Result<Json<QueueResult>, ApiError> {
     if state.shared.estop_latched() {
         return Err(ApiError::new(
@@ -254,6 +267,8 @@ pub async fn resume(State(state): State<AppState>) -> Result<Json<QueueResult>, 
 }
 
 /// `POST /api/queue/pause`: hold queued trials (the running one flies on).
+#[utoipa::path(post, path = "/api/queue/pause", tag = "rig",
+    responses((status = 200, body = QueueResult)))]
 pub async fn pause(State(state): State<AppState>) -> Result<Json<QueueResult>, ApiError> {
     let why = "held by the operator";
     state.shared.pause(why);

@@ -11,6 +11,7 @@ mod error;
 mod estop;
 pub mod foxglove_live;
 pub mod guard;
+pub mod openapi;
 mod presets;
 mod reader;
 mod series;
@@ -351,6 +352,7 @@ pub fn app(state: AppState) -> Router {
         .route("/batches/{id}", get(batches::get_batch))
         .route("/batches/{id}/report", get(batches::batch_report))
         .route("/live", get(ws::live))
+        .route("/openapi.json", get(openapi::openapi_json))
         .fallback(api::api_not_found)
         .route_layer(axum::middleware::from_fn_with_state(
             state.clone(),

@@ -300,6 +300,8 @@ pub fn document(boards: &[String]) -> Value {
 }
 
 /// The handler.
+#[utoipa::path(get, path = "/api/presets", tag = "trials",
+    responses((status = 200, description = "Scenarios, disturbance kinds with examples, controllers with their parameters, the boards allowed", body = Object)))]
 pub async fn presets(State(state): State<AppState>) -> Json<Value> {
     // What this rig's operator allows, so the form offers only boards that can fly.
     let boards: Vec<String> = state

@@ -12,6 +12,7 @@ use hilrig_archive::PeriodRecord;
 use super::AppState;
 use super::api::{find, trial_id};
 use super::error::ApiError;
+use super::error::ErrorBody;
 use super::state::lock;
 
 /// Points per channel when the client does not say.
@@ -20,8 +21,9 @@ pub const DEFAULT_POINTS: usize = 2000;
 pub const MAX_POINTS: usize = 20_000;
 
 /// Query of the series endpoint.
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Deserialize, utoipa::IntoParams)]
 #[serde(deny_unknown_fields)]
+#[into_params(parameter_in = Query)]
 pub struct SeriesQuery {
     /// Points per channel (10–20000).
     pub max_points: Option<usize>,
@@ -268,6 +270,13 @@ pub const SERIES_WAITING: usize = 16;
 /// while a batch keeps both CPUs busy). Answers for finished trials are kept ([`SeriesCache`]).
 /// (`SCHED_IDLE` for the child was measured and is worse: on this kernel a real-time trial's
 /// round-trip p99 doubled, 0.45 → 0.92 ms.)
+#[utoipa::path(get, path = "/api/trials/{id}/series", tag = "trials", params(("id" = String, Path, description = "Trial id (1–64 characters of a–z, 0–9 and -)"), SeriesQuery),
+    description = "The archive's time series, decimated for plotting (min/max kept per bucket), and its events.",
+    responses(
+        (status = 200, description = "Channels and events", body = Object),
+        (status = 400, description = "Not a trial id, or a bad query", body = ErrorBody),
+        (status = 404, description = "No such trial, or no archive yet", body = ErrorBody),
+    ))]
 pub async fn trial_series(
     State(state): State<AppState>,
     p: Result<Path<String>, PathRejection>,

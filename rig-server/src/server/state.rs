@@ -27,7 +27,7 @@ pub fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
 }
 
 /// The state of the link to the board.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, utoipa::ToSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum LinkState {
     /// No trial; the rig holds no link (boards are opened per trial).
@@ -58,13 +58,14 @@ pub struct LinkCounters {
 }
 
 /// The board panel (`GET /api/board`).
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
 pub struct BoardState {
     /// Board of the running or last trial.
     pub board: String,
     /// Link.
     pub link: LinkState,
     /// What the board said it is (kind, firmware version, controllers).
+    #[schema(value_type = Option<Object>)]
     pub hello: Option<protocol::Hello>,
     /// Outputs follow the controller.
     pub armed: bool,
@@ -80,12 +81,14 @@ pub struct BoardState {
     /// The trial on the board.
     pub running_trial: Option<String>,
     /// Period reached and periods planned of the running trial.
+    #[schema(value_type = Option<[u64; 2]>)]
     pub progress: Option<(u64, u64)>,
     /// Last round trip, µs.
     pub last_rtt_us: Option<f64>,
     /// Last period's lateness, µs.
     pub last_lateness_us: Option<f64>,
     /// Counters of the last finished trial.
+    #[schema(value_type = Option<Object>)]
     pub counters: Option<LinkCounters>,
 }
 

@@ -7,8 +7,16 @@ use axum::response::Response;
 use tokio::sync::broadcast::error::RecvError;
 
 use super::AppState;
+use super::error::ErrorBody;
 
 /// Upgrade and stream.
+#[utoipa::path(get, path = "/api/live", tag = "rig",
+    description = "WebSocket (upgrade): the live feed of the running trial, one JSON message per sample and per event.",
+    responses(
+        (status = 101, description = "Upgraded"),
+        (status = 400, description = "Not a WebSocket upgrade", body = ErrorBody),
+        (status = 403, description = "Another origin", body = ErrorBody),
+    ))]
 pub async fn live(State(state): State<AppState>, upgrade: WebSocketUpgrade) -> Response {
     let rx = state.subscribe();
     upgrade

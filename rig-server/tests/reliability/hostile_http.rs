@@ -120,6 +120,10 @@ const ROUTES: &[Route] = &[
         methods: &[("GET", Input::Nothing)],
     },
     Route {
+        path: "/api/openapi.json",
+        methods: &[("GET", Input::Nothing)],
+    },
+    Route {
         path: "/api/batches",
         methods: &[("GET", Input::Nothing), ("POST", Input::Plan)],
     },

@@ -9,5 +9,6 @@ mod common;
 
 mod hostile_http;
 mod kill;
+mod openapi_fuzz;
 mod shutdown;
 mod soak;
