@@ -6,11 +6,12 @@
 //! a private directory, starts SITL, feeds it a still vehicle until its arming-disable flags
 //! clear, and only then says `Hello`. See `docs/betaflight.md`.
 
-#![forbid(unsafe_code)]
+#![deny(unsafe_code)] // but in `sched`
 
 pub mod bridge;
 pub mod fdm;
 pub mod msp;
+pub mod sched;
 pub mod sitl;
 
 use std::io;

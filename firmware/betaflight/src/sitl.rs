@@ -77,8 +77,13 @@ fn spawn(elf: &Path, dir: &Path, args: &[&str]) -> Result<Child> {
         // In the bridge's process group, which the rig ends with the trial: SITL cannot
         // outlive it even if the bridge is killed.
         .stderr(log);
-    cmd.spawn()
-        .with_context(|| format!("starting Betaflight SITL {}", elf.display()))
+    let child = cmd
+        .spawn()
+        .with_context(|| format!("starting Betaflight SITL {}", elf.display()))?;
+    if let Some(prio) = crate::sched::below_self(child.id()) {
+        eprintln!("betaflight: SITL runs under SCHED_FIFO {prio}, one below the bridge");
+    }
+    Ok(child)
 }
 
 impl Sitl {
