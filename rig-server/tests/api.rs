@@ -1069,3 +1069,113 @@ async fn a_body_that_would_take_long_to_check_is_refused_at_once() {
     assert_eq!(s, StatusCode::UNPROCESSABLE_ENTITY, "{v}");
     assert_eq!(fields(&v), ["scenarios"]);
 }
+
+/// A virtual board on a pseudo-terminal whose slave side is reached through `link`, as a USB
+/// board's `/dev/ttyACM0` is: plugged in when made, unplugged when dropped (the link is removed
+/// and the board ends).
+struct PluggedBoard {
+    child: std::process::Child,
+    link: std::path::PathBuf,
+    _slave: std::os::fd::OwnedFd,
+}
+
+impl PluggedBoard {
+    fn plug(link: &std::path::Path) -> Self {
+        let pty = firmware_virtual::pty::Pty::open().unwrap();
+        let slave_path = pty.slave_path().to_path_buf();
+        let (master_in, master_out, slave) = pty.into_parts().unwrap();
+        let child = std::process::Command::new(env!("CARGO_BIN_EXE_rig-server"))
+            .arg("board-virtual")
+            .stdin(master_in)
+            .stdout(master_out)
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .unwrap();
+        std::os::unix::fs::symlink(&slave_path, link).unwrap();
+        Self {
+            child,
+            link: link.to_path_buf(),
+            _slave: slave,
+        }
+    }
+}
+
+impl Drop for PluggedBoard {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_file(&self.link);
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// `GET /api/board` until its `watch` satisfies `pred` (10 s).
+async fn wait_watch(app: &Router, what: &str, pred: impl Fn(&Value) -> bool) -> Value {
+    let deadline = Instant::now() + Duration::from_secs(10);
+    loop {
+        let (s, v) = get(app, "/api/board").await;
+        assert_eq!(s, StatusCode::OK, "{v}");
+        if pred(&v["watch"]) {
+            return v["watch"].clone();
+        }
+        assert!(
+            Instant::now() < deadline,
+            "watch never {what}: {}",
+            v["watch"]
+        );
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_watched_board_is_seen_plugged_in_hands_its_port_to_a_trial_and_is_seen_unplugged() {
+    let devdir = tempfile::tempdir().unwrap();
+    let dev = devdir.path().join("ttyBENCH");
+    let board = format!("serial:{}@921600", dev.display());
+    let spec = BoardSpec::parse(&board).unwrap();
+    let (app, _state, _dir) = server_with(|c| {
+        c.allowed_boards = BoardAllowList::with(std::slice::from_ref(&spec));
+        c.watch_board = Some(spec.clone());
+    });
+
+    let w = wait_watch(&app, "looked for and absent", |w| {
+        w["present"] == false
+            && w["detail"]
+                .as_str()
+                .is_some_and(|d| d.contains("not there"))
+    })
+    .await;
+    assert_eq!(w["board"], board.as_str());
+
+    // Plugged in: it answers, says what it is, and acknowledges the disarm.
+    let plugged = PluggedBoard::plug(&dev);
+    let w = wait_watch(&app, "answering and disarmed", |w| {
+        w["answering"] == true && w["disarmed"] == true
+    })
+    .await;
+    assert_eq!(w["hello"]["board"], "Virtual", "{w}");
+    assert!(
+        w["board_latched"].is_null(),
+        "not asked while not latched: {w}"
+    );
+
+    // A trial on it: the watch hands the port over (it is opened exclusively) and takes it back.
+    let id = create(&app, json!({"board": board, "duration_s": 0.5})).await;
+    let row = wait_final(&app, &id).await;
+    assert_eq!(row["status"], "completed", "{row}");
+    wait_watch(&app, "back after the trial", |w| {
+        w["answering"] == true && w["in_use"] == false
+    })
+    .await;
+
+    // The emergency stop reaches the idle board through the watch's port, and the watch then
+    // sees the board latched.
+    let (s, v) = post_empty(&app, "/api/estop").await;
+    assert_eq!(s, StatusCode::OK, "{v}");
+    assert_eq!(v["idle_board"]["acknowledged"], true, "{v}");
+    wait_watch(&app, "latched", |w| w["board_latched"] == true).await;
+
+    // Unplugged.
+    drop(plugged);
+    let w = wait_watch(&app, "unplugged", |w| w["present"] == false).await;
+    assert_eq!(w["answering"], false, "{w}");
+}

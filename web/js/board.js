@@ -21,6 +21,19 @@ function showBoard(b, asked) {
   }
   $("#b-rtt").textContent = b.last_rtt_us == null ? "—" : `${fmt(b.last_rtt_us, 0)} µs`;
   $("#b-queue").textContent = String(b.queued ?? 0);
+  // `serve --watch-board`: the physical board as the watch last saw it, while no trial runs.
+  const w = b.watch;
+  $("#b-watch-row").hidden = !w;
+  if (w) {
+    const fw = w.hello ? ` · ${w.hello.board.toLowerCase()} ${w.hello.firmware_version.join(".")}` : "";
+    const state = w.in_use ? "in use by the trial"
+      : !w.present ? "unplugged"
+      : !w.answering ? "plugged in, not answering"
+      : `answering${fw}${w.disarmed ? " · disarmed" : ""}${w.board_latched ? " · latched" : ""}`;
+    $("#b-watch").textContent = state;
+    $("#b-watch").dataset.present = String(w.present);
+    $("#b-watch").title = `${w.board}: ${w.detail}`;
+  }
   const flags = $("#b-flags");
   flags.innerHTML = "";
   if (b.estop_latched) flags.append(el("span", { class: "estop", id: "b-estop" }, "E-STOP LATCHED"));

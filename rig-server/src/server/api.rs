@@ -284,7 +284,14 @@ pub async fn stop_trial(
         r.ctl.stop.store(true, Ordering::Relaxed);
         drop(running);
         let row = find(&state, &id)?;
-        return Ok((StatusCode::ACCEPTED, Json(row)).into_response());
+        // The worker records the end before it lets go of the trial: finished is finished.
+        if matches!(row.status, CatalogStatus::Queued | CatalogStatus::Running) {
+            return Ok((StatusCode::ACCEPTED, Json(row)).into_response());
+        }
+        return Err(ApiError::new(
+            StatusCode::CONFLICT,
+            format!("trial {id} is already {}", row.status.name()),
+        ));
     }
     let catalog = lock(&state.shared.catalog);
     let row = catalog
@@ -410,6 +417,8 @@ pub struct BoardPanel {
     /// found work queued, after a release of the emergency stop, or on request).
     queue_paused: bool,
     queued: u64,
+    /// The watched board (`serve --watch-board`), as last seen while no trial ran.
+    watch: Option<super::board_watch::WatchState>,
 }
 
 /// `GET /api/board`.
@@ -423,6 +432,7 @@ pub async fn board(State(state): State<AppState>) -> Result<Json<impl Serialize>
         estop_latched: state.shared.estop_latched(),
         queue_paused: state.shared.paused.load(Ordering::SeqCst),
         queued,
+        watch: state.shared.watch.as_ref().map(|w| w.state()),
     }))
 }
 

@@ -81,8 +81,12 @@ pub fn tell_idle_board(
     }
 }
 
-/// The last board, if it is a physical one the operator allows (only those are opened idle).
+/// The watched board (`serve --watch-board`), else the last board if it is a physical one the
+/// operator allows (only those are opened idle).
 fn idle_physical_board(shared: &Shared) -> Option<BoardSpec> {
+    if let Some(w) = &shared.watch {
+        return Some(w.spec().clone());
+    }
     let name = lock(&shared.board).board.clone();
     match BoardSpec::parse(&name) {
         Ok(spec @ (BoardSpec::Serial { .. } | BoardSpec::Tcp { .. }))
@@ -121,8 +125,10 @@ pub async fn press(State(state): State<AppState>) -> Result<Json<EstopResult>, A
         };
         let idle_board = if stopped_trial.is_none() {
             idle_physical_board(&shared).map(|spec| {
-                // Under `running`, so no trial opens the port meanwhile.
+                // Under `running`, so no trial opens the port meanwhile; the board watch hands
+                // the port over first.
                 let _running = lock(&shared.running);
+                let _port = shared.lease_port(&spec);
                 tell_idle_board(
                     &spec,
                     &shared.board_opts,
@@ -203,6 +209,7 @@ pub async fn release(State(state): State<AppState>) -> Result<Json<ReleaseResult
         }
         shared.estop.store(false, Ordering::SeqCst);
         let board = idle_physical_board(&shared).map(|spec| {
+            let _port = shared.lease_port(&spec);
             tell_idle_board(
                 &spec,
                 &shared.board_opts,

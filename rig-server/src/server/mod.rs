@@ -7,6 +7,7 @@ mod api;
 mod assets;
 mod auth;
 mod batches;
+pub mod board_watch;
 mod error;
 mod estop;
 pub mod foxglove_live;
@@ -89,6 +90,11 @@ pub struct ServeArgs {
     /// Messages per second of simulated time on each Foxglove channel, up to 50.
     #[arg(long, default_value_t = foxglove_live::MAX_HZ, value_name = "HZ")]
     pub foxglove_hz: f64,
+    /// Keep watch on this physical board while no trial runs (`serial:/dev/ttyACM0@921600`):
+    /// present or not, its Hello, disarmed, latched — in GET /api/board and on the page. The
+    /// board is also one clients may fly (as with --allow-board).
+    #[arg(long, env = "HILRIG_WATCH_BOARD", value_parser = parse_board, value_name = "BOARD")]
+    pub watch_board: Option<BoardSpec>,
 }
 
 fn parse_board(s: &str) -> Result<BoardSpec, String> {
@@ -119,6 +125,8 @@ pub struct ServerConfig {
     pub resume_queue: bool,
     /// Serve the live trial to Foxglove too.
     pub foxglove: Option<foxglove_live::FoxgloveConfig>,
+    /// Keep watch on this serial board while no trial runs.
+    pub watch_board: Option<BoardSpec>,
 }
 
 impl ServerConfig {
@@ -133,6 +141,7 @@ impl ServerConfig {
             limits: Limits::default(),
             resume_queue: false,
             foxglove: None,
+            watch_board: None,
         }
     }
 }
@@ -206,6 +215,10 @@ impl AppState {
             .name("live-forward".into())
             .spawn(move || worker::forward_samples(to_forward, forwarded, to_foxglove))
             .context("starting the live forwarder")?;
+        let watch = match config.watch_board {
+            None => None,
+            Some(spec) => Some(Arc::new(board_watch::BoardWatch::new(spec)?)),
+        };
         let (kick, kicked) = std::sync::mpsc::sync_channel(1);
         let shared = Arc::new(Shared {
             catalog: Mutex::new(catalog),
@@ -232,6 +245,7 @@ impl AppState {
             ),
             series_running: tokio::sync::Semaphore::new(series::SERIES_AT_ONCE),
             series_cache: Mutex::new(series::SeriesCache::default()),
+            watch: watch.clone(),
         });
         let for_worker = Arc::clone(&shared);
         let handle = std::thread::Builder::new()
@@ -243,6 +257,22 @@ impl AppState {
             .name("estop-watch".into())
             .spawn(move || estop::watch(&for_watch))
             .context("starting the emergency-stop watcher")?;
+        if let Some(w) = watch {
+            // On a runtime of its own: the caller may or may not be inside one.
+            let for_board = Arc::clone(&shared);
+            std::thread::Builder::new()
+                .name("board-watch".into())
+                .spawn(move || {
+                    match tokio::runtime::Builder::new_current_thread()
+                        .enable_all()
+                        .build()
+                    {
+                        Ok(rt) => rt.block_on(board_watch::run(for_board, w)),
+                        Err(e) => tracing::error!("the board watch cannot start its runtime: {e}"),
+                    }
+                })
+                .context("starting the board watch")?;
+        }
         Ok(Self {
             shared,
             worker: Arc::new(Mutex::new(Some(handle))),
@@ -399,19 +429,25 @@ pub fn serve(args: ServeArgs) -> anyhow::Result<()> {
         max_archive_bytes: args.max_archive_mib.saturating_mul(1 << 20),
         reserve_disk_bytes: args.reserve_disk_mib.saturating_mul(1 << 20),
     };
-    let allowed_boards = BoardAllowList::with(&args.allow_board);
+    let mut allowed: Vec<BoardSpec> = args.allow_board.clone();
+    allowed.extend(args.watch_board.clone());
+    let allowed_boards = BoardAllowList::with(&allowed);
     let names: Vec<String> = allowed_boards
         .entries()
         .iter()
         .map(ToString::to_string)
         .collect();
     eprintln!("boards clients may ask for: {}", names.join(", "));
+    if let Some(w) = &args.watch_board {
+        eprintln!("watching {w} while no trial runs (GET /api/board → watch)");
+    }
     let state = AppState::start(ServerConfig {
         token: args.token.clone(),
         board_opts,
         allowed_boards,
         limits,
         resume_queue: args.resume_queue,
+        watch_board: args.watch_board.clone(),
         foxglove: args.foxglove.map(|addr| foxglove_live::FoxgloveConfig {
             addr,
             hz: args.foxglove_hz,

@@ -196,6 +196,22 @@ pub struct Shared {
     pub series_running: tokio::sync::Semaphore,
     /// Series answers of finished trials.
     pub series_cache: Mutex<super::series::SeriesCache>,
+    /// The watch on an idle physical board (`serve --watch-board`).
+    pub watch: Option<Arc<super::board_watch::BoardWatch>>,
+}
+
+impl Shared {
+    /// Take the port of `spec` from the board watch while the guard lives (nothing when it is
+    /// not the watched board). Blocks up to [`super::board_watch::HAND_OVER`].
+    pub fn lease_port(
+        &self,
+        spec: &crate::config::BoardSpec,
+    ) -> Option<super::board_watch::PortLease<'_>> {
+        self.watch
+            .as_deref()
+            .filter(|w| w.watches(spec))
+            .map(super::board_watch::BoardWatch::lease)
+    }
 }
 
 impl Shared {

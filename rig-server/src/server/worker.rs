@@ -235,6 +235,8 @@ fn fly(shared: &Shared, row: &TrialRow, ctl: &TrialControl) {
         }
         let _ = shared.samples.try_send((Arc::clone(&trial_id), s.clone()));
     };
+    // The board watch closes the port first when this is the watched board.
+    let _port = shared.lease_port(&spec.board);
     let result = crate::trial::run(
         &spec,
         id,
