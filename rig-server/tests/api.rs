@@ -1132,10 +1132,7 @@ async fn the_watched_board_is_seen_plugged_in_hands_its_port_to_a_trial_and_is_s
     let dev = devdir.path().join("ttyBENCH");
     let board = format!("serial:{}@921600", dev.display());
     let spec = BoardSpec::parse(&board).unwrap();
-    let (app, _state, _dir) = server_with(|c| {
-        c.allowed_boards = BoardAllowList::with(std::slice::from_ref(&spec));
-        c.watch_board = Some(spec.clone());
-    });
+    let (app, _state, _dir) = server_with(|c| c.watch_board = Some(spec.clone()));
 
     let w = wait_watch(&app, "looked for and absent", |w| {
         w["present"] == false

@@ -279,36 +279,35 @@ pub async fn stop_trial(
     p: Result<Path<String>, PathRejection>,
 ) -> Result<Response, ApiError> {
     let id = trial_id(p)?;
+    // Held to the end, so the worker cannot start a queued trial while it is being cancelled.
     let running = lock(&state.shared.running);
-    if let Some(r) = running.as_ref().filter(|r| r.id == id) {
-        r.ctl.stop.store(true, Ordering::Relaxed);
-        drop(running);
-        let row = find(&state, &id)?;
-        // The worker records the end before it lets go of the trial: finished is finished.
-        if matches!(row.status, CatalogStatus::Queued | CatalogStatus::Running) {
-            return Ok((StatusCode::ACCEPTED, Json(row)).into_response());
-        }
-        return Err(ApiError::new(
-            StatusCode::CONFLICT,
-            format!("trial {id} is already {}", row.status.name()),
-        ));
-    }
+    let flying = running
+        .as_ref()
+        .filter(|r| r.id == id)
+        .inspect(|r| r.ctl.stop.store(true, Ordering::Relaxed))
+        .is_some();
     let catalog = lock(&state.shared.catalog);
     let row = catalog
         .get(&id)?
         .ok_or_else(|| ApiError::not_found(format!("no trial {id}")))?;
-    if row.status == CatalogStatus::Queued {
-        catalog.abort(
-            &id,
-            &Abort::new(AbortCode::OperatorStop, "stopped before it started"),
-        )?;
-        let row = catalog.get(&id)?.unwrap_or(row);
-        return Ok((StatusCode::OK, Json(row)).into_response());
+    match row.status {
+        // The worker records the end before it lets go of the trial: finished is finished.
+        CatalogStatus::Queued | CatalogStatus::Running if flying => {
+            Ok((StatusCode::ACCEPTED, Json(row)).into_response())
+        }
+        CatalogStatus::Queued => {
+            catalog.abort(
+                &id,
+                &Abort::new(AbortCode::OperatorStop, "stopped before it started"),
+            )?;
+            let row = catalog.get(&id)?.unwrap_or(row);
+            Ok((StatusCode::OK, Json(row)).into_response())
+        }
+        status => Err(ApiError::new(
+            StatusCode::CONFLICT,
+            format!("trial {id} is already {}", status.name()),
+        )),
     }
-    Err(ApiError::new(
-        StatusCode::CONFLICT,
-        format!("trial {id} is already {}", row.status.name()),
-    ))
 }
 
 /// Longest delay an injected disturbance may wait before it starts, s.

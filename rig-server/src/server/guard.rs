@@ -38,6 +38,14 @@ impl BoardAllowList {
         l
     }
 
+    /// These entries and `board`.
+    pub fn and(mut self, board: &BoardSpec) -> Self {
+        if !self.entries.contains(board) {
+            self.entries.push(board.clone());
+        }
+        self
+    }
+
     /// Exactly `entries` (an operator who wants no QEMU, say).
     pub fn only(entries: Vec<BoardSpec>) -> Self {
         Self { entries }

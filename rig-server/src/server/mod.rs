@@ -219,6 +219,11 @@ impl AppState {
             None => None,
             Some(spec) => Some(Arc::new(board_watch::BoardWatch::new(spec)?)),
         };
+        // The watched board is one clients may fly.
+        let allowed_boards = match &watch {
+            Some(w) => config.allowed_boards.and(w.spec()),
+            None => config.allowed_boards,
+        };
         let (kick, kicked) = std::sync::mpsc::sync_channel(1);
         let shared = Arc::new(Shared {
             catalog: Mutex::new(catalog),
@@ -228,7 +233,7 @@ impl AppState {
             data_dir: config.data_dir,
             token: config.token,
             board_opts: config.board_opts,
-            allowed_boards: config.allowed_boards,
+            allowed_boards,
             limits: config.limits,
             estop: Arc::new(AtomicBool::new(latch.latched)),
             paused: AtomicBool::new(paused),
@@ -429,9 +434,7 @@ pub fn serve(args: ServeArgs) -> anyhow::Result<()> {
         max_archive_bytes: args.max_archive_mib.saturating_mul(1 << 20),
         reserve_disk_bytes: args.reserve_disk_mib.saturating_mul(1 << 20),
     };
-    let mut allowed: Vec<BoardSpec> = args.allow_board.clone();
-    allowed.extend(args.watch_board.clone());
-    let allowed_boards = BoardAllowList::with(&allowed);
+    let allowed_boards = BoardAllowList::with(&args.allow_board);
     let names: Vec<String> = allowed_boards
         .entries()
         .iter()
@@ -439,7 +442,9 @@ pub fn serve(args: ServeArgs) -> anyhow::Result<()> {
         .collect();
     eprintln!("boards clients may ask for: {}", names.join(", "));
     if let Some(w) = &args.watch_board {
-        eprintln!("watching {w} while no trial runs (GET /api/board → watch)");
+        eprintln!(
+            "watching {w} while no trial runs (GET /api/board → watch); clients may fly it too"
+        );
     }
     let state = AppState::start(ServerConfig {
         token: args.token.clone(),
