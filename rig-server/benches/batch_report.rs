@@ -5,11 +5,11 @@
 
 use criterion::{Criterion, criterion_group, criterion_main};
 
-use rig_server::batch::plan::{Entry, Plan, Seeds};
-use rig_server::batch::{BatchTrial, html, report, store};
-use rig_server::catalog::CatalogStatus;
-use rig_server::config::TrialConfig;
-use rig_server::engine::TrialReport;
+use rig_catalog::batch::plan::{Entry, Plan, Seeds};
+use rig_catalog::batch::{BatchTrial, html, report, store};
+use rig_catalog::catalog::CatalogStatus;
+use rig_core::config::TrialConfig;
+use rig_core::engine::TrialReport;
 
 const SEEDS: u64 = 167;
 
@@ -102,7 +102,7 @@ fn bench(c: &mut Criterion) {
             });
             (
                 html::render(&r).len(),
-                rig_server::batch::csv::render(&r).len(),
+                rig_catalog::batch::csv::render(&r).len(),
             )
         })
     });

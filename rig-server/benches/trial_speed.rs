@@ -5,7 +5,7 @@
 //! QEMU board when its image is built. Beside them, the floor a pty sets: a bare ping-pong of
 //! one `Imu` frame's bytes out and one `Actuators` frame's bytes back, both ends blocked in
 //! `read`, nothing else — no lockstep trial over a pty can beat it. Every row runs under the host
-//! tuning its trial gets (`rig_server::affinity`). Prints a table and writes
+//! tuning its trial gets (`rig_host::affinity`). Prints a table and writes
 //! `bench/trial_speed.json` at the repository root.
 //!
 //! `cargo bench -p rig-server --bench trial_speed` (all rows, writes the JSON);
@@ -15,10 +15,10 @@ use std::io::{Read, Write};
 use std::path::PathBuf;
 use std::time::Instant;
 
-use rig_server::boards::{self, BoardOptions};
-use rig_server::config::{TrialConfig, TrialSpec};
-use rig_server::engine::{NullSink, TrialControl, TrialReport, run_trial};
-use rig_server::link::InProcessLink;
+use rig_core::config::{TrialConfig, TrialSpec};
+use rig_core::engine::{NullSink, TrialControl, TrialReport, run_trial};
+use rig_core::link::InProcessLink;
+use rig_host::boards::{self, BoardOptions};
 
 fn spec(board: &str, timing: Option<&str>, duration_s: f64) -> TrialSpec {
     TrialConfig {
@@ -45,7 +45,7 @@ fn last_cpu() -> usize {
 
 /// A trial as `trial::run` flies it (host tuning included), without the archive.
 fn over_board(spec: &TrialSpec, opts: &BoardOptions) -> anyhow::Result<TrialReport> {
-    let tuning = rig_server::affinity::tune(spec);
+    let tuning = rig_host::affinity::tune(spec);
     for note in &tuning.notes {
         eprintln!("  {}: {note}", spec.board);
     }
@@ -72,8 +72,8 @@ fn over_own_pty(spec: &TrialSpec) -> anyhow::Result<TrialReport> {
         .trim()
         .strip_prefix("PTY ")
         .ok_or_else(|| anyhow::anyhow!("the virtual board said {line:?}"))?;
-    let mut link = rig_server::link::SerialLink::open(path, 921_600)?;
-    let tuning = rig_server::affinity::tune(spec);
+    let mut link = rig_host::link::SerialLink::open(path, 921_600)?;
+    let tuning = rig_host::affinity::tune(spec);
     for note in &tuning.notes {
         eprintln!("  own pty: {note}");
     }
@@ -92,7 +92,7 @@ fn icount_instructions(
     dir: &std::path::Path,
     opts: &BoardOptions,
 ) -> anyhow::Result<Option<serde_json::Value>> {
-    let out = rig_server::trial::run(spec, id, dir, opts, &TrialControl::default(), None)?;
+    let out = rig_host::trial::run(spec, id, dir, opts, &TrialControl::default(), None)?;
     let c = hilrig_archive::read_trial(&out.mcap)?.armed_step_cycles();
     let (Some(mid), Some(max)) = (c.get(c.len() / 2), c.last()) else {
         return Ok(None);
@@ -160,7 +160,7 @@ fn main() -> anyhow::Result<()> {
     let name = "lockstep, in process, no recording";
     if wanted(name) {
         let s = spec("in-process", None, 60.0);
-        let mut link = InProcessLink::new(boards::in_process_info());
+        let mut link = InProcessLink::new(rig_core::link::in_process_info());
         rows.push((
             name.into(),
             run_trial(&s, &mut link, &TrialControl::default(), &mut NullSink),
@@ -170,7 +170,7 @@ fn main() -> anyhow::Result<()> {
     let name = "lockstep, in process, MCAP + zstd";
     if wanted(name) {
         let s = spec("in-process", None, 30.0);
-        let out = rig_server::trial::run(
+        let out = rig_host::trial::run(
             &s,
             "bench-mcap",
             dir.path(),
@@ -185,7 +185,7 @@ fn main() -> anyhow::Result<()> {
     if wanted(name) {
         // Wire sizes are fixed (protocol/tests/sizes.rs): 23 bytes out, 48 back. Under the host
         // tuning a default virtual-board trial gets (idle polling), so the ratio is fair.
-        let _tuning = rig_server::affinity::tune(&spec("virtual", None, 1.0));
+        let _tuning = rig_host::affinity::tune(&spec("virtual", None, 1.0));
         rows.push((name.into(), pty_floor(20_000, 23, 48)?));
     }
 
@@ -193,7 +193,7 @@ fn main() -> anyhow::Result<()> {
     if wanted(name) {
         let mut s = spec("virtual", None, 1.0);
         s.pin_cpu = Some(last_cpu());
-        let _tuning = rig_server::affinity::tune(&s);
+        let _tuning = rig_host::affinity::tune(&s);
         rows.push((name.into(), pty_floor(20_000, 23, 48)?));
     }
 
@@ -210,7 +210,7 @@ fn main() -> anyhow::Result<()> {
     if wanted(name) {
         let own = spec("virtual", None, 10.0);
         let mut exec = own.clone();
-        exec.board = rig_server::config::BoardSpec::Exec {
+        exec.board = rig_core::config::BoardSpec::Exec {
             program: env!("CARGO_BIN_EXE_rig-server").into(),
             args: vec!["board-virtual".into()],
         };
@@ -246,7 +246,7 @@ fn main() -> anyhow::Result<()> {
         let s = spec("virtual", Some("realtime"), 10.0);
         let o = opts.clone();
         let r = std::thread::spawn(move || {
-            eprintln!("{}", rig_server::pacing::try_realtime_priority());
+            eprintln!("{}", rig_host::pacing::try_realtime_priority());
             over_board(&s, &o)
         })
         .join()
@@ -311,7 +311,7 @@ fn main() -> anyhow::Result<()> {
                 continue;
             }
             let mut s = spec("qemu", None, 2.0);
-            s.board = rig_server::config::BoardSpec::QemuElf {
+            s.board = rig_core::config::BoardSpec::QemuElf {
                 elf: elf.display().to_string(),
             };
             s.controller = protocol::ControllerKind::Board;

@@ -14,7 +14,7 @@ use futures_util::StreamExt;
 use serde_json::{Value, json};
 use tower::ServiceExt;
 
-use rig_server::boards::BoardOptions;
+use rig_host::boards::BoardOptions;
 use rig_server::server::{AppState, ServerConfig, app};
 
 struct Run {

@@ -165,7 +165,7 @@ fn stand(a: StandArgs) -> anyhow::Result<ExitCode> {
     let cal = hilrig_calibrate::calibrate(&logs, inertia, &user, &options)?;
     // The profile must be one the rig accepts, checked as a trial would check it.
     let text = cal.profile.to_toml()?;
-    let profile = rig_server::vehicle::VehicleProfile::from_toml(&text)
+    let profile = rig_core::vehicle::VehicleProfile::from_toml(&text)
         .map_err(|e| anyhow::anyhow!("the fitted profile does not read back: {e}"))?;
     if let Err(errs) = profile.check("") {
         let what: Vec<String> = errs

@@ -12,10 +12,10 @@ use std::sync::Arc;
 use anyhow::Context;
 use clap::{Args, Parser, Subcommand};
 
-use rig_server::batch::{BatchResult, BatchStore, Plan, RunOptions, Seeds, batch_dir};
-use rig_server::boards::BoardOptions;
-use rig_server::config::{LinkFaults, TrialConfig};
-use rig_server::engine::{TrialControl, TrialStatus};
+use rig_catalog::batch::{BatchResult, BatchStore, Plan, RunOptions, Seeds, batch_dir};
+use rig_core::config::{LinkFaults, TrialConfig};
+use rig_core::engine::{TrialControl, TrialStatus};
+use rig_host::boards::BoardOptions;
 
 /// hilrig: a hardware-in-the-loop rig for quadrotor attitude controllers.
 #[derive(Parser)]
@@ -92,7 +92,7 @@ struct ArchiveSeriesArgs {
 
 fn archive_series(a: ArchiveSeriesArgs) -> anyhow::Result<ExitCode> {
     use std::io::Write;
-    rig_server::pacing::set_nice(a.nice);
+    rig_host::pacing::set_nice(a.nice);
     let json = rig_server::server::series_json(&a.trial_id, &a.path, a.max_points, a.expected)?;
     let mut out = std::io::stdout().lock();
     out.write_all(&json)?;
@@ -328,10 +328,10 @@ fn parse_param(s: &str) -> Result<(String, f64), String> {
 }
 
 /// A vehicle profile file; its name defaults to the file's stem.
-fn read_vehicle(path: &std::path::Path) -> anyhow::Result<rig_server::vehicle::VehicleProfile> {
+fn read_vehicle(path: &std::path::Path) -> anyhow::Result<rig_core::vehicle::VehicleProfile> {
     let text =
         std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-    let mut p = rig_server::vehicle::VehicleProfile::from_toml(&text)
+    let mut p = rig_core::vehicle::VehicleProfile::from_toml(&text)
         .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
     if p.name.is_none() {
         p.name = path.file_stem().map(|s| s.to_string_lossy().into_owned());
@@ -360,8 +360,8 @@ fn main() -> ExitCode {
             tracing_subscriber::EnvFilter::try_from_default_env()
                 .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
         )
-        // Log lines hide the progress bars while they print (rig_server::progress).
-        .with_writer(rig_server::progress::LogWriter)
+        // Log lines hide the progress bars while they print (rig_catalog::progress).
+        .with_writer(rig_catalog::progress::LogWriter)
         .init();
     let result = match cli.command {
         Some(Cmd::Trial(args)) => trial(*args),
@@ -430,10 +430,10 @@ fn trial(args: TrialArgs) -> anyhow::Result<ExitCode> {
     }
     let ctl = Arc::new(TrialControl::default());
     stop_on_ctrl_c(&ctl);
-    if spec.timing == rig_server::config::Timing::RealTime {
-        eprintln!("{}", rig_server::pacing::try_realtime_priority());
+    if spec.timing == rig_core::config::Timing::RealTime {
+        eprintln!("{}", rig_host::pacing::try_realtime_priority());
     }
-    let id = rig_server::trial::new_trial_id();
+    let id = rig_host::trial::new_trial_id();
     eprintln!(
         "trial {id}: {} on {} — {} at {} Hz, seed {}",
         spec.controller.name(),
@@ -446,9 +446,9 @@ fn trial(args: TrialArgs) -> anyhow::Result<ExitCode> {
     // standard error is not a terminal).
     let started = std::time::Instant::now();
     let mut bar: Option<indicatif::ProgressBar> = None;
-    let mut progress = |s: &rig_server::engine::LiveSample| {
+    let mut progress = |s: &rig_core::engine::LiveSample| {
         if bar.is_none() && started.elapsed() >= std::time::Duration::from_secs(2) {
-            let b = rig_server::progress::bar(s.periods);
+            let b = rig_catalog::progress::bar(s.periods);
             if let Ok(style) = indicatif::ProgressStyle::with_template(
                 "{bar:40} {pos}/{len} periods · {msg} · {elapsed_precise} elapsed · ETA {eta}",
             ) {
@@ -461,7 +461,7 @@ fn trial(args: TrialArgs) -> anyhow::Result<ExitCode> {
             b.set_message(format!("t = {:.2} s", s.t_s));
         }
     };
-    let outcome = rig_server::trial::run(&spec, &id, &args.out, &opts, &ctl, Some(&mut progress));
+    let outcome = rig_host::trial::run(&spec, &id, &args.out, &opts, &ctl, Some(&mut progress));
     if let Some(b) = &bar {
         b.finish_and_clear();
     }
@@ -575,14 +575,14 @@ fn batch(args: BatchArgs) -> anyhow::Result<ExitCode> {
     let ctl = Arc::new(TrialControl::default());
     stop_on_ctrl_c(&ctl);
     let done = Arc::new(std::sync::atomic::AtomicBool::new(false));
-    let follower = rig_server::catalog::follow_latch(
+    let follower = rig_catalog::catalog::follow_latch(
         &data_dir,
         Arc::clone(&ctl.estop),
         Arc::clone(&done),
         std::time::Duration::from_millis(200),
     )?;
     let catalog = store.catalog().path().to_path_buf();
-    let flown = rig_server::batch::runner::run(store, &batch_id, &opts, &ctl);
+    let flown = rig_catalog::batch::runner::run(store, &batch_id, &opts, &ctl);
     done.store(true, std::sync::atomic::Ordering::SeqCst);
     let _ = follower.join();
     let (status, interrupted) = flown?;
@@ -597,7 +597,7 @@ fn batch(args: BatchArgs) -> anyhow::Result<ExitCode> {
         .clone()
         .unwrap_or_else(|| batch_dir(&data_dir, &batch_id).join("report"));
     let store = BatchStore::open(&data_dir)?;
-    rig_server::batch::write_report(&store, &batch_id, &report_dir)?;
+    rig_catalog::batch::write_report(&store, &batch_id, &report_dir)?;
     eprintln!(
         "batch {batch_id}: {} completed, {} crashed, {} aborted, {} pending of {}; report: {}",
         status.completed,
@@ -623,7 +623,7 @@ fn estop(args: EstopArgs) -> anyhow::Result<ExitCode> {
         .unwrap_or_else(rig_server::server::default_data_dir);
     std::fs::create_dir_all(&data_dir)
         .with_context(|| format!("creating {}", data_dir.display()))?;
-    let catalog = rig_server::catalog::Catalog::open(&data_dir)?;
+    let catalog = rig_catalog::catalog::Catalog::open(&data_dir)?;
     let latch = match args.action {
         EstopAction::Press => catalog.set_estop_latch(true, "cli", "rig-server estop press")?,
         EstopAction::Release => {
@@ -647,12 +647,11 @@ fn estop(args: EstopArgs) -> anyhow::Result<ExitCode> {
         }
     );
     if let Some(board) = &args.board {
-        let spec = rig_server::config::BoardSpec::parse(board)
+        let spec = rig_core::config::BoardSpec::parse(board)
             .map_err(|e| anyhow::anyhow!("--board: {e}"))?;
         if !matches!(
             spec,
-            rig_server::config::BoardSpec::Serial { .. }
-                | rig_server::config::BoardSpec::Tcp { .. }
+            rig_core::config::BoardSpec::Serial { .. } | rig_core::config::BoardSpec::Tcp { .. }
         ) {
             anyhow::bail!(
                 "--board: {spec} is opened per trial and keeps no latch; name a serial or TCP board"
@@ -663,7 +662,7 @@ fn estop(args: EstopArgs) -> anyhow::Result<ExitCode> {
             EstopAction::Release => protocol::Command::ClearEmergencyStop,
             EstopAction::Status => return Ok(ExitCode::SUCCESS),
         };
-        rig_server::boards::tell(
+        rig_host::boards::tell(
             &spec,
             &BoardOptions::default(),
             command,
@@ -681,7 +680,7 @@ fn report(args: ReportArgs) -> anyhow::Result<ExitCode> {
         .clone()
         .unwrap_or_else(rig_server::server::default_data_dir);
     let store = BatchStore::open(&data_dir)?;
-    let report = rig_server::batch::write_report(&store, &args.batch_id, &args.out)?;
+    let report = rig_catalog::batch::write_report(&store, &args.batch_id, &args.out)?;
     for r in &report.comparisons {
         eprintln!("{}", r.sentence);
     }

@@ -6,9 +6,7 @@ use std::process::ExitCode;
 use anyhow::Context;
 use clap::Args;
 
-use rig_server::flash::{
-    self, DEFAULT_CHIP, Phase, ProbeBackend, ProbeRs, ProbeSelector, Progress,
-};
+use rig_flash::{DEFAULT_CHIP, Phase, ProbeBackend, ProbeRs, ProbeSelector, Progress};
 
 /// Draw the paper's Fig. 8-style panels (Euler angles, rates, torques) from trial archives.
 #[derive(Args)]
@@ -95,7 +93,7 @@ pub fn flash(args: FlashArgs) -> anyhow::Result<ExitCode> {
         indicatif::ProgressStyle::with_template("{msg:8} [{bar:40}] {bytes}/{total_bytes}")
             .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
-    let used = flash::flash(
+    let used = rig_flash::flash(
         &mut backend,
         &args.chip,
         selector.as_ref(),

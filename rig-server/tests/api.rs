@@ -13,8 +13,8 @@ use axum::http::{Request, StatusCode, header};
 use serde_json::{Value, json};
 
 use common::{get, send};
-use rig_server::boards::BoardOptions;
-use rig_server::config::BoardSpec;
+use rig_core::config::BoardSpec;
+use rig_host::boards::BoardOptions;
 use rig_server::server::guard::BoardAllowList;
 use rig_server::server::{AppState, ServerConfig, app};
 
@@ -503,7 +503,7 @@ async fn a_press_from_another_process_on_the_data_directory_stops_the_trial() {
     let running = create(&app, long).await;
     wait_status(&app, &running, |s| s == "running").await;
     // What `rig-server estop press --data-dir DIR` does.
-    rig_server::catalog::Catalog::open(dir.path())
+    rig_catalog::catalog::Catalog::open(dir.path())
         .unwrap()
         .set_estop_latch(true, "cli", "rig-server estop press")
         .unwrap();
@@ -511,7 +511,7 @@ async fn a_press_from_another_process_on_the_data_directory_stops_the_trial() {
     assert_eq!(t["abort_code"], "emergency_stop", "{t}");
     assert!(state.estop_latched());
     // And a release there, newer than the press, releases this server too.
-    rig_server::catalog::Catalog::open(dir.path())
+    rig_catalog::catalog::Catalog::open(dir.path())
         .unwrap()
         .set_estop_latch(false, "cli", "rig-server estop release")
         .unwrap();
@@ -597,7 +597,7 @@ async fn presets_list_scenarios_events_and_controller_schemas() {
     for e in events {
         let schedule = json!({"name": "x", "onset_secs": 0.1, "duration_secs": 1.0, "events": [e]});
         let cfg = json!({"board": "in-process", "schedule": schedule});
-        let c: rig_server::config::TrialConfig = serde_json::from_value(cfg).unwrap();
+        let c: rig_core::config::TrialConfig = serde_json::from_value(cfg).unwrap();
         c.check().unwrap_or_else(|err| panic!("{e}: {err}"));
     }
 }
@@ -738,14 +738,14 @@ async fn an_allowed_board_program_is_offered_and_flies() {
 #[tokio::test]
 async fn a_restart_aborts_the_running_trial_and_resumes_the_queue() {
     let dir = tempfile::tempdir().unwrap();
-    let cfg: rig_server::config::TrialConfig =
+    let cfg: rig_core::config::TrialConfig =
         serde_json::from_value(json!({"board": "in-process", "duration_s": 0.3})).unwrap();
     let spec = cfg.check().unwrap();
     {
-        let c = rig_server::catalog::Catalog::open(dir.path()).unwrap();
+        let c = rig_catalog::catalog::Catalog::open(dir.path()).unwrap();
         assert_eq!(c.schema_version().unwrap(), 2);
         for id in ["t1-000001-00000000", "t1-000002-00000000"] {
-            c.enqueue(&rig_server::catalog::NewTrial {
+            c.enqueue(&rig_catalog::catalog::NewTrial {
                 id,
                 config: &cfg,
                 spec: &spec,
@@ -788,16 +788,16 @@ async fn a_restart_aborts_the_running_trial_and_resumes_the_queue() {
 #[test]
 fn the_next_trial_skips_batches_another_process_runs() {
     let dir = tempfile::tempdir().unwrap();
-    let cfg: rig_server::config::TrialConfig =
+    let cfg: rig_core::config::TrialConfig =
         serde_json::from_value(json!({"board": "in-process", "duration_s": 0.3})).unwrap();
     let spec = cfg.check().unwrap();
-    let c = rig_server::catalog::Catalog::open(dir.path()).unwrap();
+    let c = rig_catalog::catalog::Catalog::open(dir.path()).unwrap();
     c.create_batch("b-theirs", "theirs", "{}").unwrap();
     for (id, batch_id) in [
         ("t1-000001-00000000", Some("b-theirs")),
         ("t1-000002-00000000", None),
     ] {
-        c.enqueue(&rig_server::catalog::NewTrial {
+        c.enqueue(&rig_catalog::catalog::NewTrial {
             id,
             config: &cfg,
             spec: &spec,

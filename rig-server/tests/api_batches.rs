@@ -13,9 +13,9 @@ use axum::http::{Request, StatusCode, header};
 use serde_json::{Value, json};
 
 use common::{get, send};
-use rig_server::batch::{BatchStore, Plan};
-use rig_server::boards::BoardOptions;
-use rig_server::catalog::CatalogStatus;
+use rig_catalog::batch::{BatchStore, Plan};
+use rig_catalog::catalog::CatalogStatus;
+use rig_host::boards::BoardOptions;
 use rig_server::server::{AppState, ServerConfig, app};
 
 fn start(dir: &std::path::Path) -> (Router, AppState) {
@@ -201,12 +201,12 @@ async fn a_restart_resumes_an_interrupted_batch() {
         let id = store.create(&plan).unwrap();
         // One slot flown to its end, as a runner would.
         let (done_id, config) = store.claim_next(&id).unwrap().unwrap();
-        let outcome = rig_server::trial::run(
+        let outcome = rig_host::trial::run(
             &config.check().unwrap(),
             &done_id,
             &store.mcap_dir(),
             &BoardOptions::default(),
-            &rig_server::engine::TrialControl::default(),
+            &rig_core::engine::TrialControl::default(),
             None,
         )
         .unwrap();

@@ -10,9 +10,9 @@ use std::time::{Duration, Instant};
 
 use serde_json::Value;
 
-use rig_server::batch::BatchStore;
-use rig_server::batch::store::INTERRUPTED;
-use rig_server::catalog::CatalogStatus;
+use rig_catalog::batch::BatchStore;
+use rig_catalog::batch::store::INTERRUPTED;
+use rig_catalog::catalog::CatalogStatus;
 
 /// The first 8 bytes of every MCAP file (MCAP spec, "Magic").
 const MCAP_MAGIC: &[u8] = b"\x89MCAP0\r\n";
@@ -216,7 +216,7 @@ fn a_batch_killed_mid_trial_resumes_without_losing_or_repeating_trials() {
         if let Some(r) = running
             && completed >= 3
             && r.started_ms
-                .is_some_and(|s| rig_server::catalog::now_ms() - s > 150)
+                .is_some_and(|s| rig_catalog::catalog::now_ms() - s > 150)
             && data
                 .join("trials")
                 .join(format!("{}.mcap", r.trial_id))
@@ -361,7 +361,7 @@ fn a_stand_calibration_becomes_a_profile_that_flies() {
     assert!(out.status.success(), "{stderr}");
     assert!(dir.path().join("report/calibration.html").is_file());
     let text = std::fs::read_to_string(&profile).unwrap();
-    let p = rig_server::vehicle::VehicleProfile::from_toml(&text).unwrap();
+    let p = rig_core::vehicle::VehicleProfile::from_toml(&text).unwrap();
     let near = |got: Option<f64>, want: f64, tol: f64, what: &str| {
         let got = got.unwrap_or_else(|| panic!("{what} missing from {text}"));
         assert!(

@@ -14,9 +14,9 @@ use std::sync::atomic::Ordering;
 use std::time::Duration;
 
 use hilrig_archive::read_trial;
-use rig_server::boards::BoardOptions;
-use rig_server::config::TrialConfig;
-use rig_server::engine::{TrialControl, TrialStatus};
+use rig_core::config::TrialConfig;
+use rig_core::engine::{TrialControl, TrialStatus};
+use rig_host::boards::BoardOptions;
 
 static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
 
@@ -61,14 +61,11 @@ fn assert_ports_free() {
 fn fly(
     cfg: serde_json::Value,
     ctl: &TrialControl,
-) -> (
-    rig_server::trial::TrialOutcome,
-    hilrig_archive::TrialArchive,
-) {
+) -> (rig_host::trial::TrialOutcome, hilrig_archive::TrialArchive) {
     let spec: TrialConfig = serde_json::from_value(cfg).unwrap();
     let spec = spec.check().unwrap();
     let dir = tempfile::tempdir().unwrap();
-    let out = rig_server::trial::run(&spec, "bf", dir.path(), &options(), ctl, None).unwrap();
+    let out = rig_host::trial::run(&spec, "bf", dir.path(), &options(), ctl, None).unwrap();
     let archive = read_trial(&out.mcap).unwrap();
     assert_ports_free();
     (out, archive)
@@ -297,7 +294,7 @@ fn a_cli_line_betaflight_refuses_and_an_emergency_stop_both_end_the_trial_cleanl
         assert_eq!(out.report.status, TrialStatus::Aborted, "{:?}", out.report);
         assert_eq!(
             out.report.abort_code,
-            Some(rig_server::abort::AbortCode::EmergencyStop)
+            Some(rig_core::abort::AbortCode::EmergencyStop)
         );
         assert!(out.report.periods < 20_000);
         assert!(

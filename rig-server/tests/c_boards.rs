@@ -8,9 +8,9 @@
 
 use std::path::PathBuf;
 
-use rig_server::boards::BoardOptions;
-use rig_server::config::TrialConfig;
-use rig_server::engine::{TrialControl, TrialReport, TrialStatus};
+use rig_core::config::TrialConfig;
+use rig_core::engine::{TrialControl, TrialReport, TrialStatus};
+use rig_host::boards::BoardOptions;
 
 fn built(var: &str, default: &str) -> PathBuf {
     let path = std::env::var_os(var).map_or_else(
@@ -43,9 +43,9 @@ fn fly(board: String, estimator: &str) -> TrialReport {
     .unwrap();
     let dir = tempfile::tempdir().unwrap();
     let opts = BoardOptions::with_rig_binary(env!("CARGO_BIN_EXE_rig-server"));
-    rig_server::trial::run(
+    rig_host::trial::run(
         &spec,
-        &rig_server::trial::new_trial_id(),
+        &rig_host::trial::new_trial_id(),
         dir.path(),
         &opts,
         &TrialControl::default(),

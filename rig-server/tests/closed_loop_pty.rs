@@ -4,9 +4,9 @@
 
 #![allow(clippy::unwrap_used)] // test code: a failed unwrap is a failed test
 
-use rig_server::boards::BoardOptions;
-use rig_server::config::TrialConfig;
-use rig_server::engine::{TrialControl, TrialReport, TrialStatus};
+use rig_core::config::TrialConfig;
+use rig_core::engine::{TrialControl, TrialReport, TrialStatus};
+use rig_host::boards::BoardOptions;
 
 /// The tests that move the kernel's work-queue mask take turns.
 static MASK: std::sync::Mutex<()> = std::sync::Mutex::new(());
@@ -30,7 +30,7 @@ fn fly(controller: &str, scenario: &str) -> TrialReport {
     .unwrap();
     let opts = BoardOptions::with_rig_binary(env!("CARGO_BIN_EXE_rig-server"));
     let dir = tempfile::tempdir().unwrap();
-    rig_server::trial::run(
+    rig_host::trial::run(
         &spec,
         "pty",
         dir.path(),
@@ -89,7 +89,7 @@ fn a_pinned_trial_flies_the_same_trajectory_and_gives_the_cpus_back() {
         .check()
         .unwrap();
         let id = format!("pin-{}", pin.is_some());
-        let out = rig_server::trial::run(
+        let out = rig_host::trial::run(
             &spec,
             &id,
             dir.path(),
@@ -192,7 +192,7 @@ fn a_mask_left_moved_by_a_killed_rig_is_restored_by_the_next_pinned_trial() {
     }
     .check()
     .unwrap();
-    let out = rig_server::trial::run(
+    let out = rig_host::trial::run(
         &spec,
         "after-kill",
         dir.path(),
@@ -211,7 +211,7 @@ fn a_mask_left_moved_by_a_killed_rig_is_restored_by_the_next_pinned_trial() {
 /// either side the two would disagree by ~1800 rpm or ~2 % duty.
 #[test]
 fn a_vehicle_profile_sets_the_plant_and_the_boards_mixer() {
-    let profile = rig_server::vehicle::VehicleProfile::from_toml(
+    let profile = rig_core::vehicle::VehicleProfile::from_toml(
         r#"
         name = "bench-quad"
         kappa1_n_per_rpm2 = 7.0e-9
@@ -238,7 +238,7 @@ fn a_vehicle_profile_sets_the_plant_and_the_boards_mixer() {
     let hover_pwm = 0.0011 * hover_rpm + 4.0;
     let opts = BoardOptions::with_rig_binary(env!("CARGO_BIN_EXE_rig-server"));
     let dir = tempfile::tempdir().unwrap();
-    let outcome = rig_server::trial::run(
+    let outcome = rig_host::trial::run(
         &spec,
         "vehicle",
         dir.path(),

@@ -8,10 +8,10 @@
 
 use std::time::{Duration, Instant};
 
-use rig_server::boards::BoardOptions;
-use rig_server::config::TrialConfig;
-use rig_server::engine::{TrialControl, TrialStatus};
-use rig_server::trial::TrialOutcome;
+use rig_core::config::TrialConfig;
+use rig_core::engine::{TrialControl, TrialStatus};
+use rig_host::boards::BoardOptions;
+use rig_host::trial::TrialOutcome;
 
 fn fly(board: &str, scenario: &str, dir: &std::path::Path) -> TrialOutcome {
     let spec = TrialConfig {
@@ -25,9 +25,9 @@ fn fly(board: &str, scenario: &str, dir: &std::path::Path) -> TrialOutcome {
     .check()
     .unwrap();
     let opts = BoardOptions::with_rig_binary(env!("CARGO_BIN_EXE_rig-server"));
-    rig_server::trial::run(
+    rig_host::trial::run(
         &spec,
-        &rig_server::trial::new_trial_id(),
+        &rig_host::trial::new_trial_id(),
         dir,
         &opts,
         &TrialControl::default(),

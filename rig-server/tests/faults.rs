@@ -6,11 +6,11 @@
 use std::time::Duration;
 
 use hilrig_archive::{EventRecord, PeriodRecord, Recorder, TrialMetadata, read_trial};
-use rig_server::boards::{self, BoardOptions};
-use rig_server::config::{BoardSpec, LinkFaults, TrialConfig};
-use rig_server::engine::{NullSink, TrialControl, TrialSink, TrialStatus, run_trial};
-use rig_server::link::InProcessLink;
-use rig_server::trial::ArchiveSink;
+use rig_core::config::{BoardSpec, LinkFaults, TrialConfig};
+use rig_core::engine::{NullSink, TrialControl, TrialSink, TrialStatus, run_trial};
+use rig_core::link::InProcessLink;
+use rig_host::boards::{self, BoardOptions};
+use rig_host::trial::ArchiveSink;
 
 fn options() -> BoardOptions {
     BoardOptions::with_rig_binary(env!("CARGO_BIN_EXE_rig-server"))
@@ -64,10 +64,7 @@ fn fly_virtual_with(
     signal: i32,
     timing: &str,
     dir: &std::path::Path,
-) -> (
-    rig_server::engine::TrialReport,
-    hilrig_archive::TrialArchive,
-) {
+) -> (rig_core::engine::TrialReport, hilrig_archive::TrialArchive) {
     let spec = TrialConfig {
         board: Some("virtual".into()),
         controller: Some("clf-no-attenuation".into()),
@@ -142,7 +139,7 @@ fn a_vanished_port_aborts_the_trial_keeps_its_data_and_the_next_trial_runs() {
     }
     .check()
     .unwrap();
-    let next = rig_server::trial::run(
+    let next = rig_host::trial::run(
         &spec,
         "next",
         dir.path(),
@@ -189,7 +186,7 @@ fn one_percent_corrupted_frames_complete_and_are_counted_exactly() {
     }
     .check()
     .unwrap();
-    let mut link = InProcessLink::new(boards::in_process_info());
+    let mut link = InProcessLink::new(rig_core::link::in_process_info());
     let r = run_trial(&spec, &mut link, &TrialControl::default(), &mut NullSink);
     assert_eq!(r.status, TrialStatus::Completed, "{r:?}");
     assert!(
@@ -225,7 +222,7 @@ fn dropped_frames_and_delay_are_counted_and_seeded() {
     };
     let spec = cfg.check().unwrap();
     let fly = || {
-        let mut link = InProcessLink::new(boards::in_process_info());
+        let mut link = InProcessLink::new(rig_core::link::in_process_info());
         run_trial(&spec, &mut link, &TrialControl::default(), &mut NullSink)
     };
     let (a, b) = (fly(), fly());
@@ -245,7 +242,7 @@ struct PanickingSink {
     seen: u64,
 }
 
-impl rig_server::engine::TrialSink for PanickingSink {
+impl rig_core::engine::TrialSink for PanickingSink {
     fn wants_periods(&self) -> bool {
         true
     }
@@ -267,7 +264,7 @@ fn a_panic_mid_trial_disarms_the_board_and_reports_it() {
     }
     .check()
     .unwrap();
-    let mut link = InProcessLink::new(boards::in_process_info());
+    let mut link = InProcessLink::new(rig_core::link::in_process_info());
     let mut sink = PanickingSink { at: 200, seen: 0 };
     // The panic is expected; keep its message out of the test output.
     let hook = std::panic::take_hook();
@@ -277,7 +274,7 @@ fn a_panic_mid_trial_disarms_the_board_and_reports_it() {
     assert_eq!(report.status, TrialStatus::Aborted);
     assert_eq!(
         report.abort_code,
-        Some(rig_server::abort::AbortCode::Panic),
+        Some(rig_core::abort::AbortCode::Panic),
         "{report:?}"
     );
     assert!(
@@ -311,10 +308,10 @@ fn a_board_whose_own_stop_is_latched_is_not_cleared_and_never_armed() {
     }
     .check()
     .unwrap();
-    let mut link = InProcessLink::new(boards::in_process_info());
+    let mut link = InProcessLink::new(rig_core::link::in_process_info());
     // Someone else latched it (its own button, another rig, `rig-server estop press --board`).
     {
-        let mut session = rig_server::session::Session::new(&mut link);
+        let mut session = rig_core::session::Session::new(&mut link);
         session.handshake(Duration::from_secs(1)).unwrap();
         session
             .command(protocol::Command::EmergencyStop, Duration::from_millis(500))
@@ -324,7 +321,7 @@ fn a_board_whose_own_stop_is_latched_is_not_cleared_and_never_armed() {
     assert_eq!(report.status, TrialStatus::Aborted);
     assert_eq!(
         report.abort_code,
-        Some(rig_server::abort::AbortCode::EmergencyStop)
+        Some(rig_core::abort::AbortCode::EmergencyStop)
     );
     assert!(
         report

@@ -14,7 +14,7 @@ use axum::http::{Request, StatusCode, header};
 use base64::Engine as _;
 use futures_util::{SinkExt, StreamExt};
 use prost_reflect::{DescriptorPool, DynamicMessage, ReflectMessage};
-use rig_server::boards::BoardOptions;
+use rig_host::boards::BoardOptions;
 use rig_server::server::foxglove_live::FoxgloveConfig;
 use rig_server::server::{AppState, ServerConfig, app};
 use serde_json::{Value, json};

@@ -13,10 +13,10 @@
 
 use std::path::PathBuf;
 
-use rig_server::boards::BoardOptions;
-use rig_server::config::TrialConfig;
-use rig_server::engine::{TrialControl, TrialStatus};
-use rig_server::flash::{self, DEFAULT_CHIP, ProbeRs, ProbeSelector};
+use rig_core::config::TrialConfig;
+use rig_core::engine::{TrialControl, TrialStatus};
+use rig_flash::{self, DEFAULT_CHIP, ProbeRs, ProbeSelector};
+use rig_host::boards::BoardOptions;
 
 fn env(name: &str, test: &str, what: &str) -> Option<String> {
     match std::env::var(name) {
@@ -48,7 +48,7 @@ fn physical_board_flies_paper_exp2_in_real_time() {
     .check()
     .unwrap();
     let dir = tempfile::tempdir().unwrap();
-    let out = rig_server::trial::run(
+    let out = rig_host::trial::run(
         &spec,
         "hw",
         dir.path(),

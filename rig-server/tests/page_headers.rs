@@ -10,7 +10,7 @@ use axum::body::Body;
 use axum::http::{HeaderMap, Request, StatusCode, header};
 
 use common::send;
-use rig_server::boards::BoardOptions;
+use rig_host::boards::BoardOptions;
 use rig_server::server::{AppState, ServerConfig, app};
 
 fn server() -> (Router, AppState, tempfile::TempDir) {

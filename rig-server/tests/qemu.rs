@@ -9,11 +9,11 @@ use std::time::{Duration, Instant};
 
 use hilrig_archive::read_trial;
 use protocol::{BoardFrame, Command, EstimatorConfig, EstimatorMode, HostFrame, State};
-use rig_server::boards::{BoardOptions, default_qemu_elf};
-use rig_server::config::TrialConfig;
-use rig_server::engine::{TrialControl, TrialStatus};
-use rig_server::qemu::{QemuBoard, QemuOptions, ccr_from_pwm};
-use rig_server::session::Session;
+use rig_core::config::TrialConfig;
+use rig_core::engine::{TrialControl, TrialStatus};
+use rig_core::session::Session;
+use rig_host::boards::{BoardOptions, default_qemu_elf};
+use rig_host::qemu::{QemuBoard, QemuOptions, ccr_from_pwm};
 
 fn elf() -> PathBuf {
     let elf = default_qemu_elf();
@@ -51,7 +51,7 @@ fn qemu_and_virtual_boards_fly_the_same_trajectory() {
         .check()
         .unwrap();
         let id = format!("same-{board}");
-        let out = rig_server::trial::run(
+        let out = rig_host::trial::run(
             &spec,
             &id,
             dir.path(),
@@ -70,7 +70,7 @@ fn qemu_and_virtual_boards_fly_the_same_trajectory() {
         let hello = out.report.hello.unwrap();
         assert_eq!(hello.board.name(), board, "the board says what it is");
         let archive = read_trial(&out.mcap).unwrap();
-        let hello_meta = &archive.other_metadata[rig_server::trial::HELLO_RECORD_NAME];
+        let hello_meta = &archive.other_metadata[rig_host::trial::HELLO_RECORD_NAME];
         assert_eq!(
             hello_meta["board"], board,
             "the archive keeps the board's Hello"
@@ -186,7 +186,7 @@ fn a_control_step_under_icount_is_a_steady_count_within_budget() {
     }
     .check()
     .unwrap();
-    let out = rig_server::trial::run(
+    let out = rig_host::trial::run(
         &spec,
         "icount",
         dir.path(),
@@ -223,7 +223,7 @@ fn a_control_step_under_icount_is_a_steady_count_within_budget() {
 /// the profile's PWM for the profile's hover speed (with Table 1 it would be ~2 % duty off).
 #[test]
 fn a_vehicle_profile_sets_the_stm32_images_mixer() {
-    let profile = rig_server::vehicle::VehicleProfile::from_toml(
+    let profile = rig_core::vehicle::VehicleProfile::from_toml(
         "name = \"bench-quad\"\nkappa1_n_per_rpm2 = 7.0e-9\npwm_slope_pct_per_rpm = 0.0011\n\
          pwm_intercept_pct = 4.0\n",
     )
@@ -241,7 +241,7 @@ fn a_vehicle_profile_sets_the_stm32_images_mixer() {
     .check()
     .unwrap();
     let dir = tempfile::tempdir().unwrap();
-    let out = rig_server::trial::run(
+    let out = rig_host::trial::run(
         &spec,
         "qemu-vehicle",
         dir.path(),
@@ -295,9 +295,9 @@ fn a_named_image_flies_under_qemu_and_a_missing_one_is_named() {
         }
         .check()
         .unwrap();
-        rig_server::trial::run(
+        rig_host::trial::run(
             &spec,
-            &rig_server::trial::new_trial_id(),
+            &rig_host::trial::new_trial_id(),
             dir.path(),
             &opts,
             &TrialControl::default(),

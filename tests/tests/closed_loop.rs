@@ -4,9 +4,9 @@
 
 #![allow(clippy::unwrap_used)] // test code: a failed unwrap is a failed test
 
-use rig_server::config::TrialConfig;
-use rig_server::engine::{NullSink, TrialControl, TrialReport, TrialStatus, run_trial};
-use rig_server::link::InProcessLink;
+use rig_core::config::TrialConfig;
+use rig_core::engine::{NullSink, TrialControl, TrialReport, TrialStatus, run_trial};
+use rig_core::link::InProcessLink;
 
 fn fly(controller: &str, scenario: &str, rate_hz: f64) -> TrialReport {
     let spec = TrialConfig {
@@ -21,7 +21,7 @@ fn fly(controller: &str, scenario: &str, rate_hz: f64) -> TrialReport {
     }
     .check()
     .expect("valid config");
-    let mut link = InProcessLink::new(rig_server::boards::in_process_info());
+    let mut link = InProcessLink::new(rig_core::link::in_process_info());
     run_trial(&spec, &mut link, &TrialControl::default(), &mut NullSink)
 }
 
@@ -87,7 +87,7 @@ fn the_estimate_is_measured_beside_the_truth() {
     }
     .check()
     .unwrap();
-    let mut link = InProcessLink::new(rig_server::boards::in_process_info());
+    let mut link = InProcessLink::new(rig_core::link::in_process_info());
     let r = run_trial(&spec, &mut link, &TrialControl::default(), &mut NullSink);
     assert_eq!(r.status, TrialStatus::Completed, "{r:?}");
     let est = r.peak_error_est_deg.unwrap();

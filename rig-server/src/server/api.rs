@@ -12,9 +12,9 @@ use serde::Serialize;
 use serde::de::DeserializeOwned;
 use tower::ServiceExt;
 
-use crate::abort::{Abort, AbortCode};
-use crate::catalog::{CatalogStatus, NewTrial, TrialFilter, TrialRow};
-use crate::config::{FieldError, TrialConfig};
+use rig_catalog::catalog::{CatalogStatus, NewTrial, TrialFilter, TrialRow};
+use rig_core::abort::{Abort, AbortCode};
+use rig_core::config::{FieldError, TrialConfig};
 
 use super::AppState;
 use super::error::ApiError;
@@ -28,7 +28,7 @@ pub fn trial_id(p: Result<Path<String>, PathRejection>) -> Result<String, ApiErr
             "the trial id in the path is not readable",
         ));
     };
-    if crate::trial::valid_trial_id(&id) {
+    if rig_host::trial::valid_trial_id(&id) {
         Ok(id)
     } else {
         Err(ApiError::bad_request(format!(
@@ -148,7 +148,7 @@ pub async fn create_trial(
             over,
         ));
     }
-    let id = crate::trial::new_trial_id();
+    let id = rig_host::trial::new_trial_id();
     let row = {
         // Queuing never touches the emergency stop: a latched stop holds the new trial queued.
         let catalog = lock(&state.shared.catalog);
@@ -368,7 +368,7 @@ pub async fn inject(
     let running = lock(&state.shared.running);
     if let Some(r) = running.as_ref().filter(|r| r.id == id) {
         let mut pending = lock(&r.ctl.inject);
-        if pending.len() >= crate::engine::MAX_PENDING_INJECTIONS {
+        if pending.len() >= rig_core::engine::MAX_PENDING_INJECTIONS {
             return Err(ApiError::new(
                 StatusCode::TOO_MANY_REQUESTS,
                 format!(

@@ -10,9 +10,9 @@ use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use serde::Serialize;
 
-use crate::batch::plan::MAX_TRIALS;
-use crate::batch::runner::BatchLock;
-use crate::batch::{BatchError, BatchStatus, BatchStore, Plan, batch_dir};
+use rig_catalog::batch::plan::MAX_TRIALS;
+use rig_catalog::batch::runner::BatchLock;
+use rig_catalog::batch::{BatchError, BatchStatus, BatchStore, Plan, batch_dir};
 
 use super::AppState;
 use super::api::parse_json;
@@ -46,7 +46,7 @@ fn batch_id(p: Result<Path<String>, PathRejection>) -> Result<String, ApiError> 
         ));
     };
     // Batch ids (`b<secs>-<hex>`) use the trial ids' alphabet: no `/`, no `.`.
-    if crate::trial::valid_trial_id(&id) {
+    if rig_host::trial::valid_trial_id(&id) {
         Ok(id)
     } else {
         Err(ApiError::bad_request(format!(
@@ -203,7 +203,7 @@ pub async fn batch_report(
         .run(move || -> Result<String, BatchError> {
             let store = BatchStore::open(&data_dir)?;
             let out = batch_dir(&data_dir, &id).join("report");
-            let mut report = crate::batch::write_report(&store, &id, &out)?;
+            let mut report = rig_catalog::batch::write_report(&store, &id, &out)?;
             // The files on disk link each MCAP relative to the report directory; served from
             // `/api/batches/<id>/report`, the same page links through the API instead.
             for t in &mut report.trials {
@@ -211,7 +211,7 @@ pub async fn batch_report(
                     t.mcap = Some(t.mcap_api.clone());
                 }
             }
-            Ok(crate::batch::html::render(&report))
+            Ok(rig_catalog::batch::html::render(&report))
         })
         .await?
         .map_err(|e| ApiError::internal("writing the batch report", &e))??;

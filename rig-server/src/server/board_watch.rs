@@ -25,7 +25,7 @@ use serde::Serialize;
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio_serial::{SerialPortBuilderExt, SerialStream};
 
-use crate::config::BoardSpec;
+use rig_core::config::BoardSpec;
 
 use super::state::{Shared, lock};
 
@@ -106,7 +106,7 @@ impl BoardWatch {
                 board_latched: None,
                 in_use: false,
                 detail: "not looked at yet".into(),
-                changed_ms: crate::catalog::now_ms(),
+                changed_ms: rig_catalog::catalog::now_ms(),
             }),
             spec,
             path,
@@ -152,7 +152,7 @@ impl BoardWatch {
         let before = (s.present, s.answering, s.in_use);
         f(&mut s);
         if (s.present, s.answering, s.in_use) != before {
-            s.changed_ms = crate::catalog::now_ms();
+            s.changed_ms = rig_catalog::catalog::now_ms();
             tracing::info!("board watch: {} — {}", s.board, s.detail);
         }
     }

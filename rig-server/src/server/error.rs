@@ -6,7 +6,7 @@ use axum::http::StatusCode;
 use axum::response::{IntoResponse, Response};
 use serde::Serialize;
 
-use crate::config::FieldError;
+use rig_core::config::FieldError;
 
 /// An API error.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -91,13 +91,13 @@ impl From<super::reader::Busy> for ApiError {
     }
 }
 
-impl From<crate::catalog::CatalogError> for ApiError {
-    fn from(e: crate::catalog::CatalogError) -> Self {
+impl From<rig_catalog::catalog::CatalogError> for ApiError {
+    fn from(e: rig_catalog::catalog::CatalogError) -> Self {
         Self::internal("the trial catalog", &e)
     }
 }
 
-/// Largest request body the API reads (a trial with a schedule of [`crate::config::MAX_EVENTS`]
+/// Largest request body the API reads (a trial with a schedule of [`rig_core::config::MAX_EVENTS`]
 /// events is ~80 KiB).
 pub const MAX_BODY: usize = 1 << 20;
 

@@ -21,9 +21,9 @@ use axum::extract::State;
 use axum::http::StatusCode;
 use serde::Serialize;
 
-use crate::boards::BoardOptions;
-use crate::catalog::{Catalog, EstopLatch};
-use crate::config::BoardSpec;
+use rig_catalog::catalog::{Catalog, EstopLatch};
+use rig_core::config::BoardSpec;
+use rig_host::boards::BoardOptions;
 
 use super::AppState;
 use super::error::ApiError;
@@ -67,7 +67,7 @@ pub fn tell_idle_board(
     done: &str,
 ) -> IdleBoard {
     let board = spec.to_string();
-    match crate::boards::tell(spec, opts, command, IDLE_ACK) {
+    match rig_host::boards::tell(spec, opts, command, IDLE_ACK) {
         Ok(()) => IdleBoard {
             detail: format!("{board} {done}"),
             board,

@@ -24,7 +24,7 @@ use hilrig_archive::foxglove::{
     LOG_TOPIC, SCENE_TOPIC, TF_TOPIC, VizFrame, frame_messages, log_message,
 };
 
-use crate::engine::LiveSample;
+use rig_core::engine::LiveSample;
 
 use super::worker::LiveMessage;
 

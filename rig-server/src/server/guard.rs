@@ -5,7 +5,7 @@ use std::path::Path;
 
 use axum::http::StatusCode;
 
-use crate::config::{BoardSpec, FieldError, TrialSpec};
+use rig_core::config::{BoardSpec, FieldError, TrialSpec};
 
 use super::error::ApiError;
 
@@ -205,7 +205,7 @@ pub fn free_bytes(dir: &Path) -> std::io::Result<u64> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::config::TrialConfig;
+    use rig_core::config::TrialConfig;
 
     fn spec(duration_s: f64, rate_hz: f64) -> TrialSpec {
         TrialConfig {

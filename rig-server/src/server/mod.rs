@@ -32,11 +32,11 @@ use axum::Router;
 use axum::routing::{get, post};
 use tokio::sync::broadcast;
 
-use crate::batch::BatchStore;
-use crate::batch::runner::BatchLock;
-use crate::boards::BoardOptions;
-use crate::catalog::Catalog;
-use crate::config::BoardSpec;
+use rig_catalog::batch::BatchStore;
+use rig_catalog::batch::runner::BatchLock;
+use rig_catalog::catalog::Catalog;
+use rig_core::config::BoardSpec;
+use rig_host::boards::BoardOptions;
 
 pub use auth::{BindError, COOKIE, check_bind, session_value};
 pub use error::ApiError;
@@ -464,7 +464,7 @@ pub fn serve(args: ServeArgs) -> anyhow::Result<()> {
         // HTTP work (a series read back from an archive, a report) yields to the trial and to
         // the kernel's tty work that carries the board's replies.
         .on_thread_start(|| {
-            crate::pacing::set_nice(10);
+            rig_host::pacing::set_nice(10);
         })
         .enable_all()
         .build()

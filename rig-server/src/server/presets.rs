@@ -9,7 +9,7 @@ use serde_json::{Value, json};
 
 use plant_model::{Axis, Event, ImuSensor, MotorOffset, Scenario};
 
-use crate::config::RATE_HZ_RANGE;
+use rig_core::config::RATE_HZ_RANGE;
 
 use super::AppState;
 

@@ -29,7 +29,7 @@ impl Reader {
         std::thread::Builder::new()
             .name("archive-reader".into())
             .spawn(move || {
-                crate::pacing::set_nice(10);
+                rig_host::pacing::set_nice(10);
                 for job in queue {
                     job();
                 }

@@ -320,7 +320,7 @@ pub async fn trial_series(
     // The child lowers its own priority: no code runs between fork and exec here, so the
     // spawn is a `posix_spawn` (no copy of the server's page tables, no hold on its memory map
     // that the trial thread could wait behind).
-    let nice = if crate::pacing::realtime_flying() {
+    let nice = if rig_host::pacing::realtime_flying() {
         19
     } else {
         10

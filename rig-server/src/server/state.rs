@@ -8,12 +8,12 @@ use axum::extract::ws::Utf8Bytes;
 use serde::Serialize;
 use tokio::sync::broadcast;
 
-use crate::abort::AbortCode;
-use crate::batch::BatchStore;
-use crate::batch::runner::BatchLock;
-use crate::boards::BoardOptions;
-use crate::catalog::Catalog;
-use crate::engine::{TrialControl, TrialReport};
+use rig_catalog::batch::BatchStore;
+use rig_catalog::batch::runner::BatchLock;
+use rig_catalog::catalog::Catalog;
+use rig_core::abort::AbortCode;
+use rig_core::engine::{TrialControl, TrialReport};
+use rig_host::boards::BoardOptions;
 
 use super::guard::{BoardAllowList, Limits};
 use super::worker::LiveMessage;
@@ -75,7 +75,7 @@ pub struct BoardState {
     /// The board reports its own emergency-stop latch set.
     pub board_estop: bool,
     /// When the emergency-stop latch last changed and who changed it.
-    pub estop: Option<crate::catalog::EstopLatch>,
+    pub estop: Option<rig_catalog::catalog::EstopLatch>,
     /// Why the queue is held, while it is (see [`Shared::paused`]).
     pub paused_reason: Option<String>,
     /// The trial on the board.
@@ -179,7 +179,7 @@ pub struct Shared {
     /// The Foxglove server, when `serve --foxglove` runs one.
     pub foxglove: Option<Arc<super::foxglove_live::FoxgloveLive>>,
     /// Samples from the trial thread to the live forwarder (bounded; never blocks the trial).
-    pub samples: std::sync::mpsc::SyncSender<(Arc<str>, crate::engine::LiveSample)>,
+    pub samples: std::sync::mpsc::SyncSender<(Arc<str>, rig_core::engine::LiveSample)>,
     /// Board panel.
     pub board: Mutex<BoardState>,
     /// The trial on the board.
@@ -205,7 +205,7 @@ impl Shared {
     /// not the watched board). Blocks up to [`super::board_watch::HAND_OVER`].
     pub fn lease_port(
         &self,
-        spec: &crate::config::BoardSpec,
+        spec: &rig_core::config::BoardSpec,
     ) -> Option<super::board_watch::PortLease<'_>> {
         self.watch
             .as_deref()

@@ -9,9 +9,9 @@ use std::time::Duration;
 use axum::extract::ws::Utf8Bytes;
 use serde::Serialize;
 
-use crate::abort::{Abort, AbortCode, panic_message};
-use crate::catalog::{CatalogStatus, TrialRow};
-use crate::engine::{LiveSample, TrialControl, TrialReport};
+use rig_catalog::catalog::{CatalogStatus, TrialRow};
+use rig_core::abort::{Abort, AbortCode, panic_message};
+use rig_core::engine::{LiveSample, TrialControl, TrialReport};
 
 use super::state::{LinkState, Running, Shared, lock};
 
@@ -214,8 +214,8 @@ fn fly(shared: &Shared, row: &TrialRow, ctl: &TrialControl) {
         duration_s: spec.duration_s,
     });
     // Real-time trials run under SCHED_FIFO, as `rig-server trial` runs them.
-    let _realtime = (spec.timing == crate::config::Timing::RealTime).then(|| {
-        let g = crate::pacing::realtime_while();
+    let _realtime = (spec.timing == rig_core::config::Timing::RealTime).then(|| {
+        let g = rig_host::pacing::realtime_while();
         tracing::info!("trial {id}: {}", g.note);
         g
     });
@@ -237,7 +237,7 @@ fn fly(shared: &Shared, row: &TrialRow, ctl: &TrialControl) {
     };
     // The board watch closes the port first when this is the watched board.
     let _port = shared.lease_port(&spec.board);
-    let result = crate::trial::run(
+    let result = rig_host::trial::run(
         &spec,
         id,
         &shared.mcap_dir,

@@ -23,7 +23,7 @@ use axum::body::{Body, Bytes};
 use axum::http::{HeaderMap, HeaderValue, Method, Request, StatusCode, header};
 use serde_json::{Value, json};
 
-use rig_server::boards::BoardOptions;
+use rig_host::boards::BoardOptions;
 use rig_server::server::{AppState, ServerConfig, app};
 
 use crate::common;

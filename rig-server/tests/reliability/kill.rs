@@ -28,9 +28,9 @@ use std::time::{Duration, Instant};
 
 use serde_json::{Value, json};
 
-use rig_server::abort::AbortCode;
-use rig_server::batch::{BatchStore, BatchTrial};
-use rig_server::catalog::{CATALOG_FILE, CatalogStatus, TrialFilter, TrialRow};
+use rig_catalog::batch::{BatchStore, BatchTrial};
+use rig_catalog::catalog::{CATALOG_FILE, CatalogStatus, TrialFilter, TrialRow};
+use rig_core::abort::AbortCode;
 
 /// The real `rig-server serve` as a child process, bound to a free port on 127.0.0.1. Killed
 /// (SIGKILL) when dropped.

@@ -7,8 +7,8 @@ use std::net::{SocketAddr, TcpStream};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
-use rig_server::abort::AbortCode;
-use rig_server::catalog::{Catalog, CatalogStatus};
+use rig_catalog::catalog::{Catalog, CatalogStatus};
+use rig_core::abort::AbortCode;
 
 /// The server's drain time after a stop signal, plus room for a loaded 2-core machine.
 const EXIT_WITHIN: Duration = Duration::from_secs(6);

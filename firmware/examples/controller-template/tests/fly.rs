@@ -5,10 +5,10 @@
 
 #![allow(clippy::unwrap_used)] // test code: a failed unwrap is a failed test
 
-use rig_server::abort::AbortCode;
-use rig_server::boards::BoardOptions;
-use rig_server::config::TrialConfig;
-use rig_server::engine::{TrialControl, TrialReport, TrialStatus};
+use rig_core::abort::AbortCode;
+use rig_core::config::TrialConfig;
+use rig_core::engine::{TrialControl, TrialReport, TrialStatus};
+use rig_host::boards::BoardOptions;
 
 fn fly(board: &str, controller: &str) -> TrialReport {
     fly_with(board, controller, &[])
@@ -26,7 +26,7 @@ fn fly_with(board: &str, controller: &str, params: &[(&str, f64)]) -> TrialRepor
     .check()
     .unwrap();
     let dir = tempfile::tempdir().unwrap();
-    rig_server::trial::run(
+    rig_host::trial::run(
         &spec,
         "template",
         dir.path(),

@@ -1,5 +1,5 @@
 use super::*;
-use crate::config::TrialConfig;
+use rig_core::config::TrialConfig;
 
 fn plan() -> Plan {
     Plan::from_toml(

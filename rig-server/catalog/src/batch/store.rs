@@ -19,9 +19,9 @@ use rusqlite::{Connection, OptionalExtension, params};
 use serde::Serialize;
 
 use crate::catalog::{CATALOG_FILE, Catalog, CatalogError, CatalogStatus, NewTrial, now_ms};
-use crate::config::TrialConfig;
-use crate::engine::TrialReport;
-use crate::trial::TrialOutcome;
+use rig_core::config::TrialConfig;
+use rig_core::engine::TrialReport;
+use rig_host::trial::TrialOutcome;
 
 use super::BatchError;
 use super::plan::{Plan, Slot};
@@ -270,7 +270,7 @@ impl BatchStore {
                      abort_code = ?4 WHERE batch_id = ?1 AND status = 'running' RETURNING id",
                 )
                 .map_err(|e| self.sql(e))?;
-            let code = crate::abort::AbortCode::Interrupted.name();
+            let code = rig_core::abort::AbortCode::Interrupted.name();
             st.query_map(params![batch_id, INTERRUPTED, now_ms(), code], |r| r.get(0))
                 .and_then(Iterator::collect)
                 .map_err(|e| self.sql(e))?
@@ -308,7 +308,7 @@ impl BatchStore {
                 });
                 let next = attempts.iter().map(|t| t.attempt).max().unwrap_or(0) + 1;
                 if !has_result_or_pending && next <= MAX_ATTEMPTS {
-                    let trial_id = crate::trial::new_trial_id();
+                    let trial_id = rig_host::trial::new_trial_id();
                     catalog.record_attempt(&trial_id, batch_id, slot, next)?;
                     enqueue(catalog, batch_id, &trial_id, &config)?;
                 }
@@ -366,7 +366,7 @@ impl BatchStore {
     }
 
     /// Mark a trial aborted (it failed before producing a report).
-    pub fn abort(&self, trial_id: &str, abort: &crate::abort::Abort) -> Result<(), BatchError> {
+    pub fn abort(&self, trial_id: &str, abort: &rig_core::abort::Abort) -> Result<(), BatchError> {
         self.catalog.abort(trial_id, abort)?;
         Ok(())
     }

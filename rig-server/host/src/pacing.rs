@@ -1,7 +1,8 @@
-//! Real-time pacing: absolute deadlines on the monotonic clock, sleep then spin.
+//! Real-time scheduling: SCHED_FIFO for a real-time trial's thread, nice values for background
+//! work, and the flag that says a real-time trial is flying. Deadlines themselves are
+//! [`rig_core::clock`]'s.
 
 use std::sync::atomic::{AtomicUsize, Ordering};
-use std::time::{Duration, Instant};
 
 /// Real-time trials flying in this process now (guards alive).
 static REALTIME_FLYING: AtomicUsize = AtomicUsize::new(0);
@@ -12,9 +13,7 @@ pub fn realtime_flying() -> bool {
     REALTIME_FLYING.load(Ordering::SeqCst) > 0
 }
 
-/// Sleep until this close to a deadline, then spin: the kernel's sleep overshoots by 50–100 µs
-/// on a loaded VM, spinning does not.
-const SPIN: Duration = Duration::from_micros(300);
+pub use rig_core::clock::wait_until;
 
 /// Set the calling thread's nice value (a process's only thread: the process's). Raising it
 /// needs no privilege; a refusal leaves it as it was.
@@ -22,21 +21,6 @@ pub fn set_nice(nice: i32) {
     // SAFETY: setpriority only changes the calling thread's nice value.
     unsafe {
         libc::setpriority(libc::PRIO_PROCESS, 0, nice);
-    }
-}
-
-/// Return at `due` (or at once if it passed).
-pub fn wait_until(due: Instant) {
-    let now = Instant::now();
-    if due <= now {
-        return;
-    }
-    let left = due - now;
-    if left > SPIN {
-        std::thread::sleep(left - SPIN);
-    }
-    while Instant::now() < due {
-        std::hint::spin_loop();
     }
 }
 

@@ -62,7 +62,7 @@ pub struct HostTuning {
 
 /// Take what `spec` asks for (idle polling, a CPU pin) on the calling thread. Never fails: a
 /// measure the process may not take is a note, and the trial runs without it.
-pub fn tune(spec: &crate::config::TrialSpec) -> HostTuning {
+pub fn tune(spec: &rig_core::config::TrialSpec) -> HostTuning {
     let mut notes = Vec::new();
     let idle = if spec.poll_idle {
         match hold_idle_poll() {

@@ -714,7 +714,7 @@ fn fly(lp: &mut Loop<'_>, session: &mut Session<'_>, mut plant: Plant) {
         // Pace (real time): absolute deadline, sleep then spin the last stretch.
         let lateness_us = if realtime {
             let due = t0 + Duration::from_secs_f64(t);
-            crate::pacing::wait_until(due);
+            crate::clock::wait_until(due);
             Instant::now().saturating_duration_since(due).as_secs_f64() * 1e6
         } else {
             0.0
@@ -758,7 +758,7 @@ fn fly(lp: &mut Loop<'_>, session: &mut Session<'_>, mut plant: Plant) {
                     lp.report.frames_sent += 1;
                 }
                 if realtime && delay_us > 0.0 {
-                    crate::pacing::wait_until(sent_at + Duration::from_secs_f64(delay_us * 1e-6));
+                    crate::clock::wait_until(sent_at + Duration::from_secs_f64(delay_us * 1e-6));
                 }
                 if let Err(e) = session.send_raw(&buf[..n]) {
                     lp.abort(t, AbortCode::LinkLost, e.to_string());
@@ -1021,4 +1021,61 @@ fn wait_reply(
         }
     }
     Ok(None)
+}
+
+impl TrialReport {
+    /// The report of a trial that never flew.
+    pub fn aborted(spec: &TrialSpec, abort: Abort) -> Self {
+        let mut r = Self::empty(spec);
+        r.set_abort(abort);
+        r
+    }
+
+    /// Mark the report aborted.
+    pub fn set_abort(&mut self, abort: Abort) {
+        self.status = TrialStatus::Aborted;
+        self.abort_reason = Some(abort.message);
+        self.abort_code = Some(abort.code);
+    }
+
+    /// A report with nothing flown yet.
+    pub fn empty(spec: &TrialSpec) -> Self {
+        Self {
+            status: TrialStatus::Completed,
+            abort_reason: None,
+            abort_code: None,
+            controller: spec.controller.name().into(),
+            scenario: spec.scenario_name.clone(),
+            seed: spec.seed,
+            rate_hz: spec.rate_hz,
+            periods: 0,
+            peak_error_deg: 0.0,
+            settle_time_s: None,
+            rms_error_deg: 0.0,
+            peak_error_est_deg: None,
+            rms_error_est_deg: None,
+            settle_time_est_s: None,
+            effort: 0.0,
+            max_torque_nm: 0.0,
+            saturated_s: 0.0,
+            crashed: false,
+            frames_sent: 0,
+            frames_received: 0,
+            frames_corrupt: 0,
+            frames_dropped: 0,
+            deadline_misses: 0,
+            rtt_us_p50: None,
+            rtt_us_p99: None,
+            lateness_us_p99: None,
+            lateness_us_p50: None,
+            lateness_us_max: None,
+            wall_s: 0.0,
+            realtime_factor: 0.0,
+            hello: None,
+            protocol_version: None,
+            board_controller: None,
+            rx_bad_frames: 0,
+            host_tuning: Vec::new(),
+        }
+    }
 }

@@ -7,7 +7,7 @@ use serde::Serialize;
 use hilrig_stats::{BootstrapConfig, Comparison, FailureRate, Labels, Summary, Verdict};
 
 use crate::catalog::CatalogStatus;
-use crate::engine::TrialReport;
+use rig_core::engine::TrialReport;
 
 use super::plan::Plan;
 use super::store::{BatchStatus, BatchTrial};

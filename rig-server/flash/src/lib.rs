@@ -5,6 +5,8 @@
 //! (behind the `test` feature, like probe-rs's own `FakeProbe`) keeps a flash image in memory so
 //! the selection and flashing logic is tested in CI without hardware.
 
+#![warn(missing_docs)]
+
 use std::fmt;
 use std::path::Path;
 

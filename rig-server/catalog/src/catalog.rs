@@ -8,10 +8,10 @@ use std::time::{SystemTime, UNIX_EPOCH};
 use rusqlite::{Connection, OptionalExtension, Row, params};
 use serde::{Deserialize, Serialize};
 
-use crate::abort::{Abort, AbortCode};
-use crate::config::TrialConfig;
-use crate::engine::{TrialReport, TrialStatus};
-use crate::trial::TrialOutcome;
+use rig_core::abort::{Abort, AbortCode};
+use rig_core::config::TrialConfig;
+use rig_core::engine::{TrialReport, TrialStatus};
+use rig_host::trial::TrialOutcome;
 
 mod latch;
 pub use latch::{EstopLatch, follow_latch};
@@ -205,12 +205,12 @@ pub struct TrialRow {
 /// What a new trial is.
 #[derive(Debug, Clone)]
 pub struct NewTrial<'a> {
-    /// Its id ([`crate::trial::new_trial_id`]).
+    /// Its id ([`rig_host::trial::new_trial_id`]).
     pub id: &'a str,
     /// The configuration as submitted (re-checked when it runs).
     pub config: &'a TrialConfig,
     /// The checked spec, for the summary columns.
-    pub spec: &'a crate::config::TrialSpec,
+    pub spec: &'a rig_core::config::TrialSpec,
     /// Batch.
     pub batch_id: Option<&'a str>,
 }

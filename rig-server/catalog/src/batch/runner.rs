@@ -9,11 +9,11 @@ use std::sync::atomic::{AtomicU64, Ordering};
 
 use indicatif::{ProgressBar, ProgressStyle};
 
-use crate::abort::{Abort, AbortCode};
-use crate::boards::BoardOptions;
 use crate::catalog::CatalogStatus;
-use crate::config::BoardSpec;
-use crate::engine::TrialControl;
+use rig_core::abort::{Abort, AbortCode};
+use rig_core::config::BoardSpec;
+use rig_core::engine::TrialControl;
+use rig_host::boards::BoardOptions;
 
 use super::BatchError;
 use super::store::{BatchStatus, BatchStore};
@@ -157,9 +157,9 @@ pub fn run(
                 .and_then(|spec| {
                     // Real-time trials (serial, TCP, Betaflight boards) under SCHED_FIFO, as
                     // `rig-server trial` and the server fly them.
-                    let _realtime = (spec.timing == crate::config::Timing::RealTime)
-                        .then(crate::pacing::realtime_while);
-                    crate::trial::run(&spec, &trial_id, &mcap_dir, &opts.board_opts, ctl, None)
+                    let _realtime = (spec.timing == rig_core::config::Timing::RealTime)
+                        .then(rig_host::pacing::realtime_while);
+                    rig_host::trial::run(&spec, &trial_id, &mcap_dir, &opts.board_opts, ctl, None)
                         .map_err(|e| Abort::new(AbortCode::Archive, format!("{e:#}")))
                 });
             let status = match outcome {

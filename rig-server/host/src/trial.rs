@@ -6,10 +6,10 @@ use serde::{Deserialize, Serialize};
 
 use hilrig_archive::{EventRecord, PeriodRecord, Recorder, RecorderHandle, TrialMetadata};
 
-use crate::abort::{Abort, AbortCode};
 use crate::boards::{self, BoardOptions};
-use crate::config::TrialSpec;
-use crate::engine::{self, LiveSample, TrialControl, TrialReport, TrialSink, TrialStatus};
+use rig_core::abort::{Abort, AbortCode};
+use rig_core::config::TrialSpec;
+use rig_core::engine::{self, LiveSample, TrialControl, TrialReport, TrialSink, TrialStatus};
 
 /// The result of one trial (the CLI's last JSON line).
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
@@ -122,11 +122,11 @@ pub fn run(
     let config_json = serde_json::to_string(spec)?;
     let board_name = spec.board.to_string();
 
-    let plant = crate::plant_config(spec);
+    let plant = rig_core::plant_config(spec);
     let metadata = TrialMetadata {
         trial_id: trial_id.to_string(),
         config_json,
-        rig_version: crate::RIG_VERSION.to_string(),
+        rig_version: rig_core::RIG_VERSION.to_string(),
         seed: spec.seed,
         host: host_name(),
         // The board's Hello arrives after the file is opened; it is also the trial's first
@@ -172,7 +172,7 @@ pub fn run(
     }
     // A real-time trial's virtual board is not preempted by the host's other work either.
     let opts = BoardOptions {
-        realtime_board: spec.timing == crate::config::Timing::RealTime,
+        realtime_board: spec.timing == rig_core::config::Timing::RealTime,
         ..opts.clone()
     };
     let open = boards::open(&spec.board, &opts);
@@ -225,61 +225,4 @@ pub fn run(
         board: board_name,
         report,
     })
-}
-
-impl TrialReport {
-    /// The report of a trial that never flew.
-    pub fn aborted(spec: &TrialSpec, abort: Abort) -> Self {
-        let mut r = Self::empty(spec);
-        r.set_abort(abort);
-        r
-    }
-
-    /// Mark the report aborted.
-    pub fn set_abort(&mut self, abort: Abort) {
-        self.status = TrialStatus::Aborted;
-        self.abort_reason = Some(abort.message);
-        self.abort_code = Some(abort.code);
-    }
-
-    /// A report with nothing flown yet.
-    pub fn empty(spec: &TrialSpec) -> Self {
-        Self {
-            status: TrialStatus::Completed,
-            abort_reason: None,
-            abort_code: None,
-            controller: spec.controller.name().into(),
-            scenario: spec.scenario_name.clone(),
-            seed: spec.seed,
-            rate_hz: spec.rate_hz,
-            periods: 0,
-            peak_error_deg: 0.0,
-            settle_time_s: None,
-            rms_error_deg: 0.0,
-            peak_error_est_deg: None,
-            rms_error_est_deg: None,
-            settle_time_est_s: None,
-            effort: 0.0,
-            max_torque_nm: 0.0,
-            saturated_s: 0.0,
-            crashed: false,
-            frames_sent: 0,
-            frames_received: 0,
-            frames_corrupt: 0,
-            frames_dropped: 0,
-            deadline_misses: 0,
-            rtt_us_p50: None,
-            rtt_us_p99: None,
-            lateness_us_p99: None,
-            lateness_us_p50: None,
-            lateness_us_max: None,
-            wall_s: 0.0,
-            realtime_factor: 0.0,
-            hello: None,
-            protocol_version: None,
-            board_controller: None,
-            rx_bad_frames: 0,
-            host_tuning: Vec::new(),
-        }
-    }
 }

@@ -113,7 +113,10 @@ fn resume_reruns_interrupted_slots_up_to_the_attempt_limit() {
             store
                 .abort(
                     &tid,
-                    &crate::abort::Abort::new(crate::abort::AbortCode::LinkLost, "board on fire"),
+                    &rig_core::abort::Abort::new(
+                        rig_core::abort::AbortCode::LinkLost,
+                        "board on fire",
+                    ),
                 )
                 .unwrap();
         }

@@ -44,7 +44,7 @@ pub struct TrialConfig {
     /// `lockstep` or `realtime`; default lockstep for virtual/qemu/in-process, realtime otherwise.
     pub timing: Option<String>,
     /// Lockstep only: run the trial thread, the board it spawns and the kernel's unbound work
-    /// queue on this CPU (the last needs root; see `rig-server/src/affinity.rs`). Over a pty
+    /// queue on this CPU (the last needs root; see `rig-server/host/src/affinity.rs`). Over a pty
     /// on a VM this is ~1.5× faster than the default (~4× without idle polling); unset, the
     /// scheduler places everything.
     pub pin_cpu: Option<usize>,
@@ -865,7 +865,7 @@ mod tests {
 
     #[test]
     fn the_documented_example_parses_and_checks() {
-        let text = include_str!("../../docs/examples/trial.toml");
+        let text = include_str!("../../../docs/examples/trial.toml");
         let spec = TrialConfig::from_toml(text).unwrap().check().unwrap();
         assert_eq!(spec.rate_hz, 2000.0);
         assert_eq!(spec.controller, ControllerKind::Clf);

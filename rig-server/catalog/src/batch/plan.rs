@@ -6,7 +6,7 @@
 use serde::de::Error as _;
 use serde::{Deserialize, Deserializer, Serialize};
 
-use crate::config::{BoardSpec, FieldError, TrialConfig};
+use rig_core::config::{BoardSpec, FieldError, TrialConfig};
 
 /// Most trials one plan may expand to (a typo in `seeds` should not queue a million).
 pub const MAX_TRIALS: usize = 100_000;
@@ -133,7 +133,7 @@ pub struct Slot {
 
 /// Every problem of a plan, each with the field it came from.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-#[error("invalid batch plan: {}", crate::config::ConfigErrors(.0.clone()))]
+#[error("invalid batch plan: {}", rig_core::config::ConfigErrors(.0.clone()))]
 pub struct PlanErrors(pub Vec<FieldError>);
 
 impl Plan {
@@ -610,7 +610,7 @@ scenario = "paper-exp1"
     #[test]
     fn the_shipped_motor_lag_study_expands_to_every_controller_and_lag() {
         let plan = Plan::from_toml(include_str!(
-            "../../../docs/examples/motor-lag-sensitivity.toml"
+            "../../../../docs/examples/motor-lag-sensitivity.toml"
         ))
         .unwrap();
         let slots = plan.expand().unwrap();

@@ -12,11 +12,8 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, anyhow};
 use hilrig_archive::{EventRecord, RecorderHandle, event_kind};
 
-use firmware_core::BoardInfo;
-use protocol::BoardKind;
-
-use crate::config::BoardSpec;
 use crate::link::{InProcessLink, Link, SerialLink, TcpLink};
+use rig_core::config::BoardSpec;
 
 /// How to start the boards that the rig starts itself.
 #[derive(Debug, Clone)]
@@ -64,7 +61,7 @@ pub fn default_qemu_elf() -> PathBuf {
         return PathBuf::from(p);
     }
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../target/stm32/qemu/thumbv7em-none-eabihf/release/firmware-stm32")
+        .join("../../target/stm32/qemu/thumbv7em-none-eabihf/release/firmware-stm32")
 }
 
 /// An open board: its link and whatever stands behind it. Dropped in field order: the link
@@ -99,20 +96,11 @@ impl OpenBoard {
     }
 }
 
-/// The info an in-process board reports.
-pub fn in_process_info() -> BoardInfo {
-    BoardInfo {
-        kind: BoardKind::Virtual,
-        firmware_version: firmware_core::FIRMWARE_VERSION,
-        build_hash: 0,
-    }
-}
-
 /// Open `spec`.
 pub fn open(spec: &BoardSpec, opts: &BoardOptions) -> anyhow::Result<OpenBoard> {
     match spec {
         BoardSpec::InProcess => Ok(OpenBoard {
-            link: Box::new(InProcessLink::new(in_process_info())),
+            link: Box::new(InProcessLink::new(rig_core::link::in_process_info())),
             qemu: None,
             process: None,
         }),
@@ -173,7 +161,7 @@ pub fn tell(
     ack: Duration,
 ) -> anyhow::Result<()> {
     let mut board = open(spec, opts)?;
-    crate::session::Session::new(board.link.as_mut()).command(command, ack)?;
+    rig_core::session::Session::new(board.link.as_mut()).command(command, ack)?;
     Ok(())
 }
 
@@ -437,7 +425,7 @@ fn open_betaflight(elf: &str, cli: &[String], opts: &BoardOptions) -> anyhow::Re
     let rig = opts.rig_binary.display().to_string();
     let mut board = spawn_program(&rig, &args, opts.realtime_board)
         .context("starting the Betaflight bridge")?;
-    let hello = crate::session::Session::new(board.link.as_mut()).handshake(BETAFLIGHT_READY);
+    let hello = rig_core::session::Session::new(board.link.as_mut()).handshake(BETAFLIGHT_READY);
     match hello {
         Ok(_) => Ok(board),
         Err(e) => {
