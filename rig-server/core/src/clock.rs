@@ -1,7 +1,7 @@
 //! Time as the trial engine sees it: the wall clock for real-time trials, and a scripted clock
 //! that tests move by hand, so the real-time branch is tested without sleeping.
 
-use std::cell::Cell;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
 /// Where the engine reads the time and waits for a deadline.
@@ -45,11 +45,13 @@ impl Clock for WallClock {
 }
 
 /// A clock that moves only when told: [`Clock::wait_until`] jumps to the deadline, and
-/// [`ManualClock::advance`] moves it by hand (a fake link's reply that "took" 300 µs).
+/// [`ManualClock::advance`] moves it by hand (a fake link's reply that "took" 300 µs). Shared
+/// between the engine and a scripted link through an `Arc`.
 #[derive(Debug)]
 pub struct ManualClock {
     origin: Instant,
-    elapsed: Cell<Duration>,
+    /// Nanoseconds since `origin`.
+    elapsed_ns: AtomicU64,
 }
 
 impl Default for ManualClock {
@@ -63,27 +65,28 @@ impl ManualClock {
     pub fn new() -> Self {
         Self {
             origin: Instant::now(),
-            elapsed: Cell::new(Duration::ZERO),
+            elapsed_ns: AtomicU64::new(0),
         }
     }
     /// Move the clock forward by `d`.
     pub fn advance(&self, d: Duration) {
-        self.elapsed.set(self.elapsed.get() + d);
+        let ns = u64::try_from(d.as_nanos()).unwrap_or(u64::MAX);
+        self.elapsed_ns.fetch_add(ns, Ordering::SeqCst);
     }
     /// Time since the clock's origin.
     pub fn elapsed(&self) -> Duration {
-        self.elapsed.get()
+        Duration::from_nanos(self.elapsed_ns.load(Ordering::SeqCst))
     }
 }
 
 impl Clock for ManualClock {
     fn now(&self) -> Instant {
-        self.origin + self.elapsed.get()
+        self.origin + self.elapsed()
     }
     fn wait_until(&self, due: Instant) {
-        if due > self.now() {
-            self.elapsed.set(due - self.origin);
-        }
+        let target = u64::try_from(due.saturating_duration_since(self.origin).as_nanos())
+            .unwrap_or(u64::MAX);
+        self.elapsed_ns.fetch_max(target, Ordering::SeqCst);
     }
 }
 

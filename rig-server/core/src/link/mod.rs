@@ -8,6 +8,8 @@ use std::io;
 use std::time::Instant;
 
 use firmware_core::{Board, BoardInfo, BoardIo};
+
+pub mod scripted;
 /// A byte link to a board.
 pub trait Link: Send {
     /// Write all of `bytes`.
