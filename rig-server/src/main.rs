@@ -13,7 +13,7 @@ use anyhow::Context;
 use clap::{Args, Parser, Subcommand};
 
 use rig_catalog::batch::{BatchResult, BatchStore, Plan, RunOptions, Seeds, batch_dir};
-use rig_core::config::{LinkFaults, TrialConfig};
+use rig_core::config::TrialConfig;
 use rig_core::engine::{TrialControl, TrialStatus};
 use rig_host::boards::BoardOptions;
 
@@ -102,7 +102,7 @@ fn archive_series(a: ArchiveSeriesArgs) -> anyhow::Result<ExitCode> {
 
 #[derive(Args)]
 struct TrialArgs {
-    /// Trial configuration file (TOML); flags override it.
+    /// Trial configuration file (TOML); flags override it, field by field.
     #[arg(long)]
     config: Option<PathBuf>,
     /// Directory for the MCAP file.
@@ -111,78 +111,17 @@ struct TrialArgs {
     /// Print the result as one JSON object on the last line of stdout.
     #[arg(long)]
     json: bool,
-    /// Board: virtual, in-process, qemu, qemu:ELF (your STM32F405 image), exec:"PROGRAM ARGS" (your board program on a pty), serial:/dev/ttyACM0@921600, tcp:HOST:PORT.
-    #[arg(long)]
-    board: Option<String>,
-    /// Controller (board: the board's own law, if it offers one).
-    #[arg(long, value_parser = clap::builder::PossibleValuesParser::new(
-        protocol::ControllerKind::ALL.map(protocol::ControllerKind::name)))]
-    controller: Option<String>,
-    /// Scenario preset (or --schedule for a disturbance schedule of your own).
-    #[arg(long, value_parser = clap::builder::PossibleValuesParser::new(plant_model::PRESETS))]
-    scenario: Option<String>,
+    /// The trial's settings: the same fields as the TOML file and the API's body.
+    #[command(flatten)]
+    trial: TrialConfig,
     /// Disturbance schedule file (TOML) instead of a preset.
     #[arg(long)]
     schedule: Option<PathBuf>,
-    /// Seed of every random process in the trial.
-    #[arg(long)]
-    seed: Option<u64>,
-    /// Control rate, Hz (250–4000).
-    #[arg(long)]
-    rate_hz: Option<f64>,
-    /// Trial length, s (default: the scenario's).
-    #[arg(long)]
-    duration_s: Option<f64>,
-    /// Sensors: datasheet noise and bias, or none.
-    #[arg(long, value_parser = ["ideal", "realistic"])]
-    sensors: Option<String>,
-    /// Actuators: PWM → ESC → rotors, or the commanded torque applied directly.
-    #[arg(long, value_parser = ["ideal", "realistic"])]
-    actuators: Option<String>,
-    /// Estimator on the board: Madgwick on IMU frames, or the true state.
-    #[arg(long, value_parser = ["madgwick", "truth"])]
-    estimator: Option<String>,
-    /// Timing (default: lockstep for boards the rig runs, realtime for serial and TCP).
-    #[arg(long, value_parser = ["lockstep", "realtime"])]
-    timing: Option<String>,
-    /// Lockstep: run the trial, its board and the kernel's unbound work on this CPU (the last
-    /// needs root). Over a pty on a VM ~1.5× faster than the default, ~4× without idle polling.
-    #[arg(long, value_name = "CPU")]
-    pin_cpu: Option<usize>,
-    /// Keep idle CPUs polling while the trial flies (true/false; default true for lockstep
-    /// with a board outside this process; needs root).
-    #[arg(long, value_name = "BOOL")]
-    poll_idle: Option<bool>,
-    /// ESC + rotor time constant, s (realistic actuators).
-    #[arg(long)]
-    motor_time_constant_s: Option<f64>,
     /// A parameter of the board's own controller (`--controller board`), by the name the board
     /// announces: `--param omega_n=15`; repeat for more. Unnamed ones get the board's defaults;
     /// a name the board does not have is an error that lists the ones it has.
     #[arg(long = "param", value_name = "NAME=VALUE", value_parser = parse_param)]
     params: Vec<(String, f64)>,
-    /// With `--board betaflight:ELF`: one Betaflight CLI command, applied after the rig's own
-    /// and saved before SITL starts (`--betaflight-cli 'set p_roll = 60'`); repeat for more.
-    #[arg(long = "betaflight-cli", value_name = "LINE")]
-    betaflight_cli: Vec<String>,
-    /// CLF δ.
-    #[arg(long)]
-    clf_delta: Option<f32>,
-    /// CLF ρ⁻¹ form: as printed in the paper, or grouped.
-    #[arg(long, value_parser = ["printed", "grouped"])]
-    clf_rho: Option<String>,
-    /// Drop this percentage of host → board frames.
-    #[arg(long)]
-    drop_pct: Option<f64>,
-    /// Corrupt this percentage of host → board frames.
-    #[arg(long)]
-    corrupt_pct: Option<f64>,
-    /// Added link delay, µs.
-    #[arg(long)]
-    delay_us: Option<f64>,
-    /// Added uniform link jitter, µs.
-    #[arg(long)]
-    jitter_us: Option<f64>,
     /// The QEMU image (default: the one `cargo xtask firmware` builds).
     #[arg(long, env = "HILRIG_QEMU_ELF")]
     qemu_elf: Option<PathBuf>,
@@ -280,37 +219,12 @@ impl TrialArgs {
             }
             None => None,
         };
-        let mut over = TrialConfig {
-            board: self.board.clone(),
-            controller: self.controller.clone(),
-            scenario: self.scenario.clone(),
-            schedule,
-            seed: self.seed,
-            rate_hz: self.rate_hz,
-            duration_s: self.duration_s,
-            sensors: self.sensors.clone(),
-            actuators: self.actuators.clone(),
-            estimator: self.estimator.clone(),
-            timing: self.timing.clone(),
-            pin_cpu: self.pin_cpu,
-            poll_idle: self.poll_idle,
-            motor_time_constant_s: self.motor_time_constant_s,
-            ..TrialConfig::default()
-        };
+        let mut over = self.trial.clone();
+        over.schedule = schedule;
         if let Some(p) = &self.vehicle {
             over.vehicle = Some(read_vehicle(p)?);
         }
-        over.clf.delta = self.clf_delta;
-        over.clf.rho = self.clf_rho.clone();
         over.params = self.params.iter().cloned().collect();
-        over.betaflight_cli = self.betaflight_cli.clone();
-        let f = base.link_faults;
-        over.link_faults = LinkFaults {
-            drop_pct: self.drop_pct.unwrap_or(f.drop_pct),
-            corrupt_pct: self.corrupt_pct.unwrap_or(f.corrupt_pct),
-            delay_us: self.delay_us.unwrap_or(f.delay_us),
-            jitter_us: self.jitter_us.unwrap_or(f.jitter_us),
-        };
         Ok(over.over(base))
     }
 }

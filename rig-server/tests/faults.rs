@@ -6,7 +6,7 @@
 use std::time::Duration;
 
 use hilrig_archive::{EventRecord, PeriodRecord, Recorder, TrialMetadata, read_trial};
-use rig_core::config::{BoardSpec, LinkFaults, TrialConfig};
+use rig_core::config::{BoardSpec, LinkFaultsConfig, TrialConfig};
 use rig_core::engine::{NullSink, TrialControl, TrialSink, TrialStatus, run_trial};
 use rig_core::link::InProcessLink;
 use rig_host::boards::{self, BoardOptions};
@@ -178,9 +178,9 @@ fn a_silent_board_is_a_failsafe_and_an_abort_not_a_hang() {
 fn one_percent_corrupted_frames_complete_and_are_counted_exactly() {
     let spec = TrialConfig {
         board: Some("in-process".into()),
-        link_faults: LinkFaults {
-            corrupt_pct: 1.0,
-            ..LinkFaults::default()
+        link_faults: LinkFaultsConfig {
+            corrupt_pct: Some(1.0),
+            ..LinkFaultsConfig::default()
         },
         ..TrialConfig::default()
     }
@@ -212,11 +212,11 @@ fn one_percent_corrupted_frames_complete_and_are_counted_exactly() {
 fn dropped_frames_and_delay_are_counted_and_seeded() {
     let cfg = TrialConfig {
         board: Some("in-process".into()),
-        link_faults: LinkFaults {
-            drop_pct: 5.0,
-            delay_us: 300.0,
-            jitter_us: 200.0,
-            ..LinkFaults::default()
+        link_faults: LinkFaultsConfig {
+            drop_pct: Some(5.0),
+            delay_us: Some(300.0),
+            jitter_us: Some(200.0),
+            ..LinkFaultsConfig::default()
         },
         ..TrialConfig::default()
     };

@@ -16,84 +16,124 @@ pub const MAX_EVENTS: usize = 1000;
 pub const RATE_HZ_RANGE: (f64, f64) = (250.0, 4000.0);
 
 /// A trial as a user writes it. Every field is optional; defaults are the paper's.
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+///
+/// The one definition of a trial's settings: the TOML file and the API's JSON body are its serde
+/// form, the `rig-server trial` flags its clap form (`#[command(flatten)]`, so `--help` lists
+/// each choice), presets and batch entries are values of it, [`TrialConfig::over`] is the one
+/// merge and [`TrialConfig::check`] the one check, naming the field of each bad value.
+#[derive(
+    Debug, Clone, Default, PartialEq, Serialize, Deserialize, utoipa::ToSchema, clap::Args,
+)]
 #[serde(deny_unknown_fields)]
 pub struct TrialConfig {
-    /// `virtual` (default), `in-process`, `qemu`, `serial:/dev/ttyACM0@921600`, `tcp:HOST:PORT`.
+    /// Board: `virtual` (default), `in-process`, `qemu`, `qemu:ELF` (your STM32F405 image),
+    /// `exec:"PROGRAM ARGS"` (your board program on a pty), `betaflight:SITL_ELF`,
+    /// `serial:/dev/ttyACM0@921600`, `tcp:HOST:PORT`.
+    #[arg(long)]
     pub board: Option<String>,
-    /// `clf`, `clf-no-attenuation` or `pid`.
+    /// Controller (`board`: the board's own law, if it offers one).
+    #[arg(long, value_parser = clap::builder::PossibleValuesParser::new(
+        ControllerKind::ALL.map(ControllerKind::name)))]
     pub controller: Option<String>,
-    /// A preset name (see `GET /api/presets`).
+    /// Scenario preset (see `GET /api/presets`), or a schedule of your own instead.
+    #[arg(long, value_parser = clap::builder::PossibleValuesParser::new(plant_model::PRESETS))]
     pub scenario: Option<String>,
     /// A disturbance schedule instead of a preset (same form as a preset's).
+    #[arg(skip)]
     pub schedule: Option<plant_model::Scenario>,
     /// Seed of every random process of the trial (sensor noise, turbulence, initial attitude).
+    #[arg(long)]
     pub seed: Option<u64>,
     /// Control rate, Hz (250–4000).
+    #[arg(long)]
     pub rate_hz: Option<f64>,
     /// Trial length, s; default: the scenario's (onset + 3 s).
+    #[arg(long)]
     pub duration_s: Option<f64>,
-    /// `ideal` or `realistic` sensors.
+    /// Sensors: datasheet noise and bias (`realistic`), or none (`ideal`).
+    #[arg(long, value_parser = ["ideal", "realistic"])]
     pub sensors: Option<String>,
-    /// `ideal` (commanded torque applied directly) or `realistic` (PWM → ESC → rotors).
+    /// Actuators: `realistic` (PWM → ESC → rotors) or `ideal` (commanded torque applied
+    /// directly).
+    #[arg(long, value_parser = ["ideal", "realistic"])]
     pub actuators: Option<String>,
-    /// `madgwick` or `truth`.
+    /// Estimator on the board: `madgwick` on IMU frames, or the true state (`truth`).
+    #[arg(long, value_parser = ["madgwick", "truth"])]
     pub estimator: Option<String>,
     /// ESC + rotor first-order time constant, s (realistic actuators; 0 = ideal lag).
+    #[arg(long)]
     pub motor_time_constant_s: Option<f64>,
-    /// `lockstep` or `realtime`; default lockstep for virtual/qemu/in-process, realtime otherwise.
+    /// `lockstep` or `realtime`; default lockstep for the boards the rig runs, realtime for
+    /// serial and TCP.
+    #[arg(long, value_parser = ["lockstep", "realtime"])]
     pub timing: Option<String>,
     /// Lockstep only: run the trial thread, the board it spawns and the kernel's unbound work
     /// queue on this CPU (the last needs root; see `rig-server/host/src/affinity.rs`). Over a pty
     /// on a VM this is ~1.5× faster than the default (~4× without idle polling); unset, the
     /// scheduler places everything.
+    #[arg(long, value_name = "CPU")]
     pub pin_cpu: Option<usize>,
     /// Keep idle CPUs polling instead of halting while the trial flies (`/dev/cpu_dma_latency`
     /// = 0; root). Default: on for lockstep trials with a board outside this process (a VM's
     /// halted CPU is slow to wake for every round trip), off in-process and in real time.
+    #[arg(long, value_name = "BOOL")]
     pub poll_idle: Option<bool>,
     /// Gains of the CLF controllers; unset fields keep the paper's.
     #[serde(default)]
+    #[command(flatten)]
     pub clf: ClfConfig,
-    /// Gains of the PID; unset fields keep eq. 25.
+    /// Gains of the PID; unset fields keep eq. 25 (TOML and API only).
     #[serde(default)]
+    #[arg(skip)]
     pub pid: PidConfig,
     /// Parameters of the board's own controller (`controller = "board"`), by the names the
     /// board announces (protocol version 2): `params = { omega_n = 15.0 }`, or
     /// `--param omega_n=15`. Those left out are set to the board's announced defaults.
     #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    #[arg(skip)]
     pub params: BTreeMap<String, f64>,
     /// Betaflight CLI commands for a `betaflight:` board, one per entry, applied after the
     /// bridge's own (mixer, modes) and saved before SITL starts: a PID tune, rates, filters
     /// (`["set p_roll = 60", "set angle_limit = 45"]`).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    #[arg(long = "betaflight-cli", value_name = "LINE")]
     pub betaflight_cli: Vec<String>,
-    /// Faults injected on the host side of the link.
+    /// Faults injected on the host side of the link; unset fields are none.
     #[serde(default)]
-    pub link_faults: LinkFaults,
+    #[command(flatten)]
+    pub link_faults: LinkFaultsConfig,
     /// A calibrated vehicle (`rig-server calibrate` writes one; `--vehicle FILE` reads it):
     /// sets the plant and, through `SetVehicle`, the board. Unset keys keep Table 1. A table,
     /// or (from the page's file picker) the profile file's TOML text as one string.
     #[serde(default, deserialize_with = "crate::vehicle::table_or_toml")]
     #[schema(value_type = Option<Value>)]
+    #[arg(skip)]
     pub vehicle: Option<crate::vehicle::VehicleProfile>,
 }
 
 /// CLF parameter overrides.
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+#[derive(
+    Debug, Clone, Default, PartialEq, Serialize, Deserialize, utoipa::ToSchema, clap::Args,
+)]
 #[serde(deny_unknown_fields)]
 pub struct ClfConfig {
-    /// α (eq. 17).
+    /// CLF α (eq. 17).
+    #[arg(long = "clf-alpha", id = "clf_alpha")]
     pub alpha: Option<f32>,
-    /// β (eq. 17).
+    /// CLF β (eq. 17).
+    #[arg(long = "clf-beta", id = "clf_beta")]
     pub beta: Option<f32>,
-    /// δ of ρ⁻¹.
+    /// CLF δ of ρ⁻¹.
+    #[arg(long = "clf-delta", id = "clf_delta")]
     pub delta: Option<f32>,
-    /// Γ diagonal.
+    /// Γ diagonal (TOML and API only).
+    #[arg(skip)]
     pub gamma: Option<[f32; 3]>,
-    /// Λ diagonal (0 turns adaptation off).
+    /// Λ diagonal, 0 turns adaptation off (TOML and API only).
+    #[arg(skip)]
     pub lambda: Option<[f32; 3]>,
-    /// `printed` or `grouped` ρ⁻¹.
+    /// CLF ρ⁻¹ form: as printed in the paper, or grouped.
+    #[arg(long = "clf-rho", id = "clf_rho", value_parser = ["printed", "grouped"])]
     pub rho: Option<String>,
 }
 
@@ -113,7 +153,54 @@ pub struct PidConfig {
     pub ki2: Option<[f32; 3]>,
 }
 
-/// Host-side link faults, seeded from the trial seed.
+/// Host-side link faults as a user writes them: each unset field is none, and merges field by
+/// field (a flag over a file's value).
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize, utoipa::ToSchema, clap::Args,
+)]
+#[serde(deny_unknown_fields)]
+pub struct LinkFaultsConfig {
+    /// Drop this percentage of host → board frames.
+    #[arg(long)]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub drop_pct: Option<f64>,
+    /// Corrupt (one byte flipped) this percentage of host → board frames.
+    #[arg(long)]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub corrupt_pct: Option<f64>,
+    /// Added transport delay, µs.
+    #[arg(long)]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub delay_us: Option<f64>,
+    /// Uniform jitter added on top of the delay, µs.
+    #[arg(long)]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub jitter_us: Option<f64>,
+}
+
+impl LinkFaultsConfig {
+    /// Each unset field of `self` from `base`.
+    pub fn over(self, base: Self) -> Self {
+        Self {
+            drop_pct: self.drop_pct.or(base.drop_pct),
+            corrupt_pct: self.corrupt_pct.or(base.corrupt_pct),
+            delay_us: self.delay_us.or(base.delay_us),
+            jitter_us: self.jitter_us.or(base.jitter_us),
+        }
+    }
+
+    /// The faults, unset ones none.
+    pub fn resolve(self) -> LinkFaults {
+        LinkFaults {
+            drop_pct: self.drop_pct.unwrap_or(0.0),
+            corrupt_pct: self.corrupt_pct.unwrap_or(0.0),
+            delay_us: self.delay_us.unwrap_or(0.0),
+            jitter_us: self.jitter_us.unwrap_or(0.0),
+        }
+    }
+}
+
+/// Host-side link faults of a checked trial, seeded from the trial seed.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct LinkFaults {
@@ -481,11 +568,7 @@ impl TrialConfig {
             } else {
                 self.betaflight_cli
             },
-            link_faults: if self.link_faults == LinkFaults::default() {
-                base.link_faults
-            } else {
-                self.link_faults
-            },
+            link_faults: self.link_faults.over(base.link_faults),
             vehicle: self.vehicle.or(base.vehicle),
         }
     }
@@ -673,7 +756,7 @@ impl TrialConfig {
                 );
             }
         }
-        let f = self.link_faults;
+        let f = self.link_faults.resolve();
         for (name, v, max) in [
             ("link_faults.drop_pct", f.drop_pct, 100.0),
             ("link_faults.corrupt_pct", f.corrupt_pct, 100.0),
@@ -918,9 +1001,9 @@ mod tests {
                 gamma: Some([30.0, -1.0, 50.0]),
                 ..ClfConfig::default()
             },
-            link_faults: LinkFaults {
-                drop_pct: 150.0,
-                ..LinkFaults::default()
+            link_faults: LinkFaultsConfig {
+                drop_pct: Some(150.0),
+                ..LinkFaultsConfig::default()
             },
             ..TrialConfig::default()
         };
@@ -1139,5 +1222,92 @@ mod tests {
         };
         let merged = flags.over(file);
         assert_eq!((merged.rate_hz, merged.seed), (Some(2000.0), Some(9)));
+    }
+
+    /// The flags of `rig-server trial` are the clap form of the same struct.
+    #[derive(clap::Parser)]
+    struct Cli {
+        #[command(flatten)]
+        trial: TrialConfig,
+    }
+
+    fn flags(args: &[&str]) -> TrialConfig {
+        use clap::Parser;
+        Cli::try_parse_from(std::iter::once("trial").chain(args.iter().copied()))
+            .unwrap()
+            .trial
+    }
+
+    #[test]
+    fn the_flags_and_the_toml_file_are_one_definition() {
+        let from_flags = flags(&[
+            "--board",
+            "in-process",
+            "--controller",
+            "clf-no-attenuation",
+            "--rate-hz",
+            "500",
+            "--timing",
+            "lockstep",
+            "--clf-delta",
+            "0.2",
+            "--clf-rho",
+            "grouped",
+            "--drop-pct",
+            "5",
+            "--betaflight-cli",
+            "set p_roll = 60",
+        ]);
+        let from_toml = TrialConfig::from_toml(
+            r#"
+            board = "in-process"
+            controller = "clf-no-attenuation"
+            rate_hz = 500.0
+            timing = "lockstep"
+            betaflight_cli = ["set p_roll = 60"]
+            clf = { delta = 0.2, rho = "grouped" }
+            link_faults = { drop_pct = 5.0 }
+            "#,
+        )
+        .unwrap();
+        assert_eq!(from_flags, from_toml);
+        // And the API's JSON body is the serde form of the same struct.
+        let json = serde_json::to_string(&from_toml).unwrap();
+        assert_eq!(
+            serde_json::from_str::<TrialConfig>(&json).unwrap(),
+            from_flags
+        );
+    }
+
+    #[test]
+    fn a_flag_overrides_a_file_field_by_field_link_faults_too() {
+        let file = TrialConfig::from_toml(
+            "link_faults = { drop_pct = 5.0, delay_us = 300.0 }\nclf = { alpha = 2.0, delta = 0.1 }",
+        )
+        .unwrap();
+        // An explicit 0 is a value, not "unset": it turns the file's delay off.
+        let merged = flags(&["--delay-us", "0", "--clf-delta", "0.3"]).over(file);
+        assert_eq!(merged.link_faults.drop_pct, Some(5.0));
+        assert_eq!(merged.link_faults.delay_us, Some(0.0));
+        assert_eq!(merged.clf.alpha, Some(2.0));
+        assert_eq!(merged.clf.delta, Some(0.3));
+        let spec = merged.check().unwrap();
+        assert_eq!(spec.link_faults.drop_pct, 5.0);
+        assert_eq!(spec.link_faults.delay_us, 0.0);
+    }
+
+    #[test]
+    fn a_bad_flag_value_is_refused_with_the_allowed_ones() {
+        use clap::Parser;
+        let err = Cli::try_parse_from(["trial", "--sensors", "perfect"])
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(err.contains("ideal") && err.contains("realistic"), "{err}");
+        let err = Cli::try_parse_from(["trial", "--controller", "lqr"])
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(err.contains("clf-no-attenuation"), "{err}");
     }
 }

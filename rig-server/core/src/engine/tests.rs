@@ -15,10 +15,10 @@ use protocol::Status;
 use super::{TrialControl, TrialReport, TrialSink, TrialStatus, run_trial_on};
 use crate::abort::AbortCode;
 use crate::clock::ManualClock;
-use crate::config::{LinkFaults, TrialConfig, TrialSpec};
+use crate::config::{LinkFaultsConfig, TrialConfig, TrialSpec};
 use crate::link::scripted::{Answer, Script, ScriptedLink};
 
-fn spec(timing: &str, duration_s: f64, faults: Option<LinkFaults>) -> TrialSpec {
+fn spec(timing: &str, duration_s: f64, faults: Option<LinkFaultsConfig>) -> TrialSpec {
     TrialConfig {
         board: Some("in-process".into()),
         controller: Some("clf".into()),
@@ -201,9 +201,9 @@ fn a_garbled_answer_is_dropped_by_the_rig_and_counted() {
 
 #[test]
 fn corrupted_sensor_frames_are_counted_not_waited_for_and_the_board_sees_each() {
-    let faults = LinkFaults {
-        corrupt_pct: 5.0,
-        ..LinkFaults::default()
+    let faults = LinkFaultsConfig {
+        corrupt_pct: Some(5.0),
+        ..LinkFaultsConfig::default()
     };
     let s = spec("realtime", 1.0, Some(faults));
     let f = fly(&s, &TrialControl::default(), Box::new(|_, _| after_us(300)));
@@ -300,9 +300,9 @@ fn a_stalled_host_shows_as_lateness_of_the_next_period_and_one_miss() {
 
 #[test]
 fn an_injected_transport_delay_is_waited_out_before_the_send_and_is_in_the_round_trip() {
-    let faults = LinkFaults {
-        delay_us: 500.0,
-        ..LinkFaults::default()
+    let faults = LinkFaultsConfig {
+        delay_us: Some(500.0),
+        ..LinkFaultsConfig::default()
     };
     let s = spec("realtime", 0.2, Some(faults));
     let f = fly(&s, &TrialControl::default(), Box::new(|_, _| after_us(100)));
