@@ -1,0 +1,495 @@
+//! The one check of a trial's settings, section by section; each bad value is named by its
+//! field (`clf.gamma`, `link_faults.drop_pct`) with what is allowed, all at once.
+
+use std::collections::BTreeMap;
+
+use protocol::{ClfParams, ControllerKind, EstimatorMode, PidParams, RhoForm};
+
+use super::{
+    BoardSpec, ConfigErrors, FieldError, LinkFaults, MAX_EVENTS, RATE_HZ_RANGE, SensorPreset,
+    Timing, TrialConfig, TrialSpec,
+};
+
+struct Checker(Vec<FieldError>);
+
+impl Checker {
+    fn bad(&mut self, field: &str, message: impl Into<String>) {
+        self.0.push(FieldError {
+            field: field.into(),
+            message: message.into(),
+        });
+    }
+
+    fn choice<T: Copy>(
+        &mut self,
+        field: &str,
+        value: Option<&str>,
+        default: T,
+        options: &[(&str, T)],
+    ) -> T {
+        let Some(v) = value else { return default };
+        if let Some((_, t)) = options.iter().find(|(name, _)| *name == v) {
+            return *t;
+        }
+        let names: Vec<&str> = options.iter().map(|(n, _)| *n).collect();
+        self.bad(field, format!("{v:?} is not one of {}", names.join(", ")));
+        default
+    }
+
+    fn positive3(
+        &mut self,
+        field: &str,
+        v: Option<[f32; 3]>,
+        default: [f32; 3],
+        allow_zero: bool,
+    ) -> [f32; 3] {
+        let Some(v) = v else { return default };
+        if v.iter()
+            .all(|x| x.is_finite() && (*x > 0.0 || (allow_zero && *x == 0.0)))
+        {
+            v
+        } else {
+            let what = if allow_zero {
+                "finite and ≥ 0"
+            } else {
+                "finite and > 0"
+            };
+            self.bad(field, format!("{v:?}: every element must be {what}"));
+            default
+        }
+    }
+
+    fn positive(&mut self, field: &str, v: Option<f32>, default: f32, allow_zero: bool) -> f32 {
+        self.positive3(field, v.map(|x| [x; 3]), [default; 3], allow_zero)[0]
+    }
+}
+
+/// The board section, checked: which board, which controller on it.
+struct Flyer {
+    board: BoardSpec,
+    controller: ControllerKind,
+}
+
+/// The plant section, checked.
+struct PlantChoice {
+    sensors: SensorPreset,
+    ideal_actuators: bool,
+    estimator: EstimatorMode,
+}
+
+/// The timing section, checked.
+struct Pacing {
+    timing: Timing,
+    poll_idle: bool,
+}
+
+impl TrialConfig {
+    /// Check every field; all errors at once.
+    pub fn check(&self) -> Result<TrialSpec, ConfigErrors> {
+        let mut c = Checker(Vec::new());
+        let Flyer { board, controller } = self.check_board(&mut c);
+        let clf = self.check_clf(&mut c);
+        let pid = self.check_pid(&mut c);
+        let (scenario_name, scenario) = self.check_scenario(&mut c);
+        let rate_hz = self.check_rate(&mut c);
+        let duration_s = self.check_duration(&mut c, scenario.duration_secs);
+        let plant = self.check_plant(&mut c);
+        let pacing = self.check_timing(&mut c, &board);
+        let link_faults = self.check_link_faults(&mut c);
+        check_betaflight_rules(&mut c, &board, pacing.timing, plant.ideal_actuators);
+        let params = check_params(&mut c, &self.params, controller);
+        let vehicle = self.check_vehicle(&mut c);
+        if !c.0.is_empty() {
+            return Err(ConfigErrors(c.0));
+        }
+        Ok(TrialSpec {
+            board,
+            controller,
+            clf,
+            pid,
+            params,
+            scenario_name,
+            scenario,
+            seed: self.seed.unwrap_or(1),
+            rate_hz,
+            duration_s,
+            sensors: plant.sensors,
+            ideal_actuators: plant.ideal_actuators,
+            estimator: plant.estimator,
+            motor_time_constant_s: self.motor_time_constant_s,
+            timing: pacing.timing,
+            pin_cpu: self.pin_cpu,
+            poll_idle: pacing.poll_idle,
+            link_faults,
+            vehicle,
+        })
+    }
+
+    /// `board`, `controller`, `betaflight_cli`: a betaflight board flies its own controller.
+    fn check_board(&self, c: &mut Checker) -> Flyer {
+        let board = match self.board.as_deref().map(BoardSpec::parse) {
+            None => BoardSpec::Virtual,
+            Some(Ok(b)) => b,
+            Some(Err(e)) => {
+                c.bad("board", e);
+                BoardSpec::Virtual
+            }
+        };
+        let controllers: Vec<(&str, ControllerKind)> =
+            ControllerKind::ALL.iter().map(|k| (k.name(), *k)).collect();
+        let betaflight = matches!(board, BoardSpec::Betaflight { .. });
+        let default = if betaflight {
+            ControllerKind::Board
+        } else {
+            ControllerKind::Clf
+        };
+        let controller = c.choice(
+            "controller",
+            self.controller.as_deref(),
+            default,
+            &controllers,
+        );
+        if betaflight && controller != ControllerKind::Board {
+            c.bad(
+                "controller",
+                format!(
+                    "{}: a betaflight board flies Betaflight's own controller; use board \
+                     (the default for it)",
+                    controller.name()
+                ),
+            );
+        }
+        let board = check_betaflight_cli(c, board, &self.betaflight_cli);
+        Flyer { board, controller }
+    }
+
+    /// `clf.*`: the paper's gains where unset.
+    fn check_clf(&self, c: &mut Checker) -> ClfParams {
+        let d = firmware_core::defaults::clf();
+        ClfParams {
+            alpha: c.positive("clf.alpha", self.clf.alpha, d.alpha, false),
+            beta: c.positive("clf.beta", self.clf.beta, d.beta, false),
+            delta: c.positive("clf.delta", self.clf.delta, d.delta, true),
+            gamma: c.positive3("clf.gamma", self.clf.gamma, d.gamma, false),
+            lambda: c.positive3("clf.lambda", self.clf.lambda, d.lambda, true),
+            rho: c.choice(
+                "clf.rho",
+                self.clf.rho.as_deref(),
+                d.rho,
+                &[("printed", RhoForm::Printed), ("grouped", RhoForm::Grouped)],
+            ),
+        }
+    }
+
+    /// `pid.*`: eq. 25 where unset.
+    fn check_pid(&self, c: &mut Checker) -> PidParams {
+        let p = firmware_core::defaults::pid();
+        PidParams {
+            kp1: c.positive3("pid.kp1", self.pid.kp1, p.kp1, true),
+            ki1: c.positive3("pid.ki1", self.pid.ki1, p.ki1, true),
+            kd1: c.positive3("pid.kd1", self.pid.kd1, p.kd1, true),
+            kp2: c.positive3("pid.kp2", self.pid.kp2, p.kp2, true),
+            ki2: c.positive3("pid.ki2", self.pid.ki2, p.ki2, true),
+        }
+    }
+
+    /// `scenario` or `schedule` (not both): the preset, or a valid schedule of bounded size.
+    fn check_scenario(&self, c: &mut Checker) -> (String, plant_model::Scenario) {
+        match (&self.scenario, &self.schedule) {
+            (Some(_), Some(_)) => {
+                c.bad(
+                    "schedule",
+                    "give either scenario (a preset) or schedule, not both",
+                );
+                default_scenario()
+            }
+            (_, Some(s)) if s.events.len() > MAX_EVENTS => {
+                let n = s.events.len();
+                let message = format!("{n} events; a schedule holds at most {MAX_EVENTS}");
+                c.bad("schedule.events", message);
+                default_scenario()
+            }
+            (_, Some(s)) => match s.validate() {
+                Ok(()) => ("schedule".to_string(), s.clone()),
+                Err(e) => {
+                    c.bad("schedule", e.to_string());
+                    default_scenario()
+                }
+            },
+            (Some(name), None) => match plant_model::Scenario::preset(name) {
+                Ok(s) => (name.clone(), s),
+                Err(e) => {
+                    c.bad("scenario", e.to_string());
+                    default_scenario()
+                }
+            },
+            (None, None) => default_scenario(),
+        }
+    }
+
+    /// `rate_hz`, within [`RATE_HZ_RANGE`].
+    fn check_rate(&self, c: &mut Checker) -> f64 {
+        let rate_hz = self.rate_hz.unwrap_or(1000.0);
+        if !(rate_hz.is_finite() && (RATE_HZ_RANGE.0..=RATE_HZ_RANGE.1).contains(&rate_hz)) {
+            let (lo, hi) = RATE_HZ_RANGE;
+            c.bad("rate_hz", format!("{rate_hz} is outside {lo}–{hi} Hz"));
+        }
+        rate_hz
+    }
+
+    /// `duration_s`: the scenario's where unset, at most an hour.
+    fn check_duration(&self, c: &mut Checker, scenario_s: f64) -> f64 {
+        let duration_s = self.duration_s.unwrap_or(scenario_s);
+        if !(duration_s.is_finite() && duration_s > 0.0 && duration_s <= 3600.0) {
+            let message = format!("{duration_s} s is outside (0, 3600] s");
+            c.bad("duration_s", message);
+        }
+        duration_s
+    }
+
+    /// `sensors`, `actuators`, `estimator`, `motor_time_constant_s`.
+    fn check_plant(&self, c: &mut Checker) -> PlantChoice {
+        let sensors = c.choice(
+            "sensors",
+            self.sensors.as_deref(),
+            SensorPreset::Ideal,
+            &[
+                ("ideal", SensorPreset::Ideal),
+                ("realistic", SensorPreset::Realistic),
+            ],
+        );
+        let ideal_actuators = c.choice(
+            "actuators",
+            self.actuators.as_deref(),
+            false,
+            &[("ideal", true), ("realistic", false)],
+        );
+        let estimator = c.choice(
+            "estimator",
+            self.estimator.as_deref(),
+            EstimatorMode::Madgwick,
+            &[
+                ("madgwick", EstimatorMode::Madgwick),
+                ("truth", EstimatorMode::Truth),
+            ],
+        );
+        if let Some(tau) = self.motor_time_constant_s
+            && !(tau.is_finite() && (0.0..=1.0).contains(&tau))
+        {
+            let message = format!("{tau} s is outside [0, 1] s");
+            c.bad("motor_time_constant_s", message);
+        }
+        PlantChoice {
+            sensors,
+            ideal_actuators,
+            estimator,
+        }
+    }
+
+    /// `timing` (the board's default where unset), `poll_idle`, `pin_cpu`.
+    fn check_timing(&self, c: &mut Checker, board: &BoardSpec) -> Pacing {
+        let timing = c.choice(
+            "timing",
+            self.timing.as_deref(),
+            board.default_timing(),
+            &[
+                ("lockstep", Timing::Lockstep),
+                ("realtime", Timing::RealTime),
+            ],
+        );
+        // Lockstep gains 2–3× from it; in real time on the CI VM it halves the median round trip
+        // but raises missed replies (~0.5 % → ~0.8 %, the host preempting vCPUs that never
+        // idle), so there it is the user's call.
+        let poll_idle = self
+            .poll_idle
+            .unwrap_or(timing == Timing::Lockstep && *board != BoardSpec::InProcess);
+        if let Some(cpu) = self.pin_cpu {
+            let cpus = std::thread::available_parallelism().map_or(1, usize::from);
+            if timing != Timing::Lockstep {
+                c.bad(
+                    "pin_cpu",
+                    "only for lockstep trials: in real time the rig's spinning thread would \
+                     starve a board on its CPU",
+                );
+            } else if matches!(board, BoardSpec::Qemu | BoardSpec::QemuElf { .. }) {
+                c.bad(
+                    "pin_cpu",
+                    "not with the qemu board: QEMU's I/O and vCPU threads need a CPU each \
+                     (3× slower on one)",
+                );
+            } else if cpu >= cpus {
+                let message = format!(
+                    "CPU {cpu} does not exist here: this machine has CPUs 0–{}",
+                    cpus - 1
+                );
+                c.bad("pin_cpu", message);
+            }
+        }
+        Pacing { timing, poll_idle }
+    }
+
+    /// `link_faults.*`: percentages and microseconds in range, drop + corrupt ≤ 100 %.
+    fn check_link_faults(&self, c: &mut Checker) -> LinkFaults {
+        let f = self.link_faults.resolve();
+        for (name, v, max) in [
+            ("link_faults.drop_pct", f.drop_pct, 100.0),
+            ("link_faults.corrupt_pct", f.corrupt_pct, 100.0),
+            ("link_faults.delay_us", f.delay_us, 1e6),
+            ("link_faults.jitter_us", f.jitter_us, 1e6),
+        ] {
+            if !(v.is_finite() && (0.0..=max).contains(&v)) {
+                c.bad(name, format!("{v} is outside [0, {max}]"));
+            }
+        }
+        if f.drop_pct + f.corrupt_pct > 100.0 {
+            c.bad("link_faults", "drop_pct + corrupt_pct exceeds 100");
+        }
+        f
+    }
+
+    /// `vehicle.*`: the profile's own checks, its fields prefixed.
+    fn check_vehicle(&self, c: &mut Checker) -> Option<crate::vehicle::Vehicle> {
+        match self.vehicle.as_ref()?.check("vehicle.") {
+            Ok(v) => Some(v),
+            Err(errs) => {
+                c.0.extend(errs);
+                None
+            }
+        }
+    }
+}
+
+/// A betaflight board runs on the wall clock and commands motors.
+fn check_betaflight_rules(c: &mut Checker, board: &BoardSpec, timing: Timing, ideal: bool) {
+    if !matches!(board, BoardSpec::Betaflight { .. }) {
+        return;
+    }
+    if timing != Timing::RealTime {
+        c.bad(
+            "timing",
+            "a betaflight board runs on the wall clock (stock SITL): realtime only",
+        );
+    }
+    if ideal {
+        c.bad(
+            "actuators",
+            "a betaflight board commands motors, not torques: realistic only",
+        );
+    }
+}
+/// Longest Betaflight CLI line, and most lines, a trial may give.
+const BETAFLIGHT_CLI_MAX: (usize, usize) = (200, 200);
+
+/// A `betaflight:` board with the trial's CLI lines; lines for any other board are an error.
+fn check_betaflight_cli(c: &mut Checker, board: BoardSpec, lines: &[String]) -> BoardSpec {
+    match board {
+        BoardSpec::Betaflight { elf, .. } => {
+            if lines.len() > BETAFLIGHT_CLI_MAX.1 {
+                c.bad(
+                    "betaflight_cli",
+                    format!("{} lines; at most {}", lines.len(), BETAFLIGHT_CLI_MAX.1),
+                );
+            }
+            for (i, line) in lines.iter().enumerate() {
+                let field = format!("betaflight_cli[{i}]");
+                let word = line.split_whitespace().next().unwrap_or("");
+                if line.trim().is_empty() {
+                    c.bad(&field, "an empty line");
+                } else if line.len() > BETAFLIGHT_CLI_MAX.0 || line.contains(['\n', '\r', '\0']) {
+                    c.bad(
+                        &field,
+                        format!(
+                            "one Betaflight CLI command of at most {} characters, without \
+                             line breaks",
+                            BETAFLIGHT_CLI_MAX.0
+                        ),
+                    );
+                } else if ["save", "exit", "defaults", "bl", "dfu", "msc"]
+                    .contains(&word.to_ascii_lowercase().as_str())
+                {
+                    c.bad(
+                        &field,
+                        format!(
+                            "{word:?} is the rig's to give (it saves last); allowed: set, \
+                                 mixer, aux, rateprofile, profile, feature, map and the like"
+                        ),
+                    );
+                }
+            }
+            BoardSpec::Betaflight {
+                elf,
+                cli: lines.to_vec(),
+            }
+        }
+        other => {
+            if !lines.is_empty() {
+                c.bad(
+                    "betaflight_cli",
+                    format!("only for a betaflight:SITL_ELF board, not {other}"),
+                );
+            }
+            other
+        }
+    }
+}
+
+/// Names and values of a board controller's parameters; their ranges are the board's, checked
+/// when it has announced them.
+fn check_params(
+    c: &mut Checker,
+    params: &BTreeMap<String, f64>,
+    controller: ControllerKind,
+) -> BTreeMap<String, f32> {
+    let mut out = BTreeMap::new();
+    if params.is_empty() {
+        return out;
+    }
+    if controller != ControllerKind::Board {
+        c.bad(
+            "params",
+            format!(
+                "parameters are for the board's own controller (controller = \"board\"), not \
+                 {}: its gains are set in [clf] and [pid]",
+                controller.name()
+            ),
+        );
+        return out;
+    }
+    if params.len() > usize::from(u8::MAX) {
+        c.bad(
+            "params",
+            format!("{} parameters; a board announces at most 255", params.len()),
+        );
+        return out;
+    }
+    for (name, v) in params {
+        let field = format!("params.{name}");
+        let name_ok = !name.is_empty()
+            && name.len() <= protocol::NAME_MAX
+            && name
+                .bytes()
+                .all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-' || b == b'.');
+        if !name_ok {
+            c.bad(
+                &field,
+                format!(
+                    "a parameter name is 1–{} letters, digits, '_', '-' or '.'",
+                    protocol::NAME_MAX
+                ),
+            );
+        } else if !(v.is_finite() && v.abs() <= f64::from(f32::MAX)) {
+            c.bad(&field, format!("{v} is not a finite 32-bit float"));
+        } else {
+            out.insert(name.clone(), *v as f32);
+        }
+    }
+    out
+}
+
+fn default_scenario() -> (String, plant_model::Scenario) {
+    let name = "paper-exp1";
+    match plant_model::Scenario::preset(name) {
+        Ok(s) => (name.into(), s),
+        Err(_) => (name.into(), plant_model::Scenario::default()),
+    }
+}
