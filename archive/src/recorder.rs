@@ -160,6 +160,19 @@ impl Recorder {
             .create(BufWriter::with_capacity(1 << 16, file))
             .map_err(mcap_err("header", &path))?;
 
+        // The trial's metadata first, outside any chunk. Schemas and channels then open the first
+        // chunk, which stays open until it holds a message: a chunk of schemas alone has no
+        // message index, and readers that seek by index (Foxglove's and Lichtblick's, for a
+        // file opened from a URL) refuse the whole file for it. The first message closes it at
+        // once, so header, metadata and schemas reach the disk with the first period. (The
+        // chunk size must exceed the schemas' tens of kB: mcap closes a chunk already past its
+        // size before the next message.)
+        writer
+            .write_metadata(&Metadata {
+                name: TrialMetadata::RECORD_NAME.into(),
+                metadata: metadata.to_map(),
+            })
+            .map_err(mcap_err("metadata", &path))?;
         let descriptor = descriptor_set();
         let mut channel_ids = [0u16; TOPICS.len()];
         for (id, topic) in channel_ids.iter_mut().zip(TOPICS) {
@@ -177,14 +190,6 @@ impl Recorder {
         } else {
             None
         };
-        writer
-            .write_metadata(&Metadata {
-                name: TrialMetadata::RECORD_NAME.into(),
-                metadata: metadata.to_map(),
-            })
-            .map_err(mcap_err("metadata", &path))?;
-        // The header, schemas and metadata reach the disk before the first period.
-        writer.flush().map_err(mcap_err("flush", &path))?;
 
         let (tx, rx) = sync_channel(options.queue_capacity.max(1));
         let failed = Arc::new(AtomicBool::new(false));
@@ -196,6 +201,8 @@ impl Recorder {
             foxglove_sequence: 0,
             encoder: Encoder::default(),
             flush_interval: options.flush_interval,
+            schema_chunk_open: true,
+            held_metadata: Vec::new(),
             periods: 0,
             events: 0,
             messages: 0,
@@ -264,6 +271,10 @@ struct WriterState {
     foxglove_sequence: u32,
     encoder: Encoder,
     flush_interval: Duration,
+    /// The first chunk (schemas and channels) holds no message yet: metadata records wait,
+    /// since writing one would close it empty.
+    schema_chunk_open: bool,
+    held_metadata: Vec<Metadata>,
     periods: u64,
     events: u64,
     messages: u64,
@@ -280,16 +291,16 @@ impl WriterState {
             match rx.try_recv() {
                 Ok(Command::Period(p)) => {
                     self.write_period(&p)?;
+                    self.first_message_written()?;
                     dirty = true;
                 }
                 Ok(Command::Event(e)) => {
                     self.write_event(&e)?;
+                    self.first_message_written()?;
                     dirty = true;
                 }
                 Ok(Command::Metadata(name, metadata)) => {
-                    self.writer
-                        .write_metadata(&Metadata { name, metadata })
-                        .map_err(|e| mcap_error(&self.path, "metadata", e))?;
+                    self.write_metadata(Metadata { name, metadata })?;
                     dirty = true;
                 }
                 // Dropping the recorder without finish still leaves a complete file.
@@ -297,7 +308,8 @@ impl WriterState {
                 Err(TryRecvError::Empty) => std::thread::sleep(POLL_INTERVAL),
             }
             if last_flush.elapsed() >= self.flush_interval {
-                if dirty {
+                // Not while the first chunk waits for its first message (see create_with).
+                if dirty && !self.schema_chunk_open {
                     self.writer
                         .flush()
                         .map_err(|e| mcap_error(&self.path, "flush", e))?;
@@ -378,7 +390,38 @@ impl WriterState {
         Ok(())
     }
 
+    /// After a message: if it was the first, close the first chunk now (the file on disk then
+    /// holds header, metadata, schemas and that message) and write the metadata held back.
+    fn first_message_written(&mut self) -> Result<(), ArchiveError> {
+        if !self.schema_chunk_open {
+            return Ok(());
+        }
+        self.schema_chunk_open = false;
+        self.writer
+            .flush()
+            .map_err(|e| mcap_error(&self.path, "flush", e))?;
+        for m in std::mem::take(&mut self.held_metadata) {
+            self.write_metadata(m)?;
+        }
+        Ok(())
+    }
+
+    fn write_metadata(&mut self, metadata: Metadata) -> Result<(), ArchiveError> {
+        if self.schema_chunk_open {
+            self.held_metadata.push(metadata);
+            return Ok(());
+        }
+        self.writer
+            .write_metadata(&metadata)
+            .map_err(|e| mcap_error(&self.path, "metadata", e))
+    }
+
     fn finish(mut self) -> Result<ArchiveSummary, ArchiveError> {
+        // A trial that recorded no message still keeps its metadata.
+        self.schema_chunk_open = false;
+        for m in std::mem::take(&mut self.held_metadata) {
+            self.write_metadata(m)?;
+        }
         let summary = BTreeMap::from([
             ("periods".to_string(), self.periods.to_string()),
             ("events".to_string(), self.events.to_string()),

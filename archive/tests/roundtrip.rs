@@ -4,6 +4,7 @@
 
 mod common;
 
+use std::collections::BTreeMap;
 use std::time::Duration;
 
 use hilrig_archive::*;
@@ -242,4 +243,58 @@ fn foxglove_channels_can_be_left_out() {
             .all(|c| !c.topic.starts_with("/foxglove/"))
     );
     assert_eq!(read_trial(&path).unwrap().periods.len(), 100);
+}
+
+/// Each chunk's message-index count, from the file's summary section.
+fn message_indexes_per_chunk(bytes: &[u8]) -> Vec<usize> {
+    let summary = mcap::Summary::read(bytes)
+        .unwrap()
+        .expect("a summary section");
+    summary
+        .chunk_indexes
+        .iter()
+        .map(|c| c.message_index_offsets.len())
+        .collect()
+}
+
+#[test]
+fn every_chunk_has_a_message_index_so_index_seeking_readers_open_the_file() {
+    // Foxglove's and Lichtblick's readers of a file opened by URL seek through the message
+    // indexes and refuse a file with a chunk that has none ("Chunks without message indexes
+    // are not currently supported"): a chunk of schemas alone, closed before any message, was
+    // one. A metadata record sent before the first message (the board's Hello) must not close
+    // that chunk either.
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("trial.mcap");
+    // Chunks larger than the schemas (a chunk already past its size when a message comes is
+    // closed first, and the schemas alone are tens of kB).
+    let options = RecorderOptions {
+        flush_interval: Duration::from_millis(20),
+        chunk_size_bytes: 128 * 1024,
+        ..RecorderOptions::default()
+    };
+    let recorder = Recorder::create_with(&path, &common::metadata(), &options).unwrap();
+    let handle = recorder.handle();
+    handle
+        .metadata(
+            "hilrig.hello",
+            BTreeMap::from([("board".into(), "Virtual".into())]),
+        )
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(60));
+    for k in 0..5_000 {
+        recorder.period(common::period(k)).unwrap();
+    }
+    recorder.finish().unwrap();
+    let bytes = std::fs::read(&path).unwrap();
+    let per_chunk = message_indexes_per_chunk(&bytes);
+    assert!(per_chunk.len() >= 5, "{per_chunk:?}");
+    assert!(
+        per_chunk.iter().all(|&n| n > 0),
+        "chunks without a message index: {per_chunk:?}"
+    );
+    let archive = read_trial_bytes(&bytes, &path).unwrap();
+    assert_eq!(archive.metadata, common::metadata());
+    assert_eq!(archive.periods.len(), 5_000);
+    assert_eq!(archive.other_metadata["hilrig.hello"]["board"], "Virtual");
 }
