@@ -415,8 +415,9 @@ fn sdk_c() -> Result<CBoards> {
     Ok(boards)
 }
 
-/// The dashboard in headless Chromium, driven by playwright-core (tests/browser). Uses the
-/// rig-server binary the integration tests just built.
+/// The dashboard in headless Chromium, driven by playwright-core, and a trial's archive opened
+/// in Foxglove Studio with the shipped layout (tests/browser). Uses the rig-server binary the
+/// integration tests just built.
 fn browser(root: &Path) -> Result {
     for program in ["node", "npm"] {
         if !have(program) {
@@ -442,7 +443,12 @@ fn browser(root: &Path) -> Result {
     .map_err(|e| format!("installing playwright-core from npm: {e}"))?;
     run(Command::new("node")
         .current_dir(&dir)
-        .args(["--test", "--test-concurrency=1", "dashboard.test.mjs"])
+        .args([
+            "--test",
+            "--test-concurrency=1",
+            "dashboard.test.mjs",
+            "foxglove.test.mjs",
+        ])
         .env("HILRIG_BIN", &bin)
         .env("HILRIG_ARTIFACTS", target.join("browser-artifacts")))
 }

@@ -1,0 +1,126 @@
+// A trial's archive opens in Foxglove with the shipped layout. The rig records a trial; the
+// file and docs/foxglove/hilrig.json are served to Foxglove Studio 1.48.0 (the web app inside
+// the npm package @foxglove/studio-base, its last open-source release), which opens the file by
+// URL, as its remote-file source does, in headless Chromium. The file must load with no problem
+// reported, every channel must show the number of messages the trial wrote, and playing to
+// 3.4 s gives the picture docs/foxglove.md shows.
+//
+// HILRIG_BIN            the rig-server binary (required)
+// CHROMIUM              the browser (default /usr/bin/chromium; missing = failure, never a skip)
+// HILRIG_ARTIFACTS      where the screenshot goes (default <repo>/target/browser-artifacts)
+// HILRIG_FOXGLOVE_SHOT  also write the screenshot here (docs/figures/foxglove-trial.png)
+import { test } from "node:test";
+import assert from "node:assert/strict";
+import { execFileSync } from "node:child_process";
+import fs from "node:fs";
+import os from "node:os";
+import path from "node:path";
+import { fileURLToPath } from "node:url";
+import { chromium } from "playwright-core";
+
+import { serve } from "./foxglove/serve.mjs";
+
+const here = path.dirname(fileURLToPath(import.meta.url));
+const root = path.resolve(here, "../..");
+const artifacts = process.env.HILRIG_ARTIFACTS || path.join(root, "target/browser-artifacts");
+const chromiumPath = process.env.CHROMIUM || "/usr/bin/chromium";
+
+/** The player's time, s, as the playback bar shows it (time format "SEC"), or NaN. */
+const playerTime = (page) =>
+  page.evaluate(() => {
+    const i = [...document.querySelectorAll("input")].find((e) => /^\d+\.\d{9}$/.test(e.value));
+    return i ? Number(i.value) : NaN;
+  });
+
+test("a recorded trial opens in Foxglove Studio with the layout, every channel complete", async () => {
+  const bin = process.env.HILRIG_BIN;
+  assert.ok(bin, "HILRIG_BIN must name the rig-server binary");
+  assert.ok(fs.existsSync(chromiumPath), `${chromiumPath} is missing (apt-get install chromium)`);
+  fs.mkdirSync(artifacts, { recursive: true });
+  const tmp = fs.mkdtempSync(path.join(os.tmpdir(), "hilrig-foxglove-"));
+  const out = execFileSync(
+    bin,
+    ["trial", "--board", "in-process", "--scenario", "paper-exp2", "--out", tmp, "--json"],
+    { encoding: "utf8" },
+  );
+  const report = JSON.parse(out.trim().split("\n").pop());
+  assert.equal(report.status, "completed");
+  const server = await serve({
+    modules: path.join(here, "node_modules"),
+    host: path.join(here, "foxglove"),
+    mcap: report.mcap,
+    layout: path.join(root, "docs/foxglove/hilrig.json"),
+  });
+  const userDataDir = fs.mkdtempSync(path.join(os.tmpdir(), "hilrig-foxglove-chromium-"));
+  const context = await chromium.launchPersistentContext(userDataDir, {
+    executablePath: chromiumPath,
+    headless: true,
+    viewport: { width: 1600, height: 1000 },
+    args: [
+      "--no-sandbox",
+      "--disable-gpu",
+      "--disable-quic",
+      "--no-first-run",
+      "--disable-background-networking",
+      "--disable-component-update",
+      "--disable-sync",
+    ],
+  });
+  const pageErrors = [];
+  try {
+    const page = context.pages()[0] ?? (await context.newPage());
+    page.on("pageerror", (e) => pageErrors.push(e.message));
+    const fileUrl = encodeURIComponent(`${server.url}/trial.mcap`);
+    await page.goto(`${server.url}/?ds=remote-file&ds.url=${fileUrl}`, { timeout: 120000 });
+    for (let i = 0; i < 90 && !(await playerTime(page) >= 0); i++) {
+      await page.waitForTimeout(1000);
+    }
+    await page.waitForTimeout(5000); // the topic list and the plots read the whole file
+    const sidebar = await page.evaluate(() => document.body.innerText);
+    fs.writeFileSync(path.join(artifacts, "foxglove-sidebar.txt"), sidebar);
+    assert.doesNotMatch(sidebar, /not currently supported|Problems\s*\n?\s*\d/, "Foxglove reports a problem with the file");
+    assert.ok((await playerTime(page)) >= 0, "the player never showed a time: the file did not load");
+    assert.match(sidebar, /END TIME\s*3\.500000000/);
+    // Every channel with the count the trial wrote: one per period, a tenth of that for the
+    // 100 Hz Foxglove channels.
+    const counts = {
+      "/truth/attitude": report.periods,
+      "/imu": report.periods,
+      "/link": report.periods,
+      "/board/actuators": report.frames_received,
+      "/foxglove/tf": report.periods / 10,
+      "/foxglove/scene": report.periods / 10,
+    };
+    for (const [topic, n] of Object.entries(counts)) {
+      const count = n.toLocaleString("en-US");
+      const shown = new RegExp(`${topic.replace(/\//g, "\\/")}\\s[^/]{0,80}?\\b${count}\\b`);
+      assert.match(sidebar, shown, `${topic} should list ${n} messages`);
+    }
+    // Play to 3.4 s (the Log panel lists what has been played through), then the picture.
+    await page.click('button[title="Play"]', { timeout: 10000 });
+    await page.waitForFunction(
+      () => {
+        const i = [...document.querySelectorAll("input")].find((e) => /^\d+\.\d{9}$/.test(e.value));
+        if (i && Number(i.value) >= 3.4) {
+          document.querySelector('button[title="Pause"]')?.click();
+          return true;
+        }
+        return false;
+      },
+      null,
+      { polling: "raf", timeout: 60000 },
+    );
+    await page.click('button[title="Data source"]').catch(() => {});
+    await page.mouse.move(1599, 999);
+    await page.waitForTimeout(3000);
+    const shot = path.join(artifacts, "foxglove-trial.png");
+    await page.screenshot({ path: shot });
+    if (process.env.HILRIG_FOXGLOVE_SHOT) fs.copyFileSync(shot, process.env.HILRIG_FOXGLOVE_SHOT);
+    assert.deepEqual(pageErrors, [], "errors in the page");
+  } finally {
+    await context.close();
+    server.close();
+    fs.rmSync(userDataDir, { recursive: true, force: true });
+    fs.rmSync(tmp, { recursive: true, force: true });
+  }
+});
