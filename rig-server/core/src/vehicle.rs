@@ -64,76 +64,99 @@ impl VehicleProfile {
 
     /// Check every value; errors name `prefix` + the key (`vehicle.kappa1_n_per_rpm2`).
     pub fn check(&self, prefix: &str) -> Result<Vehicle, Vec<FieldError>> {
-        let mut errs = Vec::new();
-        let mut bad = |key: &str, message: String| {
-            errs.push(FieldError {
-                field: format!("{prefix}{key}"),
-                message,
-            })
+        let mut c = Errors {
+            prefix,
+            errs: Vec::new(),
         };
-        let mut positive = |key: &str, v: Option<f64>, default: f64| match v {
-            None => default,
-            Some(x) if x.is_finite() && x > 0.0 => x,
-            Some(x) => {
-                bad(key, format!("{x} must be a finite number > 0"));
-                default
-            }
-        };
+        let params = self.check_rigid_body(&mut c);
+        let pwm_law = self.check_pwm_law(&mut c);
+        let motors = self.check_motors(&mut c);
+        if !c.errs.is_empty() {
+            return Err(c.errs);
+        }
+        let hover = params.hover_rpm();
+        if hover >= motors.rpm_max {
+            return Err(vec![FieldError {
+                field: format!("{prefix}rpm_max"),
+                message: format!(
+                    "the vehicle cannot hover: it needs {hover:.0} rpm per rotor (m g / 4 κ1), \
+                     above rpm_max = {}",
+                    motors.rpm_max
+                ),
+            }]);
+        }
+        Ok(Vehicle {
+            params,
+            pwm_law,
+            motors,
+            sets_time_constant: self.motor_time_constant_s.is_some(),
+            profile: self.clone(),
+        })
+    }
+
+    /// κ1, κ2, mass, arm length, the inertia diagonal; Table 1 where unset.
+    fn check_rigid_body(&self, c: &mut Errors<'_>) -> VehicleParams {
         let d = VehicleParams::default();
-        let dl = PwmLaw::default();
-        let dm = MotorParams::default();
         let mut params = VehicleParams {
-            kappa1_n_per_rpm2: positive(
+            kappa1_n_per_rpm2: c.positive(
                 "kappa1_n_per_rpm2",
                 self.kappa1_n_per_rpm2,
                 d.kappa1_n_per_rpm2,
             ),
-            kappa2_nm_per_rpm2: positive(
+            kappa2_nm_per_rpm2: c.positive(
                 "kappa2_nm_per_rpm2",
                 self.kappa2_nm_per_rpm2,
                 d.kappa2_nm_per_rpm2,
             ),
-            mass_kg: positive("mass_kg", self.mass_kg, d.mass_kg),
-            arm_length_m: positive("arm_length_m", self.arm_length_m, d.arm_length_m),
+            mass_kg: c.positive("mass_kg", self.mass_kg, d.mass_kg),
+            arm_length_m: c.positive("arm_length_m", self.arm_length_m, d.arm_length_m),
             ..d
         };
-        let slope = positive(
-            "pwm_slope_pct_per_rpm",
-            self.pwm_slope_pct_per_rpm,
-            dl.slope,
-        );
-        let rpm_max = positive("rpm_max", self.rpm_max, dm.rpm_max);
         if let Some(j) = self.inertia_diag_kg_m2 {
             let mut all_good = true;
             for (axis, x) in ["x", "y", "z"].iter().zip(j) {
                 if !(x.is_finite() && x > 0.0) {
                     all_good = false;
-                    bad(
-                        "inertia_diag_kg_m2",
-                        format!("J{axis} = {x} must be a finite number > 0"),
-                    );
+                    let message = format!("J{axis} = {x} must be a finite number > 0");
+                    c.bad("inertia_diag_kg_m2", message);
                 }
             }
             if all_good {
                 params.inertia_diag_kg_m2 = j;
             }
         }
+        params
+    }
+
+    /// The PWM law's slope and intercept.
+    fn check_pwm_law(&self, c: &mut Errors<'_>) -> PwmLaw {
+        let dl = PwmLaw::default();
+        let slope = c.positive(
+            "pwm_slope_pct_per_rpm",
+            self.pwm_slope_pct_per_rpm,
+            dl.slope,
+        );
         let intercept = match self.pwm_intercept_pct {
             None => dl.intercept,
             Some(x) if x.is_finite() && x.abs() < 100.0 => x,
             Some(x) => {
-                bad("pwm_intercept_pct", format!("{x} % is outside (−100, 100)"));
+                c.bad("pwm_intercept_pct", format!("{x} % is outside (−100, 100)"));
                 dl.intercept
             }
         };
+        PwmLaw { slope, intercept }
+    }
+
+    /// The rotors' speed range and the ESC + rotor lag.
+    fn check_motors(&self, c: &mut Errors<'_>) -> MotorParams {
+        let dm = MotorParams::default();
+        let rpm_max = c.positive("rpm_max", self.rpm_max, dm.rpm_max);
         let rpm_min = match self.rpm_min {
             None => dm.rpm_min,
             Some(x) if x.is_finite() && x >= 0.0 && x < rpm_max => x,
             Some(x) => {
-                bad(
-                    "rpm_min",
-                    format!("{x} must be ≥ 0 and below rpm_max = {rpm_max}"),
-                );
+                let message = format!("{x} must be ≥ 0 and below rpm_max = {rpm_max}");
+                c.bad("rpm_min", message);
                 dm.rpm_min
             }
         };
@@ -141,38 +164,45 @@ impl VehicleProfile {
             None => dm.time_constant_secs,
             Some(x) if x.is_finite() && (0.0..=1.0).contains(&x) => x,
             Some(x) => {
-                bad(
+                c.bad(
                     "motor_time_constant_s",
                     format!("{x} s is outside [0, 1] s"),
                 );
                 dm.time_constant_secs
             }
         };
-        if !errs.is_empty() {
-            return Err(errs);
-        }
-        let motors = MotorParams {
+        MotorParams {
             time_constant_secs,
             rpm_min,
             rpm_max,
-        };
-        let hover = params.hover_rpm();
-        if hover >= rpm_max {
-            return Err(vec![FieldError {
-                field: format!("{prefix}rpm_max"),
-                message: format!(
-                    "the vehicle cannot hover: it needs {hover:.0} rpm per rotor (m g / 4 κ1), \
-                     above rpm_max = {rpm_max}"
-                ),
-            }]);
         }
-        Ok(Vehicle {
-            params,
-            pwm_law: PwmLaw { slope, intercept },
-            motors,
-            sets_time_constant: self.motor_time_constant_s.is_some(),
-            profile: self.clone(),
-        })
+    }
+}
+
+/// A profile's field errors, each named `prefix` + key.
+struct Errors<'p> {
+    prefix: &'p str,
+    errs: Vec<FieldError>,
+}
+
+impl Errors<'_> {
+    fn bad(&mut self, key: &str, message: String) {
+        self.errs.push(FieldError {
+            field: format!("{}{key}", self.prefix),
+            message,
+        });
+    }
+
+    /// `v` when finite and > 0, else an error and the default; the default when unset.
+    fn positive(&mut self, key: &str, v: Option<f64>, default: f64) -> f64 {
+        match v {
+            None => default,
+            Some(x) if x.is_finite() && x > 0.0 => x,
+            Some(x) => {
+                self.bad(key, format!("{x} must be a finite number > 0"));
+                default
+            }
+        }
     }
 }
 
