@@ -73,6 +73,18 @@ pub(super) struct Answer {
     pub(super) rtt_us: Option<f64>,
 }
 
+/// One period's facts, as the record step takes them.
+pub(super) struct Period {
+    pub(super) k: u64,
+    /// Simulation time of its start, s.
+    pub(super) t: f64,
+    /// How late it started, µs (0 in lockstep).
+    pub(super) lateness_us: f64,
+    pub(super) sent: Sent,
+    pub(super) answer: Answer,
+    pub(super) actuated: Actuated,
+}
+
 /// What the plant did over a period.
 pub(super) struct Actuated {
     /// The step that covers the end of the period (the rest after the held command, or all).
@@ -179,7 +191,15 @@ impl<'c> Flight<'c> {
         self.account(trial, session, &sent, &answer, t)?;
         let actuated = self.actuate(&sent, &answer);
         trial.report.periods = k + 1;
-        self.record(trial, k, t, &sent, &answer, &actuated, lateness_us)
+        let period = Period {
+            k,
+            t,
+            lateness_us,
+            sent,
+            answer,
+            actuated,
+        };
+        self.record(trial, &period)
     }
 
     /// Step 1: the operator's emergency stop goes straight to the board, ahead of anything
@@ -430,36 +450,25 @@ impl<'c> Flight<'c> {
 
     /// Step 8: the metrics (true attitude and the board's estimate), the archive's record, the
     /// live sample every [`LIVE_PERIOD_S`]; an archive that failed or a crash ends the trial.
-    #[allow(clippy::too_many_arguments)] // one period's facts, each named
-    fn record(
-        &mut self,
-        trial: &mut Trial<'_>,
-        k: u64,
-        t: f64,
-        sent: &Sent,
-        answer: &Answer,
-        a: &Actuated,
-        lateness_us: f64,
-    ) -> Result<(), Halt> {
-        let dt = self.dt;
+    fn record(&mut self, trial: &mut Trial<'_>, p: &Period) -> Result<(), Halt> {
+        let (dt, t, a) = (self.dt, p.t, &p.actuated);
         let after = &a.after;
         let (q, omega) = (after.q, after.omega_rad_s);
         self.metrics
             .push(after.time_secs, q, omega, a.torque_cmd, a.saturated, dt);
-        if let Some(r) = &answer.reply {
+        if let Some(r) = &p.answer.reply {
             // The estimate the board formed from the sample of time t (the reply to period k).
             let q_est = r.q_est.to_quat().map(f64::from);
             self.metrics_est
                 .push(t, q_est, [0.0; 3], a.torque_cmd, a.saturated, dt);
         }
         if trial.sink.wants_periods() {
-            let wall_ns = trial.wall_ns();
-            let rec = record::period(k, t, wall_ns, sent, answer, a, lateness_us, &trial.report);
+            let rec = record::period(p, trial.wall_ns(), &trial.report);
             trial.sink.period(rec);
         }
         if t >= self.next_live {
             self.next_live = t + LIVE_PERIOD_S;
-            let sample = record::live(trial, self, k, t, sent, answer, a, lateness_us);
+            let sample = record::live(trial, self, p);
             trial.sink.live(&sample);
         }
         if let Some(e) = trial.sink.failure() {

@@ -5,7 +5,7 @@ use hilrig_archive::{
 };
 use protocol::{Actuators, Status};
 
-use super::flight::{Actuated, Answer, Flight, Sent};
+use super::flight::{Flight, Period};
 use super::report::TrialReport;
 use super::{LiveSample, Trial, ns};
 
@@ -16,18 +16,9 @@ pub(super) fn pwm_to_pct(pwm: u16) -> f64 {
 
 /// The archive's record of period `k`: the truth and the sample sent (before the step), the
 /// answer, what the plant applied, the link's figures so far.
-#[allow(clippy::too_many_arguments)] // one period's facts, each named
-pub(super) fn period(
-    k: u64,
-    t: f64,
-    wall_ns: u64,
-    sent: &Sent,
-    answer: &Answer,
-    a: &Actuated,
-    lateness_us: f64,
-    report: &TrialReport,
-) -> PeriodRecord {
-    let (truth, imu, step) = (&sent.truth, &sent.imu, &a.step);
+pub(super) fn period(p: &Period, wall_ns: u64, report: &TrialReport) -> PeriodRecord {
+    let (k, t, lateness_us, answer) = (p.k, p.t, p.lateness_us, &p.answer);
+    let (truth, imu, step) = (&p.sent.truth, &p.sent.imu, &p.actuated.step);
     PeriodRecord {
         k,
         t_sim_ns: ns(t),
@@ -66,18 +57,9 @@ pub(super) fn period(
 }
 
 /// The live sample of period `k` (decimated by the caller).
-#[allow(clippy::too_many_arguments)] // one period's facts, each named
-pub(super) fn live(
-    trial: &Trial<'_>,
-    flight: &Flight<'_>,
-    k: u64,
-    t: f64,
-    sent: &Sent,
-    answer: &Answer,
-    a: &Actuated,
-    lateness_us: f64,
-) -> LiveSample {
-    let truth = &sent.truth;
+pub(super) fn live(trial: &Trial<'_>, flight: &Flight<'_>, p: &Period) -> LiveSample {
+    let (k, t, lateness_us, answer, a) = (p.k, p.t, p.lateness_us, &p.answer, &p.actuated);
+    let truth = &p.sent.truth;
     let reply = answer.reply;
     LiveSample {
         t_s: t,
