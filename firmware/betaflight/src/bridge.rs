@@ -160,6 +160,60 @@ struct Bridge {
     started: Instant,
     answered: u64,
     unanswered: u64,
+    timing: Timing,
+}
+
+/// Where each armed sample's time went: said on standard error when the link closes (the trial
+/// keeps it in its log and archive), so a trial with misses shows whether SITL was late or
+/// silent, or the bridge was.
+#[derive(Debug, Default)]
+struct Timing {
+    /// Answered with a motor packet that came in answer to this sample's flight-dynamics packet.
+    fresh: u64,
+    /// Answered with a packet that came after the previous sample's wait.
+    late: u64,
+    /// Not sent to SITL: a newer frame was already waiting (the bridge was descheduled).
+    stale: u64,
+    /// Nothing to answer with: SITL sent no motor packet since the last answer.
+    none: u64,
+    /// Flight-dynamics packet sent → fresh motor packet received, µs.
+    fdm_to_motor_us: Vec<f32>,
+    /// Frame read → answer written, µs (answered samples).
+    turnaround_us: Vec<f32>,
+}
+
+impl Timing {
+    fn summary(&mut self) -> String {
+        fn q(v: &mut [f32], p: f64) -> f32 {
+            if v.is_empty() {
+                return f32::NAN;
+            }
+            v.sort_by(f32::total_cmp);
+            v[((v.len() - 1) as f64 * p).round() as usize]
+        }
+        let n = self.fresh + self.late + self.stale + self.none;
+        let pct = |x: u64| {
+            if n == 0 {
+                0.0
+            } else {
+                x as f64 * 100.0 / n as f64
+            }
+        };
+        let m = &mut self.fdm_to_motor_us;
+        let (m50, m90, m99) = (q(m, 0.5), q(m, 0.9), q(m, 0.99));
+        let t = &mut self.turnaround_us;
+        let (t50, t99) = (q(t, 0.5), q(t, 0.99));
+        format!(
+            "timing of {n} samples: fresh {:.1} % (FDM → motor packet p50/p90/p99 \
+             {m50:.0}/{m90:.0}/{m99:.0} µs), late {:.1} %, stale {:.1} % (a newer frame \
+             waiting), unanswered {:.1} % (no motor packet since the last answer); frame → \
+             answer p50/p99 {t50:.0}/{t99:.0} µs",
+            pct(self.fresh),
+            pct(self.late),
+            pct(self.stale),
+            pct(self.none),
+        )
+    }
 }
 
 fn default_vehicle() -> VehicleParams {
@@ -506,6 +560,7 @@ impl Bridge {
         if self.sitl.is_some() && !behind {
             self.send_fdm(&Fdm::from_rig(0.0, q_mag, omega, accel))?;
         }
+        let fdm_at = Instant::now();
         let budget = if behind { 0.0 } else { self.dt * REPLY_BUDGET };
         let deadline = now + Duration::from_secs_f64(budget);
         let mut fresh = None;
@@ -527,6 +582,18 @@ impl Bridge {
             };
             if ready {
                 fresh = self.drain_motors()?;
+            }
+        }
+        if self.armed && !self.estop {
+            let us = |d: Duration| d.as_secs_f64() as f32 * 1e6;
+            match (behind, fresh, late) {
+                (true, ..) => self.timing.stale += 1,
+                (false, Some(_), _) => {
+                    self.timing.fresh += 1;
+                    self.timing.fdm_to_motor_us.push(us(fdm_at.elapsed()));
+                }
+                (false, None, Some(_)) => self.timing.late += 1,
+                (false, None, None) => self.timing.none += 1,
             }
         }
         let motors = if self.estop || self.sitl.is_none() {
@@ -568,7 +635,12 @@ impl Bridge {
             dhat_nm: [0.0; 3],
             q_est: QuatVec::from_quat(q_est),
             cycles: 0,
-        }))
+        }))?;
+        if self.armed {
+            let us = now.elapsed().as_secs_f64() as f32 * 1e6;
+            self.timing.turnaround_us.push(us);
+        }
+        Ok(())
     }
 
     fn frame(&mut self, f: HostFrame) -> Result<()> {
@@ -634,6 +706,7 @@ pub fn serve(sitl: Sitl, input: File, output: File) -> Result<()> {
         started: now,
         answered: 0,
         unanswered: 0,
+        timing: Timing::default(),
     };
     let mut buf = [0u8; 512];
     let mut last_flags = None;
@@ -736,8 +809,10 @@ pub fn serve(sitl: Sitl, input: File, output: File) -> Result<()> {
     }
     let _ = b.disarm();
     eprintln!(
-        "betaflight: link closed; {} samples answered, {} not",
-        b.answered, b.unanswered
+        "betaflight: link closed; {} samples answered, {} not; {}",
+        b.answered,
+        b.unanswered,
+        b.timing.summary()
     );
     Ok(())
 }
