@@ -4,6 +4,7 @@
 
 mod calibrate_cmd;
 mod tools;
+mod trial_args;
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -13,9 +14,9 @@ use anyhow::Context;
 use clap::{Args, Parser, Subcommand};
 
 use rig_catalog::batch::{BatchResult, BatchStore, Plan, RunOptions, Seeds, batch_dir};
-use rig_core::config::TrialConfig;
 use rig_core::engine::{TrialControl, TrialStatus};
 use rig_host::boards::BoardOptions;
+use trial_args::TrialArgs;
 
 /// hilrig: a hardware-in-the-loop rig for quadrotor attitude controllers.
 #[derive(Parser)]
@@ -101,36 +102,6 @@ fn archive_series(a: ArchiveSeriesArgs) -> anyhow::Result<ExitCode> {
 }
 
 #[derive(Args)]
-struct TrialArgs {
-    /// Trial configuration file (TOML); flags override it, field by field.
-    #[arg(long)]
-    config: Option<PathBuf>,
-    /// Directory for the MCAP file.
-    #[arg(long, env = "HILRIG_OUT", default_value = "hilrig-data/trials")]
-    out: PathBuf,
-    /// Print the result as one JSON object on the last line of stdout.
-    #[arg(long)]
-    json: bool,
-    /// The trial's settings: the same fields as the TOML file and the API's body.
-    #[command(flatten)]
-    trial: TrialConfig,
-    /// Disturbance schedule file (TOML) instead of a preset.
-    #[arg(long)]
-    schedule: Option<PathBuf>,
-    /// A parameter of the board's own controller (`--controller board`), by the name the board
-    /// announces: `--param omega_n=15`; repeat for more. Unnamed ones get the board's defaults;
-    /// a name the board does not have is an error that lists the ones it has.
-    #[arg(long = "param", value_name = "NAME=VALUE", value_parser = parse_param)]
-    params: Vec<(String, f64)>,
-    /// The QEMU image (default: the one `cargo xtask firmware` builds).
-    #[arg(long, env = "HILRIG_QEMU_ELF")]
-    qemu_elf: Option<PathBuf>,
-    /// A vehicle profile (TOML, as `rig-server calibrate` writes): sets the plant and the board.
-    #[arg(long, value_name = "FILE")]
-    vehicle: Option<PathBuf>,
-}
-
-#[derive(Args)]
 struct BatchArgs {
     /// The plan: a TOML file, or `paper` (Experiments 1 and 2, three controllers). Optional
     /// with --resume.
@@ -198,47 +169,6 @@ struct ReportArgs {
     /// Directory for report.html, report.json and report.csv.
     #[arg(long)]
     out: PathBuf,
-}
-
-impl TrialArgs {
-    fn to_config(&self) -> anyhow::Result<TrialConfig> {
-        let base = match &self.config {
-            Some(p) => {
-                let text = std::fs::read_to_string(p)
-                    .with_context(|| format!("reading {}", p.display()))?;
-                TrialConfig::from_toml(&text)
-                    .map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?
-            }
-            None => TrialConfig::default(),
-        };
-        let schedule = match &self.schedule {
-            Some(p) => {
-                let text = std::fs::read_to_string(p)
-                    .with_context(|| format!("reading {}", p.display()))?;
-                Some(toml::from_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?)
-            }
-            None => None,
-        };
-        let mut over = self.trial.clone();
-        over.schedule = schedule;
-        if let Some(p) = &self.vehicle {
-            over.vehicle = Some(read_vehicle(p)?);
-        }
-        over.params = self.params.iter().cloned().collect();
-        Ok(over.over(base))
-    }
-}
-
-/// `NAME=VALUE` of `--param`.
-fn parse_param(s: &str) -> Result<(String, f64), String> {
-    let (name, value) = s
-        .split_once('=')
-        .ok_or_else(|| format!("{s:?} is not NAME=VALUE"))?;
-    let value: f64 = value
-        .trim()
-        .parse()
-        .map_err(|_| format!("{:?} (of {}) is not a number", value.trim(), name.trim()))?;
-    Ok((name.trim().to_string(), value))
 }
 
 /// A vehicle profile file; its name defaults to the file's stem.

@@ -5,7 +5,7 @@
 use std::path::{Path, PathBuf};
 use std::time::{SystemTime, UNIX_EPOCH};
 
-use rusqlite::{Connection, OptionalExtension, Row, params};
+use rusqlite::{Connection, OptionalExtension, params};
 use serde::{Deserialize, Serialize};
 
 use rig_core::abort::{Abort, AbortCode};
@@ -14,7 +14,10 @@ use rig_core::engine::{TrialReport, TrialStatus};
 use rig_host::trial::TrialOutcome;
 
 mod latch;
+mod row;
+
 pub use latch::{EstopLatch, follow_latch};
+use row::{ROW_COLUMNS, RawRow};
 
 /// File name of the catalog inside the data directory.
 pub const CATALOG_FILE: &str = "catalog.sqlite";
@@ -249,10 +252,6 @@ pub fn now_ms() -> i64 {
         .unwrap_or_default();
     i64::try_from(d.as_millis()).unwrap_or(i64::MAX)
 }
-
-const ROW_COLUMNS: &str = "id, batch_id, status, abort_reason, config_json, board, controller, \
-     scenario, seed, rate_hz, duration_s, created_ms, started_ms, finished_ms, report_json, mcap, \
-     abort_code";
 
 impl Catalog {
     /// Open (or create) `dir/catalog.sqlite` and bring its schema up to date.
@@ -568,88 +567,5 @@ impl Catalog {
             .and_then(Iterator::collect)
             .map_err(|e| self.sql(e))?;
         raws.into_iter().map(|r| r.parse(&self.path)).collect()
-    }
-}
-
-struct RawRow {
-    id: String,
-    batch_id: Option<String>,
-    status: String,
-    abort_reason: Option<String>,
-    config_json: String,
-    board: String,
-    controller: String,
-    scenario: String,
-    seed: i64,
-    rate_hz: f64,
-    duration_s: f64,
-    created_ms: i64,
-    started_ms: Option<i64>,
-    finished_ms: Option<i64>,
-    report_json: Option<String>,
-    mcap: Option<String>,
-    abort_code: Option<String>,
-}
-
-impl RawRow {
-    fn read(r: &Row<'_>) -> rusqlite::Result<Self> {
-        Ok(Self {
-            id: r.get(0)?,
-            batch_id: r.get(1)?,
-            status: r.get(2)?,
-            abort_reason: r.get(3)?,
-            config_json: r.get(4)?,
-            board: r.get(5)?,
-            controller: r.get(6)?,
-            scenario: r.get(7)?,
-            seed: r.get(8)?,
-            rate_hz: r.get(9)?,
-            duration_s: r.get(10)?,
-            created_ms: r.get(11)?,
-            started_ms: r.get(12)?,
-            finished_ms: r.get(13)?,
-            report_json: r.get(14)?,
-            mcap: r.get(15)?,
-            abort_code: r.get(16)?,
-        })
-    }
-
-    fn parse(self, path: &Path) -> Result<TrialRow, CatalogError> {
-        let bad = |column, source| CatalogError::BadJson {
-            path: path.to_path_buf(),
-            id: self.id.clone(),
-            column,
-            source,
-        };
-        let config = serde_json::from_str(&self.config_json).map_err(|e| bad("config_json", e))?;
-        let report = match &self.report_json {
-            Some(s) => Some(serde_json::from_str(s).map_err(|e| bad("report_json", e))?),
-            None => None,
-        };
-        // An unknown status can only come from a newer writer; show it as aborted, not fail.
-        let status = CatalogStatus::from_name(&self.status).unwrap_or(CatalogStatus::Aborted);
-        Ok(TrialRow {
-            id: self.id,
-            batch_id: self.batch_id,
-            status,
-            abort_code: self
-                .abort_code
-                .as_deref()
-                .and_then(AbortCode::from_name)
-                .or_else(|| report.as_ref().and_then(|r: &TrialReport| r.abort_code)),
-            abort_reason: self.abort_reason,
-            config,
-            board: self.board,
-            controller: self.controller,
-            scenario: self.scenario,
-            seed: self.seed as u64,
-            rate_hz: self.rate_hz,
-            duration_s: self.duration_s,
-            created_ms: self.created_ms,
-            started_ms: self.started_ms,
-            finished_ms: self.finished_ms,
-            report,
-            has_mcap: self.mcap.is_some(),
-        })
     }
 }
