@@ -39,6 +39,9 @@ const ONLY: &[(&str, &[&str])] = &[
     ("foxglove", &["hilrig-archive", "rig-server"]),
 ];
 
+/// Library crates of the rig, which return typed errors (thiserror); `anyhow` is for binaries.
+const TYPED_ERRORS: &[&str] = &["rig-core", "rig-host", "rig-catalog", "rig-flash"];
+
 /// What the I/O-free trial core must not depend on (devices, processes, sockets, async).
 const CORE_FORBIDS: &[&str] = &[
     "serialport",
@@ -156,6 +159,17 @@ fn each_room_keeps_its_heavy_dependencies_to_itself() {
         if CORE_FORBIDS.contains(&dep) {
             wrong.push(format!(
                 "rig-core depends on {dep}: the trial core opens no device"
+            ));
+        }
+    }
+    for p in packages
+        .iter()
+        .filter(|p| TYPED_ERRORS.contains(&p.name.as_str()))
+    {
+        if linked(p).any(|d| d == "anyhow") {
+            wrong.push(format!(
+                "{} depends on anyhow: a library returns typed errors",
+                p.name
             ));
         }
     }

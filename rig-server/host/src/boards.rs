@@ -9,7 +9,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Condvar, Mutex, PoisonError};
 use std::time::{Duration, Instant};
 
-use anyhow::{Context, anyhow};
+use crate::error::{Doing, HostError, Result};
 use hilrig_archive::{EventRecord, RecorderHandle, event_kind};
 
 use crate::link::{InProcessLink, Link, SerialLink, TcpLink};
@@ -97,7 +97,7 @@ impl OpenBoard {
 }
 
 /// Open `spec`.
-pub fn open(spec: &BoardSpec, opts: &BoardOptions) -> anyhow::Result<OpenBoard> {
+pub fn open(spec: &BoardSpec, opts: &BoardOptions) -> Result<OpenBoard> {
     match spec {
         BoardSpec::InProcess => Ok(OpenBoard {
             link: Box::new(InProcessLink::new(rig_core::link::in_process_info())),
@@ -108,8 +108,8 @@ pub fn open(spec: &BoardSpec, opts: &BoardOptions) -> anyhow::Result<OpenBoard> 
             let (program, args) = opts
                 .virtual_board
                 .split_first()
-                .ok_or_else(|| anyhow!("no virtual board program configured"))?;
-            spawn_program(program, args, opts.realtime_board).context("starting the virtual board")
+                .ok_or_else(|| HostError::Failed("no virtual board program configured".into()))?;
+            spawn_program(program, args, opts.realtime_board).doing("starting the virtual board")
         }
         BoardSpec::Exec { program, args } => spawn_program(program, args, false),
         BoardSpec::Betaflight { elf, cli } => open_betaflight(elf, cli, opts),
@@ -126,16 +126,17 @@ pub fn open(spec: &BoardSpec, opts: &BoardOptions) -> anyhow::Result<OpenBoard> 
         BoardSpec::Qemu => launch_qemu(&opts.qemu_elf, opts),
         BoardSpec::QemuElf { elf } => {
             // Checked here: QEMU's own message would point at the shipped image's build.
-            anyhow::ensure!(
-                Path::new(elf).is_file(),
-                "firmware image {elf} not found (or not a file)"
-            );
+            if !Path::new(elf).is_file() {
+                return Err(HostError::Failed(format!(
+                    "firmware image {elf} not found (or not a file)"
+                )));
+            }
             launch_qemu(Path::new(elf), opts)
         }
     }
 }
 
-fn launch_qemu(elf: &Path, opts: &BoardOptions) -> anyhow::Result<OpenBoard> {
+fn launch_qemu(elf: &Path, opts: &BoardOptions) -> Result<OpenBoard> {
     let q = crate::qemu::QemuBoard::launch(
         elf,
         &crate::qemu::QemuOptions {
@@ -143,7 +144,7 @@ fn launch_qemu(elf: &Path, opts: &BoardOptions) -> anyhow::Result<OpenBoard> {
             ..crate::qemu::QemuOptions::default()
         },
     )
-    .with_context(|| format!("starting the QEMU board with {}", elf.display()))?;
+    .doing_with(|| format!("starting the QEMU board with {}", elf.display()))?;
     let link = q.link()?;
     Ok(OpenBoard {
         link: Box::new(link),
@@ -159,7 +160,7 @@ pub fn tell(
     opts: &BoardOptions,
     command: protocol::Command,
     ack: Duration,
-) -> anyhow::Result<()> {
+) -> Result<()> {
     let mut board = open(spec, opts)?;
     rig_core::session::Session::new(board.link.as_mut()).command(command, ack)?;
     Ok(())
@@ -414,7 +415,7 @@ const BETAFLIGHT_READY: Duration = Duration::from_secs(45);
 
 /// The bridge (`rig-server board-betaflight`) as a board program, once Betaflight would arm:
 /// the bridge says `Hello` only then, so the trial's own handshake finds it ready.
-fn open_betaflight(elf: &str, cli: &[String], opts: &BoardOptions) -> anyhow::Result<OpenBoard> {
+fn open_betaflight(elf: &str, cli: &[String], opts: &BoardOptions) -> Result<OpenBoard> {
     let mut args = vec![
         "board-betaflight".to_string(),
         "--sitl".to_string(),
@@ -423,8 +424,8 @@ fn open_betaflight(elf: &str, cli: &[String], opts: &BoardOptions) -> anyhow::Re
     // `--cli=LINE`: a line that starts with '-' stays a value.
     args.extend(cli.iter().map(|l| format!("--cli={l}")));
     let rig = opts.rig_binary.display().to_string();
-    let mut board = spawn_program(&rig, &args, opts.realtime_board)
-        .context("starting the Betaflight bridge")?;
+    let mut board =
+        spawn_program(&rig, &args, opts.realtime_board).doing("starting the Betaflight bridge")?;
     let hello = rig_core::session::Session::new(board.link.as_mut()).handshake(BETAFLIGHT_READY);
     match hello {
         Ok(_) => Ok(board),
@@ -434,22 +435,25 @@ fn open_betaflight(elf: &str, cli: &[String], opts: &BoardOptions) -> anyhow::Re
                 .unwrap_or_else(|| {
                     format!("no Hello within {} s ({e})", BETAFLIGHT_READY.as_secs())
                 });
-            Err(anyhow!("betaflight: {note}"))
+            Err(HostError::Failed(format!("betaflight: {note}")))
         }
     }
 }
 
-fn spawn_program(program: &str, args: &[String], realtime: bool) -> anyhow::Result<OpenBoard> {
+fn spawn_program(program: &str, args: &[String], realtime: bool) -> Result<OpenBoard> {
     let what = format!(
         "board program {}",
         shlex::try_join(std::iter::once(program).chain(args.iter().map(String::as_str)))
             .unwrap_or_else(|_| program.to_string())
     );
-    let pty = firmware_virtual::pty::Pty::open().context("opening a pseudo-terminal")?;
+    let pty = firmware_virtual::pty::Pty::open()
+        .map_err(|e| HostError::Failed(format!("opening a pseudo-terminal: {e:#}")))?;
     let slave_path = pty.slave_path().display().to_string();
     // The rig's end first: the program can never read a hangup before the rig is there.
     let link = SerialLink::open(&slave_path, 921_600)?;
-    let (master_in, master_out, slave) = pty.into_parts().context("splitting the pty")?;
+    let (master_in, master_out, slave) = pty
+        .into_parts()
+        .map_err(|e| HostError::Failed(format!("splitting the pty: {e:#}")))?;
     drop(slave);
     let mut cmd = Command::new(program);
     cmd.args(args)
@@ -459,9 +463,9 @@ fn spawn_program(program: &str, args: &[String], realtime: bool) -> anyhow::Resu
         .process_group(0);
     let mut child = cmd.spawn().map_err(|e| {
         if e.kind() == std::io::ErrorKind::NotFound {
-            anyhow!("{what}: {program} not found")
+            HostError::Failed(format!("{what}: {program} not found"))
         } else {
-            anyhow!("{what}: could not start it: {e}")
+            HostError::Failed(format!("{what}: could not start it: {e}"))
         }
     })?;
     // The rig keeps no copy of the master: when the program exits, the rig's read hangs up.

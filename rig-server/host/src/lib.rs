@@ -13,6 +13,7 @@
 
 pub mod affinity;
 pub mod boards;
+pub mod error;
 pub mod link;
 pub mod pacing;
 pub mod qemu;

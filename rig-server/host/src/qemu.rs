@@ -24,7 +24,7 @@ use std::sync::atomic::{AtomicU32, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use anyhow::{Context, Result, anyhow, bail, ensure};
+use crate::error::{Doing, HostError, Result, fail};
 
 use crate::link::{Link, PipeLink};
 
@@ -87,11 +87,12 @@ impl QemuBoard {
     /// Start QEMU with `elf`, connect to USART1 and QMP, and wait for the image's first frame
     /// (its `Hello`), which [`QemuBoard::boot_frame`] keeps for the caller's decoder.
     pub fn launch(elf: &Path, opts: &QemuOptions) -> Result<Self> {
-        ensure!(
-            elf.is_file(),
-            "firmware image {} not found: build it with `cargo xtask firmware`",
-            elf.display()
-        );
+        if !elf.is_file() {
+            fail!(
+                "firmware image {} not found: build it with `cargo xtask firmware`",
+                elf.display()
+            );
+        }
         // Before QEMU starts, so that every early return from here on removes it.
         let monitor_dir = MonitorDir::create()?;
         let qmp_socket = monitor_dir.socket();
@@ -121,12 +122,12 @@ impl QemuBoard {
             .stderr(Stdio::piped());
         let child = cmd.spawn().map_err(|e| {
             if e.kind() == ErrorKind::NotFound {
-                anyhow!(
+                HostError::Failed(format!(
                     "{} not found: install the Debian package qemu-system-arm",
                     opts.qemu.display()
-                )
+                ))
             } else {
-                anyhow!(e).context(format!("starting {}", opts.qemu.display()))
+                HostError::from(e).while_doing(format!("starting {}", opts.qemu.display()))
             }
         })?;
         // From here on every early return kills QEMU (`Process`'s drop).
@@ -137,13 +138,13 @@ impl QemuBoard {
         }
         let deadline = Instant::now() + opts.startup_timeout;
         let (Some(tx), Some(rx)) = (child.0.stdin.take(), child.0.stdout.take()) else {
-            bail!("QEMU started without the USART1 pipes");
+            fail!("QEMU started without the USART1 pipes");
         };
         let usart_tx = File::from(std::os::fd::OwnedFd::from(tx));
         let usart_rx = File::from(std::os::fd::OwnedFd::from(rx));
         let qmp = connect(&mut child.0, &qmp_socket, deadline, &stderr)
             .and_then(|s| Qmp::handshake(s, opts.qmp_timeout))
-            .context("QMP socket")?;
+            .doing("QMP socket")?;
         let mut board = Self {
             child,
             usart_tx,
@@ -155,7 +156,7 @@ impl QemuBoard {
         };
         board.boot_frame = board
             .read_frame(deadline)
-            .with_context(|| format!("the image {} sent no boot frame", elf.display()))?;
+            .doing_with(|| format!("the image {} sent no boot frame", elf.display()))?;
         Ok(board)
     }
 
@@ -165,11 +166,11 @@ impl QemuBoard {
         let tx = self
             .usart_tx
             .try_clone()
-            .context("duplicating QEMU's stdin")?;
+            .doing("duplicating QEMU's stdin")?;
         let rx = self
             .usart_rx
             .try_clone()
-            .context("duplicating QEMU's stdout")?;
+            .doing("duplicating QEMU's stdout")?;
         Ok(PipeLink::new(tx, rx, "qemu netduinoplus2 USART1".into()))
     }
 
@@ -195,18 +196,16 @@ impl QemuBoard {
         let words = self.read_words(TIM3_CCR1_ADDR, 4)?;
         words
             .try_into()
-            .map_err(|w: Vec<u32>| anyhow!("expected 4 words, got {}", w.len()))
+            .map_err(|w: Vec<u32>| HostError::Failed(format!("expected 4 words, got {}", w.len())))
     }
 
     /// `count` 32-bit words of guest physical memory from `addr` (QMP `xp /Nwx`).
     pub fn read_words(&mut self, addr: u32, count: usize) -> Result<Vec<u32>> {
         let out = self.qmp.hmp(&format!("xp /{count}wx {addr:#x}"))?;
         let words = parse_xp_words(&out, addr)?;
-        ensure!(
-            words.len() == count,
-            "xp printed {} words, wanted {count}: {out:?}",
-            words.len()
-        );
+        if words.len() != count {
+            fail!("xp printed {} words, wanted {count}: {out:?}", words.len());
+        }
         Ok(words)
     }
 
@@ -226,7 +225,7 @@ impl QemuBoard {
         let mut byte = [0u8; 1];
         loop {
             match link.recv(&mut byte, deadline) {
-                Ok(0) => bail!("no frame before the startup timeout"),
+                Ok(0) => fail!("no frame before the startup timeout"),
                 Ok(_) if byte[0] == 0 && frame.is_empty() => {} // a lone delimiter
                 Ok(_) => {
                     frame.push(byte[0]);
@@ -235,7 +234,7 @@ impl QemuBoard {
                     }
                 }
                 Err(e) if e.kind() == ErrorKind::BrokenPipe => {
-                    bail!("QEMU closed USART1; stderr: {}", self.stderr())
+                    fail!("QEMU closed USART1; stderr: {}", self.stderr())
                 }
                 Err(e) => return Err(e.into()),
             }
@@ -282,23 +281,26 @@ impl MonitorDir {
                     let dir = Self { path };
                     // Exactly 0700 whatever the umask.
                     std::fs::set_permissions(&dir.path, std::fs::Permissions::from_mode(0o700))
-                        .with_context(|| format!("setting the mode of {}", dir.path.display()))?;
+                        .doing_with(|| format!("setting the mode of {}", dir.path.display()))?;
                     let socket = dir.socket();
-                    ensure!(
-                        socket.as_os_str().len() <= MAX_SOCKET_PATH,
-                        "the QMP socket path {} is longer than a Unix socket allows: set TMPDIR \
+                    if socket.as_os_str().len() > MAX_SOCKET_PATH {
+                        fail!(
+                            "the QMP socket path {} is longer than a Unix socket allows: set TMPDIR \
                          to a shorter directory",
-                        socket.display()
-                    );
+                            socket.display()
+                        );
+                    }
                     return Ok(dir);
                 }
                 Err(e) if e.kind() == ErrorKind::AlreadyExists => continue,
                 Err(e) => {
-                    return Err(anyhow!(e).context(format!("creating {}", path.display())));
+                    return Err(
+                        HostError::from(e).while_doing(format!("creating {}", path.display()))
+                    );
                 }
             }
         }
-        bail!(
+        fail!(
             "could not create a private directory for QEMU's monitor in {}: the names are taken",
             base.display()
         )
@@ -321,7 +323,7 @@ impl Drop for MonitorDir {
 fn qemu_option_value(path: &Path) -> Result<String> {
     let text = path
         .to_str()
-        .ok_or_else(|| anyhow!("{} is not UTF-8", path.display()))?;
+        .ok_or_else(|| HostError::Failed(format!("{} is not UTF-8", path.display())))?;
     Ok(text.replace(',', ",,"))
 }
 
@@ -336,12 +338,13 @@ fn connect(
             // Let the drain thread catch up with QEMU's last words.
             std::thread::sleep(Duration::from_millis(50));
             let err = stderr.lock().map(|s| s.clone()).unwrap_or_default();
-            bail!("qemu-system-arm exited ({status}): {}", err.trim());
+            fail!("qemu-system-arm exited ({status}): {}", err.trim());
         }
         match UnixStream::connect(socket) {
             Ok(s) => return Ok(s),
             Err(e) if Instant::now() >= deadline => {
-                return Err(anyhow!(e).context(format!("QEMU did not open {}", socket.display())));
+                return Err(HostError::from(e)
+                    .while_doing(format!("QEMU did not open {}", socket.display())));
             }
             Err(_) => std::thread::sleep(Duration::from_millis(20)),
         }
@@ -381,10 +384,9 @@ impl Qmp {
             writer,
         };
         let greeting = qmp.read_message()?;
-        ensure!(
-            greeting.get("QMP").is_some(),
-            "not a QMP greeting: {greeting}"
-        );
+        if greeting.get("QMP").is_none() {
+            fail!("not a QMP greeting: {greeting}");
+        }
         qmp.execute(&serde_json::json!({ "execute": "qmp_capabilities" }))?;
         Ok(qmp)
     }
@@ -397,14 +399,14 @@ impl Qmp {
         reply
             .as_str()
             .map(str::to_owned)
-            .ok_or_else(|| anyhow!("human-monitor-command returned {reply}"))
+            .ok_or_else(|| HostError::Failed(format!("human-monitor-command returned {reply}")))
     }
 
     /// Send a command; return its `return` value, skipping events.
     fn execute(&mut self, command: &serde_json::Value) -> Result<serde_json::Value> {
         let mut line = serde_json::to_vec(command)?;
         line.push(b'\n');
-        self.writer.write_all(&line).context("writing to QMP")?;
+        self.writer.write_all(&line).doing("writing to QMP")?;
         loop {
             let msg = self.read_message()?;
             if let Some(ret) = parse_reply(&msg)? {
@@ -415,12 +417,11 @@ impl Qmp {
 
     fn read_message(&mut self) -> Result<serde_json::Value> {
         let mut line = String::new();
-        let n = self
-            .reader
-            .read_line(&mut line)
-            .context("reading from QMP")?;
-        ensure!(n > 0, "QMP closed");
-        serde_json::from_str(&line).with_context(|| format!("QMP sent {line:?}"))
+        let n = self.reader.read_line(&mut line).doing("reading from QMP")?;
+        if n == 0 {
+            fail!("QMP closed");
+        }
+        serde_json::from_str(&line).doing_with(|| format!("QMP sent {line:?}"))
     }
 }
 
@@ -432,12 +433,12 @@ fn parse_reply(msg: &serde_json::Value) -> Result<Option<serde_json::Value>> {
     if let Some(err) = msg.get("error") {
         let class = err.get("class").and_then(|c| c.as_str()).unwrap_or("?");
         let desc = err.get("desc").and_then(|d| d.as_str()).unwrap_or("?");
-        bail!("QMP error {class}: {desc}");
+        fail!("QMP error {class}: {desc}");
     }
     if msg.get("event").is_some() {
         return Ok(None);
     }
-    bail!("unexpected QMP message {msg}")
+    fail!("unexpected QMP message {msg}")
 }
 
 /// The words of `xp /Nwx ADDR` output: lines `00000000ADDR: 0xWORD 0xWORD ...`, one per 16
@@ -447,22 +448,22 @@ fn parse_xp_words(text: &str, addr: u32) -> Result<Vec<u32>> {
     for line in text.lines().map(str::trim).filter(|l| !l.is_empty()) {
         let (at, rest) = line
             .split_once(':')
-            .ok_or_else(|| anyhow!("xp line without an address: {line:?}"))?;
-        let at =
-            u64::from_str_radix(at.trim(), 16).with_context(|| format!("xp address {at:?}"))?;
+            .ok_or_else(|| HostError::Failed(format!("xp line without an address: {line:?}")))?;
+        let at = u64::from_str_radix(at.trim(), 16).doing_with(|| format!("xp address {at:?}"))?;
         let expected = u64::from(addr) + 4 * words.len() as u64;
-        ensure!(
-            at == expected,
-            "xp line at {at:#x}, expected {expected:#x}: {text:?}"
-        );
+        if at != expected {
+            fail!("xp line at {at:#x}, expected {expected:#x}: {text:?}");
+        }
         for word in rest.split_whitespace() {
             let hex = word
                 .strip_prefix("0x")
-                .ok_or_else(|| anyhow!("xp word {word:?} is not hex"))?;
-            words.push(u32::from_str_radix(hex, 16).with_context(|| format!("xp word {word:?}"))?);
+                .ok_or_else(|| HostError::Failed(format!("xp word {word:?} is not hex")))?;
+            words.push(u32::from_str_radix(hex, 16).doing_with(|| format!("xp word {word:?}"))?);
         }
     }
-    ensure!(!words.is_empty(), "xp printed no words: {text:?}");
+    if words.is_empty() {
+        fail!("xp printed no words: {text:?}");
+    }
     Ok(words)
 }
 

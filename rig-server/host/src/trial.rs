@@ -7,6 +7,7 @@ use serde::{Deserialize, Serialize};
 use hilrig_archive::{EventRecord, PeriodRecord, Recorder, RecorderHandle, TrialMetadata};
 
 use crate::boards::{self, BoardOptions};
+use crate::error::Result;
 use rig_core::abort::{Abort, AbortCode};
 use rig_core::config::TrialSpec;
 use rig_core::engine::{self, LiveSample, TrialControl, TrialReport, TrialSink, TrialStatus};
@@ -116,7 +117,7 @@ pub fn run(
     opts: &BoardOptions,
     ctl: &TrialControl,
     live: Option<&mut dyn FnMut(&LiveSample)>,
-) -> anyhow::Result<TrialOutcome> {
+) -> Result<TrialOutcome> {
     std::fs::create_dir_all(out_dir)?;
     let mcap = out_dir.join(format!("{trial_id}.mcap"));
     let config_json = serde_json::to_string(spec)?;
