@@ -227,161 +227,29 @@ impl Plan {
     /// Order is seed-major (repeat, seed, scenario, controller), so a batch stopped halfway has
     /// every controller at the same seeds rather than some controllers finished and others not.
     pub fn expand(&self) -> Result<Vec<Slot>, PlanErrors> {
-        let mut errs = Vec::new();
-        let mut bad = |field: String, message: String| errs.push(FieldError { field, message });
-        if self.name.trim().is_empty() {
-            bad("name".into(), "must not be empty".into());
-        }
-        if let Err(e) = BoardSpec::parse(&self.board) {
-            bad("board".into(), e);
-        }
         // The size first, in checked arithmetic, before anything is listed: a count of 2^40
         // seeds must be an error, not an allocation; nor may the entries be so many that
         // checking them takes the server's time.
-        let crowded: Vec<FieldError> = [
-            ("controllers", self.controllers.len()),
-            ("scenarios", self.scenarios.len()),
-        ]
-        .into_iter()
-        .filter(|(_, n)| *n > MAX_ENTRIES)
-        .map(|(field, n)| FieldError {
-            field: field.into(),
-            message: format!("{n} entries; a plan holds at most {MAX_ENTRIES}"),
-        })
-        .collect();
-        if !crowded.is_empty() {
-            return Err(PlanErrors(crowded));
-        }
-        let total = self.trial_count();
-        let too_many = total.is_none_or(|t| t > MAX_TRIALS as u64);
-        if too_many {
-            let shown = total.map_or_else(|| "more than 2^64".to_string(), |t| t.to_string());
-            bad(
-                "seeds".into(),
-                format!(
-                    "the plan has {shown} trials (seeds × repeats × controllers × scenarios); \
-                     at most {MAX_TRIALS}"
-                ),
-            );
-            return Err(PlanErrors(errs));
-        }
+        let mut errs = Vec::new();
+        let total = self.check_size(&mut errs)?;
         let seeds = self.seeds.to_vec();
-        if seeds.is_empty() {
-            bad(
-                "seeds".into(),
-                "no seeds: give a count ≥ 1 or a non-empty list".into(),
-            );
-        }
-        let mut sorted = seeds.clone();
-        sorted.sort_unstable();
-        if sorted.windows(2).any(|w| w[0] == w[1]) {
-            bad(
-                "seeds".into(),
-                "a seed appears twice; use repeats for repetitions".into(),
-            );
-        }
-        if self.repeats == 0 {
-            bad("repeats".into(), "must be ≥ 1".into());
-        }
-        if self.controllers.is_empty() {
-            bad("controllers".into(), "no controllers".into());
-        }
-        if self.scenarios.is_empty() {
-            bad("scenarios".into(), "no scenarios".into());
-        }
-        let owned = |c: &TrialConfig, path: &str, bad: &mut dyn FnMut(String, String)| {
-            // A controller entry may fly on a board of its own (a user's board program
-            // against the paper's controllers on the rig's board); base and scenarios may not.
-            if c.board.is_some() && !path.starts_with("controllers[") {
-                bad(
-                    format!("{path}.board"),
-                    "the board is set at the top of the plan, or per controller entry".into(),
-                );
-            }
-            if c.seed.is_some() {
-                bad(
-                    format!("{path}.seed"),
-                    "seeds are set once, by `seeds` at the top of the plan".into(),
-                );
-            }
-        };
-        owned(&self.base, "base", &mut bad);
-        for (i, c) in self.controllers.iter().enumerate() {
-            let path = format!("controllers[{i}]");
-            owned(&c.config, &path, &mut bad);
-            if c.config.controller.is_none() {
-                bad(
-                    format!("{path}.controller"),
-                    "missing: clf, clf-no-attenuation, pid or board".into(),
-                );
-            }
-            if c.config.scenario.is_some() || c.config.schedule.is_some() {
-                bad(
-                    format!("{path}.scenario"),
-                    "scenarios belong in [[scenarios]]".into(),
-                );
-            }
-        }
-        for (i, s) in self.scenarios.iter().enumerate() {
-            let path = format!("scenarios[{i}]");
-            owned(&s.config, &path, &mut bad);
-            if s.config.controller.is_some() {
-                bad(
-                    format!("{path}.controller"),
-                    "controllers belong in [[controllers]]".into(),
-                );
-            }
-            if s.config.scenario.is_none() && s.config.schedule.is_none() {
-                bad(
-                    format!("{path}.scenario"),
-                    "missing: a preset name or a schedule".into(),
-                );
-            }
-        }
+        self.check_top(&mut errs, &seeds);
+        self.check_entries(&mut errs);
         let c_labels = self.controller_labels();
         let s_labels = self.scenario_labels();
         for (what, labels) in [("controllers", &c_labels), ("scenarios", &s_labels)] {
             for (i, l) in labels.iter().enumerate() {
                 if labels[..i].contains(l) {
-                    bad(
-                        format!("{what}[{i}].name"),
-                        format!("label {l:?} is used twice; give each entry a name"),
-                    );
+                    let message = format!("label {l:?} is used twice; give each entry a name");
+                    bad(&mut errs, format!("{what}[{i}].name"), message);
                 }
             }
         }
         if !errs.is_empty() {
             return Err(PlanErrors(errs));
         }
-
-        // The most specific entry wins: base < scenario < controller (a controller's parameter
-        // set is what is under test; a scenario's overrides are the experiment's defaults).
-        let mut combined = Vec::new();
-        for (si, s) in self.scenarios.iter().enumerate() {
-            for (ci, c) in self.controllers.iter().enumerate() {
-                let mut config = c
-                    .config
-                    .clone()
-                    .over(s.config.clone().over(self.base.clone()));
-                if config.board.is_none() {
-                    config.board = Some(self.board.clone());
-                }
-                config.seed = seeds.first().copied();
-                if let Err(e) = config.check() {
-                    for fe in e.0 {
-                        errs.push(FieldError {
-                            field: format!("controllers[{ci}] × scenarios[{si}]: {}", fe.field),
-                            message: fe.message,
-                        });
-                    }
-                }
-                combined.push((ci, si, config));
-            }
-        }
-        if !errs.is_empty() {
-            return Err(PlanErrors(errs));
-        }
-        let mut slots = Vec::with_capacity(total.map_or(0, |t| t as usize));
+        let combined = self.combine(seeds.first().copied())?;
+        let mut slots = Vec::with_capacity(usize::try_from(total).unwrap_or(0));
         for repeat in 0..self.repeats {
             for &seed in &seeds {
                 for (ci, si, config) in &combined {
@@ -401,6 +269,130 @@ impl Plan {
             }
         }
         Ok(slots)
+    }
+
+    /// The plan's size: entries per list and trials in all within bounds (else the errors so
+    /// far, at once); its name and board into `errs`; the trial count.
+    fn check_size(&self, errs: &mut Vec<FieldError>) -> Result<u64, PlanErrors> {
+        let crowded: Vec<FieldError> = [
+            ("controllers", self.controllers.len()),
+            ("scenarios", self.scenarios.len()),
+        ]
+        .into_iter()
+        .filter(|(_, n)| *n > MAX_ENTRIES)
+        .map(|(field, n)| FieldError {
+            field: field.into(),
+            message: format!("{n} entries; a plan holds at most {MAX_ENTRIES}"),
+        })
+        .collect();
+        if !crowded.is_empty() {
+            return Err(PlanErrors(crowded));
+        }
+        if self.name.trim().is_empty() {
+            bad(errs, "name".into(), "must not be empty".into());
+        }
+        if let Err(e) = BoardSpec::parse(&self.board) {
+            bad(errs, "board".into(), e);
+        }
+        match self.trial_count() {
+            Some(t) if t <= MAX_TRIALS as u64 => Ok(t),
+            total => {
+                let shown = total.map_or_else(|| "more than 2^64".to_string(), |t| t.to_string());
+                let message = format!(
+                    "the plan has {shown} trials (seeds × repeats × controllers × scenarios); \
+                     at most {MAX_TRIALS}"
+                );
+                bad(errs, "seeds".into(), message);
+                Err(PlanErrors(std::mem::take(errs)))
+            }
+        }
+    }
+
+    /// Seeds (some, each once), repeats, and that both lists have entries.
+    fn check_top(&self, errs: &mut Vec<FieldError>, seeds: &[u64]) {
+        if seeds.is_empty() {
+            let message = "no seeds: give a count ≥ 1 or a non-empty list";
+            bad(errs, "seeds".into(), message.into());
+        }
+        let mut sorted = seeds.to_vec();
+        sorted.sort_unstable();
+        if sorted.windows(2).any(|w| w[0] == w[1]) {
+            let message = "a seed appears twice; use repeats for repetitions";
+            bad(errs, "seeds".into(), message.into());
+        }
+        if self.repeats == 0 {
+            bad(errs, "repeats".into(), "must be ≥ 1".into());
+        }
+        if self.controllers.is_empty() {
+            bad(errs, "controllers".into(), "no controllers".into());
+        }
+        if self.scenarios.is_empty() {
+            bad(errs, "scenarios".into(), "no scenarios".into());
+        }
+    }
+
+    /// Each entry sets only what is its own: a controller entry its controller (and maybe a
+    /// board), a scenario entry its scenario; seeds and the board belong to the plan.
+    fn check_entries(&self, errs: &mut Vec<FieldError>) {
+        owned(errs, &self.base, "base");
+        for (i, c) in self.controllers.iter().enumerate() {
+            let path = format!("controllers[{i}]");
+            owned(errs, &c.config, &path);
+            if c.config.controller.is_none() {
+                let message = "missing: clf, clf-no-attenuation, pid or board";
+                bad(errs, format!("{path}.controller"), message.into());
+            }
+            if c.config.scenario.is_some() || c.config.schedule.is_some() {
+                let message = "scenarios belong in [[scenarios]]";
+                bad(errs, format!("{path}.scenario"), message.into());
+            }
+        }
+        for (i, s) in self.scenarios.iter().enumerate() {
+            let path = format!("scenarios[{i}]");
+            owned(errs, &s.config, &path);
+            if s.config.controller.is_some() {
+                let message = "controllers belong in [[controllers]]";
+                bad(errs, format!("{path}.controller"), message.into());
+            }
+            if s.config.scenario.is_none() && s.config.schedule.is_none() {
+                let message = "missing: a preset name or a schedule";
+                bad(errs, format!("{path}.scenario"), message.into());
+            }
+        }
+    }
+
+    /// Every controller × scenario as the trial it flies, each checked. The most specific entry
+    /// wins: base < scenario < controller (a controller's parameter set is what is under test; a
+    /// scenario's overrides are the experiment's defaults).
+    fn combine(&self, seed: Option<u64>) -> Result<Vec<(usize, usize, TrialConfig)>, PlanErrors> {
+        let mut errs = Vec::new();
+        let mut combined = Vec::new();
+        for (si, s) in self.scenarios.iter().enumerate() {
+            for (ci, c) in self.controllers.iter().enumerate() {
+                let mut config = c
+                    .config
+                    .clone()
+                    .over(s.config.clone().over(self.base.clone()));
+                if config.board.is_none() {
+                    config.board = Some(self.board.clone());
+                }
+                config.seed = seed;
+                if let Err(e) = config.check() {
+                    for fe in e.0 {
+                        errs.push(FieldError {
+                            field: format!("controllers[{ci}] × scenarios[{si}]: {}", fe.field),
+                            message: fe.message,
+                        });
+                    }
+                }
+                combined.push((ci, si, config));
+            }
+        }
+        if errs.is_empty() {
+            Ok(combined)
+        } else {
+            Err(PlanErrors(errs))
+        }
     }
 
     /// Trials the plan expands to (seeds × repeats × controllers × scenarios); `None` past
@@ -435,6 +427,23 @@ fn label(e: &Entry, fallback: Option<&str>, kind: &str, i: usize) -> String {
         (Some(n), _) => n.clone(),
         (None, Some(f)) => f.to_string(),
         (None, None) => format!("{kind}-{i}"),
+    }
+}
+
+fn bad(errs: &mut Vec<FieldError>, field: String, message: String) {
+    errs.push(FieldError { field, message });
+}
+
+/// What no entry but the plan itself sets: seeds, and the board outside a controller entry
+/// (which may fly a board of its own: a user's board program against the paper's controllers).
+fn owned(errs: &mut Vec<FieldError>, c: &TrialConfig, path: &str) {
+    if c.board.is_some() && !path.starts_with("controllers[") {
+        let message = "the board is set at the top of the plan, or per controller entry";
+        bad(errs, format!("{path}.board"), message.into());
+    }
+    if c.seed.is_some() {
+        let message = "seeds are set once, by `seeds` at the top of the plan";
+        bad(errs, format!("{path}.seed"), message.into());
     }
 }
 
