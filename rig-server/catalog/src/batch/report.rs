@@ -2,6 +2,8 @@
 //! pairwise comparison, Holm-corrected across the whole report. Pure: attempts in, a
 //! serialisable [`BatchReport`] out; [`super::html`] and [`super::csv`] render it.
 
+use std::collections::BTreeMap;
+
 use serde::Serialize;
 
 use hilrig_stats::{BootstrapConfig, Comparison, FailureRate, Labels, Summary, Verdict};
@@ -228,11 +230,30 @@ pub fn build(
 ) -> BatchReport {
     let controllers = plan.controller_labels();
     let scenarios = plan.scenario_labels();
-    let config = |seed| BootstrapConfig::with_seed(seed);
+    let results = slot_results(attempts);
+    let groups = summarize_groups(plan, &results, &scenarios, &controllers);
+    let mut rows = compare_groups(plan, &groups, &scenarios, &controllers);
+    holm_verdicts(&mut rows);
+    let trials = attempts.iter().map(|t| trial_entry(t, mcap_href)).collect();
+    BatchReport {
+        batch_id: status.batch_id.clone(),
+        name: plan.name.clone(),
+        board: plan.board.clone(),
+        batch_seed: plan.batch_seed,
+        resamples: hilrig_stats::DEFAULT_RESAMPLES,
+        status,
+        controllers,
+        scenarios,
+        metrics: METRICS.to_vec(),
+        groups,
+        comparisons: rows,
+        trials,
+    }
+}
 
-    // The result of each slot: its completed or crashed attempt (the last, should there be two).
-    let mut results: std::collections::BTreeMap<u32, (&BatchTrial, &TrialReport)> =
-        Default::default();
+/// Each slot's result: its completed or crashed attempt (the last, should there be two).
+fn slot_results(attempts: &[BatchTrial]) -> BTreeMap<u32, (&BatchTrial, &TrialReport)> {
+    let mut results = BTreeMap::new();
     for t in attempts {
         if let (Some(CatalogStatus::Completed | CatalogStatus::Crashed), Some(r)) =
             (t.status, &t.report)
@@ -240,10 +261,19 @@ pub fn build(
             results.insert(t.slot, (t, r));
         }
     }
+    results
+}
 
+/// One group per scenario × controller: its crash rate and each metric's summary.
+fn summarize_groups(
+    plan: &Plan,
+    results: &BTreeMap<u32, (&BatchTrial, &TrialReport)>,
+    scenarios: &[String],
+    controllers: &[String],
+) -> Vec<Group> {
     let mut groups = Vec::new();
-    for s in &scenarios {
-        for c in &controllers {
+    for s in scenarios {
+        for c in controllers {
             let mine: Vec<(&BatchTrial, &TrialReport)> = results
                 .values()
                 .filter(|(t, _)| &t.scenario == s && &t.controller == c)
@@ -258,7 +288,8 @@ pub fn build(
                 .map(|m| {
                     let values: Vec<f64> = mine.iter().filter_map(|(_, r)| m.of(r)).collect();
                     let seed = derived_seed(plan.batch_seed, &["summary", s, c, m.key]);
-                    let (summary, note) = match hilrig_stats::summarize(&values, &config(seed)) {
+                    let config = BootstrapConfig::with_seed(seed);
+                    let (summary, note) = match hilrig_stats::summarize(&values, &config) {
                         Ok(x) => (Some(x), None),
                         Err(e) => (None, Some(e.to_string())),
                     };
@@ -279,7 +310,16 @@ pub fn build(
             });
         }
     }
+    groups
+}
 
+/// Every pair of controllers, per scenario and metric; the verdicts come after Holm.
+fn compare_groups(
+    plan: &Plan,
+    groups: &[Group],
+    scenarios: &[String],
+    controllers: &[String],
+) -> Vec<ComparisonRow> {
     let values = |s: &str, c: &str, mi: usize| -> &[f64] {
         groups
             .iter()
@@ -288,13 +328,14 @@ pub fn build(
             .map_or(&[], |m| m.values.as_slice())
     };
     let mut rows = Vec::new();
-    for s in &scenarios {
+    for s in scenarios {
         for (mi, m) in METRICS.iter().enumerate() {
             for (i, a) in controllers.iter().enumerate() {
                 for b in &controllers[i + 1..] {
                     let seed = derived_seed(plan.batch_seed, &["compare", s, m.key, a, b]);
+                    let config = BootstrapConfig::with_seed(seed);
                     let comparison =
-                        hilrig_stats::compare(values(s, a, mi), values(s, b, mi), &config(seed));
+                        hilrig_stats::compare(values(s, a, mi), values(s, b, mi), &config);
                     let (comparison, sentence) = match comparison {
                         Ok(c) => (Some(c), String::new()),
                         Err(e) => (
@@ -316,7 +357,12 @@ pub fn build(
             }
         }
     }
-    // Holm across every comparison of the report, on the Mann–Whitney p (what the verdict uses).
+    rows
+}
+
+/// Holm across every comparison of the report, on the Mann–Whitney p (what the verdict uses):
+/// each compared row gets its adjusted p, its verdict and its sentence.
+fn holm_verdicts(rows: &mut [ComparisonRow]) {
     let raw_p: Vec<(usize, f64)> = rows
         .iter()
         .enumerate()
@@ -327,69 +373,55 @@ pub fn build(
         })
         .collect();
     let ps: Vec<f64> = raw_p.iter().map(|(_, p)| *p).collect();
-    if let Ok(adjusted) = hilrig_stats::holm(&ps) {
-        for ((i, _), p) in raw_p.iter().zip(adjusted) {
-            let Some(row) = rows.get_mut(*i) else {
-                continue;
-            };
-            let Some(c) = &row.comparison else { continue };
-            let m = METRICS
-                .iter()
-                .find(|m| m.key == row.metric)
-                .unwrap_or(&METRICS[0]);
-            let labels = Labels {
-                a: &row.a,
-                b: &row.b,
-                metric: m.label,
-                scenario: &row.scenario,
-                unit: m.unit,
-            };
-            row.sentence = hilrig_stats::describe_comparison(&labels, c, p);
-            row.verdict = Some(hilrig_stats::verdict(c, p, hilrig_stats::ALPHA));
-            row.p_holm = Some(p);
-        }
+    let Ok(adjusted) = hilrig_stats::holm(&ps) else {
+        return;
+    };
+    for ((i, _), p) in raw_p.iter().zip(adjusted) {
+        let Some(row) = rows.get_mut(*i) else {
+            continue;
+        };
+        let Some(c) = &row.comparison else { continue };
+        let m = METRICS
+            .iter()
+            .find(|m| m.key == row.metric)
+            .unwrap_or(&METRICS[0]);
+        let labels = Labels {
+            a: &row.a,
+            b: &row.b,
+            metric: m.label,
+            scenario: &row.scenario,
+            unit: m.unit,
+        };
+        row.sentence = hilrig_stats::describe_comparison(&labels, c, p);
+        row.verdict = Some(hilrig_stats::verdict(c, p, hilrig_stats::ALPHA));
+        row.p_holm = Some(p);
     }
+}
 
-    let trials = attempts
-        .iter()
-        .map(|t| TrialEntry {
-            trial_id: t.trial_id.clone(),
-            slot: t.slot,
-            attempt: t.attempt,
-            controller: t.controller.clone(),
-            scenario: t.scenario.clone(),
-            seed: t.seed,
-            repeat: t.repeat,
-            status: t.status.unwrap_or(CatalogStatus::Queued),
-            abort_reason: t.abort_reason.clone(),
-            metrics: t
-                .report
-                .as_ref()
-                .map(|r| {
-                    METRICS
-                        .iter()
-                        .filter_map(|m| m.of(r).map(|v| (m.key, v)))
-                        .collect()
-                })
-                .unwrap_or_default(),
-            mcap: mcap_href(&t.trial_id),
-            mcap_api: format!("/api/trials/{}/mcap", t.trial_id),
-        })
-        .collect();
-
-    BatchReport {
-        batch_id: status.batch_id.clone(),
-        name: plan.name.clone(),
-        board: plan.board.clone(),
-        batch_seed: plan.batch_seed,
-        resamples: hilrig_stats::DEFAULT_RESAMPLES,
-        status,
-        controllers,
-        scenarios,
-        metrics: METRICS.to_vec(),
-        groups,
-        comparisons: rows,
-        trials,
+/// A trial of the batch as the report lists it.
+fn trial_entry(t: &BatchTrial, mcap_href: &dyn Fn(&str) -> Option<String>) -> TrialEntry {
+    TrialEntry {
+        trial_id: t.trial_id.clone(),
+        slot: t.slot,
+        attempt: t.attempt,
+        controller: t.controller.clone(),
+        scenario: t.scenario.clone(),
+        seed: t.seed,
+        repeat: t.repeat,
+        status: t.status.unwrap_or(CatalogStatus::Queued),
+        abort_reason: t.abort_reason.clone(),
+        metrics: t
+            .report
+            .as_ref()
+            .map(|r| {
+                METRICS
+                    .iter()
+                    .filter_map(|m| m.of(r).map(|v| (m.key, v)))
+                    .collect()
+            })
+            .unwrap_or_default(),
+        mcap: mcap_href(&t.trial_id),
+        mcap_api: format!("/api/trials/{}/mcap", t.trial_id),
     }
 }
 
