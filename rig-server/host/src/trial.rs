@@ -1,5 +1,6 @@
 //! One trial end to end: open the board, record to `DIR/<trial-id>.mcap`, run, report.
 
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
@@ -120,102 +121,28 @@ pub fn run(
 ) -> Result<TrialOutcome> {
     std::fs::create_dir_all(out_dir)?;
     let mcap = out_dir.join(format!("{trial_id}.mcap"));
-    let config_json = serde_json::to_string(spec)?;
     let board_name = spec.board.to_string();
-
-    let plant = rig_core::plant_config(spec);
-    let metadata = TrialMetadata {
-        trial_id: trial_id.to_string(),
-        config_json,
-        rig_version: rig_core::RIG_VERSION.to_string(),
-        seed: spec.seed,
-        host: host_name(),
-        // The board's Hello arrives after the file is opened; it is also the trial's first
-        // event, and the catalog keeps it.
-        hello_json: String::new(),
-        extra: [
-            ("board".to_string(), board_name.clone()),
-            // The vehicle the plant flies, for Foxglove's metadata panel and its 3D scene.
-            ("arm_m".to_string(), plant.vehicle.arm_length_m.to_string()),
-            (
-                "vehicle_json".to_string(),
-                serde_json::json!({
-                    "vehicle": plant.vehicle,
-                    "motors": plant.motors,
-                    "pwm_law": plant.pwm_law,
-                })
-                .to_string(),
-            ),
-        ]
-        .into_iter()
-        .chain(spec.vehicle.as_ref().map(|v| {
-            (
-                "vehicle".to_string(),
-                v.profile
-                    .name
-                    .clone()
-                    .unwrap_or_else(|| "unnamed profile".into()),
-            )
-        }))
-        .collect(),
-    };
     // The recorder's thread first, so that it does not share a pinned trial's CPU.
-    let recorder = Recorder::create(&mcap, &metadata)?;
+    let recorder = Recorder::create(&mcap, &metadata(spec, trial_id)?)?;
     let mut tuning = crate::affinity::tune(spec);
     for note in &tuning.notes {
         tracing::info!("trial {trial_id}: {note}");
-        let _ = recorder.event(EventRecord {
-            t_sim_ns: 0,
-            wall_ns: 0,
-            kind: "host_tuning".into(),
-            detail: note.clone(),
-        });
+        record_event(&recorder, "host_tuning", note.clone());
     }
     // A real-time trial's virtual board is not preempted by the host's other work either.
     let opts = BoardOptions {
         realtime_board: spec.timing == rig_core::config::Timing::RealTime,
         ..opts.clone()
     };
-    let open = boards::open(&spec.board, &opts);
-    let report = match open {
-        Ok(mut board) => {
-            board.relay_stderr(recorder.handle());
-            let mut sink = ArchiveSink {
-                recorder: recorder.handle(),
-                live,
-                error: None,
-            };
-            let mut report = engine::run_trial(spec, board.link.as_mut(), ctl, &mut sink);
-            // A board program that died is the reason, whatever the link said about it.
-            if report.status == TrialStatus::Aborted
-                && let Some(note) = board.exit_note(std::time::Duration::from_millis(300))
-            {
-                let reason = report.abort_reason.take().unwrap_or_default();
-                let _ = recorder.event(EventRecord {
-                    t_sim_ns: 0,
-                    wall_ns: 0,
-                    kind: hilrig_archive::event_kind::BOARD_EXIT.into(),
-                    detail: note.clone(),
-                });
-                report.abort_reason = Some(format!("{reason}; {note}"));
-            }
-            report
-        }
+    let mut report = match boards::open(&spec.board, &opts) {
+        Ok(board) => fly(spec, board, &recorder, ctl, live),
         Err(e) => {
-            let abort = Abort::new(
-                AbortCode::BoardOpen,
-                format!("opening board {board_name}: {e:#}"),
-            );
-            let _ = recorder.event(EventRecord {
-                t_sim_ns: 0,
-                wall_ns: 0,
-                kind: "abort".into(),
-                detail: abort.to_string(),
-            });
+            let message = format!("opening board {board_name}: {e:#}");
+            let abort = Abort::new(AbortCode::BoardOpen, message);
+            record_event(&recorder, "abort", abort.to_string());
             TrialReport::aborted(spec, abort)
         }
     };
-    let mut report = report;
     report.host_tuning = std::mem::take(&mut tuning.notes);
     // The pin and the idle-polling request end here, before the archive is closed.
     drop(tuning);
@@ -225,5 +152,83 @@ pub fn run(
         mcap,
         board: board_name,
         report,
+    })
+}
+
+/// The engine over the open board; a board program that died is the reason, whatever the
+/// link said about it.
+fn fly(
+    spec: &TrialSpec,
+    mut board: boards::OpenBoard,
+    recorder: &Recorder,
+    ctl: &TrialControl,
+    live: Option<&mut dyn FnMut(&LiveSample)>,
+) -> TrialReport {
+    board.relay_stderr(recorder.handle());
+    let mut sink = ArchiveSink {
+        recorder: recorder.handle(),
+        live,
+        error: None,
+    };
+    let mut report = engine::run_trial(spec, board.link.as_mut(), ctl, &mut sink);
+    if report.status == TrialStatus::Aborted
+        && let Some(note) = board.exit_note(std::time::Duration::from_millis(300))
+    {
+        let reason = report.abort_reason.take().unwrap_or_default();
+        record_event(
+            recorder,
+            hilrig_archive::event_kind::BOARD_EXIT,
+            note.clone(),
+        );
+        report.abort_reason = Some(format!("{reason}; {note}"));
+    }
+    report
+}
+
+/// An event at time zero, outside the engine's own (host tuning, the board's exit, an abort
+/// before the board opened).
+fn record_event(recorder: &Recorder, kind: &str, detail: String) {
+    let _ = recorder.event(EventRecord {
+        t_sim_ns: 0,
+        wall_ns: 0,
+        kind: kind.into(),
+        detail,
+    });
+}
+
+/// The archive's metadata record: the configuration, the rig, the host, the board and the
+/// vehicle the plant flies (for Foxglove's metadata panel and its 3D scene).
+fn metadata(spec: &TrialSpec, trial_id: &str) -> Result<TrialMetadata> {
+    let plant = rig_core::plant_config(spec);
+    let vehicle_json = serde_json::json!({
+        "vehicle": plant.vehicle,
+        "motors": plant.motors,
+        "pwm_law": plant.pwm_law,
+    })
+    .to_string();
+    let mut extra: BTreeMap<String, String> = [
+        ("board".to_string(), spec.board.to_string()),
+        ("arm_m".to_string(), plant.vehicle.arm_length_m.to_string()),
+        ("vehicle_json".to_string(), vehicle_json),
+    ]
+    .into_iter()
+    .collect();
+    if let Some(v) = &spec.vehicle {
+        let name = v.profile.name.clone();
+        extra.insert(
+            "vehicle".into(),
+            name.unwrap_or_else(|| "unnamed profile".into()),
+        );
+    }
+    Ok(TrialMetadata {
+        trial_id: trial_id.to_string(),
+        config_json: serde_json::to_string(spec)?,
+        rig_version: rig_core::RIG_VERSION.to_string(),
+        seed: spec.seed,
+        host: host_name(),
+        // The board's Hello arrives after the file is opened; it is also the trial's first
+        // event, and the catalog keeps it.
+        hello_json: String::new(),
+        extra,
     })
 }
