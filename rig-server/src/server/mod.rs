@@ -167,37 +167,7 @@ impl AppState {
             tracing::warn!("trial {id} was running when rig-server stopped; marked aborted");
         }
         let (batches, batch_locks) = resume_batches(&config.data_dir)?;
-        let queued = catalog.queued()?;
-        if queued > 0 {
-            tracing::info!("resuming {queued} queued trial(s)");
-        }
-        let mut board = Shared::new_board_state();
-        if let Ok(Some((name, hello))) = catalog.last_hello() {
-            board.board = name;
-            board.hello = serde_json::from_value(hello).ok();
-        }
-        // The latch as the last process left it: an emergency stop outlives a restart.
-        let latch = catalog.estop_latch()?;
-        if latch.latched {
-            tracing::warn!(
-                "the emergency stop is latched (since {} ms, by {}: {}); nothing arms until it \
-                 is released",
-                latch.changed_ms,
-                latch.by,
-                latch.note
-            );
-        }
-        let paused = queued > 0 && !config.resume_queue;
-        if paused {
-            tracing::warn!(
-                "{queued} trial(s) were queued when rig-server stopped; the queue is held until \
-                 someone resumes it (the page's Resume, POST /api/queue/resume)"
-            );
-            board.paused_reason = Some(format!(
-                "rig-server restarted with {queued} trial(s) queued; resume to fly them"
-            ));
-        }
-        board.estop = Some(latch.clone());
+        let (board, latch, paused) = restored_state(&catalog, config.resume_queue)?;
         // Started from a thread of its own: it runs its own async runtime, which cannot start
         // inside the caller's.
         let foxglove = match config.foxglove {
@@ -252,32 +222,7 @@ impl AppState {
             series_cache: Mutex::new(series::SeriesCache::default()),
             watch: watch.clone(),
         });
-        let for_worker = Arc::clone(&shared);
-        let handle = std::thread::Builder::new()
-            .name("trial-worker".into())
-            .spawn(move || worker::run(for_worker, kicked))
-            .context("starting the trial worker thread")?;
-        let for_watch = Arc::clone(&shared);
-        std::thread::Builder::new()
-            .name("estop-watch".into())
-            .spawn(move || estop::watch(&for_watch))
-            .context("starting the emergency-stop watcher")?;
-        if let Some(w) = watch {
-            // On a runtime of its own: the caller may or may not be inside one.
-            let for_board = Arc::clone(&shared);
-            std::thread::Builder::new()
-                .name("board-watch".into())
-                .spawn(move || {
-                    match tokio::runtime::Builder::new_current_thread()
-                        .enable_all()
-                        .build()
-                    {
-                        Ok(rt) => rt.block_on(board_watch::run(for_board, w)),
-                        Err(e) => tracing::error!("the board watch cannot start its runtime: {e}"),
-                    }
-                })
-                .context("starting the board watch")?;
-        }
+        let handle = spawn_background(&shared, kicked, watch)?;
         Ok(Self {
             shared,
             worker: Arc::new(Mutex::new(Some(handle))),
@@ -330,6 +275,82 @@ impl AppState {
     pub fn estop_latched(&self) -> bool {
         self.shared.estop_latched()
     }
+}
+
+/// The board line as the last process left it (its `Hello`), the e-stop latch (an emergency
+/// stop outlives a restart) and whether the queue is held: trials queued before a restart wait
+/// until someone resumes them, unless the server was started to resume them.
+fn restored_state(
+    catalog: &Catalog,
+    resume_queue: bool,
+) -> anyhow::Result<(state::BoardState, rig_catalog::catalog::EstopLatch, bool)> {
+    let queued = catalog.queued()?;
+    if queued > 0 {
+        tracing::info!("resuming {queued} queued trial(s)");
+    }
+    let mut board = Shared::new_board_state();
+    if let Ok(Some((name, hello))) = catalog.last_hello() {
+        board.board = name;
+        board.hello = serde_json::from_value(hello).ok();
+    }
+    let latch = catalog.estop_latch()?;
+    if latch.latched {
+        tracing::warn!(
+            "the emergency stop is latched (since {} ms, by {}: {}); nothing arms until it is \
+             released",
+            latch.changed_ms,
+            latch.by,
+            latch.note
+        );
+    }
+    let paused = queued > 0 && !resume_queue;
+    if paused {
+        tracing::warn!(
+            "{queued} trial(s) were queued when rig-server stopped; the queue is held until \
+             someone resumes it (the page's Resume, POST /api/queue/resume)"
+        );
+        board.paused_reason = Some(format!(
+            "rig-server restarted with {queued} trial(s) queued; resume to fly them"
+        ));
+    }
+    board.estop = Some(latch.clone());
+    Ok((board, latch, paused))
+}
+
+/// The server's own threads: the trial worker (its handle is returned), the e-stop watcher
+/// and, when a bench board is watched, the watch on a runtime of its own.
+fn spawn_background(
+    shared: &Arc<Shared>,
+    kicked: std::sync::mpsc::Receiver<()>,
+    watch: Option<Arc<board_watch::BoardWatch>>,
+) -> anyhow::Result<JoinHandle<()>> {
+    let for_worker = Arc::clone(shared);
+    let handle = std::thread::Builder::new()
+        .name("trial-worker".into())
+        .spawn(move || worker::run(for_worker, kicked))
+        .context("starting the trial worker thread")?;
+    let for_watch = Arc::clone(shared);
+    std::thread::Builder::new()
+        .name("estop-watch".into())
+        .spawn(move || estop::watch(&for_watch))
+        .context("starting the emergency-stop watcher")?;
+    if let Some(w) = watch {
+        // On a runtime of its own: the caller may or may not be inside one.
+        let for_board = Arc::clone(shared);
+        std::thread::Builder::new()
+            .name("board-watch".into())
+            .spawn(move || {
+                match tokio::runtime::Builder::new_current_thread()
+                    .enable_all()
+                    .build()
+                {
+                    Ok(rt) => rt.block_on(board_watch::run(for_board, w)),
+                    Err(e) => tracing::error!("the board watch cannot start its runtime: {e}"),
+                }
+            })
+            .context("starting the board watch")?;
+    }
+    Ok(handle)
 }
 
 /// Every batch with slots left gets its interrupted trials marked aborted and its missing
