@@ -12,8 +12,10 @@ use indicatif::{ProgressBar, ProgressStyle};
 use crate::catalog::CatalogStatus;
 use rig_core::abort::{Abort, AbortCode};
 use rig_core::config::BoardSpec;
+use rig_core::config::TrialConfig;
 use rig_core::engine::TrialControl;
 use rig_host::boards::BoardOptions;
+use rig_host::trial::TrialOutcome;
 
 use super::BatchError;
 use super::store::{BatchStatus, BatchStore};
@@ -119,8 +121,36 @@ pub fn run(
         "batch {batch_id} ({}): {} of {} trials to fly on {board}, {jobs} at a time",
         plan.name, start.pending, start.total
     );
+    let flying = Flying {
+        batch_id,
+        opts,
+        ctl,
+        mcap_dir: &mcap_dir,
+        store: Mutex::new(store),
+        bar: progress_bar(opts.progress, &start),
+        failures: AtomicU64::new(start.failures),
+    };
+    let results: Vec<Result<(), BatchError>> = std::thread::scope(|s| {
+        let handles: Vec<_> = (0..jobs).map(|_| s.spawn(|| flying.work())).collect();
+        handles
+            .into_iter()
+            .map(|h| h.join().unwrap_or(Err(BatchError::WorkerPanicked)))
+            .collect()
+    });
+    flying.bar.finish_and_clear();
+    for r in results {
+        r?;
+    }
+    let store = flying
+        .store
+        .into_inner()
+        .unwrap_or_else(std::sync::PoisonError::into_inner);
+    Ok((store.status(batch_id)?, interrupted))
+}
 
-    let bar = if opts.progress {
+/// The batch's bar (hidden without `progress`), at the trials already done.
+fn progress_bar(progress: bool, start: &BatchStatus) -> ProgressBar {
+    let bar = if progress {
         crate::progress::bar(start.total)
     } else {
         ProgressBar::hidden()
@@ -131,71 +161,75 @@ pub fn run(
         bar.set_style(style);
     }
     bar.set_position(start.done);
-    let failures = AtomicU64::new(start.failures);
     bar.set_message(format!("{} failures", start.failures));
+    bar
+}
 
-    let store = Mutex::new(store);
-    let lock = || {
-        store
+/// What the batch's worker threads share while they fly.
+struct Flying<'a> {
+    batch_id: &'a str,
+    opts: &'a RunOptions,
+    ctl: &'a TrialControl,
+    mcap_dir: &'a Path,
+    store: Mutex<BatchStore>,
+    bar: ProgressBar,
+    failures: AtomicU64,
+}
+
+impl Flying<'_> {
+    fn store(&self) -> std::sync::MutexGuard<'_, BatchStore> {
+        self.store
             .lock()
             .unwrap_or_else(std::sync::PoisonError::into_inner)
-    };
-    let worker = || -> Result<(), BatchError> {
-        // An emergency stop ends the batch's flying; its queued trials stay for a resume.
+    }
+
+    /// One worker: claim the next queued trial, fly it, record it; until none is left, a stop
+    /// or an emergency stop (which ends the batch's flying; its queued trials stay for a
+    /// resume).
+    fn work(&self) -> Result<(), BatchError> {
+        let ctl = self.ctl;
         while !ctl.stop.load(Ordering::Relaxed) && !ctl.estop.load(Ordering::SeqCst) {
-            let Some((trial_id, config)) = lock().claim_next(batch_id)? else {
+            let Some((trial_id, config)) = self.store().claim_next(self.batch_id)? else {
                 return Ok(());
             };
-            let outcome = config
-                .check()
-                .map_err(|e| {
-                    Abort::new(
-                        AbortCode::Config,
-                        format!("configuration no longer valid: {e}"),
-                    )
-                })
-                .and_then(|spec| {
-                    // Real-time trials (serial, TCP, Betaflight boards) under SCHED_FIFO, as
-                    // `rig-server trial` and the server fly them.
-                    let _realtime = (spec.timing == rig_core::config::Timing::RealTime)
-                        .then(rig_host::pacing::realtime_while);
-                    rig_host::trial::run(&spec, &trial_id, &mcap_dir, &opts.board_opts, ctl, None)
-                        .map_err(|e| Abort::new(AbortCode::Archive, format!("{e:#}")))
-                });
-            let status = match outcome {
+            let status = match self.fly(&trial_id, &config) {
                 Ok(o) => {
-                    lock().finish(&o)?;
+                    self.store().finish(&o)?;
                     CatalogStatus::from(o.report.status)
                 }
                 Err(reason) => {
-                    lock().abort(&trial_id, &reason)?;
+                    self.store().abort(&trial_id, &reason)?;
                     CatalogStatus::Aborted
                 }
             };
             if status != CatalogStatus::Completed {
-                let n = failures.fetch_add(1, Ordering::Relaxed) + 1;
-                bar.set_message(format!("{n} failures"));
+                let n = self.failures.fetch_add(1, Ordering::Relaxed) + 1;
+                self.bar.set_message(format!("{n} failures"));
             }
-            bar.inc(1);
-            if bar.is_hidden() {
-                eprintln!("batch {batch_id}: trial {trial_id} {}", status.name());
+            self.bar.inc(1);
+            if self.bar.is_hidden() {
+                eprintln!(
+                    "batch {}: trial {trial_id} {}",
+                    self.batch_id,
+                    status.name()
+                );
             }
         }
         Ok(())
-    };
-    let results: Vec<Result<(), BatchError>> = std::thread::scope(|s| {
-        let handles: Vec<_> = (0..jobs).map(|_| s.spawn(worker)).collect();
-        handles
-            .into_iter()
-            .map(|h| h.join().unwrap_or(Err(BatchError::WorkerPanicked)))
-            .collect()
-    });
-    bar.finish_and_clear();
-    for r in results {
-        r?;
     }
-    let store = store
-        .into_inner()
-        .unwrap_or_else(std::sync::PoisonError::into_inner);
-    Ok((store.status(batch_id)?, interrupted))
+
+    /// One claimed trial, checked again (the rules may have changed since it was queued).
+    fn fly(&self, trial_id: &str, config: &TrialConfig) -> Result<TrialOutcome, Abort> {
+        let spec = config.check().map_err(|e| {
+            let message = format!("configuration no longer valid: {e}");
+            Abort::new(AbortCode::Config, message)
+        })?;
+        // Real-time trials (serial, TCP, Betaflight boards) under SCHED_FIFO, as
+        // `rig-server trial` and the server fly them.
+        let _realtime = (spec.timing == rig_core::config::Timing::RealTime)
+            .then(rig_host::pacing::realtime_while);
+        let board_opts = &self.opts.board_opts;
+        rig_host::trial::run(&spec, trial_id, self.mcap_dir, board_opts, self.ctl, None)
+            .map_err(|e| Abort::new(AbortCode::Archive, format!("{e:#}")))
+    }
 }
