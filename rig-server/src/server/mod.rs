@@ -432,17 +432,8 @@ pub fn app(state: AppState) -> Router {
         .with_state(state)
 }
 
-/// How long HTTP clients get to finish after a stop signal, once the trial is told to stop.
-const DRAIN: std::time::Duration = std::time::Duration::from_secs(3);
-
-/// Run the server until Ctrl-C / SIGTERM. Prints `LISTENING http://ADDR` on stdout once bound.
-///
-/// On the first signal the running trial is told to stop before anything else (the engine
-/// disarms the board at its next period), then HTTP clients get [`DRAIN`] to finish; a second
-/// signal exits at once.
-pub fn serve(args: ServeArgs) -> anyhow::Result<()> {
-    use std::future::IntoFuture;
-    check_bind(&args.bind, args.token.as_deref())?;
+/// The server's configuration from its command line, each choice said on standard error.
+fn server_config(args: &ServeArgs) -> ServerConfig {
     let data_dir = args.data_dir.clone().unwrap_or_else(default_data_dir);
     eprintln!("data directory: {}", data_dir.display());
     let mut board_opts = BoardOptions::default();
@@ -467,7 +458,7 @@ pub fn serve(args: ServeArgs) -> anyhow::Result<()> {
             "watching {w} while no trial runs (GET /api/board → watch); clients may fly it too"
         );
     }
-    let state = AppState::start(ServerConfig {
+    ServerConfig {
         token: args.token.clone(),
         board_opts,
         allowed_boards,
@@ -479,7 +470,21 @@ pub fn serve(args: ServeArgs) -> anyhow::Result<()> {
             hz: args.foxglove_hz,
         }),
         ..ServerConfig::new(data_dir)
-    })?;
+    }
+}
+
+/// How long HTTP clients get to finish after a stop signal, once the trial is told to stop.
+const DRAIN: std::time::Duration = std::time::Duration::from_secs(3);
+
+/// Run the server until Ctrl-C / SIGTERM. Prints `LISTENING http://ADDR` on stdout once bound.
+///
+/// On the first signal the running trial is told to stop before anything else (the engine
+/// disarms the board at its next period), then HTTP clients get [`DRAIN`] to finish; a second
+/// signal exits at once.
+pub fn serve(args: ServeArgs) -> anyhow::Result<()> {
+    use std::future::IntoFuture;
+    check_bind(&args.bind, args.token.as_deref())?;
+    let state = AppState::start(server_config(&args))?;
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         // HTTP work (a series read back from an archive, a report) yields to the trial and to
