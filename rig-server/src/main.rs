@@ -356,42 +356,7 @@ fn batch(args: BatchArgs) -> anyhow::Result<ExitCode> {
         .clone()
         .unwrap_or_else(rig_server::server::default_data_dir);
     let mut store = BatchStore::open(&data_dir)?;
-    let plan = args
-        .plan
-        .as_deref()
-        .map(|p| load_plan(p, args.seeds))
-        .transpose()?
-        .map(|mut plan| -> anyhow::Result<Plan> {
-            if let Some(v) = &args.vehicle {
-                plan.base.vehicle = Some(read_vehicle(v)?);
-                plan.expand()?;
-            }
-            Ok(plan)
-        })
-        .transpose()?;
-    let batch_id = match (&args.resume, &plan) {
-        (Some(id), plan) => {
-            let stored = store.plan(id)?;
-            if let Some(p) = plan
-                && p.resolved() != stored
-            {
-                anyhow::bail!(
-                    "batch {id} was created from a different plan; omit PLAN to resume it"
-                );
-            }
-            id.clone()
-        }
-        (None, Some(plan)) => match (args.fresh, store.unfinished_with_plan(plan)?) {
-            (false, Some(id)) => {
-                eprintln!(
-                    "resuming unfinished batch {id} with the same plan (--fresh starts a new one)"
-                );
-                id
-            }
-            _ => store.create(plan)?,
-        },
-        (None, None) => anyhow::bail!("give a plan (a TOML file or `paper`) or --resume BATCH_ID"),
-    };
+    let batch_id = batch_to_fly(&args, &mut store)?;
     eprintln!(
         "batch {batch_id}: data in {}; resume with `rig-server batch --resume {batch_id} --data-dir {}`",
         data_dir.display(),
@@ -457,6 +422,47 @@ fn batch(args: BatchArgs) -> anyhow::Result<ExitCode> {
         ExitCode::from(3)
     } else {
         ExitCode::SUCCESS
+    })
+}
+
+/// The batch to fly: the one named by `--resume` (whose plan PLAN, if given, must be), an
+/// unfinished one with the same plan (unless `--fresh`), or a new one.
+fn batch_to_fly(args: &BatchArgs, store: &mut BatchStore) -> anyhow::Result<String> {
+    let plan = args
+        .plan
+        .as_deref()
+        .map(|p| load_plan(p, args.seeds))
+        .transpose()?
+        .map(|mut plan| -> anyhow::Result<Plan> {
+            if let Some(v) = &args.vehicle {
+                plan.base.vehicle = Some(read_vehicle(v)?);
+                plan.expand()?;
+            }
+            Ok(plan)
+        })
+        .transpose()?;
+    Ok(match (&args.resume, &plan) {
+        (Some(id), plan) => {
+            let stored = store.plan(id)?;
+            if let Some(p) = plan
+                && p.resolved() != stored
+            {
+                anyhow::bail!(
+                    "batch {id} was created from a different plan; omit PLAN to resume it"
+                );
+            }
+            id.clone()
+        }
+        (None, Some(plan)) => match (args.fresh, store.unfinished_with_plan(plan)?) {
+            (false, Some(id)) => {
+                eprintln!(
+                    "resuming unfinished batch {id} with the same plan (--fresh starts a new one)"
+                );
+                id
+            }
+            _ => store.create(plan)?,
+        },
+        (None, None) => anyhow::bail!("give a plan (a TOML file or `paper`) or --resume BATCH_ID"),
     })
 }
 
