@@ -11,6 +11,7 @@ use serde::Serialize;
 
 use rig_catalog::catalog::{CatalogStatus, TrialRow};
 use rig_core::abort::{Abort, AbortCode, panic_message};
+use rig_core::config::TrialSpec;
 use rig_core::engine::{LiveSample, TrialControl, TrialReport};
 
 use super::state::{LinkState, Running, Shared, lock};
@@ -176,35 +177,37 @@ fn take_next(shared: &Shared) -> Option<(TrialRow, Arc<TrialControl>)> {
     Some((row, ctl))
 }
 
+/// A queued trial checked again before it flies: its configuration under today's rules, its
+/// board still allowed, room on the disk for its archive.
+fn admit(shared: &Shared, row: &TrialRow) -> Result<TrialSpec, Abort> {
+    // Only possible if the rules changed since it was queued (a resumed queue).
+    let spec = row.config.check().map_err(|e| {
+        let message = format!("configuration no longer valid: {e}");
+        Abort::new(AbortCode::Config, message)
+    })?;
+    if !shared.allowed_boards.allows(&spec.board) {
+        let message = format!(
+            "board {} is not allowed on this rig any more (rig-server serve --allow-board)",
+            spec.board
+        );
+        return Err(Abort::new(AbortCode::BoardOpen, message));
+    }
+    shared
+        .limits
+        .check_disk(&spec, &shared.mcap_dir)
+        .map_err(|e| Abort::new(AbortCode::Resources, e))?;
+    Ok(spec)
+}
+
 fn fly(shared: &Shared, row: &TrialRow, ctl: &TrialControl) {
     let id = row.id.as_str();
-    let spec = match row.config.check() {
-        Ok(s) => s,
-        Err(e) => {
-            // Only possible if the rules changed since it was queued (a resumed queue).
-            let a = Abort::new(
-                AbortCode::Config,
-                format!("configuration no longer valid: {e}"),
-            );
+    let spec = match admit(shared, row) {
+        Ok(spec) => spec,
+        Err(a) => {
             finish_failed(shared, id, &a);
             return;
         }
     };
-    if !shared.allowed_boards.allows(&spec.board) {
-        let a = Abort::new(
-            AbortCode::BoardOpen,
-            format!(
-                "board {} is not allowed on this rig any more (rig-server serve --allow-board)",
-                spec.board
-            ),
-        );
-        finish_failed(shared, id, &a);
-        return;
-    }
-    if let Err(e) = shared.limits.check_disk(&spec, &shared.mcap_dir) {
-        finish_failed(shared, id, &Abort::new(AbortCode::Resources, e));
-        return;
-    }
     shared.broadcast(&LiveMessage::Started {
         trial_id: id,
         board: &row.board,
