@@ -178,6 +178,20 @@ fn stand(a: StandArgs) -> anyhow::Result<ExitCode> {
         );
     }
     std::fs::write(&a.out, &text).with_context(|| format!("writing {}", a.out.display()))?;
+    say_fits(&cal);
+    eprintln!("profile: {}", a.out.display());
+    if let Some(dir) = &a.report {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        let path = dir.join("calibration.html");
+        std::fs::write(&path, report::html(&cal))
+            .with_context(|| format!("writing {}", path.display()))?;
+        eprintln!("report: {}", path.display());
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// The fitted coefficients with their uncertainty, and the fit's notes, on standard error.
+fn say_fits(cal: &hilrig_calibrate::Calibration) {
     let e = |x: &hilrig_calibrate::fit::Estimate| {
         format!(
             "{:.4e} ± {:.1e} (95 % [{:.4e}, {:.4e}])",
@@ -201,15 +215,6 @@ fn stand(a: StandArgs) -> anyhow::Result<ExitCode> {
     for n in &cal.notes {
         eprintln!("note: {n}");
     }
-    eprintln!("profile: {}", a.out.display());
-    if let Some(dir) = &a.report {
-        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-        let path = dir.join("calibration.html");
-        std::fs::write(&path, report::html(&cal))
-            .with_context(|| format!("writing {}", path.display()))?;
-        eprintln!("report: {}", path.display());
-    }
-    Ok(ExitCode::SUCCESS)
 }
 
 fn bifilar(a: BifilarArgs) -> anyhow::Result<ExitCode> {
