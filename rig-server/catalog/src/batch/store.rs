@@ -373,19 +373,7 @@ impl BatchStore {
 
     /// Every attempt of a batch, in slot then attempt order.
     pub fn trials(&self, batch_id: &str) -> Result<Vec<BatchTrial>, BatchError> {
-        type Raw = (
-            String,
-            u32,
-            u32,
-            String,
-            String,
-            i64,
-            u32,
-            Option<String>,
-            Option<String>,
-            Option<String>,
-        );
-        let raw: Vec<(Raw, Option<i64>, Option<i64>)> = {
+        let rows: Vec<AttemptRow> = {
             let mut st = self
                 .conn
                 .prepare(
@@ -397,70 +385,11 @@ impl BatchStore {
                      WHERE a.batch_id = ?1 ORDER BY a.slot, a.attempt",
                 )
                 .map_err(|e| self.sql(e))?;
-            st.query_map(params![batch_id], |r| {
-                Ok((
-                    (
-                        r.get(0)?,
-                        r.get(1)?,
-                        r.get(2)?,
-                        r.get(3)?,
-                        r.get(4)?,
-                        r.get(5)?,
-                        r.get(6)?,
-                        r.get(7)?,
-                        r.get(8)?,
-                        r.get(9)?,
-                    ),
-                    r.get(10)?,
-                    r.get(11)?,
-                ))
-            })
-            .and_then(Iterator::collect)
-            .map_err(|e| self.sql(e))?
+            st.query_map(params![batch_id], AttemptRow::read)
+                .and_then(Iterator::collect)
+                .map_err(|e| self.sql(e))?
         };
-        raw.into_iter()
-            .map(
-                |(
-                    (
-                        trial_id,
-                        slot,
-                        attempt,
-                        controller,
-                        scenario,
-                        seed,
-                        repeat,
-                        status,
-                        abort_reason,
-                        report,
-                    ),
-                    started_ms,
-                    finished_ms,
-                )| {
-                    let report = match report {
-                        Some(j) => Some(serde_json::from_str(&j).map_err(|e| {
-                            BatchError::Json(format!("report of trial {trial_id}: {e}"))
-                        })?),
-                        None => None,
-                    };
-                    Ok(BatchTrial {
-                        status: status
-                            .as_deref()
-                            .map(|s| CatalogStatus::from_name(s).unwrap_or(CatalogStatus::Aborted)),
-                        trial_id,
-                        slot,
-                        attempt,
-                        controller,
-                        scenario,
-                        seed: seed as u64,
-                        repeat,
-                        abort_reason,
-                        report,
-                        started_ms,
-                        finished_ms,
-                    })
-                },
-            )
-            .collect()
+        rows.into_iter().map(AttemptRow::parse).collect()
     }
 
     /// Ids of every batch, newest first.
@@ -513,6 +442,67 @@ pub fn new_batch_id() -> String {
         .unwrap_or_default();
     let rand: u32 = rand::random();
     format!("b{}-{:08x}", now.as_secs(), rand)
+}
+
+/// One attempt as the query reads it, before its report is parsed.
+struct AttemptRow {
+    trial_id: String,
+    slot: u32,
+    attempt: u32,
+    controller: String,
+    scenario: String,
+    seed: i64,
+    repeat: u32,
+    status: Option<String>,
+    abort_reason: Option<String>,
+    report_json: Option<String>,
+    started_ms: Option<i64>,
+    finished_ms: Option<i64>,
+}
+
+impl AttemptRow {
+    fn read(r: &rusqlite::Row<'_>) -> rusqlite::Result<Self> {
+        Ok(Self {
+            trial_id: r.get(0)?,
+            slot: r.get(1)?,
+            attempt: r.get(2)?,
+            controller: r.get(3)?,
+            scenario: r.get(4)?,
+            seed: r.get(5)?,
+            repeat: r.get(6)?,
+            status: r.get(7)?,
+            abort_reason: r.get(8)?,
+            report_json: r.get(9)?,
+            started_ms: r.get(10)?,
+            finished_ms: r.get(11)?,
+        })
+    }
+
+    fn parse(self) -> Result<BatchTrial, BatchError> {
+        let report = match &self.report_json {
+            Some(j) => Some(serde_json::from_str(j).map_err(|e| {
+                BatchError::Json(format!("report of trial {}: {e}", self.trial_id))
+            })?),
+            None => None,
+        };
+        Ok(BatchTrial {
+            status: self
+                .status
+                .as_deref()
+                .map(|s| CatalogStatus::from_name(s).unwrap_or(CatalogStatus::Aborted)),
+            trial_id: self.trial_id,
+            slot: self.slot,
+            attempt: self.attempt,
+            controller: self.controller,
+            scenario: self.scenario,
+            seed: self.seed as u64,
+            repeat: self.repeat,
+            abort_reason: self.abort_reason,
+            report,
+            started_ms: self.started_ms,
+            finished_ms: self.finished_ms,
+        })
+    }
 }
 
 #[cfg(test)]
