@@ -151,50 +151,56 @@ fn box_plot(report: &BatchReport, scenario: &str, mi: usize, m: &Metric) -> Stri
         if v.is_empty() {
             continue;
         }
-        let (q1, q2, q3) = (quantile(v, 0.25), quantile(v, 0.5), quantile(v, 0.75));
-        let iqr = q3 - q1;
-        let w_lo = v
-            .iter()
-            .copied()
-            .find(|x| *x >= q1 - 1.5 * iqr)
-            .unwrap_or(q1);
-        let w_hi = v
-            .iter()
-            .rev()
-            .copied()
-            .find(|x| *x <= q3 + 1.5 * iqr)
-            .unwrap_or(q3);
         let half = col_w * 0.28;
-        let _ = write!(
-            s,
-            "<line x1='{cx:.1}' x2='{cx:.1}' y1='{:.1}' y2='{:.1}' stroke='{colour}'/>\
-             <rect x='{:.1}' y='{:.1}' width='{:.1}' height='{:.1}' fill='{colour}' fill-opacity='0.15' stroke='{colour}'/>\
-             <line x1='{:.1}' x2='{:.1}' y1='{:.1}' y2='{:.1}' stroke='{colour}' stroke-width='2'/>",
-            y(w_lo),
-            y(w_hi),
-            cx - half,
-            y(q3),
-            2.0 * half,
-            (y(q1) - y(q3)).max(0.5),
-            cx - half,
-            cx + half,
-            y(q2),
-            y(q2),
-        );
-        for (i, x) in v.iter().enumerate() {
-            // Deterministic spread so equal values stay visible.
-            let dx = ((i * 37) % 11) as f64 / 10.0 - 0.5;
-            let _ = write!(
-                s,
-                "<circle cx='{:.1}' cy='{:.1}' r='2.2' fill='{colour}' fill-opacity='0.6'><title>{}</title></circle>",
-                cx + dx * half * 0.8,
-                y(*x),
-                esc(&num(*x))
-            );
-        }
+        draw_box(&mut s, v, cx, half, colour, &y);
     }
     s.push_str("</svg>");
     s
+}
+
+/// One controller's box (quartiles, whiskers at 1.5·IQR, the median) and every trial as a dot,
+/// at `cx`, half a box `half` wide; `y` maps a value to the plot.
+fn draw_box(s: &mut String, v: &[f64], cx: f64, half: f64, colour: &str, y: &dyn Fn(f64) -> f64) {
+    let (q1, q2, q3) = (quantile(v, 0.25), quantile(v, 0.5), quantile(v, 0.75));
+    let iqr = q3 - q1;
+    let w_lo = v
+        .iter()
+        .copied()
+        .find(|x| *x >= q1 - 1.5 * iqr)
+        .unwrap_or(q1);
+    let w_hi = v
+        .iter()
+        .rev()
+        .copied()
+        .find(|x| *x <= q3 + 1.5 * iqr)
+        .unwrap_or(q3);
+    let _ = write!(
+        s,
+        "<line x1='{cx:.1}' x2='{cx:.1}' y1='{:.1}' y2='{:.1}' stroke='{colour}'/>\
+         <rect x='{:.1}' y='{:.1}' width='{:.1}' height='{:.1}' fill='{colour}' fill-opacity='0.15' stroke='{colour}'/>\
+         <line x1='{:.1}' x2='{:.1}' y1='{:.1}' y2='{:.1}' stroke='{colour}' stroke-width='2'/>",
+        y(w_lo),
+        y(w_hi),
+        cx - half,
+        y(q3),
+        2.0 * half,
+        (y(q1) - y(q3)).max(0.5),
+        cx - half,
+        cx + half,
+        y(q2),
+        y(q2),
+    );
+    for (i, x) in v.iter().enumerate() {
+        // Deterministic spread so equal values stay visible.
+        let dx = ((i * 37) % 11) as f64 / 10.0 - 0.5;
+        let _ = write!(
+            s,
+            "<circle cx='{:.1}' cy='{:.1}' r='2.2' fill='{colour}' fill-opacity='0.6'><title>{}</title></circle>",
+            cx + dx * half * 0.8,
+            y(*x),
+            esc(&num(*x))
+        );
+    }
 }
 
 fn group<'a>(report: &'a BatchReport, scenario: &str, controller: &str) -> Option<&'a Group> {
