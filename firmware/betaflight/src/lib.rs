@@ -13,6 +13,7 @@ pub mod fdm;
 pub mod msp;
 pub mod sched;
 pub mod sitl;
+pub mod timing;
 
 use std::io;
 use std::os::fd::AsFd;
