@@ -1,6 +1,6 @@
 // A trial's archive opens in Foxglove with the shipped layout. The rig records a trial; the
 // file and docs/foxglove/hilrig.json are served to Foxglove Studio 1.48.0 (the web app inside
-// the npm package @foxglove/studio-base, its last open-source release), which opens the file by
+// the npm package @foxglove/studio-base, the newest version there), which opens the file by
 // URL, as its remote-file source does, in headless Chromium. The file must load with no problem
 // reported, every channel must show the number of messages the trial wrote, and playing to
 // 3.4 s gives the picture docs/foxglove.md shows.
