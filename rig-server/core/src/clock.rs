@@ -20,27 +20,23 @@ pub struct WallClock;
 /// on a loaded VM, spinning does not.
 const SPIN: Duration = Duration::from_micros(300);
 
-/// Return at `due` (or at once if it passed): sleep, then spin the last [`SPIN`].
-pub fn wait_until(due: Instant) {
-    let now = Instant::now();
-    if due <= now {
-        return;
-    }
-    let left = due - now;
-    if left > SPIN {
-        std::thread::sleep(left - SPIN);
-    }
-    while Instant::now() < due {
-        std::hint::spin_loop();
-    }
-}
-
 impl Clock for WallClock {
     fn now(&self) -> Instant {
         Instant::now()
     }
+    /// Sleep, then spin the last [`SPIN`].
     fn wait_until(&self, due: Instant) {
-        wait_until(due);
+        let now = Instant::now();
+        if due <= now {
+            return;
+        }
+        let left = due - now;
+        if left > SPIN {
+            std::thread::sleep(left - SPIN);
+        }
+        while Instant::now() < due {
+            std::hint::spin_loop();
+        }
     }
 }
 

@@ -13,8 +13,6 @@ pub fn realtime_flying() -> bool {
     REALTIME_FLYING.load(Ordering::SeqCst) > 0
 }
 
-pub use rig_core::clock::wait_until;
-
 /// Set the calling thread's nice value (a process's only thread: the process's). Raising it
 /// needs no privilege; a refusal leaves it as it was.
 pub fn set_nice(nice: i32) {

@@ -41,11 +41,11 @@ pub(super) struct Flight<'c> {
     realtime: bool,
     truth_mode: bool,
     ideal_actuators: bool,
-    pub(super) plant: Plant,
+    plant: Plant,
     faults: FaultInjector,
-    pub(super) metrics: MetricsAccumulator,
+    metrics: MetricsAccumulator,
     /// The same metrics on the board's own estimate, as a flight log records it.
-    pub(super) metrics_est: MetricsAccumulator,
+    metrics_est: MetricsAccumulator,
     input: ActuatorInput,
     consecutive_misses: u32,
     last_reply: Instant,
@@ -99,10 +99,8 @@ pub(super) fn fly(trial: &mut Trial<'_>, session: &mut Session<'_>, plant: Plant
     if arm(trial, session).is_err() {
         return;
     }
-    let mut flight = Flight::new(trial, plant);
     trial.started = trial.clock.now();
-    flight.t0 = trial.started;
-    flight.last_reply = trial.started;
+    let mut flight = Flight::new(trial, plant);
     for k in 0..trial.spec.periods() {
         if flight.period(trial, session, k).is_err() {
             break;
@@ -146,6 +144,7 @@ fn arm(trial: &mut Trial<'_>, session: &mut Session<'_>) -> Result<(), Halt> {
 }
 
 impl<'c> Flight<'c> {
+    /// The flight of `trial`, its period 0 going out at `trial.started`.
     fn new(trial: &Trial<'c>, plant: Plant) -> Self {
         let spec = trial.spec;
         let input = if spec.ideal_actuators {
@@ -153,7 +152,6 @@ impl<'c> Flight<'c> {
         } else {
             ActuatorInput::Pwm([plant.hover_pwm_pct(); 4])
         };
-        let now = trial.clock.now();
         Self {
             clock: trial.clock,
             dt: spec.dt_secs(),
@@ -166,11 +164,11 @@ impl<'c> Flight<'c> {
             metrics_est: MetricsAccumulator::new(spec.scenario.onset_secs),
             input,
             consecutive_misses: 0,
-            last_reply: now,
+            last_reply: trial.started,
             next_live: 0.0,
             last_rtt: None,
             buf: [0u8; MAX_WIRE],
-            t0: now,
+            t0: trial.started,
         }
     }
 
@@ -204,12 +202,7 @@ impl<'c> Flight<'c> {
 
     /// Step 1: the operator's emergency stop goes straight to the board, ahead of anything
     /// else; a stop (or the rig shutting down) ends the trial.
-    fn halt(
-        &mut self,
-        trial: &mut Trial<'_>,
-        session: &mut Session<'_>,
-        t: f64,
-    ) -> Result<(), Halt> {
+    fn halt(&self, trial: &mut Trial<'_>, session: &mut Session<'_>, t: f64) -> Result<(), Halt> {
         if estop_latched(trial.ctl) {
             let _ = session.command(Command::EmergencyStop, ACK_TIMEOUT);
             trial.event(t, "estop", "emergency stop from the operator");
