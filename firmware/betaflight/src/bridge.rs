@@ -533,15 +533,11 @@ impl Bridge {
             }
         }
         if self.armed && !self.estop {
-            let us = |d: Duration| d.as_secs_f64() as f32 * 1e6;
             match (behind, fresh, late) {
-                (true, ..) => self.timing.stale += 1,
-                (false, Some(_), _) => {
-                    self.timing.fresh += 1;
-                    self.timing.fdm_to_motor_us.push(us(fdm_at.elapsed()));
-                }
-                (false, None, Some(_)) => self.timing.late += 1,
-                (false, None, None) => self.timing.none += 1,
+                (true, ..) => self.timing.stale(),
+                (false, Some(_), _) => self.timing.fresh(fdm_at.elapsed()),
+                (false, None, Some(_)) => self.timing.late(),
+                (false, None, None) => self.timing.unanswered(),
             }
         }
         let motors = if self.estop || self.sitl.is_none() {
@@ -585,8 +581,7 @@ impl Bridge {
             cycles: 0,
         }))?;
         if self.armed {
-            let us = now.elapsed().as_secs_f64() as f32 * 1e6;
-            self.timing.turnaround_us.push(us);
+            self.timing.answered(now.elapsed());
         }
         Ok(())
     }
