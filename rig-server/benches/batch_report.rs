@@ -75,6 +75,7 @@ fn trials(plan: &Plan) -> Vec<BatchTrial> {
                 report: Some(r),
                 started_ms: Some(0),
                 finished_ms: Some(1),
+                worker: None,
             }
         })
         .collect()

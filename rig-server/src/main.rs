@@ -3,6 +3,7 @@
 #![forbid(unsafe_code)]
 
 mod calibrate_cmd;
+mod fleet_cmd;
 mod tools;
 mod trial_args;
 
@@ -39,6 +40,8 @@ enum Cmd {
     Calibrate(calibrate_cmd::CalibrateCmd),
     /// Write the report (HTML, JSON, CSV) of a batch in the catalog.
     Report(ReportArgs),
+    /// Fly trials queued in a fleet's catalog (PostgreSQL), as one of a lab's rigs.
+    Worker(fleet_cmd::WorkerArgs),
     /// Draw Fig. 8-style panels from trial archives (one, or several overlaid).
     Figure(tools::FigureArgs),
     /// Flash an image to a physical board through a debug probe.
@@ -133,6 +136,13 @@ struct BatchArgs {
     /// The QEMU image (default: the one `cargo xtask firmware` builds).
     #[arg(long, env = "HILRIG_QEMU_ELF")]
     qemu_elf: Option<PathBuf>,
+    /// Queue the batch for the fleet's workers instead of flying it here, follow it, and write
+    /// the report (docs/fleet.md).
+    #[arg(long, conflicts_with_all = ["resume", "fresh", "jobs", "qemu_elf"])]
+    on_fleet: bool,
+    /// The fleet's catalog, postgres://USER@HOST:PORT/DATABASE (default: HILRIG_CATALOG).
+    #[arg(long, value_name = "URL", requires = "on_fleet")]
+    catalog: Option<String>,
 }
 
 #[derive(Args)]
@@ -169,6 +179,9 @@ struct ReportArgs {
     /// Directory for report.html, report.json and report.csv.
     #[arg(long)]
     out: PathBuf,
+    /// Read the batch from a fleet's catalog (postgres://…) instead of the data directory's.
+    #[arg(long, value_name = "URL")]
+    catalog: Option<String>,
 }
 
 /// A vehicle profile file; its name defaults to the file's stem.
@@ -211,6 +224,7 @@ fn main() -> ExitCode {
         Some(Cmd::Trial(args)) => trial(*args),
         Some(Cmd::Batch(args)) => batch(args),
         Some(Cmd::Report(args)) => report(args),
+        Some(Cmd::Worker(args)) => fleet_cmd::worker(args),
         Some(Cmd::Figure(args)) => tools::figure(args),
         Some(Cmd::Flash(args)) => tools::flash(args),
         Some(Cmd::Probes(args)) => tools::probes(args),
@@ -255,7 +269,7 @@ fn default_job() -> anyhow::Result<ExitCode> {
         .map(|()| ExitCode::SUCCESS)
 }
 
-fn stop_on_ctrl_c(ctl: &Arc<TrialControl>) {
+pub(crate) fn stop_on_ctrl_c(ctl: &Arc<TrialControl>) {
     let ctl = Arc::clone(ctl);
     let _ = ctrlc::set_handler(move || {
         eprintln!("stopping: disarming the board");
@@ -355,6 +369,13 @@ fn batch(args: BatchArgs) -> anyhow::Result<ExitCode> {
         .data_dir
         .clone()
         .unwrap_or_else(rig_server::server::default_data_dir);
+    if args.on_fleet {
+        let url = fleet_cmd::catalog_url(args.catalog.as_deref())?;
+        let Some(plan) = plan_of(&args)? else {
+            anyhow::bail!("--on-fleet: give a plan (a TOML file or `paper`)");
+        };
+        return fleet_cmd::batch(&plan, &url, args.out.clone(), data_dir, args.quiet);
+    }
     let mut store = BatchStore::open(&data_dir)?;
     let batch_id = batch_to_fly(&args, &mut store)?;
     eprintln!(
@@ -428,19 +449,7 @@ fn batch(args: BatchArgs) -> anyhow::Result<ExitCode> {
 /// The batch to fly: the one named by `--resume` (whose plan PLAN, if given, must be), an
 /// unfinished one with the same plan (unless `--fresh`), or a new one.
 fn batch_to_fly(args: &BatchArgs, store: &mut BatchStore) -> anyhow::Result<String> {
-    let plan = args
-        .plan
-        .as_deref()
-        .map(|p| load_plan(p, args.seeds))
-        .transpose()?
-        .map(|mut plan| -> anyhow::Result<Plan> {
-            if let Some(v) = &args.vehicle {
-                plan.base.vehicle = Some(read_vehicle(v)?);
-                plan.expand()?;
-            }
-            Ok(plan)
-        })
-        .transpose()?;
+    let plan = plan_of(args)?;
     Ok(match (&args.resume, &plan) {
         (Some(id), plan) => {
             let stored = store.plan(id)?;
@@ -464,6 +473,22 @@ fn batch_to_fly(args: &BatchArgs, store: &mut BatchStore) -> anyhow::Result<Stri
         },
         (None, None) => anyhow::bail!("give a plan (a TOML file or `paper`) or --resume BATCH_ID"),
     })
+}
+
+/// The plan named on the command line, with its seeds and vehicle as the flags give them.
+fn plan_of(args: &BatchArgs) -> anyhow::Result<Option<Plan>> {
+    args.plan
+        .as_deref()
+        .map(|p| load_plan(p, args.seeds))
+        .transpose()?
+        .map(|mut plan| -> anyhow::Result<Plan> {
+            if let Some(v) = &args.vehicle {
+                plan.base.vehicle = Some(read_vehicle(v)?);
+                plan.expand()?;
+            }
+            Ok(plan)
+        })
+        .transpose()
 }
 
 fn estop(args: EstopArgs) -> anyhow::Result<ExitCode> {
@@ -525,6 +550,9 @@ fn estop(args: EstopArgs) -> anyhow::Result<ExitCode> {
 }
 
 fn report(args: ReportArgs) -> anyhow::Result<ExitCode> {
+    if let Some(url) = &args.catalog {
+        return fleet_cmd::report(url, &args.batch_id, &args.out);
+    }
     let data_dir = args
         .data_dir
         .clone()

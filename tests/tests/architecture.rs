@@ -26,21 +26,29 @@ const LAYERS: &[(&str, u8)] = &[
     ("rig-host", 4),
     ("controller-template", 4),
     ("rig-catalog", 5),
-    ("rig-server", 6),
-    ("hilrig-tests", 7),
+    ("rig-fleet", 6),
+    ("rig-server", 7),
+    ("hilrig-tests", 8),
 ];
 
 /// External crates only these workspace crates may depend on directly.
 const ONLY: &[(&str, &[&str])] = &[
     ("probe-rs", &["rig-flash"]),
     ("rusqlite", &["rig-catalog"]),
+    ("postgres", &["rig-fleet"]),
     ("axum", &["rig-server"]),
     ("tokio", &["rig-server"]),
     ("foxglove", &["hilrig-archive", "rig-server"]),
 ];
 
 /// Library crates of the rig, which return typed errors (thiserror); `anyhow` is for binaries.
-const TYPED_ERRORS: &[&str] = &["rig-core", "rig-host", "rig-catalog", "rig-flash"];
+const TYPED_ERRORS: &[&str] = &[
+    "rig-core",
+    "rig-host",
+    "rig-catalog",
+    "rig-fleet",
+    "rig-flash",
+];
 
 /// What the I/O-free trial core must not depend on (devices, processes, sockets, async).
 const CORE_FORBIDS: &[&str] = &[
@@ -51,6 +59,7 @@ const CORE_FORBIDS: &[&str] = &[
     "tokio",
     "axum",
     "rusqlite",
+    "postgres",
     "probe-rs",
     "tempfile",
 ];

@@ -40,11 +40,14 @@ pub enum AbortCode {
     Interrupted,
     /// The trial's thread panicked; the board was told to disarm.
     Panic,
+    /// A fleet worker stopped renewing its claim on the trial (killed, powered off, cut off
+    /// from the catalog); the trial is flown again by another.
+    LeaseLost,
 }
 
 impl AbortCode {
     /// Every code.
-    pub const ALL: [AbortCode; 16] = [
+    pub const ALL: [AbortCode; 17] = [
         Self::EmergencyStop,
         Self::OperatorStop,
         Self::Shutdown,
@@ -61,6 +64,7 @@ impl AbortCode {
         Self::Config,
         Self::Interrupted,
         Self::Panic,
+        Self::LeaseLost,
     ];
 
     /// The stable name (the catalog's column value and the API's).
@@ -82,6 +86,7 @@ impl AbortCode {
             Self::Config => "config",
             Self::Interrupted => "interrupted",
             Self::Panic => "panic",
+            Self::LeaseLost => "lease_lost",
         }
     }
 

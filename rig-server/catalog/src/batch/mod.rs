@@ -180,12 +180,19 @@ pub fn write_report(
 ) -> Result<BatchReport, BatchError> {
     std::fs::create_dir_all(out_dir).map_err(|e| BatchError::io(out_dir, e))?;
     let report = build_report(store, batch_id, out_dir)?;
-    let json =
-        serde_json::to_string_pretty(&report).map_err(|e| BatchError::Json(e.to_string()))?;
+    write_files(&report, out_dir)?;
+    Ok(report)
+}
+
+/// Write `report.html`, `report.json` and `report.csv` of a built report into `out_dir`, each
+/// whole or not at all.
+pub fn write_files(report: &BatchReport, out_dir: &Path) -> Result<(), BatchError> {
+    std::fs::create_dir_all(out_dir).map_err(|e| BatchError::io(out_dir, e))?;
+    let json = serde_json::to_string_pretty(report).map_err(|e| BatchError::Json(e.to_string()))?;
     for (name, text) in [
         ("report.json", json),
-        ("report.html", html::render(&report)),
-        ("report.csv", csv::render(&report)),
+        ("report.html", html::render(report)),
+        ("report.csv", csv::render(report)),
     ] {
         let path = out_dir.join(name);
         // Write then rename, so a dashboard serving the file never sees half of it.
@@ -193,7 +200,7 @@ pub fn write_report(
         std::fs::write(&tmp, text).map_err(|e| BatchError::io(&tmp, e))?;
         std::fs::rename(&tmp, &path).map_err(|e| BatchError::io(&path, e))?;
     }
-    Ok(report)
+    Ok(())
 }
 
 #[cfg(test)]

@@ -169,6 +169,9 @@ pub struct TrialEntry {
     pub mcap: Option<String>,
     /// The same file through the dashboard's API.
     pub mcap_api: String,
+    /// The fleet worker that flew it (absent on a single rig).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub worker: Option<String>,
 }
 
 /// A whole batch report (`report.json`).
@@ -422,6 +425,7 @@ fn trial_entry(t: &BatchTrial, mcap_href: &dyn Fn(&str) -> Option<String>) -> Tr
             .unwrap_or_default(),
         mcap: mcap_href(&t.trial_id),
         mcap_api: format!("/api/trials/{}/mcap", t.trial_id),
+        worker: t.worker.clone(),
     }
 }
 

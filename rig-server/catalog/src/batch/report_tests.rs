@@ -52,6 +52,7 @@ fn attempts() -> Vec<BatchTrial> {
                 report: Some(r.clone()),
                 started_ms: Some(0),
                 finished_ms: Some(1),
+                worker: None,
             };
             if c == "clf" && seed == 2 {
                 let mut aborted = t.clone();

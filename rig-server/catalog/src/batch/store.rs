@@ -81,6 +81,8 @@ pub struct BatchTrial {
     pub started_ms: Option<i64>,
     /// Finished, ms since the Unix epoch.
     pub finished_ms: Option<i64>,
+    /// The fleet worker that flew it (`None` on a single rig).
+    pub worker: Option<String>,
 }
 
 /// The catalog opened for batches.
@@ -501,6 +503,7 @@ impl AttemptRow {
             report,
             started_ms: self.started_ms,
             finished_ms: self.finished_ms,
+            worker: None,
         })
     }
 }

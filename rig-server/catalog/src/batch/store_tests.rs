@@ -33,6 +33,7 @@ fn attempt(slot: u32, attempt: u32, status: Option<CatalogStatus>) -> BatchTrial
         report: None,
         started_ms: Some(1_000),
         finished_ms: status.filter(|s| s.is_final()).map(|_| 2_000),
+        worker: None,
     }
 }
 

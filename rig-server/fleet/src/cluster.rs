@@ -1,0 +1,201 @@
+//! A throwaway PostgreSQL: `initdb` into a temporary directory, `pg_ctl start` on a free
+//! loopback port, `pg_ctl stop` when dropped. For the fleet's tests and for trying the fleet on
+//! one machine; never for a lab's data (it trusts every local connection and skips fsync).
+//!
+//! PostgreSQL refuses to run as root: as root the cluster's directory is given to `nobody` and
+//! every PostgreSQL program runs through `runuser -u nobody`.
+
+use std::os::unix::fs::MetadataExt;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use crate::FleetError;
+
+/// A running throwaway cluster.
+pub struct Cluster {
+    dir: tempfile::TempDir,
+    bin: PathBuf,
+    port: u16,
+    as_nobody: bool,
+}
+
+fn fail(what: impl Into<String>) -> FleetError {
+    FleetError::Cluster(what.into())
+}
+
+/// The directory of PostgreSQL's server programs: where `initdb` is on `PATH`, else the
+/// newest `/usr/lib/postgresql/*/bin` (Debian's layout, which keeps them off `PATH`).
+pub fn bin_dir() -> Option<PathBuf> {
+    let on_path = std::env::var_os("PATH").and_then(|p| {
+        std::env::split_paths(&p).find(|d| d.join("initdb").is_file() && d.join("pg_ctl").is_file())
+    });
+    on_path.or_else(|| {
+        let mut dirs: Vec<(u32, PathBuf)> = std::fs::read_dir("/usr/lib/postgresql")
+            .ok()?
+            .filter_map(|e| {
+                let e = e.ok()?;
+                let v: u32 = e.file_name().to_str()?.parse().ok()?;
+                let bin = e.path().join("bin");
+                bin.join("initdb").is_file().then_some((v, bin))
+            })
+            .collect();
+        dirs.sort();
+        dirs.pop().map(|(_, d)| d)
+    })
+}
+
+fn nobody_ids() -> Option<(u32, u32)> {
+    let passwd = std::fs::read_to_string("/etc/passwd").ok()?;
+    let line = passwd.lines().find(|l| l.starts_with("nobody:"))?;
+    let mut f = line.split(':').skip(2);
+    Some((f.next()?.parse().ok()?, f.next()?.parse().ok()?))
+}
+
+fn free_port() -> Result<u16, FleetError> {
+    let l = std::net::TcpListener::bind("127.0.0.1:0").map_err(|e| fail(format!("port: {e}")))?;
+    l.local_addr()
+        .map(|a| a.port())
+        .map_err(|e| fail(format!("port: {e}")))
+}
+
+impl Cluster {
+    /// `initdb` and start a cluster; its superuser is `hilrig`, trusted on loopback.
+    pub fn start() -> Result<Self, FleetError> {
+        let bin = bin_dir().ok_or_else(|| {
+            fail(
+                "no PostgreSQL server programs (initdb, pg_ctl) on PATH or under \
+                 /usr/lib/postgresql; install Debian's `postgresql` package (`cargo xtask \
+                 provision` does)",
+            )
+        })?;
+        let as_nobody = std::fs::metadata("/proc/self").is_ok_and(|m| m.uid() == 0);
+        let dir = tempfile::Builder::new()
+            .prefix("hilrig-pg-")
+            .tempdir()
+            .map_err(|e| fail(format!("temporary directory: {e}")))?;
+        if as_nobody {
+            let (uid, gid) = nobody_ids().ok_or_else(|| fail("no user `nobody` to run it as"))?;
+            std::os::unix::fs::chown(dir.path(), Some(uid), Some(gid))
+                .map_err(|e| fail(format!("giving {} to nobody: {e}", dir.path().display())))?;
+        }
+        let mut c = Self {
+            dir,
+            bin,
+            port: 0,
+            as_nobody,
+        };
+        let data = c.data();
+        c.pg("initdb", |cmd| {
+            cmd.arg("-D").arg(&data).args([
+                "-U",
+                "hilrig",
+                "--auth=trust",
+                "-E",
+                "UTF8",
+                "--no-sync",
+            ]);
+        })?;
+        let mut last = None;
+        for _ in 0..3 {
+            c.port = free_port()?;
+            match c.ctl("start") {
+                Ok(()) => return Ok(c),
+                Err(e) => last = Some(e),
+            }
+        }
+        Err(last.unwrap_or_else(|| fail("pg_ctl start failed")))
+    }
+
+    fn data(&self) -> PathBuf {
+        self.dir.path().join("data")
+    }
+
+    /// The server's log.
+    pub fn log(&self) -> PathBuf {
+        self.dir.path().join("postgres.log")
+    }
+
+    fn pg(&self, program: &str, args: impl FnOnce(&mut Command)) -> Result<(), FleetError> {
+        let path = self.bin.join(program);
+        let mut cmd = if self.as_nobody {
+            let mut c = Command::new("runuser");
+            c.args(["-u", "nobody", "--"]).arg(&path);
+            c
+        } else {
+            Command::new(&path)
+        };
+        args(&mut cmd);
+        let out = cmd
+            .current_dir(self.dir.path())
+            .output()
+            .map_err(|e| fail(format!("running {}: {e}", path.display())))?;
+        if !out.status.success() {
+            let log = std::fs::read_to_string(self.log()).unwrap_or_default();
+            return Err(fail(format!(
+                "{program} failed ({}): {}{}\n{}",
+                out.status,
+                String::from_utf8_lossy(&out.stdout),
+                String::from_utf8_lossy(&out.stderr),
+                tail(&log, 20)
+            )));
+        }
+        Ok(())
+    }
+
+    fn ctl(&self, action: &str) -> Result<(), FleetError> {
+        let data = self.data();
+        let log = self.log();
+        let options = format!(
+            "-p {} -k {} -c listen_addresses=127.0.0.1 -c fsync=off -c max_connections=200",
+            self.port,
+            self.dir.path().display()
+        );
+        self.pg("pg_ctl", |cmd| {
+            cmd.arg("-D")
+                .arg(&data)
+                .arg("-l")
+                .arg(&log)
+                .args(["-w", "-t", "60"]);
+            if action != "stop" {
+                cmd.arg("-o").arg(&options);
+            }
+            cmd.args(["-m", "fast", action]);
+        })
+    }
+
+    /// `postgres://hilrig@127.0.0.1:PORT/postgres`.
+    pub fn url(&self) -> String {
+        format!("postgres://hilrig@127.0.0.1:{}/postgres", self.port)
+    }
+
+    /// Stop the server (clients see their connections close).
+    pub fn stop(&self) -> Result<(), FleetError> {
+        self.ctl("stop")
+    }
+
+    /// Start it again on the same port, with the same data.
+    pub fn start_again(&self) -> Result<(), FleetError> {
+        self.ctl("start")
+    }
+
+    /// The cluster's directory.
+    pub fn dir(&self) -> &Path {
+        self.dir.path()
+    }
+}
+
+fn tail(text: &str, n: usize) -> String {
+    let lines: Vec<&str> = text.lines().collect();
+    lines[lines.len().saturating_sub(n)..].join("\n")
+}
+
+impl Drop for Cluster {
+    fn drop(&mut self) {
+        let data = self.data();
+        let _ = self.pg("pg_ctl", |cmd| {
+            cmd.arg("-D")
+                .arg(&data)
+                .args(["-m", "immediate", "-w", "stop"]);
+        });
+    }
+}

@@ -1,0 +1,197 @@
+//! One connection to the fleet's catalog that comes back after the database restarts.
+//!
+//! Every request goes through [`Db::run`]: on a connection error (the server restarting, the
+//! network cut) the client is dropped and the next request connects again; [`Db::retry`] does
+//! that until it succeeds or the caller is told to stop, which is what a worker holding a
+//! finished trial needs. SQL errors (a constraint, a bug) are returned at once.
+
+use std::str::FromStr;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+use postgres::fallible_iterator::FallibleIterator;
+use postgres::{Client, NoTls};
+
+use crate::{FleetError, redact};
+
+/// Whether `e` is the connection failing rather than the request.
+pub fn is_connection_error(e: &postgres::Error) -> bool {
+    if e.is_closed() {
+        return true;
+    }
+    if let Some(db) = e.as_db_error() {
+        // Class 08: connection exception; 57P: the server shutting down or starting.
+        let code = db.code().code();
+        return code.starts_with("08") || code.starts_with("57P");
+    }
+    std::error::Error::source(e).is_some_and(|s| s.is::<std::io::Error>())
+}
+
+/// The catalog's password from the environment, so it is never in a process's arguments:
+/// `PGPASSWORD`, or the first line of the file `HILRIG_CATALOG_PASSWORD_FILE` names (a secret
+/// mounted by systemd's `LoadCredential` or Kubernetes).
+fn password_from_env() -> Result<Option<String>, FleetError> {
+    if let Ok(p) = std::env::var("PGPASSWORD") {
+        return Ok(Some(p));
+    }
+    let Some(file) = std::env::var_os("HILRIG_CATALOG_PASSWORD_FILE") else {
+        return Ok(None);
+    };
+    let text = std::fs::read_to_string(&file).map_err(|source| FleetError::Io {
+        path: file.into(),
+        source,
+    })?;
+    Ok(text.lines().next().map(str::to_string))
+}
+
+/// A connection to the fleet's catalog.
+pub struct Db {
+    config: postgres::Config,
+    url: String,
+    client: Option<Client>,
+    listening: Vec<String>,
+}
+
+impl Db {
+    /// Connect to `url` and bring its schema to this build's version.
+    pub fn open(url: &str) -> Result<Self, FleetError> {
+        let mut db = Self::connect(url)?;
+        crate::schema::migrate(&mut db, crate::schema::MIGRATIONS.len())?;
+        Ok(db)
+    }
+
+    /// Connect to `url` without touching its schema.
+    pub fn connect(url: &str) -> Result<Self, FleetError> {
+        let mut config = postgres::Config::from_str(url).map_err(|e| {
+            // The parser's message may quote the URL; say it without the password.
+            FleetError::Url(format!("{}: {e}", redact(url)).replace(url, &redact(url)))
+        })?;
+        if config.get_connect_timeout().is_none() {
+            config.connect_timeout(Duration::from_secs(5));
+        }
+        if config.get_password().is_none()
+            && let Some(password) = password_from_env()?
+        {
+            config.password(password);
+        }
+        if config.get_options().is_none() {
+            // The server's notices (`… already exists, skipping`) are not the operator's news.
+            config.options("-c client_min_messages=warning");
+        }
+        if config.get_application_name().is_none() {
+            config.application_name("hilrig");
+        }
+        let mut db = Self {
+            config,
+            url: redact(url),
+            client: None,
+            listening: Vec::new(),
+        };
+        db.client()?;
+        Ok(db)
+    }
+
+    /// The catalog's URL, its password hidden.
+    pub fn url(&self) -> &str {
+        &self.url
+    }
+
+    fn err(&self, source: postgres::Error) -> FleetError {
+        FleetError::Db {
+            url: self.url.clone(),
+            source,
+        }
+    }
+
+    fn client(&mut self) -> Result<&mut Client, FleetError> {
+        if self.client.as_ref().is_some_and(Client::is_closed) {
+            self.client = None;
+        }
+        if self.client.is_none() {
+            let mut client = self.config.connect(NoTls).map_err(|e| self.err(e))?;
+            for channel in &self.listening {
+                client
+                    .batch_execute(&format!("LISTEN {channel}"))
+                    .map_err(|e| self.err(e))?;
+            }
+            self.client = Some(client);
+        }
+        match self.client.as_mut() {
+            Some(c) => Ok(c),
+            None => unreachable!("connected just above"),
+        }
+    }
+
+    /// Run `f` on the connection (connecting first if it was lost).
+    pub fn run<T>(
+        &mut self,
+        f: impl FnOnce(&mut Client) -> Result<T, postgres::Error>,
+    ) -> Result<T, FleetError> {
+        let client = self.client()?;
+        match f(client) {
+            Ok(v) => Ok(v),
+            Err(e) => {
+                if is_connection_error(&e) {
+                    self.client = None;
+                }
+                Err(self.err(e))
+            }
+        }
+    }
+
+    /// [`Db::run`] again after each connection error (waiting 0.1 s, doubling to 2 s) until it
+    /// succeeds, fails otherwise, or `stop` is set (then `Ok(None)`). `what` names the request
+    /// in the one warning logged per outage.
+    pub fn retry<T>(
+        &mut self,
+        stop: &AtomicBool,
+        what: &str,
+        mut f: impl FnMut(&mut Client) -> Result<T, postgres::Error>,
+    ) -> Result<Option<T>, FleetError> {
+        let mut wait = Duration::from_millis(100);
+        let mut warned = false;
+        loop {
+            match self.run(&mut f) {
+                Ok(v) => {
+                    if warned {
+                        tracing::info!("catalog {}: back; {what} done", self.url);
+                    }
+                    return Ok(Some(v));
+                }
+                Err(e) if e.is_connection() => {
+                    if !warned {
+                        tracing::warn!("{what}: {e}; trying again until the catalog is back");
+                        warned = true;
+                    }
+                }
+                Err(e) => return Err(e),
+            }
+            if stop.load(Ordering::SeqCst) {
+                return Ok(None);
+            }
+            std::thread::sleep(wait);
+            wait = (wait * 2).min(Duration::from_secs(2));
+        }
+    }
+
+    /// `LISTEN` on `channel`, on this connection and every later one.
+    pub fn listen(&mut self, channel: &str) -> Result<(), FleetError> {
+        if !self.listening.iter().any(|c| c == channel) {
+            self.listening.push(channel.to_string());
+            let sql = format!("LISTEN {channel}");
+            self.run(|c| c.batch_execute(&sql))?;
+        }
+        Ok(())
+    }
+
+    /// Wait up to `timeout` for a notification on a channel this connection listens on; true
+    /// when one came (every one pending is consumed).
+    pub fn wait(&mut self, timeout: Duration) -> Result<bool, FleetError> {
+        self.run(|c| {
+            let mut notes = c.notifications();
+            let got = notes.timeout_iter(timeout).next()?.is_some();
+            while notes.iter().next()?.is_some() {}
+            Ok(got)
+        })
+    }
+}

@@ -1,0 +1,370 @@
+//! A fleet worker: `--slots` threads that each claim, fly and record one trial at a time, and a
+//! heartbeat that renews their leases. Every thread has its own connection, so a database
+//! restart costs each a reconnect and no claim.
+//!
+//! A worker that comes back under the same name marks aborted what it held before (it no
+//! longer flies it), so the slot is queued again at once instead of when the lease lapses. Two
+//! live workers of one name would renew each other's leases: the second is refused.
+
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use rig_catalog::catalog::{Catalog, now_ms};
+use rig_core::abort::{Abort, AbortCode};
+use rig_core::config::BoardSpec;
+use rig_core::engine::TrialControl;
+use rig_host::boards::BoardOptions;
+use rig_host::trial::TrialOutcome;
+
+use crate::queue::{self, Claim};
+use crate::{Db, FleetError, WORK_CHANNEL};
+
+/// How a worker runs.
+#[derive(Debug, Clone)]
+pub struct WorkerOptions {
+    /// Its name in the catalog (unique among live workers).
+    pub name: String,
+    /// The board it flies.
+    pub board: BoardSpec,
+    /// Extra classes of trial it claims.
+    pub tags: Vec<String>,
+    /// Trials at once (host boards only).
+    pub slots: usize,
+    /// Where its archives go (`DIR/trials`) and whose e-stop latch it follows.
+    pub data_dir: PathBuf,
+    /// How long a claim holds without renewal.
+    pub lease: Duration,
+    /// How to start boards.
+    pub board_opts: BoardOptions,
+}
+
+impl WorkerOptions {
+    /// The classes of trial this worker claims.
+    pub fn classes(&self) -> Vec<String> {
+        let mut c = vec![queue::board_class(&self.board)];
+        c.extend(self.tags.iter().cloned());
+        c
+    }
+}
+
+/// Register the worker: refuse a name that is live elsewhere, mark aborted what this name held
+/// before, record board, tags and host. Returns the trial ids it marked aborted.
+pub fn register(db: &mut Db, o: &WorkerOptions) -> Result<Vec<String>, FleetError> {
+    let secs = o.lease.as_secs_f64();
+    let live = db.run(|c| {
+        c.query_opt(
+            "SELECT host, pid, extract(epoch FROM now() - heartbeat)::float8 FROM fleet_workers
+             WHERE name = $1 AND state = 'up' AND heartbeat > now() - make_interval(secs => $2)",
+            &[&o.name, &secs],
+        )
+    })?;
+    if let Some(r) = live {
+        return Err(FleetError::NameTaken {
+            name: o.name.clone(),
+            host: r.get(0),
+            pid: r.get(1),
+            age_s: r.get(2),
+        });
+    }
+    let abandoned = abandon(db, &o.name, "restarted")?;
+    let host = std::fs::read_to_string("/proc/sys/kernel/hostname")
+        .map(|h| h.trim().to_string())
+        .unwrap_or_else(|_| "unknown".into());
+    let board = o.board.to_string();
+    let tags = o.tags.join(",");
+    let slots = o.slots as i32;
+    let pid = std::process::id() as i32;
+    db.run(|c| {
+        c.execute(
+            "INSERT INTO fleet_workers (name, board, tags, slots, host, pid, started_ms, heartbeat,
+                                        state)
+             VALUES ($1, $2, $3, $4, $5, $6, $7, now(), 'up')
+             ON CONFLICT (name) DO UPDATE SET board = $2, tags = $3, slots = $4, host = $5,
+                 pid = $6, started_ms = $7, heartbeat = now(), state = 'up'",
+            &[&o.name, &board, &tags, &slots, &host, &pid, &now_ms()],
+        )
+    })?;
+    Ok(abandoned)
+}
+
+/// Mark aborted every attempt `worker` holds (it is starting again, or stopping without
+/// them), queueing each slot's next attempt. Returns their trial ids.
+pub fn abandon(db: &mut Db, worker: &str, why: &str) -> Result<Vec<String>, FleetError> {
+    let held = db.run(|c| {
+        c.query(
+            "SELECT trial_id, batch_id, slot, attempt FROM fleet_attempts
+             WHERE worker = $1 AND status = 'running'",
+            &[&worker],
+        )
+    })?;
+    let mut ids = Vec::new();
+    for r in held {
+        let claim = Claim {
+            trial_id: r.get(0),
+            batch_id: r.get(1),
+            slot: r.get::<_, i32>(2) as u32,
+            attempt: r.get::<_, i32>(3) as u32,
+            config: Default::default(),
+        };
+        let abort = Abort::new(
+            AbortCode::Interrupted,
+            format!("interrupted: worker {worker} {why} while flying it"),
+        );
+        if queue::finish(db, worker, &claim, Err(&abort))? {
+            ids.push(claim.trial_id);
+        }
+    }
+    Ok(ids)
+}
+
+/// Run the worker until `ctl.stop` is set: the heartbeat and `slots` flying threads. Trials in
+/// flight when it stops end aborted (the engine disarms the board) and are queued again.
+pub fn run(url: &str, o: &WorkerOptions, ctl: &Arc<TrialControl>) -> Result<(), FleetError> {
+    let mut db = Db::open(url)?;
+    for id in register(&mut db, o)? {
+        tracing::warn!(
+            "worker {}: trial {id} was ours before a restart; queued again",
+            o.name
+        );
+    }
+    let mcap_dir =
+        std::path::absolute(o.data_dir.join("trials")).map_err(|source| FleetError::Io {
+            path: o.data_dir.clone(),
+            source,
+        })?;
+    std::fs::create_dir_all(&mcap_dir).map_err(|source| FleetError::Io {
+        path: mcap_dir.clone(),
+        source,
+    })?;
+    // The data directory's catalog holds the e-stop latch this worker follows.
+    Catalog::open(&o.data_dir).map_err(|e| latch_error(o, e))?;
+    eprintln!(
+        "worker {}: flying {} ({} at a time) for {}; classes {}",
+        o.name,
+        o.board,
+        o.slots,
+        db.url(),
+        o.classes().join(", ")
+    );
+    let done = Arc::new(AtomicBool::new(false));
+    let result = std::thread::scope(|s| {
+        let beat = s.spawn(|| heartbeat(url, o, &done));
+        let slots: Vec<_> = (0..o.slots)
+            .map(|i| {
+                let slot = Slot {
+                    url,
+                    o,
+                    ctl,
+                    mcap_dir: &mcap_dir,
+                    index: i,
+                };
+                s.spawn(move || slot.work())
+            })
+            .collect();
+        let mut result = Ok(());
+        for h in slots {
+            let r = h.join().unwrap_or_else(|_| {
+                Err(FleetError::Cluster("a worker slot thread panicked".into()))
+            });
+            if result.is_ok() {
+                result = r;
+            }
+        }
+        done.store(true, Ordering::SeqCst);
+        let _ = beat.join();
+        result
+    });
+    let _ = db.run(|c| {
+        c.execute(
+            "UPDATE fleet_workers SET state = 'stopped' WHERE name = $1 AND pid = $2",
+            &[&o.name, &(std::process::id() as i32)],
+        )
+    });
+    result
+}
+
+fn latch_error(o: &WorkerOptions, e: rig_catalog::catalog::CatalogError) -> FleetError {
+    FleetError::Latch {
+        dir: o.data_dir.clone(),
+        message: e.to_string(),
+    }
+}
+
+/// Renew the worker's leases every third of a lease until `done`.
+fn heartbeat(url: &str, o: &WorkerOptions, done: &AtomicBool) {
+    let every = o.lease / 3;
+    let mut db: Option<Db> = None;
+    while !done.load(Ordering::SeqCst) {
+        if db.is_none() {
+            db = Db::connect(url).ok();
+        }
+        if let Some(d) = db.as_mut()
+            && let Err(e) = queue::renew(d, &o.name, o.lease)
+        {
+            tracing::warn!("worker {}: heartbeat: {e}", o.name);
+        }
+        let until = Instant::now() + every;
+        while !done.load(Ordering::SeqCst) && Instant::now() < until {
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    }
+}
+
+/// One flying thread of a worker.
+struct Slot<'a> {
+    url: &'a str,
+    o: &'a WorkerOptions,
+    ctl: &'a Arc<TrialControl>,
+    mcap_dir: &'a std::path::Path,
+    index: usize,
+}
+
+impl Slot<'_> {
+    fn stopped(&self) -> bool {
+        self.ctl.stop.load(Ordering::SeqCst)
+    }
+
+    /// Whether the e-stop of the worker's data directory is latched; a release seen here
+    /// clears the worker's flag, so the next trial may fly.
+    fn held_by_estop(&self, latch: &Catalog) -> bool {
+        // A latch that cannot be read holds, as a pressed one does.
+        let latched = latch.estop_latch().map_or(true, |l| l.latched);
+        if latched {
+            self.ctl.estop.store(true, Ordering::SeqCst);
+        } else {
+            self.ctl.estop.store(false, Ordering::SeqCst);
+        }
+        latched
+    }
+
+    fn work(&self) -> Result<(), FleetError> {
+        let latch = Catalog::open(&self.o.data_dir).map_err(|e| latch_error(self.o, e))?;
+        let mut db = Db::connect(self.url)?;
+        db.listen(WORK_CHANNEL)?;
+        let classes = self.o.classes();
+        let mut told = false;
+        while !self.stopped() {
+            if self.held_by_estop(&latch) {
+                if !told {
+                    eprintln!(
+                        "worker {}: the emergency stop is latched in {}; claiming nothing until \
+                         a person releases it",
+                        self.o.name,
+                        self.o.data_dir.display()
+                    );
+                    told = true;
+                }
+                std::thread::sleep(Duration::from_millis(200));
+                continue;
+            }
+            told = false;
+            let claimed = match queue::reap(&mut db).and_then(|lost| {
+                for id in lost {
+                    tracing::warn!(
+                        "worker {}: trial {id} lost its lease; queued again",
+                        self.o.name
+                    );
+                }
+                queue::claim(&mut db, &self.o.name, &classes, self.o.lease)
+            }) {
+                Ok(c) => c,
+                Err(e) if e.is_connection() => {
+                    tracing::warn!("worker {} slot {}: {e}", self.o.name, self.index);
+                    std::thread::sleep(Duration::from_millis(500));
+                    continue;
+                }
+                Err(e) => return Err(e),
+            };
+            match claimed {
+                Some(claim) => self.fly_and_record(&mut db, &claim)?,
+                None => {
+                    // Woken by a new batch or a requeued attempt; else look again in a second.
+                    if let Err(e) = db.wait(Duration::from_secs(1))
+                        && !e.is_connection()
+                    {
+                        return Err(e);
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
+
+    fn fly_and_record(&self, db: &mut Db, claim: &Claim) -> Result<(), FleetError> {
+        let started = Instant::now();
+        let flown = self.fly(claim);
+        let status = match &flown {
+            Ok(o) => rig_catalog::catalog::CatalogStatus::from(o.report.status).name(),
+            Err(_) => "aborted",
+        };
+        let kept = match queue::finish(db, &self.o.name, claim, flown.as_ref()) {
+            Err(e) if e.is_connection() => self.finish_after_outage(db, claim, &flown),
+            other => other,
+        };
+        match kept {
+            Ok(true) => eprintln!(
+                "worker {}: trial {} (batch {} slot {} attempt {}) {status} in {:.1} s",
+                self.o.name,
+                claim.trial_id,
+                claim.batch_id,
+                claim.slot,
+                claim.attempt,
+                started.elapsed().as_secs_f64()
+            ),
+            Ok(false) => eprintln!(
+                "worker {}: trial {} {status}, but its lease had lapsed and the slot was given \
+                 to another; this result is discarded",
+                self.o.name, claim.trial_id
+            ),
+            Err(e) if e.is_connection() => eprintln!(
+                "worker {}: trial {} {status}, but the catalog stayed away ({e}); the result is \
+                 dropped and the slot is flown again once the lease lapses",
+                self.o.name, claim.trial_id
+            ),
+            Err(e) => return Err(e),
+        }
+        Ok(())
+    }
+
+    /// The catalog was away when the trial ended: keep trying for three leases (a lease that
+    /// lapsed meanwhile makes the write a no-op, never a second count).
+    fn finish_after_outage(
+        &self,
+        db: &mut Db,
+        claim: &Claim,
+        flown: &Result<TrialOutcome, Abort>,
+    ) -> Result<bool, FleetError> {
+        let deadline = Instant::now() + self.o.lease * 3;
+        loop {
+            match queue::finish(db, &self.o.name, claim, flown.as_ref()) {
+                Err(e) if e.is_connection() && Instant::now() < deadline => {
+                    std::thread::sleep(Duration::from_millis(200));
+                }
+                other => return other,
+            }
+        }
+    }
+
+    /// Fly the claimed attempt as a single rig's batch flies a trial.
+    fn fly(&self, claim: &Claim) -> Result<TrialOutcome, Abort> {
+        let spec = claim.config.check().map_err(|e| {
+            Abort::new(
+                AbortCode::Config,
+                format!("configuration no longer valid: {e}"),
+            )
+        })?;
+        let _realtime = (spec.timing == rig_core::config::Timing::RealTime)
+            .then(rig_host::pacing::realtime_while);
+        rig_host::trial::run(
+            &spec,
+            &claim.trial_id,
+            self.mcap_dir,
+            &self.o.board_opts,
+            self.ctl,
+            None,
+        )
+        .map_err(|e| Abort::new(AbortCode::Archive, format!("{e:#}")))
+    }
+}

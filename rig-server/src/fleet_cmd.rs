@@ -1,0 +1,208 @@
+//! The fleet's commands: `worker`, and the fleet forms of `batch` and `report`
+//! (`--catalog postgres://…`). docs/fleet.md tells how a lab runs them.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::Arc;
+use std::sync::atomic::Ordering;
+use std::time::Duration;
+
+use anyhow::Context;
+use clap::Args;
+
+use rig_catalog::batch::{BatchResult, Plan};
+use rig_core::config::BoardSpec;
+use rig_core::engine::TrialControl;
+use rig_fleet::worker::WorkerOptions;
+use rig_fleet::{Db, queue};
+use rig_host::boards::BoardOptions;
+
+/// Fly trials queued in a fleet catalog, as one of the lab's rigs.
+#[derive(Args)]
+pub struct WorkerArgs {
+    /// The fleet's catalog: postgres://USER@HOST:PORT/DATABASE (the password from PGPASSWORD
+    /// or the file HILRIG_CATALOG_PASSWORD_FILE names, never on the command line).
+    #[arg(long, env = "HILRIG_CATALOG", value_name = "URL")]
+    catalog: String,
+    /// This worker's name, unique among the live workers (default: the host name).
+    #[arg(long)]
+    name: Option<String>,
+    /// The board it flies: `virtual`, `in-process`, `qemu`, or a bench's own board
+    /// (serial:PATH[@BAUD], tcp:HOST:PORT, ...), which then flies only the trials planned on it.
+    #[arg(long, default_value = "virtual")]
+    board: String,
+    /// More classes of trial it claims, comma-separated.
+    #[arg(long, value_delimiter = ',')]
+    tags: Vec<String>,
+    /// Trials at once (in-process and virtual boards only).
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u16).range(1..=64))]
+    slots: u16,
+    /// Where its MCAP files go (DATA_DIR/trials) and whose e-stop latch it follows.
+    #[arg(long, env = "HILRIG_DATA_DIR")]
+    data_dir: Option<PathBuf>,
+    /// Seconds a claim holds without a heartbeat; a worker silent that long loses its trial
+    /// to another.
+    #[arg(long, default_value_t = 10.0)]
+    lease_s: f64,
+    /// The QEMU image (default: the one `cargo xtask firmware` builds).
+    #[arg(long, env = "HILRIG_QEMU_ELF")]
+    qemu_elf: Option<PathBuf>,
+}
+
+/// Warn when a password came on the command line, where every user of the host can read it.
+fn warn_on_password(url: &str) {
+    if rig_fleet::redact(url) != url && std::env::var_os("HILRIG_CATALOG").is_none() {
+        tracing::warn!(
+            "the catalog URL carries a password, which any user of this host can read in the \
+             process list; give it in PGPASSWORD or HILRIG_CATALOG_PASSWORD_FILE instead"
+        );
+    }
+}
+
+fn host_name() -> String {
+    std::fs::read_to_string("/proc/sys/kernel/hostname")
+        .map(|h| h.trim().to_string())
+        .unwrap_or_else(|_| "worker".into())
+}
+
+fn worker_options(a: &WorkerArgs) -> anyhow::Result<WorkerOptions> {
+    let board = BoardSpec::parse(&a.board).map_err(|e| anyhow::anyhow!("--board: {e}"))?;
+    let parallel = rig_catalog::batch::runner::parallel(&board);
+    if a.slots > 1 && !parallel {
+        anyhow::bail!(
+            "--slots {}: a {board} board flies one trial at a time; only in-process and \
+             virtual boards take more than one slot",
+            a.slots
+        );
+    }
+    if !(a.lease_s.is_finite() && (1.0..=600.0).contains(&a.lease_s)) {
+        anyhow::bail!("--lease-s {}: give 1 to 600 seconds", a.lease_s);
+    }
+    let mut board_opts = BoardOptions::default();
+    if let Some(elf) = &a.qemu_elf {
+        board_opts.qemu_elf = elf.clone();
+    }
+    Ok(WorkerOptions {
+        name: a.name.clone().unwrap_or_else(host_name),
+        board,
+        tags: a.tags.iter().filter(|t| !t.is_empty()).cloned().collect(),
+        slots: usize::from(a.slots),
+        data_dir: a
+            .data_dir
+            .clone()
+            .unwrap_or_else(rig_server::server::default_data_dir),
+        lease: Duration::from_secs_f64(a.lease_s),
+        board_opts,
+    })
+}
+
+/// `rig-server worker`.
+pub fn worker(a: WorkerArgs) -> anyhow::Result<ExitCode> {
+    warn_on_password(&a.catalog);
+    let o = worker_options(&a)?;
+    let ctl = Arc::new(TrialControl::default());
+    crate::stop_on_ctrl_c(&ctl);
+    rig_fleet::worker::run(&a.catalog, &o, &ctl)?;
+    eprintln!("worker {}: stopped", o.name);
+    Ok(ExitCode::SUCCESS)
+}
+
+/// The fleet's catalog for `batch --on-fleet` and `report --catalog`: the flag, else
+/// `HILRIG_CATALOG`.
+pub fn catalog_url(arg: Option<&str>) -> anyhow::Result<String> {
+    let url = match arg {
+        Some(u) => u.to_string(),
+        None => std::env::var("HILRIG_CATALOG").map_err(|_| {
+            anyhow::anyhow!(
+                "--on-fleet: give the fleet's catalog with --catalog URL or HILRIG_CATALOG"
+            )
+        })?,
+    };
+    warn_on_password(&url);
+    Ok(url)
+}
+
+/// `rig-server batch PLAN --on-fleet`: queue the plan in the fleet's catalog, follow its
+/// progress, write the report, print the same JSON line as a batch on one rig.
+pub fn batch(
+    plan: &Plan,
+    url: &str,
+    out: Option<PathBuf>,
+    data_dir: PathBuf,
+    quiet: bool,
+) -> anyhow::Result<ExitCode> {
+    let mut db = Db::open(url)?;
+    let batch_id = queue::create_batch(&mut db, plan, rig_catalog::batch::store::MAX_ATTEMPTS)?;
+    let total = plan.trial_count().unwrap_or(0);
+    eprintln!(
+        "batch {batch_id} ({}): {total} trials queued on the fleet at {}; Ctrl-C stops \
+         following it (the fleet flies on); `rig-server report {batch_id} --catalog URL --out DIR` \
+         reads it back",
+        plan.name,
+        db.url()
+    );
+    follow_and_report(&mut db, &batch_id, out, &data_dir, quiet)
+}
+
+fn follow_and_report(
+    db: &mut Db,
+    batch_id: &str,
+    out: Option<PathBuf>,
+    data_dir: &std::path::Path,
+    quiet: bool,
+) -> anyhow::Result<ExitCode> {
+    let ctl = Arc::new(TrialControl::default());
+    crate::stop_on_ctrl_c(&ctl);
+    let bar = if quiet {
+        indicatif::ProgressBar::hidden()
+    } else {
+        rig_catalog::progress::bar(0)
+    };
+    let status =
+        rig_fleet::watch::follow(db, batch_id, &ctl.stop, Duration::from_millis(250), |s| {
+            bar.set_length(s.total);
+            bar.set_position(s.done);
+            bar.set_message(format!("{} failures", s.failures));
+            if bar.is_hidden() && !quiet {
+                eprintln!("batch {batch_id}: {} of {} done", s.done, s.total);
+            }
+        })?;
+    bar.finish_and_clear();
+    if ctl.stop.load(Ordering::SeqCst) && status.pending > 0 {
+        eprintln!(
+            "batch {batch_id}: stopped following with {} trials pending; the fleet flies them",
+            status.pending
+        );
+    }
+    let report_dir =
+        out.unwrap_or_else(|| rig_catalog::batch::batch_dir(data_dir, batch_id).join("report"));
+    rig_fleet::queue::write_report(db, batch_id, &report_dir)?;
+    eprintln!(
+        "batch {batch_id}: {} completed, {} crashed, {} aborted, {} pending of {}; report: {}",
+        status.completed,
+        status.crashed,
+        status.aborted,
+        status.pending,
+        status.total,
+        report_dir.join("report.html").display()
+    );
+    let result = BatchResult::new(&status, Vec::new(), report_dir, PathBuf::from(db.url()));
+    println!("{}", serde_json::to_string(&result)?);
+    Ok(if status.aborted > 0 || status.pending > 0 {
+        ExitCode::from(3)
+    } else {
+        ExitCode::SUCCESS
+    })
+}
+
+/// `rig-server report ID --catalog URL --out DIR`.
+pub fn report(url: &str, batch_id: &str, out: &std::path::Path) -> anyhow::Result<ExitCode> {
+    let mut db = Db::open(url)?;
+    let report = rig_fleet::queue::write_report(&mut db, batch_id, out)
+        .with_context(|| format!("the report of fleet batch {batch_id}"))?;
+    for r in &report.comparisons {
+        eprintln!("{}", r.sentence);
+    }
+    eprintln!("report: {}", out.join("report.html").display());
+    Ok(ExitCode::SUCCESS)
+}
