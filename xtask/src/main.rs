@@ -25,7 +25,14 @@ const DEBIAN_PACKAGES: &[(&str, &str)] = &[
     ),
     ("make", "make"),
     ("gcc", "cc"),
+    // The fleet's tests start a throwaway PostgreSQL (initdb, pg_ctl), which Debian keeps
+    // under /usr/lib/postgresql/VERSION/bin rather than on PATH.
+    ("postgresql", POSTGRES_SERVER),
 ];
+
+/// Stands for "PostgreSQL's initdb, on PATH or under /usr/lib/postgresql/*/bin" in
+/// [`DEBIAN_PACKAGES`].
+const POSTGRES_SERVER: &str = "@initdb";
 
 type Result<T = ()> = std::result::Result<T, String>;
 
@@ -91,6 +98,13 @@ fn run(cmd: &mut Command) -> Result {
 }
 
 fn have(program: &str) -> bool {
+    if program == POSTGRES_SERVER {
+        let under_lib = std::fs::read_dir("/usr/lib/postgresql").is_ok_and(|dirs| {
+            dirs.flatten()
+                .any(|d| d.path().join("bin/initdb").is_file())
+        });
+        return under_lib || have("initdb");
+    }
     if program.starts_with('/') {
         return Path::new(program).exists();
     }

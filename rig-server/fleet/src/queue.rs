@@ -347,14 +347,24 @@ pub fn plan(db: &mut Db, batch_id: &str) -> Result<Plan, FleetError> {
 
 /// Every attempt of the batch, in slot then attempt order, as a single rig lists them.
 pub fn trials(db: &mut Db, batch_id: &str) -> Result<Vec<BatchTrial>, FleetError> {
+    attempts(db, batch_id, true)
+}
+
+/// The attempts, with their reports or without (progress needs only their states).
+fn attempts(
+    db: &mut Db,
+    batch_id: &str,
+    with_reports: bool,
+) -> Result<Vec<BatchTrial>, FleetError> {
     let rows = db.run(|c| {
         c.query(
             "SELECT a.trial_id, a.slot, a.attempt, s.controller, s.scenario, s.seed, s.repeat,
-                    a.status, a.abort_reason, a.report_json, a.started_ms, a.finished_ms, a.worker
+                    a.status, a.abort_reason, CASE WHEN $2 THEN a.report_json END,
+                    a.started_ms, a.finished_ms, a.worker
              FROM fleet_attempts a
              JOIN fleet_slots s ON s.batch_id = a.batch_id AND s.slot = a.slot
              WHERE a.batch_id = $1 ORDER BY a.slot, a.attempt",
-            &[&batch_id],
+            &[&batch_id, &with_reports],
         )
     })?;
     rows.iter().map(attempt_of).collect()
@@ -396,7 +406,7 @@ pub fn status(db: &mut Db, batch_id: &str) -> Result<BatchStatus, FleetError> {
             )
         })?
         .get(0);
-    let trials = trials(db, batch_id)?;
+    let trials = attempts(db, batch_id, false)?;
     Ok(rig_catalog::batch::store::summarize_status(
         batch_id,
         b.name,

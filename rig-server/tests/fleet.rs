@@ -1,0 +1,357 @@
+//! The fleet end to end, through the real binary and a real PostgreSQL this test starts: four
+//! `rig-server worker` processes fly a batch that `rig-server batch --on-fleet` queued; the
+//! report equals the same batch flown on one rig; workers killed with SIGKILL and the database
+//! restarted mid-batch lose no trial and count none twice.
+
+#![allow(clippy::unwrap_used)] // test code: a failed unwrap is a failed test
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use serde_json::Value;
+
+use rig_fleet::cluster::Cluster;
+use rig_fleet::{Db, queue};
+
+const BIN: &str = env!("CARGO_BIN_EXE_rig-server");
+
+/// 2 controllers × 1 scenario × `seeds` seeds of short trials on the virtual board.
+fn plan(dir: &Path, seeds: u64) -> PathBuf {
+    let path = dir.join("plan.toml");
+    std::fs::write(
+        &path,
+        format!(
+            r#"
+name = "fleet-test"
+board = "virtual"
+seeds = {seeds}
+[base]
+sensors = "realistic"
+duration_s = 0.3
+[[controllers]]
+controller = "clf"
+[[controllers]]
+controller = "pid"
+[[scenarios]]
+scenario = "paper-exp1"
+"#
+        ),
+    )
+    .unwrap();
+    path
+}
+
+struct Worker {
+    name: String,
+    child: Child,
+    log: PathBuf,
+}
+
+impl Worker {
+    fn start(url: &str, name: &str, dir: &Path, lease_s: f64) -> Self {
+        let log = dir.join(format!("{name}.log"));
+        let child = Command::new(BIN)
+            .args([
+                "worker",
+                "--catalog",
+                url,
+                "--name",
+                name,
+                "--board",
+                "virtual",
+            ])
+            .arg("--data-dir")
+            .arg(dir.join(name))
+            .args(["--lease-s", &lease_s.to_string()])
+            .env("RUST_LOG", "warn")
+            .stdout(Stdio::null())
+            .stderr(std::fs::File::create(&log).unwrap())
+            .spawn()
+            .unwrap();
+        Self {
+            name: name.into(),
+            child,
+            log,
+        }
+    }
+
+    fn kill9(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+
+    fn log(&self) -> String {
+        std::fs::read_to_string(&self.log).unwrap_or_default()
+    }
+}
+
+impl Drop for Worker {
+    fn drop(&mut self) {
+        self.kill9();
+    }
+}
+
+/// `rig-server batch … --quiet` with `args`, started (not waited for).
+fn batch(args: &[&str], plan: &Path, out: &Path, data_dir: &Path) -> Child {
+    Command::new(BIN)
+        .arg("batch")
+        .arg(plan)
+        .args(args)
+        .arg("--out")
+        .arg(out)
+        .arg("--data-dir")
+        .arg(data_dir)
+        .arg("--quiet")
+        .env("RUST_LOG", "warn")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap()
+}
+
+/// Wait for a batch command; its last line of stdout as JSON.
+fn result_of(child: Child, limit: Duration) -> Value {
+    let deadline = Instant::now() + limit;
+    let pid = child.id();
+    let waiter = std::thread::spawn(move || child.wait_with_output().unwrap());
+    while !waiter.is_finished() {
+        assert!(
+            Instant::now() < deadline,
+            "batch {pid} still running after {limit:?}"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let out = waiter.join().unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    let line = stdout
+        .lines()
+        .last()
+        .unwrap_or_else(|| panic!("no output; stderr: {stderr}"));
+    serde_json::from_str(line).unwrap_or_else(|e| panic!("{e}: {line}; stderr: {stderr}"))
+}
+
+fn report(dir: &Path) -> Value {
+    serde_json::from_str(&std::fs::read_to_string(dir.join("report.json")).unwrap()).unwrap()
+}
+
+/// (scenario, controller, metric) → the values of the group, in slot order.
+fn group_values(r: &Value) -> Vec<(String, Vec<f64>)> {
+    let mut out = Vec::new();
+    for g in r["groups"].as_array().unwrap() {
+        for m in g["metrics"].as_array().unwrap() {
+            let key = format!("{} {} {}", g["scenario"], g["controller"], m["metric"]);
+            let values = m["values"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|v| v.as_f64().unwrap())
+                .collect();
+            out.push((key, values));
+        }
+    }
+    out
+}
+
+/// Every slot of the batch has exactly one completed or crashed attempt, and no attempt is
+/// left queued or running.
+fn each_slot_counted_once(db: &mut Db, batch_id: &str, slots: usize) {
+    let trials = queue::trials(db, batch_id).unwrap();
+    let mut finished = vec![0; slots];
+    for t in &trials {
+        match t.status.map(|s| s.name()) {
+            Some("completed" | "crashed") => finished[t.slot as usize] += 1,
+            Some("aborted") => {}
+            other => panic!("attempt {} of slot {} left {other:?}", t.attempt, t.slot),
+        }
+    }
+    let wrong: Vec<(usize, i32)> = finished
+        .iter()
+        .enumerate()
+        .filter(|(_, n)| **n != 1)
+        .map(|(i, n)| (i, *n))
+        .collect();
+    assert!(
+        wrong.is_empty(),
+        "slots not counted exactly once: {wrong:?}"
+    );
+}
+
+#[test]
+fn four_workers_fly_a_400_trial_batch_each_trial_once_and_report_as_one_rig() {
+    let pg = Cluster::start().expect("throwaway PostgreSQL");
+    let url = pg.url();
+    let dir = tempfile::tempdir().unwrap();
+    let plan = plan(dir.path(), 200);
+    let workers: Vec<Worker> = (0..4)
+        .map(|i| Worker::start(&url, &format!("w{i}"), dir.path(), 10.0))
+        .collect();
+    let t0 = Instant::now();
+    let fleet = result_of(
+        batch(
+            &["--on-fleet", "--catalog", &url],
+            &plan,
+            &dir.path().join("fleet"),
+            dir.path(),
+        ),
+        Duration::from_secs(600),
+    );
+    let fleet_s = t0.elapsed().as_secs_f64();
+    assert_eq!(fleet["trials"], 400, "{fleet}");
+    assert_eq!(fleet["completed"], 400, "{fleet}");
+    assert_eq!(fleet["reruns"], 0, "{fleet}");
+    let batch_id = fleet["batch_id"].as_str().unwrap();
+    let mut db = Db::open(&url).unwrap();
+    each_slot_counted_once(&mut db, batch_id, 400);
+
+    // Every worker flew some; every archive the report links is there.
+    let r = report(&dir.path().join("fleet"));
+    for w in &workers {
+        let n = r["trials"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|t| t["worker"] == w.name.as_str())
+            .count();
+        assert!(
+            n > 0,
+            "worker {} flew nothing; its log:\n{}",
+            w.name,
+            w.log()
+        );
+    }
+    for t in r["trials"].as_array().unwrap() {
+        let href = t["mcap"]
+            .as_str()
+            .unwrap_or_else(|| panic!("no archive: {t}"));
+        assert!(dir.path().join("fleet").join(href).is_file(), "{href}");
+    }
+    drop(workers);
+
+    // The same plan on one rig: the same figures, group by group.
+    let t0 = Instant::now();
+    let local = result_of(
+        batch(
+            &[],
+            &plan,
+            &dir.path().join("local"),
+            &dir.path().join("rig"),
+        ),
+        Duration::from_secs(600),
+    );
+    let local_s = t0.elapsed().as_secs_f64();
+    assert_eq!(local["completed"], 400, "{local}");
+    let (a, b) = (
+        group_values(&r),
+        group_values(&report(&dir.path().join("local"))),
+    );
+    assert_eq!(a.len(), b.len());
+    for ((ka, va), (kb, vb)) in a.iter().zip(&b) {
+        assert_eq!(ka, kb);
+        assert_eq!(va, vb, "{ka}: the fleet's figures differ from one rig's");
+    }
+    let sentences = |r: &Value| -> Vec<String> {
+        r["comparisons"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|c| c["sentence"].as_str().unwrap().to_string())
+            .collect()
+    };
+    assert_eq!(sentences(&r), sentences(&report(&dir.path().join("local"))));
+    eprintln!("400 trials: 4 workers {fleet_s:.1} s, one rig {local_s:.1} s");
+}
+
+#[test]
+fn killed_workers_and_a_restarted_database_lose_no_trial_and_count_none_twice() {
+    let pg = Cluster::start().expect("throwaway PostgreSQL");
+    let url = pg.url();
+    let dir = tempfile::tempdir().unwrap();
+    let slots = 120;
+    let plan = plan(dir.path(), slots as u64 / 2);
+    let mut workers: Vec<Worker> = (0..4)
+        .map(|i| Worker::start(&url, &format!("k{i}"), dir.path(), 1.0))
+        .collect();
+    let child = batch(
+        &["--on-fleet", "--catalog", &url],
+        &plan,
+        &dir.path().join("out"),
+        dir.path(),
+    );
+    // Points in the batch (finished slots) at which to kill a worker and restart the database;
+    // they move from run to run, and the run says where they were.
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .subsec_nanos() as usize;
+    let kill_at = [10 + nanos % 25, 45 + (nanos / 7) % 25];
+    let restart_at = 30 + (nanos / 13) % 10;
+    eprintln!("kill a worker at {kill_at:?} finished trials, restart PostgreSQL at {restart_at}");
+    let mut db = Db::open(&url).unwrap();
+    let batch_id = loop {
+        let row = db
+            .run(|c| c.query_opt("SELECT batch_id FROM fleet_batches", &[]))
+            .unwrap();
+        if let Some(r) = row {
+            break r.get::<_, String>(0);
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    let (mut killed, mut restarted) = (0, false);
+    let deadline = Instant::now() + Duration::from_secs(300);
+    while killed < 2 || !restarted {
+        assert!(Instant::now() < deadline, "the batch stalled");
+        let done = match queue::status(&mut db, &batch_id) {
+            Ok(s) => s.done as usize,
+            Err(_) => continue,
+        };
+        if killed < 2 && done >= kill_at[killed] {
+            workers[killed].kill9();
+            eprintln!("killed {} at {done}", workers[killed].name);
+            killed += 1;
+        }
+        if !restarted && done >= restart_at {
+            pg.stop().unwrap();
+            std::thread::sleep(Duration::from_millis(500));
+            pg.start_again().unwrap();
+            eprintln!("restarted PostgreSQL at {done}");
+            restarted = true;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let result = result_of(child, Duration::from_secs(300));
+    assert_eq!(result["completed"], slots, "{result}");
+    assert_eq!(result["pending"], 0, "{result}");
+    let mut db = Db::open(&url).unwrap();
+    each_slot_counted_once(&mut db, &batch_id, slots);
+    // What the killed workers held was marked aborted with the reason, and flown again.
+    let trials = queue::trials(&mut db, &batch_id).unwrap();
+    for t in trials
+        .iter()
+        .filter(|t| t.status.map(|s| s.name()) == Some("aborted"))
+    {
+        let why = t.abort_reason.as_deref().unwrap_or("");
+        assert!(
+            why.contains("lease lost") || why.contains("interrupted"),
+            "{why}"
+        );
+    }
+    // Every completed trial's archive reads back.
+    for t in trials
+        .iter()
+        .filter(|t| t.status.map(|s| s.name()) == Some("completed"))
+    {
+        let w = t.worker.as_deref().unwrap();
+        let path = dir
+            .path()
+            .join(w)
+            .join("trials")
+            .join(format!("{}.mcap", t.trial_id));
+        hilrig_archive::read_trial(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    }
+    for w in &workers[2..] {
+        let log = w.log();
+        assert!(!log.contains("panicked"), "{}:\n{log}", w.name);
+    }
+}
