@@ -206,3 +206,59 @@ pub fn report(url: &str, batch_id: &str, out: &std::path::Path) -> anyhow::Resul
     eprintln!("report: {}", out.join("report.html").display());
     Ok(ExitCode::SUCCESS)
 }
+
+/// `rig-server estop press|release|status --catalog URL [--worker NAME]`: change the fleet's
+/// latch (`Some(latched)`) or show it, then each live worker's acknowledgement. A press waits
+/// up to 2 s for every worker; exit status 4 names those that did not acknowledge.
+pub fn estop(url: &str, worker: Option<&str>, action: Option<bool>) -> anyhow::Result<ExitCode> {
+    let mut db = Db::open(url)?;
+    if let Some(latched) = action {
+        let note = if latched {
+            "rig-server estop press"
+        } else {
+            "rig-server estop release"
+        };
+        rig_fleet::estop::set(&mut db, worker, latched, "cli", note)?;
+    }
+    let whom = worker.map_or("every worker".to_string(), |w| format!("worker {w}"));
+    let deadline = std::time::Instant::now() + Duration::from_secs(2);
+    let acks = loop {
+        let acks: Vec<_> = rig_fleet::estop::acknowledgements(&mut db)?
+            .into_iter()
+            .filter(|a| worker.is_none_or(|w| w == a.worker))
+            .collect();
+        if action.is_none()
+            || acks.iter().all(|a| a.acknowledged)
+            || std::time::Instant::now() > deadline
+        {
+            break acks;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    let (held, seq) = rig_fleet::estop::holds(&mut db, worker.unwrap_or("*"))?;
+    println!(
+        "fleet emergency stop for {whom} {} in {} (change {seq})",
+        if held { "LATCHED" } else { "released" },
+        db.url()
+    );
+    let mut missing = Vec::new();
+    for a in &acks {
+        let state = if a.latched { "latched" } else { "released" };
+        match (a.acknowledged, a.ack_ms) {
+            (true, Some(ms)) => println!("  {}: {state}, acknowledged in {ms:.0} ms", a.worker),
+            (true, None) => println!("  {}: {state}", a.worker),
+            (false, _) => {
+                println!("  {}: {state}, NOT acknowledged", a.worker);
+                missing.push(a.worker.clone());
+            }
+        }
+    }
+    if !missing.is_empty() {
+        eprintln!(
+            "not acknowledged by {}: check those rigs (their local e-stop and power)",
+            missing.join(", ")
+        );
+        return Ok(ExitCode::from(4));
+    }
+    Ok(ExitCode::SUCCESS)
+}

@@ -157,6 +157,13 @@ struct EstopArgs {
     /// press, ClearEmergencyStop on release. The only way the rig clears a board's own latch.
     #[arg(long)]
     board: Option<String>,
+    /// The fleet's latch instead, in its catalog (postgres://…): every worker's, or the one
+    /// --worker names. A press waits for each live worker to acknowledge it.
+    #[arg(long, value_name = "URL", conflicts_with_all = ["data_dir", "board"])]
+    catalog: Option<String>,
+    /// With --catalog: only this worker.
+    #[arg(long, requires = "catalog")]
+    worker: Option<String>,
 }
 
 #[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -492,6 +499,14 @@ fn plan_of(args: &BatchArgs) -> anyhow::Result<Option<Plan>> {
 }
 
 fn estop(args: EstopArgs) -> anyhow::Result<ExitCode> {
+    if let Some(url) = &args.catalog {
+        let action = match args.action {
+            EstopAction::Press => Some(true),
+            EstopAction::Release => Some(false),
+            EstopAction::Status => None,
+        };
+        return fleet_cmd::estop(url, args.worker.as_deref(), action);
+    }
     let data_dir = args
         .data_dir
         .clone()

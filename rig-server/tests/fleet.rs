@@ -355,3 +355,129 @@ fn killed_workers_and_a_restarted_database_lose_no_trial_and_count_none_twice() 
         assert!(!log.contains("panicked"), "{}:\n{log}", w.name);
     }
 }
+
+fn estop_cli(url: &str, action: &str) -> (i32, String) {
+    let out = Command::new(BIN)
+        .args(["estop", action, "--catalog", url])
+        .env("RUST_LOG", "warn")
+        .output()
+        .unwrap();
+    let text =
+        String::from_utf8_lossy(&out.stdout).into_owned() + &String::from_utf8_lossy(&out.stderr);
+    (out.status.code().unwrap_or(-1), text)
+}
+
+fn running(db: &mut Db, batch_id: &str) -> Vec<rig_catalog::batch::BatchTrial> {
+    queue::trials(db, batch_id)
+        .unwrap()
+        .into_iter()
+        .filter(|t| t.status.map(|s| s.name()) == Some("running"))
+        .collect()
+}
+
+#[test]
+fn a_fleet_estop_reaches_every_worker_within_100_ms_and_holds_until_released() {
+    let pg = Cluster::start().expect("throwaway PostgreSQL");
+    let url = pg.url();
+    let dir = tempfile::tempdir().unwrap();
+    // Long trials, so that all four are flying when the stop is pressed.
+    let plan_path = plan(dir.path(), 4);
+    let text = std::fs::read_to_string(&plan_path)
+        .unwrap()
+        .replace("duration_s = 0.3", "duration_s = 300");
+    std::fs::write(&plan_path, text).unwrap();
+    let _workers: Vec<Worker> = (0..4)
+        .map(|i| Worker::start(&url, &format!("e{i}"), dir.path(), 10.0))
+        .collect();
+    let mut follower = batch(
+        &["--on-fleet", "--catalog", &url],
+        &plan_path,
+        &dir.path().join("out"),
+        dir.path(),
+    );
+    let mut db = Db::open(&url).unwrap();
+    let deadline = Instant::now() + Duration::from_secs(60);
+    let batch_id = loop {
+        assert!(Instant::now() < deadline, "four trials never flew at once");
+        let row = db
+            .run(|c| c.query_opt("SELECT batch_id FROM fleet_batches", &[]))
+            .unwrap();
+        if let Some(r) = row {
+            let id: String = r.get(0);
+            if running(&mut db, &id).len() == 4 {
+                break id;
+            }
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    std::thread::sleep(Duration::from_millis(300));
+    let flying: Vec<String> = running(&mut db, &batch_id)
+        .into_iter()
+        .map(|t| t.trial_id)
+        .collect();
+    assert_eq!(flying.len(), 4);
+
+    let (code, text) = estop_cli(&url, "press");
+    assert_eq!(code, 0, "{text}");
+    let ms: Vec<f64> = text
+        .lines()
+        .filter_map(|l| l.split("acknowledged in ").nth(1))
+        .map(|rest| rest.trim_end_matches(" ms").parse().unwrap())
+        .collect();
+    assert_eq!(ms.len(), 4, "every worker acknowledged: {text}");
+    assert!(
+        ms.iter().all(|m| *m < 100.0),
+        "acknowledged within 100 ms: {text}"
+    );
+    eprintln!("fleet e-stop acknowledged in {ms:?} ms");
+
+    // The trials in flight stop as emergency stops, and nothing is claimed while it holds.
+    let deadline = Instant::now() + Duration::from_secs(5);
+    loop {
+        let trials = queue::trials(&mut db, &batch_id).unwrap();
+        let stopped = trials
+            .iter()
+            .filter(|t| flying.contains(&t.trial_id))
+            .filter(|t| t.status.map(|s| s.name()) == Some("aborted"))
+            .count();
+        if stopped == 4 {
+            break;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "the trials in flight did not stop: {trials:?}"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let codes: Vec<String> = db
+        .run(|c| {
+            c.query(
+                "SELECT abort_code FROM fleet_attempts WHERE trial_id = ANY($1)",
+                &[&flying],
+            )
+        })
+        .unwrap()
+        .iter()
+        .map(|r| r.get(0))
+        .collect();
+    assert!(codes.iter().all(|c| c == "emergency_stop"), "{codes:?}");
+    std::thread::sleep(Duration::from_secs(1));
+    assert!(
+        running(&mut db, &batch_id).is_empty(),
+        "a trial flew while latched"
+    );
+    let (code, text) = estop_cli(&url, "status");
+    assert_eq!(code, 0, "{text}");
+    assert!(text.contains("LATCHED"), "{text}");
+
+    // A person releases it: the workers fly again.
+    let (code, text) = estop_cli(&url, "release");
+    assert_eq!(code, 0, "{text}");
+    let deadline = Instant::now() + Duration::from_secs(10);
+    while running(&mut db, &batch_id).is_empty() {
+        assert!(Instant::now() < deadline, "nothing flew after the release");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let _ = follower.kill();
+    let _ = follower.wait();
+}

@@ -12,6 +12,7 @@
 //! - [`db`]: a connection that comes back after the database restarts.
 //! - [`queue`]: batches, claims, leases, results, progress.
 //! - [`worker`]: a worker's slots and its heartbeat.
+//! - [`estop`]: the fleet's emergency stop, for all workers or one, and their acknowledgements.
 //! - [`watch`]: following a batch from the machine that queued it.
 //! - [`cluster`]: a throwaway PostgreSQL in a temporary directory (tests, trying it out).
 //!
@@ -22,6 +23,7 @@
 
 pub mod cluster;
 pub mod db;
+pub mod estop;
 pub mod queue;
 pub mod schema;
 pub mod watch;

@@ -14,6 +14,8 @@
 //!   queued attempts are the queue. `(batch_id, slot, attempt)` is unique, so a slot never gets
 //!   two attempts of the same number.
 //! - `fleet_workers` (version 2): the workers, their board, tags and last heartbeat.
+//! - `fleet_estop`, `fleet_estop_acks` (version 3): the fleet's emergency stop, for all workers
+//!   or one, and what each worker last acknowledged.
 
 use crate::{Db, FleetError};
 
@@ -72,6 +74,23 @@ pub const MIGRATIONS: &[&str] = &[
         state TEXT NOT NULL CHECK (state IN ('up', 'stopped'))
     );
     ALTER TABLE fleet_attempts ADD COLUMN mcap TEXT;",
+    // 3: the fleet's emergency stop, for every worker ('*') or one, and each worker's
+    // acknowledgement of the latest change it saw.
+    "CREATE SEQUENCE fleet_estop_seq;
+    CREATE TABLE fleet_estop (
+        scope TEXT PRIMARY KEY,
+        latched BOOLEAN NOT NULL,
+        changed_by TEXT NOT NULL,
+        note TEXT NOT NULL DEFAULT '',
+        seq BIGINT NOT NULL,
+        changed_at TIMESTAMPTZ NOT NULL
+    );
+    CREATE TABLE fleet_estop_acks (
+        worker TEXT PRIMARY KEY,
+        seq BIGINT NOT NULL,
+        latched BOOLEAN NOT NULL,
+        acked_at TIMESTAMPTZ NOT NULL
+    );",
 ];
 
 /// Arbitrary, fixed: the advisory lock that serialises migrations across rigs.

@@ -18,6 +18,7 @@ use rig_core::engine::TrialControl;
 use rig_host::boards::BoardOptions;
 use rig_host::trial::TrialOutcome;
 
+use crate::estop;
 use crate::queue::{self, Claim};
 use crate::{Db, FleetError, WORK_CHANNEL};
 
@@ -138,8 +139,12 @@ pub fn run(url: &str, o: &WorkerOptions, ctl: &Arc<TrialControl>) -> Result<(), 
         path: mcap_dir.clone(),
         source,
     })?;
-    // The data directory's catalog holds the e-stop latch this worker follows.
-    Catalog::open(&o.data_dir).map_err(|e| latch_error(o, e))?;
+    // The e-stop's state before the first claim: the fleet's latch and the data directory's.
+    let local = Catalog::open(&o.data_dir).map_err(|e| latch_error(o, e))?;
+    let (fleet, _) = estop::holds(&mut db, &o.name)?;
+    ctl.estop
+        .store(fleet || estop::local_latched(&local), Ordering::SeqCst);
+    drop(local);
     eprintln!(
         "worker {}: flying {} ({} at a time) for {}; classes {}",
         o.name,
@@ -151,6 +156,7 @@ pub fn run(url: &str, o: &WorkerOptions, ctl: &Arc<TrialControl>) -> Result<(), 
     let done = Arc::new(AtomicBool::new(false));
     let result = std::thread::scope(|s| {
         let beat = s.spawn(|| heartbeat(url, o, &done));
+        let stop = s.spawn(|| estop::follow(url, &o.name, &o.data_dir, &ctl.estop, &done));
         let slots: Vec<_> = (0..o.slots)
             .map(|i| {
                 let slot = Slot {
@@ -174,6 +180,7 @@ pub fn run(url: &str, o: &WorkerOptions, ctl: &Arc<TrialControl>) -> Result<(), 
         }
         done.store(true, Ordering::SeqCst);
         let _ = beat.join();
+        let _ = stop.join();
         result
     });
     let _ = db.run(|c| {
@@ -226,31 +233,22 @@ impl Slot<'_> {
         self.ctl.stop.load(Ordering::SeqCst)
     }
 
-    /// Whether the e-stop of the worker's data directory is latched; a release seen here
-    /// clears the worker's flag, so the next trial may fly.
-    fn held_by_estop(&self, latch: &Catalog) -> bool {
-        // A latch that cannot be read holds, as a pressed one does.
-        let latched = latch.estop_latch().map_or(true, |l| l.latched);
-        if latched {
-            self.ctl.estop.store(true, Ordering::SeqCst);
-        } else {
-            self.ctl.estop.store(false, Ordering::SeqCst);
-        }
-        latched
+    /// Whether an e-stop holds the worker ([`estop::follow`] keeps the flag).
+    fn held_by_estop(&self) -> bool {
+        self.ctl.estop.load(Ordering::SeqCst)
     }
 
     fn work(&self) -> Result<(), FleetError> {
-        let latch = Catalog::open(&self.o.data_dir).map_err(|e| latch_error(self.o, e))?;
         let mut db = Db::connect(self.url)?;
         db.listen(WORK_CHANNEL)?;
         let classes = self.o.classes();
         let mut told = false;
         while !self.stopped() {
-            if self.held_by_estop(&latch) {
+            if self.held_by_estop() {
                 if !told {
                     eprintln!(
-                        "worker {}: the emergency stop is latched in {}; claiming nothing until \
-                         a person releases it",
+                        "worker {}: an emergency stop is latched (the fleet's, or the one in {}); \
+                         claiming nothing until a person releases it",
                         self.o.name,
                         self.o.data_dir.display()
                     );
