@@ -249,10 +249,12 @@ fn main() -> ExitCode {
         Some(Cmd::Man { out }) => man_pages(&out),
         Some(Cmd::Calibrate(cmd)) => calibrate_cmd::run(cmd),
         Some(Cmd::ArchiveSeries(args)) => archive_series(args),
-        Some(Cmd::BoardVirtual(args)) => firmware_virtual::run(args).map(|()| ExitCode::SUCCESS),
-        Some(Cmd::BoardBetaflight(args)) => {
-            betaflight_bridge::run(args).map(|()| ExitCode::SUCCESS)
-        }
+        Some(Cmd::BoardVirtual(args)) => firmware_virtual::run(args)
+            .map(|()| ExitCode::SUCCESS)
+            .map_err(Into::into),
+        Some(Cmd::BoardBetaflight(args)) => betaflight_bridge::run(args)
+            .map(|()| ExitCode::SUCCESS)
+            .map_err(Into::into),
         Some(Cmd::Serve(args)) => rig_server::server::serve(args).map(|()| ExitCode::SUCCESS),
         None => default_job(),
     };

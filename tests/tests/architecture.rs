@@ -48,6 +48,8 @@ const TYPED_ERRORS: &[&str] = &[
     "rig-catalog",
     "rig-fleet",
     "rig-flash",
+    "firmware-virtual",
+    "hilrig-betaflight",
 ];
 
 /// What the I/O-free trial core must not depend on (devices, processes, sockets, async).

@@ -13,7 +13,7 @@ use std::io::{Read, Write};
 use std::os::fd::AsFd;
 use std::time::{Duration, Instant};
 
-use anyhow::{Context, Result, bail};
+use crate::error::{Context, Result, bail};
 use nix::poll::{PollFd, PollFlags, PollTimeout, poll};
 use protocol::{
     Actuators, BoardFrame, BoardKind, Command, CommandFrame, ControllerInfo, ControllerKind,
@@ -182,7 +182,8 @@ fn default_vehicle() -> VehicleParams {
 impl Bridge {
     fn send(&mut self, frame: &BoardFrame) -> Result<()> {
         let mut buf = [0u8; MAX_WIRE];
-        let n = protocol::encode(frame, &mut buf).context("encoding a frame")?;
+        let n = protocol::encode(frame, &mut buf)
+            .map_err(|e| crate::error::BridgeError::Failed(format!("encoding a frame: {e:?}")))?;
         self.output
             .write_all(&buf[..n])
             .context("writing to the rig")?;

@@ -9,6 +9,7 @@
 #![deny(unsafe_code)] // but in `sched`
 
 pub mod bridge;
+pub mod error;
 pub mod fdm;
 pub mod msp;
 pub mod sched;
@@ -19,7 +20,7 @@ use std::io;
 use std::os::fd::AsFd;
 use std::path::PathBuf;
 
-use anyhow::{Context, Result};
+use crate::error::{Context, Result};
 use clap::Parser;
 
 /// Betaflight SITL as a hilrig board, on standard input and output.

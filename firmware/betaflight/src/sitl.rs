@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use anyhow::{Context, Result, bail, ensure};
+use crate::error::{BridgeError, Context, Result, bail, ensure};
 
 use crate::fdm::{PORT_MOTORS, PORT_MSP, PORT_RC, PORT_STATE};
 
@@ -48,12 +48,15 @@ pub struct Sitl {
 fn bind_motors() -> Result<UdpSocket> {
     UdpSocket::bind(SocketAddrV4::new(Ipv4Addr::LOCALHOST, PORT_MOTORS)).map_err(|e| {
         if e.kind() == io::ErrorKind::AddrInUse {
-            anyhow::anyhow!(
+            BridgeError::Failed(format!(
                 "UDP port {PORT_MOTORS} is in use: another Betaflight SITL trial (or simulator) \
                  runs on this host; Betaflight's simulator ports are fixed, so one at a time"
-            )
+            ))
         } else {
-            anyhow::Error::new(e).context(format!("binding UDP port {PORT_MOTORS}"))
+            BridgeError::Io {
+                doing: format!("binding UDP port {PORT_MOTORS}"),
+                cause: e,
+            }
         }
     })
 }
@@ -292,10 +295,13 @@ fn connect_msp() -> Result<TcpStream> {
         match TcpStream::connect(addr) {
             Ok(s) => return Ok(s),
             Err(e) if Instant::now() > until => {
-                return Err(anyhow::Error::new(e).context(format!(
-                    "betaflight: SITL's MSP port {PORT_MSP} did not open in {} s",
-                    MSP_CONNECT_TIMEOUT.as_secs()
-                )));
+                return Err(BridgeError::Io {
+                    doing: format!(
+                        "betaflight: SITL's MSP port {PORT_MSP} did not open in {} s",
+                        MSP_CONNECT_TIMEOUT.as_secs()
+                    ),
+                    cause: e,
+                });
             }
             Err(_) => std::thread::sleep(Duration::from_millis(50)),
         }

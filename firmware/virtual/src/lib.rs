@@ -4,6 +4,7 @@
 
 #![forbid(unsafe_code)]
 
+pub mod error;
 mod link;
 pub mod pty;
 
@@ -12,7 +13,7 @@ use std::net::{SocketAddr, TcpListener};
 use std::os::fd::AsFd;
 use std::time::Duration;
 
-use anyhow::{Context, Result};
+use crate::error::{Context, Result};
 use clap::Parser;
 
 use firmware_core::{Board, BoardInfo, Controller, NoController};

@@ -16,7 +16,7 @@ use std::os::fd::OwnedFd;
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
-use anyhow::Result;
+use crate::error::Result;
 use firmware_core::{Board, BoardInfo, BoardIo, Controller};
 
 /// How often the watchdog checks the failsafe once it could trip.

@@ -2,8 +2,16 @@
 
 #![forbid(unsafe_code)]
 
+use std::process::ExitCode;
+
 use clap::Parser;
 
-fn main() -> anyhow::Result<()> {
-    firmware_virtual::run(firmware_virtual::Args::parse())
+fn main() -> ExitCode {
+    match firmware_virtual::run(firmware_virtual::Args::parse()) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("firmware-virtual: {e}");
+            ExitCode::FAILURE
+        }
+    }
 }

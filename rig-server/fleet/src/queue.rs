@@ -110,7 +110,10 @@ pub fn create_batch(db: &mut Db, plan: &Plan, max_attempts: u32) -> Result<Strin
         )?;
         cols.insert(&mut tx, &batch_id)?;
         tx.batch_execute(&format!("NOTIFY {WORK_CHANNEL}"))?;
-        tx.commit()
+        tx.commit()?;
+        // Fresh statistics, or the planner takes a big new batch for a few rows and sorts
+        // every queued attempt on each claim (8 ms instead of 0.3 ms at 2,000 attempts).
+        c.batch_execute("ANALYZE fleet_slots, fleet_attempts")
     })?;
     Ok(batch_id)
 }

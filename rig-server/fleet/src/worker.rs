@@ -166,7 +166,16 @@ pub fn run(url: &str, o: &WorkerOptions, ctl: &Arc<TrialControl>) -> Result<(), 
                     mcap_dir: &mcap_dir,
                     index: i,
                 };
-                s.spawn(move || slot.work())
+                s.spawn(move || {
+                    let r = slot.work();
+                    if let Err(e) = &r {
+                        // One slot failing stops the worker (its supervisor starts it again),
+                        // rather than leaving it up with fewer slots than it says.
+                        tracing::error!("worker {} slot {i}: {e}; stopping the worker", o.name);
+                        ctl.stop.store(true, Ordering::SeqCst);
+                    }
+                    r
+                })
             })
             .collect();
         let mut result = Ok(());

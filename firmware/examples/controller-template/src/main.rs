@@ -9,5 +9,6 @@ fn main() -> anyhow::Result<()> {
     firmware_virtual::run_with(
         firmware_virtual::Args::parse(),
         controller_template::QuatPd::default(),
-    )
+    )?;
+    Ok(())
 }

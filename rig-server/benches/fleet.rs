@@ -1,0 +1,161 @@
+//! The fleet's throughput: a 2,000-trial virtual-board batch flown by 1, 2 and 4 workers on a
+//! throwaway PostgreSQL, against the same plan flown by one rig (in-process and virtual boards)
+//! in the same run; and the queue's own cost per trial (claim + result, nothing flown). Prints a
+//! table and writes `bench/fleet.json`.
+//!
+//! `cargo bench -p rig-server --bench fleet` (about five minutes on two cores). `HILRIG_FLEET_SEEDS`
+//! changes the size (trials = 2 × seeds).
+
+#![allow(clippy::unwrap_used)] // a bench: a failed unwrap is a failed run
+
+use std::path::Path;
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use rig_catalog::batch::Plan;
+use rig_core::abort::{Abort, AbortCode};
+use rig_fleet::cluster::Cluster;
+use rig_fleet::{Db, queue};
+
+const BIN: &str = env!("CARGO_BIN_EXE_rig-server");
+
+fn plan_text(board: &str, seeds: u64) -> String {
+    format!(
+        "name = 'fleet-bench'\nboard = '{board}'\nseeds = {seeds}\n[base]\nsensors = 'realistic'\n\
+         duration_s = 0.3\n[[controllers]]\ncontroller = 'clf'\n[[controllers]]\ncontroller = 'pid'\n\
+         [[scenarios]]\nscenario = 'paper-exp1'\n"
+    )
+}
+
+/// `rig-server batch` to the end; its wall time in seconds.
+fn run_batch(plan: &Path, args: &[&str], data_dir: &Path) -> f64 {
+    let t0 = Instant::now();
+    let out = Command::new(BIN)
+        .arg("batch")
+        .arg(plan)
+        .args(args)
+        .arg("--data-dir")
+        .arg(data_dir)
+        .arg("--out")
+        .arg(data_dir.join("report"))
+        .arg("--quiet")
+        .env("RUST_LOG", "warn")
+        .stderr(Stdio::null())
+        .output()
+        .unwrap();
+    let secs = t0.elapsed().as_secs_f64();
+    let line = String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .last()
+        .unwrap_or("")
+        .to_string();
+    let v: serde_json::Value = serde_json::from_str(&line).unwrap();
+    assert_eq!(v["completed"], v["trials"], "{line}");
+    secs
+}
+
+fn dir_bytes(dir: &Path) -> u64 {
+    std::fs::read_dir(dir)
+        .map(|d| {
+            d.flatten()
+                .filter_map(|e| e.metadata().ok())
+                .map(|m| m.len())
+                .sum()
+        })
+        .unwrap_or(0)
+}
+
+/// Claim and record `n` attempts on one connection without flying them: µs per trial.
+fn queue_cost(url: &str, n: u64) -> (f64, f64) {
+    let mut db = Db::open(url).unwrap();
+    let plan = Plan::from_toml(&plan_text("virtual", n / 2)).unwrap();
+    let t0 = Instant::now();
+    queue::create_batch(&mut db, &plan, 1).unwrap();
+    let create_us = t0.elapsed().as_secs_f64() * 1e6 / n as f64;
+    let classes = vec!["virtual".to_string()];
+    let abort = Abort::new(AbortCode::OperatorStop, "bench");
+    let t0 = Instant::now();
+    while let Some(c) = queue::claim(&mut db, "bench", &classes, Duration::from_secs(60)).unwrap() {
+        assert!(queue::finish(&mut db, "bench", &c, Err(&abort)).unwrap());
+    }
+    (create_us, t0.elapsed().as_secs_f64() * 1e6 / n as f64)
+}
+
+fn main() {
+    let seeds: u64 = std::env::var("HILRIG_FLEET_SEEDS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(1000);
+    let trials = 2 * seeds;
+    let pg = Cluster::start().unwrap();
+    let url = pg.url();
+    let tmp = tempfile::tempdir().unwrap();
+    let mut rows: Vec<(String, f64)> = Vec::new();
+    for board in ["in-process", "virtual"] {
+        let plan = tmp.path().join(format!("{board}.toml"));
+        std::fs::write(&plan, plan_text(board, seeds)).unwrap();
+        let dir = tmp.path().join(format!("rig-{board}"));
+        let s = run_batch(&plan, &[], &dir);
+        rows.push((format!("one rig, {board} board, all cores"), s));
+    }
+    let archive_bytes = dir_bytes(&tmp.path().join("rig-virtual/trials")) as f64 / trials as f64;
+    let plan = tmp.path().join("virtual.toml");
+    for workers in [1usize, 2, 4] {
+        let mut children: Vec<_> = (0..workers)
+            .map(|i| {
+                Command::new(BIN)
+                    .args(["worker", "--catalog", &url, "--board", "virtual"])
+                    .args(["--name", &format!("n{workers}-{i}")])
+                    .arg("--data-dir")
+                    .arg(tmp.path().join(format!("w{workers}-{i}")))
+                    .env("RUST_LOG", "warn")
+                    .stderr(Stdio::null())
+                    .spawn()
+                    .unwrap()
+            })
+            .collect();
+        let s = run_batch(
+            &plan,
+            &["--on-fleet", "--catalog", &url],
+            &tmp.path().join(format!("f{workers}")),
+        );
+        for c in &mut children {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+        rows.push((format!("fleet, {workers} worker(s), virtual board"), s));
+    }
+    let (create_us, claim_finish_us) = queue_cost(&url, trials);
+    let baseline = rows[0].1;
+    println!(
+        "{trials} trials of 0.3 s (lockstep), {} CPUs",
+        std::thread::available_parallelism().map_or(1, |n| n.get())
+    );
+    println!(
+        "{:<44} {:>8} {:>10} {:>14}",
+        "run", "wall s", "trials/s", "vs one rig in-process"
+    );
+    let mut json_rows = Vec::new();
+    for (name, s) in &rows {
+        let tps = trials as f64 / s;
+        println!("{name:<44} {s:>8.1} {tps:>10.1} {:>14.2}", baseline / s);
+        json_rows.push(serde_json::json!({
+            "run": name, "wall_s": s, "trials_per_s": tps, "speed_vs_one_rig_in_process": baseline / s
+        }));
+    }
+    println!(
+        "queue per trial: create {create_us:.0} µs, claim + result {claim_finish_us:.0} µs (one connection, nothing flown)"
+    );
+    println!("archive per trial: {archive_bytes:.0} bytes");
+    let json = serde_json::json!({
+        "trials": trials,
+        "trial_duration_s": 0.3,
+        "runs": json_rows,
+        "queue_create_us_per_trial": create_us,
+        "queue_claim_and_result_us_per_trial": claim_finish_us,
+        "archive_bytes_per_trial": archive_bytes,
+    });
+    let out = Path::new(env!("CARGO_MANIFEST_DIR")).join("../bench/fleet.json");
+    std::fs::write(&out, serde_json::to_string_pretty(&json).unwrap() + "\n").unwrap();
+    println!("wrote {}", out.display());
+}
