@@ -65,8 +65,10 @@ fn dir_bytes(dir: &Path) -> u64 {
         .unwrap_or(0)
 }
 
-/// Claim and record `n` attempts on one connection without flying them: µs per trial.
-fn queue_cost(url: &str, n: u64) -> (f64, f64) {
+/// Claim and record `n` attempts on one connection without flying them: µs per trial to queue,
+/// and to claim + record over the whole batch, its first 10 % and its last 10 % (a queue whose
+/// claims slow down as it drains shows here).
+fn queue_cost(url: &str, n: u64) -> [f64; 4] {
     let mut db = Db::open(url).unwrap();
     let plan = Plan::from_toml(&plan_text("virtual", n / 2)).unwrap();
     let t0 = Instant::now();
@@ -74,11 +76,24 @@ fn queue_cost(url: &str, n: u64) -> (f64, f64) {
     let create_us = t0.elapsed().as_secs_f64() * 1e6 / n as f64;
     let classes = vec!["virtual".to_string()];
     let abort = Abort::new(AbortCode::OperatorStop, "bench");
-    let t0 = Instant::now();
-    while let Some(c) = queue::claim(&mut db, "bench", &classes, Duration::from_secs(60)).unwrap() {
+    let mut each = Vec::with_capacity(n as usize);
+    loop {
+        let t = Instant::now();
+        let Some(c) = queue::claim(&mut db, "bench", &classes, Duration::from_secs(60)).unwrap()
+        else {
+            break;
+        };
         assert!(queue::finish(&mut db, "bench", &c, Err(&abort)).unwrap());
+        each.push(t.elapsed().as_secs_f64() * 1e6);
     }
-    (create_us, t0.elapsed().as_secs_f64() * 1e6 / n as f64)
+    let tenth = (each.len() / 10).max(1);
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+    [
+        create_us,
+        mean(&each),
+        mean(&each[..tenth]),
+        mean(&each[each.len() - tenth..]),
+    ]
 }
 
 fn main() {
@@ -125,7 +140,7 @@ fn main() {
         }
         rows.push((format!("fleet, {workers} worker(s), virtual board"), s));
     }
-    let (create_us, claim_finish_us) = queue_cost(&url, trials);
+    let [create_us, claim_finish_us, first_us, last_us] = queue_cost(&url, trials);
     let baseline = rows[0].1;
     println!(
         "{trials} trials of 0.3 s (lockstep), {} CPUs",
@@ -153,6 +168,8 @@ fn main() {
         "runs": json_rows,
         "queue_create_us_per_trial": create_us,
         "queue_claim_and_result_us_per_trial": claim_finish_us,
+        "queue_claim_and_result_us_first_tenth": first_us,
+        "queue_claim_and_result_us_last_tenth": last_us,
         "archive_bytes_per_trial": archive_bytes,
     });
     let out = Path::new(env!("CARGO_MANIFEST_DIR")).join("../bench/fleet.json");

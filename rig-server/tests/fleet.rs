@@ -221,6 +221,13 @@ fn four_workers_fly_a_400_trial_batch_each_trial_once_and_report_as_one_rig() {
             w.log()
         );
     }
+    assert_eq!(
+        r["workers"].as_array().unwrap().len(),
+        4,
+        "{}",
+        r["workers"]
+    );
+    assert!(!r["worker_effects"].as_array().unwrap().is_empty());
     for t in r["trials"].as_array().unwrap() {
         let href = t["mcap"]
             .as_str()

@@ -89,6 +89,12 @@ for an, a, bn, b in pairs:
           f"p_exact {lit(exact.pvalue) if exact else 'n/a (ties)'} p_auto {lit(auto.pvalue)}")
     print(f"  cohen_d {lit(d)} cliff {lit(cliff)}")
 
+print("\n// ---- Kruskal-Wallis: scipy kruskal (tie-corrected H, chi-square p) ----")
+for names in [("TIES_A", "TIES_B", "SMALL_A"), ("PEAK_CLF", "PEAK_PID"),
+              ("SMALL_A", "SMALL_B", "FLAT_A"), ("LARGE_A", "LARGE_B", "LOPSIDED_A", "LOPSIDED_B")]:
+    k = st.kruskal(*[globals()[n] for n in names])
+    print(f"{' '.join(names)}: h {lit(k.statistic)} p {lit(k.pvalue)}")
+
 print("\n// ---- Wilson interval: statsmodels proportion_confint(method='wilson'), alpha 0.05 ----")
 for k, n in [(0, 10), (3, 10), (10, 10), (1, 200), (17, 50)]:
     lo, hi = proportion_confint(k, n, alpha=0.05, method="wilson")

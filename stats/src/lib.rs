@@ -7,6 +7,7 @@ mod descriptive;
 mod effect;
 mod error;
 mod holm;
+mod kruskal;
 mod mann_whitney;
 mod proportion;
 mod report;
@@ -20,6 +21,7 @@ pub use descriptive::{iqm, mean, median, std_dev};
 pub use effect::{cliffs_delta, cohens_d};
 pub use error::{Result, StatsError};
 pub use holm::holm;
+pub use kruskal::{KruskalWallis, kruskal_wallis};
 pub use mann_whitney::{EXACT_MAX_CELLS, MannWhitney, MwuMethod, mann_whitney, mann_whitney_with};
 pub use proportion::{FailureRate, Z_95, failure_rate, wilson};
 pub use report::{

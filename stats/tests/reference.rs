@@ -237,6 +237,45 @@ fn mann_whitney_matches_scipy() {
 }
 
 #[test]
+fn kruskal_wallis_matches_scipy() {
+    // scipy 1.17.1 via stats/reference/make_reference.py
+    let cases: [(&[&[f64]], f64, f64); 4] = [
+        (
+            &[&TIES_A, &TIES_B, &SMALL_A],
+            9.412456281662676,
+            0.009038806471066573,
+        ),
+        (
+            &[&PEAK_CLF, &PEAK_PID],
+            10.489866087585973,
+            0.0012003107087666188,
+        ),
+        (
+            &[&SMALL_A, &SMALL_B, &FLAT_A],
+            9.46055437100213,
+            0.00882402480897445,
+        ),
+        (
+            &[&LARGE_A, &LARGE_B, &LOPSIDED_A, &LOPSIDED_B],
+            81.51649953155902,
+            1.4511516620188645e-17,
+        ),
+    ];
+    for (i, (groups, h, p)) in cases.iter().enumerate() {
+        let k = kruskal_wallis(groups).unwrap();
+        assert_eq!(k.df, groups.len() - 1, "case {i}");
+        assert_relative_eq!(k.h, *h, max_relative = TIGHT);
+        assert_relative_eq!(k.p_value, *p, max_relative = 1e-9);
+    }
+    // Nothing to rank apart: no difference, not a NaN.
+    let flat = kruskal_wallis(&[&FLAT_A, &FLAT_A]).unwrap();
+    assert_eq!((flat.h, flat.p_value), (0.0, 1.0));
+    assert!(kruskal_wallis(&[&FLAT_B]).is_err());
+    assert!(kruskal_wallis(&[&FLAT_B, &[]]).is_err());
+    assert!(kruskal_wallis(&[&FLAT_B, &[f64::NAN]]).is_err());
+}
+
+#[test]
 fn effect_sizes_match_reference() {
     for r in &PAIRS {
         assert_relative_eq!(cohens_d(r.a, r.b).unwrap(), r.cohen_d, max_relative = TIGHT);

@@ -150,9 +150,10 @@ impl SlotColumns {
             ],
         )?;
         tx.execute(
-            "INSERT INTO fleet_attempts (trial_id, batch_id, slot, attempt, status)
-             SELECT t, $1, s, 1, 'queued' FROM unnest($2::text[], $3::int[]) AS u(t, s)",
-            &[&batch_id, &self.trial, &self.slot],
+            "INSERT INTO fleet_attempts (trial_id, batch_id, slot, attempt, status, board_class)
+             SELECT t, $1, s, 1, 'queued', c FROM unnest($2::text[], $3::int[], $4::text[])
+                 AS u(t, s, c)",
+            &[&batch_id, &self.trial, &self.slot, &self.class],
         )?;
         Ok(())
     }
@@ -179,10 +180,9 @@ pub fn claim(
              FROM fleet_slots s
              WHERE s.batch_id = a.batch_id AND s.slot = a.slot AND a.status = 'queued' AND a.trial_id = (
                  SELECT q.trial_id FROM fleet_attempts q
-                 JOIN fleet_slots qs ON qs.batch_id = q.batch_id AND qs.slot = q.slot
-                 WHERE q.status = 'queued' AND qs.board_class = ANY($1)
+                 WHERE q.status = 'queued' AND q.board_class = ANY($1)
                  ORDER BY q.batch_id, q.slot
-                 LIMIT 1 FOR UPDATE OF q SKIP LOCKED)
+                 LIMIT 1 FOR UPDATE SKIP LOCKED)
              RETURNING a.trial_id, a.batch_id, a.slot, a.attempt, s.config_json",
             &[&classes, &worker, &now_ms(), &secs],
         )
@@ -226,9 +226,10 @@ fn queue_next(
     attempt: i32,
 ) -> Result<bool, postgres::Error> {
     let n = tx.execute(
-        "INSERT INTO fleet_attempts (trial_id, batch_id, slot, attempt, status)
-         SELECT $1, $2, $3, $4 + 1, 'queued' FROM fleet_batches
-         WHERE batch_id = $2 AND max_attempts > $4
+        "INSERT INTO fleet_attempts (trial_id, batch_id, slot, attempt, status, board_class)
+         SELECT $1, $2, $3, $4 + 1, 'queued', s.board_class
+         FROM fleet_batches b JOIN fleet_slots s ON s.batch_id = b.batch_id AND s.slot = $3
+         WHERE b.batch_id = $2 AND b.max_attempts > $4
          ON CONFLICT (batch_id, slot, attempt) DO NOTHING",
         &[&new_trial_id(), &batch_id, &slot, &attempt],
     )?;

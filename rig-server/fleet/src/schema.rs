@@ -48,6 +48,8 @@ pub const MIGRATIONS: &[&str] = &[
         attempt INTEGER NOT NULL,
         status TEXT NOT NULL
             CHECK (status IN ('queued', 'running', 'completed', 'crashed', 'aborted')),
+        -- The slot's, copied so that a claim reads one index and no join.
+        board_class TEXT NOT NULL,
         worker TEXT,
         lease_until TIMESTAMPTZ,
         abort_code TEXT,

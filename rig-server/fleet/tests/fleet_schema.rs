@@ -33,8 +33,8 @@ fn a_database_of_the_previous_schema_keeps_its_batches_through_the_upgrade() {
         c.batch_execute(
             "INSERT INTO fleet_batches VALUES ('b1', 'old', 'virtual', '{}', 1, 3);
              INSERT INTO fleet_slots VALUES ('b1', 0, 'clf', 'paper-exp1', 7, 0, '{}', 'virtual');
-             INSERT INTO fleet_attempts (trial_id, batch_id, slot, attempt, status)
-                 VALUES ('t1', 'b1', 0, 1, 'queued');",
+             INSERT INTO fleet_attempts (trial_id, batch_id, slot, attempt, status, board_class)
+                 VALUES ('t1', 'b1', 0, 1, 'queued', 'virtual');",
         )
     })
     .unwrap();

@@ -417,10 +417,52 @@ pub fn render(report: &BatchReport) -> String {
     }
     out.push_str("<h2>Every comparison</h2>");
     comparison_table(&mut out, &report.comparisons);
+    if !report.workers.is_empty() {
+        workers_section(&mut out, report);
+    }
     out.push_str("<h2>Trials</h2>");
     trial_table(&mut out, report);
     out.push_str("</body></html>\n");
     out
+}
+
+/// The fleet's workers: who flew how many, and whether the worker mattered.
+fn workers_section(out: &mut String, report: &BatchReport) {
+    out.push_str(
+        "<h2>Workers</h2><table><tr><th>worker</th><th>attempts</th><th>completed</th>\
+         <th>crashed</th><th>aborted</th></tr>",
+    );
+    for w in &report.workers {
+        let _ = write!(
+            out,
+            "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
+            esc(&w.worker),
+            w.attempts,
+            w.completed,
+            w.crashed,
+            w.aborted
+        );
+    }
+    out.push_str("</table>");
+    let differ: Vec<_> = report
+        .worker_effects
+        .iter()
+        .filter(|e| e.p_holm < hilrig_stats::ALPHA)
+        .collect();
+    let _ = write!(
+        out,
+        "<p class=muted>Does the worker matter? Kruskal–Wallis across the workers for each \
+         scenario, controller and metric ({} tests, Holm-adjusted): {}.</p>",
+        report.worker_effects.len(),
+        if differ.is_empty() {
+            "no difference between the rigs".to_string()
+        } else {
+            format!("{} differ", differ.len())
+        }
+    );
+    for e in differ {
+        let _ = write!(out, "<p class=sentence>{}</p>", esc(&e.sentence));
+    }
 }
 
 #[cfg(test)]

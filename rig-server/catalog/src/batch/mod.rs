@@ -5,6 +5,7 @@
 //! - [`store`]: slots and attempts in the trial catalog, which is the queue; resume after a crash.
 //! - [`runner`]: flies the queued trials (in parallel for host boards), with a progress bar.
 //! - [`report`]: the statistics (`hilrig-stats`), rendered by [`html`] and [`csv`].
+//! - [`workers`]: for a fleet's batch, each worker's share and whether the worker mattered.
 //!
 //! See `docs/batches.md` for the plan format and the files a batch writes.
 
@@ -15,6 +16,7 @@ pub mod report;
 pub mod runner;
 pub mod status;
 pub mod store;
+pub mod workers;
 
 use std::path::{Component, Path, PathBuf};
 

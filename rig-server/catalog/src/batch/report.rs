@@ -201,6 +201,12 @@ pub struct BatchReport {
     pub comparisons: Vec<ComparisonRow>,
     /// Every attempt.
     pub trials: Vec<TrialEntry>,
+    /// Each fleet worker's share (absent on a single rig).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub workers: Vec<super::workers::WorkerRow>,
+    /// Whether the worker mattered, per scenario × controller × metric (absent on a single rig).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub worker_effects: Vec<super::workers::WorkerEffect>,
 }
 
 const FNV_OFFSET: u64 = 0xcbf2_9ce4_8422_2325;
@@ -238,6 +244,8 @@ pub fn build(
     let mut rows = compare_groups(plan, &groups, &scenarios, &controllers);
     holm_verdicts(&mut rows);
     let trials = attempts.iter().map(|t| trial_entry(t, mcap_href)).collect();
+    let workers = super::workers::rows(attempts);
+    let worker_effects = super::workers::effects(&results, &scenarios, &controllers);
     BatchReport {
         batch_id: status.batch_id.clone(),
         name: plan.name.clone(),
@@ -251,6 +259,8 @@ pub fn build(
         groups,
         comparisons: rows,
         trials,
+        workers,
+        worker_effects,
     }
 }
 

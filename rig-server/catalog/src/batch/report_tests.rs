@@ -207,3 +207,74 @@ fn html_and_csv_carry_every_group() {
     assert!(csv.contains("crash_rate,paper-exp1,,pid,,,,failures,1\n"));
     assert!(csv.contains("comparison,paper-exp1,peak_error_deg,clf,pid,,,median_difference,-49\n"));
 }
+
+/// 40 seeds of clf flown by two workers, alternately; `bias` is added to w1's peak error.
+fn fleet_attempts(bias: f64) -> (Plan, Vec<BatchTrial>) {
+    let spec = TrialConfig::default().check().unwrap();
+    let mut plan = plan();
+    plan.seeds = crate::batch::Seeds::Count(40);
+    plan.controllers.truncate(1);
+    let out = (1..=40u64)
+        .map(|seed| {
+            let worker = if seed % 2 == 0 { "w0" } else { "w1" };
+            let mut r = TrialReport::empty(&spec);
+            // The same spread of values for both workers, w1's shifted by `bias`.
+            r.peak_error_deg = ((seed - 1) / 2) as f64 + if worker == "w1" { bias } else { 0.0 };
+            BatchTrial {
+                trial_id: format!("t{seed}"),
+                slot: seed as u32 - 1,
+                attempt: 1,
+                controller: "clf".into(),
+                scenario: "paper-exp1".into(),
+                seed,
+                repeat: 0,
+                status: Some(CatalogStatus::Completed),
+                abort_reason: None,
+                report: Some(r),
+                started_ms: Some(0),
+                finished_ms: Some(1),
+                worker: Some(worker.into()),
+            }
+        })
+        .collect();
+    (plan, out)
+}
+
+#[test]
+fn a_fleet_report_counts_each_worker_and_finds_a_biased_one() {
+    let (plan, fair) = fleet_attempts(0.0);
+    let r = build(&plan, status(40), &fair, &|_| None);
+    assert_eq!(r.workers.len(), 2);
+    assert_eq!(
+        (r.workers[0].worker.as_str(), r.workers[0].completed),
+        ("w0", 20)
+    );
+    let peak = |r: &BatchReport| {
+        r.worker_effects
+            .iter()
+            .find(|e| e.metric == "peak_error_deg")
+            .cloned()
+            .unwrap()
+    };
+    let e = peak(&r);
+    assert_eq!(e.workers, 2);
+    assert!(e.p_holm > 0.5, "identical rigs: {}", e.sentence);
+    assert!(e.sentence.contains("no difference"), "{}", e.sentence);
+    // One rig reads 15° high: the report says the worker matters.
+    let (plan, biased) = fleet_attempts(15.0);
+    let e = peak(&build(&plan, status(40), &biased, &|_| None));
+    assert!(e.p_holm < 0.05, "{}", e.sentence);
+    assert!(
+        e.sentence.contains("differs between the rigs"),
+        "{}",
+        e.sentence
+    );
+    // A single rig's report has neither section.
+    let local = build(
+        &super::super::plan::Plan::paper(2),
+        status(0),
+        &attempts(),
+        &|_| None,
+    );
+    assert!(local.workers.is_empty() && local.worker_effects.is_empty());
+}
