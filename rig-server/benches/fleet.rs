@@ -83,7 +83,7 @@ fn queue_cost(url: &str, n: u64) -> [f64; 4] {
         else {
             break;
         };
-        assert!(queue::finish(&mut db, "bench", &c, Err(&abort)).unwrap());
+        assert!(queue::finish(&mut db, "bench", &c, Err(&abort), None).unwrap());
         each.push(t.elapsed().as_secs_f64() * 1e6);
     }
     let tenth = (each.len() / 10).max(1);
@@ -159,7 +159,8 @@ fn main() {
         }));
     }
     println!(
-        "queue per trial: create {create_us:.0} µs, claim + result {claim_finish_us:.0} µs (one connection, nothing flown)"
+        "queue per trial: create {create_us:.0} µs, claim + result {claim_finish_us:.0} µs \
+         (first 10 % {first_us:.0} µs, last 10 % {last_us:.0} µs; one connection, nothing flown)"
     );
     println!("archive per trial: {archive_bytes:.0} bytes");
     let json = serde_json::json!({

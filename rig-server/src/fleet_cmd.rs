@@ -47,6 +47,11 @@ pub struct WorkerArgs {
     /// The QEMU image (default: the one `cargo xtask firmware` builds).
     #[arg(long, env = "HILRIG_QEMU_ELF")]
     qemu_elf: Option<PathBuf>,
+    /// Where the archives go, for every rig to read: s3://BUCKET/PREFIX (endpoint and keys
+    /// from AWS_ENDPOINT, AWS_ACCESS_KEY_ID, AWS_SECRET_ACCESS_KEY, AWS_DEFAULT_REGION,
+    /// AWS_ALLOW_HTTP) or file:///SHARED/PATH (default: DATA_DIR/trials on this rig).
+    #[arg(long, env = "HILRIG_ARCHIVE_STORE", value_name = "URL")]
+    archive_store: Option<String>,
 }
 
 /// Warn when a password came on the command line, where every user of the host can read it.
@@ -93,6 +98,7 @@ fn worker_options(a: &WorkerArgs) -> anyhow::Result<WorkerOptions> {
             .unwrap_or_else(rig_server::server::default_data_dir),
         lease: Duration::from_secs_f64(a.lease_s),
         board_opts,
+        archive_store: a.archive_store.clone(),
     })
 }
 
@@ -176,7 +182,7 @@ fn follow_and_report(
     }
     let report_dir =
         out.unwrap_or_else(|| rig_catalog::batch::batch_dir(data_dir, batch_id).join("report"));
-    rig_fleet::queue::write_report(db, batch_id, &report_dir)?;
+    rig_fleet::queue::write_report(db, batch_id, &report_dir, false)?;
     eprintln!(
         "batch {batch_id}: {} completed, {} crashed, {} aborted, {} pending of {}; report: {}",
         status.completed,
@@ -195,10 +201,15 @@ fn follow_and_report(
     })
 }
 
-/// `rig-server report ID --catalog URL --out DIR`.
-pub fn report(url: &str, batch_id: &str, out: &std::path::Path) -> anyhow::Result<ExitCode> {
+/// `rig-server report ID --catalog URL --out DIR [--fetch-archives]`.
+pub fn report(
+    url: &str,
+    batch_id: &str,
+    out: &std::path::Path,
+    fetch: bool,
+) -> anyhow::Result<ExitCode> {
     let mut db = Db::open(url)?;
-    let report = rig_fleet::queue::write_report(&mut db, batch_id, out)
+    let report = rig_fleet::queue::write_report(&mut db, batch_id, out, fetch)
         .with_context(|| format!("the report of fleet batch {batch_id}"))?;
     for r in &report.comparisons {
         eprintln!("{}", r.sentence);

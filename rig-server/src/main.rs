@@ -189,6 +189,10 @@ struct ReportArgs {
     /// Read the batch from a fleet's catalog (postgres://…) instead of the data directory's.
     #[arg(long, value_name = "URL")]
     catalog: Option<String>,
+    /// With --catalog: copy every trial's archive into OUT/trials (from the bucket, the shared
+    /// path or the rig that flew it) and link the report to those copies.
+    #[arg(long, requires = "catalog")]
+    fetch_archives: bool,
 }
 
 /// A vehicle profile file; its name defaults to the file's stem.
@@ -568,7 +572,7 @@ fn estop(args: EstopArgs) -> anyhow::Result<ExitCode> {
 
 fn report(args: ReportArgs) -> anyhow::Result<ExitCode> {
     if let Some(url) = &args.catalog {
-        return fleet_cmd::report(url, &args.batch_id, &args.out);
+        return fleet_cmd::report(url, &args.batch_id, &args.out, args.fetch_archives);
     }
     let data_dir = args
         .data_dir

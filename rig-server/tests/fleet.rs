@@ -50,6 +50,17 @@ struct Worker {
 
 impl Worker {
     fn start(url: &str, name: &str, dir: &Path, lease_s: f64) -> Self {
+        Self::start_with(url, name, dir, lease_s, &[], &[])
+    }
+
+    fn start_with(
+        url: &str,
+        name: &str,
+        dir: &Path,
+        lease_s: f64,
+        args: &[&str],
+        env: &[(String, String)],
+    ) -> Self {
         let log = dir.join(format!("{name}.log"));
         let child = Command::new(BIN)
             .args([
@@ -64,6 +75,8 @@ impl Worker {
             .arg("--data-dir")
             .arg(dir.join(name))
             .args(["--lease-s", &lease_s.to_string()])
+            .args(args)
+            .envs(env.iter().map(|(k, v)| (k, v)))
             .env("RUST_LOG", "warn")
             .stdout(Stdio::null())
             .stderr(std::fs::File::create(&log).unwrap())
@@ -487,4 +500,205 @@ fn a_fleet_estop_reaches_every_worker_within_100_ms_and_holds_until_released() {
     }
     let _ = follower.kill();
     let _ = follower.wait();
+}
+
+/// moto's S3-compatible server (`HILRIG_S3_SERVER`, or where `cargo xtask provision` puts it)
+/// on a free loopback port, with one bucket.
+struct S3 {
+    child: Child,
+    port: u16,
+}
+
+impl S3 {
+    const BUCKET: &str = "hilrig-test";
+
+    fn start() -> Self {
+        let exe = std::env::var_os("HILRIG_S3_SERVER").map_or_else(
+            || Path::new(env!("CARGO_MANIFEST_DIR")).join("../target/moto/bin/moto_server"),
+            PathBuf::from,
+        );
+        assert!(
+            exe.exists(),
+            "the S3-compatible server is not installed at {} (run `cargo xtask provision`, or \
+             set HILRIG_S3_SERVER to a moto_server)",
+            exe.display()
+        );
+        let port = std::net::TcpListener::bind("127.0.0.1:0")
+            .unwrap()
+            .local_addr()
+            .unwrap()
+            .port();
+        let child = Command::new(&exe)
+            .args(["-H", "127.0.0.1", "-p", &port.to_string()])
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap();
+        let s3 = Self { child, port };
+        let deadline = Instant::now() + Duration::from_secs(30);
+        loop {
+            if let Ok(answer) = s3.request("PUT", &format!("/{}", Self::BUCKET)) {
+                assert!(
+                    answer.starts_with("HTTP/1.1 200"),
+                    "creating the bucket: {answer}"
+                );
+                break;
+            }
+            assert!(Instant::now() < deadline, "moto_server did not start");
+            std::thread::sleep(Duration::from_millis(100));
+        }
+        s3
+    }
+
+    fn request(&self, method: &str, path: &str) -> std::io::Result<String> {
+        use std::io::{Read, Write};
+        let mut s = std::net::TcpStream::connect(("127.0.0.1", self.port))?;
+        write!(
+            s,
+            "{method} {path} HTTP/1.1\r\nHost: 127.0.0.1:{}\r\nContent-Length: 0\r\n\
+             Connection: close\r\n\r\n",
+            self.port
+        )?;
+        let mut answer = String::new();
+        s.read_to_string(&mut answer)?;
+        Ok(answer)
+    }
+
+    /// What a worker or the report needs to reach it.
+    fn env(&self) -> Vec<(String, String)> {
+        [
+            ("AWS_ENDPOINT", format!("http://127.0.0.1:{}", self.port)),
+            ("AWS_ALLOW_HTTP", "true".into()),
+            ("AWS_ACCESS_KEY_ID", "hilrig".into()),
+            ("AWS_SECRET_ACCESS_KEY", "hilrig-secret".into()),
+            ("AWS_DEFAULT_REGION", "us-east-1".into()),
+        ]
+        .into_iter()
+        .map(|(k, v)| (k.to_string(), v))
+        .collect()
+    }
+}
+
+impl Drop for S3 {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+fn mcaps_in(dir: &Path) -> usize {
+    std::fs::read_dir(dir).map_or(0, |d| {
+        d.flatten()
+            .filter(|e| e.path().extension().is_some_and(|x| x == "mcap"))
+            .count()
+    })
+}
+
+#[test]
+fn archives_go_to_an_s3_bucket_and_the_report_fetches_them_back() {
+    let pg = Cluster::start().expect("throwaway PostgreSQL");
+    let s3 = S3::start();
+    let url = pg.url();
+    let dir = tempfile::tempdir().unwrap();
+    let store = format!("s3://{}/lab1", S3::BUCKET);
+    let _workers: Vec<Worker> = (0..2)
+        .map(|i| {
+            let args = ["--archive-store", store.as_str()];
+            Worker::start_with(&url, &format!("s{i}"), dir.path(), 10.0, &args, &s3.env())
+        })
+        .collect();
+    let plan = plan(dir.path(), 10);
+    let result = result_of(
+        batch(
+            &["--on-fleet", "--catalog", &url],
+            &plan,
+            &dir.path().join("out"),
+            dir.path(),
+        ),
+        Duration::from_secs(300),
+    );
+    assert_eq!(result["completed"], 20, "{result}");
+    let batch_id = result["batch_id"].as_str().unwrap();
+    let mut db = Db::open(&url).unwrap();
+    let recorded: Vec<(String, String)> = db
+        .run(|c| {
+            c.query(
+                "SELECT trial_id, mcap FROM fleet_attempts WHERE batch_id = $1",
+                &[&batch_id],
+            )
+        })
+        .unwrap()
+        .iter()
+        .map(|r| (r.get(0), r.get(1)))
+        .collect();
+    assert_eq!(recorded.len(), 20);
+    for (id, at) in &recorded {
+        assert_eq!(at, &format!("{store}/trials/{id}.mcap"));
+    }
+    // Uploaded, checked, and the workers' copies gone.
+    for i in 0..2 {
+        assert_eq!(mcaps_in(&dir.path().join(format!("s{i}/trials"))), 0);
+    }
+    // The report, read anywhere: every archive fetched from the bucket, linked and readable.
+    let out = dir.path().join("fetched");
+    let status = Command::new(BIN)
+        .args([
+            "report",
+            batch_id,
+            "--catalog",
+            &url,
+            "--fetch-archives",
+            "--out",
+        ])
+        .arg(&out)
+        .envs(s3.env())
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let r = report(&out);
+    for t in r["trials"].as_array().unwrap() {
+        let href = t["mcap"]
+            .as_str()
+            .unwrap_or_else(|| panic!("no archive: {t}"));
+        assert_eq!(
+            href,
+            format!("trials/{}.mcap", t["trial_id"].as_str().unwrap())
+        );
+        hilrig_archive::read_trial(out.join(href)).unwrap();
+    }
+}
+
+#[test]
+fn an_archive_that_cannot_be_uploaded_stays_on_the_rig_and_the_catalog_names_none() {
+    let pg = Cluster::start().expect("throwaway PostgreSQL");
+    let s3 = S3::start();
+    let url = pg.url();
+    let dir = tempfile::tempdir().unwrap();
+    // A bucket nobody made.
+    let args = ["--archive-store", "s3://no-such-bucket/x"];
+    let w = Worker::start_with(&url, "u0", dir.path(), 10.0, &args, &s3.env());
+    let plan = plan(dir.path(), 1);
+    let result = result_of(
+        batch(
+            &["--on-fleet", "--catalog", &url],
+            &plan,
+            &dir.path().join("out"),
+            dir.path(),
+        ),
+        Duration::from_secs(120),
+    );
+    assert_eq!(result["completed"], 2, "{result}");
+    let mut db = Db::open(&url).unwrap();
+    let named: i64 = db
+        .run(|c| c.query_one("SELECT COUNT(mcap) FROM fleet_attempts", &[]))
+        .unwrap()
+        .get(0);
+    assert_eq!(named, 0, "the catalog names no archive it could not store");
+    assert_eq!(
+        mcaps_in(&dir.path().join("u0/trials")),
+        2,
+        "the files stay on the rig"
+    );
+    let log = w.log();
+    assert!(log.contains("after 3 tries; the file stays here"), "{log}");
 }

@@ -37,7 +37,8 @@ const ONLY: &[(&str, &[&str])] = &[
     ("rusqlite", &["rig-catalog"]),
     ("postgres", &["rig-fleet"]),
     ("axum", &["rig-server"]),
-    ("tokio", &["rig-server"]),
+    ("tokio", &["rig-server", "rig-fleet"]),
+    ("object_store", &["rig-fleet"]),
     ("foxglove", &["hilrig-archive", "rig-server"]),
 ];
 

@@ -156,6 +156,7 @@ fn provision() -> Result {
         .map_err(|e| format!("could not install {}: {e}", missing.join(", ")))?;
     }
     schemathesis()?;
+    moto_server()?;
     Ok(())
 }
 
@@ -165,29 +166,43 @@ const SCHEMATHESIS: &str = "schemathesis==4.32.5";
 /// schemathesis in a virtual environment of its own under `target/`: the API fuzz test
 /// (`rig-server/tests/reliability/openapi_fuzz.rs`) runs its `st` on the served OpenAPI document.
 fn schemathesis() -> Result<PathBuf> {
-    let venv = root().join("target/schemathesis");
-    let st = venv.join("bin/st");
+    python_tool("schemathesis", SCHEMATHESIS, "st")
+}
+
+/// The S3-compatible server the fleet's archive tests start (moto's server mode, PyPI).
+const MOTO: &str = "moto[server]==5.1.22";
+
+/// moto's S3-compatible server in a virtual environment of its own under `target/`: the fleet's
+/// archive tests (`rig-server/tests/fleet.rs`) start its `moto_server` on a loopback port.
+fn moto_server() -> Result<PathBuf> {
+    python_tool("moto", MOTO, "moto_server")
+}
+
+/// `spec` from PyPI in `target/NAME` (made again when the pin changes); the path of its `bin`.
+fn python_tool(name: &str, spec: &str, bin: &str) -> Result<PathBuf> {
+    let venv = root().join("target").join(name);
+    let exe = venv.join("bin").join(bin);
     let pinned = venv.join("pinned");
-    if st.is_file() && std::fs::read_to_string(&pinned).is_ok_and(|p| p == SCHEMATHESIS) {
-        return Ok(st);
+    if exe.is_file() && std::fs::read_to_string(&pinned).is_ok_and(|p| p == spec) {
+        return Ok(exe);
     }
     let python = ["python3", "python"]
         .into_iter()
         .find(|p| have(p))
-        .ok_or("schemathesis needs Python 3 (with its venv module) on PATH")?;
+        .ok_or_else(|| format!("{name} needs Python 3 (with its venv module) on PATH"))?;
     run(Command::new(python)
         .args(["-m", "venv", "--clear"])
         .arg(&venv))
-    .map_err(|e| format!("could not make a Python virtual environment for schemathesis: {e}"))?;
+    .map_err(|e| format!("could not make a Python virtual environment for {name}: {e}"))?;
     run(Command::new(venv.join("bin/pip")).args([
         "install",
         "--quiet",
         "--disable-pip-version-check",
-        SCHEMATHESIS,
+        spec,
     ]))
-    .map_err(|e| format!("could not install {SCHEMATHESIS} from PyPI: {e}"))?;
-    std::fs::write(&pinned, SCHEMATHESIS).map_err(|e| format!("{}: {e}", pinned.display()))?;
-    Ok(st)
+    .map_err(|e| format!("could not install {spec} from PyPI: {e}"))?;
+    std::fs::write(&pinned, spec).map_err(|e| format!("{}: {e}", pinned.display()))?;
+    Ok(exe)
 }
 
 /// The QEMU images a test run flies.
@@ -322,6 +337,7 @@ fn test() -> Result {
         .current_dir(&root)
         .args(["test", "--workspace", "--locked"])
         .env("HILRIG_SCHEMATHESIS", schemathesis()?)
+        .env("HILRIG_S3_SERVER", moto_server()?)
         .env("HILRIG_QEMU_ELF", &images.rig)
         .env("HILRIG_TEMPLATE_STM32_ELF", &images.template)
         .env("HILRIG_C_BOARD", &c_boards.host)

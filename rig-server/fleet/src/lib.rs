@@ -9,6 +9,7 @@
 //! the one a single rig writes (`rig_catalog::batch::report`), built from the same rows.
 //!
 //! - [`schema`]: the tables and their migrations.
+//! - [`archive`]: where the archives go (the worker's directory, a bucket, a shared path).
 //! - [`db`]: a connection that comes back after the database restarts.
 //! - [`queue`]: batches, claims, leases, results, progress.
 //! - [`worker`]: a worker's slots and its heartbeat.
@@ -21,6 +22,7 @@
 #![forbid(unsafe_code)]
 #![warn(missing_docs)]
 
+pub mod archive;
 pub mod cluster;
 pub mod db;
 pub mod estop;
@@ -110,6 +112,9 @@ pub enum FleetError {
         /// What the catalog said.
         message: String,
     },
+    /// An archive could not be stored or read.
+    #[error("archive store: {0}")]
+    Archive(String),
     /// The throwaway cluster failed.
     #[error("throwaway PostgreSQL: {0}")]
     Cluster(String),

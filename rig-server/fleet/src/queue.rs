@@ -266,13 +266,15 @@ pub fn reap(db: &mut Db) -> Result<Vec<String>, FleetError> {
 /// How a claimed attempt ended: its outcome, or why it could not be flown.
 pub type Flown<'a> = Result<&'a TrialOutcome, &'a Abort>;
 
-/// Write how `claim` ended, if `worker` still holds it; false when it does not (its lease
-/// lapsed and the attempt was given to another): the result is then discarded.
+/// Write how `claim` ended and where its archive is, if `worker` still holds it; false when it
+/// does not (its lease lapsed and the attempt was given to another): the result is then
+/// discarded.
 pub fn finish(
     db: &mut Db,
     worker: &str,
     claim: &Claim,
     flown: Flown<'_>,
+    archive: Option<&str>,
 ) -> Result<bool, FleetError> {
     let (status, code, reason, report, mcap) = match flown {
         Ok(o) => (
@@ -280,7 +282,7 @@ pub fn finish(
             o.report.abort_code.map(AbortCode::name),
             o.report.abort_reason.clone(),
             Some(json(&o.report)?),
-            Some(o.mcap.to_string_lossy().into_owned()),
+            archive.map(str::to_string),
         ),
         Err(a) => (
             CatalogStatus::Aborted,
@@ -423,11 +425,14 @@ pub fn status(db: &mut Db, batch_id: &str) -> Result<BatchStatus, FleetError> {
 }
 
 /// Build the batch's report and write it into `out_dir` (HTML, JSON, CSV). Archives are linked
-/// where the worker wrote them, when that path is readable from here.
+/// where they are: a path readable from here, or an object's URL. With `fetch`, each archive is
+/// copied first into `out_dir/trials` (from a bucket, a shared path or this rig) and linked
+/// there, so the report opens its trials wherever it is read.
 pub fn write_report(
     db: &mut Db,
     batch_id: &str,
     out_dir: &Path,
+    fetch: bool,
 ) -> Result<BatchReport, FleetError> {
     let plan = plan(db, batch_id)?;
     let status = status(db, batch_id)?;
@@ -438,15 +443,31 @@ pub fn write_report(
             &[&batch_id],
         )
     })?;
-    let files: std::collections::BTreeMap<String, String> =
+    let mut files: std::collections::BTreeMap<String, String> =
         files.iter().map(|r| (r.get(0), r.get(1))).collect();
     std::fs::create_dir_all(out_dir).map_err(|source| FleetError::Io {
         path: out_dir.to_path_buf(),
         source,
     })?;
+    if fetch {
+        let dir = out_dir.join("trials");
+        std::fs::create_dir_all(&dir).map_err(|source| FleetError::Io {
+            path: dir.clone(),
+            source,
+        })?;
+        for (id, recorded) in files.iter_mut() {
+            let to = dir.join(format!("{id}.mcap"));
+            crate::archive::fetch(recorded, &to)?;
+            *recorded = to.to_string_lossy().into_owned();
+        }
+    }
     let out_abs = std::path::absolute(out_dir).unwrap_or_else(|_| out_dir.to_path_buf());
     let href = |trial_id: &str| -> Option<String> {
-        let file = Path::new(files.get(trial_id)?);
+        let recorded = files.get(trial_id)?;
+        if recorded.starts_with("s3://") {
+            return Some(recorded.clone());
+        }
+        let file = Path::new(recorded.strip_prefix("file://").unwrap_or(recorded));
         file.is_file().then(|| {
             rig_catalog::batch::relative_path(&out_abs, file)
                 .to_string_lossy()

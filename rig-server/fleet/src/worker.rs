@@ -18,6 +18,7 @@ use rig_core::engine::TrialControl;
 use rig_host::boards::BoardOptions;
 use rig_host::trial::TrialOutcome;
 
+use crate::archive::ArchiveStore;
 use crate::estop;
 use crate::queue::{self, Claim};
 use crate::{Db, FleetError, WORK_CHANNEL};
@@ -39,6 +40,8 @@ pub struct WorkerOptions {
     pub lease: Duration,
     /// How to start boards.
     pub board_opts: BoardOptions,
+    /// Where archives go (`s3://…`, `file:///…`; `None`: `DATA_DIR/trials`).
+    pub archive_store: Option<String>,
 }
 
 impl WorkerOptions {
@@ -113,7 +116,7 @@ pub fn abandon(db: &mut Db, worker: &str, why: &str) -> Result<Vec<String>, Flee
             AbortCode::Interrupted,
             format!("interrupted: worker {worker} {why} while flying it"),
         );
-        if queue::finish(db, worker, &claim, Err(&abort))? {
+        if queue::finish(db, worker, &claim, Err(&abort), None)? {
             ids.push(claim.trial_id);
         }
     }
@@ -153,6 +156,7 @@ pub fn run(url: &str, o: &WorkerOptions, ctl: &Arc<TrialControl>) -> Result<(), 
         db.url(),
         o.classes().join(", ")
     );
+    let archive = ArchiveStore::parse(o.archive_store.as_deref())?;
     let done = Arc::new(AtomicBool::new(false));
     let result = std::thread::scope(|s| {
         let beat = s.spawn(|| heartbeat(url, o, &done));
@@ -164,6 +168,7 @@ pub fn run(url: &str, o: &WorkerOptions, ctl: &Arc<TrialControl>) -> Result<(), 
                     o,
                     ctl,
                     mcap_dir: &mcap_dir,
+                    archive: &archive,
                     index: i,
                 };
                 s.spawn(move || {
@@ -234,6 +239,7 @@ struct Slot<'a> {
     o: &'a WorkerOptions,
     ctl: &'a Arc<TrialControl>,
     mcap_dir: &'a std::path::Path,
+    archive: &'a ArchiveStore,
     index: usize,
 }
 
@@ -306,8 +312,19 @@ impl Slot<'_> {
             Ok(o) => rig_catalog::catalog::CatalogStatus::from(o.report.status).name(),
             Err(_) => "aborted",
         };
-        let kept = match queue::finish(db, &self.o.name, claim, flown.as_ref()) {
-            Err(e) if e.is_connection() => self.finish_after_outage(db, claim, &flown),
+        let archive = match &flown {
+            Ok(o) => match self.archive.keep(&o.mcap, &claim.trial_id) {
+                Ok(at) => Some(at),
+                Err(e) => {
+                    eprintln!("worker {}: trial {}: {e}", self.o.name, claim.trial_id);
+                    None
+                }
+            },
+            Err(_) => None,
+        };
+        let archive = archive.as_deref();
+        let kept = match queue::finish(db, &self.o.name, claim, flown.as_ref(), archive) {
+            Err(e) if e.is_connection() => self.finish_after_outage(db, claim, &flown, archive),
             other => other,
         };
         match kept {
@@ -342,10 +359,11 @@ impl Slot<'_> {
         db: &mut Db,
         claim: &Claim,
         flown: &Result<TrialOutcome, Abort>,
+        archive: Option<&str>,
     ) -> Result<bool, FleetError> {
         let deadline = Instant::now() + self.o.lease * 3;
         loop {
-            match queue::finish(db, &self.o.name, claim, flown.as_ref()) {
+            match queue::finish(db, &self.o.name, claim, flown.as_ref(), archive) {
                 Err(e) if e.is_connection() && Instant::now() < deadline => {
                     std::thread::sleep(Duration::from_millis(200));
                 }

@@ -94,7 +94,7 @@ fn a_lapsed_lease_queues_the_slot_again_and_the_late_result_is_discarded() {
     assert_ne!(second.trial_id, first.trial_id);
     // The dead worker comes back with a result: it no longer holds the attempt.
     let abort = Abort::new(AbortCode::OperatorStop, "late");
-    assert!(!queue::finish(&mut db, "dead", &first, Err(&abort)).unwrap());
+    assert!(!queue::finish(&mut db, "dead", &first, Err(&abort), None).unwrap());
     let trials = queue::trials(&mut db, &batch).unwrap();
     assert_eq!(trials.len(), 2);
     assert_eq!(trials[0].status, Some(CatalogStatus::Aborted));
@@ -126,7 +126,7 @@ fn a_slot_whose_every_attempt_aborts_ends_aborted_at_the_limit() {
             .unwrap()
             .expect("an attempt is queued");
         assert_eq!(c.attempt, attempt);
-        assert!(queue::finish(&mut db, "w", &c, Err(&abort)).unwrap());
+        assert!(queue::finish(&mut db, "w", &c, Err(&abort), None).unwrap());
     }
     assert!(
         queue::claim(&mut db, "w", &virtual_class(), Duration::from_secs(30))
