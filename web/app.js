@@ -10,16 +10,19 @@ import { makeLiveCharts, resizeLiveCharts, connectLive, stopLive, injectLive } f
 import { refreshTrials } from "./js/trials.js";
 import { showTrial } from "./js/trial.js";
 import { renderBatchForm, submitBatch, refreshBatches } from "./js/batches.js";
+import { initFleet, refreshFleet } from "./js/fleet.js";
 
 // Routes: #/ (run), #/trials, #/trials?batch=ID, #/trial/ID, #/trial/ID/vs/OTHER, #/batches.
 function route() {
   const h = location.hash || "#/";
   const m = h.match(/^#\/trial\/([0-9a-z-]+)(?:\/vs\/([0-9a-z-]+))?$/);
-  const view = m ? "trial" : h.startsWith("#/trials") ? "trials" : h.startsWith("#/batches") ? "batches" : "run";
-  for (const v of ["run", "trials", "trial", "batches"]) $(`#view-${v}`).hidden = v !== view;
+  const view = m ? "trial" : h.startsWith("#/trials") ? "trials" : h.startsWith("#/batches") ? "batches"
+    : h.startsWith("#/fleet") ? "fleet" : "run";
+  for (const v of ["run", "trials", "trial", "batches", "fleet"]) $(`#view-${v}`).hidden = v !== view;
   document.querySelectorAll("nav a").forEach((a) => a.classList.toggle("active", a.dataset.view === (view === "trial" ? "trials" : view)));
   if (view === "trials") refreshTrials();
   if (view === "batches") refreshBatches();
+  if (view === "fleet") refreshFleet();
   if (view === "trial") showTrial(m[1], m[2]);
   if (view === "run") resizeLiveCharts();
 }
@@ -32,6 +35,7 @@ async function init() {
   $("#inject-form").addEventListener("submit", injectLive);
   $("#trial-form").addEventListener("submit", submitTrial);
   $("#batch-form").addEventListener("submit", submitBatch);
+  initFleet();
   $("#f-status").addEventListener("change", refreshTrials);
   $("#f-controller").addEventListener("change", refreshTrials);
   try { state.presets = await api("GET", "/api/presets"); } catch (e) { $("#run-msg").textContent = e.message; return; }
@@ -48,6 +52,9 @@ async function init() {
   setInterval(refreshBoard, 1000);
   // Progress and ETA move between trials too (another process may run a batch): poll while shown.
   setInterval(() => { if (!$("#view-batches").hidden) refreshBatches(); }, 1000);
+  // The fleet: once to learn whether there is one (the nav link), then every 2 s while shown.
+  refreshFleet();
+  setInterval(() => { if (!$("#view-fleet").hidden) refreshFleet(); }, 2000);
   document.body.dataset.ready = "true";
 }
 

@@ -11,6 +11,8 @@ use std::time::{Duration, Instant};
 
 use serde_json::Value;
 
+mod common;
+
 use rig_fleet::cluster::Cluster;
 use rig_fleet::{Db, queue};
 
@@ -701,4 +703,189 @@ fn an_archive_that_cannot_be_uploaded_stays_on_the_rig_and_the_catalog_names_non
     );
     let log = w.log();
     assert!(log.contains("after 3 tries; the file stays here"), "{log}");
+}
+
+async fn fleet_view(app: &axum::Router) -> Value {
+    let (s, v) = common::get(app, "/api/fleet").await;
+    assert_eq!(s, axum::http::StatusCode::OK, "{v}");
+    v
+}
+
+async fn post(app: &axum::Router, uri: &str) -> Value {
+    let req = axum::http::Request::post(uri)
+        .body(axum::body::Body::empty())
+        .unwrap();
+    let (s, _, b) = common::send(app, req).await;
+    let v: Value = serde_json::from_slice(&b).unwrap_or(Value::Null);
+    assert_eq!(s, axum::http::StatusCode::OK, "{uri}: {v}");
+    v
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_dashboard_shows_the_fleet_and_stops_every_worker() {
+    use rig_server::server::{AppState, ServerConfig, app};
+    let pg = Cluster::start().expect("throwaway PostgreSQL");
+    let url = pg.url();
+    let dir = tempfile::tempdir().unwrap();
+    let _workers: Vec<Worker> = (0..2)
+        .map(|i| Worker::start(&url, &format!("d{i}"), dir.path(), 10.0))
+        .collect();
+    let mut config = ServerConfig::new(dir.path().join("server"));
+    config.fleet_catalog = Some(url.clone());
+    let server = app(AppState::start(config).unwrap());
+    // Both workers appear, up, with a fresh heartbeat.
+    let deadline = Instant::now() + Duration::from_secs(20);
+    loop {
+        let f = fleet_view(&server).await;
+        let up: Vec<&Value> = f["workers"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|w| w["state"] == "up" && w["heartbeat_age_s"].as_f64().unwrap() < 10.0)
+            .collect();
+        if up.len() == 2 {
+            assert_eq!(f["estop_latched"], false);
+            break;
+        }
+        assert!(Instant::now() < deadline, "the workers never showed: {f}");
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    // The page's fleet stop: latched, and each worker acknowledges it.
+    let t0 = Instant::now();
+    let f = post(&server, "/api/fleet/estop").await;
+    assert_eq!(f["estop_latched"], true, "{f}");
+    loop {
+        let f = fleet_view(&server).await;
+        let acked = f["workers"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|w| w["estop_latched"] == true && w["estop_acknowledged"] == true)
+            .count();
+        if acked == 2 {
+            break;
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(2),
+            "not acknowledged: {f}"
+        );
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    let f = post(&server, "/api/fleet/estop/release").await;
+    assert_eq!(f["estop_latched"], false, "{f}");
+    // A server started without a catalog shows no fleet, and says how to show one.
+    let plain = app(AppState::start(ServerConfig::new(dir.path().join("plain"))).unwrap());
+    let (s, v) = common::get(&plain, "/api/fleet").await;
+    assert_eq!(s, axum::http::StatusCode::NOT_FOUND);
+    assert!(v["error"].as_str().unwrap().contains("--catalog"), "{v}");
+}
+
+/// The page as Chromium renders it (headless, after 5 s of virtual time: the page's own
+/// requests have answered), as HTML.
+fn rendered(url: &str) -> String {
+    let chromium = std::env::var("CHROMIUM").unwrap_or_else(|_| "/usr/bin/chromium".into());
+    assert!(
+        Path::new(&chromium).exists(),
+        "no Chromium at {chromium} (Debian's `chromium`, which `cargo xtask provision` installs)"
+    );
+    let profile = tempfile::tempdir().unwrap();
+    let out = Command::new(&chromium)
+        .args([
+            "--headless",
+            "--no-sandbox",
+            "--disable-gpu",
+            "--disable-quic",
+            "--no-first-run",
+            "--disable-background-networking",
+            "--disable-component-update",
+            "--disable-sync",
+            "--virtual-time-budget=5000",
+            "--dump-dom",
+        ])
+        .arg(format!("--user-data-dir={}", profile.path().display()))
+        .arg(url)
+        .stderr(Stdio::null())
+        .output()
+        .unwrap();
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+/// `rig-server serve` on a free port with `args`; its base URL.
+fn serve(args: &[&str], data_dir: &Path) -> (Child, String) {
+    use std::io::BufRead;
+    let mut child = Command::new(BIN)
+        .args(["serve", "--bind", "127.0.0.1:0", "--data-dir"])
+        .arg(data_dir)
+        .args(args)
+        .env("RUST_LOG", "warn")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let stdout = child.stdout.take().unwrap();
+    let mut lines = std::io::BufReader::new(stdout).lines();
+    let base = loop {
+        let line = lines
+            .next()
+            .expect("the server said where it listens")
+            .unwrap();
+        if let Some(url) = line.strip_prefix("LISTENING ") {
+            break url.trim_end_matches('/').to_string();
+        }
+    };
+    // Keep reading so the server never blocks on a full pipe.
+    std::thread::spawn(move || for _ in lines {});
+    (child, base)
+}
+
+#[test]
+fn the_page_shows_the_fleet_and_its_estop_in_a_real_browser() {
+    let pg = Cluster::start().expect("throwaway PostgreSQL");
+    let url = pg.url();
+    let dir = tempfile::tempdir().unwrap();
+    let _workers: Vec<Worker> = (0..2)
+        .map(|i| Worker::start(&url, &format!("page{i}"), dir.path(), 10.0))
+        .collect();
+    let (mut server, base) = serve(&["--catalog", &url], &dir.path().join("server"));
+    let rows = |html: &str| -> Vec<String> {
+        html.split("<tr data-worker=")
+            .skip(1)
+            .map(|r| r.split("</tr>").next().unwrap_or("").to_string())
+            .collect()
+    };
+    let deadline = Instant::now() + Duration::from_secs(30);
+    let html = loop {
+        let html = rendered(&format!("{base}/#/fleet"));
+        if rows(&html)
+            .iter()
+            .filter(|r| r.contains(r#"data-state="up""#))
+            .count()
+            == 2
+        {
+            break html;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "the page never showed two workers up:\n{html}"
+        );
+    };
+    assert!(html.contains(r#"id="nav-fleet""#) && !html.contains(r#"id="nav-fleet" hidden"#));
+    // Stopped from the API (as the page's button does): the page says so, worker by worker.
+    let (code, text) = estop_cli(&url, "press");
+    assert_eq!(code, 0, "{text}");
+    let html = rendered(&format!("{base}/#/fleet"));
+    assert!(html.contains("LATCHED for every worker"), "{html}");
+    let latched = rows(&html)
+        .iter()
+        .filter(|r| r.contains(">latched<"))
+        .count();
+    assert_eq!(latched, 2, "{html}");
+    // A rig without a fleet shows neither the view's link nor an error.
+    let (mut plain, plain_base) = serve(&[], &dir.path().join("plain"));
+    let html = rendered(&format!("{plain_base}/#/"));
+    assert!(html.contains(r#"id="nav-fleet" hidden"#), "{html}");
+    for c in [&mut server, &mut plain] {
+        let _ = c.kill();
+        let _ = c.wait();
+    }
 }

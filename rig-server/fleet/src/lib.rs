@@ -14,6 +14,7 @@
 //! - [`queue`]: batches, claims, leases, results, progress.
 //! - [`worker`]: a worker's slots and its heartbeat.
 //! - [`estop`]: the fleet's emergency stop, for all workers or one, and their acknowledgements.
+//! - [`overview`]: the fleet at a glance, for the dashboard.
 //! - [`watch`]: following a batch from the machine that queued it.
 //! - [`cluster`]: a throwaway PostgreSQL in a temporary directory (tests, trying it out).
 //!
@@ -26,6 +27,7 @@ pub mod archive;
 pub mod cluster;
 pub mod db;
 pub mod estop;
+pub mod overview;
 pub mod queue;
 pub mod schema;
 pub mod watch;

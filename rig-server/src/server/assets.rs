@@ -47,6 +47,11 @@ const FILES: &[(&str, &str, &[u8])] = &[
         include_bytes!("../../../web/js/dom.js"),
     ),
     (
+        "/js/fleet.js",
+        "text/javascript; charset=utf-8",
+        include_bytes!("../../../web/js/fleet.js"),
+    ),
+    (
         "/js/form.js",
         "text/javascript; charset=utf-8",
         include_bytes!("../../../web/js/form.js"),

@@ -10,6 +10,7 @@ mod batches;
 pub mod board_watch;
 mod error;
 mod estop;
+mod fleet;
 pub mod foxglove_live;
 pub mod guard;
 pub mod openapi;
@@ -95,6 +96,11 @@ pub struct ServeArgs {
     /// board is also one clients may fly (as with --allow-board).
     #[arg(long, env = "HILRIG_WATCH_BOARD", value_parser = parse_board, value_name = "BOARD")]
     pub watch_board: Option<BoardSpec>,
+    /// Show a fleet on the page (docs/fleet.md): its catalog, postgres://USER@HOST:PORT/DB (the
+    /// password from PGPASSWORD or HILRIG_CATALOG_PASSWORD_FILE): workers, heartbeats, what
+    /// they fly, and the fleet's e-stop.
+    #[arg(long, env = "HILRIG_CATALOG", value_name = "URL")]
+    pub catalog: Option<String>,
 }
 
 fn parse_board(s: &str) -> Result<BoardSpec, String> {
@@ -127,6 +133,8 @@ pub struct ServerConfig {
     pub foxglove: Option<foxglove_live::FoxgloveConfig>,
     /// Keep watch on this serial board while no trial runs.
     pub watch_board: Option<BoardSpec>,
+    /// The fleet shown on the page (a PostgreSQL catalog URL).
+    pub fleet_catalog: Option<String>,
 }
 
 impl ServerConfig {
@@ -142,6 +150,7 @@ impl ServerConfig {
             resume_queue: false,
             foxglove: None,
             watch_board: None,
+            fleet_catalog: None,
         }
     }
 }
@@ -221,6 +230,7 @@ impl AppState {
             series_running: tokio::sync::Semaphore::new(series::SERIES_AT_ONCE),
             series_cache: Mutex::new(series::SeriesCache::default()),
             watch: watch.clone(),
+            fleet_catalog: config.fleet_catalog,
         });
         let handle = spawn_background(&shared, kicked, watch)?;
         Ok(Self {
@@ -409,6 +419,9 @@ pub fn app(state: AppState) -> Router {
         .route("/batches/{id}/report", get(batches::batch_report))
         .route("/live", get(ws::live))
         .route("/openapi.json", get(openapi::openapi_json))
+        .route("/fleet", get(fleet::get_fleet))
+        .route("/fleet/estop", post(fleet::press))
+        .route("/fleet/estop/release", post(fleet::release))
         .fallback(api::api_not_found)
         .route_layer(axum::middleware::from_fn_with_state(
             state.clone(),
@@ -465,6 +478,7 @@ fn server_config(args: &ServeArgs) -> ServerConfig {
         limits,
         resume_queue: args.resume_queue,
         watch_board: args.watch_board.clone(),
+        fleet_catalog: args.catalog.clone(),
         foxglove: args.foxglove.map(|addr| foxglove_live::FoxgloveConfig {
             addr,
             hz: args.foxglove_hz,

@@ -7,7 +7,7 @@ use axum::http::header;
 use axum::response::IntoResponse;
 use utoipa::OpenApi;
 
-use super::{api, auth, batches, estop, presets, series, ws};
+use super::{api, auth, batches, estop, fleet, presets, series, ws};
 
 /// The document's definition: every route of [`super::app`] but the page and this one.
 #[derive(OpenApi)]
@@ -44,6 +44,9 @@ use super::{api, auth, batches, estop, presets, series, ws};
         ws::live,
         auth::login,
         auth::logout,
+        fleet::get_fleet,
+        fleet::press,
+        fleet::release,
         openapi_json,
     ),
     tags(
@@ -51,6 +54,7 @@ use super::{api, auth, batches, estop, presets, series, ws};
         (name = "batches", description = "Seeded trials in bulk and their statistics"),
         (name = "rig", description = "The board, the emergency stop, the queue, the live feed"),
         (name = "auth", description = "The session cookie, when the server has a token"),
+        (name = "fleet", description = "A lab's fleet (serve --catalog): its workers and its e-stop"),
     )
 )]
 pub struct ApiDoc;
@@ -136,6 +140,9 @@ mod tests {
                 "/api/board",
                 "/api/estop",
                 "/api/estop/release",
+                "/api/fleet",
+                "/api/fleet/estop",
+                "/api/fleet/estop/release",
                 "/api/live",
                 "/api/login",
                 "/api/logout",

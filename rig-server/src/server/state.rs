@@ -198,6 +198,8 @@ pub struct Shared {
     pub series_cache: Mutex<super::series::SeriesCache>,
     /// The watch on an idle physical board (`serve --watch-board`).
     pub watch: Option<Arc<super::board_watch::BoardWatch>>,
+    /// The fleet's catalog shown on the page (`serve --catalog`).
+    pub fleet_catalog: Option<String>,
 }
 
 impl Shared {

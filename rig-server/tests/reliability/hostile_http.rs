@@ -104,6 +104,18 @@ const ROUTES: &[Route] = &[
         methods: &[("POST", Input::Nothing)],
     },
     Route {
+        path: "/api/fleet",
+        methods: &[("GET", Input::Nothing)],
+    },
+    Route {
+        path: "/api/fleet/estop",
+        methods: &[("POST", Input::Nothing)],
+    },
+    Route {
+        path: "/api/fleet/estop/release",
+        methods: &[("POST", Input::Nothing)],
+    },
+    Route {
         path: "/api/queue/resume",
         methods: &[("POST", Input::Nothing)],
     },
@@ -177,6 +189,10 @@ const ROUTES: &[Route] = &[
     },
     Route {
         path: "/js/form.js",
+        methods: &[("GET", Input::Page)],
+    },
+    Route {
+        path: "/js/fleet.js",
         methods: &[("GET", Input::Page)],
     },
     Route {

@@ -1,0 +1,57 @@
+// The fleet view (`serve --catalog postgres://…`): every worker with its board, heartbeat, the
+// trials it flies and whether it acknowledged the fleet's e-stop; the newest fleet batches; the
+// e-stop for every worker and its release. Hidden, nav link included, on a server with no fleet.
+import { $, el, fmt } from "./dom.js";
+import { api } from "./api.js";
+
+/// A worker whose heartbeat is older than this is shown as silent (the default lease is 10 s).
+const SILENT_S = 10;
+
+function showFleet(f) {
+  $("#fleet-catalog").textContent = f.catalog;
+  $("#fleet-estop-state").textContent = f.estop_latched ? "LATCHED for every worker" : "released";
+  $("#fleet-estop-state").dataset.latched = String(f.estop_latched);
+  $("#fleet-estop-release").hidden = !f.estop_latched;
+  const workers = $("#fleet-workers tbody");
+  workers.innerHTML = "";
+  for (const w of f.workers) {
+    const silent = w.state === "up" && w.heartbeat_age_s > SILENT_S;
+    const state = w.state !== "up" ? w.state : silent ? "silent" : "up";
+    const ack = w.state !== "up" ? "—" : w.estop_acknowledged ? (w.estop_latched ? "latched" : "clear") : "NOT ACKNOWLEDGED";
+    workers.append(el("tr", { "data-worker": w.name, "data-state": state },
+      el("td", {}, w.name), el("td", {}, w.board + (w.tags ? ` · ${w.tags}` : "")),
+      el("td", {}, w.host), el("td", { class: `state ${state}` }, state),
+      el("td", {}, `${fmt(w.heartbeat_age_s, 1)} s`),
+      el("td", {}, w.flying.length ? w.flying.join(", ") : "idle"),
+      el("td", { class: "ack", "data-acknowledged": String(w.estop_acknowledged) }, ack)));
+  }
+  if (!f.workers.length) workers.append(el("tr", {}, el("td", { colspan: "7" }, "no worker has registered")));
+  const batches = $("#fleet-batches tbody");
+  batches.innerHTML = "";
+  for (const b of f.batches) {
+    batches.append(el("tr", {}, el("td", {}, b.batch_id), el("td", {}, b.name),
+      el("td", {}, `${b.finished} / ${b.total}`), el("td", {}, String(b.flying))));
+  }
+}
+
+/// Poll once; a 404 means this server shows no fleet, and the view and its link stay hidden.
+export async function refreshFleet() {
+  try {
+    const f = await api("GET", "/api/fleet");
+    $("#nav-fleet").hidden = false;
+    $("#fleet-msg").textContent = "";
+    showFleet(f);
+  } catch (e) {
+    if (e.status === 404) { $("#nav-fleet").hidden = true; return; }
+    $("#fleet-msg").textContent = e.message;
+  }
+}
+
+async function setFleetEstop(path) {
+  try { showFleet(await api("POST", path)); } catch (e) { $("#fleet-msg").textContent = e.message; }
+}
+
+export function initFleet() {
+  $("#fleet-estop").addEventListener("click", () => setFleetEstop("/api/fleet/estop"));
+  $("#fleet-estop-release").addEventListener("click", () => setFleetEstop("/api/fleet/estop/release"));
+}
