@@ -33,7 +33,10 @@ spec:
                 fieldRef:
                   fieldPath: metadata.name
             - name: HILRIG_CATALOG
-              value: postgres://hilrig@postgres.hilrig.svc:5432/hilrig
+              value: postgres://hilrig@postgres.hilrig.svc:5432/hilrig?sslmode=require
+            # The lab's CA for the database's certificate (else the image's trusted roots):
+            # - name: HILRIG_CATALOG_CA_FILE
+            #   value: /run/secrets/hilrig/ca.crt
             - name: HILRIG_CATALOG_PASSWORD_FILE
               value: /run/secrets/hilrig/password
           resources:

@@ -183,22 +183,8 @@ fn follow_and_report(
     let report_dir =
         out.unwrap_or_else(|| rig_catalog::batch::batch_dir(data_dir, batch_id).join("report"));
     rig_fleet::queue::write_report(db, batch_id, &report_dir, false)?;
-    eprintln!(
-        "batch {batch_id}: {} completed, {} crashed, {} aborted, {} pending of {}; report: {}",
-        status.completed,
-        status.crashed,
-        status.aborted,
-        status.pending,
-        status.total,
-        report_dir.join("report.html").display()
-    );
-    let result = BatchResult::new(&status, Vec::new(), report_dir, PathBuf::from(db.url()));
-    println!("{}", serde_json::to_string(&result)?);
-    Ok(if status.aborted > 0 || status.pending > 0 {
-        ExitCode::from(3)
-    } else {
-        ExitCode::SUCCESS
-    })
+    let catalog = PathBuf::from(db.url());
+    crate::batch_done(BatchResult::new(&status, Vec::new(), report_dir, catalog))
 }
 
 /// `rig-server report ID --catalog URL --out DIR [--fetch-archives]`.

@@ -138,7 +138,8 @@ struct BatchArgs {
     qemu_elf: Option<PathBuf>,
     /// Queue the batch for the fleet's workers instead of flying it here, follow it, and write
     /// the report (docs/fleet.md).
-    #[arg(long, conflicts_with_all = ["resume", "fresh", "jobs", "qemu_elf"])]
+    /// (`--qemu-elf`, which may come from HILRIG_QEMU_ELF, is the workers' business and ignored.)
+    #[arg(long, conflicts_with_all = ["resume", "fresh", "jobs"])]
     on_fleet: bool,
     /// The fleet's catalog, postgres://USER@HOST:PORT/DATABASE (default: HILRIG_CATALOG).
     #[arg(long, value_name = "URL", requires = "on_fleet")]
@@ -441,18 +442,24 @@ fn batch(args: BatchArgs) -> anyhow::Result<ExitCode> {
         .unwrap_or_else(|| batch_dir(&data_dir, &batch_id).join("report"));
     let store = BatchStore::open(&data_dir)?;
     rig_catalog::batch::write_report(&store, &batch_id, &report_dir)?;
+    batch_done(BatchResult::new(&status, interrupted, report_dir, catalog))
+}
+
+/// A batch's last words, on one rig or the fleet: the counts and the report on stderr, the
+/// JSON line on stdout; exit status 3 when a slot is aborted or pending.
+pub(crate) fn batch_done(r: BatchResult) -> anyhow::Result<ExitCode> {
     eprintln!(
-        "batch {batch_id}: {} completed, {} crashed, {} aborted, {} pending of {}; report: {}",
-        status.completed,
-        status.crashed,
-        status.aborted,
-        status.pending,
-        status.total,
-        report_dir.join("report.html").display()
+        "batch {}: {} completed, {} crashed, {} aborted, {} pending of {}; report: {}",
+        r.batch_id,
+        r.completed,
+        r.crashed,
+        r.aborted,
+        r.pending,
+        r.trials,
+        r.report_dir.join("report.html").display()
     );
-    let result = BatchResult::new(&status, interrupted, report_dir, catalog);
-    println!("{}", serde_json::to_string(&result)?);
-    Ok(if status.aborted > 0 || status.pending > 0 {
+    println!("{}", serde_json::to_string(&r)?);
+    Ok(if r.aborted > 0 || r.pending > 0 {
         ExitCode::from(3)
     } else {
         ExitCode::SUCCESS

@@ -119,10 +119,22 @@ fn batch(args: &[&str], plan: &Path, out: &Path, data_dir: &Path) -> Child {
         .arg(data_dir)
         .arg("--quiet")
         .env("RUST_LOG", "warn")
+        // As `cargo xtask test` and many shells set it: it must not stop a fleet batch.
+        .env("HILRIG_QEMU_ELF", "/nonexistent/rig.elf")
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
         .unwrap()
+}
+
+/// `rig-server batch PLAN --on-fleet` into `dir/out`, started (not waited for).
+fn on_fleet(url: &str, plan: &Path, dir: &Path) -> Child {
+    batch(
+        &["--on-fleet", "--catalog", url],
+        plan,
+        &dir.join("out"),
+        dir,
+    )
 }
 
 /// Wait for a batch command; its last line of stdout as JSON.
@@ -295,12 +307,7 @@ fn killed_workers_and_a_restarted_database_lose_no_trial_and_count_none_twice() 
     let mut workers: Vec<Worker> = (0..4)
         .map(|i| Worker::start(&url, &format!("k{i}"), dir.path(), 1.0))
         .collect();
-    let child = batch(
-        &["--on-fleet", "--catalog", &url],
-        &plan,
-        &dir.path().join("out"),
-        dir.path(),
-    );
+    let child = on_fleet(&url, &plan, dir.path());
     // Points in the batch (finished slots) at which to kill a worker and restart the database;
     // they move from run to run, and the run says where they were.
     let nanos = std::time::SystemTime::now()
@@ -311,6 +318,8 @@ fn killed_workers_and_a_restarted_database_lose_no_trial_and_count_none_twice() 
     let restart_at = 30 + (nanos / 13) % 10;
     eprintln!("kill a worker at {kill_at:?} finished trials, restart PostgreSQL at {restart_at}");
     let mut db = Db::open(&url).unwrap();
+    let mut child = child;
+    let queued_by = Instant::now() + Duration::from_secs(30);
     let batch_id = loop {
         let row = db
             .run(|c| c.query_opt("SELECT batch_id FROM fleet_batches", &[]))
@@ -318,6 +327,13 @@ fn killed_workers_and_a_restarted_database_lose_no_trial_and_count_none_twice() 
         if let Some(r) = row {
             break r.get::<_, String>(0);
         }
+        if let Some(exit) = child.try_wait().unwrap() {
+            panic!(
+                "the batch command ended ({exit}) before queueing: {:?}",
+                result_of(child, Duration::from_secs(1))
+            );
+        }
+        assert!(Instant::now() < queued_by, "the batch was never queued");
         std::thread::sleep(Duration::from_millis(50));
     };
     let (mut killed, mut restarted) = (0, false);
@@ -347,6 +363,11 @@ fn killed_workers_and_a_restarted_database_lose_no_trial_and_count_none_twice() 
     assert_eq!(result["pending"], 0, "{result}");
     let mut db = Db::open(&url).unwrap();
     each_slot_counted_once(&mut db, &batch_id, slots);
+    // The follower's aggregate count and the exact one agree, aborted attempts and all.
+    let exact = queue::status(&mut db, &batch_id).unwrap();
+    let mut counted = queue::progress(&mut db, &batch_id).unwrap();
+    counted.eta_s = exact.eta_s;
+    assert_eq!(counted, exact);
     // What the killed workers held was marked aborted with the reason, and flown again.
     let trials = queue::trials(&mut db, &batch_id).unwrap();
     for t in trials
@@ -411,12 +432,7 @@ fn a_fleet_estop_reaches_every_worker_within_100_ms_and_holds_until_released() {
     let _workers: Vec<Worker> = (0..4)
         .map(|i| Worker::start(&url, &format!("e{i}"), dir.path(), 10.0))
         .collect();
-    let mut follower = batch(
-        &["--on-fleet", "--catalog", &url],
-        &plan_path,
-        &dir.path().join("out"),
-        dir.path(),
-    );
+    let mut follower = on_fleet(&url, &plan_path, dir.path());
     let mut db = Db::open(&url).unwrap();
     let deadline = Instant::now() + Duration::from_secs(60);
     let batch_id = loop {
@@ -610,15 +626,7 @@ fn archives_go_to_an_s3_bucket_and_the_report_fetches_them_back() {
         })
         .collect();
     let plan = plan(dir.path(), 10);
-    let result = result_of(
-        batch(
-            &["--on-fleet", "--catalog", &url],
-            &plan,
-            &dir.path().join("out"),
-            dir.path(),
-        ),
-        Duration::from_secs(300),
-    );
+    let result = result_of(on_fleet(&url, &plan, dir.path()), Duration::from_secs(300));
     assert_eq!(result["completed"], 20, "{result}");
     let batch_id = result["batch_id"].as_str().unwrap();
     let mut db = Db::open(&url).unwrap();
@@ -680,15 +688,7 @@ fn an_archive_that_cannot_be_uploaded_stays_on_the_rig_and_the_catalog_names_non
     let args = ["--archive-store", "s3://no-such-bucket/x"];
     let w = Worker::start_with(&url, "u0", dir.path(), 10.0, &args, &s3.env());
     let plan = plan(dir.path(), 1);
-    let result = result_of(
-        batch(
-            &["--on-fleet", "--catalog", &url],
-            &plan,
-            &dir.path().join("out"),
-            dir.path(),
-        ),
-        Duration::from_secs(120),
-    );
+    let result = result_of(on_fleet(&url, &plan, dir.path()), Duration::from_secs(120));
     assert_eq!(result["completed"], 2, "{result}");
     let mut db = Db::open(&url).unwrap();
     let named: i64 = db

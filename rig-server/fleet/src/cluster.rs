@@ -61,6 +61,17 @@ fn free_port() -> Result<u16, FleetError> {
 impl Cluster {
     /// `initdb` and start a cluster; its superuser is `hilrig`, trusted on loopback.
     pub fn start() -> Result<Self, FleetError> {
+        Self::start_with(false)
+    }
+
+    /// [`Cluster::start`] that speaks TLS only: a CA made here ([`Cluster::ca_file`]) signs the
+    /// server's certificate for `127.0.0.1`, and `pg_hba.conf` admits TCP connections over TLS
+    /// alone. [`Cluster::other_ca_file`] is a second CA that signed nothing.
+    pub fn start_tls() -> Result<Self, FleetError> {
+        Self::start_with(true)
+    }
+
+    fn start_with(tls: bool) -> Result<Self, FleetError> {
         let bin = bin_dir().ok_or_else(|| {
             fail(
                 "no PostgreSQL server programs (initdb, pg_ctl) on PATH or under \
@@ -95,6 +106,9 @@ impl Cluster {
                 "--no-sync",
             ]);
         })?;
+        if tls {
+            c.enable_tls()?;
+        }
         let mut last = None;
         for _ in 0..3 {
             c.port = free_port()?;
@@ -104,6 +118,107 @@ impl Cluster {
             }
         }
         Err(last.unwrap_or_else(|| fail("pg_ctl start failed")))
+    }
+
+    /// The CA that signed the server's certificate (TLS clusters).
+    pub fn ca_file(&self) -> PathBuf {
+        self.dir.path().join("ca.crt")
+    }
+
+    /// A CA that signed nothing of this cluster's (TLS clusters).
+    pub fn other_ca_file(&self) -> PathBuf {
+        self.dir.path().join("other-ca.crt")
+    }
+
+    fn openssl(&self, args: &[&str]) -> Result<(), FleetError> {
+        let out = Command::new("openssl")
+            .args(args)
+            .current_dir(self.dir.path())
+            .output()
+            .map_err(|e| fail(format!("running openssl (Debian's `openssl`): {e}")))?;
+        if !out.status.success() {
+            return Err(fail(format!(
+                "openssl {}: {}",
+                args.join(" "),
+                String::from_utf8_lossy(&out.stderr)
+            )));
+        }
+        Ok(())
+    }
+
+    /// Certificates, the server's TLS settings, and a `pg_hba.conf` that refuses plain TCP.
+    fn enable_tls(&self) -> Result<(), FleetError> {
+        let dir = self.dir.path();
+        for (key, crt, cn) in [
+            ("ca.key", "ca.crt", "hilrig test CA"),
+            ("other-ca.key", "other-ca.crt", "hilrig other CA"),
+        ] {
+            let subj = format!("/CN={cn}");
+            self.openssl(&[
+                "req", "-x509", "-newkey", "rsa:2048", "-nodes", "-days", "2", "-subj", &subj,
+                "-keyout", key, "-out", crt,
+            ])?;
+        }
+        let ext = "subjectAltName=IP:127.0.0.1\nbasicConstraints=CA:FALSE\n\
+                   keyUsage=digitalSignature,keyEncipherment\nextendedKeyUsage=serverAuth\n";
+        std::fs::write(dir.join("server.ext"), ext)
+            .map_err(|e| fail(format!("server.ext: {e}")))?;
+        self.openssl(&[
+            "req",
+            "-newkey",
+            "rsa:2048",
+            "-nodes",
+            "-subj",
+            "/CN=127.0.0.1",
+            "-keyout",
+            "server.key",
+            "-out",
+            "server.csr",
+        ])?;
+        self.openssl(&[
+            "x509",
+            "-req",
+            "-in",
+            "server.csr",
+            "-CA",
+            "ca.crt",
+            "-CAkey",
+            "ca.key",
+            "-CAcreateserial",
+            "-days",
+            "2",
+            "-out",
+            "server.crt",
+            "-extfile",
+            "server.ext",
+        ])?;
+        let key = dir.join("server.key");
+        std::fs::set_permissions(&key, std::os::unix::fs::PermissionsExt::from_mode(0o600))
+            .map_err(|e| fail(format!("server.key: {e}")))?;
+        if self.as_nobody {
+            let (uid, gid) = nobody_ids().ok_or_else(|| fail("no user `nobody`"))?;
+            for f in ["server.key", "server.crt", "ca.crt"] {
+                std::os::unix::fs::chown(dir.join(f), Some(uid), Some(gid))
+                    .map_err(|e| fail(format!("{f}: {e}")))?;
+            }
+        }
+        let conf = format!(
+            "\nssl = on\nssl_cert_file = '{}'\nssl_key_file = '{}'\n",
+            dir.join("server.crt").display(),
+            key.display()
+        );
+        let data = self.data();
+        let mut pgconf = std::fs::OpenOptions::new()
+            .append(true)
+            .open(data.join("postgresql.conf"))
+            .map_err(|e| fail(format!("postgresql.conf: {e}")))?;
+        std::io::Write::write_all(&mut pgconf, conf.as_bytes())
+            .map_err(|e| fail(format!("postgresql.conf: {e}")))?;
+        std::fs::write(
+            data.join("pg_hba.conf"),
+            "local all all trust\nhostssl all all 127.0.0.1/32 trust\n",
+        )
+        .map_err(|e| fail(format!("pg_hba.conf: {e}")))
     }
 
     fn data(&self) -> PathBuf {

@@ -9,10 +9,34 @@ use std::str::FromStr;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
+use postgres::Client;
+use postgres::config::SslMode;
 use postgres::fallible_iterator::FallibleIterator;
-use postgres::{Client, NoTls};
 
+use crate::tls::TlsOptions;
 use crate::{FleetError, redact};
+
+/// What the server or the connection said, whole: the server's message with its detail and
+/// hint (the client's own text is just "db error"), else the chain of causes.
+pub fn describe(e: &postgres::Error) -> String {
+    if let Some(db) = e.as_db_error() {
+        let mut s = format!("{}: {}", db.severity(), db.message());
+        if let Some(d) = db.detail() {
+            s.push_str(&format!(" ({d})"));
+        }
+        if let Some(h) = db.hint() {
+            s.push_str(&format!("; hint: {h}"));
+        }
+        return s;
+    }
+    let mut s = e.to_string();
+    let mut cause = std::error::Error::source(e);
+    while let Some(c) = cause {
+        s.push_str(&format!(": {c}"));
+        cause = c.source();
+    }
+    s
+}
 
 /// Whether `e` is the connection failing rather than the request.
 pub fn is_connection_error(e: &postgres::Error) -> bool {
@@ -47,6 +71,8 @@ fn password_from_env() -> Result<Option<String>, FleetError> {
 /// A connection to the fleet's catalog.
 pub struct Db {
     config: postgres::Config,
+    /// `None` with `sslmode=disable`.
+    tls: Option<tokio_postgres_rustls::MakeRustlsConnect>,
     url: String,
     client: Option<Client>,
     listening: Vec<String>,
@@ -55,13 +81,23 @@ pub struct Db {
 impl Db {
     /// Connect to `url` and bring its schema to this build's version.
     pub fn open(url: &str) -> Result<Self, FleetError> {
-        let mut db = Self::connect(url)?;
+        Self::open_with(url, &TlsOptions::from_env())
+    }
+
+    /// [`Db::open`] with these TLS roots.
+    pub fn open_with(url: &str, tls: &TlsOptions) -> Result<Self, FleetError> {
+        let mut db = Self::connect_with(url, tls)?;
         crate::schema::migrate(&mut db, crate::schema::MIGRATIONS.len())?;
         Ok(db)
     }
 
     /// Connect to `url` without touching its schema.
     pub fn connect(url: &str) -> Result<Self, FleetError> {
+        Self::connect_with(url, &TlsOptions::from_env())
+    }
+
+    /// [`Db::connect`] with these TLS roots.
+    pub fn connect_with(url: &str, tls: &TlsOptions) -> Result<Self, FleetError> {
         let mut config = postgres::Config::from_str(url).map_err(|e| {
             // The parser's message may quote the URL; say it without the password.
             FleetError::Url(format!("{}: {e}", redact(url)).replace(url, &redact(url)))
@@ -81,8 +117,13 @@ impl Db {
         if config.get_application_name().is_none() {
             config.application_name("hilrig");
         }
+        let tls = match config.get_ssl_mode() {
+            SslMode::Disable => None,
+            _ => Some(crate::tls::connector(tls)?),
+        };
         let mut db = Self {
             config,
+            tls,
             url: redact(url),
             client: None,
             listening: Vec::new(),
@@ -108,7 +149,11 @@ impl Db {
             self.client = None;
         }
         if self.client.is_none() {
-            let mut client = self.config.connect(NoTls).map_err(|e| self.err(e))?;
+            let connected = match &self.tls {
+                Some(tls) => self.config.connect(tls.clone()),
+                None => self.config.connect(postgres::NoTls),
+            };
+            let mut client = connected.map_err(|e| self.err(e))?;
             for channel in &self.listening {
                 client
                     .batch_execute(&format!("LISTEN {channel}"))

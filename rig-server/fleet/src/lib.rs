@@ -16,6 +16,7 @@
 //! - [`estop`]: the fleet's emergency stop, for all workers or one, and their acknowledgements.
 //! - [`overview`]: the fleet at a glance, for the dashboard.
 //! - [`watch`]: following a batch from the machine that queued it.
+//! - [`tls`]: TLS to the catalog, verified against a lab's CA or the host's roots.
 //! - [`cluster`]: a throwaway PostgreSQL in a temporary directory (tests, trying it out).
 //!
 //! `docs/fleet.md` tells how to run it.
@@ -30,6 +31,7 @@ pub mod estop;
 pub mod overview;
 pub mod queue;
 pub mod schema;
+pub mod tls;
 pub mod watch;
 pub mod worker;
 
@@ -51,7 +53,7 @@ pub enum FleetError {
     #[error("--catalog: {0} (expected postgres://USER@HOST:PORT/DATABASE)")]
     Url(String),
     /// The database said no, or could not be reached.
-    #[error("catalog {url}: {source}")]
+    #[error("catalog {url}: {}", db::describe(source))]
     Db {
         /// The catalog, its password hidden.
         url: String,
@@ -114,6 +116,9 @@ pub enum FleetError {
         /// What the catalog said.
         message: String,
     },
+    /// TLS to the catalog could not be set up (the CA file).
+    #[error("TLS to the catalog: {0}")]
+    Tls(String),
     /// An archive could not be stored or read.
     #[error("archive store: {0}")]
     Archive(String),

@@ -424,6 +424,60 @@ pub fn status(db: &mut Db, batch_id: &str) -> Result<BatchStatus, FleetError> {
     ))
 }
 
+/// [`status`] counted by the database: one aggregate row however large the batch, for the
+/// follower's polls. The rules are [`summarize_status`](rig_catalog::batch::store::summarize_status)'s
+/// (a slot is completed, else crashed, else pending while an attempt is queued or flying, else
+/// aborted; reruns are the aborted attempts beyond each aborted slot's last), and a test holds
+/// the two equal.
+pub fn progress(db: &mut Db, batch_id: &str) -> Result<BatchStatus, FleetError> {
+    let b = batch(db, batch_id)?;
+    let row = db.run(|c| {
+        c.query_one(
+            "WITH per_slot AS (
+                 SELECT s.slot,
+                        COALESCE(bool_or(a.status = 'completed'), false) AS completed,
+                        COALESCE(bool_or(a.status = 'crashed'), false) AS crashed,
+                        COALESCE(bool_or(a.status IN ('queued', 'running')), false) AS pending,
+                        count(a.trial_id) FILTER (WHERE a.status = 'aborted') AS aborted
+                 FROM fleet_slots s
+                 LEFT JOIN fleet_attempts a ON a.batch_id = s.batch_id AND a.slot = s.slot
+                 WHERE s.batch_id = $1 GROUP BY s.slot)
+             SELECT count(*),
+                    count(*) FILTER (WHERE completed),
+                    count(*) FILTER (WHERE NOT completed AND crashed),
+                    count(*) FILTER (WHERE NOT completed AND NOT crashed AND NOT pending
+                                     AND aborted > 0),
+                    COALESCE(sum(CASE WHEN NOT completed AND NOT crashed AND NOT pending
+                                      AND aborted > 0 THEN aborted - 1 ELSE aborted END), 0)::bigint,
+                    (SELECT min(started_ms) FROM fleet_attempts WHERE batch_id = $1),
+                    (SELECT count(finished_ms) FROM fleet_attempts WHERE batch_id = $1)
+             FROM per_slot",
+            &[&batch_id],
+        )
+    })?;
+    let count = |i: usize| row.get::<_, i64>(i).max(0) as u64;
+    let (total, completed, crashed, aborted, reruns) =
+        (count(0), count(1), count(2), count(3), count(4));
+    let done = completed + crashed + aborted;
+    let pending = total.saturating_sub(done);
+    let eta_s = rig_catalog::batch::status::eta_s(row.get(5), count(6), pending, now_ms());
+    Ok(BatchStatus {
+        batch_id: batch_id.into(),
+        name: b.name,
+        board: b.board,
+        created_ms: b.created_ms,
+        total,
+        done,
+        completed,
+        crashed,
+        aborted,
+        pending,
+        failures: crashed + aborted,
+        reruns,
+        eta_s,
+    })
+}
+
 /// Build the batch's report and write it into `out_dir` (HTML, JSON, CSV). Archives are linked
 /// where they are: a path readable from here, or an object's URL. With `fetch`, each archive is
 /// copied first into `out_dir/trials` (from a bucket, a shared path or this rig) and linked

@@ -20,7 +20,7 @@ pub fn follow(
 ) -> Result<BatchStatus, FleetError> {
     let mut last: Option<BatchStatus> = None;
     loop {
-        let status = match queue::reap(db).and_then(|_| queue::status(db, batch_id)) {
+        let status = match queue::reap(db).and_then(|_| queue::progress(db, batch_id)) {
             Ok(s) => s,
             Err(e) if e.is_connection() => {
                 if let Some(s) = &last
@@ -38,7 +38,8 @@ pub fn follow(
             progress(&status);
         }
         if status.pending == 0 || stop.load(Ordering::SeqCst) {
-            return Ok(status);
+            // The last word is the exact count, from every attempt.
+            return queue::status(db, batch_id);
         }
         last = Some(status);
         std::thread::sleep(every);

@@ -19,6 +19,14 @@ fn plan(seeds: u64) -> Plan {
     .unwrap()
 }
 
+/// The follower's aggregate count equals the exact one.
+fn same_progress(db: &mut Db, batch: &str) {
+    let exact = queue::status(db, batch).unwrap();
+    let mut counted = queue::progress(db, batch).unwrap();
+    counted.eta_s = exact.eta_s;
+    assert_eq!(counted, exact);
+}
+
 fn virtual_class() -> Vec<String> {
     vec!["virtual".to_string()]
 }
@@ -66,6 +74,7 @@ fn concurrent_claims_never_take_the_same_attempt() {
     );
     let s = queue::status(&mut db, &batch).unwrap();
     assert_eq!((s.total, s.pending, s.done), (40, 40, 0));
+    same_progress(&mut db, &batch);
 }
 
 #[test]
@@ -113,6 +122,7 @@ fn a_lapsed_lease_queues_the_slot_again_and_the_late_result_is_discarded() {
     );
     let s = queue::status(&mut db, &batch).unwrap();
     assert_eq!((s.pending, s.done, s.reruns), (1, 0, 1));
+    same_progress(&mut db, &batch);
 }
 
 #[test]
@@ -136,4 +146,5 @@ fn a_slot_whose_every_attempt_aborts_ends_aborted_at_the_limit() {
     );
     let s = queue::status(&mut db, &batch).unwrap();
     assert_eq!((s.aborted, s.pending, s.done, s.reruns), (1, 0, 1, 1));
+    same_progress(&mut db, &batch);
 }

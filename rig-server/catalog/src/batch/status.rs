@@ -40,6 +40,18 @@ pub struct BatchStatus {
     pub eta_s: Option<f64>,
 }
 
+/// Seconds to finish `pending` slots at the pace so far: `finished` attempts since the first
+/// started at `first_start_ms`. `None` before the first result or with nothing pending.
+pub fn eta_s(first_start_ms: Option<i64>, finished: u64, pending: u64, now_ms: i64) -> Option<f64> {
+    match first_start_ms {
+        Some(t0) if finished > 0 && pending > 0 => {
+            let elapsed_s = (now_ms - t0).max(1) as f64 / 1000.0;
+            Some(pending as f64 * elapsed_s / finished as f64)
+        }
+        _ => None,
+    }
+}
+
 /// Slot outcomes from the attempts (pure, so the counting is tested without SQLite).
 pub fn summarize_status(
     batch_id: &str,
@@ -82,14 +94,8 @@ pub fn summarize_status(
     // Pace: finished trials over the wall time since the first one started (parallel runs
     // included, since the window covers them all).
     let first_start = trials.iter().filter_map(|t| t.started_ms).min();
-    let finished = trials.iter().filter(|t| t.finished_ms.is_some()).count() as f64;
-    let eta_s = match first_start {
-        Some(t0) if finished > 0.0 && pending > 0 => {
-            let elapsed_s = (now_ms - t0).max(1) as f64 / 1000.0;
-            Some(pending as f64 * elapsed_s / finished)
-        }
-        _ => None,
-    };
+    let finished = trials.iter().filter(|t| t.finished_ms.is_some()).count() as u64;
+    let eta_s = eta_s(first_start, finished, pending, now_ms);
     BatchStatus {
         batch_id: batch_id.into(),
         name,
