@@ -889,3 +889,84 @@ fn the_page_shows_the_fleet_and_its_estop_in_a_real_browser() {
         let _ = c.wait();
     }
 }
+
+#[test]
+fn a_worker_killed_and_started_again_gives_up_what_it_held_and_a_live_namesake_is_refused() {
+    let pg = Cluster::start().expect("throwaway PostgreSQL");
+    let url = pg.url();
+    let dir = tempfile::tempdir().unwrap();
+    // Long trials, so that the worker is flying when it is killed.
+    let plan_path = plan(dir.path(), 1);
+    let text = std::fs::read_to_string(&plan_path)
+        .unwrap()
+        .replace("duration_s = 0.3", "duration_s = 300");
+    std::fs::write(&plan_path, text).unwrap();
+    let mut first = Worker::start(&url, "again", dir.path(), 30.0);
+    let mut follower = on_fleet(&url, &plan_path, dir.path());
+    let mut db = Db::open(&url).unwrap();
+    let deadline = Instant::now() + Duration::from_secs(30);
+    let held = loop {
+        let row = db
+            .run(|c| {
+                c.query_opt(
+                    "SELECT trial_id FROM fleet_attempts WHERE status = 'running' LIMIT 1",
+                    &[],
+                )
+            })
+            .unwrap();
+        if let Some(r) = row {
+            break r.get::<_, String>(0);
+        }
+        assert!(Instant::now() < deadline, "nothing flew");
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    // A second live worker of that name is refused, naming the first.
+    let (code, text) = {
+        let out = Command::new(BIN)
+            .args(["worker", "--catalog", &url, "--name", "again", "--data-dir"])
+            .arg(dir.path().join("rival"))
+            .output()
+            .unwrap();
+        (
+            out.status.code(),
+            String::from_utf8_lossy(&out.stderr).into_owned(),
+        )
+    };
+    assert_ne!(code, Some(0));
+    assert!(text.contains("a worker named again is up"), "{text}");
+    // Killed, and started again at once (as systemd would), well inside its 30 s lease.
+    first.kill9();
+    let _second = Worker::start(&url, "again", dir.path(), 30.0);
+    let deadline = Instant::now() + Duration::from_secs(15);
+    let why = loop {
+        let row = db
+            .run(|c| {
+                c.query_one(
+                    "SELECT status, abort_reason FROM fleet_attempts WHERE trial_id = $1",
+                    &[&held],
+                )
+            })
+            .unwrap();
+        if row.get::<_, String>(0) == "aborted" {
+            break row.get::<_, Option<String>>(1).unwrap_or_default();
+        }
+        assert!(Instant::now() < deadline, "the old claim was not given up");
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    assert!(why.contains("interrupted: worker again restarted"), "{why}");
+    // And the slot flies again, under a new attempt.
+    let deadline = Instant::now() + Duration::from_secs(15);
+    let batch_id = db_batch(&mut db);
+    while running(&mut db, &batch_id).is_empty() {
+        assert!(Instant::now() < deadline, "the slot was not flown again");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let _ = follower.kill();
+    let _ = follower.wait();
+}
+
+fn db_batch(db: &mut Db) -> String {
+    db.run(|c| c.query_one("SELECT batch_id FROM fleet_batches", &[]))
+        .unwrap()
+        .get(0)
+}

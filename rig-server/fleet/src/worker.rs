@@ -64,18 +64,24 @@ pub fn register(db: &mut Db, o: &WorkerOptions) -> Result<Vec<String>, FleetErro
             &[&o.name, &secs],
         )
     })?;
-    if let Some(r) = live {
-        return Err(FleetError::NameTaken {
-            name: o.name.clone(),
-            host: r.get(0),
-            pid: r.get(1),
-            age_s: r.get(2),
-        });
-    }
-    let abandoned = abandon(db, &o.name, "restarted")?;
     let host = std::fs::read_to_string("/proc/sys/kernel/hostname")
         .map(|h| h.trim().to_string())
         .unwrap_or_else(|_| "unknown".into());
+    if let Some(r) = live {
+        let (at, pid): (String, i32) = (r.get(0), r.get(1));
+        // The same name on this host, its process gone (killed, then started again by its
+        // supervisor within the lease): that worker is this one's past, not a rival.
+        let gone = at == host && !std::path::Path::new(&format!("/proc/{pid}")).exists();
+        if !gone {
+            return Err(FleetError::NameTaken {
+                name: o.name.clone(),
+                host: at,
+                pid,
+                age_s: r.get(2),
+            });
+        }
+    }
+    let abandoned = abandon(db, &o.name, "restarted")?;
     let board = o.board.to_string();
     let tags = o.tags.join(",");
     let slots = o.slots as i32;
