@@ -44,6 +44,16 @@ scenario = "paper-exp1"
     path
 }
 
+/// [`plan`] with 300 s trials: a worker is still flying whatever the test does meanwhile.
+fn long_plan(dir: &Path, seeds: u64) -> PathBuf {
+    let path = plan(dir, seeds);
+    let text = std::fs::read_to_string(&path)
+        .unwrap()
+        .replace("duration_s = 0.3", "duration_s = 300");
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
 struct Worker {
     name: String,
     child: Child,
@@ -424,11 +434,7 @@ fn a_fleet_estop_reaches_every_worker_within_100_ms_and_holds_until_released() {
     let url = pg.url();
     let dir = tempfile::tempdir().unwrap();
     // Long trials, so that all four are flying when the stop is pressed.
-    let plan_path = plan(dir.path(), 4);
-    let text = std::fs::read_to_string(&plan_path)
-        .unwrap()
-        .replace("duration_s = 0.3", "duration_s = 300");
-    std::fs::write(&plan_path, text).unwrap();
+    let plan_path = long_plan(dir.path(), 4);
     let _workers: Vec<Worker> = (0..4)
         .map(|i| Worker::start(&url, &format!("e{i}"), dir.path(), 10.0))
         .collect();
@@ -883,7 +889,13 @@ fn the_page_shows_the_fleet_and_its_estop_in_a_real_browser() {
     // A rig without a fleet shows neither the view's link nor an error.
     let (mut plain, plain_base) = serve(&[], &dir.path().join("plain"));
     let html = rendered(&format!("{plain_base}/#/"));
+    // The page ran (its start-up marks the body) and asked: no link, and no error shown.
+    assert!(html.contains(r#"data-ready="true""#), "{html}");
     assert!(html.contains(r#"id="nav-fleet" hidden"#), "{html}");
+    assert!(
+        html.contains(r#"<span id="fleet-msg" class="hint"></span>"#),
+        "{html}"
+    );
     for c in [&mut server, &mut plain] {
         let _ = c.kill();
         let _ = c.wait();
@@ -896,11 +908,7 @@ fn a_worker_killed_and_started_again_gives_up_what_it_held_and_a_live_namesake_i
     let url = pg.url();
     let dir = tempfile::tempdir().unwrap();
     // Long trials, so that the worker is flying when it is killed.
-    let plan_path = plan(dir.path(), 1);
-    let text = std::fs::read_to_string(&plan_path)
-        .unwrap()
-        .replace("duration_s = 0.3", "duration_s = 300");
-    std::fs::write(&plan_path, text).unwrap();
+    let plan_path = long_plan(dir.path(), 1);
     let mut first = Worker::start(&url, "again", dir.path(), 30.0);
     let mut follower = on_fleet(&url, &plan_path, dir.path());
     let mut db = Db::open(&url).unwrap();

@@ -1,12 +1,11 @@
 //! One connection to the fleet's catalog that comes back after the database restarts.
 //!
 //! Every request goes through [`Db::run`]: on a connection error (the server restarting, the
-//! network cut) the client is dropped and the next request connects again; [`Db::retry`] does
-//! that until it succeeds or the caller is told to stop, which is what a worker holding a
-//! finished trial needs. SQL errors (a constraint, a bug) are returned at once.
+//! network cut) the client is dropped and the next request connects again; the caller decides
+//! whether to ask again (a worker holding a finished trial does, for three leases). SQL errors
+//! (a constraint, a bug) are returned as they are.
 
 use std::str::FromStr;
-use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 use postgres::Client;
@@ -181,41 +180,6 @@ impl Db {
                 }
                 Err(self.err(e))
             }
-        }
-    }
-
-    /// [`Db::run`] again after each connection error (waiting 0.1 s, doubling to 2 s) until it
-    /// succeeds, fails otherwise, or `stop` is set (then `Ok(None)`). `what` names the request
-    /// in the one warning logged per outage.
-    pub fn retry<T>(
-        &mut self,
-        stop: &AtomicBool,
-        what: &str,
-        mut f: impl FnMut(&mut Client) -> Result<T, postgres::Error>,
-    ) -> Result<Option<T>, FleetError> {
-        let mut wait = Duration::from_millis(100);
-        let mut warned = false;
-        loop {
-            match self.run(&mut f) {
-                Ok(v) => {
-                    if warned {
-                        tracing::info!("catalog {}: back; {what} done", self.url);
-                    }
-                    return Ok(Some(v));
-                }
-                Err(e) if e.is_connection() => {
-                    if !warned {
-                        tracing::warn!("{what}: {e}; trying again until the catalog is back");
-                        warned = true;
-                    }
-                }
-                Err(e) => return Err(e),
-            }
-            if stop.load(Ordering::SeqCst) {
-                return Ok(None);
-            }
-            std::thread::sleep(wait);
-            wait = (wait * 2).min(Duration::from_secs(2));
         }
     }
 

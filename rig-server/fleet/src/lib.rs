@@ -97,6 +97,9 @@ pub enum FleetError {
         /// Seconds since its last heartbeat.
         age_s: f64,
     },
+    /// A worker's slot thread panicked (a bug); the worker stops.
+    #[error("a worker slot thread panicked")]
+    SlotPanicked,
     /// A thread could not be started.
     #[error("starting a thread: {0}")]
     Thread(std::io::Error),

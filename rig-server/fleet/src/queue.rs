@@ -16,6 +16,7 @@ use std::time::Duration;
 
 use postgres::Transaction;
 
+use rig_catalog::batch::status::SlotCounts;
 use rig_catalog::batch::store::new_batch_id;
 use rig_catalog::batch::{BatchReport, BatchStatus, BatchTrial, Plan};
 use rig_catalog::catalog::{CatalogStatus, now_ms};
@@ -456,26 +457,23 @@ pub fn progress(db: &mut Db, batch_id: &str) -> Result<BatchStatus, FleetError> 
         )
     })?;
     let count = |i: usize| row.get::<_, i64>(i).max(0) as u64;
-    let (total, completed, crashed, aborted, reruns) =
-        (count(0), count(1), count(2), count(3), count(4));
-    let done = completed + crashed + aborted;
-    let pending = total.saturating_sub(done);
-    let eta_s = rig_catalog::batch::status::eta_s(row.get(5), count(6), pending, now_ms());
-    Ok(BatchStatus {
-        batch_id: batch_id.into(),
-        name: b.name,
-        board: b.board,
-        created_ms: b.created_ms,
-        total,
-        done,
-        completed,
-        crashed,
-        aborted,
-        pending,
-        failures: crashed + aborted,
-        reruns,
-        eta_s,
-    })
+    let counts = SlotCounts {
+        total: count(0),
+        completed: count(1),
+        crashed: count(2),
+        aborted: count(3),
+        reruns: count(4),
+        first_start_ms: row.get(5),
+        finished: count(6),
+    };
+    Ok(BatchStatus::from_counts(
+        batch_id,
+        b.name,
+        b.board,
+        b.created_ms,
+        counts,
+        now_ms(),
+    ))
 }
 
 /// Build the batch's report and write it into `out_dir` (HTML, JSON, CSV). Archives are linked

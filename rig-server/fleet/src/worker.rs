@@ -191,9 +191,7 @@ pub fn run(url: &str, o: &WorkerOptions, ctl: &Arc<TrialControl>) -> Result<(), 
             .collect();
         let mut result = Ok(());
         for h in slots {
-            let r = h.join().unwrap_or_else(|_| {
-                Err(FleetError::Cluster("a worker slot thread panicked".into()))
-            });
+            let r = h.join().unwrap_or(Err(FleetError::SlotPanicked));
             if result.is_ok() {
                 result = r;
             }

@@ -14,33 +14,27 @@ fn with_ca(file: std::path::PathBuf) -> TlsOptions {
     }
 }
 
+/// Whether this connection's session is encrypted, as the server sees it.
+fn encrypted(db: &mut Db) -> bool {
+    db.run(|c| {
+        c.query_one(
+            "SELECT ssl FROM pg_stat_ssl WHERE pid = pg_backend_pid()",
+            &[],
+        )
+    })
+    .unwrap()
+    .get(0)
+}
+
 #[test]
 fn the_catalog_over_tls_is_verified_against_the_labs_ca_and_plain_tcp_is_refused() {
     let pg = Cluster::start_tls().expect("throwaway PostgreSQL with TLS");
     let url = format!("{}?sslmode=require", pg.url());
     let mut db = Db::open_with(&url, &with_ca(pg.ca_file())).unwrap();
-    let encrypted: bool = db
-        .run(|c| {
-            c.query_one(
-                "SELECT ssl FROM pg_stat_ssl WHERE pid = pg_backend_pid()",
-                &[],
-            )
-        })
-        .unwrap()
-        .get(0);
-    assert!(encrypted, "the session is not encrypted");
+    assert!(encrypted(&mut db), "the session is not encrypted");
     // The default mode (prefer) encrypts too, once the server offers it.
     let mut db = Db::open_with(&pg.url(), &with_ca(pg.ca_file())).unwrap();
-    let encrypted: bool = db
-        .run(|c| {
-            c.query_one(
-                "SELECT ssl FROM pg_stat_ssl WHERE pid = pg_backend_pid()",
-                &[],
-            )
-        })
-        .unwrap()
-        .get(0);
-    assert!(encrypted);
+    assert!(encrypted(&mut db));
 
     // Without TLS the server turns the client away.
     let plain = format!("{}?sslmode=disable", pg.url());

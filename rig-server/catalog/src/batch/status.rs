@@ -40,15 +40,61 @@ pub struct BatchStatus {
     pub eta_s: Option<f64>,
 }
 
-/// Seconds to finish `pending` slots at the pace so far: `finished` attempts since the first
-/// started at `first_start_ms`. `None` before the first result or with nothing pending.
-pub fn eta_s(first_start_ms: Option<i64>, finished: u64, pending: u64, now_ms: i64) -> Option<f64> {
-    match first_start_ms {
-        Some(t0) if finished > 0 && pending > 0 => {
-            let elapsed_s = (now_ms - t0).max(1) as f64 / 1000.0;
-            Some(pending as f64 * elapsed_s / finished as f64)
+/// Slot outcomes as counted, by [`summarize_status`] here or by a database's aggregate.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct SlotCounts {
+    /// Planned slots.
+    pub total: u64,
+    /// Slots with a completed attempt.
+    pub completed: u64,
+    /// Slots with a crashed attempt and no completed one.
+    pub crashed: u64,
+    /// Slots whose every attempt was aborted, none pending.
+    pub aborted: u64,
+    /// Aborted attempts that were flown again.
+    pub reruns: u64,
+    /// When the first attempt started, ms since the Unix epoch.
+    pub first_start_ms: Option<i64>,
+    /// Attempts that finished (any outcome).
+    pub finished: u64,
+}
+
+impl BatchStatus {
+    /// The status from the counts: done, pending, failures and the ETA derived (the ETA from
+    /// the pace so far: finished attempts over the wall time since the first one started,
+    /// parallel runs included, since the window covers them all).
+    pub fn from_counts(
+        batch_id: &str,
+        name: String,
+        board: String,
+        created_ms: i64,
+        c: SlotCounts,
+        now_ms: i64,
+    ) -> Self {
+        let done = c.completed + c.crashed + c.aborted;
+        let pending = c.total.saturating_sub(done);
+        let eta_s = match c.first_start_ms {
+            Some(t0) if c.finished > 0 && pending > 0 => {
+                let elapsed_s = (now_ms - t0).max(1) as f64 / 1000.0;
+                Some(pending as f64 * elapsed_s / c.finished as f64)
+            }
+            _ => None,
+        };
+        Self {
+            batch_id: batch_id.into(),
+            name,
+            board,
+            created_ms,
+            total: c.total,
+            done,
+            completed: c.completed,
+            crashed: c.crashed,
+            aborted: c.aborted,
+            pending,
+            failures: c.crashed + c.aborted,
+            reruns: c.reruns,
+            eta_s,
         }
-        _ => None,
     }
 }
 
@@ -89,26 +135,14 @@ pub fn summarize_status(
             reruns += n_aborted - 1;
         }
     }
-    let done = completed + crashed + aborted;
-    let pending = total.saturating_sub(done);
-    // Pace: finished trials over the wall time since the first one started (parallel runs
-    // included, since the window covers them all).
-    let first_start = trials.iter().filter_map(|t| t.started_ms).min();
-    let finished = trials.iter().filter(|t| t.finished_ms.is_some()).count() as u64;
-    let eta_s = eta_s(first_start, finished, pending, now_ms);
-    BatchStatus {
-        batch_id: batch_id.into(),
-        name,
-        board,
-        created_ms,
+    let counts = SlotCounts {
         total,
-        done,
         completed,
         crashed,
         aborted,
-        pending,
-        failures: crashed + aborted,
         reruns,
-        eta_s,
-    }
+        first_start_ms: trials.iter().filter_map(|t| t.started_ms).min(),
+        finished: trials.iter().filter(|t| t.finished_ms.is_some()).count() as u64,
+    };
+    BatchStatus::from_counts(batch_id, name, board, created_ms, counts, now_ms)
 }
