@@ -1,5 +1,5 @@
-//! The fleet's commands: `worker`, and the fleet forms of `batch` and `report`
-//! (`--catalog postgres://…`). docs/fleet.md tells how a lab runs them.
+//! The fleet's commands: `worker`, the fleet form of `batch` (`--catalog postgres://…`), and
+//! the catalog `report` reads (either backend). docs/fleet.md tells how a lab runs them.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -7,10 +7,10 @@ use std::sync::Arc;
 use std::sync::atomic::Ordering;
 use std::time::Duration;
 
-use anyhow::Context;
 use clap::Args;
 
-use rig_catalog::batch::{BatchResult, Plan};
+use rig_catalog::batch::{BatchCatalog, BatchResult, BatchStore, Plan};
+use rig_catalog::catalog::CATALOG_FILE;
 use rig_core::config::BoardSpec;
 use rig_core::engine::TrialControl;
 use rig_fleet::worker::WorkerOptions;
@@ -182,26 +182,42 @@ fn follow_and_report(
     }
     let report_dir =
         out.unwrap_or_else(|| rig_catalog::batch::batch_dir(data_dir, batch_id).join("report"));
-    rig_fleet::queue::write_report(db, batch_id, &report_dir, false)?;
     let catalog = PathBuf::from(db.url());
+    rig_catalog::batch::write_report(db, batch_id, &report_dir, false)?;
     crate::batch_done(BatchResult::new(&status, Vec::new(), report_dir, catalog))
 }
 
-/// `rig-server report ID --catalog URL --out DIR [--fetch-archives]`.
-pub fn report(
-    url: &str,
-    batch_id: &str,
-    out: &std::path::Path,
-    fetch: bool,
-) -> anyhow::Result<ExitCode> {
-    let mut db = Db::open(url)?;
-    let report = rig_fleet::queue::write_report(&mut db, batch_id, out, fetch)
-        .with_context(|| format!("the report of fleet batch {batch_id}"))?;
-    for r in &report.comparisons {
-        eprintln!("{}", r.sentence);
+/// The catalog `rig-server report` reads: a fleet's (`postgres://…`, `postgresql://…`), or a
+/// rig's data directory (its `catalog.sqlite`, or the file itself).
+pub fn open_batch_catalog(
+    catalog: Option<&str>,
+    data_dir: &std::path::Path,
+) -> anyhow::Result<Box<dyn BatchCatalog>> {
+    let local = |dir: &std::path::Path| -> anyhow::Result<Box<dyn BatchCatalog>> {
+        let dir = if dir.file_name() == Some(std::ffi::OsStr::new(CATALOG_FILE)) {
+            dir.parent().unwrap_or(std::path::Path::new("."))
+        } else {
+            dir
+        };
+        if !dir.join(CATALOG_FILE).is_file() {
+            anyhow::bail!(
+                "--catalog: {} holds no {CATALOG_FILE}; name a rig's data directory or a fleet's \
+                 postgres://USER@HOST:PORT/DATABASE",
+                dir.display()
+            );
+        }
+        Ok(Box::new(BatchStore::open(dir)?))
+    };
+    match catalog {
+        Some(url) if url.starts_with("postgres://") || url.starts_with("postgresql://") => {
+            warn_on_password(url);
+            Ok(Box::new(Db::open(url)?))
+        }
+        Some(path) => local(std::path::Path::new(
+            path.strip_prefix("sqlite://").unwrap_or(path),
+        )),
+        None => Ok(Box::new(BatchStore::open(data_dir)?)),
     }
-    eprintln!("report: {}", out.join("report.html").display());
-    Ok(ExitCode::SUCCESS)
 }
 
 /// `rig-server estop press|release|status --catalog URL [--worker NAME]`: change the fleet's

@@ -187,12 +187,13 @@ struct ReportArgs {
     /// Directory for report.html, report.json and report.csv.
     #[arg(long)]
     out: PathBuf,
-    /// Read the batch from a fleet's catalog (postgres://…) instead of the data directory's.
-    #[arg(long, value_name = "URL")]
+    /// The catalog that holds the batch: a fleet's (postgres://USER@HOST:PORT/DATABASE) or a
+    /// rig's data directory (default: --data-dir's).
+    #[arg(long, value_name = "URL|DIR")]
     catalog: Option<String>,
-    /// With --catalog: copy every trial's archive into OUT/trials (from the bucket, the shared
-    /// path or the rig that flew it) and link the report to those copies.
-    #[arg(long, requires = "catalog")]
+    /// Copy every trial's archive into OUT/trials (from the bucket, the shared path or the rig's
+    /// data directory) and link the report to those copies.
+    #[arg(long)]
     fetch_archives: bool,
 }
 
@@ -440,8 +441,8 @@ fn batch(args: BatchArgs) -> anyhow::Result<ExitCode> {
         .out
         .clone()
         .unwrap_or_else(|| batch_dir(&data_dir, &batch_id).join("report"));
-    let store = BatchStore::open(&data_dir)?;
-    rig_catalog::batch::write_report(&store, &batch_id, &report_dir)?;
+    let mut store = BatchStore::open(&data_dir)?;
+    rig_catalog::batch::write_report(&mut store, &batch_id, &report_dir, false)?;
     batch_done(BatchResult::new(&status, interrupted, report_dir, catalog))
 }
 
@@ -578,15 +579,24 @@ fn estop(args: EstopArgs) -> anyhow::Result<ExitCode> {
 }
 
 fn report(args: ReportArgs) -> anyhow::Result<ExitCode> {
-    if let Some(url) = &args.catalog {
-        return fleet_cmd::report(url, &args.batch_id, &args.out, args.fetch_archives);
-    }
     let data_dir = args
         .data_dir
         .clone()
         .unwrap_or_else(rig_server::server::default_data_dir);
-    let store = BatchStore::open(&data_dir)?;
-    let report = rig_catalog::batch::write_report(&store, &args.batch_id, &args.out)?;
+    let mut catalog = fleet_cmd::open_batch_catalog(args.catalog.as_deref(), &data_dir)?;
+    let report = rig_catalog::batch::write_report(
+        catalog.as_mut(),
+        &args.batch_id,
+        &args.out,
+        args.fetch_archives,
+    )
+    .with_context(|| {
+        format!(
+            "the report of batch {} in the {}",
+            args.batch_id,
+            catalog.describe()
+        )
+    })?;
     for r in &report.comparisons {
         eprintln!("{}", r.sentence);
     }

@@ -180,6 +180,46 @@ fn a_small_batch_runs_and_reports() {
     assert_eq!(again["groups"], report["groups"]);
     let href = again["trials"][0]["mcap"].as_str().unwrap();
     assert!(elsewhere.join(href).is_file(), "{href}");
+
+    // The catalog named by --catalog (a rig's directory; a fleet's URL takes the same flag), its
+    // archives copied next to the report.
+    let fetched = dir.path().join("fetched");
+    let out = rig()
+        .args(["report", &batch_id, "--fetch-archives", "--catalog"])
+        .arg(&data)
+        .arg("--out")
+        .arg(&fetched)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let copied: Value =
+        serde_json::from_slice(&std::fs::read(fetched.join("report.json")).unwrap()).unwrap();
+    assert_eq!(copied["comparisons"], report["comparisons"]);
+    for t in copied["trials"].as_array().unwrap() {
+        let id = t["trial_id"].as_str().unwrap();
+        assert_eq!(t["mcap"], format!("trials/{id}.mcap"), "{t}");
+        assert!(fetched.join("trials").join(format!("{id}.mcap")).is_file());
+    }
+    // A directory that holds no catalog is refused by name, and nothing is written.
+    let nowhere = dir.path().join("no-catalog-here");
+    let out = rig()
+        .args(["report", &batch_id, "--catalog"])
+        .arg(&nowhere)
+        .arg("--out")
+        .arg(dir.path().join("never"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(
+        err.contains("--catalog") && err.contains("holds no catalog.sqlite"),
+        "{err}"
+    );
+    assert!(!dir.path().join("never").exists());
 }
 
 #[test]

@@ -682,6 +682,58 @@ fn archives_go_to_an_s3_bucket_and_the_report_fetches_them_back() {
         );
         hilrig_archive::read_trial(out.join(href)).unwrap();
     }
+    // The dashboard serves the same batch's report, and each archive from the bucket.
+    let server_dir = dir.path().join("server");
+    let (mut server, base) = serve_with(&["--catalog", &url], &server_dir, &s3.env());
+    let (head, html) = http_get(&base, &format!("/api/fleet/batches/{batch_id}/report"));
+    assert!(head.contains(" 200 "), "{head}");
+    let html = String::from_utf8_lossy(&html);
+    for (id, _) in &recorded {
+        assert!(
+            html.contains(&format!("/api/fleet/trials/{id}/mcap")),
+            "{id}: {html}"
+        );
+    }
+    let (id, _) = &recorded[0];
+    let (head, bytes) = http_get(&base, &format!("/api/fleet/trials/{id}/mcap"));
+    assert!(head.contains(" 200 "), "{head}");
+    assert!(head.contains("application/octet-stream"), "{head}");
+    let served = dir.path().join("served.mcap");
+    std::fs::write(&served, &bytes).unwrap();
+    let trial = hilrig_archive::read_trial(&served).unwrap();
+    assert!(
+        !trial.periods.is_empty(),
+        "the served archive holds no periods"
+    );
+    let left: Vec<_> = std::fs::read_dir(&server_dir)
+        .unwrap()
+        .flatten()
+        .filter(|e| {
+            e.file_name()
+                .to_string_lossy()
+                .starts_with(".fleet-archive-")
+        })
+        .collect();
+    assert!(left.is_empty(), "fetched copies left behind: {left:?}");
+    let _ = server.kill();
+    let _ = server.wait();
+}
+
+/// `GET path` from a server on loopback (HTTP/1.0: the answer is whole, never chunked): the
+/// status line and headers, and the body.
+fn http_get(base: &str, path: &str) -> (String, Vec<u8>) {
+    use std::io::{Read, Write};
+    let host = base.trim_start_matches("http://");
+    let mut s = std::net::TcpStream::connect(host).unwrap();
+    write!(s, "GET {path} HTTP/1.0\r\nHost: {host}\r\n\r\n").unwrap();
+    let mut answer = Vec::new();
+    s.read_to_end(&mut answer).unwrap();
+    let split = answer
+        .windows(4)
+        .position(|w| w == b"\r\n\r\n")
+        .expect("an HTTP answer");
+    let head = String::from_utf8_lossy(&answer[..split]).into_owned();
+    (head, answer[split + 4..].to_vec())
 }
 
 #[test]
@@ -779,6 +831,71 @@ async fn the_dashboard_shows_the_fleet_and_stops_every_worker() {
     }
     let f = post(&server, "/api/fleet/estop/release").await;
     assert_eq!(f["estop_latched"], false, "{f}");
+    // One worker's stop: it latches and acknowledges, the other flies on.
+    let worker = |f: &Value, name: &str| -> Value {
+        f["workers"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|w| w["name"] == name)
+            .cloned()
+            .unwrap_or_else(|| panic!("no worker {name}: {f}"))
+    };
+    let t0 = Instant::now();
+    let f = post(&server, "/api/fleet/workers/d0/estop").await;
+    assert_eq!(
+        f["estop_latched"], false,
+        "the fleet's own latch is untouched: {f}"
+    );
+    assert_eq!(worker(&f, "d0")["estop_own"], true, "{f}");
+    loop {
+        let f = fleet_view(&server).await;
+        let (d0, d1) = (worker(&f, "d0"), worker(&f, "d1"));
+        assert_eq!(d1["estop_latched"], false, "the other worker is held: {f}");
+        if d0["estop_latched"] == true && d0["estop_acknowledged"] == true {
+            break;
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(2),
+            "d0 never acknowledged: {f}"
+        );
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    let f = post(&server, "/api/fleet/workers/d0/estop/release").await;
+    assert_eq!(worker(&f, "d0")["estop_own"], false, "{f}");
+    let deadline = Instant::now() + Duration::from_secs(2);
+    loop {
+        let d0 = worker(&fleet_view(&server).await, "d0");
+        if d0["estop_latched"] == false && d0["estop_acknowledged"] == true {
+            break;
+        }
+        assert!(Instant::now() < deadline, "d0 never released: {d0}");
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    // A worker the fleet has never seen, and a batch it does not hold: 404s that say what.
+    for (uri, said) in [
+        ("/api/fleet/workers/nobody/estop", "names no worker nobody"),
+        ("/api/fleet/batches/b-none/report", "no batch b-none"),
+        (
+            "/api/fleet/trials/t-none/mcap",
+            "names no archive for trial t-none",
+        ),
+    ] {
+        let method = if uri.ends_with("estop") {
+            "POST"
+        } else {
+            "GET"
+        };
+        let req = axum::http::Request::builder()
+            .method(method)
+            .uri(uri)
+            .body(axum::body::Body::empty())
+            .unwrap();
+        let (s, _, b) = common::send(&server, req).await;
+        let text = String::from_utf8_lossy(&b);
+        assert_eq!(s, axum::http::StatusCode::NOT_FOUND, "{uri}: {text}");
+        assert!(text.contains(said), "{uri}: {text}");
+    }
     // A server started without a catalog shows no fleet, and says how to show one.
     let plain = app(AppState::start(ServerConfig::new(dir.path().join("plain"))).unwrap());
     let (s, v) = common::get(&plain, "/api/fleet").await;
@@ -818,11 +935,17 @@ fn rendered(url: &str) -> String {
 
 /// `rig-server serve` on a free port with `args`; its base URL.
 fn serve(args: &[&str], data_dir: &Path) -> (Child, String) {
+    serve_with(args, data_dir, &[])
+}
+
+/// [`serve`] with more environment.
+fn serve_with(args: &[&str], data_dir: &Path, env: &[(String, String)]) -> (Child, String) {
     use std::io::BufRead;
     let mut child = Command::new(BIN)
         .args(["serve", "--bind", "127.0.0.1:0", "--data-dir"])
         .arg(data_dir)
         .args(args)
+        .envs(env.iter().map(|(k, v)| (k, v)))
         .env("RUST_LOG", "warn")
         .stdout(Stdio::piped())
         .stderr(Stdio::null())
@@ -876,6 +999,12 @@ fn the_page_shows_the_fleet_and_its_estop_in_a_real_browser() {
         );
     };
     assert!(html.contains(r#"id="nav-fleet""#) && !html.contains(r#"id="nav-fleet" hidden"#));
+    for name in ["page0", "page1"] {
+        assert!(
+            html.contains(&format!(r#"data-worker-estop="{name}""#)),
+            "no stop for {name}: {html}"
+        );
+    }
     // Stopped from the API (as the page's button does): the page says so, worker by worker.
     let (code, text) = estop_cli(&url, "press");
     assert_eq!(code, 0, "{text}");

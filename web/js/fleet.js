@@ -1,6 +1,7 @@
 // The fleet view (`serve --catalog postgres://…`): every worker with its board, heartbeat, the
-// trials it flies and whether it acknowledged the fleet's e-stop; the newest fleet batches; the
-// e-stop for every worker and its release. Hidden, nav link included, on a server with no fleet.
+// trials it flies and whether it acknowledged the fleet's e-stop, and a stop for that worker
+// alone; the newest fleet batches with their reports; the e-stop for every worker and its
+// release. Hidden, nav link included, on a server with no fleet.
 import { $, el, fmt } from "./dom.js";
 import { api } from "./api.js";
 
@@ -23,15 +24,27 @@ function showFleet(f) {
       el("td", {}, w.host), el("td", { class: `state ${state}` }, state),
       el("td", {}, `${fmt(w.heartbeat_age_s, 1)} s`),
       el("td", {}, w.flying.length ? w.flying.join(", ") : "idle"),
-      el("td", { class: "ack", "data-acknowledged": String(w.estop_acknowledged) }, ack)));
+      el("td", { class: "ack", "data-acknowledged": String(w.estop_acknowledged) }, ack),
+      el("td", {}, workerStop(w))));
   }
-  if (!f.workers.length) workers.append(el("tr", {}, el("td", { colspan: "7" }, "no worker has registered")));
+  if (!f.workers.length) workers.append(el("tr", {}, el("td", { colspan: "8" }, "no worker has registered")));
   const batches = $("#fleet-batches tbody");
   batches.innerHTML = "";
   for (const b of f.batches) {
-    batches.append(el("tr", {}, el("td", {}, b.batch_id), el("td", {}, b.name),
-      el("td", {}, `${b.finished} / ${b.total}`), el("td", {}, String(b.flying))));
+    const report = `/api/fleet/batches/${encodeURIComponent(b.batch_id)}/report`;
+    batches.append(el("tr", { "data-batch": b.batch_id }, el("td", {}, b.batch_id), el("td", {}, b.name),
+      el("td", {}, `${b.finished} / ${b.total}`), el("td", {}, String(b.flying)),
+      el("td", {}, el("a", { href: report, target: "_blank", rel: "noopener" }, "report"))));
   }
+}
+
+/// One worker's own stop, or its release once its own latch is set (the fleet's stays the
+/// fleet's: released only by its own button).
+function workerStop(w) {
+  const path = `/api/fleet/workers/${encodeURIComponent(w.name)}/estop`;
+  return w.estop_own
+    ? el("button", { type: "button", "data-worker-release": w.name, onclick: () => setFleetEstop(`${path}/release`) }, "Release")
+    : el("button", { type: "button", class: "estop-worker", "data-worker-estop": w.name, onclick: () => setFleetEstop(path) }, "Stop");
 }
 
 /// Poll once; a 404 means this server shows no fleet, and the view and its link stay hidden.

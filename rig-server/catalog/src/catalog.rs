@@ -569,3 +569,91 @@ impl Catalog {
         raws.into_iter().map(|r| r.parse(&self.path)).collect()
     }
 }
+
+#[cfg(test)]
+mod migration_tests {
+    //! The SQLite catalog's migrations, as `rig-fleet`'s are tested on PostgreSQL: a fresh file,
+    //! one written by the previous schema, a second open, and a file newer than this build.
+    #![allow(clippy::unwrap_used)] // test code: a failed unwrap is a failed test
+
+    use super::*;
+
+    #[test]
+    fn a_fresh_catalog_migrates_to_the_newest_schema_and_a_second_open_changes_nothing() {
+        let dir = tempfile::tempdir().unwrap();
+        let c = Catalog::open(dir.path()).unwrap();
+        assert_eq!(c.schema_version().unwrap(), MIGRATIONS.len() as i64);
+        assert!(!c.estop_latch().unwrap().latched);
+        drop(c);
+        let again = Catalog::open(dir.path()).unwrap();
+        assert_eq!(again.schema_version().unwrap(), MIGRATIONS.len() as i64);
+    }
+
+    #[test]
+    fn a_catalog_of_the_previous_schema_keeps_its_trials_through_the_upgrade() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join(CATALOG_FILE);
+        let previous = MIGRATIONS.len() - 1;
+        {
+            let conn = Connection::open(&path).unwrap();
+            for m in &MIGRATIONS[..previous] {
+                conn.execute_batch(m).unwrap();
+            }
+            conn.pragma_update(None, "user_version", previous as i64)
+                .unwrap();
+            // A trial as the previous schema wrote it: finished, with its report.
+            conn.execute(
+                "INSERT INTO trials (id, status, abort_reason, config_json, board, controller,
+                 scenario, seed, rate_hz, duration_s, created_ms, finished_ms)
+                 VALUES ('t1', 'aborted', 'old reason', '{}', 'virtual', 'clf', 'paper-exp1',
+                 -1, 1000.0, 2.0, 5, 6)",
+                [],
+            )
+            .unwrap();
+        }
+        let c = Catalog::open(dir.path()).unwrap();
+        assert_eq!(c.schema_version().unwrap(), MIGRATIONS.len() as i64);
+        let (status, reason, seed, code): (String, String, i64, Option<String>) = c
+            .conn
+            .query_row(
+                "SELECT status, abort_reason, seed, abort_code FROM trials WHERE id = 't1'",
+                [],
+                |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?, r.get(3)?)),
+            )
+            .unwrap();
+        assert_eq!(
+            (status.as_str(), reason.as_str(), seed as u64, code),
+            ("aborted", "old reason", u64::MAX, None)
+        );
+        // What the upgrade added works: the latch is there, released.
+        assert!(!c.estop_latch().unwrap().latched);
+        c.set_estop_latch(true, "test", "after the upgrade")
+            .unwrap();
+        assert!(c.estop_latch().unwrap().latched);
+    }
+
+    #[test]
+    fn a_catalog_newer_than_this_build_is_refused_and_left_alone() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join(CATALOG_FILE);
+        {
+            let conn = Connection::open(&path).unwrap();
+            conn.pragma_update(None, "user_version", 99_i64).unwrap();
+        }
+        let e = Catalog::open(dir.path()).err().expect("refused");
+        let text = e.to_string();
+        assert!(
+            text.contains("schema version 99") && text.contains(&MIGRATIONS.len().to_string()),
+            "{text}"
+        );
+        let conn = Connection::open(&path).unwrap();
+        let v: i64 = conn
+            .pragma_query_value(None, "user_version", |r| r.get(0))
+            .unwrap();
+        assert_eq!(v, 99);
+        let tables: i64 = conn
+            .query_row("SELECT COUNT(*) FROM sqlite_master", [], |r| r.get(0))
+            .unwrap();
+        assert_eq!(tables, 0, "nothing was written");
+    }
+}

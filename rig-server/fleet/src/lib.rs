@@ -6,12 +6,14 @@
 //! by a lease they renew, and write the result back fenced by that claim. A worker that dies
 //! stops renewing: its attempt is marked aborted with the reason and the slot queued again, up
 //! to the batch's attempt limit, so no trial is lost and none is counted twice. The report is
-//! the one a single rig writes (`rig_catalog::batch::report`), built from the same rows.
+//! the one a single rig writes (`rig_catalog::batch::write_report`), read through the same
+//! interface ([`Db`] is a `BatchCatalog`).
 //!
 //! - [`schema`]: the tables and their migrations.
 //! - [`archive`]: where the archives go (the worker's directory, a bucket, a shared path).
 //! - [`db`]: a connection that comes back after the database restarts.
 //! - [`queue`]: batches, claims, leases, results, progress.
+//! - [`catalog`]: the fleet's batches read as one rig's are (`rig_catalog::batch::BatchCatalog`).
 //! - [`worker`]: a worker's slots and its heartbeat.
 //! - [`estop`]: the fleet's emergency stop, for all workers or one, and their acknowledgements.
 //! - [`overview`]: the fleet at a glance, for the dashboard.
@@ -25,6 +27,7 @@
 #![warn(missing_docs)]
 
 pub mod archive;
+pub mod catalog;
 pub mod cluster;
 pub mod db;
 pub mod estop;
@@ -76,6 +79,9 @@ pub enum FleetError {
     /// No such batch.
     #[error("no batch {0} in the fleet catalog")]
     NotFound(String),
+    /// The fleet catalog holds no such thing (a worker, a trial's archive): what, by name.
+    #[error("the fleet catalog names no {0}")]
+    Missing(String),
     /// A stored document did not parse.
     #[error("fleet catalog JSON: {0}")]
     Json(String),

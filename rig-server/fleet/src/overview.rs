@@ -26,6 +26,8 @@ pub struct WorkerView {
     pub flying: Vec<String>,
     /// Whether the e-stop holds it.
     pub estop_latched: bool,
+    /// Whether its own e-stop (not the whole fleet's) is latched.
+    pub estop_own: bool,
     /// Whether it acknowledged the latest e-stop change that concerns it (live workers only).
     pub estop_acknowledged: bool,
 }
@@ -64,6 +66,16 @@ pub struct Overview {
 pub fn overview(db: &mut Db) -> Result<Overview, FleetError> {
     let acks = estop::acknowledgements(db)?;
     let (estop_latched, _) = estop::holds(db, "*")?;
+    let own: Vec<String> = db
+        .run(|c| {
+            c.query(
+                "SELECT scope FROM fleet_estop WHERE latched AND scope <> '*'",
+                &[],
+            )
+        })?
+        .iter()
+        .map(|r| r.get(0))
+        .collect();
     let rows = db.run(|c| {
         c.query(
             "SELECT w.name, w.board, w.tags, w.slots, w.host, w.state,
@@ -89,6 +101,7 @@ pub fn overview(db: &mut Db) -> Result<Overview, FleetError> {
                 flying: r.get(7),
                 estop_latched: ack.is_some_and(|a| a.latched),
                 estop_acknowledged: ack.is_none_or(|a| a.acknowledged),
+                estop_own: own.contains(&name),
                 name,
             }
         })

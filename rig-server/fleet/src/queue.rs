@@ -11,14 +11,13 @@
 //! - an attempt ends once: `completed` or `crashed` ends its slot; `aborted` queues the slot's
 //!   next attempt under a new trial id, up to the batch's limit.
 
-use std::path::Path;
 use std::time::Duration;
 
 use postgres::Transaction;
 
 use rig_catalog::batch::status::SlotCounts;
 use rig_catalog::batch::store::new_batch_id;
-use rig_catalog::batch::{BatchReport, BatchStatus, BatchTrial, Plan};
+use rig_catalog::batch::{BatchStatus, BatchTrial, Plan};
 use rig_catalog::catalog::{CatalogStatus, now_ms};
 use rig_core::abort::{Abort, AbortCode};
 use rig_core::config::{BoardSpec, TrialConfig};
@@ -474,59 +473,4 @@ pub fn progress(db: &mut Db, batch_id: &str) -> Result<BatchStatus, FleetError> 
         counts,
         now_ms(),
     ))
-}
-
-/// Build the batch's report and write it into `out_dir` (HTML, JSON, CSV). Archives are linked
-/// where they are: a path readable from here, or an object's URL. With `fetch`, each archive is
-/// copied first into `out_dir/trials` (from a bucket, a shared path or this rig) and linked
-/// there, so the report opens its trials wherever it is read.
-pub fn write_report(
-    db: &mut Db,
-    batch_id: &str,
-    out_dir: &Path,
-    fetch: bool,
-) -> Result<BatchReport, FleetError> {
-    let plan = plan(db, batch_id)?;
-    let status = status(db, batch_id)?;
-    let trials = trials(db, batch_id)?;
-    let files = db.run(|c| {
-        c.query(
-            "SELECT trial_id, mcap FROM fleet_attempts WHERE batch_id = $1 AND mcap IS NOT NULL",
-            &[&batch_id],
-        )
-    })?;
-    let mut files: std::collections::BTreeMap<String, String> =
-        files.iter().map(|r| (r.get(0), r.get(1))).collect();
-    std::fs::create_dir_all(out_dir).map_err(|source| FleetError::Io {
-        path: out_dir.to_path_buf(),
-        source,
-    })?;
-    if fetch {
-        let dir = out_dir.join("trials");
-        std::fs::create_dir_all(&dir).map_err(|source| FleetError::Io {
-            path: dir.clone(),
-            source,
-        })?;
-        for (id, recorded) in files.iter_mut() {
-            let to = dir.join(format!("{id}.mcap"));
-            crate::archive::fetch(recorded, &to)?;
-            *recorded = to.to_string_lossy().into_owned();
-        }
-    }
-    let out_abs = std::path::absolute(out_dir).unwrap_or_else(|_| out_dir.to_path_buf());
-    let href = |trial_id: &str| -> Option<String> {
-        let recorded = files.get(trial_id)?;
-        if recorded.starts_with("s3://") {
-            return Some(recorded.clone());
-        }
-        let file = Path::new(recorded.strip_prefix("file://").unwrap_or(recorded));
-        file.is_file().then(|| {
-            rig_catalog::batch::relative_path(&out_abs, file)
-                .to_string_lossy()
-                .replace('\\', "/")
-        })
-    };
-    let report = rig_catalog::batch::report::build(&plan, status, &trials, &href);
-    rig_catalog::batch::write_files(&report, out_dir)?;
-    Ok(report)
 }

@@ -39,7 +39,7 @@ impl From<BatchError> for ApiError {
 
 /// A checked batch id from the path; it names a directory, so never build a path from anything
 /// else.
-fn batch_id(p: Result<Path<String>, PathRejection>) -> Result<String, ApiError> {
+pub fn batch_id(p: Result<Path<String>, PathRejection>) -> Result<String, ApiError> {
     let Ok(Path(id)) = p else {
         return Err(ApiError::bad_request(
             "the batch id in the path is not readable",
@@ -201,9 +201,9 @@ pub async fn batch_report(
         .shared
         .reader
         .run(move || -> Result<String, BatchError> {
-            let store = BatchStore::open(&data_dir)?;
+            let mut store = BatchStore::open(&data_dir)?;
             let out = batch_dir(&data_dir, &id).join("report");
-            let mut report = rig_catalog::batch::write_report(&store, &id, &out)?;
+            let mut report = rig_catalog::batch::write_report(&mut store, &id, &out, false)?;
             // The files on disk link each MCAP relative to the report directory; served from
             // `/api/batches/<id>/report`, the same page links through the API instead.
             for t in &mut report.trials {

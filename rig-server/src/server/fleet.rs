@@ -1,18 +1,26 @@
 //! The fleet on the dashboard (`serve --catalog postgres://…`): `GET /api/fleet` (the workers,
-//! their heartbeats, what they fly, whether they acknowledged the e-stop; the newest batches)
-//! and the fleet's e-stop for every worker (`POST /api/fleet/estop`, `…/estop/release`). A
-//! server without a catalog answers 404 naming the flag.
+//! their heartbeats, what they fly, whether they acknowledged the e-stop; the newest batches),
+//! the fleet's e-stop for every worker (`POST /api/fleet/estop`, `…/estop/release`) or one
+//! (`POST /api/fleet/workers/{name}/estop`, `…/estop/release`), a fleet batch's report
+//! (`GET /api/fleet/batches/{id}/report`) and each trial's archive from wherever the fleet keeps
+//! it (`GET /api/fleet/trials/{id}/mcap`). A server without a catalog answers 404 naming the
+//! flag.
 //!
 //! Each request opens its own connection on a blocking thread (the page asks every two seconds;
 //! the server's own trial is never behind it).
 
 use axum::Json;
-use axum::extract::State;
-use axum::http::StatusCode;
+use axum::extract::rejection::PathRejection;
+use axum::extract::{Path, Request, State};
+use axum::http::{HeaderValue, StatusCode, header};
+use axum::response::{IntoResponse, Response};
+use rig_catalog::batch::BatchError;
+use rig_fleet::FleetError;
 use serde::Serialize;
+use tower::ServiceExt;
 
 use super::AppState;
-use super::error::ApiError;
+use super::error::{ApiError, ErrorBody};
 
 /// One worker (`GET /api/fleet`).
 #[derive(Serialize, utoipa::ToSchema)]
@@ -30,6 +38,8 @@ pub struct FleetWorker {
     /// The trials it holds now.
     flying: Vec<String>,
     estop_latched: bool,
+    /// Whether its own e-stop (not the whole fleet's) is latched.
+    estop_own: bool,
     /// Whether it acknowledged the latest e-stop change that concerns it.
     estop_acknowledged: bool,
 }
@@ -77,6 +87,7 @@ impl From<rig_fleet::overview::Overview> for Fleet {
                     heartbeat_age_s: w.heartbeat_age_s,
                     flying: w.flying,
                     estop_latched: w.estop_latched,
+                    estop_own: w.estop_own,
                     estop_acknowledged: w.estop_acknowledged,
                 })
                 .collect(),
@@ -114,7 +125,12 @@ async fn with_fleet<T: Send + 'static>(
     .await
     .map_err(|e| ApiError::internal(what, &e))?;
     joined.map_err(|e| {
-        if e.is_connection() {
+        if let FleetError::NotFound(_)
+        | FleetError::Missing(_)
+        | FleetError::Batch(BatchError::NotFound(_)) = e
+        {
+            ApiError::not_found(e.to_string())
+        } else if e.is_connection() {
             ApiError::new(
                 StatusCode::SERVICE_UNAVAILABLE,
                 format!("the fleet's catalog cannot be reached: {e}"),
@@ -144,7 +160,7 @@ pub async fn get_fleet(State(state): State<AppState>) -> Result<Json<Fleet>, Api
               (status = 404, description = "This server was started without --catalog"),
               (status = 503, description = "The fleet's catalog cannot be reached")))]
 pub async fn press(State(state): State<AppState>) -> Result<Json<Fleet>, ApiError> {
-    set(state, true).await
+    set(state, None, true).await
 }
 
 /// `POST /api/fleet/estop/release`: release the fleet's e-stop for every worker.
@@ -153,19 +169,171 @@ pub async fn press(State(state): State<AppState>) -> Result<Json<Fleet>, ApiErro
               (status = 404, description = "This server was started without --catalog"),
               (status = 503, description = "The fleet's catalog cannot be reached")))]
 pub async fn release(State(state): State<AppState>) -> Result<Json<Fleet>, ApiError> {
-    set(state, false).await
+    set(state, None, false).await
 }
 
-async fn set(state: AppState, latched: bool) -> Result<Json<Fleet>, ApiError> {
+async fn set(
+    state: AppState,
+    worker: Option<String>,
+    latched: bool,
+) -> Result<Json<Fleet>, ApiError> {
     let o = with_fleet(&state, "the fleet's e-stop", move |db| {
-        let note = if latched {
-            "dashboard: press"
-        } else {
-            "dashboard: release"
+        if let Some(name) = &worker {
+            // The CLI may latch a name before its worker first starts; the page acts on the
+            // workers it lists.
+            let known = db
+                .run(|c| c.query_opt("SELECT 1 FROM fleet_workers WHERE name = $1", &[name]))?
+                .is_some();
+            if !known {
+                return Err(FleetError::Missing(format!("worker {name}")));
+            }
+        }
+        let note = match (latched, worker.is_some()) {
+            (true, false) => "dashboard: press",
+            (false, false) => "dashboard: release",
+            (true, true) => "dashboard: press for this worker",
+            (false, true) => "dashboard: release for this worker",
         };
-        rig_fleet::estop::set(db, None, latched, "dashboard", note)?;
+        rig_fleet::estop::set(db, worker.as_deref(), latched, "dashboard", note)?;
         rig_fleet::overview::overview(db)
     })
     .await?;
     Ok(Json(o.into()))
+}
+
+/// A worker's name from the path: what `--name` allows on the command line, within reason.
+fn worker_name(p: Result<Path<String>, PathRejection>) -> Result<String, ApiError> {
+    match p {
+        Ok(Path(name)) if !name.is_empty() && name.len() <= 128 && !name.contains('*') => Ok(name),
+        _ => Err(ApiError::bad_request(
+            "the worker name in the path must be 1–128 characters, without '*'",
+        )),
+    }
+}
+
+/// `POST /api/fleet/workers/{name}/estop`: latch one worker's e-stop (its trials abort, it claims
+/// nothing) while the rest of the fleet flies on.
+#[utoipa::path(post, path = "/api/fleet/workers/{name}/estop", tag = "fleet",
+    params(("name" = String, Path, description = "A worker's name (GET /api/fleet lists them)")),
+    responses((status = 200, description = "Latched; the worker acknowledges within ~0.1 s (GET /api/fleet)", body = Fleet),
+              (status = 400, description = "Not a worker name", body = ErrorBody),
+              (status = 404, description = "No such worker, or this server was started without --catalog", body = ErrorBody),
+              (status = 503, description = "The fleet's catalog cannot be reached", body = ErrorBody)))]
+pub async fn press_worker(
+    State(state): State<AppState>,
+    p: Result<Path<String>, PathRejection>,
+) -> Result<Json<Fleet>, ApiError> {
+    let name = worker_name(p)?;
+    set(state, Some(name), true).await
+}
+
+/// `POST /api/fleet/workers/{name}/estop/release`: release one worker's own e-stop (the whole
+/// fleet's, if latched, still holds it).
+#[utoipa::path(post, path = "/api/fleet/workers/{name}/estop/release", tag = "fleet",
+    params(("name" = String, Path, description = "A worker's name (GET /api/fleet lists them)")),
+    responses((status = 200, description = "Released", body = Fleet),
+              (status = 400, description = "Not a worker name", body = ErrorBody),
+              (status = 404, description = "No such worker, or this server was started without --catalog", body = ErrorBody),
+              (status = 503, description = "The fleet's catalog cannot be reached", body = ErrorBody)))]
+pub async fn release_worker(
+    State(state): State<AppState>,
+    p: Result<Path<String>, PathRejection>,
+) -> Result<Json<Fleet>, ApiError> {
+    let name = worker_name(p)?;
+    set(state, Some(name), false).await
+}
+
+/// `GET /api/fleet/batches/{id}/report`: the report of a fleet batch as it stands, built as one
+/// rig's is (`rig-server report --catalog URL`), each trial's archive linked through
+/// `/api/fleet/trials/{id}/mcap`.
+#[utoipa::path(get, path = "/api/fleet/batches/{id}/report", tag = "fleet",
+    params(("id" = String, Path, description = "Batch id (1–64 characters of a–z, 0–9 and -)")),
+    responses((status = 200, description = "The statistical report as it stands", content_type = "text/html", body = String),
+              (status = 400, description = "Not a batch id", body = ErrorBody),
+              (status = 404, description = "No such batch, or this server was started without --catalog", body = ErrorBody),
+              (status = 503, description = "The fleet's catalog cannot be reached", body = ErrorBody)))]
+pub async fn batch_report(
+    State(state): State<AppState>,
+    p: Result<Path<String>, PathRejection>,
+) -> Result<Response, ApiError> {
+    let id = super::batches::batch_id(p)?;
+    let here = state.shared.data_dir.clone();
+    let html = with_fleet(&state, "the fleet batch's report", move |db| {
+        let mut report = rig_catalog::batch::build_report(db, &id, &here, false)?;
+        for t in &mut report.trials {
+            if t.mcap.is_some() {
+                t.mcap = Some(format!("/api/fleet/trials/{}/mcap", t.trial_id));
+            }
+        }
+        Ok(rig_catalog::batch::html::render(&report))
+    })
+    .await?;
+    Ok((
+        [(
+            header::CONTENT_TYPE,
+            HeaderValue::from_static("text/html; charset=utf-8"),
+        )],
+        html,
+    )
+        .into_response())
+}
+
+/// `GET /api/fleet/trials/{id}/mcap`: a fleet trial's archive, from the bucket, the shared path
+/// or this machine, as a download.
+#[utoipa::path(get, path = "/api/fleet/trials/{id}/mcap", tag = "fleet",
+    params(("id" = String, Path, description = "Trial id (1–64 characters of a–z, 0–9 and -)")),
+    responses((status = 200, description = "The trial's MCAP archive (opens in Foxglove); Range requests are served",
+               content_type = "application/octet-stream", body = Vec<u8>),
+              (status = 400, description = "Not a trial id", body = ErrorBody),
+              (status = 404, description = "The fleet names no archive for the trial (none yet, its upload failed, or no such trial), or this server was started without --catalog", body = ErrorBody),
+              (status = 503, description = "The fleet's catalog cannot be reached", body = ErrorBody)))]
+pub async fn trial_mcap(
+    State(state): State<AppState>,
+    p: Result<Path<String>, PathRejection>,
+    req: Request,
+) -> Result<Response, ApiError> {
+    let id = super::api::trial_id(p)?;
+    let dir = tempfile::Builder::new()
+        .prefix(".fleet-archive-")
+        .tempdir_in(&state.shared.data_dir)
+        .map_err(|e| ApiError::internal("a directory for the fleet's archive", &e))?;
+    let file = dir.path().join(format!("{id}.mcap"));
+    let to = file.clone();
+    with_fleet(&state, "the fleet trial's archive", move |db| {
+        let location: Option<String> = db
+            .run(|c| {
+                c.query_opt(
+                    "SELECT mcap FROM fleet_attempts WHERE trial_id = $1",
+                    &[&id],
+                )
+            })?
+            .and_then(|r| r.get(0));
+        let location =
+            location.ok_or_else(|| FleetError::Missing(format!("archive for trial {id}")))?;
+        rig_fleet::archive::fetch(&location, &to).map(drop)
+    })
+    .await?;
+    // ServeFile opens the file before it answers; the body reads the open file, so the
+    // directory may go once the answer is made.
+    let served = tower_http::services::ServeFile::new(&file)
+        .oneshot(req)
+        .await;
+    let mut resp = served.unwrap_or_else(|never| match never {});
+    drop(dir);
+    if resp.status().is_success() {
+        let h = resp.headers_mut();
+        h.insert(
+            header::CONTENT_TYPE,
+            HeaderValue::from_static("application/octet-stream"),
+        );
+        if let Ok(v) = HeaderValue::from_str(&format!(
+            "attachment; filename=\"{}\"",
+            file.file_name()
+                .map(|n| n.to_string_lossy())
+                .unwrap_or_default()
+        )) {
+            h.insert(header::CONTENT_DISPOSITION, v);
+        }
+    }
+    Ok(resp.into_response())
 }

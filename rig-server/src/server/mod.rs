@@ -422,6 +422,13 @@ pub fn app(state: AppState) -> Router {
         .route("/fleet", get(fleet::get_fleet))
         .route("/fleet/estop", post(fleet::press))
         .route("/fleet/estop/release", post(fleet::release))
+        .route("/fleet/workers/{name}/estop", post(fleet::press_worker))
+        .route(
+            "/fleet/workers/{name}/estop/release",
+            post(fleet::release_worker),
+        )
+        .route("/fleet/batches/{id}/report", get(fleet::batch_report))
+        .route("/fleet/trials/{id}/mcap", get(fleet::trial_mcap))
         .fallback(api::api_not_found)
         .route_layer(axum::middleware::from_fn_with_state(
             state.clone(),

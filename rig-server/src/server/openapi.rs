@@ -47,6 +47,10 @@ use super::{api, auth, batches, estop, fleet, presets, series, ws};
         fleet::get_fleet,
         fleet::press,
         fleet::release,
+        fleet::press_worker,
+        fleet::release_worker,
+        fleet::batch_report,
+        fleet::trial_mcap,
         openapi_json,
     ),
     tags(
@@ -54,7 +58,7 @@ use super::{api, auth, batches, estop, fleet, presets, series, ws};
         (name = "batches", description = "Seeded trials in bulk and their statistics"),
         (name = "rig", description = "The board, the emergency stop, the queue, the live feed"),
         (name = "auth", description = "The session cookie, when the server has a token"),
-        (name = "fleet", description = "A lab's fleet (serve --catalog): its workers and its e-stop"),
+        (name = "fleet", description = "A lab's fleet (serve --catalog): its workers, their e-stop, its batches' reports and archives"),
     )
 )]
 pub struct ApiDoc;
@@ -141,8 +145,12 @@ mod tests {
                 "/api/estop",
                 "/api/estop/release",
                 "/api/fleet",
+                "/api/fleet/batches/{id}/report",
                 "/api/fleet/estop",
                 "/api/fleet/estop/release",
+                "/api/fleet/trials/{id}/mcap",
+                "/api/fleet/workers/{name}/estop",
+                "/api/fleet/workers/{name}/estop/release",
                 "/api/live",
                 "/api/login",
                 "/api/logout",

@@ -116,6 +116,22 @@ const ROUTES: &[Route] = &[
         methods: &[("POST", Input::Nothing)],
     },
     Route {
+        path: "/api/fleet/workers/{name}/estop",
+        methods: &[("POST", Input::Nothing)],
+    },
+    Route {
+        path: "/api/fleet/workers/{name}/estop/release",
+        methods: &[("POST", Input::Nothing)],
+    },
+    Route {
+        path: "/api/fleet/batches/{id}/report",
+        methods: &[("GET", Input::Nothing)],
+    },
+    Route {
+        path: "/api/fleet/trials/{id}/mcap",
+        methods: &[("GET", Input::Nothing)],
+    },
+    Route {
         path: "/api/queue/resume",
         methods: &[("POST", Input::Nothing)],
     },
@@ -246,7 +262,7 @@ fn fill(path: &str, id: &str) -> String {
 
 /// The id of a well-formed unknown trial or batch for `path`.
 fn unknown_id(path: &str) -> &'static str {
-    if path.starts_with("/api/batches") {
+    if path.starts_with("/api/batches") || path.starts_with("/api/fleet/batches") {
         UNKNOWN_BATCH
     } else {
         UNKNOWN_TRIAL
@@ -1744,7 +1760,7 @@ async fn hostile_ids_and_queries_get_a_4xx_and_serve_nothing() {
         .filter(|r| r.path.contains("{id}"))
         .flat_map(|r| r.methods.iter().map(move |&(m, _)| (r.path, m)))
         .collect();
-    assert_eq!(id_routes.len(), 7);
+    assert_eq!(id_routes.len(), 9);
     // The real ones, where they are read: each answers without an error of the server.
     for &(path, m) in &id_routes {
         if m == "GET" {

@@ -5,6 +5,7 @@
 //! - [`store`]: slots and attempts in the trial catalog, which is the queue; resume after a crash.
 //! - [`runner`]: flies the queued trials (in parallel for host boards), with a progress bar.
 //! - [`report`]: the statistics (`hilrig-stats`), rendered by [`html`] and [`csv`].
+//! - [`source`]: reading a batch back from whichever catalog holds it; the report from that.
 //! - [`workers`]: for a fleet's batch, each worker's share and whether the worker mattered.
 //!
 //! See `docs/batches.md` for the plan format and the files a batch writes.
@@ -14,6 +15,7 @@ pub mod html;
 pub mod plan;
 pub mod report;
 pub mod runner;
+pub mod source;
 pub mod status;
 pub mod store;
 pub mod workers;
@@ -27,6 +29,7 @@ use crate::catalog::CatalogError;
 pub use plan::{Plan, PlanErrors, Seeds};
 pub use report::BatchReport;
 pub use runner::{RunOptions, batch_dir};
+pub use source::{BatchCatalog, build_report, write_report};
 pub use store::{BatchStatus, BatchStore, BatchTrial};
 
 /// What can go wrong with a batch.
@@ -60,6 +63,9 @@ pub enum BatchError {
     /// A stored or produced JSON document was bad.
     #[error("batch JSON: {0}")]
     Json(String),
+    /// Another catalog's backend failed (a fleet's PostgreSQL, an object store).
+    #[error(transparent)]
+    Backend(Box<dyn std::error::Error + Send + Sync>),
     /// A worker thread panicked (a bug); the trials it held are left `running` for the resume.
     #[error("a batch worker thread panicked")]
     WorkerPanicked,
@@ -145,45 +151,6 @@ pub fn relative_path(from: &Path, to: &Path) -> PathBuf {
         out.push(c.as_os_str());
     }
     out
-}
-
-fn absolute(p: &Path) -> PathBuf {
-    std::fs::canonicalize(p)
-        .unwrap_or_else(|_| std::path::absolute(p).unwrap_or_else(|_| p.to_path_buf()))
-}
-
-/// Build the report of a batch as it stands.
-pub fn build_report(
-    store: &BatchStore,
-    batch_id: &str,
-    out_dir: &Path,
-) -> Result<BatchReport, BatchError> {
-    let plan = store.plan(batch_id)?;
-    let status = store.status(batch_id)?;
-    let trials = store.trials(batch_id)?;
-    let mcap_dir = absolute(&store.mcap_dir());
-    let out_abs = absolute(out_dir);
-    let href = |trial_id: &str| -> Option<String> {
-        let file = mcap_dir.join(format!("{trial_id}.mcap"));
-        file.exists().then(|| {
-            relative_path(&out_abs, &file)
-                .to_string_lossy()
-                .replace('\\', "/")
-        })
-    };
-    Ok(report::build(&plan, status, &trials, &href))
-}
-
-/// Write `report.html`, `report.json` and `report.csv` of a batch into `out_dir`.
-pub fn write_report(
-    store: &BatchStore,
-    batch_id: &str,
-    out_dir: &Path,
-) -> Result<BatchReport, BatchError> {
-    std::fs::create_dir_all(out_dir).map_err(|e| BatchError::io(out_dir, e))?;
-    let report = build_report(store, batch_id, out_dir)?;
-    write_files(&report, out_dir)?;
-    Ok(report)
 }
 
 /// Write `report.html`, `report.json` and `report.csv` of a built report into `out_dir`, each

@@ -394,6 +394,19 @@ impl BatchStore {
         rows.into_iter().map(AttemptRow::parse).collect()
     }
 
+    /// The trial id of every attempt of a batch.
+    pub fn attempt_ids(&self, batch_id: &str) -> Result<Vec<String>, BatchError> {
+        let mut st = self
+            .conn
+            .prepare(
+                "SELECT trial_id FROM batch_attempts WHERE batch_id = ?1 ORDER BY slot, attempt",
+            )
+            .map_err(|e| self.sql(e))?;
+        st.query_map(params![batch_id], |r| r.get(0))
+            .and_then(Iterator::collect)
+            .map_err(|e| self.sql(e))
+    }
+
     /// Ids of every batch, newest first.
     pub fn batch_ids(&self) -> Result<Vec<String>, BatchError> {
         let mut st = self
