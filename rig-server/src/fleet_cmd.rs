@@ -31,7 +31,8 @@ pub struct WorkerArgs {
     /// (serial:PATH[@BAUD], tcp:HOST:PORT, ...), which then flies only the trials planned on it.
     #[arg(long, default_value = "virtual")]
     board: String,
-    /// More classes of trial it claims, comma-separated.
+    /// Classes of bench it also belongs to, comma-separated (a plan's `worker_class = "bench"`
+    /// goes to every worker tagged `bench`, each flying its own --board).
     #[arg(long, value_delimiter = ',')]
     tags: Vec<String>,
     /// Trials at once (in-process and virtual boards only).
@@ -82,6 +83,17 @@ fn worker_options(a: &WorkerArgs) -> anyhow::Result<WorkerOptions> {
     }
     if !(a.lease_s.is_finite() && (1.0..=600.0).contains(&a.lease_s)) {
         anyhow::bail!("--lease-s {}: give 1 to 600 seconds", a.lease_s);
+    }
+    for t in a.tags.iter().filter(|t| !t.is_empty()) {
+        if let Some(e) = rig_catalog::batch::plan::class_error(t) {
+            anyhow::bail!("--tags: {e}");
+        }
+        if ["virtual", "in-process", "qemu"].contains(&t.as_str()) {
+            anyhow::bail!(
+                "--tags {t}: {t} is a board, not a class of bench; a worker flies {t} trials \
+                 when its --board is {t}"
+            );
+        }
     }
     let mut board_opts = BoardOptions::default();
     if let Some(elf) = &a.qemu_elf {

@@ -74,16 +74,14 @@ impl Worker {
         env: &[(String, String)],
     ) -> Self {
         let log = dir.join(format!("{name}.log"));
+        let board: &[&str] = if args.contains(&"--board") {
+            &[]
+        } else {
+            &["--board", "virtual"]
+        };
         let child = Command::new(BIN)
-            .args([
-                "worker",
-                "--catalog",
-                url,
-                "--name",
-                name,
-                "--board",
-                "virtual",
-            ])
+            .args(["worker", "--catalog", url, "--name", name])
+            .args(board)
             .arg("--data-dir")
             .arg(dir.join(name))
             .args(["--lease-s", &lease_s.to_string()])
@@ -761,6 +759,73 @@ fn an_archive_that_cannot_be_uploaded_stays_on_the_rig_and_the_catalog_names_non
     );
     let log = w.log();
     assert!(log.contains("after 3 tries; the file stays here"), "{log}");
+}
+
+#[test]
+fn a_plan_for_a_class_of_bench_is_flown_by_the_tagged_workers_each_on_its_own_board() {
+    let pg = Cluster::start().expect("throwaway PostgreSQL");
+    let url = pg.url();
+    let dir = tempfile::tempdir().unwrap();
+    let tagged = |board: &'static str| -> Vec<&'static str> {
+        vec!["--board", board, "--tags", "bench,lab-a"]
+    };
+    let benches = [
+        Worker::start_with(&url, "bench-v", dir.path(), 10.0, &tagged("virtual"), &[]),
+        Worker::start_with(
+            &url,
+            "bench-p",
+            dir.path(),
+            10.0,
+            &tagged("in-process"),
+            &[],
+        ),
+    ];
+    // A compute node flying the plan's own board, but no bench.
+    let compute = Worker::start(&url, "compute", dir.path(), 10.0);
+    let path = plan(dir.path(), 4);
+    let text = std::fs::read_to_string(&path).unwrap();
+    std::fs::write(&path, format!("worker_class = \"bench\"\n{text}")).unwrap();
+    let result = result_of(on_fleet(&url, &path, dir.path()), Duration::from_secs(120));
+    assert_eq!(result["completed"], 8, "{result}");
+    assert_eq!(result["board"], "workers tagged bench", "{result}");
+    let r = report(Path::new(result["report_dir"].as_str().unwrap()));
+    let mut flown_by: Vec<String> = r["trials"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|t| t["worker"].as_str().unwrap_or("none").to_string())
+        .collect();
+    flown_by.sort();
+    flown_by.dedup();
+    assert!(
+        flown_by.iter().all(|w| w.starts_with("bench-")),
+        "a worker outside the class flew: {flown_by:?}"
+    );
+    assert!(
+        compute.log().lines().all(|l| !l.contains(" completed on ")),
+        "{}",
+        compute.log()
+    );
+    // Each bench flew its own board, whatever the plan's.
+    let mut flown = 0;
+    for (w, board) in benches.iter().zip(["virtual", "in-process"]) {
+        for line in w.log().lines().filter(|l| l.contains(" completed on ")) {
+            assert!(line.contains(&format!(" completed on {board} ")), "{line}");
+            flown += 1;
+        }
+    }
+    assert_eq!(flown, 8, "every trial's line in a bench's log");
+    // A tag that is a board is refused by name.
+    let out = Command::new(BIN)
+        .args(["worker", "--catalog", &url, "--tags", "virtual"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(
+        err.contains("--tags virtual") && err.contains("is a board"),
+        "{err}"
+    );
 }
 
 async fn fleet_view(app: &axum::Router) -> Value {

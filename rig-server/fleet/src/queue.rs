@@ -51,6 +51,8 @@ pub struct Claim {
     pub attempt: u32,
     /// What to fly.
     pub config: TrialConfig,
+    /// The class it was claimed under: its board's, or the plan's `worker_class`.
+    pub class: String,
 }
 
 /// The class of worker that may fly a trial on `board`: `in-process`, `virtual` and `qemu`
@@ -90,10 +92,18 @@ pub fn create_batch(db: &mut Db, plan: &Plan, max_attempts: u32) -> Result<Strin
         cols.seed.push(s.seed as i64);
         cols.repeat.push(s.repeat as i32);
         cols.config.push(json(&s.config)?);
-        cols.class.push(board_class(&board.board));
+        cols.class.push(match &plan.worker_class {
+            Some(class) => class.clone(),
+            None => board_class(&board.board),
+        });
         cols.trial.push(new_trial_id());
     }
     let max = i32::try_from(max_attempts.max(1)).unwrap_or(i32::MAX);
+    // What the batch flies on, as its status and report say it.
+    let board = match &plan.worker_class {
+        Some(class) => format!("workers tagged {class}"),
+        None => resolved.board.clone(),
+    };
     db.run(|c| {
         let mut tx = c.transaction()?;
         tx.execute(
@@ -102,7 +112,7 @@ pub fn create_batch(db: &mut Db, plan: &Plan, max_attempts: u32) -> Result<Strin
             &[
                 &batch_id,
                 &resolved.name,
-                &resolved.board,
+                &board,
                 &plan_json,
                 &now_ms(),
                 &max,
@@ -183,7 +193,7 @@ pub fn claim(
                  WHERE q.status = 'queued' AND q.board_class = ANY($1)
                  ORDER BY q.batch_id, q.slot
                  LIMIT 1 FOR UPDATE SKIP LOCKED)
-             RETURNING a.trial_id, a.batch_id, a.slot, a.attempt, s.config_json",
+             RETURNING a.trial_id, a.batch_id, a.slot, a.attempt, s.config_json, a.board_class",
             &[&classes, &worker, &now_ms(), &secs],
         )
     })?;
@@ -198,6 +208,7 @@ pub fn claim(
         slot: row.get::<_, i32>(2) as u32,
         attempt: row.get::<_, i32>(3) as u32,
         config,
+        class: row.get(5),
     }))
 }
 

@@ -13,7 +13,7 @@ use std::time::{Duration, Instant};
 
 use rig_catalog::catalog::{Catalog, now_ms};
 use rig_core::abort::{Abort, AbortCode};
-use rig_core::config::BoardSpec;
+use rig_core::config::{BoardSpec, TrialConfig};
 use rig_core::engine::TrialControl;
 use rig_host::boards::BoardOptions;
 use rig_host::trial::TrialOutcome;
@@ -117,6 +117,7 @@ pub fn abandon(db: &mut Db, worker: &str, why: &str) -> Result<Vec<String>, Flee
             slot: r.get::<_, i32>(2) as u32,
             attempt: r.get::<_, i32>(3) as u32,
             config: Default::default(),
+            class: String::new(),
         };
         let abort = Abort::new(
             AbortCode::Interrupted,
@@ -127,6 +128,17 @@ pub fn abandon(db: &mut Db, worker: &str, why: &str) -> Result<Vec<String>, Flee
         }
     }
     Ok(ids)
+}
+
+/// What a worker on `board` flies for `claim`: the planned configuration, on the worker's own
+/// board when it was claimed for one of the worker's tags (the plan named a class of bench, and
+/// each bench flies its own board).
+pub fn config_for(claim: &Claim, board: &BoardSpec) -> TrialConfig {
+    let mut config = claim.config.clone();
+    if claim.class != queue::board_class(board) {
+        config.board = Some(board.to_string());
+    }
+    config
 }
 
 /// Run the worker until `ctl.stop` is set: the heartbeat and `slots` flying threads. Trials in
@@ -333,12 +345,16 @@ impl Slot<'_> {
         };
         match kept {
             Ok(true) => eprintln!(
-                "worker {}: trial {} (batch {} slot {} attempt {}) {status} in {:.1} s",
+                "worker {}: trial {} (batch {} slot {} attempt {}) {status} on {} in {:.1} s",
                 self.o.name,
                 claim.trial_id,
                 claim.batch_id,
                 claim.slot,
                 claim.attempt,
+                config_for(claim, &self.o.board)
+                    .board
+                    .as_deref()
+                    .unwrap_or("in-process"),
                 started.elapsed().as_secs_f64()
             ),
             Ok(false) => eprintln!(
@@ -378,7 +394,7 @@ impl Slot<'_> {
 
     /// Fly the claimed attempt as a single rig's batch flies a trial.
     fn fly(&self, claim: &Claim) -> Result<TrialOutcome, Abort> {
-        let spec = claim.config.check().map_err(|e| {
+        let spec = config_for(claim, &self.o.board).check().map_err(|e| {
             Abort::new(
                 AbortCode::Config,
                 format!("configuration no longer valid: {e}"),
@@ -395,5 +411,39 @@ impl Slot<'_> {
             None,
         )
         .map_err(|e| Abort::new(AbortCode::Archive, format!("{e:#}")))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)] // test code: a failed unwrap is a failed test
+
+    use super::*;
+
+    fn claim(class: &str, board: &str) -> Claim {
+        Claim {
+            trial_id: "t1".into(),
+            batch_id: "b1".into(),
+            slot: 0,
+            attempt: 1,
+            config: TrialConfig {
+                board: Some(board.into()),
+                ..TrialConfig::default()
+            },
+            class: class.into(),
+        }
+    }
+
+    #[test]
+    fn a_trial_claimed_for_a_tag_flies_on_the_workers_own_board() {
+        let bench = BoardSpec::parse("tcp:127.0.0.1:7000").unwrap();
+        let flown = config_for(&claim("bench", "virtual"), &bench);
+        assert_eq!(flown.board.as_deref(), Some("tcp:127.0.0.1:7000"));
+        // Claimed for its board: the plan's board, untouched.
+        let virt = BoardSpec::parse("virtual").unwrap();
+        let flown = config_for(&claim("virtual", "virtual"), &virt);
+        assert_eq!(flown.board.as_deref(), Some("virtual"));
+        let flown = config_for(&claim("tcp:127.0.0.1:7000", "tcp:127.0.0.1:7000"), &bench);
+        assert_eq!(flown.board.as_deref(), Some("tcp:127.0.0.1:7000"));
     }
 }

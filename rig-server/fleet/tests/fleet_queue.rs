@@ -148,3 +148,37 @@ fn a_slot_whose_every_attempt_aborts_ends_aborted_at_the_limit() {
     assert_eq!((s.aborted, s.pending, s.done, s.reruns), (1, 0, 1, 1));
     same_progress(&mut db, &batch);
 }
+
+#[test]
+fn a_plan_naming_a_worker_class_goes_only_to_workers_tagged_with_it() {
+    let pg = Cluster::start().expect("throwaway PostgreSQL");
+    let mut db = Db::open(&pg.url()).unwrap();
+    let mut tagged = plan(3);
+    tagged.worker_class = Some("bench".into());
+    let batch = queue::create_batch(&mut db, &tagged, 3).unwrap();
+    // A compute node that flies the plan's board but is no bench takes none of it.
+    let lease = Duration::from_secs(30);
+    assert!(
+        queue::claim(&mut db, "compute", &virtual_class(), lease)
+            .unwrap()
+            .is_none()
+    );
+    let bench = [
+        "serial:/dev/ttyUSB0@921600".to_string(),
+        "bench".to_string(),
+    ];
+    for _ in 0..3 {
+        let c = queue::claim(&mut db, "bench-1", &bench, lease)
+            .unwrap()
+            .expect("a bench claims it");
+        assert_eq!(c.class, "bench");
+    }
+    assert!(
+        queue::claim(&mut db, "bench-1", &bench, lease)
+            .unwrap()
+            .is_none()
+    );
+    let s = queue::status(&mut db, &batch).unwrap();
+    assert_eq!(s.board, "workers tagged bench");
+    assert_eq!(queue::plan(&mut db, &batch).unwrap(), tagged.resolved());
+}

@@ -71,6 +71,30 @@ pub struct Plan {
     pub controllers: Vec<Entry>,
     /// Scenarios; each may carry parameter overrides (the paper's δ differs per experiment).
     pub scenarios: Vec<Entry>,
+    /// For a fleet (`--on-fleet`): the class of worker that flies every trial, a tag such as
+    /// `bench` that workers claim with `--tags bench`; each flies it on its own `--board`.
+    /// Without it a trial goes to the workers of its board. A single rig has no workers to
+    /// choose from and refuses a plan that names one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub worker_class: Option<String>,
+}
+
+/// Longest worker class (and `--tags` entry).
+pub const MAX_CLASS_LEN: usize = 64;
+
+/// Why `class` cannot be a worker class or tag (1–64 of a–z, 0–9, `-`, `_`, `.`), if it cannot.
+pub fn class_error(class: &str) -> Option<String> {
+    let ok = !class.is_empty()
+        && class.len() <= MAX_CLASS_LEN
+        && class
+            .bytes()
+            .all(|b| b.is_ascii_lowercase() || b.is_ascii_digit() || b"-_.".contains(&b));
+    (!ok).then(|| {
+        format!(
+            "{class:?} is not a worker class: 1–{MAX_CLASS_LEN} characters of a–z, 0–9, '-', '_' \
+             and '.' (a tag workers claim with --tags)"
+        )
+    })
 }
 
 fn default_board() -> String {
@@ -174,6 +198,7 @@ impl Plan {
             controllers: ["clf", "clf-no-attenuation", "pid"].map(controller).into(),
             // δ = 0.12 in Experiment 1, 0.5 in Experiment 2 (docs/controller.md §12).
             scenarios: vec![scenario("paper-exp1", 0.12), scenario("paper-exp2", 0.5)],
+            worker_class: None,
         }
     }
 
@@ -322,6 +347,9 @@ impl Plan {
         }
         if self.repeats == 0 {
             bad(errs, "repeats".into(), "must be ≥ 1".into());
+        }
+        if let Some(e) = self.worker_class.as_deref().and_then(class_error) {
+            bad(errs, "worker_class".into(), e);
         }
         if self.controllers.is_empty() {
             bad(errs, "controllers".into(), "no controllers".into());

@@ -160,6 +160,19 @@ impl BatchStore {
     /// Record a new batch, its slots and its queued trials; returns the batch id.
     pub fn create(&mut self, plan: &Plan) -> Result<String, BatchError> {
         let slots = plan.expand()?;
+        if let Some(class) = &plan.worker_class {
+            return Err(BatchError::Plan(super::PlanErrors(vec![
+                rig_core::config::FieldError {
+                    field: "worker_class".into(),
+                    message: format!(
+                        "{class:?} names a class of fleet workers; this rig flies its own board \
+                         ({}): queue the plan for a fleet (`rig-server batch PLAN --on-fleet`), \
+                         or drop worker_class",
+                        plan.board
+                    ),
+                },
+            ])));
+        }
         let plan = plan.resolved();
         let id = new_batch_id();
         let json = serde_json::to_string(&plan).map_err(|e| BatchError::Json(e.to_string()))?;

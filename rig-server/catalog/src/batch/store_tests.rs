@@ -163,3 +163,44 @@ fn an_unfinished_batch_is_found_by_its_plan() {
     assert_eq!(store.plan(&id).unwrap(), plan().resolved());
     assert!(matches!(store.status("nope"), Err(BatchError::NotFound(_))));
 }
+
+#[test]
+fn a_single_rig_refuses_a_plan_for_a_class_of_fleet_workers_and_queues_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut store = BatchStore::open(dir.path()).unwrap();
+    let mut p = plan();
+    p.worker_class = Some("bench".into());
+    let e = store.create(&p).unwrap_err();
+    let text = e.to_string();
+    assert!(
+        text.contains("worker_class") && text.contains("--on-fleet"),
+        "{text}"
+    );
+    assert!(store.batch_ids().unwrap().is_empty());
+    assert_eq!(store.catalog().queued().unwrap(), 0);
+}
+
+#[test]
+fn a_worker_class_is_a_tag_or_the_plan_names_the_field() {
+    for bad in [
+        "",
+        "Bench",
+        "bench one",
+        "serial:/dev/ttyUSB0",
+        &"b".repeat(65),
+    ] {
+        let mut p = plan();
+        p.worker_class = Some(bad.into());
+        let e = p.expand().unwrap_err();
+        assert!(
+            e.0.iter().any(|f| f.field == "worker_class"),
+            "{bad:?}: {e}"
+        );
+    }
+    let mut p = plan();
+    p.worker_class = Some("bench-2.lab_a".into());
+    assert!(p.expand().is_ok());
+    // A plan without one serialises as before (resumes compare plans by their JSON).
+    let json = serde_json::to_string(&plan()).unwrap();
+    assert!(!json.contains("worker_class"), "{json}");
+}
