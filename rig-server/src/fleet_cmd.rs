@@ -53,6 +53,10 @@ pub struct WorkerArgs {
     /// AWS_ALLOW_HTTP) or file:///SHARED/PATH (default: DATA_DIR/trials on this rig).
     #[arg(long, env = "HILRIG_ARCHIVE_STORE", value_name = "URL")]
     archive_store: Option<String>,
+    /// Seconds between tries of the uploads that failed (their files wait on this rig; the
+    /// catalog names them once stored).
+    #[arg(long, default_value_t = rig_fleet::worker::ARCHIVE_RETRY.as_secs_f64())]
+    archive_retry_s: f64,
 }
 
 /// Warn when a password came on the command line, where every user of the host can read it.
@@ -95,6 +99,12 @@ fn worker_options(a: &WorkerArgs) -> anyhow::Result<WorkerOptions> {
             );
         }
     }
+    if !(a.archive_retry_s.is_finite() && (0.5..=86_400.0).contains(&a.archive_retry_s)) {
+        anyhow::bail!(
+            "--archive-retry-s {}: give 0.5 to 86400 seconds",
+            a.archive_retry_s
+        );
+    }
     let mut board_opts = BoardOptions::default();
     if let Some(elf) = &a.qemu_elf {
         board_opts.qemu_elf = elf.clone();
@@ -111,6 +121,7 @@ fn worker_options(a: &WorkerArgs) -> anyhow::Result<WorkerOptions> {
         lease: Duration::from_secs_f64(a.lease_s),
         board_opts,
         archive_store: a.archive_store.clone(),
+        archive_retry: Duration::from_secs_f64(a.archive_retry_s),
     })
 }
 

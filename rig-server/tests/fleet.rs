@@ -735,13 +735,18 @@ fn http_get(base: &str, path: &str) -> (String, Vec<u8>) {
 }
 
 #[test]
-fn an_archive_that_cannot_be_uploaded_stays_on_the_rig_and_the_catalog_names_none() {
+fn an_archive_that_cannot_be_uploaded_stays_on_the_rig_unnamed_until_the_store_takes_it() {
     let pg = Cluster::start().expect("throwaway PostgreSQL");
     let s3 = S3::start();
     let url = pg.url();
     let dir = tempfile::tempdir().unwrap();
-    // A bucket nobody made.
-    let args = ["--archive-store", "s3://no-such-bucket/x"];
+    // A bucket nobody made (yet).
+    let args = [
+        "--archive-store",
+        "s3://no-such-bucket/x",
+        "--archive-retry-s",
+        "1",
+    ];
     let w = Worker::start_with(&url, "u0", dir.path(), 10.0, &args, &s3.env());
     let plan = plan(dir.path(), 1);
     let result = result_of(on_fleet(&url, &plan, dir.path()), Duration::from_secs(120));
@@ -759,6 +764,61 @@ fn an_archive_that_cannot_be_uploaded_stays_on_the_rig_and_the_catalog_names_non
     );
     let log = w.log();
     assert!(log.contains("after 3 tries; the file stays here"), "{log}");
+    // The store comes back: the worker's next try stores both, the catalog names them, the
+    // rig's copies go, and each reads back from the bucket.
+    let made = s3.request("PUT", "/no-such-bucket").unwrap();
+    assert!(made.starts_with("HTTP/1.1 200"), "{made}");
+    let deadline = Instant::now() + Duration::from_secs(30);
+    let stored = loop {
+        let rows: Vec<(String, Option<String>)> = db
+            .run(|c| c.query("SELECT trial_id, mcap FROM fleet_attempts", &[]))
+            .unwrap()
+            .iter()
+            .map(|r| (r.get(0), r.get(1)))
+            .collect();
+        if rows.iter().all(|(_, m)| m.is_some()) {
+            break rows;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "never stored: {rows:?}\n{}",
+            w.log()
+        );
+        std::thread::sleep(Duration::from_millis(200));
+    };
+    assert_eq!(
+        mcaps_in(&dir.path().join("u0/trials")),
+        0,
+        "the rig's copies go"
+    );
+    let fetched = dir.path().join("fetched");
+    let status = Command::new(BIN)
+        .args([
+            "report",
+            result["batch_id"].as_str().unwrap(),
+            "--catalog",
+            &url,
+        ])
+        .arg("--fetch-archives")
+        .arg("--out")
+        .arg(&fetched)
+        .envs(s3.env())
+        .stderr(Stdio::null())
+        .status()
+        .unwrap();
+    assert!(status.success());
+    for (id, at) in &stored {
+        assert_eq!(
+            at.as_deref(),
+            Some(format!("s3://no-such-bucket/x/trials/{id}.mcap").as_str())
+        );
+        hilrig_archive::read_trial(fetched.join("trials").join(format!("{id}.mcap"))).unwrap();
+    }
+    assert!(
+        w.log().contains("archive stored on a later try"),
+        "{}",
+        w.log()
+    );
 }
 
 #[test]

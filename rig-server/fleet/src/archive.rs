@@ -5,8 +5,9 @@
 //!
 //! An upload is tried three times (0.5 s, then 1 s, then 2 s apart) and checked by reading the
 //! object's size back; only then does the catalog name the object and the local copy go. An
-//! upload that never succeeds keeps the local file (the worker says where) and the catalog names
-//! none: it never names an archive that is not there.
+//! upload that fails keeps the local file (the worker says where) and the catalog names none: it
+//! never names an archive that is not there. The worker tries such files again later
+//! (`worker::upload_left_behind`).
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;

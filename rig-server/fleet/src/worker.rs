@@ -6,7 +6,7 @@
 //! longer flies it), so the slot is queued again at once instead of when the lease lapses. Two
 //! live workers of one name would renew each other's leases: the second is refused.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
@@ -42,7 +42,12 @@ pub struct WorkerOptions {
     pub board_opts: BoardOptions,
     /// Where archives go (`s3://…`, `file:///…`; `None`: `DATA_DIR/trials`).
     pub archive_store: Option<String>,
+    /// How often archives whose upload failed are tried again (a store elsewhere only).
+    pub archive_retry: Duration,
 }
+
+/// Default of [`WorkerOptions::archive_retry`].
+pub const ARCHIVE_RETRY: Duration = Duration::from_secs(60);
 
 impl WorkerOptions {
     /// The classes of trial this worker claims.
@@ -178,6 +183,7 @@ pub fn run(url: &str, o: &WorkerOptions, ctl: &Arc<TrialControl>) -> Result<(), 
     let done = Arc::new(AtomicBool::new(false));
     let result = std::thread::scope(|s| {
         let beat = s.spawn(|| heartbeat(url, o, &done));
+        let uploads = s.spawn(|| retry_uploads(url, o, &archive, &mcap_dir, &done));
         let stop = s.spawn(|| estop::follow(url, &o.name, &o.data_dir, &ctl.estop, &done));
         let slots: Vec<_> = (0..o.slots)
             .map(|i| {
@@ -211,6 +217,7 @@ pub fn run(url: &str, o: &WorkerOptions, ctl: &Arc<TrialControl>) -> Result<(), 
         done.store(true, Ordering::SeqCst);
         let _ = beat.join();
         let _ = stop.join();
+        let _ = uploads.join();
         result
     });
     let _ = db.run(|c| {
@@ -247,6 +254,99 @@ fn heartbeat(url: &str, o: &WorkerOptions, done: &AtomicBool) {
             std::thread::sleep(Duration::from_millis(50));
         }
     }
+}
+
+/// Archives still on this rig because their upload failed: every `o.archive_retry` (and once
+/// at the start, for what a previous run left), each file in `mcap_dir` whose attempt is this
+/// worker's, finished, and names no archive is uploaded again; once the store holds it, the
+/// catalog names it and the local copy goes. A trial in flight is `running` and never touched;
+/// files of trials the fleet does not know (a local dashboard's) are left alone.
+fn retry_uploads(
+    url: &str,
+    o: &WorkerOptions,
+    archive: &ArchiveStore,
+    mcap_dir: &Path,
+    done: &AtomicBool,
+) {
+    if matches!(archive, ArchiveStore::Local) {
+        return;
+    }
+    let mut db: Option<Db> = None;
+    while !done.load(Ordering::SeqCst) {
+        if db.is_none() {
+            db = Db::connect(url).ok();
+        }
+        if let Some(d) = db.as_mut()
+            && let Err(e) = upload_left_behind(d, o, archive, mcap_dir)
+        {
+            tracing::warn!("worker {}: trying failed uploads again: {e}", o.name);
+        }
+        let until = Instant::now() + o.archive_retry;
+        while !done.load(Ordering::SeqCst) && Instant::now() < until {
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    }
+}
+
+/// One pass of [`retry_uploads`]; the number of archives it stored.
+pub fn upload_left_behind(
+    db: &mut Db,
+    o: &WorkerOptions,
+    archive: &ArchiveStore,
+    mcap_dir: &Path,
+) -> Result<usize, FleetError> {
+    let on_disk: Vec<String> = std::fs::read_dir(mcap_dir)
+        .map_err(|source| FleetError::Io {
+            path: mcap_dir.to_path_buf(),
+            source,
+        })?
+        .flatten()
+        .filter_map(|e| {
+            let name = e.file_name().to_string_lossy().into_owned();
+            name.strip_suffix(".mcap").map(str::to_string)
+        })
+        .collect();
+    if on_disk.is_empty() {
+        return Ok(0);
+    }
+    let waiting: Vec<String> = db
+        .run(|c| {
+            c.query(
+                "SELECT trial_id FROM fleet_attempts
+                 WHERE worker = $1 AND mcap IS NULL AND trial_id = ANY($2)
+                   AND status IN ('completed', 'crashed', 'aborted')
+                 ORDER BY trial_id",
+                &[&o.name, &on_disk],
+            )
+        })?
+        .iter()
+        .map(|r| r.get(0))
+        .collect();
+    let mut stored = 0;
+    for id in waiting {
+        let file = mcap_dir.join(format!("{id}.mcap"));
+        match archive.keep(&file, &id) {
+            Ok(at) => {
+                db.run(|c| {
+                    c.execute(
+                        "UPDATE fleet_attempts SET mcap = $2 WHERE trial_id = $1 AND mcap IS NULL",
+                        &[&id, &at],
+                    )
+                })?;
+                eprintln!(
+                    "worker {}: trial {id}'s archive stored on a later try: {at}",
+                    o.name
+                );
+                stored += 1;
+            }
+            // The store is still away: the next pass tries again.
+            Err(e) => {
+                tracing::warn!("worker {}: trial {id}: {e}", o.name);
+                break;
+            }
+        }
+    }
+    Ok(stored)
 }
 
 /// One flying thread of a worker.
