@@ -11,6 +11,15 @@ use std::process::Command;
 
 use crate::FleetError;
 
+/// How a TLS cluster admits TCP clients.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Auth {
+    /// Anyone over TLS.
+    Trust,
+    /// A client certificate from the test CA, for the user it names.
+    Cert,
+}
+
 /// A running throwaway cluster.
 pub struct Cluster {
     dir: tempfile::TempDir,
@@ -61,17 +70,23 @@ fn free_port() -> Result<u16, FleetError> {
 impl Cluster {
     /// `initdb` and start a cluster; its superuser is `hilrig`, trusted on loopback.
     pub fn start() -> Result<Self, FleetError> {
-        Self::start_with(false)
+        Self::start_with(None)
     }
 
     /// [`Cluster::start`] that speaks TLS only: a CA made here ([`Cluster::ca_file`]) signs the
     /// server's certificate for `127.0.0.1`, and `pg_hba.conf` admits TCP connections over TLS
     /// alone. [`Cluster::other_ca_file`] is a second CA that signed nothing.
     pub fn start_tls() -> Result<Self, FleetError> {
-        Self::start_with(true)
+        Self::start_with(Some(Auth::Trust))
     }
 
-    fn start_with(tls: bool) -> Result<Self, FleetError> {
+    /// [`Cluster::start_tls`] that admits a TCP client only by a certificate the test CA signed
+    /// for the user `hilrig` (`hostssl … cert`): [`Cluster::client_cert_file`] and its key.
+    pub fn start_tls_client_certs() -> Result<Self, FleetError> {
+        Self::start_with(Some(Auth::Cert))
+    }
+
+    fn start_with(tls: Option<Auth>) -> Result<Self, FleetError> {
         let bin = bin_dir().ok_or_else(|| {
             fail(
                 "no PostgreSQL server programs (initdb, pg_ctl) on PATH or under \
@@ -106,8 +121,8 @@ impl Cluster {
                 "--no-sync",
             ]);
         })?;
-        if tls {
-            c.enable_tls()?;
+        if let Some(auth) = tls {
+            c.enable_tls(auth)?;
         }
         let mut last = None;
         for _ in 0..3 {
@@ -130,6 +145,58 @@ impl Cluster {
         self.dir.path().join("other-ca.crt")
     }
 
+    /// A client certificate for the user `hilrig`, signed by [`Cluster::ca_file`]'s CA, and its
+    /// key (mode 0600), for [`Cluster::start_tls_client_certs`]; `other`: the same, signed by
+    /// [`Cluster::other_ca_file`]'s CA.
+    pub fn client_cert(&self, other: bool) -> (PathBuf, PathBuf) {
+        let stem = if other { "other-client" } else { "client" };
+        let dir = self.dir.path();
+        (
+            dir.join(format!("{stem}.crt")),
+            dir.join(format!("{stem}.key")),
+        )
+    }
+
+    /// Sign a certificate for `cn` with the CA `ca` (`ca.crt`/`ca.key` in the cluster's
+    /// directory), for `usage`: `stem.crt` and `stem.key` (0600).
+    fn issue(&self, stem: &str, cn: &str, ca: &str, ext: &str) -> Result<(), FleetError> {
+        let dir = self.dir.path();
+        let (key, csr, crt, extfile) = (
+            format!("{stem}.key"),
+            format!("{stem}.csr"),
+            format!("{stem}.crt"),
+            format!("{stem}.ext"),
+        );
+        std::fs::write(dir.join(&extfile), ext).map_err(|e| fail(format!("{extfile}: {e}")))?;
+        let subj = format!("/CN={cn}");
+        self.openssl(&[
+            "req", "-newkey", "rsa:2048", "-nodes", "-subj", &subj, "-keyout", &key, "-out", &csr,
+        ])?;
+        let (ca_crt, ca_key) = (format!("{ca}.crt"), format!("{ca}.key"));
+        self.openssl(&[
+            "x509",
+            "-req",
+            "-in",
+            &csr,
+            "-CA",
+            &ca_crt,
+            "-CAkey",
+            &ca_key,
+            "-CAcreateserial",
+            "-days",
+            "2",
+            "-out",
+            &crt,
+            "-extfile",
+            &extfile,
+        ])?;
+        std::fs::set_permissions(
+            dir.join(&key),
+            std::os::unix::fs::PermissionsExt::from_mode(0o600),
+        )
+        .map_err(|e| fail(format!("{key}: {e}")))
+    }
+
     fn openssl(&self, args: &[&str]) -> Result<(), FleetError> {
         let out = Command::new("openssl")
             .args(args)
@@ -147,7 +214,7 @@ impl Cluster {
     }
 
     /// Certificates, the server's TLS settings, and a `pg_hba.conf` that refuses plain TCP.
-    fn enable_tls(&self) -> Result<(), FleetError> {
+    fn enable_tls(&self, auth: Auth) -> Result<(), FleetError> {
         let dir = self.dir.path();
         for (key, crt, cn) in [
             ("ca.key", "ca.crt", "hilrig test CA"),
@@ -161,37 +228,13 @@ impl Cluster {
         }
         let ext = "subjectAltName=IP:127.0.0.1\nbasicConstraints=CA:FALSE\n\
                    keyUsage=digitalSignature,keyEncipherment\nextendedKeyUsage=serverAuth\n";
-        std::fs::write(dir.join("server.ext"), ext)
-            .map_err(|e| fail(format!("server.ext: {e}")))?;
-        self.openssl(&[
-            "req",
-            "-newkey",
-            "rsa:2048",
-            "-nodes",
-            "-subj",
-            "/CN=127.0.0.1",
-            "-keyout",
-            "server.key",
-            "-out",
-            "server.csr",
-        ])?;
-        self.openssl(&[
-            "x509",
-            "-req",
-            "-in",
-            "server.csr",
-            "-CA",
-            "ca.crt",
-            "-CAkey",
-            "ca.key",
-            "-CAcreateserial",
-            "-days",
-            "2",
-            "-out",
-            "server.crt",
-            "-extfile",
-            "server.ext",
-        ])?;
+        self.issue("server", "127.0.0.1", "ca", ext)?;
+        if auth == Auth::Cert {
+            let ext = "basicConstraints=CA:FALSE\nkeyUsage=digitalSignature,keyEncipherment\n\
+                       extendedKeyUsage=clientAuth\n";
+            self.issue("client", "hilrig", "ca", ext)?;
+            self.issue("other-client", "hilrig", "other-ca", ext)?;
+        }
         let key = dir.join("server.key");
         std::fs::set_permissions(&key, std::os::unix::fs::PermissionsExt::from_mode(0o600))
             .map_err(|e| fail(format!("server.key: {e}")))?;
@@ -202,11 +245,21 @@ impl Cluster {
                     .map_err(|e| fail(format!("{f}: {e}")))?;
             }
         }
-        let conf = format!(
+        let mut conf = format!(
             "\nssl = on\nssl_cert_file = '{}'\nssl_key_file = '{}'\n",
             dir.join("server.crt").display(),
             key.display()
         );
+        let method = match auth {
+            Auth::Trust => "trust",
+            Auth::Cert => {
+                conf.push_str(&format!(
+                    "ssl_ca_file = '{}'\n",
+                    dir.join("ca.crt").display()
+                ));
+                "cert"
+            }
+        };
         let data = self.data();
         let mut pgconf = std::fs::OpenOptions::new()
             .append(true)
@@ -216,7 +269,7 @@ impl Cluster {
             .map_err(|e| fail(format!("postgresql.conf: {e}")))?;
         std::fs::write(
             data.join("pg_hba.conf"),
-            "local all all trust\nhostssl all all 127.0.0.1/32 trust\n",
+            format!("local all all trust\nhostssl all all 127.0.0.1/32 {method}\n"),
         )
         .map_err(|e| fail(format!("pg_hba.conf: {e}")))
     }

@@ -11,6 +11,7 @@ use rig_fleet::{Db, FleetError};
 fn with_ca(file: std::path::PathBuf) -> TlsOptions {
     TlsOptions {
         ca_file: Some(file),
+        ..TlsOptions::default()
     }
 }
 
@@ -65,4 +66,67 @@ fn the_catalog_over_tls_is_verified_against_the_labs_ca_and_plain_tcp_is_refused
         .err()
         .expect("refused");
     assert!(err.to_string().contains("/nonexistent/ca.pem"), "{err}");
+}
+
+#[test]
+fn a_server_that_asks_for_certificates_admits_the_rig_by_its_own_and_no_other() {
+    use std::os::unix::fs::PermissionsExt;
+    let pg =
+        Cluster::start_tls_client_certs().expect("throwaway PostgreSQL with client certificates");
+    let url = format!("{}?sslmode=require", pg.url());
+    let (cert, key) = pg.client_cert(false);
+    let with = |cert: &std::path::Path, key: &std::path::Path| TlsOptions {
+        ca_file: Some(pg.ca_file()),
+        cert_file: Some(cert.to_path_buf()),
+        key_file: Some(key.to_path_buf()),
+    };
+    // Its certificate, signed by the lab's CA for the user in the URL: admitted, encrypted.
+    let mut db = Db::open_with(&url, &with(&cert, &key)).unwrap();
+    assert!(encrypted(&mut db));
+    let user: String = db
+        .run(|c| c.query_one("SELECT current_user::text", &[]))
+        .unwrap()
+        .get(0);
+    assert_eq!(user, "hilrig");
+
+    // No certificate: the server turns the rig away.
+    let err = Db::open_with(&url, &with_ca(pg.ca_file()))
+        .err()
+        .expect("refused");
+    eprintln!("no certificate: {err}");
+    assert!(matches!(err, FleetError::Db { .. }), "{err}");
+
+    // A certificate another CA signed: refused too.
+    let (other_cert, other_key) = pg.client_cert(true);
+    let err = Db::open_with(&url, &with(&other_cert, &other_key))
+        .err()
+        .expect("refused");
+    eprintln!("another CA's certificate: {err}");
+    assert!(matches!(err, FleetError::Db { .. }), "{err}");
+
+    // A key other users can read is refused before anything is sent, naming the fix.
+    std::fs::set_permissions(&key, std::fs::Permissions::from_mode(0o644)).unwrap();
+    let err = Db::open_with(&url, &with(&cert, &key))
+        .err()
+        .expect("refused");
+    let text = err.to_string();
+    assert!(
+        text.contains("HILRIG_CATALOG_KEY_FILE") && text.contains("chmod 600"),
+        "{text}"
+    );
+    std::fs::set_permissions(&key, std::fs::Permissions::from_mode(0o600)).unwrap();
+
+    // A certificate without its key (or a key without its certificate) names both variables.
+    let half = TlsOptions {
+        cert_file: Some(cert.clone()),
+        ..with_ca(pg.ca_file())
+    };
+    let text = Db::open_with(&url, &half)
+        .err()
+        .expect("refused")
+        .to_string();
+    assert!(
+        text.contains("HILRIG_CATALOG_CERT_FILE") && text.contains("HILRIG_CATALOG_KEY_FILE"),
+        "{text}"
+    );
 }
