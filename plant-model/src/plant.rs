@@ -2,12 +2,16 @@
 
 use serde::{Deserialize, Serialize};
 
+mod integrate;
+
+use integrate::{Averages, BodyState, Load, SubstepLoads};
+
 use crate::ConfigError;
 use crate::disturbances::Disturbances;
 use crate::events::TIME_EPS_SECS;
 use crate::math::{
-    Quat, Vec3, add3, attitude_error_deg, cross3, euler_zyx_deg, is_finite3, is_finite4, quat_norm,
-    quat_rate, scale3, world_up_in_body,
+    Quat, Vec3, add3, attitude_error_deg, euler_zyx_deg, is_finite3, is_finite4, quat_norm, scale3,
+    world_up_in_body,
 };
 use crate::scenario::Scenario;
 use crate::sensors::{ImuModel, ImuSample, SensorParams};
@@ -163,31 +167,34 @@ pub struct Plant {
     non_finite: bool,
 }
 
-/// Right-hand side of eq. (13): `(q', Ω')`.
-#[inline(always)]
-fn rhs(q: Quat, omega: Vec3, inertia: Vec3, inv_inertia: Vec3, torque: Vec3) -> (Quat, Vec3) {
-    let j_omega = [
-        inertia[0] * omega[0],
-        inertia[1] * omega[1],
-        inertia[2] * omega[2],
-    ];
-    let gyroscopic = cross3(omega, j_omega);
-    let domega = [
-        (torque[0] - gyroscopic[0]) * inv_inertia[0],
-        (torque[1] - gyroscopic[1]) * inv_inertia[1],
-        (torque[2] - gyroscopic[2]) * inv_inertia[2],
-    ];
-    (quat_rate(q, omega), domega)
+/// The rotors' first-order lag factors `e^(−s/T)` over half a substep and a whole one (zero:
+/// the rotors are at their command at once).
+#[derive(Debug, Clone, Copy)]
+struct RotorLag {
+    half: f64,
+    full: f64,
 }
 
-#[inline(always)]
-fn axpy4(q: Quat, h: f64, d: Quat) -> Quat {
-    [
-        q[0] + h * d[0],
-        q[1] + h * d[1],
-        q[2] + h * d[2],
-        q[3] + h * d[3],
-    ]
+impl RotorLag {
+    const NONE: Self = Self {
+        half: 0.0,
+        full: 0.0,
+    };
+}
+
+/// What the actuators do over one period ([`Plant::actuation`]).
+#[derive(Debug, Clone, Copy)]
+struct Actuation {
+    /// Rotor speed commands (rpm), held for the period.
+    command: [f64; 4],
+    /// How the rotors approach them.
+    lag: RotorLag,
+    /// The ideal actuator's torque, applied as commanded (rotor speeds then only follow).
+    ideal_torque: Option<Vec3>,
+    /// Torque the ideal model adds for PWM offsets and motor losses, N·m.
+    extra_disturbance: Vec3,
+    /// A rotor command was clipped.
+    saturated: bool,
 }
 
 impl Plant {
@@ -341,148 +348,149 @@ impl Plant {
         let turbulence = self.disturbances.turbulence_torque(t0, dt_secs);
         let n = self.config.substeps;
         let h = dt_secs / f64::from(n);
-
-        // Rotor speeds follow `w(s) = c + (w0 − c)·e^(−s/T)` exactly within a period (the
-        // command is held), so the RK4 stages see the rotor torque at their own times.
-        let (command, lag_half, lag_full, ideal_torque, extra_disturbance) =
-            match (self.config.actuator_model, input) {
-                (ActuatorModel::Ideal, ActuatorInput::Torque(torque)) => {
-                    let converted = if offsets != [0.0; 4] || effectiveness != [1.0; 4] {
-                        let law = &self.config.pwm_law;
-                        let rpm = offsets.map(|o| self.hover_rpm + o / law.slope);
-                        self.mixer.torque_of_rpm(rpm, effectiveness).1
-                    } else {
-                        [0.0; 3]
-                    };
-                    let w_sq = self
-                        .mixer
-                        .inverse(self.config.vehicle.hover_thrust_n(), torque);
-                    (
-                        w_sq.map(|s| s.max(0.0).sqrt()),
-                        0.0,
-                        0.0,
-                        Some(torque),
-                        converted,
-                    )
-                }
-                (ActuatorModel::Ideal, ActuatorInput::Pwm(pwm)) => {
-                    let law = &self.config.pwm_law;
-                    (
-                        std::array::from_fn(|i| law.rpm_from_pwm(pwm[i] + offsets[i])),
-                        0.0,
-                        0.0,
-                        None,
-                        [0.0; 3],
-                    )
-                }
-                (ActuatorModel::Realistic, _) => {
-                    let (command, saturated) = self.rotor_commands(input, offsets);
-                    info.saturated = saturated;
-                    let tau = self.config.motors.time_constant_secs;
-                    let (half, full) = if tau > 0.0 {
-                        let half = (-0.5 * h / tau).exp();
-                        (half, half * half)
-                    } else {
-                        (0.0, 0.0)
-                    };
-                    (command, half, full, None, [0.0; 3])
-                }
-            };
-
-        let base_disturbance = add3(turbulence, extra_disturbance);
-        let (inertia, inv_inertia) = (self.inertia, self.inv_inertia);
-        let held = info.held;
-        let mut q = self.q;
-        let mut omega = self.omega;
+        let actuation = self.actuation(input, offsets, effectiveness, h);
+        info.saturated = actuation.saturated;
+        let base_disturbance = add3(turbulence, actuation.extra_disturbance);
+        let mut state = BodyState {
+            q: self.q,
+            omega: self.omega,
+        };
         let mut rotor = self.rotor_rpm;
-        let mut actuator_sum = [0.0; 3];
-        let mut disturbance_sum = [0.0; 3];
-        let mut thrust_sum = 0.0;
-        let hover_thrust = self.config.vehicle.hover_thrust_n();
+        let mut sums = Averages::default();
         for i in 0..n {
             let t_sub = t0 + f64::from(i) * h;
-            let at = |lag: f64| -> [f64; 4] {
-                std::array::from_fn(|m| command[m] + (rotor[m] - command[m]) * lag)
-            };
-            let (w_mid, w_end) = (at(lag_half), at(lag_full));
-            let (f0, tau0, fm, tau_mid, f1, tau_end) = match ideal_torque {
-                Some(torque) => (
-                    hover_thrust,
-                    torque,
-                    hover_thrust,
-                    torque,
-                    hover_thrust,
-                    torque,
-                ),
-                None => {
-                    let (f0, t0) = self.mixer.torque_of_rpm(rotor, effectiveness);
-                    let (fm, tm) = self.mixer.torque_of_rpm(w_mid, effectiveness);
-                    let (f1, t1) = self.mixer.torque_of_rpm(w_end, effectiveness);
-                    (f0, t0, fm, tm, f1, t1)
-                }
-            };
-            rotor = w_end;
+            let (loads, rotor_end) = self.substep_loads(&actuation, rotor, effectiveness);
+            rotor = rotor_end;
             // Scheduled torques at the substep midpoint: exact for ramps, and pulse edges that
             // fall on substep boundaries are honoured exactly.
             let d = add3(
                 base_disturbance,
                 self.disturbances.scheduled_torque(t_sub + 0.5 * h),
             );
-            for axis in 0..3 {
-                actuator_sum[axis] += (tau0[axis] + 4.0 * tau_mid[axis] + tau_end[axis]) / 6.0;
-                disturbance_sum[axis] += d[axis];
+            sums.add(&loads, d);
+            if !info.held {
+                state = integrate::rk4(state, self.inertia, self.inv_inertia, &loads, d, h);
             }
-            thrust_sum += (f0 + 4.0 * fm + f1) / 6.0;
-            if held {
-                continue;
-            }
-            let (k1q, k1w) = rhs(q, omega, inertia, inv_inertia, add3(tau0, d));
-            let (k2q, k2w) = rhs(
-                axpy4(q, 0.5 * h, k1q),
-                add3(omega, scale3(k1w, 0.5 * h)),
-                inertia,
-                inv_inertia,
-                add3(tau_mid, d),
-            );
-            let (k3q, k3w) = rhs(
-                axpy4(q, 0.5 * h, k2q),
-                add3(omega, scale3(k2w, 0.5 * h)),
-                inertia,
-                inv_inertia,
-                add3(tau_mid, d),
-            );
-            let (k4q, k4w) = rhs(
-                axpy4(q, h, k3q),
-                add3(omega, scale3(k3w, h)),
-                inertia,
-                inv_inertia,
-                add3(tau_end, d),
-            );
-            let h6 = h / 6.0;
-            for k in 0..4 {
-                q[k] += h6 * (k1q[k] + 2.0 * k2q[k] + 2.0 * k3q[k] + k4q[k]);
-            }
-            for k in 0..3 {
-                omega[k] += h6 * (k1w[k] + 2.0 * k2w[k] + 2.0 * k3w[k] + k4w[k]);
-            }
-            let inv_norm = 1.0 / quat_norm(q);
-            q = q.map(|x| x * inv_norm);
         }
         let inv_n = 1.0 / f64::from(n);
-        info.actuator_torque_nm = scale3(actuator_sum, inv_n);
-        info.disturbance_torque_nm = scale3(disturbance_sum, inv_n);
-        info.thrust_n = thrust_sum * inv_n;
+        info.actuator_torque_nm = scale3(sums.actuator, inv_n);
+        info.disturbance_torque_nm = scale3(sums.disturbance, inv_n);
+        info.thrust_n = sums.thrust * inv_n;
 
-        self.q = q;
-        self.omega = omega;
+        self.q = state.q;
+        self.omega = state.omega;
         self.rotor_rpm = rotor;
         self.time_secs = t0 + dt_secs;
-        if !self.held_at(self.time_secs) && held {
+        if !self.held_at(self.time_secs) && info.held {
             // Released this period: start from the scenario's initial rate.
             self.omega = self.config.scenario.initial_omega_rad_s;
         }
         self.non_finite = !(is_finite4(self.q) && is_finite3(self.omega));
         info.non_finite = self.non_finite;
         info
+    }
+
+    /// What the rotors do for the whole period under `input` (the command is held): their
+    /// target speeds and first-order lag over half and a whole substep of `h`, or the ideal
+    /// actuator's torque, and the torque the ideal model adds for PWM offsets and motor losses.
+    fn actuation(
+        &self,
+        input: ActuatorInput,
+        offsets: [f64; 4],
+        effectiveness: [f64; 4],
+        h: f64,
+    ) -> Actuation {
+        let law = &self.config.pwm_law;
+        match (self.config.actuator_model, input) {
+            (ActuatorModel::Ideal, ActuatorInput::Torque(torque)) => {
+                let converted = if offsets != [0.0; 4] || effectiveness != [1.0; 4] {
+                    let rpm = offsets.map(|o| self.hover_rpm + o / law.slope);
+                    self.mixer.torque_of_rpm(rpm, effectiveness).1
+                } else {
+                    [0.0; 3]
+                };
+                let w_sq = self
+                    .mixer
+                    .inverse(self.config.vehicle.hover_thrust_n(), torque);
+                Actuation {
+                    command: w_sq.map(|s| s.max(0.0).sqrt()),
+                    lag: RotorLag::NONE,
+                    ideal_torque: Some(torque),
+                    extra_disturbance: converted,
+                    saturated: false,
+                }
+            }
+            (ActuatorModel::Ideal, ActuatorInput::Pwm(pwm)) => Actuation {
+                command: std::array::from_fn(|i| law.rpm_from_pwm(pwm[i] + offsets[i])),
+                lag: RotorLag::NONE,
+                ideal_torque: None,
+                extra_disturbance: [0.0; 3],
+                saturated: false,
+            },
+            (ActuatorModel::Realistic, _) => {
+                let (command, saturated) = self.rotor_commands(input, offsets);
+                let tau = self.config.motors.time_constant_secs;
+                let lag = if tau > 0.0 {
+                    let half = (-0.5 * h / tau).exp();
+                    RotorLag {
+                        half,
+                        full: half * half,
+                    }
+                } else {
+                    RotorLag::NONE
+                };
+                Actuation {
+                    command,
+                    lag,
+                    ideal_torque: None,
+                    extra_disturbance: [0.0; 3],
+                    saturated,
+                }
+            }
+        }
+    }
+
+    /// Thrust and torque at the start, middle and end of a substep whose rotors start at
+    /// `rotor` (rpm), and the rotor speeds at its end. Rotor speeds follow
+    /// `w(s) = c + (w0 − c)·e^(−s/T)` exactly within a period, so the RK4 stages see the rotor
+    /// torque at their own times.
+    fn substep_loads(
+        &self,
+        a: &Actuation,
+        rotor: [f64; 4],
+        effectiveness: [f64; 4],
+    ) -> (SubstepLoads, [f64; 4]) {
+        let at = |lag: f64| -> [f64; 4] {
+            std::array::from_fn(|m| a.command[m] + (rotor[m] - a.command[m]) * lag)
+        };
+        let (w_mid, w_end) = (at(a.lag.half), at(a.lag.full));
+        let loads = match a.ideal_torque {
+            Some(torque) => {
+                let load = Load {
+                    thrust_n: self.config.vehicle.hover_thrust_n(),
+                    torque_nm: torque,
+                };
+                SubstepLoads {
+                    start: load,
+                    mid: load,
+                    end: load,
+                }
+            }
+            None => {
+                let load = |w: [f64; 4]| {
+                    let (thrust_n, torque_nm) = self.mixer.torque_of_rpm(w, effectiveness);
+                    Load {
+                        thrust_n,
+                        torque_nm,
+                    }
+                };
+                SubstepLoads {
+                    start: load(rotor),
+                    mid: load(w_mid),
+                    end: load(w_end),
+                }
+            }
+        };
+        (loads, w_end)
     }
 }
