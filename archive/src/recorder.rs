@@ -122,6 +122,79 @@ pub struct Recorder {
     thread: JoinHandle<Result<ArchiveSummary, ArchiveError>>,
 }
 
+/// An error of the MCAP writer at `context` of `path`.
+fn mcap_err(context: &'static str, path: &Path) -> impl FnOnce(mcap::McapError) -> ArchiveError {
+    let path = path.to_path_buf();
+    move |source| ArchiveError::Mcap {
+        context,
+        path,
+        source,
+    }
+}
+
+/// Create `path` and start an MCAP file in it with the recorder's compression and chunking.
+fn open_writer(
+    path: &Path,
+    options: &RecorderOptions,
+) -> Result<Writer<BufWriter<File>>, ArchiveError> {
+    let file = File::create(path).map_err(|source| ArchiveError::Io {
+        action: "creating",
+        path: path.to_path_buf(),
+        source,
+    })?;
+    WriteOptions::new()
+        .compression(Some(mcap::Compression::Zstd))
+        .compression_level(options.zstd_level)
+        // One writer thread per trial is the budget; zstd workers would compete with
+        // the control loop for the two cores.
+        .compression_threads(0)
+        .chunk_size(Some(options.chunk_size_bytes))
+        .library(concat!("hilrig-archive/", env!("CARGO_PKG_VERSION")))
+        .create(BufWriter::with_capacity(1 << 16, file))
+        .map_err(mcap_err("header", path))
+}
+
+/// The trial's metadata, then every schema and channel (ours, and Foxglove's if asked for):
+/// the channel id of each of [`TOPICS`], and Foxglove's channels.
+fn write_preamble(
+    writer: &mut Writer<BufWriter<File>>,
+    path: &Path,
+    metadata: &TrialMetadata,
+    options: &RecorderOptions,
+) -> Result<([u16; TOPICS.len()], Option<FoxgloveChannels>), ArchiveError> {
+    // The trial's metadata first, outside any chunk. Schemas and channels then open the first
+    // chunk, which stays open until it holds a message: a chunk of schemas alone has no
+    // message index, and readers that seek by index (Foxglove's and Lichtblick's, for a
+    // file opened from a URL) refuse the whole file for it. The first message closes it at
+    // once, so header, metadata and schemas reach the disk with the first period. (The
+    // chunk size must exceed the schemas' tens of kB: mcap closes a chunk already past its
+    // size before the next message.)
+    writer
+        .write_metadata(&Metadata {
+            name: TrialMetadata::RECORD_NAME.into(),
+            metadata: metadata.to_map(),
+        })
+        .map_err(mcap_err("metadata", path))?;
+    let descriptor = descriptor_set();
+    let mut channel_ids = [0u16; TOPICS.len()];
+    for (id, topic) in channel_ids.iter_mut().zip(TOPICS) {
+        let schema_name = format!("{}.{}", messages::PACKAGE, topic.message);
+        let schema = writer
+            .add_schema(&schema_name, "protobuf", &descriptor)
+            .map_err(mcap_err("schema", path))?;
+        *id = writer
+            .add_channel(schema, topic.topic, "protobuf", &BTreeMap::new())
+            .map_err(mcap_err("channel", path))?;
+    }
+    let arm_m = metadata.extra.get("arm_m").and_then(|a| a.parse().ok());
+    let foxglove = if options.foxglove {
+        Some(FoxgloveChannels::add(writer, arm_m).map_err(mcap_err("channel", path))?)
+    } else {
+        None
+    };
+    Ok((channel_ids, foxglove))
+}
+
 impl Recorder {
     /// Creates `path` with default [`RecorderOptions`]; see [`Recorder::create_with`].
     pub fn create(path: impl AsRef<Path>, metadata: &TrialMetadata) -> Result<Self, ArchiveError> {
@@ -136,60 +209,8 @@ impl Recorder {
         options: &RecorderOptions,
     ) -> Result<Self, ArchiveError> {
         let path = path.as_ref().to_path_buf();
-        let file = File::create(&path).map_err(|source| ArchiveError::Io {
-            action: "creating",
-            path: path.clone(),
-            source,
-        })?;
-        let mcap_err = |context, path: &Path| {
-            let path = path.to_path_buf();
-            move |source| ArchiveError::Mcap {
-                context,
-                path,
-                source,
-            }
-        };
-        let mut writer = WriteOptions::new()
-            .compression(Some(mcap::Compression::Zstd))
-            .compression_level(options.zstd_level)
-            // One writer thread per trial is the budget; zstd workers would compete with
-            // the control loop for the two cores.
-            .compression_threads(0)
-            .chunk_size(Some(options.chunk_size_bytes))
-            .library(concat!("hilrig-archive/", env!("CARGO_PKG_VERSION")))
-            .create(BufWriter::with_capacity(1 << 16, file))
-            .map_err(mcap_err("header", &path))?;
-
-        // The trial's metadata first, outside any chunk. Schemas and channels then open the first
-        // chunk, which stays open until it holds a message: a chunk of schemas alone has no
-        // message index, and readers that seek by index (Foxglove's and Lichtblick's, for a
-        // file opened from a URL) refuse the whole file for it. The first message closes it at
-        // once, so header, metadata and schemas reach the disk with the first period. (The
-        // chunk size must exceed the schemas' tens of kB: mcap closes a chunk already past its
-        // size before the next message.)
-        writer
-            .write_metadata(&Metadata {
-                name: TrialMetadata::RECORD_NAME.into(),
-                metadata: metadata.to_map(),
-            })
-            .map_err(mcap_err("metadata", &path))?;
-        let descriptor = descriptor_set();
-        let mut channel_ids = [0u16; TOPICS.len()];
-        for (id, topic) in channel_ids.iter_mut().zip(TOPICS) {
-            let schema_name = format!("{}.{}", messages::PACKAGE, topic.message);
-            let schema = writer
-                .add_schema(&schema_name, "protobuf", &descriptor)
-                .map_err(mcap_err("schema", &path))?;
-            *id = writer
-                .add_channel(schema, topic.topic, "protobuf", &BTreeMap::new())
-                .map_err(mcap_err("channel", &path))?;
-        }
-        let arm_m = metadata.extra.get("arm_m").and_then(|a| a.parse().ok());
-        let foxglove = if options.foxglove {
-            Some(FoxgloveChannels::add(&mut writer, arm_m).map_err(mcap_err("channel", &path))?)
-        } else {
-            None
-        };
+        let mut writer = open_writer(&path, options)?;
+        let (channel_ids, foxglove) = write_preamble(&mut writer, &path, metadata, options)?;
 
         let (tx, rx) = sync_channel(options.queue_capacity.max(1));
         let failed = Arc::new(AtomicBool::new(false));

@@ -296,6 +296,52 @@ fn finite3(field: &str, v: Vec3) -> Result<(), EventProblem> {
         .try_for_each(|(i, &x)| finite(&format!("{field}[{i}]"), x))
 }
 
+/// A PWM offset event's offsets: some, each motor 1–4 at most once, each finite.
+fn validate_offsets(offsets: &[MotorOffset]) -> Result<(), EventProblem> {
+    if offsets.is_empty() {
+        return Err(EventProblem::Invalid {
+            field: "offsets",
+            reason: "is empty".into(),
+        });
+    }
+    let mut seen = [false; 4];
+    for o in offsets {
+        motor_number(o.motor)?;
+        finite("delta_pct", o.delta_pct)?;
+        let slot = &mut seen[usize::from(o.motor - 1)];
+        if *slot {
+            return Err(EventProblem::DuplicateMotor { motor: o.motor });
+        }
+        *slot = true;
+    }
+    Ok(())
+}
+
+/// A motor loss leaves a fraction of its thrust in `[0, 1)`.
+fn validate_loss(remaining_thrust_fraction: f64) -> Result<(), EventProblem> {
+    non_negative("remaining_thrust_fraction", remaining_thrust_fraction)?;
+    if remaining_thrust_fraction >= 1.0 {
+        return Err(EventProblem::Invalid {
+            field: "remaining_thrust_fraction",
+            reason: format!("{remaining_thrust_fraction} is no loss; must be < 1"),
+        });
+    }
+    Ok(())
+}
+
+/// A noise burst adds some noise: both deviations ≥ 0, not both 0.
+fn validate_noise(gyro_std_dps: f64, accel_std_mg: f64) -> Result<(), EventProblem> {
+    non_negative("gyro_std_dps", gyro_std_dps)?;
+    non_negative("accel_std_mg", accel_std_mg)?;
+    if gyro_std_dps == 0.0 && accel_std_mg == 0.0 {
+        return Err(EventProblem::Invalid {
+            field: "gyro_std_dps",
+            reason: "both gyro_std_dps and accel_std_mg are 0".into(),
+        });
+    }
+    Ok(())
+}
+
 fn motor_number(motor: u8) -> Result<(), EventProblem> {
     if (1..=4).contains(&motor) {
         Ok(())
@@ -454,23 +500,7 @@ impl Event {
                 ..
             } => {
                 positive("duration_secs", *duration_secs)?;
-                if offsets.is_empty() {
-                    return Err(EventProblem::Invalid {
-                        field: "offsets",
-                        reason: "is empty".into(),
-                    });
-                }
-                let mut seen = [false; 4];
-                for o in offsets {
-                    motor_number(o.motor)?;
-                    finite("delta_pct", o.delta_pct)?;
-                    let slot = &mut seen[usize::from(o.motor - 1)];
-                    if *slot {
-                        return Err(EventProblem::DuplicateMotor { motor: o.motor });
-                    }
-                    *slot = true;
-                }
-                Ok(())
+                validate_offsets(offsets)
             }
             Self::Turbulence {
                 duration_secs,
@@ -491,14 +521,7 @@ impl Event {
                 ..
             } => {
                 motor_number(*motor)?;
-                non_negative("remaining_thrust_fraction", *remaining_thrust_fraction)?;
-                if *remaining_thrust_fraction >= 1.0 {
-                    return Err(EventProblem::Invalid {
-                        field: "remaining_thrust_fraction",
-                        reason: format!("{remaining_thrust_fraction} is no loss; must be < 1"),
-                    });
-                }
-                Ok(())
+                validate_loss(*remaining_thrust_fraction)
             }
             Self::GyroBiasStep { bias_dps, .. } => finite3("bias_dps", *bias_dps),
             Self::NoiseBurst {
@@ -508,15 +531,7 @@ impl Event {
                 ..
             } => {
                 positive("duration_secs", *duration_secs)?;
-                non_negative("gyro_std_dps", *gyro_std_dps)?;
-                non_negative("accel_std_mg", *accel_std_mg)?;
-                if *gyro_std_dps == 0.0 && *accel_std_mg == 0.0 {
-                    return Err(EventProblem::Invalid {
-                        field: "gyro_std_dps",
-                        reason: "both gyro_std_dps and accel_std_mg are 0".into(),
-                    });
-                }
-                Ok(())
+                validate_noise(*gyro_std_dps, *accel_std_mg)
             }
             Self::StuckAxis { duration_secs, .. } => optional(*duration_secs),
         }

@@ -248,64 +248,7 @@ fn firmware() -> Result<Images> {
 fn test() -> Result {
     provision()?;
     let root = root();
-    run(Command::new(cargo())
-        .current_dir(&root)
-        .args(["fmt", "--all", "--check"]))?;
-    for dir in [
-        "firmware/stm32",
-        "firmware/examples/controller-template/stm32",
-    ] {
-        run(Command::new(cargo())
-            .current_dir(root.join(dir))
-            .args(["fmt", "--check"]))?;
-    }
-    run(Command::new(cargo()).current_dir(&root).args([
-        "clippy",
-        "--workspace",
-        "--all-targets",
-        "--locked",
-        "--",
-        "-D",
-        "warnings",
-    ]))?;
-    run(Command::new(cargo())
-        .current_dir(root.join("firmware/stm32"))
-        .args([
-            "clippy",
-            "--release",
-            "--locked",
-            "--features",
-            "qemu",
-            "--",
-            "-D",
-            "warnings",
-        ])
-        .env("CARGO_TARGET_DIR", root.join("target/stm32/qemu")))?;
-    // firmware-core's target-only code (its one `unsafe` block is ARM-only) is linted for the
-    // target too.
-    run(Command::new(cargo()).current_dir(&root).args([
-        "clippy",
-        "-p",
-        "hilrig-firmware-core",
-        "--target",
-        TARGET,
-        "--locked",
-        "--",
-        "-D",
-        "warnings",
-    ]))?;
-    // The C SDK's panic handler exists only for the target: lint it there as well.
-    run(Command::new(cargo()).current_dir(&root).args([
-        "clippy",
-        "-p",
-        "hilrig-board-sdk",
-        "--target",
-        TARGET,
-        "--locked",
-        "--",
-        "-D",
-        "warnings",
-    ]))?;
+    lint(&root)?;
     let images = firmware()?;
     let c_boards = sdk_c()?;
     // The crates a user's Rust firmware depends on by version package and build as published.
@@ -357,6 +300,70 @@ fn test() -> Result {
         "--test-threads=1",
     ]))?;
     browser(&root)
+}
+
+/// `cargo fmt --check` and clippy with warnings denied: the workspace, both firmware images,
+/// and the crates whose target-only code is linted for the target.
+fn lint(root: &Path) -> Result {
+    run(Command::new(cargo())
+        .current_dir(root)
+        .args(["fmt", "--all", "--check"]))?;
+    for dir in [
+        "firmware/stm32",
+        "firmware/examples/controller-template/stm32",
+    ] {
+        run(Command::new(cargo())
+            .current_dir(root.join(dir))
+            .args(["fmt", "--check"]))?;
+    }
+    run(Command::new(cargo()).current_dir(root).args([
+        "clippy",
+        "--workspace",
+        "--all-targets",
+        "--locked",
+        "--",
+        "-D",
+        "warnings",
+    ]))?;
+    run(Command::new(cargo())
+        .current_dir(root.join("firmware/stm32"))
+        .args([
+            "clippy",
+            "--release",
+            "--locked",
+            "--features",
+            "qemu",
+            "--",
+            "-D",
+            "warnings",
+        ])
+        .env("CARGO_TARGET_DIR", root.join("target/stm32/qemu")))?;
+    // firmware-core's target-only code (its one `unsafe` block is ARM-only) is linted for the
+    // target too.
+    run(Command::new(cargo()).current_dir(root).args([
+        "clippy",
+        "-p",
+        "hilrig-firmware-core",
+        "--target",
+        TARGET,
+        "--locked",
+        "--",
+        "-D",
+        "warnings",
+    ]))?;
+    // The C SDK's panic handler exists only for the target: lint it there as well.
+    run(Command::new(cargo()).current_dir(root).args([
+        "clippy",
+        "-p",
+        "hilrig-board-sdk",
+        "--target",
+        TARGET,
+        "--locked",
+        "--",
+        "-D",
+        "warnings",
+    ]))?;
+    Ok(())
 }
 
 /// `cargo publish --dry-run` verifies each crate against the others through a local overlay

@@ -571,7 +571,7 @@ impl Catalog {
 }
 
 #[cfg(test)]
-mod migration_tests {
+mod tests {
     //! The SQLite catalog's migrations, as `rig-fleet`'s are tested on PostgreSQL: a fresh file,
     //! one written by the previous schema, a second open, and a file newer than this build.
     #![allow(clippy::unwrap_used)] // test code: a failed unwrap is a failed test
