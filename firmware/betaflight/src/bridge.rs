@@ -9,22 +9,29 @@
 //! 100 Hz throughout.
 
 use std::fs::File;
-use std::io::{Read, Write};
+use std::io::Write;
 use std::os::fd::AsFd;
 use std::time::{Duration, Instant};
 
 use crate::error::{Context, Result, bail};
 use nix::poll::{PollFd, PollFlags, PollTimeout, poll};
 use protocol::{
-    Actuators, BoardFrame, BoardKind, Command, CommandFrame, ControllerInfo, ControllerKind,
-    Decoder, Hello, HostFrame, Log, LogLevel, MAX_WIRE, NackReason, Outcome, QuatVec, SensorScale,
-    Status, VehicleParams, short_string,
+    Actuators, BoardFrame, Command, CommandFrame, ControllerInfo, ControllerKind, Decoder,
+    HostFrame, Log, LogLevel, MAX_WIRE, NackReason, QuatVec, SensorScale, Status, VehicleParams,
+    short_string,
 };
 
 use crate::fdm::{self, Fdm, channel};
 use crate::msp;
 use crate::sitl::Sitl;
 use crate::timing::Timing;
+
+mod convert;
+mod serve;
+
+use convert::{default_vehicle, integrate};
+pub use convert::{estimate_quat, hello, hover_throttle_us, pwm_counts, rotor_rpm, torque};
+pub use serve::serve;
 
 const IDLE_PERIOD: Duration = Duration::from_millis(1);
 /// Without a host frame for this long, the bridge feeds SITL itself.
@@ -52,83 +59,6 @@ const FDM_TIME_STEP_S: f64 = 0.025;
 /// How long after a sample the bridge waits for SITL's motor packet, in periods (the rig waits
 /// until 0.9 of the period from its start).
 const REPLY_BUDGET: f64 = 0.75;
-/// Betaflight's motor output when armed at zero throttle.
-const MOTOR_IDLE: f64 = 0.055;
-
-/// What the bridge says in its `Hello`.
-pub fn hello() -> Hello {
-    Hello {
-        protocol_version: protocol::PROTOCOL_VERSION,
-        firmware_version: [0, 1, 0],
-        build_hash: 0,
-        board: BoardKind::Virtual,
-        controllers: ControllerKind::Board.bit(),
-    }
-}
-
-/// The RC throttle (µs) at which Betaflight's motors turn the rotors at hover speed, through an
-/// ESC that maps its 0..1 linearly onto 0..`rpm_max`.
-pub fn hover_throttle_us(v: &VehicleParams) -> u16 {
-    let hover_rpm = (f64::from(v.mass_kg) * 9.81 / (4.0 * f64::from(v.kappa1))).sqrt();
-    let m = hover_rpm / f64::from(v.rpm_max);
-    let us = 1000.0 + 1000.0 * (m - MOTOR_IDLE) / (1.0 - MOTOR_IDLE);
-    us.round().clamp(1000.0, 2000.0) as u16
-}
-
-/// Rotor speeds (rpm) for Betaflight motor values in the rig's order.
-pub fn rotor_rpm(v: &VehicleParams, m: [f32; 4]) -> [f64; 4] {
-    m.map(|x| f64::from(x.clamp(0.0, 1.0)) * f64::from(v.rpm_max))
-}
-
-/// The rig's PWM field for a rotor speed, by the vehicle's PWM law.
-pub fn pwm_counts(v: &VehicleParams, rpm: f64) -> u16 {
-    let pct = f64::from(v.pwm_slope) * rpm + f64::from(v.pwm_intercept);
-    (pct / 100.0 * 65535.0).round().clamp(0.0, 65535.0) as u16
-}
-
-/// The body torque four rotor speeds make on the rig's '+' vehicle, N·m.
-pub fn torque(v: &VehicleParams, w: [f64; 4]) -> [f64; 3] {
-    let s = w.map(|x| x * x);
-    let lk = f64::from(v.arm_m) * f64::from(v.kappa1);
-    [
-        lk * (s[3] - s[1]),
-        lk * (s[2] - s[0]),
-        f64::from(v.kappa2) * (-s[0] + s[1] - s[2] + s[3]),
-    ]
-}
-
-/// Betaflight's attitude estimate as a rig quaternion (body FLU → world NWU, ZYX Euler).
-pub fn estimate_quat(a: &msp::Attitude) -> [f64; 4] {
-    let roll = a.roll_deg.to_radians();
-    // Betaflight reports pitch positive nose down, as the rig's about its y (left) is
-    // (measured: held 10° nose down, it reports +6° and rising).
-    let pitch = a.pitch_deg.to_radians();
-    // Heading clockwise from north; the rig's yaw counter-clockwise from its x (north).
-    let yaw = -a.heading_deg.to_radians();
-    let (sr, cr) = (roll / 2.0).sin_cos();
-    let (sp, cp) = (pitch / 2.0).sin_cos();
-    let (sy, cy) = (yaw / 2.0).sin_cos();
-    [
-        cy * cp * cr + sy * sp * sr,
-        cy * cp * sr - sy * sp * cr,
-        cy * sp * cr + sy * cp * sr,
-        sy * cp * cr - cy * sp * sr,
-    ]
-}
-
-/// Integrate `q` by body rate `omega` over `dt` (for the synthetic magnetometer on `Imu` frames).
-fn integrate(q: [f64; 4], omega: [f64; 3], dt: f64) -> [f64; 4] {
-    let n = (omega[0] * omega[0] + omega[1] * omega[1] + omega[2] * omega[2]).sqrt();
-    if n * dt < 1e-12 {
-        return q;
-    }
-    let (s, c) = (n * dt / 2.0).sin_cos();
-    let d = [c, omega[0] / n * s, omega[1] / n * s, omega[2] / n * s];
-    let r = fdm::quat_mul(q, d);
-    let norm = r.iter().map(|x| x * x).sum::<f64>().sqrt();
-    r.map(|x| x / norm)
-}
-
 /// The bridge's state.
 struct Bridge {
     sitl: Option<Sitl>,
@@ -162,21 +92,6 @@ struct Bridge {
     answered: u64,
     unanswered: u64,
     timing: Timing,
-}
-
-fn default_vehicle() -> VehicleParams {
-    // The rig always sends its vehicle before arming; these only stand until it does.
-    VehicleParams {
-        inertia_kg_m2: [1.0e-3; 3],
-        mass_kg: 0.308,
-        arm_m: 0.085,
-        kappa1: 5.05e-9,
-        kappa2: 1.0e-10,
-        rpm_min: 0.0,
-        rpm_max: 17_300.0,
-        pwm_slope: 1.0e-3,
-        pwm_intercept: 5.0,
-    }
 }
 
 impl Bridge {
@@ -511,7 +426,34 @@ impl Bridge {
         }
         let fdm_at = Instant::now();
         let budget = if behind { 0.0 } else { self.dt * REPLY_BUDGET };
-        let deadline = now + Duration::from_secs_f64(budget);
+        let fresh = self.await_motors(now + Duration::from_secs_f64(budget))?;
+        if self.armed && !self.estop {
+            match (behind, fresh, late) {
+                (true, ..) => self.timing.stale(),
+                (false, Some(_), _) => self.timing.fresh(fdm_at.elapsed()),
+                (false, None, Some(_)) => self.timing.late(),
+                (false, None, None) => self.timing.unanswered(),
+            }
+        }
+        let motors = if self.estop || self.sitl.is_none() {
+            Some([0.0; 4])
+        } else {
+            fresh.or(late)
+        };
+        let Some(m) = motors else {
+            self.unanswered += 1;
+            return Ok(());
+        };
+        self.answered += 1;
+        self.answer(seq, m)?;
+        if self.armed {
+            self.timing.answered(now.elapsed());
+        }
+        Ok(())
+    }
+
+    /// The newest motor packet SITL sends before `deadline`, if any.
+    fn await_motors(&mut self, deadline: Instant) -> Result<Option<[f32; 4]>> {
         let mut fresh = None;
         while fresh.is_none() && self.sitl.is_some() {
             let left = deadline.saturating_duration_since(Instant::now());
@@ -533,24 +475,12 @@ impl Bridge {
                 fresh = self.drain_motors()?;
             }
         }
-        if self.armed && !self.estop {
-            match (behind, fresh, late) {
-                (true, ..) => self.timing.stale(),
-                (false, Some(_), _) => self.timing.fresh(fdm_at.elapsed()),
-                (false, None, Some(_)) => self.timing.late(),
-                (false, None, None) => self.timing.unanswered(),
-            }
-        }
-        let motors = if self.estop || self.sitl.is_none() {
-            Some([0.0; 4])
-        } else {
-            fresh.or(late)
-        };
-        let Some(m) = motors else {
-            self.unanswered += 1;
-            return Ok(());
-        };
-        self.answered += 1;
+        Ok(fresh)
+    }
+
+    /// Answer sample `seq` with motor outputs `m` (0..1): PWM, torque, status and Betaflight's
+    /// own attitude estimate.
+    fn answer(&mut self, seq: u16, m: [f32; 4]) -> Result<()> {
         let v = self.vehicle;
         let w = rotor_rpm(&v, m);
         let tau = torque(&v, w);
@@ -581,9 +511,6 @@ impl Bridge {
             q_est: QuatVec::from_quat(q_est),
             cycles: 0,
         }))?;
-        if self.armed {
-            self.timing.answered(now.elapsed());
-        }
         Ok(())
     }
 
@@ -607,158 +534,6 @@ impl Bridge {
             }
         }
     }
-}
-
-/// Run the bridge: start SITL, wait until it would arm, then serve the rig on `input`/`output`
-/// until the link closes.
-pub fn serve(sitl: Sitl, input: File, output: File) -> Result<()> {
-    let now = Instant::now();
-    let mut channels = [1500u16; 16];
-    channels[channel::THROTTLE] = 1000;
-    channels[channel::ARM] = 1000;
-    channels[channel::ANGLE] = 2000;
-    let mut b = Bridge {
-        sitl: Some(sitl),
-        input,
-        output,
-        decoder: Decoder::new(),
-        msp: msp::Parser::default(),
-        status: None,
-        attitude: None,
-        ready: false,
-        armed: false,
-        failsafe: false,
-        estop: false,
-        bf_disarm_noted: false,
-        vehicle: default_vehicle(),
-        scale: SensorScale {
-            gyro_dps: 2000,
-            accel_g: 16,
-        },
-        failsafe_ms: 50,
-        channels,
-        fdm_sent: 0,
-        last_frame: None,
-        armed_at: None,
-        last_t_us: None,
-        dt: 1e-3,
-        q_mag: [1.0, 0.0, 0.0, 0.0],
-        next_idle: now,
-        next_rc: now,
-        next_status: now,
-        next_attitude: now,
-        started: now,
-        answered: 0,
-        unanswered: 0,
-        timing: Timing::default(),
-    };
-    let mut buf = [0u8; 512];
-    let mut last_flags = None;
-    // Since when Betaflight has reported no arming-disable flag (they come and go at boot).
-    let mut clear_since: Option<Instant> = None;
-    let mut msp_since = Instant::now();
-    loop {
-        if !b.ready {
-            if let Some(st) = b.status {
-                if last_flags != Some(st.arming_disable) {
-                    last_flags = Some(st.arming_disable);
-                    eprintln!(
-                        "betaflight: arming-disable flags: {}",
-                        if st.arming_disable == 0 {
-                            "none".to_string()
-                        } else {
-                            msp::flag_names(st.arming_disable).join(", ")
-                        }
-                    );
-                }
-                if st.arming_disable != 0 {
-                    clear_since = None;
-                } else if clear_since.get_or_insert_with(Instant::now).elapsed() >= READY_STABLE {
-                    b.ready = true;
-                    eprintln!(
-                        "betaflight: ready to arm after {:.1} s",
-                        b.started.elapsed().as_secs_f64()
-                    );
-                    b.send(&BoardFrame::Hello(hello()))?;
-                }
-            }
-            if b.status.is_none() && msp_since.elapsed() > MSP_SILENT {
-                eprintln!(
-                    "betaflight: no MSP answer {} s after SITL started; starting it again",
-                    MSP_SILENT.as_secs()
-                );
-                if let Some(s) = b.sitl.as_mut() {
-                    s.restart()?;
-                }
-                b.msp = msp::Parser::default();
-                msp_since = Instant::now();
-            }
-            if !b.ready && b.started.elapsed() > READY_TIMEOUT {
-                let flags = b
-                    .status
-                    .map(|s| msp::flag_names(s.arming_disable).join(", "))
-                    .unwrap_or_else(|| "no MSP status received".into());
-                let said = b
-                    .sitl
-                    .as_ref()
-                    .map(|s| crate::sitl::log_tail(s.dir(), 5))
-                    .unwrap_or_default();
-                bail!(
-                    "betaflight: not ready to arm after {} s; arming-disable flags still set: \
-                     {flags}; SITL said last: {said}",
-                    READY_TIMEOUT.as_secs()
-                );
-            }
-        }
-        // Everything the rig has sent first, then the periodic work: after the bridge was
-        // descheduled, the failsafe must see the frames that came meanwhile.
-        let mut timeout = b.wake_in();
-        let mut closed = false;
-        loop {
-            let readable = {
-                let mut fds = [PollFd::new(b.input.as_fd(), PollFlags::POLLIN)];
-                let t = nix::sys::time::TimeSpec::from_duration(timeout);
-                nix::poll::ppoll(&mut fds, Some(t), None).context("waiting for the rig")? > 0
-            };
-            if !readable {
-                break;
-            }
-            let n = match b.input.read(&mut buf) {
-                Ok(0) => 0,
-                Ok(n) => n,
-                // A pty whose other end has gone reads EIO.
-                Err(e) if e.raw_os_error() == Some(nix::libc::EIO) => 0,
-                Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
-                Err(e) => return Err(e).context("reading from the rig"),
-            };
-            if n == 0 {
-                closed = true;
-                break;
-            }
-            for &byte in &buf[..n] {
-                if let Outcome::Frame(f) = b.decoder.push(byte) {
-                    b.frame(f)?;
-                }
-            }
-            // While the rig streams, frames keep coming and this loop keeps reading: the RC
-            // packets, MSP polls and the failsafe run between them (a trial without RC is an RX
-            // loss to Betaflight, which then disarms).
-            b.tick()?;
-            timeout = Duration::ZERO;
-        }
-        if closed {
-            break;
-        }
-        b.tick()?;
-    }
-    let _ = b.disarm();
-    eprintln!(
-        "betaflight: link closed; {} samples answered, {} not; {}",
-        b.answered,
-        b.unanswered,
-        b.timing.summary()
-    );
-    Ok(())
 }
 
 #[cfg(test)]

@@ -89,6 +89,66 @@ fn spawn(elf: &Path, dir: &Path, args: &[&str]) -> Result<Child> {
     Ok(child)
 }
 
+/// Write `cli` (after [`BASE_CLI`], then `save`) into `dir/hilrig.cli` and have SITL apply it
+/// there (`--config FILE` saves `eeprom.bin` and exits); an error names a line Betaflight
+/// refused, or what SITL said.
+fn provision(elf: &Path, dir: &Path, cli: &[String]) -> Result<()> {
+    let config = dir.join("hilrig.cli");
+    let mut text = String::new();
+    for line in BASE_CLI
+        .iter()
+        .copied()
+        .chain(cli.iter().map(String::as_str))
+    {
+        ensure!(
+            !line.contains('\n') && !line.trim().eq_ignore_ascii_case("save"),
+            "betaflight_cli: {line:?}: one Betaflight CLI command per entry, and not `save` \
+             (the rig saves last)"
+        );
+        text.push_str(line);
+        text.push('\n');
+    }
+    text.push_str("save\n");
+    fs::write(&config, text).context("writing SITL's configuration file")?;
+    eprintln!(
+        "betaflight: provisioning in {} ({} lines)",
+        dir.display(),
+        BASE_CLI.len() + cli.len()
+    );
+    let mut prov = spawn(elf, dir, &["--config", "hilrig.cli"])?;
+    let until = Instant::now() + PROVISION_TIMEOUT;
+    let status = loop {
+        if let Some(s) = prov.try_wait().context("waiting for provisioning")? {
+            break s;
+        }
+        if Instant::now() > until {
+            let _ = prov.kill();
+            let _ = prov.wait();
+            bail!(
+                "betaflight: provisioning did not finish in {} s",
+                PROVISION_TIMEOUT.as_secs()
+            );
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    let eeprom = dir.join("eeprom.bin");
+    ensure!(
+        eeprom.is_file() && status.success(),
+        "betaflight: provisioning ended ({status}){}; SITL said: {}",
+        if eeprom.is_file() {
+            ""
+        } else {
+            " without writing eeprom.bin"
+        },
+        log_tail(dir, 5)
+    );
+    // What Betaflight made of each line (it echoes them, with an error for a bad one).
+    if let Some(bad) = config_errors(dir) {
+        bail!("betaflight_cli: Betaflight refused a line: {bad}");
+    }
+    Ok(())
+}
+
 impl Sitl {
     /// Write `cli` (after [`BASE_CLI`]) as Betaflight's configuration in a new private
     /// directory, let SITL save it (`--config FILE` saves and exits), then start SITL there
@@ -107,60 +167,8 @@ impl Sitl {
             .prefix("hilrig-betaflight-")
             .tempdir()
             .context("creating SITL's working directory")?;
-        let config = dir.path().join("hilrig.cli");
-        let mut text = String::new();
-        for line in BASE_CLI
-            .iter()
-            .copied()
-            .chain(cli.iter().map(String::as_str))
-        {
-            ensure!(
-                !line.contains('\n') && !line.trim().eq_ignore_ascii_case("save"),
-                "betaflight_cli: {line:?}: one Betaflight CLI command per entry, and not `save` \
-                 (the rig saves last)"
-            );
-            text.push_str(line);
-            text.push('\n');
-        }
-        text.push_str("save\n");
-        fs::write(&config, text).context("writing SITL's configuration file")?;
-        eprintln!(
-            "betaflight: provisioning in {} ({} lines)",
-            dir.path().display(),
-            BASE_CLI.len() + cli.len()
-        );
         let elf: PathBuf = elf.canonicalize().context("resolving the SITL binary")?;
-        let mut prov = spawn(&elf, dir.path(), &["--config", "hilrig.cli"])?;
-        let until = Instant::now() + PROVISION_TIMEOUT;
-        let status = loop {
-            if let Some(s) = prov.try_wait().context("waiting for provisioning")? {
-                break s;
-            }
-            if Instant::now() > until {
-                let _ = prov.kill();
-                let _ = prov.wait();
-                bail!(
-                    "betaflight: provisioning did not finish in {} s",
-                    PROVISION_TIMEOUT.as_secs()
-                );
-            }
-            std::thread::sleep(Duration::from_millis(20));
-        };
-        let eeprom = dir.path().join("eeprom.bin");
-        ensure!(
-            eeprom.is_file() && status.success(),
-            "betaflight: provisioning ended ({status}){}; SITL said: {}",
-            if eeprom.is_file() {
-                ""
-            } else {
-                " without writing eeprom.bin"
-            },
-            log_tail(dir.path(), 5)
-        );
-        // What Betaflight made of each line (it echoes them, with an error for a bad one).
-        if let Some(bad) = config_errors(dir.path()) {
-            bail!("betaflight_cli: Betaflight refused a line: {bad}");
-        }
+        provision(&elf, dir.path(), cli)?;
 
         let mut child = spawn(&elf, dir.path(), &[])?;
         let msp = match connect_msp() {

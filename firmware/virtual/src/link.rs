@@ -103,71 +103,9 @@ pub fn serve_board<U: Controller<f32> + Send>(
         last_bytes: Instant::now(),
         done: false,
     });
-    let lock = || {
-        shared
-            .lock()
-            .unwrap_or_else(std::sync::PoisonError::into_inner)
-    };
-
     std::thread::scope(|scope| {
-        scope.spawn(|| {
-            let mut nap = WATCHDOG_PERIOD;
-            loop {
-                std::thread::sleep(nap);
-                let mut s = lock();
-                if s.done {
-                    break;
-                }
-                let Shared {
-                    board,
-                    io,
-                    keepalive,
-                    last_bytes,
-                    ..
-                } = &mut *s;
-                board.poll(io);
-                // No valid frame can be older than the last bytes: until they are a failsafe
-                // timeout old, nothing can trip (a keepalive, when held, is checked as often).
-                let quiet_until = *last_bytes + Duration::from_millis(board.failsafe_timeout_ms());
-                nap = if keepalive.is_some() {
-                    WATCHDOG_PERIOD
-                } else {
-                    quiet_until
-                        .saturating_duration_since(Instant::now())
-                        .max(WATCHDOG_PERIOD)
-                };
-                if !io.flush() {
-                    break;
-                }
-                if keepalive
-                    .as_ref()
-                    .is_some_and(|(_, deadline)| Instant::now() >= *deadline)
-                {
-                    *keepalive = None;
-                }
-            }
-        });
-
-        let mut buf = [0u8; 512];
-        // The Hello.
-        let mut open = lock().io.flush();
-        while open {
-            match reader.read(&mut buf) {
-                Ok(0) => open = false,
-                Ok(n) => {
-                    let mut s = lock();
-                    // The peer is there: from now on a hangup means it left.
-                    s.keepalive = None;
-                    s.last_bytes = Instant::now();
-                    let Shared { board, io, .. } = &mut *s;
-                    board.on_bytes(&buf[..n], io);
-                    open = io.flush();
-                }
-                Err(e) if e.kind() == io::ErrorKind::Interrupted => {}
-                Err(_) => open = false,
-            }
-        }
-        lock().done = true;
+        scope.spawn(|| watchdog(&shared));
+        pump(&shared, &mut reader);
     });
 
     let s = shared
@@ -180,6 +118,76 @@ pub fn serve_board<U: Controller<f32> + Send>(
         stats.bad_frames()
     );
     Ok(())
+}
+
+fn lock<W: Write, U>(shared: &Mutex<Shared<W, U>>) -> std::sync::MutexGuard<'_, Shared<W, U>> {
+    shared
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner)
+}
+
+/// The board's own clock: polls it (failsafe, watchdog) while no bytes arrive, sleeping until
+/// the next time anything can trip, and drops a held keepalive at its deadline.
+fn watchdog<W: Write, U: Controller<f32>>(shared: &Mutex<Shared<W, U>>) {
+    let mut nap = WATCHDOG_PERIOD;
+    loop {
+        std::thread::sleep(nap);
+        let mut s = lock(shared);
+        if s.done {
+            break;
+        }
+        let Shared {
+            board,
+            io,
+            keepalive,
+            last_bytes,
+            ..
+        } = &mut *s;
+        board.poll(io);
+        // No valid frame can be older than the last bytes: until they are a failsafe
+        // timeout old, nothing can trip (a keepalive, when held, is checked as often).
+        let quiet_until = *last_bytes + Duration::from_millis(board.failsafe_timeout_ms());
+        nap = if keepalive.is_some() {
+            WATCHDOG_PERIOD
+        } else {
+            quiet_until
+                .saturating_duration_since(Instant::now())
+                .max(WATCHDOG_PERIOD)
+        };
+        if !io.flush() {
+            break;
+        }
+        if keepalive
+            .as_ref()
+            .is_some_and(|(_, deadline)| Instant::now() >= *deadline)
+        {
+            *keepalive = None;
+        }
+    }
+}
+
+/// Bytes from the host into the board until the link closes (or the host stops reading).
+fn pump<W: Write, U: Controller<f32>>(shared: &Mutex<Shared<W, U>>, reader: &mut impl Read) {
+    let mut buf = [0u8; 512];
+    // The Hello.
+    let mut open = lock(shared).io.flush();
+    while open {
+        match reader.read(&mut buf) {
+            Ok(0) => open = false,
+            Ok(n) => {
+                let mut s = lock(shared);
+                // The peer is there: from now on a hangup means it left.
+                s.keepalive = None;
+                s.last_bytes = Instant::now();
+                let Shared { board, io, .. } = &mut *s;
+                board.on_bytes(&buf[..n], io);
+                open = io.flush();
+            }
+            Err(e) if e.kind() == io::ErrorKind::Interrupted => {}
+            Err(_) => open = false,
+        }
+    }
+    lock(shared).done = true;
 }
 
 #[cfg(test)]
