@@ -4,6 +4,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::math::Vec3;
 
+mod validate;
+
 /// A schedule: the events of one trial, in any order. Torque events add up; the rest may not
 /// overlap where two of them would fight over the same motor, sensor axis or turbulence state.
 pub type Schedule = Vec<Event>;
@@ -255,101 +257,6 @@ pub enum EventProblem {
     },
 }
 
-fn finite(field: &str, value: f64) -> Result<(), EventProblem> {
-    if value.is_finite() {
-        Ok(())
-    } else {
-        Err(EventProblem::NotFinite {
-            field: field.into(),
-            value,
-        })
-    }
-}
-
-fn non_negative(field: &str, value: f64) -> Result<(), EventProblem> {
-    finite(field, value)?;
-    if value < 0.0 {
-        Err(EventProblem::Negative {
-            field: field.into(),
-            value,
-        })
-    } else {
-        Ok(())
-    }
-}
-
-fn positive(field: &str, value: f64) -> Result<(), EventProblem> {
-    finite(field, value)?;
-    if value > 0.0 {
-        Ok(())
-    } else {
-        Err(EventProblem::NotPositive {
-            field: field.into(),
-            value,
-        })
-    }
-}
-
-fn finite3(field: &str, v: Vec3) -> Result<(), EventProblem> {
-    v.iter()
-        .enumerate()
-        .try_for_each(|(i, &x)| finite(&format!("{field}[{i}]"), x))
-}
-
-/// A PWM offset event's offsets: some, each motor 1–4 at most once, each finite.
-fn validate_offsets(offsets: &[MotorOffset]) -> Result<(), EventProblem> {
-    if offsets.is_empty() {
-        return Err(EventProblem::Invalid {
-            field: "offsets",
-            reason: "is empty".into(),
-        });
-    }
-    let mut seen = [false; 4];
-    for o in offsets {
-        motor_number(o.motor)?;
-        finite("delta_pct", o.delta_pct)?;
-        let slot = &mut seen[usize::from(o.motor - 1)];
-        if *slot {
-            return Err(EventProblem::DuplicateMotor { motor: o.motor });
-        }
-        *slot = true;
-    }
-    Ok(())
-}
-
-/// A motor loss leaves a fraction of its thrust in `[0, 1)`.
-fn validate_loss(remaining_thrust_fraction: f64) -> Result<(), EventProblem> {
-    non_negative("remaining_thrust_fraction", remaining_thrust_fraction)?;
-    if remaining_thrust_fraction >= 1.0 {
-        return Err(EventProblem::Invalid {
-            field: "remaining_thrust_fraction",
-            reason: format!("{remaining_thrust_fraction} is no loss; must be < 1"),
-        });
-    }
-    Ok(())
-}
-
-/// A noise burst adds some noise: both deviations ≥ 0, not both 0.
-fn validate_noise(gyro_std_dps: f64, accel_std_mg: f64) -> Result<(), EventProblem> {
-    non_negative("gyro_std_dps", gyro_std_dps)?;
-    non_negative("accel_std_mg", accel_std_mg)?;
-    if gyro_std_dps == 0.0 && accel_std_mg == 0.0 {
-        return Err(EventProblem::Invalid {
-            field: "gyro_std_dps",
-            reason: "both gyro_std_dps and accel_std_mg are 0".into(),
-        });
-    }
-    Ok(())
-}
-
-fn motor_number(motor: u8) -> Result<(), EventProblem> {
-    if (1..=4).contains(&motor) {
-        Ok(())
-    } else {
-        Err(EventProblem::MotorOutOfRange { motor })
-    }
-}
-
 /// Events whose times are closer than this are taken as touching, not overlapping.
 pub(crate) const TIME_EPS_SECS: f64 = 1e-9;
 
@@ -443,98 +350,6 @@ impl Event {
     pub fn active_at(&self, t_secs: f64) -> bool {
         let (start, end) = self.window();
         t_secs + TIME_EPS_SECS >= start && t_secs + TIME_EPS_SECS < end
-    }
-
-    /// Checks this event alone against a trial that ends at `end_secs`.
-    pub fn validate(&self, end_secs: f64) -> Result<(), EventProblem> {
-        let (start_secs, _) = self.window();
-        non_negative("start_secs", start_secs)?;
-        if start_secs > end_secs + TIME_EPS_SECS {
-            return Err(EventProblem::StartsAfterEnd {
-                start_secs,
-                end_secs,
-            });
-        }
-        let optional = |d: Option<f64>| d.map_or(Ok(()), |d| positive("duration_secs", d));
-        match self {
-            Self::TorquePulse {
-                duration_secs,
-                torque_body_nm,
-                ..
-            } => {
-                positive("duration_secs", *duration_secs)?;
-                finite3("torque_body_nm", *torque_body_nm)
-            }
-            Self::TorqueStep { torque_body_nm, .. } => finite3("torque_body_nm", *torque_body_nm),
-            Self::TorqueConstant {
-                duration_secs,
-                torque_body_nm,
-                ..
-            } => {
-                optional(*duration_secs)?;
-                finite3("torque_body_nm", *torque_body_nm)
-            }
-            Self::TorqueRamp {
-                duration_secs,
-                torque_body_nm,
-                ..
-            } => {
-                positive("duration_secs", *duration_secs)?;
-                finite3("torque_body_nm", *torque_body_nm)
-            }
-            Self::TorqueSine {
-                duration_secs,
-                amplitude_body_nm,
-                frequency_hz,
-                phase_rad,
-                ..
-            } => {
-                optional(*duration_secs)?;
-                finite3("amplitude_body_nm", *amplitude_body_nm)?;
-                positive("frequency_hz", *frequency_hz)?;
-                finite("phase_rad", *phase_rad)
-            }
-            Self::PwmOffset {
-                duration_secs,
-                offsets,
-                ..
-            } => {
-                positive("duration_secs", *duration_secs)?;
-                validate_offsets(offsets)
-            }
-            Self::Turbulence {
-                duration_secs,
-                rms_torque_body_nm,
-                correlation_time_secs,
-                ..
-            } => {
-                optional(*duration_secs)?;
-                rms_torque_body_nm
-                    .iter()
-                    .enumerate()
-                    .try_for_each(|(i, &x)| non_negative(&format!("rms_torque_body_nm[{i}]"), x))?;
-                positive("correlation_time_secs", *correlation_time_secs)
-            }
-            Self::MotorLoss {
-                motor,
-                remaining_thrust_fraction,
-                ..
-            } => {
-                motor_number(*motor)?;
-                validate_loss(*remaining_thrust_fraction)
-            }
-            Self::GyroBiasStep { bias_dps, .. } => finite3("bias_dps", *bias_dps),
-            Self::NoiseBurst {
-                duration_secs,
-                gyro_std_dps,
-                accel_std_mg,
-                ..
-            } => {
-                positive("duration_secs", *duration_secs)?;
-                validate_noise(*gyro_std_dps, *accel_std_mg)
-            }
-            Self::StuckAxis { duration_secs, .. } => optional(*duration_secs),
-        }
     }
 
     /// What this event holds exclusively, for the overlap check: motors (bit mask), a sensor
