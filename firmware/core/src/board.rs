@@ -3,9 +3,9 @@
 use core::fmt::Write as _;
 
 use protocol::{
-    Actuators, BoardFrame, BoardKind, Command, CommandFrame, Decoder, EstimatorMode, Hello,
-    HostFrame, LinkStats, Log, LogLevel, MAX_WIRE, NackReason, Outcome, PROTOCOL_VERSION, QuatVec,
-    Status, encode,
+    Actuators, BoardFrame, BoardKind, Command, CommandFrame, Decoder, EstimatorConfig,
+    EstimatorMode, Hello, HostFrame, LinkStats, Log, LogLevel, MAX_WIRE, NackReason, Outcome,
+    PROTOCOL_VERSION, QuatVec, Status, encode,
 };
 
 use crate::controller::{Controller, NoController};
@@ -412,6 +412,42 @@ impl<U: Controller<f32>> Board<U> {
         }
     }
 
+    /// `Arm`: refused while the e-stop is latched. A repeated Arm (a host retrying) must not
+    /// reset d̂ in flight, so an armed board changes nothing.
+    fn arm(&mut self, io: &mut impl BoardIo) -> Result<(), NackReason> {
+        if self.estop_latched {
+            return Err(NackReason::EstopLatched);
+        }
+        if !self.armed {
+            if self.non_finite {
+                self.core.reset_estimator();
+                self.non_finite = false;
+            }
+            self.failsafe_tripped = false;
+            self.core.reset_controllers();
+            self.armed = true;
+            // The timeout counts from the arm, not from a frame before it.
+            self.last_valid_frame_us = io.now_us();
+        }
+        Ok(())
+    }
+
+    /// `SetEstimator`, disarmed only: a new mode starts its estimate afresh.
+    fn set_estimator(&mut self, cfg: &EstimatorConfig) -> Result<(), NackReason> {
+        if self.armed {
+            return Err(NackReason::Armed);
+        }
+        params::check_estimator(cfg).map_err(nack)?;
+        self.core.set_estimator_gain(cfg.gain).map_err(nack)?;
+        if cfg.mode != self.estimator_mode {
+            self.core.reset_estimator();
+            self.last_t_us = None;
+        }
+        self.estimator_mode = cfg.mode;
+        self.wrong_kind_warned = false;
+        Ok(())
+    }
+
     /// Carry out `command`; `Ok(Some(..))` is an event to log after the `Ack`.
     fn apply(
         &mut self,
@@ -420,23 +456,7 @@ impl<U: Controller<f32>> Board<U> {
     ) -> Result<Option<(LogLevel, &'static str)>, NackReason> {
         match command {
             Command::Ping => {}
-            Command::Arm => {
-                if self.estop_latched {
-                    return Err(NackReason::EstopLatched);
-                }
-                // A repeated Arm (a host retrying) must not reset d̂ in flight.
-                if !self.armed {
-                    if self.non_finite {
-                        self.core.reset_estimator();
-                        self.non_finite = false;
-                    }
-                    self.failsafe_tripped = false;
-                    self.core.reset_controllers();
-                    self.armed = true;
-                    // The timeout counts from the arm, not from a frame before it.
-                    self.last_valid_frame_us = io.now_us();
-                }
-            }
+            Command::Arm => self.arm(io)?,
             Command::Disarm => self.disarm(io),
             Command::EmergencyStop => {
                 self.disarm(io);
@@ -480,19 +500,7 @@ impl<U: Controller<f32>> Board<U> {
                 }
                 self.core.set_sensor_scale(&s).map_err(nack)?;
             }
-            Command::SetEstimator(cfg) => {
-                if self.armed {
-                    return Err(NackReason::Armed);
-                }
-                params::check_estimator(&cfg).map_err(nack)?;
-                self.core.set_estimator_gain(cfg.gain).map_err(nack)?;
-                if cfg.mode != self.estimator_mode {
-                    self.core.reset_estimator();
-                    self.last_t_us = None;
-                }
-                self.estimator_mode = cfg.mode;
-                self.wrong_kind_warned = false;
-            }
+            Command::SetEstimator(cfg) => self.set_estimator(&cfg)?,
             Command::SetFailsafe { timeout_ms } => {
                 params::check_failsafe_ms(timeout_ms).map_err(nack)?;
                 self.failsafe_timeout_us = u64::from(timeout_ms) * 1000;
