@@ -12,14 +12,18 @@ use firmware_core::{MAX_FRAME_GAP_US, Mixer, params};
 use heapless::Deque;
 use protocol::{
     Actuators, BoardFrame, BoardKind, Command, CommandFrame, ControllerKind, Decoder,
-    EstimatorMode, Hello, HostFrame, Log, LogLevel, MAX_WIRE, NackReason, Outcome, QuatVec,
-    RhoForm, SensorScale, Status, encode,
+    EstimatorConfig, EstimatorMode, Hello, HostFrame, Log, LogLevel, NackReason, Outcome, QuatVec,
+    SensorScale, Status, VehicleParams,
 };
+
+mod event;
+mod tx;
+
+pub use event::Event;
+use tx::TxBuffer;
 
 use crate::ring::RxRing;
 use crate::types::*;
-
-use crate::types::HILRIG_TX_CAPACITY as TX_CAPACITY;
 
 /// The message set the SDK speaks: version 1. Its boards announce it in `Hello`, so a host
 /// never sends them the version-2 commands (a board's own parameters), which the SDK does not
@@ -34,132 +38,6 @@ const EVENT_QUEUE: usize = 4;
 const COUNTS_FULL_SCALE: f32 = 32768.0;
 
 const IDENTITY: [f32; 4] = [1.0, 0.0, 0.0, 0.0];
-
-/// What the SDK tells the application, before it is laid out as `hilrig_event_t`.
-#[derive(Clone, Copy)]
-pub enum Event {
-    Imu(hilrig_imu_t),
-    State(hilrig_state_t),
-    Arm,
-    Disarm,
-    EmergencyStop,
-    EmergencyStopCleared,
-    Reset,
-    Failsafe(u16),
-    NonFinite,
-    SelectController(u8),
-    SetClf(hilrig_clf_t),
-    SetPid(hilrig_pid_t),
-    SetVehicle(hilrig_vehicle_t),
-    SetSensorScale(hilrig_sensor_scale_t),
-    SetEstimator(hilrig_estimator_t),
-    SetFailsafe(u16),
-}
-
-impl Event {
-    pub fn to_c(self) -> hilrig_event_t {
-        use hilrig_event_kind_t::*;
-        let none = hilrig_event_data_t {
-            imu: hilrig_imu_t {
-                seq: 0,
-                t_us: 0,
-                gyro_counts: [0; 3],
-                accel_counts: [0; 3],
-                gyro_rad_s: [0.0; 3],
-                accel_m_s2: [0.0; 3],
-                dt_s: 0.0,
-            },
-        };
-        let (kind, data) = match self {
-            Self::Imu(imu) => (HILRIG_EVENT_IMU, hilrig_event_data_t { imu }),
-            Self::State(state) => (HILRIG_EVENT_STATE, hilrig_event_data_t { state }),
-            Self::Arm => (HILRIG_EVENT_ARM, none),
-            Self::Disarm => (HILRIG_EVENT_DISARM, none),
-            Self::EmergencyStop => (HILRIG_EVENT_EMERGENCY_STOP, none),
-            Self::EmergencyStopCleared => (HILRIG_EVENT_EMERGENCY_STOP_CLEARED, none),
-            Self::Reset => (HILRIG_EVENT_RESET, none),
-            Self::Failsafe(timeout_ms) => (
-                HILRIG_EVENT_FAILSAFE,
-                hilrig_event_data_t {
-                    failsafe: hilrig_failsafe_t { timeout_ms },
-                },
-            ),
-            Self::NonFinite => (HILRIG_EVENT_NON_FINITE, none),
-            Self::SelectController(controller) => (
-                HILRIG_EVENT_SELECT_CONTROLLER,
-                hilrig_event_data_t { controller },
-            ),
-            Self::SetClf(clf) => (HILRIG_EVENT_SET_CLF, hilrig_event_data_t { clf }),
-            Self::SetPid(pid) => (HILRIG_EVENT_SET_PID, hilrig_event_data_t { pid }),
-            Self::SetVehicle(vehicle) => {
-                (HILRIG_EVENT_SET_VEHICLE, hilrig_event_data_t { vehicle })
-            }
-            Self::SetSensorScale(sensor_scale) => (
-                HILRIG_EVENT_SET_SENSOR_SCALE,
-                hilrig_event_data_t { sensor_scale },
-            ),
-            Self::SetEstimator(estimator) => (
-                HILRIG_EVENT_SET_ESTIMATOR,
-                hilrig_event_data_t { estimator },
-            ),
-            Self::SetFailsafe(timeout_ms) => (
-                HILRIG_EVENT_SET_FAILSAFE,
-                hilrig_event_data_t {
-                    failsafe: hilrig_failsafe_t { timeout_ms },
-                },
-            ),
-        };
-        hilrig_event_t { kind, data }
-    }
-}
-
-/// Encoded frames for the UART. A frame that does not fit is dropped whole, so what is sent
-/// is always whole frames.
-struct TxBuffer {
-    bytes: [u8; TX_CAPACITY],
-    len: usize,
-    dropped_frames: u32,
-}
-
-impl TxBuffer {
-    const fn new() -> Self {
-        Self {
-            bytes: [0; TX_CAPACITY],
-            len: 0,
-            dropped_frames: 0,
-        }
-    }
-
-    fn send(&mut self, frame: &BoardFrame) -> bool {
-        let mut wire = [0u8; MAX_WIRE];
-        let sent = match encode(frame, &mut wire) {
-            // Every frame fits MAX_WIRE by construction.
-            Ok(n) => match (wire.get(..n), self.bytes.get_mut(self.len..self.len + n)) {
-                (Some(src), Some(dst)) => {
-                    dst.copy_from_slice(src);
-                    self.len += n;
-                    true
-                }
-                _ => false,
-            },
-            Err(_) => false,
-        };
-        if !sent {
-            self.dropped_frames = self.dropped_frames.wrapping_add(1);
-        }
-        sent
-    }
-
-    fn take(&mut self, out: &mut [u8]) -> usize {
-        let n = out.len().min(self.len);
-        if let (Some(dst), Some(src)) = (out.get_mut(..n), self.bytes.get(..n)) {
-            dst.copy_from_slice(src);
-        }
-        self.bytes.copy_within(n..self.len, 0);
-        self.len -= n;
-        n
-    }
-}
 
 /// The sample whose answer the application owes.
 #[derive(Clone, Copy)]
@@ -211,20 +89,6 @@ fn all_finite(a: &[f32]) -> bool {
 
 fn nack(e: params::ParamError) -> NackReason {
     NackReason::InvalidParameter(e.param())
-}
-
-fn rho_index(r: RhoForm) -> u8 {
-    match r {
-        RhoForm::Printed => 0,
-        RhoForm::Grouped => 1,
-    }
-}
-
-fn estimator_index(m: EstimatorMode) -> u8 {
-    match m {
-        EstimatorMode::Madgwick => HILRIG_ESTIMATOR_IMU,
-        EstimatorMode::Truth => HILRIG_ESTIMATOR_TRUTH,
-    }
 }
 
 /// The board's identity as `hilrig_info_t` gives it, checked.
@@ -578,6 +442,70 @@ impl Machine {
         }
     }
 
+    /// `Arm`: refused while the e-stop is latched; a repeated Arm (a host retrying) is
+    /// acknowledged and changes nothing.
+    fn arm(&mut self, now_us: u64) -> Result<(), NackReason> {
+        if self.estop_latched {
+            return Err(NackReason::EstopLatched);
+        }
+        if !self.armed {
+            if self.non_finite {
+                self.q_est = IDENTITY;
+                self.non_finite = false;
+            }
+            self.failsafe_tripped = false;
+            self.armed = true;
+            // The timeout counts from the arm, not from a frame before it.
+            self.last_valid_frame_us = now_us;
+            self.push_event(Event::Arm);
+        }
+        Ok(())
+    }
+
+    /// `SetVehicle`, disarmed only; it disarms, as the stop point may have moved with the PWM
+    /// law.
+    fn set_vehicle(&mut self, v: &VehicleParams) -> Result<(), NackReason> {
+        if self.armed {
+            return Err(NackReason::Armed);
+        }
+        let mixer = Mixer::<f32>::new(v).map_err(nack)?;
+        self.pwm_stop = mixer.pwm_stop();
+        self.disarm();
+        self.push_event(Event::SetVehicle(event::vehicle(v, self.pwm_stop)));
+        Ok(())
+    }
+
+    /// `SetSensorScale`, disarmed only.
+    fn set_sensor_scale(&mut self, s: &SensorScale) -> Result<(), NackReason> {
+        if self.armed {
+            return Err(NackReason::Armed);
+        }
+        params::check_sensor_scale(s).map_err(nack)?;
+        self.gyro_rad_s_per_count = gyro_scale(s);
+        self.accel_m_s2_per_count = accel_scale(s);
+        self.push_event(Event::SetSensorScale(hilrig_sensor_scale_t {
+            gyro_dps: s.gyro_dps,
+            accel_g: s.accel_g,
+        }));
+        Ok(())
+    }
+
+    /// `SetEstimator`, disarmed only: a new mode starts its estimate afresh.
+    fn set_estimator(&mut self, cfg: &EstimatorConfig) -> Result<(), NackReason> {
+        if self.armed {
+            return Err(NackReason::Armed);
+        }
+        params::check_estimator(cfg).map_err(nack)?;
+        if cfg.mode != self.estimator_mode {
+            self.q_est = IDENTITY;
+            self.last_t_us = None;
+        }
+        self.estimator_mode = cfg.mode;
+        self.wrong_kind_warned = false;
+        self.push_event(Event::SetEstimator(event::estimator(cfg)));
+        Ok(())
+    }
+
     /// Carry out `command`; `Ok(Some(..))` is a line to log after the `Ack`.
     fn apply(
         &mut self,
@@ -586,23 +514,7 @@ impl Machine {
     ) -> Result<Option<(LogLevel, &'static str)>, NackReason> {
         match command {
             Command::Ping => {}
-            Command::Arm => {
-                if self.estop_latched {
-                    return Err(NackReason::EstopLatched);
-                }
-                // A repeated Arm (a host retrying) is acknowledged and changes nothing.
-                if !self.armed {
-                    if self.non_finite {
-                        self.q_est = IDENTITY;
-                        self.non_finite = false;
-                    }
-                    self.failsafe_tripped = false;
-                    self.armed = true;
-                    // The timeout counts from the arm, not from a frame before it.
-                    self.last_valid_frame_us = now_us;
-                    self.push_event(Event::Arm);
-                }
-            }
+            Command::Arm => self.arm(now_us)?,
             Command::Disarm => {
                 self.disarm();
                 self.push_event(Event::Disarm);
@@ -640,74 +552,15 @@ impl Machine {
             }
             Command::SetClf(p) => {
                 params::clf_gains::<f32>(&p).map_err(nack)?;
-                self.push_event(Event::SetClf(hilrig_clf_t {
-                    alpha: p.alpha,
-                    beta: p.beta,
-                    delta: p.delta,
-                    gamma: p.gamma,
-                    lambda: p.lambda,
-                    rho: rho_index(p.rho),
-                }));
+                self.push_event(Event::SetClf(event::clf(&p)));
             }
             Command::SetPid(p) => {
                 params::pid_gains::<f32>(&p).map_err(nack)?;
-                self.push_event(Event::SetPid(hilrig_pid_t {
-                    kp1: p.kp1,
-                    ki1: p.ki1,
-                    kd1: p.kd1,
-                    kp2: p.kp2,
-                    ki2: p.ki2,
-                }));
+                self.push_event(Event::SetPid(event::pid(&p)));
             }
-            Command::SetVehicle(v) => {
-                if self.armed {
-                    return Err(NackReason::Armed);
-                }
-                let mixer = Mixer::<f32>::new(&v).map_err(nack)?;
-                // The stop point may have moved with the PWM law.
-                self.pwm_stop = mixer.pwm_stop();
-                self.disarm();
-                self.push_event(Event::SetVehicle(hilrig_vehicle_t {
-                    inertia_kg_m2: v.inertia_kg_m2,
-                    mass_kg: v.mass_kg,
-                    arm_m: v.arm_m,
-                    kappa1: v.kappa1,
-                    kappa2: v.kappa2,
-                    rpm_min: v.rpm_min,
-                    rpm_max: v.rpm_max,
-                    pwm_slope: v.pwm_slope,
-                    pwm_intercept: v.pwm_intercept,
-                    pwm_stop: self.pwm_stop,
-                }));
-            }
-            Command::SetSensorScale(s) => {
-                if self.armed {
-                    return Err(NackReason::Armed);
-                }
-                params::check_sensor_scale(&s).map_err(nack)?;
-                self.gyro_rad_s_per_count = gyro_scale(&s);
-                self.accel_m_s2_per_count = accel_scale(&s);
-                self.push_event(Event::SetSensorScale(hilrig_sensor_scale_t {
-                    gyro_dps: s.gyro_dps,
-                    accel_g: s.accel_g,
-                }));
-            }
-            Command::SetEstimator(cfg) => {
-                if self.armed {
-                    return Err(NackReason::Armed);
-                }
-                params::check_estimator(&cfg).map_err(nack)?;
-                if cfg.mode != self.estimator_mode {
-                    self.q_est = IDENTITY;
-                    self.last_t_us = None;
-                }
-                self.estimator_mode = cfg.mode;
-                self.wrong_kind_warned = false;
-                self.push_event(Event::SetEstimator(hilrig_estimator_t {
-                    mode: estimator_index(cfg.mode),
-                    gain: cfg.gain,
-                }));
-            }
+            Command::SetVehicle(v) => self.set_vehicle(&v)?,
+            Command::SetSensorScale(s) => self.set_sensor_scale(&s)?,
+            Command::SetEstimator(cfg) => self.set_estimator(&cfg)?,
             Command::SetFailsafe { timeout_ms } => {
                 params::check_failsafe_ms(timeout_ms).map_err(nack)?;
                 self.failsafe_timeout_us = u64::from(timeout_ms) * 1000;
