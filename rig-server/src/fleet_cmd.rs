@@ -207,7 +207,7 @@ fn follow_and_report(
         out.unwrap_or_else(|| rig_catalog::batch::batch_dir(data_dir, batch_id).join("report"));
     let catalog = PathBuf::from(db.url());
     rig_catalog::batch::write_report(db, batch_id, &report_dir, false)?;
-    crate::batch_done(BatchResult::new(&status, Vec::new(), report_dir, catalog))
+    crate::batch_cmd::batch_done(BatchResult::new(&status, Vec::new(), report_dir, catalog))
 }
 
 /// The catalog `rig-server report` reads: a fleet's (`postgres://…`, `postgresql://…`), or a

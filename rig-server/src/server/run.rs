@@ -1,0 +1,159 @@
+//! `rig-server serve`: the server's configuration from its command line, and the process that
+//! serves until a stop signal (the motors first, then HTTP clients).
+
+use std::sync::Arc;
+
+use anyhow::Context;
+
+use rig_host::boards::BoardOptions;
+
+use super::guard::{BoardAllowList, Limits};
+use super::{AppState, ServeArgs, ServerConfig, app, check_bind, default_data_dir, foxglove_live};
+
+/// The server's configuration from its command line, each choice said on standard error.
+fn server_config(args: &ServeArgs) -> ServerConfig {
+    let data_dir = args.data_dir.clone().unwrap_or_else(default_data_dir);
+    eprintln!("data directory: {}", data_dir.display());
+    let mut board_opts = BoardOptions::default();
+    if let Some(elf) = &args.qemu_elf {
+        board_opts.qemu_elf = elf.clone();
+    }
+    let limits = Limits {
+        max_queued: args.max_queued,
+        max_periods: args.max_periods,
+        max_archive_bytes: args.max_archive_mib.saturating_mul(1 << 20),
+        reserve_disk_bytes: args.reserve_disk_mib.saturating_mul(1 << 20),
+    };
+    let allowed_boards = BoardAllowList::with(&args.allow_board);
+    let names: Vec<String> = allowed_boards
+        .entries()
+        .iter()
+        .map(ToString::to_string)
+        .collect();
+    eprintln!("boards clients may ask for: {}", names.join(", "));
+    if let Some(w) = &args.watch_board {
+        eprintln!(
+            "watching {w} while no trial runs (GET /api/board → watch); clients may fly it too"
+        );
+    }
+    ServerConfig {
+        token: args.token.clone(),
+        board_opts,
+        allowed_boards,
+        limits,
+        resume_queue: args.resume_queue,
+        watch_board: args.watch_board.clone(),
+        fleet_catalog: args.catalog.clone(),
+        foxglove: args.foxglove.map(|addr| foxglove_live::FoxgloveConfig {
+            addr,
+            hz: args.foxglove_hz,
+        }),
+        ..ServerConfig::new(data_dir)
+    }
+}
+
+/// How long HTTP clients get to finish after a stop signal, once the trial is told to stop.
+const DRAIN: std::time::Duration = std::time::Duration::from_secs(3);
+
+/// Run the server until Ctrl-C / SIGTERM. Prints `LISTENING http://ADDR` on stdout once bound.
+///
+/// On the first signal the running trial is told to stop before anything else (the engine
+/// disarms the board at its next period), then HTTP clients get [`DRAIN`] to finish; a second
+/// signal exits at once.
+pub fn serve(args: ServeArgs) -> anyhow::Result<()> {
+    use std::future::IntoFuture;
+    check_bind(&args.bind, args.token.as_deref())?;
+    let state = AppState::start(server_config(&args))?;
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        // HTTP work (a series read back from an archive, a report) yields to the trial and to
+        // the kernel's tty work that carries the board's replies.
+        .on_thread_start(|| {
+            rig_host::pacing::set_nice(10);
+        })
+        .enable_all()
+        .build()
+        .context("starting the async runtime")?;
+    let stopping = Arc::new(tokio::sync::Notify::new());
+    let result = rt.block_on(async {
+        let listener = tokio::net::TcpListener::bind(args.bind)
+            .await
+            .with_context(|| format!("listening on {}", args.bind))?;
+        let addr = listener.local_addr()?;
+        // One line a script can read to find the port.
+        println!("LISTENING http://{addr}");
+        if let (Some(port), Some(fx)) = (state.foxglove_port(), args.foxglove) {
+            println!("FOXGLOVE ws://{}:{port}", fx.ip());
+            eprintln!(
+                "Foxglove: open a connection to ws://{}:{port} (Foxglove WebSocket)",
+                fx.ip()
+            );
+        }
+        if args.token.is_some() {
+            eprintln!("the API needs the token (Bearer header, or log in on the page)");
+        }
+        // Both signals are listened for from here on, so a second one is never lost between
+        // the first and the listener that waits for it.
+        let mut signals = StopSignals::new().context("listening for SIGINT and SIGTERM")?;
+        let on_signal = {
+            let state = state.clone();
+            let stopping = Arc::clone(&stopping);
+            async move {
+                signals.next().await;
+                // The motors first: HTTP clients wait.
+                state.stop_flying();
+                eprintln!(
+                    "shutting down: the running trial is told to stop and disarm; \
+                     a second Ctrl-C or SIGTERM exits at once"
+                );
+                stopping.notify_one();
+                tokio::spawn(async move {
+                    signals.next().await;
+                    eprintln!("second stop signal: exiting now");
+                    std::process::exit(130);
+                });
+            }
+        };
+        let served = axum::serve(listener, app(state.clone())).with_graceful_shutdown(on_signal);
+        let drain_deadline = async {
+            stopping.notified().await;
+            tokio::time::sleep(DRAIN).await;
+        };
+        tokio::select! {
+            r = served.into_future() => r.context("serving"),
+            () = drain_deadline => {
+                eprintln!("HTTP clients still open after {} s; closing them", DRAIN.as_secs());
+                Ok(())
+            }
+        }
+    });
+    state.shutdown();
+    // Connections the drain left open are dropped with the runtime, without waiting on them.
+    rt.shutdown_background();
+    result
+}
+
+/// SIGINT (Ctrl-C) and SIGTERM, registered once: a signal that comes while nobody awaits is
+/// kept for the next [`StopSignals::next`].
+struct StopSignals {
+    interrupt: tokio::signal::unix::Signal,
+    terminate: tokio::signal::unix::Signal,
+}
+
+impl StopSignals {
+    fn new() -> std::io::Result<Self> {
+        use tokio::signal::unix::{SignalKind, signal};
+        Ok(Self {
+            interrupt: signal(SignalKind::interrupt())?,
+            terminate: signal(SignalKind::terminate())?,
+        })
+    }
+
+    /// The next SIGINT or SIGTERM.
+    async fn next(&mut self) {
+        tokio::select! {
+            _ = self.interrupt.recv() => {}
+            _ = self.terminate.recv() => {}
+        }
+    }
+}
