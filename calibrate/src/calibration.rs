@@ -12,8 +12,12 @@ use crate::profile::{
     FitQuality, InertiaQuality, InputFile, Profile, Provenance, Quality, TauQuality,
 };
 use crate::select::{LogForm, Selection, SelectionOptions, select};
-use crate::stand::{Log, SpeedSource};
+use crate::stand::Log;
 use crate::tau::{TauOptions, TimeConstantFit, step_responses};
+
+mod steady;
+
+use steady::{count_speed_sources, kept_groups, orient, steady_point};
 
 /// Everything a calibration can be told.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
@@ -173,11 +177,6 @@ fn check_options(options: &Options, user: &UserValues) -> Result<(), CalibrateEr
     Ok(())
 }
 
-fn mean(values: impl Iterator<Item = f64>) -> Option<f64> {
-    let (s, n) = values.fold((0.0, 0usize), |(s, n), v| (s + v, n + 1));
-    (n > 0).then(|| s / n as f64)
-}
-
 /// Selects the rows of `log` (the `index`-th input) and forms its operating points.
 pub fn analyse_log(
     log: &Log,
@@ -185,71 +184,14 @@ pub fn analyse_log(
     options: &Options,
 ) -> Result<LogAnalysis, CalibrateError> {
     let selection = select(log, options.poles, &options.selection);
-    let mut speed_sources = [0usize; 3];
-    for r in &selection.rows {
-        speed_sources[match r.source {
-            SpeedSource::Optical => 0,
-            SpeedSource::Electrical => 1,
-            SpeedSource::None => 2,
-        }] += 1;
-    }
-    // Groups of kept rows: each row of a step log, each plateau of a continuous log.
-    let mut groups: Vec<Vec<usize>> = Vec::new();
-    for (k, r) in selection.rows.iter().enumerate() {
-        if r.rejection.is_some() {
-            continue;
-        }
-        let same_plateau = selection.form == LogForm::Continuous
-            && groups
-                .last()
-                .and_then(|g| g.last())
-                .is_some_and(|&last| selection.rows[last].plateau == r.plateau);
-        match groups.last_mut() {
-            Some(g) if same_plateau => g.push(k),
-            _ => groups.push(vec![k]),
-        }
-    }
+    let speed_sources = count_speed_sources(&selection);
+    let groups = kept_groups(&selection);
     let mut points = Vec::with_capacity(groups.len());
     for g in groups {
         let rows: Vec<_> = g.iter().map(|&k| &selection.rows[k]).collect();
-        let samples: Vec<_> = rows.iter().map(|r| &log.samples[r.index]).collect();
-        let n = rows.len() as f64;
-        let esc_us = rows.iter().map(|r| r.esc_us).sum::<f64>() / n;
-        let first_line = rows.first().map_or(0, |r| r.line);
-        let duty_pct = options.duty.duty_pct(esc_us);
-        if !(0.0..=100.0).contains(&duty_pct) {
-            return Err(CalibrateError::DutyOutOfRange {
-                file: log.name.clone(),
-                line: first_line,
-                pulse_us: esc_us,
-                duty_pct,
-                period_us: options.duty.pwm_period_us,
-            });
-        }
-        points.push(SteadyPoint {
-            log: index,
-            lines: [first_line, rows.last().map_or(0, |r| r.line)],
-            rows: rows.len(),
-            time_s: rows.iter().map(|r| r.time_s).sum::<f64>() / n,
-            esc_us,
-            duty_pct,
-            rpm: rows.iter().map(|r| r.rpm).sum::<f64>() / n,
-            thrust_n: samples.iter().map(|s| s.thrust_n).sum::<f64>() / n,
-            torque_nm: mean(samples.iter().filter_map(|s| s.torque_nm)),
-        });
+        points.push(steady_point(log, index, &rows, options)?);
     }
-    let thrust_sign = if points.iter().map(|p| p.thrust_n).sum::<f64>() < 0.0 {
-        -1.0
-    } else {
-        1.0
-    };
-    let torque_sum: f64 = points.iter().filter_map(|p| p.torque_nm).sum();
-    let torque_sign = (log.has_torque && points.iter().any(|p| p.torque_nm.is_some()))
-        .then_some(if torque_sum < 0.0 { -1.0 } else { 1.0 });
-    for p in &mut points {
-        p.thrust_n *= thrust_sign;
-        p.torque_nm = p.torque_nm.map(|t| t * torque_sign.unwrap_or(1.0));
-    }
+    let (thrust_sign, torque_sign) = orient(log, &mut points);
     Ok(LogAnalysis {
         name: log.name.clone(),
         sha256: log.sha256.clone(),
@@ -326,10 +268,47 @@ pub fn calibrate(
     let points: Vec<&SteadyPoint> = analyses.iter().flat_map(|a| &a.points).collect();
     let mut notes = Vec::new();
 
-    // κ1.
+    let thrust = fit_thrust(&analyses, &points)?;
+    let torque = fit_torque(&analyses, &points, &mut notes)?;
+    let pwm = fit_pwm(&analyses, &points)?;
+    let range = rotor_range(&points);
+    let time_constant = measure_time_constant(logs, &analyses, options, &mut notes);
+    log_notes(&analyses, inertia.as_ref(), options, &mut notes);
+
+    let profile = build_profile(
+        logs,
+        &thrust,
+        torque.as_ref(),
+        &pwm,
+        &range,
+        time_constant.as_ref(),
+        inertia.as_ref(),
+        user,
+        options,
+    );
+    Ok(Calibration {
+        options: options.clone(),
+        user: *user,
+        logs: analyses,
+        thrust,
+        torque,
+        pwm,
+        range,
+        time_constant,
+        inertia,
+        profile,
+        notes,
+    })
+}
+
+/// κ1: thrust = κ1 w² through all steady `points`.
+fn fit_thrust(
+    analyses: &[LogAnalysis],
+    points: &[&SteadyPoint],
+) -> Result<ProportionalFit, CalibrateError> {
     if points.len() < MIN_POINTS_PROPORTIONAL {
         return Err(too_few(
-            &analyses,
+            analyses,
             "thrust = κ1 w²",
             points.len(),
             MIN_POINTS_PROPORTIONAL,
@@ -337,31 +316,40 @@ pub fn calibrate(
     }
     let w2: Vec<f64> = points.iter().map(|p| p.rpm * p.rpm).collect();
     let thrust_y: Vec<f64> = points.iter().map(|p| p.thrust_n).collect();
-    let thrust = fit_proportional("thrust = κ1 w²", &w2, &thrust_y)?;
+    fit_proportional("thrust = κ1 w²", &w2, &thrust_y)
+}
 
-    // κ2.
+/// κ2: |torque| = κ2 w² through the `points` with torque; `None`, with a note, when no log
+/// has torque readings.
+fn fit_torque(
+    analyses: &[LogAnalysis],
+    points: &[&SteadyPoint],
+    notes: &mut Vec<String>,
+) -> Result<Option<ProportionalFit>, CalibrateError> {
     let torque_points: Vec<&&SteadyPoint> =
         points.iter().filter(|p| p.torque_nm.is_some()).collect();
-    let torque = if torque_points.is_empty() {
+    if torque_points.is_empty() {
         notes.push("No log has torque readings: κ2 was not measured.".to_owned());
-        None
+        Ok(None)
     } else if torque_points.len() < MIN_POINTS_PROPORTIONAL {
-        return Err(too_few(
-            &analyses,
+        Err(too_few(
+            analyses,
             "|torque| = κ2 w²",
             torque_points.len(),
             MIN_POINTS_PROPORTIONAL,
-        ));
+        ))
     } else {
         let x: Vec<f64> = torque_points.iter().map(|p| p.rpm * p.rpm).collect();
         let y: Vec<f64> = torque_points.iter().filter_map(|p| p.torque_nm).collect();
-        Some(fit_proportional("|torque| = κ2 w²", &x, &y)?)
-    };
+        Ok(Some(fit_proportional("|torque| = κ2 w²", &x, &y)?))
+    }
+}
 
-    // PWM law.
+/// The PWM law: Pw = a·w + b through all steady `points`.
+fn fit_pwm(analyses: &[LogAnalysis], points: &[&SteadyPoint]) -> Result<LineFit, CalibrateError> {
     if points.len() < MIN_POINTS_LINE {
         return Err(too_few(
-            &analyses,
+            analyses,
             "Pw = a·w + b",
             points.len(),
             MIN_POINTS_LINE,
@@ -369,29 +357,39 @@ pub fn calibrate(
     }
     let w: Vec<f64> = points.iter().map(|p| p.rpm).collect();
     let duty: Vec<f64> = points.iter().map(|p| p.duty_pct).collect();
-    let pwm = fit_line("Pw = a·w + b", &w, &duty)?;
+    fit_line("Pw = a·w + b", &w, &duty)
+}
 
-    // Range.
+/// The slowest and fastest of `points` (not empty).
+fn rotor_range(points: &[&SteadyPoint]) -> RotorRange {
     let (lo, hi) = points.iter().fold((points[0], points[0]), |(lo, hi), p| {
         (
             if p.rpm < lo.rpm { p } else { lo },
             if p.rpm > hi.rpm { p } else { hi },
         )
     });
-    let range = RotorRange {
+    RotorRange {
         rpm_min: lo.rpm,
         esc_at_min_us: lo.esc_us,
         rpm_max: hi.rpm,
         esc_at_max_us: hi.esc_us,
-    };
+    }
+}
 
-    // τ.
+/// τ from the step responses of the continuous logs, with the fit's note; `None`, with a note,
+/// when all logs are step logs.
+fn measure_time_constant(
+    logs: &[Log],
+    analyses: &[LogAnalysis],
+    options: &Options,
+    notes: &mut Vec<String>,
+) -> Option<TimeConstantFit> {
     let continuous: Vec<(usize, &LogAnalysis)> = analyses
         .iter()
         .enumerate()
         .filter(|(_, a)| a.selection.form == LogForm::Continuous)
         .collect();
-    let time_constant = if continuous.is_empty() {
+    if continuous.is_empty() {
         notes.push(
             "All logs are step logs: the motor time constant needs a continuous log and was \
              not measured."
@@ -419,9 +417,18 @@ pub fn calibrate(
         let fit = TimeConstantFit::new(steps, dt);
         notes.push(fit.note.clone());
         Some(fit)
-    };
+    }
+}
 
-    for a in &analyses {
+/// Notes on each log (negative thrust, electrical speed taken as mechanical) and on a
+/// pendulum table that lacks an axis.
+fn log_notes(
+    analyses: &[LogAnalysis],
+    inertia: Option<&InertiaEstimate>,
+    options: &Options,
+    notes: &mut Vec<String>,
+) {
+    for a in analyses {
         if a.thrust_sign < 0.0 {
             notes.push(format!(
                 "{}: thrust is logged negative; it was taken with the opposite sign.",
@@ -437,7 +444,7 @@ pub fn calibrate(
             ));
         }
     }
-    if let Some(est) = &inertia
+    if let Some(est) = inertia
         && est.diag_kg_m2().is_none()
     {
         notes.push(format!(
@@ -445,31 +452,6 @@ pub fn calibrate(
             est.source
         ));
     }
-
-    let profile = build_profile(
-        logs,
-        &thrust,
-        torque.as_ref(),
-        &pwm,
-        &range,
-        time_constant.as_ref(),
-        inertia.as_ref(),
-        user,
-        options,
-    );
-    Ok(Calibration {
-        options: options.clone(),
-        user: *user,
-        logs: analyses,
-        thrust,
-        torque,
-        pwm,
-        range,
-        time_constant,
-        inertia,
-        profile,
-        notes,
-    })
 }
 
 #[allow(clippy::too_many_arguments)]

@@ -125,6 +125,22 @@ impl Chart {
 
     /// The SVG element.
     pub(crate) fn render(&self, width: f64, height: f64) -> String {
+        let frame = self.frame(width, height);
+        let mut s = String::new();
+        let _ = write!(
+            s,
+            r#"<svg xmlns="http://www.w3.org/2000/svg" width="{width}" height="{height}" viewBox="0 0 {width} {height}" font-family="sans-serif" font-size="11">"#
+        );
+        self.axes(&mut s, &frame, height);
+        self.draw_marks(&mut s, &frame);
+        self.draw_legend(&mut s, &frame);
+        s.push_str("</svg>");
+        s
+    }
+
+    /// The plot area inside a `width` × `height` chart and the data ranges it shows: the
+    /// finite points of all marks, padded by 5 % each side.
+    fn frame(&self, width: f64, height: f64) -> Frame {
         let (left, right, top, bottom) = (78.0, 16.0, 30.0, 46.0);
         let pw = width - left - right;
         let ph = height - top - bottom;
@@ -159,14 +175,30 @@ impl Chart {
         if self.y_from_zero && y0 < 0.0 && fold(|p| p.1).0 >= 0.0 {
             y0 = 0.0;
         }
-        let sx = |x: f64| left + (x - x0) / (x1 - x0) * pw;
-        let sy = |y: f64| top + ph - (y - y0) / (y1 - y0) * ph;
+        Frame {
+            left,
+            top,
+            pw,
+            ph,
+            x0,
+            x1,
+            y0,
+            y1,
+        }
+    }
 
-        let mut s = String::new();
-        let _ = write!(
-            s,
-            r#"<svg xmlns="http://www.w3.org/2000/svg" width="{width}" height="{height}" viewBox="0 0 {width} {height}" font-family="sans-serif" font-size="11">"#
-        );
+    /// Title, frame, grid lines with tick labels, the dashed y = 0 line and the axis labels.
+    fn axes(&self, s: &mut String, f: &Frame, height: f64) {
+        let Frame {
+            left,
+            top,
+            pw,
+            ph,
+            x0,
+            x1,
+            y0,
+            y1,
+        } = *f;
         let _ = write!(
             s,
             r#"<text x="{}" y="18" font-size="13" font-weight="bold">{}</text>"#,
@@ -178,7 +210,7 @@ impl Chart {
             r##"<rect x="{left}" y="{top}" width="{pw}" height="{ph}" fill="none" stroke="#888"/>"##
         );
         for t in ticks(x0, x1) {
-            let x = sx(t);
+            let x = f.sx(t);
             let _ = write!(
                 s,
                 r##"<line x1="{x:.1}" y1="{top}" x2="{x:.1}" y2="{:.1}" stroke="#eee"/><text x="{x:.1}" y="{:.1}" text-anchor="middle">{}</text>"##,
@@ -188,7 +220,7 @@ impl Chart {
             );
         }
         for t in ticks(y0, y1) {
-            let y = sy(t);
+            let y = f.sy(t);
             let _ = write!(
                 s,
                 r##"<line x1="{left}" y1="{y:.1}" x2="{:.1}" y2="{y:.1}" stroke="#eee"/><text x="{:.1}" y="{:.1}" text-anchor="end">{}</text>"##,
@@ -199,7 +231,7 @@ impl Chart {
             );
         }
         if self.zero_line && y0 < 0.0 && y1 > 0.0 {
-            let y = sy(0.0);
+            let y = f.sy(0.0);
             let _ = write!(
                 s,
                 r##"<line x1="{left}" y1="{y:.1}" x2="{:.1}" y2="{y:.1}" stroke="#444" stroke-dasharray="4 3"/>"##,
@@ -219,6 +251,10 @@ impl Chart {
             top + ph / 2.0,
             esc(&self.y_label)
         );
+    }
+
+    /// The marks, in order; points with a non-finite coordinate are left out.
+    fn draw_marks(&self, s: &mut String, f: &Frame) {
         let inside = |x: f64, y: f64| x.is_finite() && y.is_finite();
         for m in &self.marks {
             match m {
@@ -226,7 +262,7 @@ impl Chart {
                     let pts: Vec<String> = xy
                         .iter()
                         .filter(|(x, y)| inside(*x, *y))
-                        .map(|(x, y)| format!("{:.1},{:.1}", sx(*x), sy(*y)))
+                        .map(|(x, y)| format!("{:.1},{:.1}", f.sx(*x), f.sy(*y)))
                         .collect();
                     let _ = write!(
                         s,
@@ -250,8 +286,8 @@ impl Chart {
                                 let _ = write!(
                                     s,
                                     r#"<circle cx="{:.1}" cy="{:.1}" r="{radius}" fill="{color}"><title>{}</title></circle>"#,
-                                    sx(*x),
-                                    sy(*y),
+                                    f.sx(*x),
+                                    f.sy(*y),
                                     esc(t)
                                 );
                             }
@@ -259,8 +295,8 @@ impl Chart {
                                 let _ = write!(
                                     s,
                                     r#"<circle cx="{:.1}" cy="{:.1}" r="{radius}" fill="{color}"/>"#,
-                                    sx(*x),
-                                    sy(*y)
+                                    f.sx(*x),
+                                    f.sy(*y)
                                 );
                             }
                         }
@@ -268,6 +304,13 @@ impl Chart {
                 }
             }
         }
+    }
+
+    /// A colour swatch and label for each mark with a label, in [`Chart::legend`]'s corner.
+    fn draw_legend(&self, s: &mut String, f: &Frame) {
+        let Frame {
+            left, top, pw, ph, ..
+        } = *f;
         let labels = self
             .marks
             .iter()
@@ -295,8 +338,32 @@ impl Chart {
             );
             ly += 14.0;
         }
-        s.push_str("</svg>");
-        s
+    }
+}
+
+/// The plot area of a chart (left and top edges, width and height, in pixels) and the data
+/// ranges it spans.
+#[derive(Clone, Copy)]
+struct Frame {
+    left: f64,
+    top: f64,
+    pw: f64,
+    ph: f64,
+    x0: f64,
+    x1: f64,
+    y0: f64,
+    y1: f64,
+}
+
+impl Frame {
+    /// Data x to pixels.
+    fn sx(&self, x: f64) -> f64 {
+        self.left + (x - self.x0) / (self.x1 - self.x0) * self.pw
+    }
+
+    /// Data y to pixels (y grows downwards).
+    fn sy(&self, y: f64) -> f64 {
+        self.top + self.ph - (y - self.y0) / (self.y1 - self.y0) * self.ph
     }
 }
 
