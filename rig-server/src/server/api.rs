@@ -244,8 +244,13 @@ pub async fn trial_mcap(
             "the archive of trial {id} is gone from disk"
         )));
     }
+    Ok(serve_archive(&path, &id, req).await)
+}
+
+/// Trial `id`'s archive at `path` as a download: streamed, Range requests answered.
+pub async fn serve_archive(path: &std::path::Path, id: &str, req: Request) -> Response {
     // ServeFile streams the file and answers range requests.
-    let served = tower_http::services::ServeFile::new(&path)
+    let served = tower_http::services::ServeFile::new(path)
         .oneshot(req)
         .await;
     // ServeFile reports I/O errors as responses; its error type is Infallible.
@@ -261,7 +266,7 @@ pub async fn trial_mcap(
             h.insert(header::CONTENT_DISPOSITION, v);
         }
     }
-    Ok(resp.into_response())
+    resp.into_response()
 }
 
 /// `POST /api/trials/{id}/stop`: a running trial is told to stop (202); a queued one is

@@ -17,7 +17,6 @@ use axum::response::{IntoResponse, Response};
 use rig_catalog::batch::BatchError;
 use rig_fleet::FleetError;
 use serde::Serialize;
-use tower::ServiceExt;
 
 use super::AppState;
 use super::error::{ApiError, ErrorBody};
@@ -293,6 +292,7 @@ pub async fn trial_mcap(
     req: Request,
 ) -> Result<Response, ApiError> {
     let id = super::api::trial_id(p)?;
+    let trial = id.clone();
     let dir = tempfile::Builder::new()
         .prefix(".fleet-archive-")
         .tempdir_in(&state.shared.data_dir)
@@ -304,36 +304,18 @@ pub async fn trial_mcap(
             .run(|c| {
                 c.query_opt(
                     "SELECT mcap FROM fleet_attempts WHERE trial_id = $1",
-                    &[&id],
+                    &[&trial],
                 )
             })?
             .and_then(|r| r.get(0));
         let location =
-            location.ok_or_else(|| FleetError::Missing(format!("archive for trial {id}")))?;
+            location.ok_or_else(|| FleetError::Missing(format!("archive for trial {trial}")))?;
         rig_fleet::archive::fetch(&location, &to).map(drop)
     })
     .await?;
     // ServeFile opens the file before it answers; the body reads the open file, so the
     // directory may go once the answer is made.
-    let served = tower_http::services::ServeFile::new(&file)
-        .oneshot(req)
-        .await;
-    let mut resp = served.unwrap_or_else(|never| match never {});
+    let resp = super::api::serve_archive(&file, &id, req).await;
     drop(dir);
-    if resp.status().is_success() {
-        let h = resp.headers_mut();
-        h.insert(
-            header::CONTENT_TYPE,
-            HeaderValue::from_static("application/octet-stream"),
-        );
-        if let Ok(v) = HeaderValue::from_str(&format!(
-            "attachment; filename=\"{}\"",
-            file.file_name()
-                .map(|n| n.to_string_lossy())
-                .unwrap_or_default()
-        )) {
-            h.insert(header::CONTENT_DISPOSITION, v);
-        }
-    }
-    Ok(resp.into_response())
+    Ok(resp)
 }
