@@ -268,7 +268,7 @@ fn test() -> Result {
             "hilrig-board-sdk",
         ])
         .env("CARGO_TARGET_DIR", &verify_dir))?;
-    let mut tests = workspace_cargo(&root)?;
+    let mut tests = Command::new(cargo());
     // A Betaflight SITL binary built here earlier (`cargo xtask betaflight`) flies the
     // Betaflight tests; without one they say they were skipped.
     let sitl = betaflight_elf();
@@ -288,7 +288,7 @@ fn test() -> Result {
     // The soak judges real-time deadlines: it runs alone, once everything else is done. It is
     // selected from the whole workspace, not with `-p rig-server`: a single package resolves its
     // dependencies' features differently, and cargo would build them all a second time.
-    run(workspace_cargo(&root)?.args([
+    run(Command::new(cargo()).current_dir(&root).args([
         "test",
         "--workspace",
         "--locked",
@@ -304,41 +304,6 @@ fn test() -> Result {
 
 /// `cargo fmt --check` and clippy with warnings denied: the workspace, both firmware images,
 /// and the crates whose target-only code is linted for the target.
-/// `cargo` for the workspace's own builds, linted as `cargo clippy --workspace --all-targets --
-/// -D warnings` lints them: clippy's driver compiles the workspace's crates (with code, so the
-/// tests run what it built; dependencies are compiled by rustc as always) and every warning is
-/// an error. `cargo clippy` hands the driver its arguments the same way (`CLIPPY_ARGS`). Every
-/// workspace build of `cargo xtask test` goes through this, so none compiles a crate twice.
-fn workspace_cargo(root: &Path) -> Result<Command> {
-    // The rustc beside this cargo: the toolchain that builds the tests.
-    let rustc = Path::new(&cargo()).with_file_name("rustc");
-    let rustc = if rustc.is_file() {
-        rustc
-    } else {
-        PathBuf::from("rustc")
-    };
-    let out = Command::new(&rustc)
-        .args(["--print", "sysroot"])
-        .output()
-        .map_err(|e| format!("running rustc --print sysroot: {e}"))?;
-    let sysroot = String::from_utf8_lossy(&out.stdout).trim().to_string();
-    let driver = Path::new(&sysroot).join("bin/clippy-driver");
-    if !driver.is_file() {
-        return Err(format!(
-            "no clippy-driver at {} (`rustup component add clippy`)",
-            driver.display()
-        ));
-    }
-    let mut cmd = Command::new(cargo());
-    cmd.current_dir(root)
-        .env("RUSTC_WORKSPACE_WRAPPER", driver)
-        .env(
-            "CLIPPY_ARGS",
-            "-D__CLIPPY_HACKERY__warnings__CLIPPY_HACKERY__",
-        );
-    Ok(cmd)
-}
-
 fn lint(root: &Path) -> Result {
     run(Command::new(cargo())
         .current_dir(root)
@@ -351,15 +316,14 @@ fn lint(root: &Path) -> Result {
             .current_dir(root.join(dir))
             .args(["fmt", "--check"]))?;
     }
-    // The workspace is linted by the build the tests run: every target, tests and benches
-    // included, compiled once (`cargo clippy` would check every dependency a second time, which
-    // on two cores costs as long as the test build itself).
-    run(workspace_cargo(root)?.args([
-        "test",
+    run(Command::new(cargo()).current_dir(root).args([
+        "clippy",
         "--workspace",
         "--all-targets",
         "--locked",
-        "--no-run",
+        "--",
+        "-D",
+        "warnings",
     ]))?;
     run(Command::new(cargo())
         .current_dir(root.join("firmware/stm32"))
