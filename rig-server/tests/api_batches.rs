@@ -159,6 +159,13 @@ async fn a_bad_plan_is_a_422_naming_each_field() {
     let (s, v) = post_plan(&app, &plan).await;
     assert_eq!(s, StatusCode::UNPROCESSABLE_ENTITY, "{v}");
     assert_eq!(fields(&v), ["boadr"], "{v}");
+    // A class of fleet workers is the fleet's to fly: this rig names the field and queues none.
+    let mut plan = small_plan();
+    plan["worker_class"] = json!("bench");
+    let (s, v) = post_plan(&app, &plan).await;
+    assert_eq!(s, StatusCode::UNPROCESSABLE_ENTITY, "{v}");
+    assert_eq!(fields(&v), ["worker_class"], "{v}");
+    assert!(v.to_string().contains("--on-fleet"), "{v}");
 
     let (_, list) = get(&app, "/api/batches").await;
     assert_eq!(list["batches"], json!([]), "nothing was created");
