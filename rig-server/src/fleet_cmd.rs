@@ -109,8 +109,12 @@ fn worker_options(a: &WorkerArgs) -> anyhow::Result<WorkerOptions> {
     if let Some(elf) = &a.qemu_elf {
         board_opts.qemu_elf = elf.clone();
     }
+    let name = a.name.clone().unwrap_or_else(host_name);
+    if let Some(e) = rig_fleet::worker::name_error(&name) {
+        anyhow::bail!("--name: {e}");
+    }
     Ok(WorkerOptions {
-        name: a.name.clone().unwrap_or_else(host_name),
+        name,
         board,
         tags: a.tags.iter().filter(|t| !t.is_empty()).cloned().collect(),
         slots: usize::from(a.slots),
@@ -247,6 +251,9 @@ pub fn open_batch_catalog(
 /// latch (`Some(latched)`) or show it, then each live worker's acknowledgement. A press waits
 /// up to 2 s for every worker; exit status 4 names those that did not acknowledge.
 pub fn estop(url: &str, worker: Option<&str>, action: Option<bool>) -> anyhow::Result<ExitCode> {
+    if let Some(e) = worker.and_then(rig_fleet::worker::name_error) {
+        anyhow::bail!("--worker: {e}");
+    }
     let mut db = Db::open(url)?;
     if let Some(latched) = action {
         let note = if latched {

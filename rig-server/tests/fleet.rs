@@ -1028,6 +1028,90 @@ async fn the_dashboard_shows_the_fleet_and_stops_every_worker() {
     assert!(v["error"].as_str().unwrap().contains("--catalog"), "{v}");
 }
 
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn hostile_ids_and_names_on_the_fleet_routes_get_a_4xx_and_change_nothing() {
+    use axum::http::StatusCode;
+    use rig_server::server::{AppState, ServerConfig, app};
+    let pg = Cluster::start().expect("throwaway PostgreSQL");
+    let url = pg.url();
+    let dir = tempfile::tempdir().unwrap();
+    let mut config = ServerConfig::new(dir.path().join("server"));
+    config.fleet_catalog = Some(url.clone());
+    let server = app(AppState::start(config).unwrap());
+    let send = |method: &'static str, uri: String| {
+        let server = server.clone();
+        async move {
+            let req = axum::http::Request::builder()
+                .method(method)
+                .uri(&uri)
+                .body(axum::body::Body::empty())
+                .unwrap();
+            let (s, _, b) = common::send(&server, req).await;
+            (uri, s, String::from_utf8_lossy(&b).into_owned())
+        }
+    };
+    let long = "a".repeat(300);
+    let ids = [
+        "..",
+        "..%2F..%2Fetc%2Fpasswd",
+        "%2e%2e%2f%2e%2e%2fpasswd",
+        "A",
+        "t%27%3B%20DROP%20TABLE%20fleet_attempts%3B%20--",
+        "%00",
+        long.as_str(),
+    ];
+    for id in ids {
+        for route in ["/api/fleet/trials/ID/mcap", "/api/fleet/batches/ID/report"] {
+            let (uri, s, body) = send("GET", route.replace("ID", id)).await;
+            assert!(
+                s == StatusCode::BAD_REQUEST || s == StatusCode::NOT_FOUND,
+                "{uri}: {s} {body}"
+            );
+        }
+    }
+    let long_name = "w".repeat(200);
+    let names = [
+        "%2A",
+        "a%27%3B%20DROP%20TABLE%20fleet_workers%3B%20--",
+        "%00",
+        long_name.as_str(),
+    ];
+    for name in names {
+        for tail in ["estop", "estop/release"] {
+            let (uri, s, body) = send("POST", format!("/api/fleet/workers/{name}/{tail}")).await;
+            assert!(
+                s == StatusCode::BAD_REQUEST || s == StatusCode::NOT_FOUND,
+                "{uri}: {s} {body}"
+            );
+        }
+    }
+    // Nothing was latched, every table is there, and no file was left in the data directory.
+    tokio::task::spawn_blocking(move || {
+        let mut db = Db::open(&url).unwrap();
+        let latched: i64 = db
+            .run(|c| c.query_one("SELECT COUNT(*) FROM fleet_estop WHERE latched", &[]))
+            .unwrap()
+            .get(0);
+        assert_eq!(latched, 0);
+        for table in ["fleet_attempts", "fleet_workers", "fleet_batches"] {
+            db.run(|c| c.query_one(&format!("SELECT COUNT(*) FROM {table}"), &[]))
+                .unwrap();
+        }
+    })
+    .await
+    .unwrap();
+    let left: Vec<_> = std::fs::read_dir(dir.path().join("server"))
+        .unwrap()
+        .flatten()
+        .filter(|e| {
+            e.file_name()
+                .to_string_lossy()
+                .starts_with(".fleet-archive-")
+        })
+        .collect();
+    assert!(left.is_empty(), "{left:?}");
+}
+
 /// The page as Chromium renders it (headless, after 5 s of virtual time: the page's own
 /// requests have answered), as HTML.
 fn rendered(url: &str) -> String {

@@ -46,6 +46,29 @@ pub struct WorkerOptions {
     pub archive_retry: Duration,
 }
 
+/// Longest worker name.
+pub const MAX_NAME_LEN: usize = 128;
+
+/// Why `name` cannot be a worker's name, if it cannot: 1–128 characters, none of them a control
+/// character or white space, and not `*` (the fleet's e-stop for every worker is kept under it).
+pub fn name_error(name: &str) -> Option<String> {
+    if name.is_empty() || name.chars().count() > MAX_NAME_LEN {
+        return Some(format!("a worker's name is 1–{MAX_NAME_LEN} characters"));
+    }
+    if name.contains('*') {
+        return Some(format!(
+            "{name:?}: a worker's name has no '*' (it stands for every worker)"
+        ));
+    }
+    if name.chars().any(|c| c.is_control() || c.is_whitespace()) {
+        return Some(format!(
+            "{:?}: a worker's name has no control characters or spaces",
+            name.escape_debug().to_string()
+        ));
+    }
+    None
+}
+
 /// Default of [`WorkerOptions::archive_retry`].
 pub const ARCHIVE_RETRY: Duration = Duration::from_secs(60);
 
@@ -531,6 +554,16 @@ mod tests {
                 ..TrialConfig::default()
             },
             class: class.into(),
+        }
+    }
+
+    #[test]
+    fn a_workers_name_is_printable_bounded_and_not_every_worker() {
+        for ok in ["bench-2", "compute-1.lab", "hilrig-worker-0"] {
+            assert_eq!(name_error(ok), None, "{ok}");
+        }
+        for bad in ["", "*", "bench*", "a b", "nul\0", "tab\t", &"w".repeat(129)] {
+            assert!(name_error(bad).is_some(), "{bad:?}");
         }
     }
 

@@ -202,11 +202,14 @@ async fn set(
 
 /// A worker's name from the path: what `--name` allows on the command line, within reason.
 fn worker_name(p: Result<Path<String>, PathRejection>) -> Result<String, ApiError> {
-    match p {
-        Ok(Path(name)) if !name.is_empty() && name.len() <= 128 && !name.contains('*') => Ok(name),
-        _ => Err(ApiError::bad_request(
-            "the worker name in the path must be 1–128 characters, without '*'",
-        )),
+    let Ok(Path(name)) = p else {
+        return Err(ApiError::bad_request(
+            "the worker name in the path is not readable",
+        ));
+    };
+    match rig_fleet::worker::name_error(&name) {
+        None => Ok(name),
+        Some(e) => Err(ApiError::bad_request(e)),
     }
 }
 

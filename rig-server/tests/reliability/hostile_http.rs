@@ -255,9 +255,9 @@ fn route_methods(r: &Route) -> BTreeSet<String> {
     r.methods.iter().map(|(m, _)| m.to_string()).collect()
 }
 
-/// `path` with its `{id}` filled in.
+/// `path` with its `{id}` filled in (and a fleet worker's `{name}`, with a name no fleet has).
 fn fill(path: &str, id: &str) -> String {
-    path.replace("{id}", id)
+    path.replace("{id}", id).replace("{name}", "w-unknown")
 }
 
 /// The id of a well-formed unknown trial or batch for `path`.
