@@ -363,6 +363,25 @@ impl Plan {
     /// board), a scenario entry its scenario; seeds and the board belong to the plan.
     fn check_entries(&self, errs: &mut Vec<FieldError>) {
         owned(errs, &self.base, "base");
+        // Names reach the report, the dashboard and either catalog (PostgreSQL stores no NUL).
+        let names = std::iter::once(("name".to_string(), Some(&self.name)))
+            .chain(
+                self.controllers
+                    .iter()
+                    .enumerate()
+                    .map(|(i, c)| (format!("controllers[{i}].name"), c.name.as_ref())),
+            )
+            .chain(
+                self.scenarios
+                    .iter()
+                    .enumerate()
+                    .map(|(i, s)| (format!("scenarios[{i}].name"), s.name.as_ref())),
+            );
+        for (field, name) in names {
+            if name.is_some_and(|n| n.chars().any(char::is_control)) {
+                bad(errs, field, "must not hold control characters".into());
+            }
+        }
         for (i, c) in self.controllers.iter().enumerate() {
             let path = format!("controllers[{i}]");
             owned(errs, &c.config, &path);

@@ -204,3 +204,17 @@ fn a_worker_class_is_a_tag_or_the_plan_names_the_field() {
     let json = serde_json::to_string(&plan()).unwrap();
     assert!(!json.contains("worker_class"), "{json}");
 }
+
+#[test]
+fn names_with_control_characters_are_refused_by_field() {
+    let mut p = plan();
+    p.name = "night\0run".into();
+    p.controllers[0].name = Some("clf\n".into());
+    let e = p.expand().unwrap_err();
+    let fields: Vec<&str> = e.0.iter().map(|f| f.field.as_str()).collect();
+    assert!(fields.contains(&"name"), "{fields:?}");
+    assert!(fields.contains(&"controllers[0].name"), "{fields:?}");
+    let mut p = plan();
+    p.name = "night run — ünïcode".into();
+    assert!(p.expand().is_ok());
+}
