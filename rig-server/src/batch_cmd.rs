@@ -8,8 +8,12 @@ use std::sync::Arc;
 use anyhow::Context;
 use clap::Args;
 
-use rig_catalog::batch::{BatchResult, BatchStore, Plan, RunOptions, Seeds, batch_dir};
+use rig_catalog::batch::{
+    BatchCatalog, BatchResult, BatchStore, Plan, RunOptions, Seeds, batch_dir,
+};
+use rig_catalog::catalog::CATALOG_FILE;
 use rig_core::engine::TrialControl;
+use rig_fleet::Db;
 use rig_host::boards::BoardOptions;
 
 use crate::{fleet_cmd, read_vehicle, stop_on_ctrl_c};
@@ -228,7 +232,7 @@ pub fn report(args: ReportArgs) -> anyhow::Result<ExitCode> {
         .data_dir
         .clone()
         .unwrap_or_else(rig_server::server::default_data_dir);
-    let mut catalog = fleet_cmd::open_batch_catalog(args.catalog.as_deref(), &data_dir)?;
+    let mut catalog = open_batch_catalog(args.catalog.as_deref(), &data_dir)?;
     let report = rig_catalog::batch::write_report(
         catalog.as_mut(),
         &args.batch_id,
@@ -247,4 +251,37 @@ pub fn report(args: ReportArgs) -> anyhow::Result<ExitCode> {
     }
     eprintln!("report: {}", args.out.join("report.html").display());
     Ok(ExitCode::SUCCESS)
+}
+
+/// The catalog `rig-server report` reads: a fleet's (`postgres://…`, `postgresql://…`), or a
+/// rig's data directory (its `catalog.sqlite`, or the file itself).
+pub fn open_batch_catalog(
+    catalog: Option<&str>,
+    data_dir: &std::path::Path,
+) -> anyhow::Result<Box<dyn BatchCatalog>> {
+    let local = |dir: &std::path::Path| -> anyhow::Result<Box<dyn BatchCatalog>> {
+        let dir = if dir.file_name() == Some(std::ffi::OsStr::new(CATALOG_FILE)) {
+            dir.parent().unwrap_or(std::path::Path::new("."))
+        } else {
+            dir
+        };
+        if !dir.join(CATALOG_FILE).is_file() {
+            anyhow::bail!(
+                "--catalog: {} holds no {CATALOG_FILE}; name a rig's data directory or a fleet's \
+                 postgres://USER@HOST:PORT/DATABASE",
+                dir.display()
+            );
+        }
+        Ok(Box::new(BatchStore::open(dir)?))
+    };
+    match catalog {
+        Some(url) if url.starts_with("postgres://") || url.starts_with("postgresql://") => {
+            fleet_cmd::warn_on_password(url);
+            Ok(Box::new(Db::open(url)?))
+        }
+        Some(path) => local(std::path::Path::new(
+            path.strip_prefix("sqlite://").unwrap_or(path),
+        )),
+        None => Ok(Box::new(BatchStore::open(data_dir)?)),
+    }
 }

@@ -1,5 +1,4 @@
-//! The fleet's commands: `worker`, the fleet form of `batch` (`--catalog postgres://…`), and
-//! the catalog `report` reads (either backend). docs/fleet.md tells how a lab runs them.
+//! The fleet's commands: `worker`, and the fleet form of `batch` (`--catalog postgres://…`). docs/fleet.md tells how a lab runs them.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -9,8 +8,7 @@ use std::time::Duration;
 
 use clap::Args;
 
-use rig_catalog::batch::{BatchCatalog, BatchResult, BatchStore, Plan};
-use rig_catalog::catalog::CATALOG_FILE;
+use rig_catalog::batch::{BatchResult, Plan};
 use rig_core::config::BoardSpec;
 use rig_core::engine::TrialControl;
 use rig_fleet::worker::WorkerOptions;
@@ -60,19 +58,13 @@ pub struct WorkerArgs {
 }
 
 /// Warn when a password came on the command line, where every user of the host can read it.
-fn warn_on_password(url: &str) {
+pub fn warn_on_password(url: &str) {
     if rig_fleet::redact(url) != url && std::env::var_os("HILRIG_CATALOG").is_none() {
         tracing::warn!(
             "the catalog URL carries a password, which any user of this host can read in the \
              process list; give it in PGPASSWORD or HILRIG_CATALOG_PASSWORD_FILE instead"
         );
     }
-}
-
-fn host_name() -> String {
-    std::fs::read_to_string("/proc/sys/kernel/hostname")
-        .map(|h| h.trim().to_string())
-        .unwrap_or_else(|_| "worker".into())
 }
 
 fn worker_options(a: &WorkerArgs) -> anyhow::Result<WorkerOptions> {
@@ -109,7 +101,11 @@ fn worker_options(a: &WorkerArgs) -> anyhow::Result<WorkerOptions> {
     if let Some(elf) = &a.qemu_elf {
         board_opts.qemu_elf = elf.clone();
     }
-    let name = a.name.clone().unwrap_or_else(host_name);
+    let name = a
+        .name
+        .clone()
+        .or_else(rig_fleet::worker::host_name)
+        .unwrap_or_else(|| "worker".into());
     if let Some(e) = rig_fleet::worker::name_error(&name) {
         anyhow::bail!("--name: {e}");
     }
@@ -212,39 +208,6 @@ fn follow_and_report(
     let catalog = PathBuf::from(db.url());
     rig_catalog::batch::write_report(db, batch_id, &report_dir, false)?;
     crate::batch_cmd::batch_done(BatchResult::new(&status, Vec::new(), report_dir, catalog))
-}
-
-/// The catalog `rig-server report` reads: a fleet's (`postgres://…`, `postgresql://…`), or a
-/// rig's data directory (its `catalog.sqlite`, or the file itself).
-pub fn open_batch_catalog(
-    catalog: Option<&str>,
-    data_dir: &std::path::Path,
-) -> anyhow::Result<Box<dyn BatchCatalog>> {
-    let local = |dir: &std::path::Path| -> anyhow::Result<Box<dyn BatchCatalog>> {
-        let dir = if dir.file_name() == Some(std::ffi::OsStr::new(CATALOG_FILE)) {
-            dir.parent().unwrap_or(std::path::Path::new("."))
-        } else {
-            dir
-        };
-        if !dir.join(CATALOG_FILE).is_file() {
-            anyhow::bail!(
-                "--catalog: {} holds no {CATALOG_FILE}; name a rig's data directory or a fleet's \
-                 postgres://USER@HOST:PORT/DATABASE",
-                dir.display()
-            );
-        }
-        Ok(Box::new(BatchStore::open(dir)?))
-    };
-    match catalog {
-        Some(url) if url.starts_with("postgres://") || url.starts_with("postgresql://") => {
-            warn_on_password(url);
-            Ok(Box::new(Db::open(url)?))
-        }
-        Some(path) => local(std::path::Path::new(
-            path.strip_prefix("sqlite://").unwrap_or(path),
-        )),
-        None => Ok(Box::new(BatchStore::open(data_dir)?)),
-    }
 }
 
 /// `rig-server estop press|release|status --catalog URL [--worker NAME]`: change the fleet's

@@ -24,18 +24,6 @@ impl BatchCatalog for Db {
         format!("fleet catalog {}", self.url())
     }
 
-    fn batch_ids(&mut self) -> Result<Vec<String>, BatchError> {
-        let rows = self
-            .run(|c| {
-                c.query(
-                    "SELECT batch_id FROM fleet_batches ORDER BY created_ms DESC, batch_id DESC",
-                    &[],
-                )
-            })
-            .map_err(batch_error)?;
-        Ok(rows.iter().map(|r| r.get(0)).collect())
-    }
-
     fn plan(&mut self, batch_id: &str) -> Result<Plan, BatchError> {
         queue::plan(self, batch_id).map_err(batch_error)
     }

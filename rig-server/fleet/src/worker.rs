@@ -62,11 +62,17 @@ pub fn name_error(name: &str) -> Option<String> {
     }
     if name.chars().any(|c| c.is_control() || c.is_whitespace()) {
         return Some(format!(
-            "{:?}: a worker's name has no control characters or spaces",
-            name.escape_debug().to_string()
+            "{name:?}: a worker's name has no control characters or spaces"
         ));
     }
     None
+}
+
+/// This host's name, as the kernel has it.
+pub fn host_name() -> Option<String> {
+    std::fs::read_to_string("/proc/sys/kernel/hostname")
+        .ok()
+        .map(|h| h.trim().to_string())
 }
 
 /// Default of [`WorkerOptions::archive_retry`].
@@ -92,9 +98,7 @@ pub fn register(db: &mut Db, o: &WorkerOptions) -> Result<Vec<String>, FleetErro
             &[&o.name, &secs],
         )
     })?;
-    let host = std::fs::read_to_string("/proc/sys/kernel/hostname")
-        .map(|h| h.trim().to_string())
-        .unwrap_or_else(|_| "unknown".into());
+    let host = host_name().unwrap_or_else(|| "unknown".into());
     if let Some(r) = live {
         let (at, pid): (String, i32) = (r.get(0), r.get(1));
         // The same name on this host, its process gone (killed, then started again by its
@@ -261,18 +265,25 @@ fn latch_error(o: &WorkerOptions, e: rig_catalog::catalog::CatalogError) -> Flee
 
 /// Renew the worker's leases every third of a lease until `done`.
 fn heartbeat(url: &str, o: &WorkerOptions, done: &AtomicBool) {
-    let every = o.lease / 3;
+    every(url, o.lease / 3, done, |db| {
+        if let Err(e) = queue::renew(db, &o.name, o.lease) {
+            tracing::warn!("worker {}: heartbeat: {e}", o.name);
+        }
+    });
+}
+
+/// Run `f` on a connection of its own every `period` until `done`, connecting again after a
+/// failure (a pass without a connection is skipped).
+fn every(url: &str, period: Duration, done: &AtomicBool, mut f: impl FnMut(&mut Db)) {
     let mut db: Option<Db> = None;
     while !done.load(Ordering::SeqCst) {
         if db.is_none() {
             db = Db::connect(url).ok();
         }
-        if let Some(d) = db.as_mut()
-            && let Err(e) = queue::renew(d, &o.name, o.lease)
-        {
-            tracing::warn!("worker {}: heartbeat: {e}", o.name);
+        if let Some(d) = db.as_mut() {
+            f(d);
         }
-        let until = Instant::now() + every;
+        let until = Instant::now() + period;
         while !done.load(Ordering::SeqCst) && Instant::now() < until {
             std::thread::sleep(Duration::from_millis(50));
         }
@@ -294,21 +305,11 @@ fn retry_uploads(
     if matches!(archive, ArchiveStore::Local) {
         return;
     }
-    let mut db: Option<Db> = None;
-    while !done.load(Ordering::SeqCst) {
-        if db.is_none() {
-            db = Db::connect(url).ok();
-        }
-        if let Some(d) = db.as_mut()
-            && let Err(e) = upload_left_behind(d, o, archive, mcap_dir)
-        {
+    every(url, o.archive_retry, done, |db| {
+        if let Err(e) = upload_left_behind(db, o, archive, mcap_dir) {
             tracing::warn!("worker {}: trying failed uploads again: {e}", o.name);
         }
-        let until = Instant::now() + o.archive_retry;
-        while !done.load(Ordering::SeqCst) && Instant::now() < until {
-            std::thread::sleep(Duration::from_millis(50));
-        }
-    }
+    });
 }
 
 /// One pass of [`retry_uploads`]; the number of archives it stored.
@@ -446,7 +447,8 @@ impl Slot<'_> {
 
     fn fly_and_record(&self, db: &mut Db, claim: &Claim) -> Result<(), FleetError> {
         let started = Instant::now();
-        let flown = self.fly(claim);
+        let config = config_for(claim, &self.o.board);
+        let flown = self.fly(claim, &config);
         let status = match &flown {
             Ok(o) => rig_catalog::catalog::CatalogStatus::from(o.report.status).name(),
             Err(_) => "aborted",
@@ -474,10 +476,7 @@ impl Slot<'_> {
                 claim.batch_id,
                 claim.slot,
                 claim.attempt,
-                config_for(claim, &self.o.board)
-                    .board
-                    .as_deref()
-                    .unwrap_or("in-process"),
+                config.board.as_deref().unwrap_or("in-process"),
                 started.elapsed().as_secs_f64()
             ),
             Ok(false) => eprintln!(
@@ -515,9 +514,10 @@ impl Slot<'_> {
         }
     }
 
-    /// Fly the claimed attempt as a single rig's batch flies a trial.
-    fn fly(&self, claim: &Claim) -> Result<TrialOutcome, Abort> {
-        let spec = config_for(claim, &self.o.board).check().map_err(|e| {
+    /// Fly the claimed attempt, with `config` ([`config_for`] it), as a single rig's batch flies a
+    /// trial.
+    fn fly(&self, claim: &Claim, config: &TrialConfig) -> Result<TrialOutcome, Abort> {
+        let spec = config.check().map_err(|e| {
             Abort::new(
                 AbortCode::Config,
                 format!("configuration no longer valid: {e}"),

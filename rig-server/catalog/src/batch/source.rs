@@ -1,5 +1,5 @@
 //! One way to read a batch back, whichever catalog holds it: the rig's own SQLite file
-//! ([`BatchStore`]) or a fleet's PostgreSQL (`rig_fleet::FleetCatalog`). The report, the
+//! ([`BatchStore`]) or a fleet's PostgreSQL (a connection to it, `rig_fleet::Db`). The report, the
 //! `rig-server report` command and the dashboard's report read a batch only through
 //! [`BatchCatalog`], so a batch reads the same from either, and a report built from one equals
 //! the report built from the other for the same trials.
@@ -15,8 +15,6 @@ use super::{BatchError, Plan, relative_path, write_files};
 pub trait BatchCatalog {
     /// The catalog, for messages: its file, or its URL with any password hidden.
     fn describe(&self) -> String;
-    /// Every batch's id, newest first.
-    fn batch_ids(&mut self) -> Result<Vec<String>, BatchError>;
     /// The plan a batch was created with ([`BatchError::NotFound`] if there is no such batch).
     fn plan(&mut self, batch_id: &str) -> Result<Plan, BatchError>;
     /// How far the batch is.
@@ -39,10 +37,6 @@ pub trait BatchCatalog {
 impl BatchCatalog for BatchStore {
     fn describe(&self) -> String {
         format!("trial catalog {}", self.catalog().path().display())
-    }
-
-    fn batch_ids(&mut self) -> Result<Vec<String>, BatchError> {
-        BatchStore::batch_ids(self)
     }
 
     fn plan(&mut self, batch_id: &str) -> Result<Plan, BatchError> {
