@@ -517,9 +517,18 @@ fn betaflight_elf() -> PathBuf {
     root().join("target/betaflight/betaflight_SITL.elf")
 }
 
+/// The rate of SITL's virtual gyro, and so of its PID loop, that `cargo xtask betaflight` builds:
+/// SITL answers each flight-dynamics packet at its next PID run, and at its default 1 kHz, one
+/// run per 1 kHz frame, the answer lands at the phase of two free-running clocks: 52–99 % of
+/// periods answered from one trial to the next. At 4 kHz it answers within 250 µs, whatever
+/// the phase (99.9 %, docs/betaflight.md). Real boards sample their gyro at 4–8 kHz.
+const BETAFLIGHT_GYRO_HZ: u32 = 4000;
+
 /// Build Betaflight's SITL target from a source tree the user supplies (Betaflight is GPL and
-/// not part of this repository), with the host's gcc: `make TARGET=SITL`. The submodule stamp
-/// variable is cleared, so make does not try to update submodules SITL does not use.
+/// not part of this repository), with the host's gcc: `make TARGET=SITL`, its source unchanged,
+/// its virtual gyro at [`BETAFLIGHT_GYRO_HZ`] through the define its header leaves open. The
+/// submodule stamp variable is cleared, so make does not try to update submodules SITL does not
+/// use.
 fn betaflight(src: &Path) -> Result<PathBuf> {
     if !src.join("Makefile").is_file() || !src.join("src/main").is_dir() {
         return Err(format!(
@@ -537,6 +546,7 @@ fn betaflight(src: &Path) -> Result<PathBuf> {
     run(Command::new("make").current_dir(src).args([
         "TARGET=SITL",
         "AUTOHYDRATE_STAMPS=",
+        &format!("EXTRA_FLAGS=-DVIRTUAL_GYRO_SAMPLE_RATE_HZ={BETAFLIGHT_GYRO_HZ}"),
         &format!("-j{jobs}"),
     ]))?;
     let built = src.join("obj/main/betaflight_SITL.elf");

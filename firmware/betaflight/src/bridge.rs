@@ -59,6 +59,24 @@ const FDM_TIME_STEP_S: f64 = 0.025;
 /// How long after a sample the bridge waits for SITL's motor packet, in periods (the rig waits
 /// until 0.9 of the period from its start).
 const REPLY_BUDGET: f64 = 0.75;
+/// A warning when Betaflight's PID loop runs no faster than the rig's frames come (its period,
+/// as `MSP_STATUS` gives it, at least 0.8 of the rig's): SITL answers a flight-dynamics packet at
+/// its next PID run, so at one run per frame the answer comes at whatever phase the two clocks
+/// happen to have. Measured here with SITL's default 1 kHz virtual gyro and 1 kHz frames: 52–99 %
+/// of periods answered from one trial to the next; with its gyro at 4 kHz (`cargo xtask
+/// betaflight` builds it so) 99.9 %.
+fn slow_pid_warning(pid_period_us: u16, frame_period_s: f64) -> Option<String> {
+    let frame_us = frame_period_s * 1e6;
+    (pid_period_us > 0 && f64::from(pid_period_us) >= 0.8 * frame_us).then(|| {
+        format!(
+            "Betaflight's PID loop runs every {pid_period_us} µs, no faster than the rig's \
+             frames ({frame_us:.0} µs): its answers come at the phase of two free clocks and \
+             many miss their period. Build SITL with its gyro at 4 kHz: `cargo xtask \
+             betaflight --src DIR` does (-DVIRTUAL_GYRO_SAMPLE_RATE_HZ=4000)"
+        )
+    })
+}
+
 /// The bridge's state.
 struct Bridge {
     sitl: Option<Sitl>,
@@ -288,6 +306,13 @@ impl Bridge {
                     "betaflight: armed; throttle {} µs (hover)",
                     self.channels[channel::THROTTLE]
                 );
+                let pid_us = self.status.map_or(0, |s| s.pid_period_us);
+                if let Some(w) = slow_pid_warning(pid_us, self.dt) {
+                    // The whole line in the trial's log; the short form on the wire.
+                    eprintln!("betaflight: {w}");
+                    let short = format!("PID every {pid_us} us: no faster than frames");
+                    self.send(&BoardFrame::Log(Log::new(LogLevel::Warn, &short)))?;
+                }
                 return Ok(true);
             }
             std::thread::sleep(Duration::from_micros(500));
@@ -539,6 +564,21 @@ impl Bridge {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_pid_loop_no_faster_than_the_frames_is_named_and_a_faster_one_is_not() {
+        let w = slow_pid_warning(1000, 1e-3).expect("a 1 kHz PID at 1 kHz frames");
+        assert!(
+            w.contains("every 1000 µs") && w.contains("VIRTUAL_GYRO_SAMPLE_RATE_HZ"),
+            "{w}"
+        );
+        assert!(slow_pid_warning(850, 1e-3).is_some());
+        assert_eq!(slow_pid_warning(250, 1e-3), None);
+        // Frames at 250 Hz: a 1 kHz PID answers each within its period.
+        assert_eq!(slow_pid_warning(1000, 4e-3), None);
+        // No status yet: nothing said.
+        assert_eq!(slow_pid_warning(0, 1e-3), None);
+    }
 
     #[test]
     fn the_default_vehicle_hovers_at_a_throttle_inside_the_stick_range() {

@@ -63,6 +63,8 @@ pub fn flag_names(flags: u32) -> Vec<String> {
 /// What `MSP_STATUS` says.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Status {
+    /// How long its PID loop took between its last two runs, µs (the first field).
+    pub pid_period_us: u16,
     /// Armed (the first flight-mode flag, Betaflight's ARM box).
     pub armed: bool,
     /// The second flight-mode flag: the first mode box after ARM (ANGLE, as the bridge sets
@@ -83,6 +85,7 @@ impl Status {
         let at = 16 + extra + 1;
         let arming_disable = u32::from_le_bytes(p.get(at..at + 4)?.try_into().ok()?);
         Some(Self {
+            pid_period_us: u16::from_le_bytes(p.get(0..2)?.try_into().ok()?),
             armed: mode_flags & 1 != 0,
             mode_flags,
             arming_disable,
@@ -228,6 +231,7 @@ mod tests {
         assert_eq!(parser.skipped, 5);
         let s = Status::parse(&replies[0].payload).unwrap();
         assert!(s.armed);
+        assert_eq!(s.pid_period_us, 1000);
         assert_eq!(s.arming_disable, flags);
         assert_eq!(flag_names(s.arming_disable), ["RXLOSS", "BOOTGRACE"]);
         assert_eq!(flag_names(1 << 31), ["bit 31"]);

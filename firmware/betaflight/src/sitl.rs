@@ -27,8 +27,11 @@ pub const BASE_CLI: &[&str] = &[
 
 /// How long provisioning (`--config`, which saves and exits) may take.
 const PROVISION_TIMEOUT: Duration = Duration::from_secs(20);
-/// How long SITL may take to open its MSP port.
-const MSP_CONNECT_TIMEOUT: Duration = Duration::from_secs(10);
+/// How long SITL may take to open its MSP port (it opens it well within a second here).
+const MSP_CONNECT_TIMEOUT: Duration = Duration::from_secs(5);
+/// How many times SITL is started before the bridge gives up on its MSP port: now and then a
+/// start never opens it (measured: one of seven back-to-back 30 s trials here).
+const MSP_CONNECT_STARTS: usize = 3;
 
 /// A running SITL and the sockets to it.
 pub struct Sitl {
@@ -170,15 +173,7 @@ impl Sitl {
         let elf: PathBuf = elf.canonicalize().context("resolving the SITL binary")?;
         provision(&elf, dir.path(), cli)?;
 
-        let mut child = spawn(&elf, dir.path(), &[])?;
-        let msp = match connect_msp() {
-            Ok(s) => s,
-            Err(e) => {
-                let _ = child.kill();
-                let _ = child.wait();
-                return Err(e);
-            }
-        };
+        let (child, msp) = start_connected(&elf, dir.path())?;
         let sitl = Self {
             child,
             elf,
@@ -237,8 +232,7 @@ impl Sitl {
     pub fn restart(&mut self) -> Result<()> {
         let _ = self.msp.shutdown(std::net::Shutdown::Both);
         self.stop();
-        self.child = spawn(&self.elf, self.dir.path(), &[])?;
-        self.msp = connect_msp()?;
+        (self.child, self.msp) = start_connected(&self.elf, self.dir.path())?;
         self.msp
             .set_nonblocking(true)
             .context("making the MSP socket non-blocking")?;
@@ -294,6 +288,32 @@ fn config_errors(dir: &Path) -> Option<String> {
         }
     }
     None
+}
+
+/// Start SITL in `dir` and connect to its MSP port; a start whose port stays shut is stopped
+/// and SITL started again, up to [`MSP_CONNECT_STARTS`] times, each said on standard error.
+fn start_connected(elf: &Path, dir: &Path) -> Result<(Child, TcpStream)> {
+    let mut attempt = 1;
+    loop {
+        let mut child = spawn(elf, dir, &[])?;
+        match connect_msp() {
+            Ok(s) => return Ok((child, s)),
+            Err(e) => {
+                let _ = child.kill();
+                let _ = child.wait();
+                if attempt == MSP_CONNECT_STARTS {
+                    let said = log_tail(dir, 3);
+                    return Err(BridgeError::Failed(format!(
+                        "{e}, in each of {MSP_CONNECT_STARTS} starts; SITL said last: {said}"
+                    )));
+                }
+                eprintln!(
+                    "betaflight: {e}; starting SITL again ({attempt} of {MSP_CONNECT_STARTS} starts failed)"
+                );
+                attempt += 1;
+            }
+        }
+    }
 }
 
 fn connect_msp() -> Result<TcpStream> {
