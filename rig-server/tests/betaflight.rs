@@ -114,9 +114,11 @@ fn betaflight_holds_the_paper_experiment_armed_throughout_and_its_estimate_agree
     assert_eq!(r.status, TrialStatus::Completed, "{r:?}");
     assert!(!r.crashed);
     assert_eq!(r.board_controller.as_ref().unwrap().name, "betaflight");
-    // Real time on a shared machine: most periods answered, every one armed when answered.
+    // Real time on a shared machine: nearly every period answered (a SITL whose PID loop runs at
+    // 4 kHz, as `cargo xtask betaflight` builds it: 98.7–99.9 % in 30 s trials here; at its
+    // default 1 kHz 52–99 %, the phase of two free clocks), every one armed when answered.
     assert!(
-        r.frames_received * 10 >= r.frames_sent * 7,
+        r.frames_received * 100 >= r.frames_sent * 95,
         "{} of {} answered",
         r.frames_received,
         r.frames_sent
