@@ -189,7 +189,7 @@ impl Profile {
             mass_kg: self.mass_kg.unwrap_or(d.mass_kg),
             kappa1_n_per_rpm2: self.kappa1_n_per_rpm2.unwrap_or(d.kappa1_n_per_rpm2),
             kappa2_nm_per_rpm2: self.kappa2_nm_per_rpm2.unwrap_or(d.kappa2_nm_per_rpm2),
-            gravity_m_s2: d.gravity_m_s2,
+            ..d
         }
     }
 

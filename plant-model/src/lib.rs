@@ -25,4 +25,4 @@ pub use scenario::{
     UnknownPreset, random_attitude,
 };
 pub use sensors::{ImuSample, STANDARD_GRAVITY_M_S2, SensorParams};
-pub use vehicle::{Mixer, MotorParams, PwmLaw, VehicleParams, pwm_offset_torque_at_hover};
+pub use vehicle::{Frame, Mixer, MotorParams, PwmLaw, VehicleParams, pwm_offset_torque_at_hover};

@@ -1,10 +1,32 @@
-//! Vehicle parameters (paper Table 1), the PWM law (eq. 22), the motor limits and the '+' mixer
-//! (eq. 21).
+//! Vehicle parameters (paper Table 1), the PWM law (eq. 22), the motor limits and the mixer: the
+//! paper's '+' (eq. 21), or an X frame for boards that mix for one (Betaflight's `QUADX`).
 
 use serde::{Deserialize, Serialize};
 
 use crate::error::{ConfigError, each, finite, non_negative, positive};
 use crate::math::Vec3;
+
+/// Where the rotors sit, and so how their speeds make torque (body frame x forward, y left, z up).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Frame {
+    /// The paper's '+' (eq. 21): motor 1 front (+x), 2 right (−y), 3 rear (−x), 4 left (+y) at
+    /// the arm length; 1 and 3 spin counter-clockwise seen from above.
+    #[default]
+    Plus,
+    /// An X frame in Betaflight's `QUADX` order: motor 1 rear right, 2 front right, 3 rear left,
+    /// 4 front left, each at the arm length on a diagonal (so `l/√2` from both axes); 1 and 4
+    /// spin counter-clockwise seen from above, 2 and 3 clockwise.
+    X,
+}
+
+impl Frame {
+    /// The paper's '+' (left out when a vehicle is written, so what was written before reads
+    /// the same).
+    pub fn is_plus(&self) -> bool {
+        *self == Frame::Plus
+    }
+}
 
 /// Rigid-body and rotor parameters. `Default` is the paper's Table 1.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -22,6 +44,9 @@ pub struct VehicleParams {
     pub kappa2_nm_per_rpm2: f64,
     /// Gravity (m/s²). 9.81 reproduces the paper's hover speed of 12230.2 rpm.
     pub gravity_m_s2: f64,
+    /// Where the rotors sit (default the paper's '+').
+    #[serde(skip_serializing_if = "Frame::is_plus")]
+    pub frame: Frame,
 }
 
 impl Default for VehicleParams {
@@ -33,6 +58,7 @@ impl Default for VehicleParams {
             kappa1_n_per_rpm2: 5.05e-9,
             kappa2_nm_per_rpm2: 4.70e-11,
             gravity_m_s2: 9.81,
+            frame: Frame::Plus,
         }
     }
 }
@@ -161,38 +187,51 @@ impl MotorParams {
     }
 }
 
-/// Thrust and body torque from the four rotor speeds: the '+' mixer of eq. 21.
+/// Thrust and body torque from the four rotor speeds: the '+' mixer of eq. 21, or the X frame's.
 ///
-/// Motors are 0-based here (`w[0]` is the paper's motor 1).
+/// Motors are 0-based here (`w[0]` is motor 1 of the [`Frame`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Mixer {
     kappa1: f64,
+    /// `l κ1` for '+'; `(l/√2) κ1` for X, each rotor's distance from the axis it turns about.
     arm_kappa1: f64,
     kappa2: f64,
+    frame: Frame,
 }
 
 impl Mixer {
     /// The mixer of `vehicle`.
     pub fn new(vehicle: &VehicleParams) -> Self {
+        let arm = match vehicle.frame {
+            Frame::Plus => vehicle.arm_length_m,
+            Frame::X => vehicle.arm_length_m * std::f64::consts::FRAC_1_SQRT_2,
+        };
         Self {
             kappa1: vehicle.kappa1_n_per_rpm2,
-            arm_kappa1: vehicle.arm_length_m * vehicle.kappa1_n_per_rpm2,
+            arm_kappa1: arm * vehicle.kappa1_n_per_rpm2,
             kappa2: vehicle.kappa2_nm_per_rpm2,
+            frame: vehicle.frame,
         }
     }
 
-    /// eq. (21): `fT = κ1 Σ w_i²`, `τ1 = lκ1(w4² − w2²)`, `τ2 = lκ1(w3² − w1²)`,
-    /// `τ3 = κ2(−w1² + w2² − w3² + w4²)`. Input is `w_i²` (rpm²) scaled by each rotor's
-    /// effectiveness.
+    /// '+', eq. (21): `fT = κ1 Σ w_i²`, `τ1 = lκ1(w4² − w2²)`, `τ2 = lκ1(w3² − w1²)`,
+    /// `τ3 = κ2(−w1² + w2² − w3² + w4²)`. X: with `a = l/√2`, `τ1 = aκ1(−w1² − w2² + w3² + w4²)`
+    /// (left pair up rolls right wing down), `τ2 = aκ1(w1² − w2² + w3² − w4²)` (rear pair up
+    /// pitches nose down), `τ3 = κ2(−w1² + w2² + w3² − w4²)`. Input is `w_i²` (rpm²) scaled by
+    /// each rotor's effectiveness.
     #[inline]
     pub fn thrust_torque(&self, w_sq: [f64; 4]) -> (f64, Vec3) {
         let [s1, s2, s3, s4] = w_sq;
         let thrust_n = self.kappa1 * (s1 + s2 + s3 + s4);
-        let torque_body_nm = [
-            self.arm_kappa1 * (s4 - s2),
-            self.arm_kappa1 * (s3 - s1),
-            self.kappa2 * (-s1 + s2 - s3 + s4),
-        ];
+        let (ak, k2) = (self.arm_kappa1, self.kappa2);
+        let torque_body_nm = match self.frame {
+            Frame::Plus => [ak * (s4 - s2), ak * (s3 - s1), k2 * (-s1 + s2 - s3 + s4)],
+            Frame::X => [
+                ak * (-s1 - s2 + s3 + s4),
+                ak * (s1 - s2 + s3 - s4),
+                k2 * (-s1 + s2 + s3 - s4),
+            ],
+        };
         (thrust_n, torque_body_nm)
     }
 
@@ -209,6 +248,15 @@ impl Mixer {
         let b = torque_body_nm[0] / self.arm_kappa1;
         let c = torque_body_nm[1] / self.arm_kappa1;
         let d = torque_body_nm[2] / self.kappa2;
+        if self.frame == Frame::X {
+            // The X rows are orthogonal, each of squared length 4: the inverse is the transpose / 4.
+            return [
+                0.25 * (a - b + c - d),
+                0.25 * (a - b - c + d),
+                0.25 * (a + b + c + d),
+                0.25 * (a + b - c - d),
+            ];
+        }
         let even = 0.5 * (a + d); // w2² + w4²
         let odd = 0.5 * (a - d); // w1² + w3²
         [
@@ -299,6 +347,50 @@ mod tests {
         for i in 0..4 {
             assert_relative_eq!(back[i], w_sq[i], max_relative = 1e-12);
         }
+    }
+
+    #[test]
+    fn the_x_frames_mixer_inverts_and_each_pair_turns_the_way_its_place_says() {
+        let v = VehicleParams {
+            frame: Frame::X,
+            ..VehicleParams::default()
+        };
+        let mixer = Mixer::new(&v);
+        for (thrust, torque) in [(3.0, [0.0113, -0.02, 1.5e-3]), (1.7, [-0.1, 0.05, -4e-3])] {
+            let (f, t) = mixer.thrust_torque(mixer.inverse(thrust, torque));
+            assert_relative_eq!(f, thrust, max_relative = 1e-12);
+            for i in 0..3 {
+                assert_relative_eq!(t[i], torque[i], epsilon = 1e-15, max_relative = 1e-12);
+            }
+        }
+        let h = 1.0e8;
+        let push = |i: usize| {
+            let mut s = [h; 4];
+            s[i] += 1.0e7;
+            mixer.thrust_torque(s).1
+        };
+        // 1 rear right, 2 front right, 3 rear left, 4 front left (x forward, y left, z up).
+        let [rr, fr, rl, fl] = [push(0), push(1), push(2), push(3)];
+        // A left rotor rolls the right wing down (+x), a right one the other way.
+        assert!(rl[0] > 0.0 && fl[0] > 0.0 && rr[0] < 0.0 && fr[0] < 0.0);
+        // A rear rotor pitches the nose down (+y about the left axis), a front one up.
+        assert!(rr[1] > 0.0 && rl[1] > 0.0 && fr[1] < 0.0 && fl[1] < 0.0);
+        // 1 and 4 spin counter-clockwise: their reaction turns the body clockwise (−z).
+        assert!(rr[2] < 0.0 && fl[2] < 0.0 && fr[2] > 0.0 && rl[2] > 0.0);
+        // Each rotor sits l/√2 from both axes.
+        let lever = v.arm_length_m * std::f64::consts::FRAC_1_SQRT_2 * v.kappa1_n_per_rpm2 * 1.0e7;
+        assert_relative_eq!(rl[0], lever, max_relative = 1e-12);
+        assert_relative_eq!(rl[1], lever, max_relative = 1e-12);
+        // The '+' frame is unchanged by the field, and neither writes it.
+        let plus = Mixer::new(&VehicleParams::default());
+        assert_eq!(plus.thrust_torque([h, h, h, h + 1.0e7]).1[1], 0.0);
+        let text = toml::to_string(&VehicleParams::default()).unwrap();
+        assert!(!text.contains("frame"), "{text}");
+        assert!(toml::to_string(&v).unwrap().contains("frame = \"x\""));
+        assert_eq!(
+            VehicleParams::from_toml_str("frame = \"x\"").unwrap().frame,
+            Frame::X
+        );
     }
 
     #[test]

@@ -204,6 +204,63 @@ fn a_torque_on_each_axis_is_countered_by_the_motors_that_oppose_it() {
 }
 
 #[test]
+fn on_an_x_frame_a_torque_on_each_axis_is_countered_by_the_quadx_motors_that_oppose_it() {
+    let Some(elf) = sitl() else { return };
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let pulse = |start: f64, torque: [f64; 3]| {
+        serde_json::json!({"kind": "torque-pulse", "start_secs": start, "duration_secs": 1.0,
+                           "torque_body_nm": torque})
+    };
+    let (out, a) = fly(
+        serde_json::json!({
+            "board": format!("betaflight:{}", elf.display()),
+            "vehicle": {"frame": "x"},
+            "schedule": {
+                "name": "axes-x", "onset_secs": 0.5, "duration_secs": 5.0,
+                "events": [
+                    pulse(0.5, [0.01, 0.0, 0.0]),
+                    pulse(2.0, [0.0, 0.01, 0.0]),
+                    pulse(3.5, [0.0, 0.0, 0.005]),
+                ],
+            },
+        }),
+        &TrialControl::default(),
+    );
+    assert_eq!(
+        out.report.status,
+        TrialStatus::Completed,
+        "{:?}",
+        out.report
+    );
+    assert!(!out.report.crashed, "{:?}", out.report);
+    // QUADX order: 1 rear right, 2 front right, 3 rear left, 4 front left; 1 and 4 spin
+    // counter-clockwise. A +x torque (right wing down) is countered by the right pair, +y (nose
+    // down) by the front pair, +z by the counter-clockwise pair: each motor of the pair above
+    // each of the other two (a '+' mixer on this frame moves one motor of each pair only).
+    let each_above = |what: &str, m: [f64; 4], up: [usize; 2], down: [usize; 2]| {
+        for u in up {
+            for d in down {
+                assert!(
+                    m[u] > m[d] + 150.0,
+                    "{what}: motor {} must run above motor {}: {m:?}",
+                    u + 1,
+                    d + 1
+                );
+            }
+        }
+    };
+    let roll = mean_pwm(&a, 1.0, 1.5);
+    let pitch = mean_pwm(&a, 2.5, 3.0);
+    let yaw = mean_pwm(&a, 4.0, 4.5);
+    eprintln!("x frame: roll {roll:?} pitch {pitch:?} yaw {yaw:?}");
+    each_above("+x torque", roll, [0, 1], [2, 3]);
+    each_above("+y torque", pitch, [1, 3], [0, 2]);
+    each_above("+z torque", yaw, [0, 3], [1, 2]);
+    // And the attitude held through all three.
+    assert!(out.report.peak_error_deg < 10.0, "{:?}", out.report);
+}
+
+#[test]
 fn held_tilted_betaflight_sees_the_tilt_and_pushes_back_on_both_axes() {
     let Some(elf) = sitl() else { return };
     let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());

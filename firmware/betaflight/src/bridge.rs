@@ -80,6 +80,8 @@ fn slow_pid_warning(pid_period_us: u16, frame_period_s: f64) -> Option<String> {
 /// The bridge's state.
 struct Bridge {
     sitl: Option<Sitl>,
+    /// The vehicle's frame (Betaflight's mixer, the motors' order).
+    frame: fdm::Frame,
     input: File,
     output: File,
     decoder: Decoder<HostFrame>,
@@ -176,7 +178,7 @@ impl Bridge {
             match s.motors.recv(&mut buf) {
                 Ok(n) => {
                     if let Some(m) = fdm::decode_servo(&buf[..n]) {
-                        newest = Some(fdm::rig_motors(m));
+                        newest = Some(self.frame.rig_motors(m));
                     }
                 }
                 Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => break,
@@ -508,7 +510,7 @@ impl Bridge {
     fn answer(&mut self, seq: u16, m: [f32; 4]) -> Result<()> {
         let v = self.vehicle;
         let w = rotor_rpm(&v, m);
-        let tau = torque(&v, w);
+        let tau = torque(&v, self.frame, w);
         let bf_armed = self.status.is_none_or(|s| s.armed);
         let mut flags = 0;
         if self.armed && bf_armed {
@@ -564,6 +566,7 @@ impl Bridge {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::fdm::Frame;
 
     #[test]
     fn a_pid_loop_no_faster_than_the_frames_is_named_and_a_faster_one_is_not() {
@@ -601,12 +604,56 @@ mod tests {
         let v = default_vehicle();
         let h = 12_000.0;
         // Rig order: front, right, rear, left.
-        let t = torque(&v, [h, h, h, h + 100.0]);
+        let t = torque(&v, Frame::Plus, [h, h, h, h + 100.0]);
         assert!(t[0] > 0.0 && t[1].abs() < 1e-12, "{t:?}");
-        let t = torque(&v, [h, h, h + 100.0, h]);
+        let t = torque(&v, Frame::Plus, [h, h, h + 100.0, h]);
         assert!(t[1] > 0.0, "rear faster pitches nose down (+y): {t:?}");
-        let t = torque(&v, [h + 100.0, h, h + 100.0, h]);
+        let t = torque(&v, Frame::Plus, [h + 100.0, h, h + 100.0, h]);
         assert!(t[2] < 0.0, "front and rear spin counter-clockwise: {t:?}");
+    }
+
+    #[test]
+    fn on_an_x_frame_each_pair_turns_the_body_the_way_quadx_mixes_it() {
+        let v = default_vehicle();
+        let h = 12_000.0;
+        // Rig order on X = Betaflight's QUADX: rear right, front right, rear left, front left.
+        let t = torque(&v, Frame::X, [h, h, h + 100.0, h + 100.0]);
+        assert!(
+            t[0] > 0.0 && t[1].abs() < 1e-9 && t[2].abs() < 1e-9,
+            "left pair: {t:?}"
+        );
+        let t = torque(&v, Frame::X, [h + 100.0, h, h + 100.0, h]);
+        assert!(
+            t[1] > 0.0 && t[0].abs() < 1e-9,
+            "rear pair pitches nose down: {t:?}"
+        );
+        let t = torque(&v, Frame::X, [h + 100.0, h, h, h + 100.0]);
+        assert!(
+            t[2] < 0.0,
+            "rear right and front left spin counter-clockwise: {t:?}"
+        );
+        // Betaflight's QUADX rows for roll, pitch, yaw are these signs, motor by motor.
+        for (i, (roll, pitch, yaw)) in [
+            (-1.0, 1.0, -1.0),
+            (-1.0, -1.0, 1.0),
+            (1.0, 1.0, 1.0),
+            (1.0, -1.0, -1.0),
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            let mut w = [h; 4];
+            w[i] += 100.0;
+            let base = torque(&v, Frame::X, [h; 4]);
+            let t = torque(&v, Frame::X, w);
+            let d: Vec<f64> = (0..3).map(|k| t[k] - base[k]).collect();
+            assert_eq!(
+                [d[0].signum(), d[1].signum(), d[2].signum()],
+                [roll, pitch, yaw],
+                "motor {}",
+                i + 1
+            );
+        }
     }
 
     #[test]

@@ -23,7 +23,7 @@
 //! the quaternion feeds its synthetic magnetometer, which it fuses for heading.
 //!
 //! Motors. Betaflight's `QUADP` mixer numbers a '+' quad rear, right, left, front; the rig's
-//! motors are front, right, rear, left ([`rig_motors`]). Betaflight's default spins front and
+//! motors are front, right, rear, left ([`Frame::rig_motors`]). Betaflight's default spins front and
 //! rear in the sense that the rig's vehicle does (measured: with `yaw_motors_reversed` the yaw
 //! runs away), so the bridge leaves it off.
 
@@ -185,10 +185,34 @@ pub fn decode_servo(bytes: &[u8]) -> Option<[f32; 4]> {
     Some(m)
 }
 
-/// Betaflight's `QUADP` motors (rear, right, left, front) in the rig's order (front, right,
-/// rear, left).
-pub fn rig_motors(bf: [f32; 4]) -> [f32; 4] {
-    [bf[3], bf[1], bf[0], bf[2]]
+/// The vehicle's frame, and so Betaflight's mixer and the motors' order on each side.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, clap::ValueEnum)]
+pub enum Frame {
+    /// The paper's '+': Betaflight's `QUADP` (rear, right, left, front) against the rig's
+    /// front, right, rear, left.
+    #[default]
+    Plus,
+    /// An X frame: Betaflight's `QUADX` (rear right, front right, rear left, front left), which
+    /// is the rig's X order too.
+    X,
+}
+
+impl Frame {
+    /// The CLI line that sets Betaflight's mixer.
+    pub fn mixer_line(self) -> &'static str {
+        match self {
+            Frame::Plus => "mixer QUADP",
+            Frame::X => "mixer QUADX",
+        }
+    }
+
+    /// Betaflight's motors in the rig's order.
+    pub fn rig_motors(self, bf: [f32; 4]) -> [f32; 4] {
+        match self {
+            Frame::Plus => [bf[3], bf[1], bf[0], bf[2]],
+            Frame::X => bf,
+        }
+    }
 }
 
 #[cfg(test)]
@@ -302,6 +326,8 @@ mod tests {
     #[test]
     fn quadp_motors_land_on_the_rigs_arms() {
         // Betaflight: rear, right, left, front. Rig: front, right, rear, left.
-        assert_eq!(rig_motors([0.1, 0.2, 0.3, 0.4]), [0.4, 0.2, 0.1, 0.3]);
+        let bf = [0.1, 0.2, 0.3, 0.4];
+        assert_eq!(Frame::Plus.rig_motors(bf), [0.4, 0.2, 0.1, 0.3]);
+        assert_eq!(Frame::X.rig_motors(bf), bf);
     }
 }

@@ -34,11 +34,15 @@ pub struct Args {
     /// trial's `betaflight_cli` (e.g. `set p_roll = 60`).
     #[arg(long = "cli", value_name = "LINE")]
     pub cli: Vec<String>,
+    /// The vehicle's frame: Betaflight's mixer (`QUADP` for plus, `QUADX` for x) and the
+    /// motors' order.
+    #[arg(long, value_enum, default_value_t = fdm::Frame::Plus)]
+    pub frame: fdm::Frame,
 }
 
 /// Run the bridge on standard input and output until the link closes.
 pub fn run(args: Args) -> Result<()> {
-    let sitl = sitl::Sitl::start(&args.sitl, &args.cli)?;
+    let sitl = sitl::Sitl::start(&args.sitl, args.frame, &args.cli)?;
     eprintln!("betaflight: SITL running in {}", sitl.dir().display());
     // The descriptors themselves: Rust's stdout is line-buffered, frames have no newline.
     let input = std::fs::File::from(

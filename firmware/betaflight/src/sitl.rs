@@ -9,17 +9,17 @@ use std::time::{Duration, Instant};
 
 use crate::error::{BridgeError, Context, Result, bail, ensure};
 
-use crate::fdm::{PORT_MOTORS, PORT_MSP, PORT_RC, PORT_STATE};
+use crate::fdm::{Frame, PORT_MOTORS, PORT_MSP, PORT_RC, PORT_STATE};
 
-/// The configuration lines the bridge always gives Betaflight, before the trial's own: the '+'
-/// mixer in the rig's motor order, ARM on AUX1 and ANGLE on AUX2 (both high from 1700 µs), and
+/// The configuration lines the bridge always gives Betaflight, after the mixer of the vehicle's
+/// frame ([`Frame::mixer_line`]) and before the trial's own: ARM on AUX1 and ANGLE on AUX2 (both
+/// high from 1700 µs), and
 /// no magnetometer — the rig's IMU has none, so Betaflight estimates its attitude from the gyro
 /// and accelerometer alone, as every other board does (its SITL would otherwise fuse a perfect
 /// synthetic compass, which no board on the bench has).
 /// Betaflight's `QUADP` spins front and rear the way the rig's vehicle does, so the yaw needs
 /// no reversal (`betaflight/tests` holds a yaw step to its sign).
 pub const BASE_CLI: &[&str] = &[
-    "mixer QUADP",
     "set mag_hardware = NONE",
     "aux 0 0 0 1700 2100 0 0",
     "aux 1 1 1 1700 2100 0 0",
@@ -45,6 +45,8 @@ pub struct Sitl {
     pub motors: UdpSocket,
     /// MSP on SITL's first UART.
     pub msp: TcpStream,
+    /// The vehicle's frame, which set its mixer.
+    pub frame: Frame,
 }
 
 /// Bind the port SITL sends motor packets to, or say who holds it.
@@ -92,15 +94,14 @@ fn spawn(elf: &Path, dir: &Path, args: &[&str]) -> Result<Child> {
     Ok(child)
 }
 
-/// Write `cli` (after [`BASE_CLI`], then `save`) into `dir/hilrig.cli` and have SITL apply it
-/// there (`--config FILE` saves `eeprom.bin` and exits); an error names a line Betaflight
-/// refused, or what SITL said.
-fn provision(elf: &Path, dir: &Path, cli: &[String]) -> Result<()> {
+/// Write `cli` (after the frame's mixer and [`BASE_CLI`], then `save`) into `dir/hilrig.cli` and
+/// have SITL apply it there (`--config FILE` saves `eeprom.bin` and exits); an error names a line
+/// Betaflight refused, or what SITL said.
+fn provision(elf: &Path, dir: &Path, frame: Frame, cli: &[String]) -> Result<()> {
     let config = dir.join("hilrig.cli");
     let mut text = String::new();
-    for line in BASE_CLI
-        .iter()
-        .copied()
+    for line in std::iter::once(frame.mixer_line())
+        .chain(BASE_CLI.iter().copied())
         .chain(cli.iter().map(String::as_str))
     {
         ensure!(
@@ -116,7 +117,7 @@ fn provision(elf: &Path, dir: &Path, cli: &[String]) -> Result<()> {
     eprintln!(
         "betaflight: provisioning in {} ({} lines)",
         dir.display(),
-        BASE_CLI.len() + cli.len()
+        1 + BASE_CLI.len() + cli.len()
     );
     let mut prov = spawn(elf, dir, &["--config", "hilrig.cli"])?;
     let until = Instant::now() + PROVISION_TIMEOUT;
@@ -156,7 +157,7 @@ impl Sitl {
     /// Write `cli` (after [`BASE_CLI`]) as Betaflight's configuration in a new private
     /// directory, let SITL save it (`--config FILE` saves and exits), then start SITL there
     /// and connect to its MSP port.
-    pub fn start(elf: &Path, cli: &[String]) -> Result<Self> {
+    pub fn start(elf: &Path, frame: Frame, cli: &[String]) -> Result<Self> {
         ensure!(
             elf.is_file(),
             "betaflight: {} is not a file (build one with `cargo xtask betaflight --src DIR`)",
@@ -171,7 +172,7 @@ impl Sitl {
             .tempdir()
             .context("creating SITL's working directory")?;
         let elf: PathBuf = elf.canonicalize().context("resolving the SITL binary")?;
-        provision(&elf, dir.path(), cli)?;
+        provision(&elf, dir.path(), frame, cli)?;
 
         let (child, msp) = start_connected(&elf, dir.path())?;
         let sitl = Self {
@@ -182,6 +183,7 @@ impl Sitl {
                 .context("binding the sending socket")?,
             motors,
             msp,
+            frame,
         };
         sitl.msp
             .set_nonblocking(true)

@@ -35,6 +35,11 @@ pub struct VehicleProfile {
     pub mass_kg: Option<f64>,
     /// Centre to rotor axis, m.
     pub arm_length_m: Option<f64>,
+    /// Where the rotors sit: `"plus"` (the paper's, the default) or `"x"` (Betaflight's `QUADX`
+    /// order: 1 rear right, 2 front right, 3 rear left, 4 front left), flown by Betaflight
+    /// boards only (the rig's own controllers mix for '+').
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub frame: Option<plant_model::Frame>,
     /// Where the numbers came from (input files and their hashes, tool version); kept as is.
     pub provenance: Option<serde_json::Value>,
     /// How good each fit is (standard errors, R²); kept as is.
@@ -110,6 +115,7 @@ impl VehicleProfile {
             ),
             mass_kg: c.positive("mass_kg", self.mass_kg, d.mass_kg),
             arm_length_m: c.positive("arm_length_m", self.arm_length_m, d.arm_length_m),
+            frame: self.frame.unwrap_or_default(),
             ..d
         };
         if let Some(j) = self.inertia_diag_kg_m2 {

@@ -112,7 +112,7 @@ pub fn open(spec: &BoardSpec, opts: &BoardOptions) -> Result<OpenBoard> {
             spawn_program(program, args, opts.realtime_board).doing("starting the virtual board")
         }
         BoardSpec::Exec { program, args } => spawn_program(program, args, false),
-        BoardSpec::Betaflight { elf, cli } => open_betaflight(elf, cli, opts),
+        BoardSpec::Betaflight { elf, cli, frame } => open_betaflight(elf, cli, *frame, opts),
         BoardSpec::Serial { path, baud } => Ok(OpenBoard {
             link: Box::new(SerialLink::open(path, *baud)?),
             qemu: None,
@@ -415,11 +415,21 @@ const BETAFLIGHT_READY: Duration = Duration::from_secs(45);
 
 /// The bridge (`rig-server board-betaflight`) as a board program, once Betaflight would arm:
 /// the bridge says `Hello` only then, so the trial's own handshake finds it ready.
-fn open_betaflight(elf: &str, cli: &[String], opts: &BoardOptions) -> Result<OpenBoard> {
+fn open_betaflight(
+    elf: &str,
+    cli: &[String],
+    frame: plant_model::Frame,
+    opts: &BoardOptions,
+) -> Result<OpenBoard> {
+    let frame = match frame {
+        plant_model::Frame::Plus => "plus",
+        plant_model::Frame::X => "x",
+    };
     let mut args = vec![
         "board-betaflight".to_string(),
         "--sitl".to_string(),
         elf.to_string(),
+        format!("--frame={frame}"),
     ];
     // `--cli=LINE`: a line that starts with '-' stays a value.
     args.extend(cli.iter().map(|l| format!("--cli={l}")));

@@ -277,6 +277,7 @@ mod tests {
         let bf = |elf: &str, cli: &[&str]| BoardSpec::Betaflight {
             elf: elf.into(),
             cli: cli.iter().map(|s| (*s).to_string()).collect(),
+            frame: plant_model::Frame::Plus,
         };
         let l = BoardAllowList::default();
         assert!(!l.allows(&bf("/opt/bf/sitl.elf", &[])));

@@ -4,6 +4,7 @@
 
 use protocol::{BoardKind, ControllerKind, Hello, VehicleParams};
 
+use crate::fdm::Frame;
 use crate::{fdm, msp};
 
 /// Betaflight's motor output when armed at zero throttle.
@@ -40,15 +41,29 @@ pub fn pwm_counts(v: &VehicleParams, rpm: f64) -> u16 {
     (pct / 100.0 * 65535.0).round().clamp(0.0, 65535.0) as u16
 }
 
-/// The body torque four rotor speeds make on the rig's '+' vehicle, N·m.
-pub fn torque(v: &VehicleParams, w: [f64; 4]) -> [f64; 3] {
+/// The body torque four rotor speeds (the rig's order of `frame`) make on the rig's vehicle,
+/// N·m: '+' as eq. (21); X with each rotor `l/√2` from both axes (docs/betaflight.md).
+pub fn torque(v: &VehicleParams, frame: Frame, w: [f64; 4]) -> [f64; 3] {
     let s = w.map(|x| x * x);
-    let lk = f64::from(v.arm_m) * f64::from(v.kappa1);
-    [
-        lk * (s[3] - s[1]),
-        lk * (s[2] - s[0]),
-        f64::from(v.kappa2) * (-s[0] + s[1] - s[2] + s[3]),
-    ]
+    let k2 = f64::from(v.kappa2);
+    match frame {
+        Frame::Plus => {
+            let lk = f64::from(v.arm_m) * f64::from(v.kappa1);
+            [
+                lk * (s[3] - s[1]),
+                lk * (s[2] - s[0]),
+                k2 * (-s[0] + s[1] - s[2] + s[3]),
+            ]
+        }
+        Frame::X => {
+            let ak = f64::from(v.arm_m) * std::f64::consts::FRAC_1_SQRT_2 * f64::from(v.kappa1);
+            [
+                ak * (-s[0] - s[1] + s[2] + s[3]),
+                ak * (s[0] - s[1] + s[2] - s[3]),
+                k2 * (-s[0] + s[1] + s[2] - s[3]),
+            ]
+        }
+    }
 }
 
 /// Betaflight's attitude estimate as a rig quaternion (body FLU → world NWU, ZYX Euler).

@@ -50,6 +50,7 @@ impl Bridge {
         channels[channel::ARM] = 1000;
         channels[channel::ANGLE] = 2000;
         Self {
+            frame: sitl.frame,
             sitl: Some(sitl),
             input,
             output,

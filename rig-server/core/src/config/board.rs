@@ -36,6 +36,8 @@ pub enum BoardSpec {
         elf: String,
         /// The trial's Betaflight CLI lines (`betaflight_cli`), after the bridge's own.
         cli: Vec<String>,
+        /// The vehicle's frame, which sets Betaflight's mixer (`vehicle.frame`).
+        frame: plant_model::Frame,
     },
     /// A serial port.
     Serial {
@@ -73,6 +75,7 @@ impl BoardSpec {
                     Ok(Self::Betaflight {
                         elf: elf.into(),
                         cli: Vec::new(),
+                        frame: plant_model::Frame::Plus,
                     })
                 } else if let Some(command) = s.strip_prefix("exec:") {
                     let words = shlex::split(command).ok_or_else(|| {

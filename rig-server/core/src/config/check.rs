@@ -87,7 +87,10 @@ impl TrialConfig {
     /// Check every field; all errors at once.
     pub fn check(&self) -> Result<TrialSpec, ConfigErrors> {
         let mut c = Checker(Vec::new());
-        let Flyer { board, controller } = self.check_board(&mut c);
+        let Flyer {
+            mut board,
+            controller,
+        } = self.check_board(&mut c);
         let clf = self.check_clf(&mut c);
         let pid = self.check_pid(&mut c);
         let (scenario_name, scenario) = self.check_scenario(&mut c);
@@ -99,6 +102,7 @@ impl TrialConfig {
         check_betaflight_rules(&mut c, &board, pacing.timing, plant.ideal_actuators);
         let params = check_params(&mut c, &self.params, controller);
         let vehicle = self.check_vehicle(&mut c);
+        check_frame(&mut c, &mut board, vehicle.as_ref());
         if !c.0.is_empty() {
             return Err(ConfigErrors(c.0));
         }
@@ -359,6 +363,23 @@ impl TrialConfig {
     }
 }
 
+/// An X frame is flown by a board that mixes for one: Betaflight (its bridge sets `QUADX`). The
+/// rig's own controllers, on every other board, mix for the paper's '+'.
+fn check_frame(c: &mut Checker, board: &mut BoardSpec, vehicle: Option<&crate::vehicle::Vehicle>) {
+    let x = vehicle.is_some_and(|v| v.params.frame == plant_model::Frame::X);
+    if let BoardSpec::Betaflight { frame, .. } = board {
+        *frame = vehicle.map_or(plant_model::Frame::Plus, |v| v.params.frame);
+    } else if x {
+        c.bad(
+            "vehicle.frame",
+            format!(
+                "\"x\" is flown by betaflight boards only (their mixer is set to QUADX); the \
+                 rig's own controllers on {board} mix for the paper's '+' (\"plus\")"
+            ),
+        );
+    }
+}
+
 /// A betaflight board runs on the wall clock and commands motors.
 fn check_betaflight_rules(c: &mut Checker, board: &BoardSpec, timing: Timing, ideal: bool) {
     if !matches!(board, BoardSpec::Betaflight { .. }) {
@@ -383,7 +404,7 @@ const BETAFLIGHT_CLI_MAX: (usize, usize) = (200, 200);
 /// A `betaflight:` board with the trial's CLI lines; lines for any other board are an error.
 fn check_betaflight_cli(c: &mut Checker, board: BoardSpec, lines: &[String]) -> BoardSpec {
     match board {
-        BoardSpec::Betaflight { elf, .. } => {
+        BoardSpec::Betaflight { elf, frame, .. } => {
             if lines.len() > BETAFLIGHT_CLI_MAX.1 {
                 c.bad(
                     "betaflight_cli",
@@ -419,6 +440,7 @@ fn check_betaflight_cli(c: &mut Checker, board: BoardSpec, lines: &[String]) -> 
             BoardSpec::Betaflight {
                 elf,
                 cli: lines.to_vec(),
+                frame,
             }
         }
         other => {

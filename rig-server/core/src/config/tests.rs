@@ -172,6 +172,7 @@ fn a_betaflight_board_flies_its_own_controller_in_real_time_with_its_cli_lines()
         BoardSpec::Betaflight {
             elf: "/opt/bf.elf".into(),
             cli: vec!["set p_roll = 60".into()],
+            frame: plant_model::Frame::Plus,
         }
     );
     assert_eq!(spec.board.to_string(), "betaflight:/opt/bf.elf");
@@ -365,4 +366,52 @@ fn a_bad_flag_value_is_refused_with_the_allowed_ones() {
         .unwrap()
         .to_string();
     assert!(err.contains("clf-no-attenuation"), "{err}");
+}
+
+#[test]
+fn an_x_frame_is_flown_by_a_betaflight_board_and_refused_by_name_on_any_other() {
+    let spec =
+        TrialConfig::from_toml("board = \"betaflight:/opt/bf.elf\"\n[vehicle]\nframe = \"x\"\n")
+            .unwrap()
+            .check()
+            .unwrap();
+    assert!(matches!(
+        spec.board,
+        BoardSpec::Betaflight {
+            frame: plant_model::Frame::X,
+            ..
+        }
+    ));
+    assert_eq!(
+        spec.vehicle.as_ref().map(|v| v.params.frame),
+        Some(plant_model::Frame::X)
+    );
+    for board in ["in-process", "virtual", "qemu"] {
+        let errs =
+            TrialConfig::from_toml(&format!("board = \"{board}\"\n[vehicle]\nframe = \"x\"\n"))
+                .unwrap()
+                .check()
+                .unwrap_err()
+                .0;
+        assert_eq!(errs.len(), 1, "{errs:?}");
+        assert_eq!(errs[0].field, "vehicle.frame");
+        assert!(
+            errs[0].message.contains("betaflight boards only"),
+            "{errs:?}"
+        );
+    }
+    // '+' is the default, said or not, and a frame that is neither is refused by the parser.
+    let plus = TrialConfig::from_toml("[vehicle]\nframe = \"plus\"\n")
+        .unwrap()
+        .check()
+        .unwrap();
+    assert_eq!(
+        plus.vehicle.map(|v| v.params.frame),
+        Some(plant_model::Frame::Plus)
+    );
+    let e = TrialConfig::from_toml("[vehicle]\nframe = \"h\"\n").unwrap_err();
+    assert!(
+        e.to_string().contains("plus") && e.to_string().contains("x"),
+        "{e}"
+    );
 }
