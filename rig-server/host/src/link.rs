@@ -41,7 +41,10 @@ fn named(name: &str, e: io::Error) -> io::Error {
 /// real time's, where a reply is not waited for past its period — spin for up to [`SPIN`] and
 /// then go through `poll` with the exact time left: between real-time periods both vCPUs go
 /// idle, and waking a halted vCPU costs more than the spin (rtt p50 ~75 µs spinning, ~130 µs
-/// without, on the CI VM).
+/// without, on the CI VM). The spin is short because the trial thread spins at `SCHED_FIFO`
+/// and holds its CPU meanwhile: the pty's bytes cross in a kernel worker of the normal class,
+/// which must then share the other CPU with everything else (docs/reliability.md, "The reply
+/// wait's spin").
 pub struct SerialLink {
     port: serialport::TTYPort,
     name: String,
@@ -50,8 +53,10 @@ pub struct SerialLink {
 /// `VTIME`'s unit and the step a long wait re-checks its deadline at.
 const VTIME_STEP: Duration = Duration::from_millis(100);
 
-/// How long a short wait spins before it blocks.
-const SPIN: Duration = Duration::from_micros(300);
+/// How long a short wait spins before it blocks: a reply comes at ~75 µs (p50) here. 100 µs
+/// against the former 300 µs, seven soaks each: median misses 9 against 21 unloaded, 47 against
+/// 89 with 50 viewers and an API client (docs/reliability.md).
+const SPIN: Duration = Duration::from_micros(100);
 
 impl SerialLink {
     /// Open `path` at `baud`, 8N1, no flow control.
