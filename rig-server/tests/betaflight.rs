@@ -156,28 +156,38 @@ fn betaflight_holds_the_paper_experiment_armed_throughout_and_its_estimate_agree
     );
 }
 
-#[test]
-fn a_torque_on_each_axis_is_countered_by_the_motors_that_oppose_it() {
-    let Some(elf) = sitl() else { return };
-    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+/// A 5 s trial on `elf` with a torque pulse about x (0.5–1.5 s), y (2–3 s) and z (3.5–4.5 s),
+/// on `vehicle` (a `vehicle` table, or null for the paper's).
+fn fly_axis_pulses(
+    elf: &std::path::Path,
+    vehicle: serde_json::Value,
+) -> (rig_host::trial::TrialOutcome, hilrig_archive::TrialArchive) {
     let pulse = |start: f64, torque: [f64; 3]| {
         serde_json::json!({"kind": "torque-pulse", "start_secs": start, "duration_secs": 1.0,
                            "torque_body_nm": torque})
     };
-    let (out, a) = fly(
-        serde_json::json!({
-            "board": format!("betaflight:{}", elf.display()),
-            "schedule": {
-                "name": "axes", "onset_secs": 0.5, "duration_secs": 5.0,
-                "events": [
-                    pulse(0.5, [0.01, 0.0, 0.0]),
-                    pulse(2.0, [0.0, 0.01, 0.0]),
-                    pulse(3.5, [0.0, 0.0, 0.005]),
-                ],
-            },
-        }),
-        &TrialControl::default(),
-    );
+    let mut cfg = serde_json::json!({
+        "board": format!("betaflight:{}", elf.display()),
+        "schedule": {
+            "name": "axes", "onset_secs": 0.5, "duration_secs": 5.0,
+            "events": [
+                pulse(0.5, [0.01, 0.0, 0.0]),
+                pulse(2.0, [0.0, 0.01, 0.0]),
+                pulse(3.5, [0.0, 0.0, 0.005]),
+            ],
+        },
+    });
+    if !vehicle.is_null() {
+        cfg["vehicle"] = vehicle;
+    }
+    fly(cfg, &TrialControl::default())
+}
+
+#[test]
+fn a_torque_on_each_axis_is_countered_by_the_motors_that_oppose_it() {
+    let Some(elf) = sitl() else { return };
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let (out, a) = fly_axis_pulses(&elf, serde_json::json!(null));
     assert_eq!(
         out.report.status,
         TrialStatus::Completed,
@@ -207,25 +217,7 @@ fn a_torque_on_each_axis_is_countered_by_the_motors_that_oppose_it() {
 fn on_an_x_frame_a_torque_on_each_axis_is_countered_by_the_quadx_motors_that_oppose_it() {
     let Some(elf) = sitl() else { return };
     let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
-    let pulse = |start: f64, torque: [f64; 3]| {
-        serde_json::json!({"kind": "torque-pulse", "start_secs": start, "duration_secs": 1.0,
-                           "torque_body_nm": torque})
-    };
-    let (out, a) = fly(
-        serde_json::json!({
-            "board": format!("betaflight:{}", elf.display()),
-            "vehicle": {"frame": "x"},
-            "schedule": {
-                "name": "axes-x", "onset_secs": 0.5, "duration_secs": 5.0,
-                "events": [
-                    pulse(0.5, [0.01, 0.0, 0.0]),
-                    pulse(2.0, [0.0, 0.01, 0.0]),
-                    pulse(3.5, [0.0, 0.0, 0.005]),
-                ],
-            },
-        }),
-        &TrialControl::default(),
-    );
+    let (out, a) = fly_axis_pulses(&elf, serde_json::json!({"frame": "x"}));
     assert_eq!(
         out.report.status,
         TrialStatus::Completed,
