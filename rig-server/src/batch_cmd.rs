@@ -16,7 +16,7 @@ use rig_core::engine::TrialControl;
 use rig_fleet::Db;
 use rig_host::boards::BoardOptions;
 
-use crate::{fleet_cmd, read_vehicle, stop_on_ctrl_c};
+use crate::{fleet_cmd, read_vehicle, stop_on_signal};
 
 #[derive(Args)]
 pub struct BatchArgs {
@@ -133,7 +133,7 @@ pub fn batch(args: BatchArgs) -> anyhow::Result<ExitCode> {
         );
     }
     let ctl = Arc::new(TrialControl::default());
-    stop_on_ctrl_c(&ctl);
+    stop_on_signal(&ctl, false);
     let done = Arc::new(std::sync::atomic::AtomicBool::new(false));
     let follower = rig_catalog::catalog::follow_latch(
         &data_dir,

@@ -130,7 +130,7 @@ pub fn worker(a: WorkerArgs) -> anyhow::Result<ExitCode> {
     warn_on_password(&a.catalog);
     let o = worker_options(&a)?;
     let ctl = Arc::new(TrialControl::default());
-    crate::stop_on_ctrl_c(&ctl);
+    crate::stop_on_signal(&ctl, true);
     rig_fleet::worker::run(&a.catalog, &o, &ctl)?;
     eprintln!("worker {}: stopped", o.name);
     Ok(ExitCode::SUCCESS)
@@ -181,7 +181,7 @@ fn follow_and_report(
     quiet: bool,
 ) -> anyhow::Result<ExitCode> {
     let ctl = Arc::new(TrialControl::default());
-    crate::stop_on_ctrl_c(&ctl);
+    crate::stop_on_signal(&ctl, false);
     let bar = if quiet {
         indicatif::ProgressBar::hidden()
     } else {

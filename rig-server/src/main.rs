@@ -223,11 +223,22 @@ fn default_job() -> anyhow::Result<ExitCode> {
         .map(|()| ExitCode::SUCCESS)
 }
 
-pub(crate) fn stop_on_ctrl_c(ctl: &Arc<TrialControl>) {
+/// SIGINT (Ctrl-C), SIGTERM (systemd, `podman stop`, Kubernetes) and SIGHUP stop the command's
+/// trials: the engine disarms the board at its next period and the command ends as it would
+/// have. A second signal exits at once. `shutdown`: the abort says the rig shut down (a
+/// worker's, whose trial another worker then flies) rather than that the operator stopped it.
+pub(crate) fn stop_on_signal(ctl: &Arc<TrialControl>, shutdown: bool) {
+    use std::sync::atomic::{AtomicU32, Ordering};
     let ctl = Arc::clone(ctl);
+    let signals = AtomicU32::new(0);
     let _ = ctrlc::set_handler(move || {
+        if signals.fetch_add(1, Ordering::SeqCst) > 0 {
+            eprintln!("second stop signal: exiting now");
+            std::process::exit(130);
+        }
         eprintln!("stopping: disarming the board");
-        ctl.stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        ctl.shutting_down.store(shutdown, Ordering::SeqCst);
+        ctl.stop.store(true, Ordering::SeqCst);
     });
 }
 
@@ -241,7 +252,7 @@ fn trial(args: TrialArgs) -> anyhow::Result<ExitCode> {
         opts.qemu_elf = elf.clone();
     }
     let ctl = Arc::new(TrialControl::default());
-    stop_on_ctrl_c(&ctl);
+    stop_on_signal(&ctl, false);
     if spec.timing == rig_core::config::Timing::RealTime {
         eprintln!("{}", rig_host::pacing::try_realtime_priority());
     }

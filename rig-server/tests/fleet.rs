@@ -1316,3 +1316,82 @@ fn db_batch(db: &mut Db) -> String {
         .unwrap()
         .get(0)
 }
+
+/// SIGTERM — what systemd's unit, `podman stop` and Kubernetes send — stops a worker as the
+/// docs promise: the trial in flight ends aborted at once (the engine disarms the board), its
+/// slot is queued again for another worker, and the worker exits 0 well inside the unit's
+/// 15 s stop timeout, not killed by the signal.
+#[test]
+fn sigterm_stops_a_worker_its_trial_aborted_and_queued_again() {
+    let pg = Cluster::start().expect("throwaway PostgreSQL");
+    let url = pg.url();
+    let dir = tempfile::tempdir().unwrap();
+    let mut worker = Worker::start(&url, "term", dir.path(), 30.0);
+    let mut follower = on_fleet(&url, &long_plan(dir.path(), 1), dir.path());
+    let mut db = Db::open(&url).unwrap();
+    let deadline = Instant::now() + Duration::from_secs(30);
+    let held = loop {
+        let row = db
+            .run(|c| {
+                c.query_opt(
+                    "SELECT trial_id FROM fleet_attempts WHERE status = 'running' LIMIT 1",
+                    &[],
+                )
+            })
+            .unwrap();
+        if let Some(r) = row {
+            break r.get::<_, String>(0);
+        }
+        assert!(Instant::now() < deadline, "nothing flew");
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    std::thread::sleep(Duration::from_millis(500));
+    let t0 = Instant::now();
+    // SAFETY: kill(2) on the pid of a child we spawned; no memory is touched.
+    assert_eq!(
+        unsafe { libc::kill(worker.child.id() as i32, libc::SIGTERM) },
+        0
+    );
+    let status = loop {
+        if let Some(s) = worker.child.try_wait().unwrap() {
+            break s;
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(10),
+            "the worker was still running 10 s after SIGTERM; its log:\n{}",
+            worker.log()
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    let took = t0.elapsed();
+    assert_eq!(
+        status.code(),
+        Some(0),
+        "{status:?}; its log:\n{}",
+        worker.log()
+    );
+    let row = db
+        .run(|c| {
+            c.query_one(
+                "SELECT status, abort_reason FROM fleet_attempts WHERE trial_id = $1",
+                &[&held],
+            )
+        })
+        .unwrap();
+    let (state, why): (String, Option<String>) = (row.get(0), row.get(1));
+    assert_eq!(state, "aborted", "{why:?}");
+    assert!(
+        why.as_deref().unwrap_or("").contains("shutting down"),
+        "{why:?}"
+    );
+    let batch_id = db_batch(&mut db);
+    let queued = queue::trials(&mut db, &batch_id)
+        .unwrap()
+        .into_iter()
+        .filter(|t| t.status.map(|s| s.name()) == Some("queued"))
+        .count();
+    assert!(queued >= 1, "the stopped trial's slot was not queued again");
+    eprintln!("SIGTERM to a worker: exited 0 after {took:?}, its trial aborted and queued again");
+    let _ = follower.kill();
+    let _ = follower.wait();
+}

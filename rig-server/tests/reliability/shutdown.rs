@@ -202,3 +202,70 @@ fn a_second_signal_exits_at_once() {
     assert_eq!(code, Some(130), "the second signal's exit");
     assert!(took < Duration::from_secs(1), "took {took:?}");
 }
+
+/// `rig-server trial` (no server) on SIGTERM, as systemd, `podman stop` or a supervisor sends
+/// it: the trial ends aborted at the signal with the board told to disarm, the archive is
+/// closed, the report is printed, and the command exits 3 (an aborted trial) rather than being
+/// killed by the signal.
+#[test]
+fn sigterm_stops_a_command_line_trial_with_the_board_disarmed() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut child = Command::new(env!("CARGO_BIN_EXE_rig-server"))
+        .args(["trial", "--board", "virtual", "--timing", "realtime"])
+        .args(["--duration-s", "30", "--json", "--out"])
+        .arg(dir.path())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // A line on stderr names the trial as it starts; give it a second to arm and fly.
+    let mut stderr = BufReader::new(child.stderr.take().unwrap());
+    let mut seen = String::new();
+    while !seen.lines().any(|l| l.starts_with("trial ")) {
+        assert!(
+            stderr.read_line(&mut seen).unwrap() > 0,
+            "no trial line: {seen}"
+        );
+    }
+    std::thread::sleep(Duration::from_secs(1));
+    let signalled = Instant::now();
+    // SAFETY: kill(2) on the pid of a child we spawned; no memory is touched.
+    assert_eq!(unsafe { libc::kill(child.id() as i32, libc::SIGTERM) }, 0);
+    let drain = std::thread::spawn(move || {
+        let mut rest = String::new();
+        let _ = stderr.read_to_string(&mut rest);
+        rest
+    });
+    let out = loop {
+        if child.try_wait().unwrap().is_some() {
+            break child.wait_with_output().unwrap();
+        }
+        if signalled.elapsed() > EXIT_WITHIN {
+            let _ = child.kill();
+            panic!("`rig-server trial` still running {EXIT_WITHIN:?} after SIGTERM");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    let took = signalled.elapsed();
+    let log = drain.join().unwrap();
+    assert_eq!(
+        out.status.code(),
+        Some(3),
+        "{:?}; stderr:\n{log}",
+        out.status
+    );
+    eprintln!("SIGTERM to `rig-server trial`: exited after {took:?}");
+    // The report is flattened into the outcome's JSON line.
+    let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(report["status"], "aborted", "{report}");
+    // A person's Ctrl-C and a supervisor's SIGTERM look alike to the command: the operator's stop.
+    assert_eq!(report["abort_code"], "operator_stop", "{report}");
+    let flown = report["wall_s"].as_f64().unwrap();
+    assert!(flown < 5.0, "the trial flew {flown} s of its 30");
+    let archive = hilrig_archive::read_trial(report["mcap"].as_str().unwrap()).unwrap();
+    assert!(!archive.truncated, "the archive was closed");
+    let kinds: Vec<&str> = archive.events.iter().map(|e| e.kind.as_str()).collect();
+    let abort = kinds.iter().rposition(|k| *k == "abort").unwrap();
+    let disarmed = kinds.iter().rposition(|k| *k == "disarmed").unwrap();
+    assert!(abort < disarmed, "the board was told to disarm: {kinds:?}");
+}
