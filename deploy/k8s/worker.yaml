@@ -51,6 +51,10 @@ spec:
               readOnly: true
             - name: data
               mountPath: /var/lib/hilrig
+            # The root file system is read-only; QEMU's control socket goes in a private
+            # directory under /tmp.
+            - name: tmp
+              mountPath: /tmp
           securityContext:
             allowPrivilegeEscalation: false
             readOnlyRootFilesystem: true
@@ -63,3 +67,7 @@ spec:
             defaultMode: 0400
         - name: data
           emptyDir: {}
+        - name: tmp
+          emptyDir:
+            medium: Memory
+            sizeLimit: 64Mi

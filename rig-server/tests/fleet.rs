@@ -1395,3 +1395,169 @@ fn sigterm_stops_a_worker_its_trial_aborted_and_queued_again() {
     let _ = follower.kill();
     let _ = follower.wait();
 }
+
+/// A worker started from the fleet's image, as the Kubernetes manifest runs it: user 999,
+/// read-only root file system with nothing but its data volume and /tmp writable, every capability
+/// dropped, the catalog's password from a mounted file. Stopped (SIGTERM, then SIGKILL after
+/// `--time 15`, the manifest's grace period) when dropped.
+struct Container {
+    name: String,
+}
+
+impl Container {
+    fn start(image: &str, url: &str, dir: &Path, worker: &str, board: &[&str]) -> Self {
+        let name = format!("hilrig-test-{}-{worker}", std::process::id());
+        let store = dir.join("store");
+        let opts: Vec<String> = std::env::var("HILRIG_PODMAN_ARGS")
+            .unwrap_or_default()
+            .split_whitespace()
+            .map(String::from)
+            .collect();
+        let secret = dir.join("catalog-password");
+        let status = Command::new("podman")
+            .arg("run")
+            .args(&opts)
+            .args(["--detach", "--name", &name, "--network", "host"])
+            .args([
+                "--user",
+                "999:999",
+                "--read-only",
+                "--read-only-tmpfs=false",
+            ])
+            // The manifest's in-memory /tmp.
+            .args(["--tmpfs", "/tmp:rw,size=64m,mode=1777"])
+            .args(["--cap-drop", "ALL", "--security-opt", "no-new-privileges"])
+            .args(["-e", &format!("HILRIG_CATALOG={url}")])
+            .args([
+                "-e",
+                "HILRIG_CATALOG_PASSWORD_FILE=/run/secrets/hilrig/password",
+            ])
+            .args(["-e", "RUST_LOG=info"])
+            .arg("-v")
+            .arg(format!(
+                "{}:/run/secrets/hilrig/password:ro",
+                secret.display()
+            ))
+            .arg("-v")
+            .arg(format!("{}:{}", store.display(), store.display()))
+            .arg(image)
+            .args(["--name", worker])
+            .args(board)
+            .args(["--archive-store", &format!("file://{}", store.display())])
+            .status()
+            .unwrap();
+        assert!(status.success(), "podman run {name}: {status}");
+        Self { name }
+    }
+
+    fn logs(&self) -> String {
+        let out = Command::new("podman")
+            .args(["logs", &self.name])
+            .output()
+            .unwrap();
+        String::from_utf8_lossy(&out.stdout).into_owned() + &String::from_utf8_lossy(&out.stderr)
+    }
+
+    /// `podman stop`: the worker's exit code and how long it took to go.
+    fn stop(&self) -> (i64, Duration) {
+        let t0 = Instant::now();
+        let status = Command::new("podman")
+            .args(["stop", "--time", "15", &self.name])
+            .status()
+            .unwrap();
+        assert!(status.success(), "podman stop {}", self.name);
+        let took = t0.elapsed();
+        let out = Command::new("podman")
+            .args(["inspect", "--format", "{{.State.ExitCode}}", &self.name])
+            .output()
+            .unwrap();
+        let code = String::from_utf8_lossy(&out.stdout)
+            .trim()
+            .parse()
+            .unwrap_or(-1);
+        (code, took)
+    }
+}
+
+impl Drop for Container {
+    fn drop(&mut self) {
+        let _ = Command::new("podman")
+            .args(["rm", "--force", "--time", "0", &self.name])
+            .output();
+    }
+}
+
+/// The worker's image (`deploy/Containerfile`), built and run by `cargo xtask container`: a
+/// compute worker on its virtual board and one on QEMU, each in its container as the manifest
+/// runs it, fly the batches `batch --on-fleet` queues; their archives land in the shared path
+/// and read back; each stops on `podman stop` by itself, within the grace period.
+#[test]
+#[ignore = "needs podman and the worker's image: `cargo xtask container` builds it and runs this"]
+fn a_worker_in_its_container_flies_virtual_and_qemu_trials_and_stops_when_told() {
+    let image = std::env::var("HILRIG_WORKER_IMAGE")
+        .expect("HILRIG_WORKER_IMAGE: the image `cargo xtask container` builds");
+    let pg = Cluster::start().expect("throwaway PostgreSQL");
+    let url = pg.url();
+    let dir = tempfile::tempdir().unwrap();
+    let store = dir.path().join("store");
+    std::fs::create_dir_all(&store).unwrap();
+    // The container's user (999) writes there, as it would to a shared mount.
+    std::fs::set_permissions(&store, std::os::unix::fs::PermissionsExt::from_mode(0o777)).unwrap();
+    std::fs::write(dir.path().join("catalog-password"), "not-asked-by-trust\n").unwrap();
+    let virt = Container::start(
+        &image,
+        &url,
+        dir.path(),
+        "ctr-virtual",
+        &["--board", "virtual", "--slots", "2"],
+    );
+    let qemu = Container::start(&image, &url, dir.path(), "ctr-qemu", &["--board", "qemu"]);
+
+    let mut checks = Vec::new();
+    for (board, seeds, worker, container) in [
+        ("virtual", 10, "ctr-virtual", &virt),
+        ("qemu", 2, "ctr-qemu", &qemu),
+    ] {
+        let sub = dir.path().join(board);
+        std::fs::create_dir_all(&sub).unwrap();
+        let plan = plan(&sub, seeds);
+        let text = std::fs::read_to_string(&plan)
+            .unwrap()
+            .replace("board = \"virtual\"", &format!("board = \"{board}\""));
+        std::fs::write(&plan, text).unwrap();
+        let result = result_of(on_fleet(&url, &plan, &sub), Duration::from_secs(300));
+        assert_eq!(
+            result["completed"],
+            2 * seeds,
+            "{board}: {result}\n{worker}'s log:\n{}",
+            container.logs()
+        );
+        let r = report(&sub.join("out"));
+        for t in r["trials"].as_array().unwrap() {
+            assert_eq!(t["worker"], worker, "{t}");
+            let id = t["trial_id"].as_str().unwrap();
+            let mcap = store.join("trials").join(format!("{id}.mcap"));
+            let trial = hilrig_archive::read_trial(&mcap)
+                .unwrap_or_else(|e| panic!("{}: {e}", mcap.display()));
+            assert!(!trial.periods.is_empty(), "{id}: no periods");
+        }
+        checks.push(format!("{board}: {} trials by {worker}", 2 * seeds));
+    }
+    for c in [&virt, &qemu] {
+        let (code, took) = c.stop();
+        assert_eq!(
+            code,
+            0,
+            "{} exited {code} on SIGTERM; its log:\n{}",
+            c.name,
+            c.logs()
+        );
+        assert!(
+            took < Duration::from_secs(10),
+            "{} took {took:?} to stop",
+            c.name
+        );
+        checks.push(format!("{} stopped in {:.1} s", c.name, took.as_secs_f64()));
+    }
+    eprintln!("container: {}", checks.join("; "));
+}

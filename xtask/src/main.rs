@@ -4,8 +4,11 @@
 //! - `firmware`: build the STM32 image (hardware and QEMU flavours).
 //! - `fuzz [SECONDS]`: build (and optionally run) the protocol decoder's fuzz target.
 //! - `sdk-c`: build the C SDK and its two example boards (host program and STM32F405 image).
+//! - `container`: build the fleet's worker image with podman and fly trials with it.
 
 #![forbid(unsafe_code)]
+
+mod container;
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, ExitCode};
@@ -28,6 +31,8 @@ const DEBIAN_PACKAGES: &[(&str, &str)] = &[
     // The fleet's tests start a throwaway PostgreSQL (initdb, pg_ctl), which Debian keeps
     // under /usr/lib/postgresql/VERSION/bin rather than on PATH.
     ("postgresql", POSTGRES_SERVER),
+    // `systemd-analyze verify` checks the bench worker's unit (tests/tests/deploy.rs).
+    ("systemd", "/usr/bin/systemd-analyze"),
 ];
 
 /// Stands for "PostgreSQL's initdb, on PATH or under /usr/lib/postgresql/*/bin" in
@@ -45,6 +50,7 @@ fn main() -> ExitCode {
         Some("fuzz") => fuzz(args.get(1).map(String::as_str)),
         Some("sdk-c") => sdk_c().map(|_| ()),
         Some("provision") => provision(),
+        Some("container") => container::container(),
         Some("betaflight") => match (args.get(1).map(String::as_str), args.get(2)) {
             (Some("--src"), Some(dir)) => betaflight(Path::new(dir)).map(|_| ()),
             _ => Err("usage: cargo xtask betaflight --src BETAFLIGHT_SOURCE_DIR".into()),
@@ -52,7 +58,7 @@ fn main() -> ExitCode {
         _ => {
             eprintln!(
                 "usage: cargo xtask <test | firmware | sdk-c | fuzz [SECONDS] | provision | \
-                 betaflight --src DIR>"
+                 betaflight --src DIR | container>"
             );
             return ExitCode::from(2);
         }
@@ -157,6 +163,7 @@ fn provision() -> Result {
     }
     schemathesis()?;
     moto_server()?;
+    kubernetes_validate()?;
     Ok(())
 }
 
@@ -176,6 +183,15 @@ const MOTO: &str = "moto[server]==5.1.22";
 /// archive tests (`rig-server/tests/fleet.rs`) start its `moto_server` on a loopback port.
 fn moto_server() -> Result<PathBuf> {
     python_tool("moto", MOTO, "moto_server")
+}
+
+/// The Kubernetes manifests' validator (`tests/tests/deploy.rs`), with the API's schemas (PyPI).
+fn kubernetes_validate() -> Result<PathBuf> {
+    python_tool(
+        "kubernetes-validate",
+        "kubernetes-validate==1.37.0",
+        "kubernetes-validate",
+    )
 }
 
 /// `spec` from PyPI in `target/NAME` (made again when the pin changes); the path of its `bin`.
@@ -281,6 +297,7 @@ fn test() -> Result {
         .args(["test", "--workspace", "--locked"])
         .env("HILRIG_SCHEMATHESIS", schemathesis()?)
         .env("HILRIG_S3_SERVER", moto_server()?)
+        .env("HILRIG_KUBERNETES_VALIDATE", kubernetes_validate()?)
         .env("HILRIG_QEMU_ELF", &images.rig)
         .env("HILRIG_TEMPLATE_STM32_ELF", &images.template)
         .env("HILRIG_C_BOARD", &c_boards.host)

@@ -449,9 +449,16 @@ impl Slot<'_> {
         let started = Instant::now();
         let config = config_for(claim, &self.o.board);
         let flown = self.fly(claim, &config);
+        // The log says why a trial was aborted, not only that it was.
         let status = match &flown {
-            Ok(o) => rig_catalog::catalog::CatalogStatus::from(o.report.status).name(),
-            Err(_) => "aborted",
+            Ok(o) => {
+                let name = rig_catalog::catalog::CatalogStatus::from(o.report.status).name();
+                match &o.report.abort_reason {
+                    Some(why) => format!("{name} ({why})"),
+                    None => name.to_string(),
+                }
+            }
+            Err(a) => format!("aborted ({})", a.message),
         };
         let archive = match &flown {
             Ok(o) => match self.archive.keep(&o.mcap, &claim.trial_id) {
