@@ -1250,22 +1250,7 @@ fn a_worker_killed_and_started_again_gives_up_what_it_held_and_a_live_namesake_i
     let mut first = Worker::start(&url, "again", dir.path(), 30.0);
     let mut follower = on_fleet(&url, &plan_path, dir.path());
     let mut db = Db::open(&url).unwrap();
-    let deadline = Instant::now() + Duration::from_secs(30);
-    let held = loop {
-        let row = db
-            .run(|c| {
-                c.query_opt(
-                    "SELECT trial_id FROM fleet_attempts WHERE status = 'running' LIMIT 1",
-                    &[],
-                )
-            })
-            .unwrap();
-        if let Some(r) = row {
-            break r.get::<_, String>(0);
-        }
-        assert!(Instant::now() < deadline, "nothing flew");
-        std::thread::sleep(Duration::from_millis(50));
-    };
+    let held = first_running_attempt(&mut db);
     // A second live worker of that name is refused, naming the first.
     let (code, text) = {
         let out = Command::new(BIN)
@@ -1311,6 +1296,26 @@ fn a_worker_killed_and_started_again_gives_up_what_it_held_and_a_live_namesake_i
     let _ = follower.wait();
 }
 
+/// The trial id of the first attempt that is `running`, waited for up to 30 s.
+fn first_running_attempt(db: &mut Db) -> String {
+    let deadline = Instant::now() + Duration::from_secs(30);
+    loop {
+        let row = db
+            .run(|c| {
+                c.query_opt(
+                    "SELECT trial_id FROM fleet_attempts WHERE status = 'running' LIMIT 1",
+                    &[],
+                )
+            })
+            .unwrap();
+        if let Some(r) = row {
+            return r.get::<_, String>(0);
+        }
+        assert!(Instant::now() < deadline, "nothing flew");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
 fn db_batch(db: &mut Db) -> String {
     db.run(|c| c.query_one("SELECT batch_id FROM fleet_batches", &[]))
         .unwrap()
@@ -1329,22 +1334,7 @@ fn sigterm_stops_a_worker_its_trial_aborted_and_queued_again() {
     let mut worker = Worker::start(&url, "term", dir.path(), 30.0);
     let mut follower = on_fleet(&url, &long_plan(dir.path(), 1), dir.path());
     let mut db = Db::open(&url).unwrap();
-    let deadline = Instant::now() + Duration::from_secs(30);
-    let held = loop {
-        let row = db
-            .run(|c| {
-                c.query_opt(
-                    "SELECT trial_id FROM fleet_attempts WHERE status = 'running' LIMIT 1",
-                    &[],
-                )
-            })
-            .unwrap();
-        if let Some(r) = row {
-            break r.get::<_, String>(0);
-        }
-        assert!(Instant::now() < deadline, "nothing flew");
-        std::thread::sleep(Duration::from_millis(50));
-    };
+    let held = first_running_attempt(&mut db);
     std::thread::sleep(Duration::from_millis(500));
     let t0 = Instant::now();
     // SAFETY: kill(2) on the pid of a child we spawned; no memory is touched.
