@@ -1270,16 +1270,9 @@ fn a_worker_killed_and_started_again_gives_up_what_it_held_and_a_live_namesake_i
     let _second = Worker::start(&url, "again", dir.path(), 30.0);
     let deadline = Instant::now() + Duration::from_secs(15);
     let why = loop {
-        let row = db
-            .run(|c| {
-                c.query_one(
-                    "SELECT status, abort_reason FROM fleet_attempts WHERE trial_id = $1",
-                    &[&held],
-                )
-            })
-            .unwrap();
-        if row.get::<_, String>(0) == "aborted" {
-            break row.get::<_, Option<String>>(1).unwrap_or_default();
+        let (state, why) = attempt_state(&mut db, &held);
+        if state == "aborted" {
+            break why.unwrap_or_default();
         }
         assert!(Instant::now() < deadline, "the old claim was not given up");
         std::thread::sleep(Duration::from_millis(50));
@@ -1314,6 +1307,19 @@ fn first_running_attempt(db: &mut Db) -> String {
         assert!(Instant::now() < deadline, "nothing flew");
         std::thread::sleep(Duration::from_millis(50));
     }
+}
+
+/// An attempt's status and abort reason.
+fn attempt_state(db: &mut Db, trial_id: &str) -> (String, Option<String>) {
+    let row = db
+        .run(|c| {
+            c.query_one(
+                "SELECT status, abort_reason FROM fleet_attempts WHERE trial_id = $1",
+                &[&trial_id],
+            )
+        })
+        .unwrap();
+    (row.get(0), row.get(1))
 }
 
 fn db_batch(db: &mut Db) -> String {
@@ -1360,15 +1366,7 @@ fn sigterm_stops_a_worker_its_trial_aborted_and_queued_again() {
         "{status:?}; its log:\n{}",
         worker.log()
     );
-    let row = db
-        .run(|c| {
-            c.query_one(
-                "SELECT status, abort_reason FROM fleet_attempts WHERE trial_id = $1",
-                &[&held],
-            )
-        })
-        .unwrap();
-    let (state, why): (String, Option<String>) = (row.get(0), row.get(1));
+    let (state, why) = attempt_state(&mut db, &held);
     assert_eq!(state, "aborted", "{why:?}");
     assert!(
         why.as_deref().unwrap_or("").contains("shutting down"),

@@ -9,7 +9,7 @@
 use std::path::Path;
 use std::process::Command;
 
-use crate::{Result, cargo, have, is_root, root, run};
+use crate::{Result, apt_install, cargo, root, run};
 
 const BASE: &str = "localhost/hilrig-base:bookworm";
 const RUST: &str = "localhost/hilrig-rust:bookworm";
@@ -18,7 +18,11 @@ pub const WORKER: &str = "localhost/hilrig-worker:latest";
 
 pub fn container() -> Result {
     let root = root();
-    install(&["podman", "runc", "debootstrap"])?;
+    apt_install(&[
+        ("podman", "podman"),
+        ("runc", "runc"),
+        ("debootstrap", "debootstrap"),
+    ])?;
     if !image_exists(BASE) {
         base_image(&root)?;
     }
@@ -44,25 +48,6 @@ pub fn container() -> Result {
         .args(["container", "--", "--ignored", "--nocapture"])
         .env("HILRIG_WORKER_IMAGE", WORKER)
         .env("HILRIG_PODMAN_ARGS", opts.join(" ")))
-}
-
-/// Install the Debian packages that provide `programs` where they are missing.
-fn install(programs: &[&str]) -> Result {
-    let missing: Vec<&str> = programs.iter().copied().filter(|p| !have(p)).collect();
-    if missing.is_empty() {
-        return Ok(());
-    }
-    if !is_root() {
-        return Err(format!(
-            "missing {}; install them (apt-get install {})",
-            missing.join(", "),
-            missing.join(" ")
-        ));
-    }
-    run(Command::new("apt-get")
-        .args(["install", "-y", "-qq", "--no-install-recommends"])
-        .args(&missing)
-        .env("DEBIAN_FRONTEND", "noninteractive"))
 }
 
 fn image_exists(name: &str) -> bool {

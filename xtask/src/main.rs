@@ -140,31 +140,38 @@ fn provision() -> Result {
             format!("the Rust target {TARGET} is missing and could not be added: {e}")
         })?;
     }
-    let missing: Vec<&str> = DEBIAN_PACKAGES
-        .iter()
-        .filter(|(_, program)| !have(program))
-        .map(|(package, _)| *package)
-        .collect();
-    if !missing.is_empty() {
-        if !is_root() || !have("apt-get") {
-            return Err(format!(
-                "missing programs from the Debian packages {}; install them (apt-get install {}) \
-                 or run as root so xtask can",
-                missing.join(", "),
-                missing.join(" ")
-            ));
-        }
-        run(Command::new("apt-get").args(["update", "-qq"]))?;
-        run(Command::new("apt-get")
-            .args(["install", "-y", "-qq", "--no-install-recommends"])
-            .args(&missing)
-            .env("DEBIAN_FRONTEND", "noninteractive"))
-        .map_err(|e| format!("could not install {}: {e}", missing.join(", ")))?;
-    }
+    apt_install(DEBIAN_PACKAGES)?;
     schemathesis()?;
     moto_server()?;
     kubernetes_validate()?;
     Ok(())
+}
+
+/// Install, from Debian's packages, those of `packages` (package, the program that shows it is
+/// there) that are missing; without root, name them.
+fn apt_install(packages: &[(&str, &str)]) -> Result {
+    let missing: Vec<&str> = packages
+        .iter()
+        .filter(|(_, program)| !have(program))
+        .map(|(package, _)| *package)
+        .collect();
+    if missing.is_empty() {
+        return Ok(());
+    }
+    if !is_root() || !have("apt-get") {
+        return Err(format!(
+            "missing programs from the Debian packages {}; install them (apt-get install {}) \
+             or run as root so xtask can",
+            missing.join(", "),
+            missing.join(" ")
+        ));
+    }
+    run(Command::new("apt-get").args(["update", "-qq"]))?;
+    run(Command::new("apt-get")
+        .args(["install", "-y", "-qq", "--no-install-recommends"])
+        .args(&missing)
+        .env("DEBIAN_FRONTEND", "noninteractive"))
+    .map_err(|e| format!("could not install {}: {e}", missing.join(", ")))
 }
 
 /// The schemathesis version the API fuzz test runs (PyPI).
@@ -185,11 +192,15 @@ fn moto_server() -> Result<PathBuf> {
     python_tool("moto", MOTO, "moto_server")
 }
 
-/// The Kubernetes manifests' validator (`tests/tests/deploy.rs`), with the API's schemas (PyPI).
+/// The Kubernetes manifests' validator, with the API's schemas (PyPI).
+const KUBERNETES_VALIDATE: &str = "kubernetes-validate==1.37.0";
+
+/// kubernetes-validate in a virtual environment of its own under `target/`: the deployment test
+/// (`tests/tests/deploy.rs`) runs it on `deploy/k8s/`.
 fn kubernetes_validate() -> Result<PathBuf> {
     python_tool(
         "kubernetes-validate",
-        "kubernetes-validate==1.37.0",
+        KUBERNETES_VALIDATE,
         "kubernetes-validate",
     )
 }

@@ -142,6 +142,15 @@ fn now_ms() -> i64 {
         .as_millis() as i64
 }
 
+/// The archive was closed, and its last abort was followed by the board's disarm.
+fn closed_after_a_disarm(archive: &hilrig_archive::TrialArchive) {
+    assert!(!archive.truncated, "the archive was closed");
+    let kinds: Vec<&str> = archive.events.iter().map(|e| e.kind.as_str()).collect();
+    let abort = kinds.iter().rposition(|k| *k == "abort").unwrap();
+    let disarmed = kinds.iter().rposition(|k| *k == "disarmed").unwrap();
+    assert!(abort < disarmed, "the board was told to disarm: {kinds:?}");
+}
+
 #[test]
 fn sigterm_disarms_the_trial_first_even_with_a_client_holding_a_request() {
     let dir = tempfile::tempdir().unwrap();
@@ -173,11 +182,7 @@ fn sigterm_disarms_the_trial_first_even_with_a_client_holding_a_request() {
     );
     let archive =
         hilrig_archive::read_trial(dir.path().join("trials").join(format!("{id}.mcap"))).unwrap();
-    assert!(!archive.truncated, "the archive was closed");
-    let kinds: Vec<&str> = archive.events.iter().map(|e| e.kind.as_str()).collect();
-    let abort = kinds.iter().rposition(|k| *k == "abort").unwrap();
-    let disarmed = kinds.iter().rposition(|k| *k == "disarmed").unwrap();
-    assert!(abort < disarmed, "the board was told to disarm: {kinds:?}");
+    closed_after_a_disarm(&archive);
 }
 
 #[test]
@@ -263,9 +268,5 @@ fn sigterm_stops_a_command_line_trial_with_the_board_disarmed() {
     let flown = report["wall_s"].as_f64().unwrap();
     assert!(flown < 5.0, "the trial flew {flown} s of its 30");
     let archive = hilrig_archive::read_trial(report["mcap"].as_str().unwrap()).unwrap();
-    assert!(!archive.truncated, "the archive was closed");
-    let kinds: Vec<&str> = archive.events.iter().map(|e| e.kind.as_str()).collect();
-    let abort = kinds.iter().rposition(|k| *k == "abort").unwrap();
-    let disarmed = kinds.iter().rposition(|k| *k == "disarmed").unwrap();
-    assert!(abort < disarmed, "the board was told to disarm: {kinds:?}");
+    closed_after_a_disarm(&archive);
 }
