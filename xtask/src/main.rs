@@ -1,6 +1,7 @@
 //! `cargo xtask <task>`: the project's developer tasks, in Rust so they run wherever cargo does.
 //!
-//! - `test`: provision what the suite needs, then fmt check, clippy, firmware build, host tests.
+//! - `test`: provision what the suite needs, then fmt check, firmware build, host tests (built
+//!   through clippy, warnings denied: see `lint`).
 //! - `firmware`: build the STM32 image (hardware and QEMU flavours).
 //! - `fuzz [SECONDS]`: build (and optionally run) the protocol decoder's fuzz target.
 //! - `sdk-c`: build the C SDK and its two example boards (host program and STM32F405 image).
@@ -9,6 +10,7 @@
 #![forbid(unsafe_code)]
 
 mod container;
+mod lint;
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, ExitCode};
@@ -275,7 +277,7 @@ fn firmware() -> Result<Images> {
 fn test() -> Result {
     provision()?;
     let root = root();
-    lint(&root)?;
+    lint::lint(&root)?;
     let images = firmware()?;
     let c_boards = sdk_c()?;
     // The crates a user's Rust firmware depends on by version package and build as published.
@@ -295,7 +297,19 @@ fn test() -> Result {
             "hilrig-board-sdk",
         ])
         .env("CARGO_TARGET_DIR", &verify_dir))?;
+    // The workspace is linted by its test build, warnings denied; then every target clippy
+    // would check is built, so a lint in a bench or an example fails here too.
+    run(lint::linted(&mut Command::new(cargo()))?
+        .current_dir(&root)
+        .args([
+            "test",
+            "--workspace",
+            "--all-targets",
+            "--locked",
+            "--no-run",
+        ]))?;
     let mut tests = Command::new(cargo());
+    lint::linted(&mut tests)?;
     // A Betaflight SITL binary built here earlier (`cargo xtask betaflight`) flies the
     // Betaflight tests; without one they say they were skipped.
     let sitl = betaflight_elf();
@@ -316,82 +330,20 @@ fn test() -> Result {
     // The soak judges real-time deadlines: it runs alone, once everything else is done. It is
     // selected from the whole workspace, not with `-p rig-server`: a single package resolves its
     // dependencies' features differently, and cargo would build them all a second time.
-    run(Command::new(cargo()).current_dir(&root).args([
-        "test",
-        "--workspace",
-        "--locked",
-        "--test",
-        "reliability",
-        "soak",
-        "--",
-        "--ignored",
-        "--test-threads=1",
-    ]))?;
-    browser(&root)
-}
-
-/// `cargo fmt --check` and clippy with warnings denied: the workspace, both firmware images,
-/// and the crates whose target-only code is linted for the target.
-fn lint(root: &Path) -> Result {
-    run(Command::new(cargo())
-        .current_dir(root)
-        .args(["fmt", "--all", "--check"]))?;
-    for dir in [
-        "firmware/stm32",
-        "firmware/examples/controller-template/stm32",
-    ] {
-        run(Command::new(cargo())
-            .current_dir(root.join(dir))
-            .args(["fmt", "--check"]))?;
-    }
-    run(Command::new(cargo()).current_dir(root).args([
-        "clippy",
-        "--workspace",
-        "--all-targets",
-        "--locked",
-        "--",
-        "-D",
-        "warnings",
-    ]))?;
-    run(Command::new(cargo())
-        .current_dir(root.join("firmware/stm32"))
+    run(lint::linted(&mut Command::new(cargo()))?
+        .current_dir(&root)
         .args([
-            "clippy",
-            "--release",
+            "test",
+            "--workspace",
             "--locked",
-            "--features",
-            "qemu",
+            "--test",
+            "reliability",
+            "soak",
             "--",
-            "-D",
-            "warnings",
-        ])
-        .env("CARGO_TARGET_DIR", root.join("target/stm32/qemu")))?;
-    // firmware-core's target-only code (its one `unsafe` block is ARM-only) is linted for the
-    // target too.
-    run(Command::new(cargo()).current_dir(root).args([
-        "clippy",
-        "-p",
-        "hilrig-firmware-core",
-        "--target",
-        TARGET,
-        "--locked",
-        "--",
-        "-D",
-        "warnings",
-    ]))?;
-    // The C SDK's panic handler exists only for the target: lint it there as well.
-    run(Command::new(cargo()).current_dir(root).args([
-        "clippy",
-        "-p",
-        "hilrig-board-sdk",
-        "--target",
-        TARGET,
-        "--locked",
-        "--",
-        "-D",
-        "warnings",
-    ]))?;
-    Ok(())
+            "--ignored",
+            "--test-threads=1",
+        ]))?;
+    browser(&root)
 }
 
 /// `cargo publish --dry-run` verifies each crate against the others through a local overlay

@@ -1,0 +1,89 @@
+//! `cargo fmt --check` and clippy with warnings denied.
+//!
+//! The workspace is linted *as it is built for its tests*: the test build runs each workspace
+//! crate through `clippy-driver`, exactly as `cargo clippy` runs its check (cargo's
+//! `RUSTC_WORKSPACE_WRAPPER`, clippy's `CLIPPY_ARGS`), but with code generation. `cargo clippy`
+//! followed by `cargo test` compiled every dependency twice, once as metadata for the lints and
+//! once as code for the tests; this way each is compiled once. The targets are the same as
+//! `cargo clippy --workspace --all-targets`: libraries, binaries, tests, examples and benches.
+//! Dependencies are never linted (cargo caps their lints), so their builds are shared with a
+//! plain `cargo test`; only the workspace's own crates are compiled again by one.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use crate::{Result, TARGET, cargo, run};
+
+/// The separator cargo-clippy puts after each of the arguments it hands to clippy-driver.
+const CLIPPY_ARG_END: &str = "__CLIPPY_HACKERY__";
+
+/// `clippy-driver` of the toolchain that runs this cargo.
+fn clippy_driver() -> Result<PathBuf> {
+    let cargo = cargo();
+    let beside = Path::new(&cargo).with_file_name("clippy-driver");
+    if beside.is_file() {
+        return Ok(beside);
+    }
+    // `cargo` found on PATH (a rustup proxy): ask rustup for the real one.
+    let out = Command::new("rustup")
+        .args(["which", "clippy-driver"])
+        .output()
+        .map_err(|e| format!("finding clippy-driver (`rustup which clippy-driver`): {e}"))?;
+    let path = PathBuf::from(String::from_utf8_lossy(&out.stdout).trim());
+    if out.status.success() && path.is_file() {
+        Ok(path)
+    } else {
+        Err(format!(
+            "clippy-driver not found beside {cargo} nor by rustup; install it with \
+             `rustup component add clippy`"
+        ))
+    }
+}
+
+/// `cmd` (a `cargo test` of the workspace) with its workspace crates compiled by clippy-driver,
+/// warnings denied: the build fails on any warning of rustc or clippy, as `cargo clippy --
+/// -D warnings` does.
+pub fn linted(cmd: &mut Command) -> Result<&mut Command> {
+    Ok(cmd.env("RUSTC_WORKSPACE_WRAPPER", clippy_driver()?).env(
+        "CLIPPY_ARGS",
+        format!("-D{CLIPPY_ARG_END}warnings{CLIPPY_ARG_END}"),
+    ))
+}
+
+/// `cargo fmt --check` of everything, and clippy of what the workspace's test build does not
+/// compile: both firmware images, and the crates whose target-only code is linted for the
+/// target. The workspace itself is linted by its test build ([`linted`]).
+pub fn lint(root: &Path) -> Result {
+    run(Command::new(cargo())
+        .current_dir(root)
+        .args(["fmt", "--all", "--check"]))?;
+    for dir in [
+        "firmware/stm32",
+        "firmware/examples/controller-template/stm32",
+    ] {
+        run(Command::new(cargo())
+            .current_dir(root.join(dir))
+            .args(["fmt", "--check"]))?;
+    }
+    run(Command::new(cargo())
+        .current_dir(root.join("firmware/stm32"))
+        .args([
+            "clippy",
+            "--release",
+            "--locked",
+            "--features",
+            "qemu",
+            "--",
+            "-D",
+            "warnings",
+        ])
+        .env("CARGO_TARGET_DIR", root.join("target/stm32/qemu")))?;
+    // firmware-core's target-only code (its one `unsafe` block is ARM-only) is linted for the
+    // target too, and so is the C SDK's panic handler, which exists only there.
+    for package in ["hilrig-firmware-core", "hilrig-board-sdk"] {
+        run(Command::new(cargo()).current_dir(root).args([
+            "clippy", "-p", package, "--target", TARGET, "--locked", "--", "-D", "warnings",
+        ]))?;
+    }
+    Ok(())
+}
