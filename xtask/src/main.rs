@@ -133,6 +133,13 @@ fn is_root() -> bool {
 
 /// Install what the suite needs where we can; name what is missing where we cannot.
 fn provision() -> Result {
+    provision_system()?;
+    python_tools()?;
+    Ok(())
+}
+
+/// The STM32 target and the Debian packages.
+fn provision_system() -> Result {
     let installed = Command::new("rustup")
         .args(["target", "list", "--installed"])
         .output()
@@ -142,11 +149,22 @@ fn provision() -> Result {
             format!("the Rust target {TARGET} is missing and could not be added: {e}")
         })?;
     }
-    apt_install(DEBIAN_PACKAGES)?;
-    schemathesis()?;
-    moto_server()?;
-    kubernetes_validate()?;
-    Ok(())
+    apt_install(DEBIAN_PACKAGES)
+}
+
+/// The test programs from PyPI, each in its virtual environment under `target/`.
+struct PythonTools {
+    schemathesis: PathBuf,
+    moto_server: PathBuf,
+    kubernetes_validate: PathBuf,
+}
+
+fn python_tools() -> Result<PythonTools> {
+    Ok(PythonTools {
+        schemathesis: schemathesis()?,
+        moto_server: moto_server()?,
+        kubernetes_validate: kubernetes_validate()?,
+    })
 }
 
 /// Install, from Debian's packages, those of `packages` (package, the program that shows it is
@@ -275,7 +293,10 @@ fn firmware() -> Result<Images> {
 }
 
 fn test() -> Result {
-    provision()?;
+    provision_system()?;
+    // PyPI's downloads wait on the network, not the CPU: they go on while the firmware and the
+    // workspace compile, and the tests wait for them.
+    let python = std::thread::spawn(python_tools);
     let root = root();
     lint::lint(&root)?;
     let images = firmware()?;
@@ -308,6 +329,9 @@ fn test() -> Result {
             "--locked",
             "--no-run",
         ]))?;
+    let python = python
+        .join()
+        .map_err(|_| "installing the test programs from PyPI panicked")??;
     let mut tests = Command::new(cargo());
     lint::linted(&mut tests)?;
     // A Betaflight SITL binary built here earlier (`cargo xtask betaflight`) flies the
@@ -320,9 +344,9 @@ fn test() -> Result {
     run(tests
         .current_dir(&root)
         .args(["test", "--workspace", "--locked"])
-        .env("HILRIG_SCHEMATHESIS", schemathesis()?)
-        .env("HILRIG_S3_SERVER", moto_server()?)
-        .env("HILRIG_KUBERNETES_VALIDATE", kubernetes_validate()?)
+        .env("HILRIG_SCHEMATHESIS", &python.schemathesis)
+        .env("HILRIG_S3_SERVER", &python.moto_server)
+        .env("HILRIG_KUBERNETES_VALIDATE", &python.kubernetes_validate)
         .env("HILRIG_QEMU_ELF", &images.rig)
         .env("HILRIG_TEMPLATE_STM32_ELF", &images.template)
         .env("HILRIG_C_BOARD", &c_boards.host)
