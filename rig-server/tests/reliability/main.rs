@@ -7,6 +7,7 @@
 #[path = "../common/mod.rs"]
 mod common;
 
+mod faults;
 mod hostile_http;
 mod kill;
 mod openapi_fuzz;

@@ -21,7 +21,7 @@ use protocol::{BoardFrame, Command, Hello, Status};
 
 use crate::abort::{Abort, AbortCode};
 use crate::clock::{Clock, WallClock};
-use crate::config::TrialSpec;
+use crate::config::{Timing, TrialSpec};
 use crate::link::Link;
 use crate::session::Session;
 
@@ -149,6 +149,20 @@ fn ns(secs: f64) -> u64 {
     (secs * 1e9).round().max(0.0) as u64
 }
 
+/// Room for one value a period. For a real-time trial every page of it is written once here,
+/// before the first period: otherwise each page's first write, every half second at 1 kHz,
+/// is a page fault in the trial thread, which waits on the process's address-space lock
+/// whenever another thread of the server is mapping or unmapping memory.
+fn per_period(spec: &TrialSpec) -> Vec<f64> {
+    let n = usize::try_from(spec.periods()).unwrap_or(usize::MAX);
+    let mut v = Vec::with_capacity(n);
+    if spec.timing == Timing::RealTime {
+        v.resize(n, 0.0);
+        v.clear();
+    }
+    v
+}
+
 /// A trial in progress: what it reports to, what it has found so far.
 struct Trial<'a> {
     spec: &'a TrialSpec,
@@ -248,8 +262,8 @@ pub fn run_trial_on(
         clock,
         started: clock.now(),
         report: TrialReport::empty(spec),
-        rtts: Vec::with_capacity(spec.periods() as usize),
-        lateness: Vec::with_capacity(spec.periods() as usize),
+        rtts: per_period(spec),
+        lateness: per_period(spec),
         last_status: Status::default(),
     };
     let mut session = Session::new(link);
