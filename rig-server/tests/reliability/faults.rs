@@ -49,7 +49,13 @@ fn a_real_time_trial_takes_no_page_faults_while_it_flies() {
             "--duration-s",
             "6",
         ])
-        .args(["--controller", "clf-no-attenuation", "--scenario", "paper-exp1", "--out"])
+        .args([
+            "--controller",
+            "clf-no-attenuation",
+            "--scenario",
+            "paper-exp1",
+            "--out",
+        ])
         .arg(out.path())
         .stdout(Stdio::null())
         .stderr(Stdio::null())
