@@ -40,19 +40,23 @@ fn clippy_driver() -> Result<PathBuf> {
     }
 }
 
-/// `cmd` (a `cargo test` of the workspace) with its workspace crates compiled by clippy-driver,
-/// warnings denied: the build fails on any warning of rustc or clippy, as `cargo clippy --
-/// -D warnings` does.
-pub fn linted(cmd: &mut Command) -> Result<&mut Command> {
-    Ok(cmd.env("RUSTC_WORKSPACE_WRAPPER", clippy_driver()?).env(
-        "CLIPPY_ARGS",
-        format!("-D{CLIPPY_ARG_END}warnings{CLIPPY_ARG_END}"),
-    ))
+/// `cargo` in `root` with the workspace's crates compiled by clippy-driver, warnings denied:
+/// for its test build and its test runs, which fail on any warning of rustc or clippy, as
+/// `cargo clippy -- -D warnings` does.
+pub fn linted_cargo(root: &Path) -> Result<Command> {
+    let mut cmd = Command::new(cargo());
+    cmd.current_dir(root)
+        .env("RUSTC_WORKSPACE_WRAPPER", clippy_driver()?)
+        .env(
+            "CLIPPY_ARGS",
+            format!("-D{CLIPPY_ARG_END}warnings{CLIPPY_ARG_END}"),
+        );
+    Ok(cmd)
 }
 
 /// `cargo fmt --check` of everything, and clippy of what the workspace's test build does not
 /// compile: both firmware images, and the crates whose target-only code is linted for the
-/// target. The workspace itself is linted by its test build ([`linted`]).
+/// target. The workspace itself is linted by its test build ([`linted_cargo`]).
 pub fn lint(root: &Path) -> Result {
     run(Command::new(cargo())
         .current_dir(root)

@@ -320,20 +320,17 @@ fn test() -> Result {
         .env("CARGO_TARGET_DIR", &verify_dir))?;
     // The workspace is linted by its test build, warnings denied; then every target clippy
     // would check is built, so a lint in a bench or an example fails here too.
-    run(lint::linted(&mut Command::new(cargo()))?
-        .current_dir(&root)
-        .args([
-            "test",
-            "--workspace",
-            "--all-targets",
-            "--locked",
-            "--no-run",
-        ]))?;
+    run(lint::linted_cargo(&root)?.args([
+        "test",
+        "--workspace",
+        "--all-targets",
+        "--locked",
+        "--no-run",
+    ]))?;
     let python = python
         .join()
         .map_err(|_| "installing the test programs from PyPI panicked")??;
-    let mut tests = Command::new(cargo());
-    lint::linted(&mut tests)?;
+    let mut tests = lint::linted_cargo(&root)?;
     // A Betaflight SITL binary built here earlier (`cargo xtask betaflight`) flies the
     // Betaflight tests; without one they say they were skipped.
     let sitl = betaflight_elf();
@@ -342,7 +339,6 @@ fn test() -> Result {
         tests.env("HILRIG_BETAFLIGHT_ELF", &sitl);
     }
     run(tests
-        .current_dir(&root)
         .args(["test", "--workspace", "--locked"])
         .env("HILRIG_SCHEMATHESIS", &python.schemathesis)
         .env("HILRIG_S3_SERVER", &python.moto_server)
@@ -354,19 +350,17 @@ fn test() -> Result {
     // The soak judges real-time deadlines: it runs alone, once everything else is done. It is
     // selected from the whole workspace, not with `-p rig-server`: a single package resolves its
     // dependencies' features differently, and cargo would build them all a second time.
-    run(lint::linted(&mut Command::new(cargo()))?
-        .current_dir(&root)
-        .args([
-            "test",
-            "--workspace",
-            "--locked",
-            "--test",
-            "reliability",
-            "soak",
-            "--",
-            "--ignored",
-            "--test-threads=1",
-        ]))?;
+    run(lint::linted_cargo(&root)?.args([
+        "test",
+        "--workspace",
+        "--locked",
+        "--test",
+        "reliability",
+        "soak",
+        "--",
+        "--ignored",
+        "--test-threads=1",
+    ]))?;
     browser(&root)
 }
 

@@ -6,16 +6,19 @@
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
+use crate::soak::proc_ticks;
+
 /// A thread's state (field 3: `Z` once its process has exited) and its minor faults so far
 /// (field 10), from its `/proc/PID/task/TID/stat`.
 fn state_and_minor_faults(stat: &str) -> (&str, u64) {
-    // The command name, in parentheses, may hold spaces; the fields after it start at 3.
-    let fields: Vec<&str> = stat[stat.rfind(')').unwrap() + 2..].split(' ').collect();
-    (fields[0], fields[10 - 3].parse().unwrap())
+    let state = stat
+        .rsplit_once(')')
+        .map_or("", |(_, rest)| rest.trim_start());
+    (&state[..state.len().min(1)], proc_ticks(stat, 10, 1))
 }
 
-/// The fewest faults `tid` took in any `window` while the process ran, sampled every 100 ms;
-/// `None` if it ran for less than one window.
+/// The fewest faults the main thread of process `pid` took in any `window` while the process
+/// ran, sampled every 100 ms; `None` if it ran for less than one window.
 fn fewest_faults_in_a_window(pid: u32, window: Duration) -> Option<u64> {
     let mut samples: Vec<(Instant, u64)> = Vec::new();
     while let Ok(stat) = std::fs::read_to_string(format!("/proc/{pid}/task/{pid}/stat")) {

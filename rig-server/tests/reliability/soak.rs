@@ -134,8 +134,10 @@ struct Cpu {
     ours: u64,
 }
 
-fn proc_ticks(stat: &str, first: usize, n: usize) -> u64 {
-    // Fields after the parenthesised command name; utime is field 14 (1-based) of the line.
+/// The sum of `n` numeric fields of a `/proc/…/stat` line from field `first` (1-based: utime is
+/// 14, minflt 10).
+pub fn proc_ticks(stat: &str, first: usize, n: usize) -> u64 {
+    // Fields after the parenthesised command name, which may hold spaces, start at 3.
     let rest = stat.rsplit_once(')').map_or("", |(_, r)| r);
     rest.split_whitespace()
         .skip(first - 3)
