@@ -130,11 +130,12 @@ impl Link for SerialLink {
                     continue;
                 }
                 // Readable (or hung up): this read does not wait.
-                return match nix::unistd::read(self.fd(), buf) {
-                    Ok(0) => Err(closed(&self.name)),
-                    Ok(n) => Ok(n),
-                    Err(e) => Err(named(&self.name, e.into())),
-                };
+                match nix::unistd::read(self.fd(), buf) {
+                    Ok(0) => return Err(closed(&self.name)),
+                    Ok(n) => return Ok(n),
+                    Err(Errno::EINTR) => continue,
+                    Err(e) => return Err(named(&self.name, e.into())),
+                }
             }
             let Some(left) = remaining(deadline) else {
                 return Ok(0);
@@ -142,13 +143,16 @@ impl Link for SerialLink {
             self.port
                 .set_timeout(left)
                 .map_err(|e| named(&self.name, io::Error::other(e)))?;
-            return match self.port.read(buf) {
+            match self.port.read(buf) {
                 // A pty whose other end closed reads 0 (EOF) at once: the board is gone.
-                Ok(0) => Err(closed(&self.name)),
-                Ok(n) => Ok(n),
-                Err(e) if e.kind() == io::ErrorKind::TimedOut => Ok(0),
-                Err(e) => Err(named(&self.name, e)),
-            };
+                Ok(0) => return Err(closed(&self.name)),
+                Ok(n) => return Ok(n),
+                Err(e) if e.kind() == io::ErrorKind::TimedOut => return Ok(0),
+                // A signal (the server's SIGTERM handler, a profiler's) is not the board's
+                // doing: wait out what is left of the deadline.
+                Err(e) if e.kind() == io::ErrorKind::Interrupted => continue,
+                Err(e) => return Err(named(&self.name, e)),
+            }
         }
     }
 
@@ -198,22 +202,26 @@ impl Link for TcpLink {
     }
 
     fn recv(&mut self, buf: &mut [u8], deadline: Instant) -> io::Result<usize> {
-        let Some(left) = remaining(deadline) else {
-            return Ok(0);
-        };
-        self.stream.set_read_timeout(Some(left))?;
-        match self.stream.read(buf) {
-            Ok(0) => Err(closed(&self.name)),
-            Ok(n) => Ok(n),
-            Err(e)
-                if matches!(
-                    e.kind(),
-                    io::ErrorKind::WouldBlock | io::ErrorKind::TimedOut
-                ) =>
-            {
-                Ok(0)
+        loop {
+            let Some(left) = remaining(deadline) else {
+                return Ok(0);
+            };
+            self.stream.set_read_timeout(Some(left))?;
+            match self.stream.read(buf) {
+                Ok(0) => return Err(closed(&self.name)),
+                Ok(n) => return Ok(n),
+                Err(e)
+                    if matches!(
+                        e.kind(),
+                        io::ErrorKind::WouldBlock | io::ErrorKind::TimedOut
+                    ) =>
+                {
+                    return Ok(0);
+                }
+                // A socket with a receive timeout is never restarted after a signal.
+                Err(e) if e.kind() == io::ErrorKind::Interrupted => continue,
+                Err(e) => return Err(named(&self.name, e)),
             }
-            Err(e) => Err(named(&self.name, e)),
         }
     }
 
@@ -268,5 +276,67 @@ impl Link for PipeLink {
 
     fn describe(&self) -> String {
         self.name.clone()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::os::unix::thread::JoinHandleExt;
+    use std::sync::Arc;
+    use std::sync::atomic::{AtomicBool, Ordering};
+
+    extern "C" fn ignore(_: libc::c_int) {}
+
+    /// Run `recv` on a thread while signals without `SA_RESTART` hit it every 2 ms for 60 ms,
+    /// then have `reply` send a byte: the wait must end with that byte, not with `EINTR`.
+    fn survives_signals(mut link: impl Link + 'static, reply: impl FnOnce()) {
+        use nix::sys::signal::{SaFlags, SigAction, SigHandler, SigSet, Signal, sigaction};
+        let action = SigAction::new(
+            SigHandler::Handler(ignore),
+            SaFlags::empty(),
+            SigSet::empty(),
+        );
+        // SAFETY: the handler does nothing, so it is async-signal-safe.
+        unsafe { sigaction(Signal::SIGUSR1, &action) }.expect("sigaction");
+        let waiting = Arc::new(AtomicBool::new(true));
+        let flag = waiting.clone();
+        let reader = std::thread::spawn(move || {
+            let mut buf = [0u8; 8];
+            // Under VTIME's step, so the short-wait path (spin, then the port's poll) is taken.
+            let got = link.recv(&mut buf, Instant::now() + Duration::from_millis(90));
+            flag.store(false, Ordering::SeqCst);
+            got.map(|n| buf[..n].to_vec())
+        });
+        let thread = reader.as_pthread_t();
+        let start = Instant::now();
+        let mut hits = 0;
+        while start.elapsed() < Duration::from_millis(60) && waiting.load(Ordering::SeqCst) {
+            // SAFETY: `thread` is joinable until the join below, so the id is valid.
+            assert_eq!(unsafe { libc::pthread_kill(thread, libc::SIGUSR1) }, 0);
+            hits += 1;
+            std::thread::sleep(Duration::from_millis(2));
+        }
+        reply();
+        let got = reader.join().expect("the reader panicked");
+        assert!(hits > 10, "only {hits} signals were sent");
+        assert_eq!(got.expect("recv failed under signals"), b"x");
+    }
+
+    #[test]
+    fn a_serial_wait_outlasts_signals() {
+        let pty = firmware_virtual::pty::Pty::open().unwrap();
+        let link = SerialLink::open(&pty.slave_path().display().to_string(), 921_600).unwrap();
+        let (_master_in, mut master_out, _slave) = pty.into_parts().unwrap();
+        survives_signals(link, move || master_out.write_all(b"x").unwrap());
+    }
+
+    #[test]
+    fn a_tcp_wait_outlasts_signals() {
+        let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+        let addr = listener.local_addr().unwrap();
+        let link = TcpLink::connect(&addr.to_string()).unwrap();
+        let (mut peer, _) = listener.accept().unwrap();
+        survives_signals(link, move || peer.write_all(b"x").unwrap());
     }
 }
