@@ -1,8 +1,9 @@
 //! How fast the rig flies trials, in one run so the ratios are honest on a noisy machine:
-//! lockstep against the virtual board over a pty (free, and pinned with its board and the
-//! kernel's unbound work to one CPU — the latter needs root), lockstep in process with and
-//! without the MCAP archive, real time at 1 kHz against the virtual board (lateness), and the
-//! QEMU board when its image is built. Beside them, the floor a pty sets: a bare ping-pong of
+//! lockstep against the virtual board on its pipes (free, and pinned with its board to one
+//! CPU), against a board program on a pty (`exec:`, the path a serial port takes), lockstep in
+//! process with and without the MCAP archive, real time at 1 kHz against the virtual board and
+//! against the same program on a pty (lateness, misses), and the QEMU board when its image is
+//! built. Beside them, the floor a pty sets: a bare ping-pong of
 //! one `Imu` frame's bytes out and one `Actuators` frame's bytes back, both ends blocked in
 //! `read`, nothing else — no lockstep trial over a pty can beat it. Every row runs under the host
 //! tuning its trial gets (`rig_host::affinity`). Prints a table and writes
@@ -41,6 +42,16 @@ fn options() -> BoardOptions {
 /// The highest-numbered CPU, the one pinned rows use.
 fn last_cpu() -> usize {
     std::thread::available_parallelism().map_or(1, usize::from) - 1
+}
+
+/// `spec` with the virtual board's program started as an `exec:` board: on a pty the rig makes,
+/// where the built-in virtual board has pipes.
+fn on_a_pty(mut spec: TrialSpec) -> TrialSpec {
+    spec.board = rig_core::config::BoardSpec::Exec {
+        program: env!("CARGO_BIN_EXE_rig-server").into(),
+        args: vec!["board-virtual".into()],
+    };
+    spec
 }
 
 /// A trial as `trial::run` flies it (host tuning included), without the archive.
@@ -197,9 +208,15 @@ fn main() -> anyhow::Result<()> {
         rows.push((name.into(), pty_floor(20_000, 23, 48)?));
     }
 
-    let name = "lockstep, virtual board over a pty";
+    let name = "lockstep, virtual board (pipes)";
     if wanted(name) {
         let s = spec("virtual", None, 20.0);
+        rows.push((name.into(), over_board(&s, &opts)?));
+    }
+
+    let name = "lockstep, the virtual board's program on a pty (exec:)";
+    if wanted(name) {
+        let s = on_a_pty(spec("virtual", None, 20.0));
         rows.push((name.into(), over_board(&s, &opts)?));
     }
 
@@ -209,11 +226,7 @@ fn main() -> anyhow::Result<()> {
     let name = "lockstep, board program (exec:) vs the board's own pty";
     if wanted(name) {
         let own = spec("virtual", None, 10.0);
-        let mut exec = own.clone();
-        exec.board = rig_core::config::BoardSpec::Exec {
-            program: env!("CARGO_BIN_EXE_rig-server").into(),
-            args: vec!["board-virtual".into()],
-        };
+        let exec = on_a_pty(own.clone());
         let (mut a, mut b) = (Vec::new(), Vec::new());
         for run in 1..=3 {
             let r = over_own_pty(&own)?;
@@ -232,18 +245,28 @@ fn main() -> anyhow::Result<()> {
         exec_vs_own = Some(ratio);
     }
 
-    let name = "lockstep, virtual board over a pty, pinned to one CPU (pin_cpu)";
+    let name = "lockstep, virtual board (pipes), pinned to one CPU (pin_cpu)";
     if wanted(name) {
         let mut s = spec("virtual", None, 20.0);
         s.pin_cpu = Some(last_cpu());
         rows.push((name.into(), over_board(&s, &opts)?));
     }
 
-    let name = "real time 1 kHz, virtual board over a pty";
-    if wanted(name) {
+    for (name, s) in [
+        (
+            "real time 1 kHz, virtual board (pipes)",
+            spec("virtual", Some("realtime"), 10.0),
+        ),
+        (
+            "real time 1 kHz, the virtual board's program as exec: (a pty, normal scheduling)",
+            on_a_pty(spec("virtual", Some("realtime"), 10.0)),
+        ),
+    ] {
+        if !wanted(name) {
+            continue;
+        }
         // On a thread of its own, as the CLI asks for SCHED_FIFO only for a real-time trial:
         // a FIFO main thread would also run the rows after this one.
-        let s = spec("virtual", Some("realtime"), 10.0);
         let o = opts.clone();
         let r = std::thread::spawn(move || {
             eprintln!("{}", rig_host::pacing::try_realtime_priority());

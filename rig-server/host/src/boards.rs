@@ -1,7 +1,9 @@
 //! Opening a board: the link to it, and whatever process stands behind it.
 
 use std::collections::VecDeque;
+use std::fs::File;
 use std::io::{BufRead, BufReader};
+use std::os::fd::OwnedFd;
 use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -12,7 +14,7 @@ use std::time::{Duration, Instant};
 use crate::error::{Doing, HostError, Result};
 use hilrig_archive::{EventRecord, RecorderHandle, event_kind};
 
-use crate::link::{InProcessLink, Link, SerialLink, TcpLink};
+use crate::link::{InProcessLink, Link, PipeLink, SerialLink, TcpLink};
 use rig_core::config::BoardSpec;
 
 /// How to start the boards that the rig starts itself.
@@ -109,9 +111,10 @@ pub fn open(spec: &BoardSpec, opts: &BoardOptions) -> Result<OpenBoard> {
                 .virtual_board
                 .split_first()
                 .ok_or_else(|| HostError::Failed("no virtual board program configured".into()))?;
-            spawn_program(program, args, opts.realtime_board).doing("starting the virtual board")
+            spawn_program(program, args, Wire::Pipes, opts.realtime_board)
+                .doing("starting the virtual board")
         }
-        BoardSpec::Exec { program, args } => spawn_program(program, args, false),
+        BoardSpec::Exec { program, args } => spawn_program(program, args, Wire::Pty, false),
         BoardSpec::Betaflight { elf, cli, frame } => open_betaflight(elf, cli, *frame, opts),
         BoardSpec::Serial { path, baud } => Ok(OpenBoard {
             link: Box::new(SerialLink::open(path, *baud)?),
@@ -382,33 +385,29 @@ impl Drop for BoardProcess {
     }
 }
 
-/// The link to a board program: its pty, with the period's simulation time shared with the
-/// thread that stamps its standard-error lines.
+/// The link to a board program: its pty or pipes, with the period's simulation time shared
+/// with the thread that stamps its standard-error lines.
 struct ProgramLink {
-    pty: SerialLink,
+    wire: Box<dyn Link + Send>,
     sim_time_us: Arc<AtomicU64>,
     what: String,
 }
 
 impl Link for ProgramLink {
     fn send(&mut self, bytes: &[u8]) -> std::io::Result<()> {
-        self.pty.send(bytes)
+        self.wire.send(bytes)
     }
     fn recv(&mut self, buf: &mut [u8], deadline: Instant) -> std::io::Result<usize> {
-        self.pty.recv(buf, deadline)
+        self.wire.recv(buf, deadline)
     }
     fn describe(&self) -> String {
-        format!("{} ({})", self.what, self.pty.describe())
+        format!("{} ({})", self.what, self.wire.describe())
     }
     fn set_sim_time_us(&mut self, t_us: u64) {
         self.sim_time_us.store(t_us, Ordering::Relaxed);
     }
 }
 
-/// Start `program args` with its standard input and output on the master side of a new raw
-/// pseudo-terminal (`isatty` is true for both; every byte crosses untouched) and the rig on the
-/// slave side, exactly as a serial port; its standard error is captured. With `realtime`, the
-/// program (ours: the virtual board) gets SCHED_FIFO one step below the trial thread.
 /// How long Betaflight SITL may take from start until it would arm: provisioning, its boot
 /// grace time (~4 s) and the rest of its arming checks.
 const BETAFLIGHT_READY: Duration = Duration::from_secs(45);
@@ -434,8 +433,8 @@ fn open_betaflight(
     // `--cli=LINE`: a line that starts with '-' stays a value.
     args.extend(cli.iter().map(|l| format!("--cli={l}")));
     let rig = opts.rig_binary.display().to_string();
-    let mut board =
-        spawn_program(&rig, &args, opts.realtime_board).doing("starting the Betaflight bridge")?;
+    let mut board = spawn_program(&rig, &args, Wire::Pty, opts.realtime_board)
+        .doing("starting the Betaflight bridge")?;
     let hello = rig_core::session::Session::new(board.link.as_mut()).handshake(BETAFLIGHT_READY);
     match hello {
         Ok(_) => Ok(board),
@@ -450,25 +449,67 @@ fn open_betaflight(
     }
 }
 
-fn spawn_program(program: &str, args: &[String], realtime: bool) -> Result<OpenBoard> {
+/// What a board program's standard input and output are joined to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Wire {
+    /// The master side of a new raw pseudo-terminal, the rig on the slave side exactly as on a
+    /// serial port: `isatty` is true and every byte crosses untouched. What `exec:` programs
+    /// are promised.
+    Pty,
+    /// Two pipes. The virtual board's: a pty's bytes cross in a kernel worker of the normal
+    /// scheduling class, which a loaded host makes a real-time trial wait for
+    /// (docs/reliability.md, "The virtual board's link").
+    Pipes,
+}
+
+/// The rig's end of `wire` and the program's standard input and output.
+fn wire_up(wire: Wire) -> Result<(Box<dyn Link + Send>, File, File)> {
+    match wire {
+        Wire::Pty => {
+            let pty = firmware_virtual::pty::Pty::open()
+                .map_err(|e| HostError::Failed(format!("opening a pseudo-terminal: {e:#}")))?;
+            let slave_path = pty.slave_path().display().to_string();
+            // The rig's end first: the program can never read a hangup before the rig is there.
+            let link = SerialLink::open(&slave_path, 921_600)?;
+            let (master_in, master_out, slave) = pty
+                .into_parts()
+                .map_err(|e| HostError::Failed(format!("splitting the pty: {e:#}")))?;
+            drop(slave);
+            Ok((Box::new(link), master_in, master_out))
+        }
+        Wire::Pipes => {
+            let pipe =
+                || std::io::pipe().map_err(|e| HostError::Failed(format!("opening a pipe: {e}")));
+            let (board_stdin, to_board) = pipe()?;
+            let (from_board, board_stdout) = pipe()?;
+            let link = PipeLink::new(
+                File::from(OwnedFd::from(to_board)),
+                File::from(OwnedFd::from(from_board)),
+                "pipes".into(),
+            );
+            Ok((
+                Box::new(link),
+                File::from(OwnedFd::from(board_stdin)),
+                File::from(OwnedFd::from(board_stdout)),
+            ))
+        }
+    }
+}
+
+/// Start `program args` with its standard input and output on `wire`; its standard error is
+/// captured. With `realtime`, the program (ours: the virtual board) gets SCHED_FIFO one step
+/// below the trial thread.
+fn spawn_program(program: &str, args: &[String], wire: Wire, realtime: bool) -> Result<OpenBoard> {
     let what = format!(
         "board program {}",
         shlex::try_join(std::iter::once(program).chain(args.iter().map(String::as_str)))
             .unwrap_or_else(|_| program.to_string())
     );
-    let pty = firmware_virtual::pty::Pty::open()
-        .map_err(|e| HostError::Failed(format!("opening a pseudo-terminal: {e:#}")))?;
-    let slave_path = pty.slave_path().display().to_string();
-    // The rig's end first: the program can never read a hangup before the rig is there.
-    let link = SerialLink::open(&slave_path, 921_600)?;
-    let (master_in, master_out, slave) = pty
-        .into_parts()
-        .map_err(|e| HostError::Failed(format!("splitting the pty: {e:#}")))?;
-    drop(slave);
+    let (link, board_in, board_out) = wire_up(wire)?;
     let mut cmd = Command::new(program);
     cmd.args(args)
-        .stdin(Stdio::from(master_in))
-        .stdout(Stdio::from(master_out))
+        .stdin(Stdio::from(board_in))
+        .stdout(Stdio::from(board_out))
         .stderr(Stdio::piped())
         .process_group(0);
     let mut child = cmd.spawn().map_err(|e| {
@@ -478,7 +519,7 @@ fn spawn_program(program: &str, args: &[String], realtime: bool) -> Result<OpenB
             HostError::Failed(format!("{what}: could not start it: {e}"))
         }
     })?;
-    // The rig keeps no copy of the master: when the program exits, the rig's read hangs up.
+    // The rig keeps no copy of the program's ends: when the program exits, the rig's read hangs up.
     drop(cmd);
     if realtime {
         // One step below the trial thread's priority (50): the board answers within the period.
@@ -502,7 +543,7 @@ fn spawn_program(program: &str, args: &[String], realtime: bool) -> Result<OpenB
     let sim_time_us = Arc::clone(&stderr.sim_time_us);
     Ok(OpenBoard {
         link: Box::new(ProgramLink {
-            pty: link,
+            wire: link,
             sim_time_us,
             what: what.clone(),
         }),

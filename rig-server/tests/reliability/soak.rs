@@ -68,16 +68,15 @@ const SAMPLE_EVERY: Duration = Duration::from_secs(2);
 /// to be judged (two CI runs here failed the bound with them at 17 % and 34 %).
 const OTHERS_MAX_PCT: f64 = 15.0;
 
-/// Extra deadline misses the loaded trial may have over the worse baseline `reference`: half
-/// of it, plus 10, plus 1 % of its periods. A miss is a reply later than 0.9 of a period
-/// (0.9 ms at 1 kHz). On the shared 2-core VM the unloaded trial itself misses 0.03–1 % from one
-/// run to the next (other tenants' builds, the hypervisor's steal, the debug build's plant and
-/// board). The 1 % covers what the API client may still cost — 0.1–0.3 % in the runs measured,
-/// a known gap (docs/reliability.md); the viewers alone add none. A server whose viewers or
-/// requests hold up the control loop or starve the board misses 5–46 % and crashes, which this
-/// bound still catches.
-fn miss_allowance(reference: u64, periods: u64) -> u64 {
-    reference / 2 + 10 + periods / 100
+/// Extra deadline misses the loaded trial may have over the worse baseline: 10, plus one per
+/// period the hypervisor took from the VM while it flew (`steal_ms`, both cores summed, so as
+/// if all of it was the trial's core). A miss is a reply later than 0.9 of a period (0.9 ms at
+/// 1 kHz). On pipes the loaded trial missed 0–3 in nine runs here, its baselines 0–1; a single
+/// stall of the VM (25 ms with 60 ms stolen) made 33. Over a pty the same server missed 52–93
+/// more than its baselines (the tty layer's kernel worker, docs/reliability.md), and a server
+/// whose viewers or requests hold up the control loop misses 5–46 % and crashes.
+fn miss_allowance(steal_ms: u64, period_ms: f64) -> u64 {
+    10 + (steal_ms as f64 / period_ms).ceil() as u64
 }
 
 fn soak_secs() -> f64 {
@@ -169,16 +168,30 @@ impl Cpu {
         }
     }
 
-    /// (others' busy %, steal %) of the machine's CPU time since `before`.
-    fn since(self, before: Self) -> (f64, f64) {
+    /// What the machine's CPU time since `before` went to, besides us.
+    fn since(self, before: Self) -> Share {
         let total = self.total.saturating_sub(before.total).max(1) as f64;
         let busy = self.busy.saturating_sub(before.busy);
         let ours = self.ours.saturating_sub(before.ours);
-        (
-            100.0 * busy.saturating_sub(ours) as f64 / total,
-            100.0 * self.steal.saturating_sub(before.steal) as f64 / total,
-        )
+        let steal = self.steal.saturating_sub(before.steal);
+        Share {
+            others_pct: 100.0 * busy.saturating_sub(ours) as f64 / total,
+            steal_pct: 100.0 * steal as f64 / total,
+            // /proc/stat counts in USER_HZ, 100 a second on Linux.
+            steal_ms: steal * 10,
+        }
     }
+}
+
+/// A phase's CPU besides the server's and the test's own.
+#[derive(Clone, Copy)]
+struct Share {
+    /// The VM's other tenants, % of both cores.
+    others_pct: f64,
+    /// Taken by the hypervisor, % of both cores.
+    steal_pct: f64,
+    /// Taken by the hypervisor, summed over both cores.
+    steal_ms: u64,
 }
 
 struct Sampler {
@@ -523,7 +536,7 @@ fn soak_50_viewers_and_an_api_client_leave_memory_fds_and_deadlines_bounded() {
         "others",
         "steal"
     );
-    for (what, r, (others, steal)) in [
+    for (what, r, share) in [
         ("baseline (no viewers)", &baseline, cpu_baseline),
         ("loaded", &loaded, cpu_loaded),
         ("baseline 2 (no viewers)", &baseline2, cpu_baseline2),
@@ -536,8 +549,8 @@ fn soak_50_viewers_and_an_api_client_leave_memory_fds_and_deadlines_bounded() {
             report_f64(r, "lateness_us_max"),
             report_f64(r, "rtt_us_p50"),
             report_f64(r, "rtt_us_p99"),
-            others,
-            steal,
+            share.others_pct,
+            share.steal_pct,
             r["status"].as_str().unwrap_or("?"),
             r["abort_code"]
                 .as_str()
@@ -622,8 +635,11 @@ fn soak_50_viewers_and_an_api_client_leave_memory_fds_and_deadlines_bounded() {
         );
     }
     let reference = misses(&baseline).max(misses(&baseline2));
-    let allowance = miss_allowance(reference, periods(&loaded));
-    let (others_loaded, _) = cpu_loaded;
+    let rate_hz = loaded["report"]["rate_hz"]
+        .as_f64()
+        .expect("the loaded trial's report names its rate");
+    let allowance = miss_allowance(cpu_loaded.steal_ms, 1000.0 / rate_hz);
+    let others_loaded = cpu_loaded.others_pct;
     if others_loaded > OTHERS_MAX_PCT {
         // The VM's neighbours and the load together fill both cores: what the bound would then
         // measure is the neighbours. Memory, fds and the viewers are still judged below.
