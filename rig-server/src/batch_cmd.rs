@@ -141,7 +141,7 @@ pub fn batch(args: BatchArgs) -> anyhow::Result<ExitCode> {
         Arc::clone(&done),
         std::time::Duration::from_millis(200),
     )?;
-    let catalog = store.catalog().path().to_path_buf();
+    let catalog = std::path::PathBuf::from(store.catalog().location());
     let flown = rig_catalog::batch::runner::run(store, &batch_id, &opts, &ctl);
     done.store(true, std::sync::atomic::Ordering::SeqCst);
     let _ = follower.join();

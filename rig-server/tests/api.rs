@@ -743,7 +743,10 @@ async fn a_restart_aborts_the_running_trial_and_resumes_the_queue() {
     let spec = cfg.check().unwrap();
     {
         let c = rig_catalog::catalog::Catalog::open(dir.path()).unwrap();
-        assert_eq!(c.schema_version().unwrap(), 2);
+        assert_eq!(
+            c.schema_version().unwrap(),
+            rig_catalog::schema::MIGRATIONS.len() as i64
+        );
         for id in ["t1-000001-00000000", "t1-000002-00000000"] {
             c.enqueue(&rig_catalog::catalog::NewTrial {
                 id,

@@ -35,7 +35,8 @@ const LAYERS: &[(&str, u8)] = &[
 const ONLY: &[(&str, &[&str])] = &[
     ("probe-rs", &["rig-flash"]),
     ("rusqlite", &["rig-catalog"]),
-    ("postgres", &["rig-fleet"]),
+    // The catalog runs on either backend; the fleet holds its own connections (TLS, leases).
+    ("postgres", &["rig-catalog", "rig-fleet"]),
     ("axum", &["rig-server"]),
     ("tokio", &["rig-server", "rig-fleet"]),
     ("object_store", &["rig-fleet"]),

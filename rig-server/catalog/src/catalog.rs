@@ -1,17 +1,21 @@
-//! The trial catalog: one SQLite file beside the trials' MCAP files. It holds every trial's
-//! configuration, status, times, metrics and the board's `Hello`, and it *is* the queue: a trial
-//! is `queued` until the worker takes it, so a restart resumes what was waiting.
+//! The trial catalog: one SQLite file beside the trials' MCAP files, or a PostgreSQL database
+//! ([`Catalog::on_postgres`]), with the same tables and migrations ([`crate::schema`]). It
+//! holds every trial's configuration, status, times, metrics and the board's `Hello`, and it
+//! *is* the queue: a trial is `queued` until the worker takes it, so a restart resumes what
+//! was waiting.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::time::{SystemTime, UNIX_EPOCH};
 
-use rusqlite::{Connection, OptionalExtension, params};
 use serde::{Deserialize, Serialize};
 
 use rig_core::abort::{Abort, AbortCode};
 use rig_core::config::TrialConfig;
 use rig_core::engine::{TrialReport, TrialStatus};
 use rig_host::trial::TrialOutcome;
+
+use crate::db::{Db, DbError, Dialect, Value, params};
+use crate::schema::{self, SchemaError};
 
 mod latch;
 mod row;
@@ -22,70 +26,23 @@ use row::{ROW_COLUMNS, RawRow};
 /// File name of the catalog inside the data directory.
 pub const CATALOG_FILE: &str = "catalog.sqlite";
 
-/// Numbered migrations; `PRAGMA user_version` is the count applied. Append, never edit.
-const MIGRATIONS: &[&str] = &[
-    // 1: trials and batches.
-    "CREATE TABLE batches (
-        id TEXT PRIMARY KEY,
-        name TEXT NOT NULL,
-        created_ms INTEGER NOT NULL,
-        config_json TEXT NOT NULL DEFAULT '{}'
-    );
-    CREATE TABLE trials (
-        id TEXT PRIMARY KEY,
-        batch_id TEXT REFERENCES batches(id),
-        status TEXT NOT NULL,
-        abort_reason TEXT,
-        config_json TEXT NOT NULL,
-        board TEXT NOT NULL,
-        controller TEXT NOT NULL,
-        scenario TEXT NOT NULL,
-        seed INTEGER NOT NULL,
-        rate_hz REAL NOT NULL,
-        duration_s REAL NOT NULL,
-        created_ms INTEGER NOT NULL,
-        started_ms INTEGER,
-        finished_ms INTEGER,
-        report_json TEXT,
-        hello_json TEXT,
-        mcap TEXT,
-        peak_error_deg REAL,
-        settle_time_s REAL,
-        rms_error_deg REAL,
-        deadline_misses INTEGER
-    );
-    CREATE INDEX trials_status ON trials(status, created_ms);
-    CREATE INDEX trials_created ON trials(created_ms);
-    CREATE INDEX trials_batch ON trials(batch_id);",
-    // 2: typed abort reasons; the emergency-stop latch, one row, kept across restarts.
-    "ALTER TABLE trials ADD COLUMN abort_code TEXT;
-    CREATE TABLE estop (
-        id INTEGER PRIMARY KEY CHECK (id = 1),
-        latched INTEGER NOT NULL,
-        changed_ms INTEGER NOT NULL,
-        by TEXT NOT NULL,
-        note TEXT NOT NULL
-    );
-    INSERT INTO estop (id, latched, changed_ms, by, note) VALUES (1, 0, 0, '', '');",
-];
-
 /// A catalog error.
 #[derive(Debug, thiserror::Error)]
 pub enum CatalogError {
-    /// SQLite failed.
-    #[error("trial catalog {path}: {source}")]
-    Sqlite {
-        /// The catalog file.
-        path: PathBuf,
-        /// What SQLite said.
-        source: rusqlite::Error,
+    /// The database failed.
+    #[error("trial catalog {at}: {source}")]
+    Db {
+        /// The catalog file, or the database's URL without its password.
+        at: String,
+        /// What the backend said.
+        source: DbError,
     },
-    /// The file was written by a newer rig-server.
-    #[error("trial catalog {path} has schema version {found}; this rig-server knows up to {known}")]
+    /// The catalog was written by a newer rig-server.
+    #[error("trial catalog {at} has schema version {found}; this rig-server knows up to {known}")]
     TooNew {
-        /// The catalog file.
-        path: PathBuf,
-        /// Its `user_version`.
+        /// The catalog file or database.
+        at: String,
+        /// Its schema version.
         found: i64,
         /// The newest this build knows.
         known: usize,
@@ -94,10 +51,10 @@ pub enum CatalogError {
     #[error("starting a thread to watch the catalog: {0}")]
     Thread(std::io::Error),
     /// A stored JSON column did not parse.
-    #[error("trial catalog {path}: column {column} of trial {id}: {source}")]
+    #[error("trial catalog {at}: column {column} of trial {id}: {source}")]
     BadJson {
-        /// The catalog file.
-        path: PathBuf,
+        /// The catalog file or database.
+        at: String,
         /// The trial.
         id: String,
         /// The column.
@@ -241,8 +198,8 @@ pub struct TrialFilter {
 
 /// The open catalog.
 pub struct Catalog {
-    conn: Connection,
-    path: PathBuf,
+    db: Db,
+    at: String,
 }
 
 /// Milliseconds since the Unix epoch.
@@ -253,145 +210,163 @@ pub fn now_ms() -> i64 {
     i64::try_from(d.as_millis()).unwrap_or(i64::MAX)
 }
 
+/// The next trial's position in the queue, taken inside the insert that uses it.
+const NEXT_SEQ: &str = "(SELECT COALESCE(MAX(seq), 0) + 1 FROM trials)";
+
 impl Catalog {
     /// Open (or create) `dir/catalog.sqlite` and bring its schema up to date.
     pub fn open(dir: &Path) -> Result<Self, CatalogError> {
         let path = dir.join(CATALOG_FILE);
-        let err = |source| CatalogError::Sqlite {
-            path: path.clone(),
-            source,
+        let at = path.display().to_string();
+        let err = |source: rusqlite::Error| CatalogError::Db {
+            at: at.clone(),
+            source: source.into(),
         };
-        let conn = Connection::open(&path).map_err(err)?;
+        let conn = rusqlite::Connection::open(&path).map_err(err)?;
         // WAL lets a batch tool read while the server writes; the busy timeout covers the rest.
         conn.pragma_update(None, "journal_mode", "WAL")
             .map_err(err)?;
-        conn.busy_timeout(std::time::Duration::from_secs(5))
+        conn.busy_timeout(std::time::Duration::from_secs(10))
             .map_err(err)?;
         conn.pragma_update(None, "foreign_keys", "ON")
             .map_err(err)?;
-        let mut c = Self { conn, path };
-        c.migrate()?;
-        Ok(c)
+        Self::migrated(Db::sqlite(conn), at)
     }
 
-    /// The catalog file.
-    pub fn path(&self) -> &Path {
-        &self.path
+    /// The catalog in a PostgreSQL database, through `client`, and bring its schema up to date;
+    /// `at` names it in errors (a URL without its password). The tables are those of the
+    /// client's `search_path`: one schema (or database) per rig.
+    pub fn on_postgres(client: postgres::Client, at: &str) -> Result<Self, CatalogError> {
+        Self::from_db(Db::postgres(client), at)
     }
 
-    fn sql(&self, source: rusqlite::Error) -> CatalogError {
-        CatalogError::Sqlite {
-            path: self.path.clone(),
+    /// The catalog over `db` (either backend), its schema brought up to date; `at` names it in
+    /// errors.
+    pub fn from_db(db: Db, at: &str) -> Result<Self, CatalogError> {
+        Self::migrated(db, at.to_string())
+    }
+
+    fn migrated(db: Db, at: String) -> Result<Self, CatalogError> {
+        match schema::migrate(&db, schema::MIGRATIONS.len()) {
+            Ok(_) => Ok(Self { db, at }),
+            Err(SchemaError::Db(source)) => Err(CatalogError::Db { at, source }),
+            Err(SchemaError::TooNew { found, known }) => {
+                Err(CatalogError::TooNew { at, found, known })
+            }
+        }
+    }
+
+    /// The catalog file, or the database's URL without its password.
+    pub fn location(&self) -> &str {
+        &self.at
+    }
+
+    /// Which backend holds it.
+    pub fn dialect(&self) -> Dialect {
+        self.db.dialect()
+    }
+
+    pub(crate) fn db(&self) -> &Db {
+        &self.db
+    }
+
+    pub(crate) fn err(&self, source: DbError) -> CatalogError {
+        CatalogError::Db {
+            at: self.at.clone(),
+            source,
+        }
+    }
+
+    fn bad_json(&self, id: &str, column: &'static str, source: serde_json::Error) -> CatalogError {
+        CatalogError::BadJson {
+            at: self.at.clone(),
+            id: id.into(),
+            column,
             source,
         }
     }
 
     /// The schema version (number of migrations applied).
     pub fn schema_version(&self) -> Result<i64, CatalogError> {
-        self.conn
-            .pragma_query_value(None, "user_version", |r| r.get(0))
-            .map_err(|e| self.sql(e))
-    }
-
-    fn migrate(&mut self) -> Result<(), CatalogError> {
-        let found = self.schema_version()?;
-        let Ok(applied) = usize::try_from(found) else {
-            return Err(CatalogError::TooNew {
-                path: self.path.clone(),
-                found,
-                known: MIGRATIONS.len(),
-            });
-        };
-        if applied > MIGRATIONS.len() {
-            return Err(CatalogError::TooNew {
-                path: self.path.clone(),
-                found,
-                known: MIGRATIONS.len(),
-            });
-        }
-        for (i, sql) in MIGRATIONS.iter().enumerate().skip(applied) {
-            let path = self.path.clone();
-            let err = |source| CatalogError::Sqlite {
-                path: path.clone(),
-                source,
-            };
-            let tx = self.conn.transaction().map_err(err)?;
-            tx.execute_batch(sql).map_err(err)?;
-            tx.pragma_update(None, "user_version", (i + 1) as i64)
-                .map_err(err)?;
-            tx.commit().map_err(err)?;
-        }
-        Ok(())
+        schema::version(&self.db).map_err(|e| self.err(e))
     }
 
     /// Trials left `running` by a rig-server that died are marked aborted; returns their ids.
     pub fn recover_unfinished(&self) -> Result<Vec<String>, CatalogError> {
-        let ids: Vec<String> = {
-            let mut st = self
-                .conn
-                .prepare("SELECT id FROM trials WHERE status = 'running' ORDER BY created_ms")
-                .map_err(|e| self.sql(e))?;
-            st.query_map([], |r| r.get(0))
-                .and_then(Iterator::collect)
-                .map_err(|e| self.sql(e))?
-        };
-        self.conn
-            .execute(
+        let rows = self
+            .db
+            .query(
                 "UPDATE trials SET status = 'aborted', finished_ms = ?1,
                  abort_reason = 'rig-server stopped while the trial was running', abort_code = ?2
-                 WHERE status = 'running'",
+                 WHERE status = 'running' RETURNING id, created_ms",
                 params![now_ms(), AbortCode::Interrupted.name()],
             )
-            .map_err(|e| self.sql(e))?;
-        Ok(ids)
+            .map_err(|e| self.err(e))?;
+        let mut ids: Vec<(i64, String)> = rows
+            .iter()
+            .map(|r| Ok((r.get(1)?, r.get(0)?)))
+            .collect::<Result<_, DbError>>()
+            .map_err(|e| self.err(e))?;
+        ids.sort();
+        Ok(ids.into_iter().map(|(_, id)| id).collect())
     }
 
     /// Queue a trial.
     pub fn enqueue(&self, t: &NewTrial<'_>) -> Result<(), CatalogError> {
         let config_json =
-            serde_json::to_string(t.config).map_err(|source| CatalogError::BadJson {
-                path: self.path.clone(),
-                id: t.id.into(),
-                column: "config_json",
-                source,
-            })?;
-        self.conn
+            serde_json::to_string(t.config).map_err(|e| self.bad_json(t.id, "config_json", e))?;
+        let sql = format!(
+            "INSERT INTO trials (id, batch_id, status, config_json, board, controller, scenario,
+             seed, rate_hz, duration_s, created_ms, seq)
+             VALUES (?1, ?2, 'queued', ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, {NEXT_SEQ})"
+        );
+        self.db
             .execute(
-                "INSERT INTO trials (id, batch_id, status, config_json, board, controller, scenario,
-                 seed, rate_hz, duration_s, created_ms) VALUES (?1, ?2, 'queued', ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10)",
+                &sql,
                 params![
                     t.id,
                     t.batch_id,
                     config_json,
                     t.spec.board.to_string(),
                     t.spec.controller.name(),
-                    t.spec.scenario_name,
-                    // SQLite integers are signed; the bit pattern round-trips.
+                    t.spec.scenario_name.as_str(),
+                    // Both backends' integers are signed 64-bit; the bit pattern round-trips.
                     t.spec.seed as i64,
                     t.spec.rate_hz,
                     t.spec.duration_s,
                     now_ms(),
                 ],
             )
-            .map_err(|e| self.sql(e))?;
+            .map_err(|e| self.err(e))?;
         Ok(())
     }
 
     /// Run `f` in one transaction on this connection: many inserts cost one commit (queuing
     /// ten thousand trials one commit each takes ~15 s of the catalog; in one, a fraction of a
-    /// second). Rolled back if `f` fails.
+    /// second). Rolled back if `f` fails; inside another, part of that one.
     pub fn in_transaction<T, E: From<CatalogError>>(
         &self,
         f: impl FnOnce(&Self) -> Result<T, E>,
     ) -> Result<T, E> {
-        let tx = self.conn.unchecked_transaction().map_err(|e| self.sql(e))?;
-        let out = f(self)?;
-        tx.commit().map_err(|e| self.sql(e))?;
-        Ok(out)
+        enum Either<E> {
+            Db(DbError),
+            Caller(E),
+        }
+        impl<E> From<DbError> for Either<E> {
+            fn from(e: DbError) -> Self {
+                Either::Db(e)
+            }
+        }
+        self.db
+            .transaction(|_| f(self).map_err(Either::Caller))
+            .map_err(|e| match e {
+                Either::Db(e) => E::from(self.err(e)),
+                Either::Caller(e) => e,
+            })
     }
 
     /// Record attempt `attempt` of a batch's slot as trial `trial_id` (the batch tables live in
-    /// the same file; see `batch::store`).
+    /// the same catalog; see `batch::store`).
     pub fn record_attempt(
         &self,
         trial_id: &str,
@@ -399,12 +374,12 @@ impl Catalog {
         slot: u32,
         attempt: u32,
     ) -> Result<(), CatalogError> {
-        self.conn
+        self.db
             .execute(
                 "INSERT INTO batch_attempts (trial_id, batch_id, slot, attempt) VALUES (?1, ?2, ?3, ?4)",
                 params![trial_id, batch_id, slot, attempt],
             )
-            .map_err(|e| self.sql(e))?;
+            .map_err(|e| self.err(e))?;
         Ok(())
     }
 
@@ -415,12 +390,13 @@ impl Catalog {
         name: &str,
         config_json: &str,
     ) -> Result<(), CatalogError> {
-        self.conn
+        self.db
             .execute(
-                "INSERT INTO batches (id, name, created_ms, config_json) VALUES (?1, ?2, ?3, ?4)",
+                "INSERT INTO batches (id, name, created_ms, config_json, seq)
+                 VALUES (?1, ?2, ?3, ?4, (SELECT COALESCE(MAX(seq), 0) + 1 FROM batches))",
                 params![id, name, now_ms(), config_json],
             )
-            .map_err(|e| self.sql(e))?;
+            .map_err(|e| self.err(e))?;
         Ok(())
     }
 
@@ -428,22 +404,27 @@ impl Catalog {
     /// process holds the lock of), and mark it running. Trials of a batch another process runs
     /// are that process's to fly.
     pub fn start_next(&self, batches: &[&str]) -> Result<Option<TrialRow>, CatalogError> {
-        let owned = serde_json::json!(batches).to_string();
-        let id: Option<String> = self
-            .conn
-            .query_row(
-                "UPDATE trials SET status = 'running', started_ms = ?1 WHERE id =
-                 (SELECT id FROM trials WHERE status = 'queued'
-                  AND (batch_id IS NULL OR batch_id IN (SELECT value FROM json_each(?2)))
-                  ORDER BY created_ms, rowid LIMIT 1)
-                 RETURNING id",
-                params![now_ms(), owned],
-                |r| r.get(0),
-            )
-            .optional()
-            .map_err(|e| self.sql(e))?;
-        match id {
-            Some(id) => self.get(&id),
+        // ?1 is the time; the batches are ?2, ?3, ...
+        let owned: Vec<String> = (0..batches.len()).map(|i| format!("?{}", i + 2)).collect();
+        let in_owned = if owned.is_empty() {
+            String::new()
+        } else {
+            format!(" OR batch_id IN ({})", owned.join(", "))
+        };
+        let sql = format!(
+            "UPDATE trials SET status = 'running', started_ms = ?1 WHERE id =
+             (SELECT id FROM trials WHERE status = 'queued' AND (batch_id IS NULL{in_owned})
+              ORDER BY created_ms, seq LIMIT 1)
+             RETURNING id"
+        );
+        let mut values = vec![Value::Int(now_ms())];
+        values.extend(batches.iter().map(|b| Value::from(*b)));
+        let row = self.db.query_opt(&sql, &values).map_err(|e| self.err(e))?;
+        match row {
+            Some(r) => {
+                let id: String = r.get(0).map_err(|e| self.err(e))?;
+                self.get(&id)
+            }
             None => Ok(None),
         }
     }
@@ -451,30 +432,28 @@ impl Catalog {
     /// Record how a trial ended.
     pub fn finish(&self, outcome: &TrialOutcome) -> Result<(), CatalogError> {
         let r = &outcome.report;
-        let bad = |column, source| CatalogError::BadJson {
-            path: self.path.clone(),
-            id: outcome.trial_id.clone(),
-            column,
-            source,
-        };
-        let report_json = serde_json::to_string(r).map_err(|e| bad("report_json", e))?;
+        let id = &outcome.trial_id;
+        let report_json =
+            serde_json::to_string(r).map_err(|e| self.bad_json(id, "report_json", e))?;
         let hello_json = match &r.hello {
-            Some(h) => Some(serde_json::to_string(h).map_err(|e| bad("hello_json", e))?),
+            Some(h) => {
+                Some(serde_json::to_string(h).map_err(|e| self.bad_json(id, "hello_json", e))?)
+            }
             None => None,
         };
         let mcap = outcome
             .mcap
             .file_name()
             .map(|n| n.to_string_lossy().into_owned());
-        self.conn
+        self.db
             .execute(
                 "UPDATE trials SET status = ?2, abort_reason = ?3, finished_ms = ?4, report_json = ?5,
                  hello_json = ?6, mcap = ?7, peak_error_deg = ?8, settle_time_s = ?9,
                  rms_error_deg = ?10, deadline_misses = ?11, abort_code = ?12 WHERE id = ?1",
                 params![
-                    outcome.trial_id,
+                    id,
                     CatalogStatus::from(r.status).name(),
-                    r.abort_reason,
+                    r.abort_reason.as_deref(),
                     now_ms(),
                     report_json,
                     hello_json,
@@ -486,7 +465,7 @@ impl Catalog {
                     r.abort_code.map(AbortCode::name),
                 ],
             )
-            .map_err(|e| self.sql(e))?;
+            .map_err(|e| self.err(e))?;
         Ok(())
     }
 
@@ -494,166 +473,242 @@ impl Catalog {
     /// or a queued trial cancelled); false if it was neither.
     pub fn abort(&self, id: &str, abort: &Abort) -> Result<bool, CatalogError> {
         let n = self
-            .conn
+            .db
             .execute(
                 "UPDATE trials SET status = 'aborted', abort_reason = ?2, abort_code = ?3,
                  finished_ms = ?4 WHERE id = ?1 AND status IN ('queued', 'running')",
-                params![id, abort.message, abort.code.name(), now_ms()],
+                params![id, abort.message.as_str(), abort.code.name(), now_ms()],
             )
-            .map_err(|e| self.sql(e))?;
+            .map_err(|e| self.err(e))?;
         Ok(n > 0)
     }
 
     /// Number of queued trials.
     pub fn queued(&self) -> Result<u64, CatalogError> {
-        self.conn
-            .query_row(
-                "SELECT COUNT(*) FROM trials WHERE status = 'queued'",
-                [],
-                |r| r.get::<_, i64>(0),
-            )
-            .map(|n| n.max(0) as u64)
-            .map_err(|e| self.sql(e))
+        let n: i64 = self
+            .db
+            .query_opt("SELECT COUNT(*) FROM trials WHERE status = 'queued'", &[])
+            .and_then(|r| r.map_or(Ok(0), |r| r.get(0)))
+            .map_err(|e| self.err(e))?;
+        Ok(n.max(0) as u64)
     }
 
     /// The newest finished trial that has a `Hello` (what the board said last).
     pub fn last_hello(&self) -> Result<Option<(String, serde_json::Value)>, CatalogError> {
-        let row: Option<(String, String)> = self
-            .conn
-            .query_row(
+        let row = self
+            .db
+            .query_opt(
                 "SELECT board, hello_json FROM trials WHERE hello_json IS NOT NULL
                  ORDER BY finished_ms DESC LIMIT 1",
-                [],
-                |r| Ok((r.get(0)?, r.get(1)?)),
+                &[],
             )
-            .optional()
-            .map_err(|e| self.sql(e))?;
-        Ok(row.and_then(|(b, h)| serde_json::from_str(&h).ok().map(|v| (b, v))))
+            .map_err(|e| self.err(e))?;
+        let Some(row) = row else {
+            return Ok(None);
+        };
+        let (board, hello): (String, String) =
+            (|| Ok((row.get(0)?, row.get(1)?)))().map_err(|e: DbError| self.err(e))?;
+        Ok(serde_json::from_str(&hello).ok().map(|v| (board, v)))
     }
 
     /// One trial.
     pub fn get(&self, id: &str) -> Result<Option<TrialRow>, CatalogError> {
         let sql = format!("SELECT {ROW_COLUMNS} FROM trials WHERE id = ?1");
-        let raw = self
-            .conn
-            .query_row(&sql, params![id], RawRow::read)
-            .optional()
-            .map_err(|e| self.sql(e))?;
-        raw.map(|r| r.parse(&self.path)).transpose()
+        let row = self
+            .db
+            .query_opt(&sql, params![id])
+            .map_err(|e| self.err(e))?;
+        row.map(|r| RawRow::read(&r).map_err(|e| self.err(e))?.parse(&self.at))
+            .transpose()
     }
 
     /// Trials matching `f`, newest first.
     pub fn list(&self, f: &TrialFilter) -> Result<Vec<TrialRow>, CatalogError> {
         let sql = format!(
-            "SELECT {ROW_COLUMNS} FROM trials WHERE (?1 IS NULL OR status = ?1)
-             AND (?2 IS NULL OR controller = ?2) AND (?3 IS NULL OR scenario = ?3)
-             AND (?4 IS NULL OR board = ?4) AND (?5 IS NULL OR batch_id = ?5)
-             ORDER BY created_ms DESC, rowid DESC LIMIT ?6 OFFSET ?7"
+            // The casts tell PostgreSQL each parameter's type where it meets IS NULL first.
+            "SELECT {ROW_COLUMNS} FROM trials WHERE (CAST(?1 AS TEXT) IS NULL OR status = ?1)
+             AND (CAST(?2 AS TEXT) IS NULL OR controller = ?2)
+             AND (CAST(?3 AS TEXT) IS NULL OR scenario = ?3)
+             AND (CAST(?4 AS TEXT) IS NULL OR board = ?4)
+             AND (CAST(?5 AS TEXT) IS NULL OR batch_id = ?5)
+             ORDER BY created_ms DESC, seq DESC LIMIT ?6 OFFSET ?7"
         );
-        let mut st = self.conn.prepare(&sql).map_err(|e| self.sql(e))?;
-        let raws: Vec<RawRow> = st
-            .query_map(
+        let rows = self
+            .db
+            .query(
+                &sql,
                 params![
                     f.status.map(CatalogStatus::name),
-                    f.controller,
-                    f.scenario,
-                    f.board,
-                    f.batch_id,
-                    f.limit.unwrap_or(100).min(1000),
-                    f.offset.unwrap_or(0),
+                    f.controller.as_deref(),
+                    f.scenario.as_deref(),
+                    f.board.as_deref(),
+                    f.batch_id.as_deref(),
+                    i64::from(f.limit.unwrap_or(100).min(1000)),
+                    i64::from(f.offset.unwrap_or(0)),
                 ],
-                RawRow::read,
             )
-            .and_then(Iterator::collect)
-            .map_err(|e| self.sql(e))?;
-        raws.into_iter().map(|r| r.parse(&self.path)).collect()
+            .map_err(|e| self.err(e))?;
+        rows.iter()
+            .map(|r| RawRow::read(r).map_err(|e| self.err(e))?.parse(&self.at))
+            .collect()
     }
 }
 
 #[cfg(test)]
 mod tests {
-    //! The SQLite catalog's migrations, as `rig-fleet`'s are tested on PostgreSQL: a fresh file,
-    //! one written by the previous schema, a second open, and a file newer than this build.
+    //! The catalog's checks ([`crate::conformance`]) on the SQLite file; `rig-fleet`'s tests run
+    //! the same on PostgreSQL.
     #![allow(clippy::unwrap_used)] // test code: a failed unwrap is a failed test
 
     use super::*;
+    use crate::conformance::{self, Backend};
 
-    #[test]
-    fn a_fresh_catalog_migrates_to_the_newest_schema_and_a_second_open_changes_nothing() {
-        let dir = tempfile::tempdir().unwrap();
-        let c = Catalog::open(dir.path()).unwrap();
-        assert_eq!(c.schema_version().unwrap(), MIGRATIONS.len() as i64);
-        assert!(!c.estop_latch().unwrap().latched);
-        drop(c);
-        let again = Catalog::open(dir.path()).unwrap();
-        assert_eq!(again.schema_version().unwrap(), MIGRATIONS.len() as i64);
+    /// The migrations as the previous release wrote them, verbatim: SQLite's own spellings, and
+    /// the batch tables made by the batch store beside the migrations.
+    const PREVIOUS_RELEASE: &[&str] = &[
+        "CREATE TABLE batches (
+            id TEXT PRIMARY KEY,
+            name TEXT NOT NULL,
+            created_ms INTEGER NOT NULL,
+            config_json TEXT NOT NULL DEFAULT '{}'
+        );
+        CREATE TABLE trials (
+            id TEXT PRIMARY KEY,
+            batch_id TEXT REFERENCES batches(id),
+            status TEXT NOT NULL,
+            abort_reason TEXT,
+            config_json TEXT NOT NULL,
+            board TEXT NOT NULL,
+            controller TEXT NOT NULL,
+            scenario TEXT NOT NULL,
+            seed INTEGER NOT NULL,
+            rate_hz REAL NOT NULL,
+            duration_s REAL NOT NULL,
+            created_ms INTEGER NOT NULL,
+            started_ms INTEGER,
+            finished_ms INTEGER,
+            report_json TEXT,
+            hello_json TEXT,
+            mcap TEXT,
+            peak_error_deg REAL,
+            settle_time_s REAL,
+            rms_error_deg REAL,
+            deadline_misses INTEGER
+        );
+        CREATE INDEX trials_status ON trials(status, created_ms);
+        CREATE INDEX trials_created ON trials(created_ms);
+        CREATE INDEX trials_batch ON trials(batch_id);",
+        "ALTER TABLE trials ADD COLUMN abort_code TEXT;
+        CREATE TABLE estop (
+            id INTEGER PRIMARY KEY CHECK (id = 1),
+            latched INTEGER NOT NULL,
+            changed_ms INTEGER NOT NULL,
+            by TEXT NOT NULL,
+            note TEXT NOT NULL
+        );
+        INSERT INTO estop (id, latched, changed_ms, by, note) VALUES (1, 0, 0, '', '');
+        CREATE TABLE IF NOT EXISTS batch_slots (
+            batch_id TEXT NOT NULL,
+            slot INTEGER NOT NULL,
+            controller TEXT NOT NULL,
+            scenario TEXT NOT NULL,
+            seed INTEGER NOT NULL,
+            repeat INTEGER NOT NULL,
+            config_json TEXT NOT NULL,
+            PRIMARY KEY (batch_id, slot)
+        );
+        CREATE TABLE IF NOT EXISTS batch_attempts (
+            trial_id TEXT PRIMARY KEY,
+            batch_id TEXT NOT NULL,
+            slot INTEGER NOT NULL,
+            attempt INTEGER NOT NULL,
+            UNIQUE (batch_id, slot, attempt)
+        );
+        CREATE INDEX IF NOT EXISTS batch_attempts_slot ON batch_attempts(batch_id, slot);",
+    ];
+
+    /// Catalog files in temporary directories, opened as [`Catalog::open`] opens them.
+    struct Files {
+        dirs: Vec<tempfile::TempDir>,
+    }
+
+    impl Files {
+        fn new() -> Self {
+            Self { dirs: Vec::new() }
+        }
+
+        fn connect(&self) -> Db {
+            let dir = self.dirs.last().unwrap();
+            let conn = rusqlite::Connection::open(dir.path().join(CATALOG_FILE)).unwrap();
+            conn.pragma_update(None, "foreign_keys", "ON").unwrap();
+            Db::sqlite(conn)
+        }
+    }
+
+    impl Backend for Files {
+        fn empty(&mut self) -> Db {
+            self.dirs.push(tempfile::tempdir().unwrap());
+            self.connect()
+        }
+        fn reopen(&mut self) -> Db {
+            self.connect()
+        }
+        fn tables(&mut self) -> Vec<String> {
+            let rows = self
+                .connect()
+                .query(
+                    "SELECT name FROM sqlite_master WHERE type = 'table' ORDER BY name",
+                    &[],
+                )
+                .unwrap();
+            rows.iter().map(|r| r.get(0).unwrap()).collect()
+        }
     }
 
     #[test]
-    fn a_catalog_of_the_previous_schema_keeps_its_trials_through_the_upgrade() {
-        let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join(CATALOG_FILE);
-        let previous = MIGRATIONS.len() - 1;
-        {
-            let conn = Connection::open(&path).unwrap();
-            for m in &MIGRATIONS[..previous] {
-                conn.execute_batch(m).unwrap();
-            }
-            conn.pragma_update(None, "user_version", previous as i64)
-                .unwrap();
-            // A trial as the previous schema wrote it: finished, with its report.
-            conn.execute(
-                "INSERT INTO trials (id, status, abort_reason, config_json, board, controller,
-                 scenario, seed, rate_hz, duration_s, created_ms, finished_ms)
-                 VALUES ('t1', 'aborted', 'old reason', '{}', 'virtual', 'clf', 'paper-exp1',
-                 -1, 1000.0, 2.0, 5, 6)",
-                [],
-            )
-            .unwrap();
-        }
-        let c = Catalog::open(dir.path()).unwrap();
-        assert_eq!(c.schema_version().unwrap(), MIGRATIONS.len() as i64);
-        let (status, reason, seed, code): (String, String, i64, Option<String>) = c
-            .conn
-            .query_row(
-                "SELECT status, abort_reason, seed, abort_code FROM trials WHERE id = 't1'",
-                [],
-                |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?, r.get(3)?)),
-            )
-            .unwrap();
-        assert_eq!(
-            (status.as_str(), reason.as_str(), seed as u64, code),
-            ("aborted", "old reason", u64::MAX, None)
+    fn a_fresh_catalog_migrates_to_the_newest_schema_and_a_second_open_changes_nothing() {
+        conformance::a_fresh_catalog_migrates_and_a_second_open_changes_nothing(&mut Files::new());
+    }
+
+    #[test]
+    fn a_catalog_of_the_previous_release_keeps_its_rows_through_the_upgrade() {
+        conformance::a_catalog_of_the_previous_schema_keeps_its_rows_through_the_upgrade(
+            &mut Files::new(),
+            PREVIOUS_RELEASE,
         );
-        // What the upgrade added works: the latch is there, released.
-        assert!(!c.estop_latch().unwrap().latched);
-        c.set_estop_latch(true, "test", "after the upgrade")
-            .unwrap();
-        assert!(c.estop_latch().unwrap().latched);
+    }
+
+    #[test]
+    fn a_catalog_of_the_previous_migration_keeps_its_rows_through_the_upgrade() {
+        let previous = &schema::MIGRATIONS[..schema::MIGRATIONS.len() - 1];
+        conformance::a_catalog_of_the_previous_schema_keeps_its_rows_through_the_upgrade(
+            &mut Files::new(),
+            previous,
+        );
     }
 
     #[test]
     fn a_catalog_newer_than_this_build_is_refused_and_left_alone() {
+        conformance::a_catalog_newer_than_this_build_is_refused_and_left_alone(&mut Files::new());
+    }
+
+    #[test]
+    fn the_queue_rows_and_latch() {
+        conformance::the_queue_rows_and_latch_behave_alike(&mut Files::new());
+    }
+
+    #[test]
+    fn a_batch_is_planned_claimed_and_resumed() {
+        let data = tempfile::tempdir().unwrap();
+        conformance::a_batch_is_planned_claimed_and_resumed_alike(&mut Files::new(), data.path());
+    }
+
+    #[test]
+    fn the_catalog_file_opened_by_path_is_the_same_catalog() {
         let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join(CATALOG_FILE);
-        {
-            let conn = Connection::open(&path).unwrap();
-            conn.pragma_update(None, "user_version", 99_i64).unwrap();
-        }
-        let e = Catalog::open(dir.path()).err().expect("refused");
-        let text = e.to_string();
-        assert!(
-            text.contains("schema version 99") && text.contains(&MIGRATIONS.len().to_string()),
-            "{text}"
-        );
-        let conn = Connection::open(&path).unwrap();
-        let v: i64 = conn
-            .pragma_query_value(None, "user_version", |r| r.get(0))
-            .unwrap();
-        assert_eq!(v, 99);
-        let tables: i64 = conn
-            .query_row("SELECT COUNT(*) FROM sqlite_master", [], |r| r.get(0))
-            .unwrap();
-        assert_eq!(tables, 0, "nothing was written");
+        let c = Catalog::open(dir.path()).unwrap();
+        assert_eq!(c.dialect(), Dialect::Sqlite);
+        assert!(c.location().ends_with(CATALOG_FILE), "{}", c.location());
+        assert_eq!(c.schema_version().unwrap(), schema::MIGRATIONS.len() as i64);
     }
 }

@@ -1,7 +1,8 @@
 //! The hilrig catalog and batches.
 //!
-//! - [`catalog`]: the SQLite catalog of trials, which is also the queue, and the persistent
-//!   e-stop latch.
+//! - [`catalog`]: the catalog of trials, which is also the queue, and the persistent e-stop
+//!   latch, in a SQLite file or a PostgreSQL database.
+//! - [`db`], [`schema`]: the SQL both backends run, and the one set of migrations.
 //! - [`batch`]: batch plans, their runs (resumable after a crash), statistics and reports.
 //! - [`progress`]: progress bars and log lines on one terminal.
 
@@ -10,4 +11,8 @@
 
 pub mod batch;
 pub mod catalog;
+#[doc(hidden)]
+pub mod conformance;
+pub mod db;
 pub mod progress;
+pub mod schema;

@@ -18,23 +18,7 @@ use crate::{FleetError, redact};
 /// What the server or the connection said, whole: the server's message with its detail and
 /// hint (the client's own text is just "db error"), else the chain of causes.
 pub fn describe(e: &postgres::Error) -> String {
-    if let Some(db) = e.as_db_error() {
-        let mut s = format!("{}: {}", db.severity(), db.message());
-        if let Some(d) = db.detail() {
-            s.push_str(&format!(" ({d})"));
-        }
-        if let Some(h) = db.hint() {
-            s.push_str(&format!("; hint: {h}"));
-        }
-        return s;
-    }
-    let mut s = e.to_string();
-    let mut cause = std::error::Error::source(e);
-    while let Some(c) = cause {
-        s.push_str(&format!(": {c}"));
-        cause = c.source();
-    }
-    s
+    rig_catalog::db::describe_postgres(e)
 }
 
 /// Whether `e` is the connection failing rather than the request.

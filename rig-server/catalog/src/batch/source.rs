@@ -36,7 +36,7 @@ pub trait BatchCatalog {
 
 impl BatchCatalog for BatchStore {
     fn describe(&self) -> String {
-        format!("trial catalog {}", self.catalog().path().display())
+        format!("trial catalog {}", self.catalog().location())
     }
 
     fn plan(&mut self, batch_id: &str) -> Result<Plan, BatchError> {

@@ -15,10 +15,10 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use rusqlite::{Connection, OptionalExtension, params};
 use serde::Serialize;
 
-use crate::catalog::{CATALOG_FILE, Catalog, CatalogError, CatalogStatus, NewTrial, now_ms};
+use crate::catalog::{Catalog, CatalogStatus, NewTrial, now_ms};
+use crate::db::{DbError, Row, params};
 use rig_core::config::TrialConfig;
 use rig_core::engine::TrialReport;
 use rig_host::trial::TrialOutcome;
@@ -33,26 +33,6 @@ pub const MAX_ATTEMPTS: u32 = 3;
 
 /// Why a trial of a batch was marked aborted at a resume.
 pub const INTERRUPTED: &str = "interrupted: the batch runner stopped while the trial was running";
-
-const SCHEMA: &str = "
-CREATE TABLE IF NOT EXISTS batch_slots (
-    batch_id TEXT NOT NULL,
-    slot INTEGER NOT NULL,
-    controller TEXT NOT NULL,
-    scenario TEXT NOT NULL,
-    seed INTEGER NOT NULL,
-    repeat INTEGER NOT NULL,
-    config_json TEXT NOT NULL,
-    PRIMARY KEY (batch_id, slot)
-);
-CREATE TABLE IF NOT EXISTS batch_attempts (
-    trial_id TEXT PRIMARY KEY,
-    batch_id TEXT NOT NULL,
-    slot INTEGER NOT NULL,
-    attempt INTEGER NOT NULL,
-    UNIQUE (batch_id, slot, attempt)
-);
-CREATE INDEX IF NOT EXISTS batch_attempts_slot ON batch_attempts(batch_id, slot);";
 
 /// One attempt at a slot, with what the catalog knows of its trial.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -88,7 +68,6 @@ pub struct BatchTrial {
 /// The catalog opened for batches.
 pub struct BatchStore {
     catalog: Catalog,
-    conn: Connection,
     data_dir: PathBuf,
 }
 
@@ -115,24 +94,19 @@ fn config_json(c: &TrialConfig) -> Result<String, BatchError> {
 }
 
 impl BatchStore {
-    /// Open `data_dir/catalog.sqlite` (creating it), with the batch tables.
+    /// Open `data_dir/catalog.sqlite` (creating it).
     pub fn open(data_dir: &Path) -> Result<Self, BatchError> {
         std::fs::create_dir_all(data_dir).map_err(|e| BatchError::io(data_dir, e))?;
         let catalog = Catalog::open(data_dir)?;
-        let path = data_dir.join(CATALOG_FILE);
-        let sql = |source| CatalogError::Sqlite {
-            path: path.clone(),
-            source,
-        };
-        let conn = Connection::open(&path).map_err(sql)?;
-        conn.busy_timeout(std::time::Duration::from_secs(10))
-            .map_err(sql)?;
-        conn.execute_batch(SCHEMA).map_err(sql)?;
-        Ok(Self {
+        Ok(Self::with_catalog(catalog, data_dir))
+    }
+
+    /// Batches in `catalog` (either backend), their archives under `data_dir/trials`.
+    pub fn with_catalog(catalog: Catalog, data_dir: &Path) -> Self {
+        Self {
             catalog,
-            conn,
             data_dir: data_dir.to_path_buf(),
-        })
+        }
     }
 
     /// The data directory.
@@ -150,11 +124,23 @@ impl BatchStore {
         &self.catalog
     }
 
-    fn sql(&self, source: rusqlite::Error) -> BatchError {
-        BatchError::Catalog(CatalogError::Sqlite {
-            path: self.catalog.path().to_path_buf(),
-            source,
-        })
+    fn sql(&self, source: DbError) -> BatchError {
+        BatchError::Catalog(self.catalog.err(source))
+    }
+
+    fn query(&self, sql: &str, params: &[crate::db::Value]) -> Result<Vec<Row>, BatchError> {
+        self.catalog
+            .db()
+            .query(sql, params)
+            .map_err(|e| self.sql(e))
+    }
+
+    /// Column 0 of every row, as text.
+    fn ids(&self, sql: &str, params: &[crate::db::Value]) -> Result<Vec<String>, BatchError> {
+        self.query(sql, params)?
+            .iter()
+            .map(|r| r.get(0).map_err(|e| self.sql(e)))
+            .collect()
     }
 
     /// Record a new batch, its slots and its queued trials; returns the batch id.
@@ -184,16 +170,14 @@ impl BatchStore {
 
     /// The plan a batch was created with.
     pub fn plan(&self, batch_id: &str) -> Result<Plan, BatchError> {
-        let json: Option<String> = self
-            .conn
-            .query_row(
+        let json = self
+            .ids(
                 "SELECT config_json FROM batches WHERE id = ?1",
                 params![batch_id],
-                |r| r.get(0),
-            )
-            .optional()
-            .map_err(|e| self.sql(e))?;
-        let json = json.ok_or_else(|| BatchError::NotFound(batch_id.into()))?;
+            )?
+            .into_iter()
+            .next()
+            .ok_or_else(|| BatchError::NotFound(batch_id.into()))?;
         serde_json::from_str(&json)
             .map_err(|e| BatchError::Json(format!("plan of batch {batch_id}: {e}")))
     }
@@ -202,15 +186,10 @@ impl BatchStore {
     pub fn unfinished_with_plan(&self, plan: &Plan) -> Result<Option<String>, BatchError> {
         let json =
             serde_json::to_string(&plan.resolved()).map_err(|e| BatchError::Json(e.to_string()))?;
-        let ids: Vec<String> = {
-            let mut st = self
-                .conn
-                .prepare("SELECT id FROM batches WHERE config_json = ?1 ORDER BY created_ms DESC")
-                .map_err(|e| self.sql(e))?;
-            st.query_map(params![json], |r| r.get(0))
-                .and_then(Iterator::collect)
-                .map_err(|e| self.sql(e))?
-        };
+        let ids = self.ids(
+            "SELECT id FROM batches WHERE config_json = ?1 ORDER BY created_ms DESC",
+            params![json],
+        )?;
         for id in ids {
             let s = self.status(&id)?;
             if s.done < s.total {
@@ -225,37 +204,30 @@ impl BatchStore {
             .iter()
             .map(|s| config_json(&s.config).map(|j| (s, j)))
             .collect::<Result<_, _>>()?;
-        let path = self.catalog.path().to_path_buf();
-        let sql = |source| {
-            BatchError::Catalog(CatalogError::Sqlite {
-                path: path.clone(),
-                source,
+        self.catalog
+            .in_transaction(|catalog| -> Result<(), BatchError> {
+                for (s, json) in &rows {
+                    catalog
+                        .db()
+                        .execute(
+                            "INSERT INTO batch_slots (batch_id, slot, controller, scenario, seed,
+                         repeat, config_json) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7)
+                         ON CONFLICT DO NOTHING",
+                            params![
+                                batch_id,
+                                s.index,
+                                s.controller.as_str(),
+                                s.scenario.as_str(),
+                                // Signed 64-bit on both backends; the seed's bit pattern round-trips.
+                                s.seed as i64,
+                                s.repeat,
+                                json.as_str()
+                            ],
+                        )
+                        .map_err(|e| BatchError::Catalog(catalog.err(e)))?;
+                }
+                Ok(())
             })
-        };
-        let tx = self.conn.transaction().map_err(sql)?;
-        {
-            let mut st = tx
-                .prepare(
-                    "INSERT OR IGNORE INTO batch_slots (batch_id, slot, controller, scenario, seed, repeat,
-                     config_json) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7)",
-                )
-                .map_err(sql)?;
-            for (s, json) in &rows {
-                // SQLite integers are signed; the seed's bit pattern round-trips.
-                st.execute(params![
-                    batch_id,
-                    s.index,
-                    s.controller,
-                    s.scenario,
-                    s.seed as i64,
-                    s.repeat,
-                    json
-                ])
-                .map_err(sql)?;
-            }
-        }
-        tx.commit().map_err(sql)?;
-        Ok(())
     }
 
     /// Make the batch runnable again after whatever stopped it: trials of this batch left
@@ -265,31 +237,24 @@ impl BatchStore {
     pub fn resume(&mut self, batch_id: &str) -> Result<Vec<String>, BatchError> {
         let plan = self.plan(batch_id)?;
         let n_slots: i64 = self
-            .conn
-            .query_row(
+            .query(
                 "SELECT COUNT(*) FROM batch_slots WHERE batch_id = ?1",
                 params![batch_id],
-                |r| r.get(0),
-            )
+            )?
+            .first()
+            .map_or(Ok(0), |r| r.get(0))
             .map_err(|e| self.sql(e))?;
         if n_slots == 0 {
             // Killed between creating the batch and writing its slots.
             let slots = plan.expand()?;
             self.write_slots(batch_id, &slots)?;
         }
-        let interrupted: Vec<String> = {
-            let mut st = self
-                .conn
-                .prepare(
-                    "UPDATE trials SET status = 'aborted', abort_reason = ?2, finished_ms = ?3,
-                     abort_code = ?4 WHERE batch_id = ?1 AND status = 'running' RETURNING id",
-                )
-                .map_err(|e| self.sql(e))?;
-            let code = rig_core::abort::AbortCode::Interrupted.name();
-            st.query_map(params![batch_id, INTERRUPTED, now_ms(), code], |r| r.get(0))
-                .and_then(Iterator::collect)
-                .map_err(|e| self.sql(e))?
-        };
+        let code = rig_core::abort::AbortCode::Interrupted.name();
+        let interrupted = self.ids(
+            "UPDATE trials SET status = 'aborted', abort_reason = ?2, finished_ms = ?3,
+             abort_code = ?4 WHERE batch_id = ?1 AND status = 'running' RETURNING id",
+            params![batch_id, INTERRUPTED, now_ms(), code],
+        )?;
         self.queue_missing(batch_id)?;
         Ok(interrupted)
     }
@@ -333,17 +298,15 @@ impl BatchStore {
     }
 
     fn slot_configs(&self, batch_id: &str) -> Result<Vec<(u32, TrialConfig)>, BatchError> {
-        let raw: Vec<(u32, String)> = {
-            let mut st = self
-                .conn
-                .prepare(
-                    "SELECT slot, config_json FROM batch_slots WHERE batch_id = ?1 ORDER BY slot",
-                )
-                .map_err(|e| self.sql(e))?;
-            st.query_map(params![batch_id], |r| Ok((r.get(0)?, r.get(1)?)))
-                .and_then(Iterator::collect)
-                .map_err(|e| self.sql(e))?
-        };
+        let raw: Vec<(u32, String)> = self
+            .query(
+                "SELECT slot, config_json FROM batch_slots WHERE batch_id = ?1 ORDER BY slot",
+                params![batch_id],
+            )?
+            .iter()
+            .map(|r| Ok((r.get(0)?, r.get(1)?)))
+            .collect::<Result<_, DbError>>()
+            .map_err(|e| self.sql(e))?;
         raw.into_iter()
             .map(|(slot, json)| {
                 serde_json::from_str(&json)
@@ -357,16 +320,17 @@ impl BatchStore {
     /// or a runner and the server's worker, never take the same trial).
     pub fn claim_next(&self, batch_id: &str) -> Result<Option<(String, TrialConfig)>, BatchError> {
         let row: Option<(String, String)> = self
-            .conn
-            .query_row(
+            .query(
                 "UPDATE trials SET status = 'running', started_ms = ?1 WHERE id =
-                 (SELECT id FROM trials WHERE status = 'queued' AND batch_id = ?2 ORDER BY created_ms, rowid LIMIT 1)
+                 (SELECT id FROM trials WHERE status = 'queued' AND batch_id = ?2
+                  ORDER BY created_ms, seq LIMIT 1)
                  RETURNING id, config_json",
                 params![now_ms(), batch_id],
-                |r| Ok((r.get(0)?, r.get(1)?)),
-            )
-            .optional()
-            .map_err(|e| self.sql(e))?;
+            )?
+            .first()
+            .map(|r| Ok((r.get(0)?, r.get(1)?)))
+            .transpose()
+            .map_err(|e: DbError| self.sql(e))?;
         row.map(|(id, json)| {
             serde_json::from_str(&json)
                 .map(|c| (id.clone(), c))
@@ -388,60 +352,50 @@ impl BatchStore {
 
     /// Every attempt of a batch, in slot then attempt order.
     pub fn trials(&self, batch_id: &str) -> Result<Vec<BatchTrial>, BatchError> {
-        let rows: Vec<AttemptRow> = {
-            let mut st = self
-                .conn
-                .prepare(
-                    "SELECT a.trial_id, a.slot, a.attempt, s.controller, s.scenario, s.seed, s.repeat,
-                            t.status, t.abort_reason, t.report_json, t.started_ms, t.finished_ms
-                     FROM batch_attempts a
-                     JOIN batch_slots s ON s.batch_id = a.batch_id AND s.slot = a.slot
-                     LEFT JOIN trials t ON t.id = a.trial_id
-                     WHERE a.batch_id = ?1 ORDER BY a.slot, a.attempt",
-                )
-                .map_err(|e| self.sql(e))?;
-            st.query_map(params![batch_id], AttemptRow::read)
-                .and_then(Iterator::collect)
-                .map_err(|e| self.sql(e))?
-        };
+        let rows: Vec<AttemptRow> = self
+            .query(
+                "SELECT a.trial_id, a.slot, a.attempt, s.controller, s.scenario, s.seed, s.repeat,
+                        t.status, t.abort_reason, t.report_json, t.started_ms, t.finished_ms
+                 FROM batch_attempts a
+                 JOIN batch_slots s ON s.batch_id = a.batch_id AND s.slot = a.slot
+                 LEFT JOIN trials t ON t.id = a.trial_id
+                 WHERE a.batch_id = ?1 ORDER BY a.slot, a.attempt",
+                params![batch_id],
+            )?
+            .iter()
+            .map(AttemptRow::read)
+            .collect::<Result<_, _>>()
+            .map_err(|e| self.sql(e))?;
         rows.into_iter().map(AttemptRow::parse).collect()
     }
 
     /// The trial id of every attempt of a batch.
     pub fn attempt_ids(&self, batch_id: &str) -> Result<Vec<String>, BatchError> {
-        let mut st = self
-            .conn
-            .prepare(
-                "SELECT trial_id FROM batch_attempts WHERE batch_id = ?1 ORDER BY slot, attempt",
-            )
-            .map_err(|e| self.sql(e))?;
-        st.query_map(params![batch_id], |r| r.get(0))
-            .and_then(Iterator::collect)
-            .map_err(|e| self.sql(e))
+        self.ids(
+            "SELECT trial_id FROM batch_attempts WHERE batch_id = ?1 ORDER BY slot, attempt",
+            params![batch_id],
+        )
     }
 
     /// Ids of every batch, newest first.
     pub fn batch_ids(&self) -> Result<Vec<String>, BatchError> {
-        let mut st = self
-            .conn
-            .prepare("SELECT id FROM batches ORDER BY created_ms DESC, rowid DESC")
-            .map_err(|e| self.sql(e))?;
-        st.query_map([], |r| r.get(0))
-            .and_then(Iterator::collect)
-            .map_err(|e| self.sql(e))
+        self.ids(
+            "SELECT id FROM batches ORDER BY created_ms DESC, seq DESC",
+            &[],
+        )
     }
 
     /// Progress of a batch.
     pub fn status(&self, batch_id: &str) -> Result<BatchStatus, BatchError> {
         let (name, created_ms): (String, i64) = self
-            .conn
-            .query_row(
+            .query(
                 "SELECT name, created_ms FROM batches WHERE id = ?1",
                 params![batch_id],
-                |r| Ok((r.get(0)?, r.get(1)?)),
-            )
-            .optional()
-            .map_err(|e| self.sql(e))?
+            )?
+            .first()
+            .map(|r| Ok((r.get(0)?, r.get(1)?)))
+            .transpose()
+            .map_err(|e: DbError| self.sql(e))?
             .ok_or_else(|| BatchError::NotFound(batch_id.into()))?;
         let plan = self.plan(batch_id)?;
         let total = plan
@@ -489,7 +443,7 @@ struct AttemptRow {
 }
 
 impl AttemptRow {
-    fn read(r: &rusqlite::Row<'_>) -> rusqlite::Result<Self> {
+    fn read(r: &Row) -> Result<Self, DbError> {
         Ok(Self {
             trial_id: r.get(0)?,
             slot: r.get(1)?,

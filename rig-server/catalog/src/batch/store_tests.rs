@@ -137,8 +137,12 @@ fn an_attempt_recorded_without_its_trial_is_queued_under_its_id() {
     // As if killed between writing the attempt and queueing its trial.
     let victim = store.trials(&id).unwrap()[2].trial_id.clone();
     store
-        .conn
-        .execute("DELETE FROM trials WHERE id = ?1", params![victim])
+        .catalog()
+        .db()
+        .execute(
+            "DELETE FROM trials WHERE id = ?1",
+            crate::db::params![victim.as_str()],
+        )
         .unwrap();
     assert_eq!(store.trials(&id).unwrap()[2].status, None);
     store.resume(&id).unwrap();

@@ -2,10 +2,10 @@
 //! that set it (a restart, a crash, `kill -9`) and every process on the data directory — the
 //! server, `rig-server batch`, `rig-server estop` — sees the same one.
 
-use rusqlite::params;
 use serde::Serialize;
 
 use super::{Catalog, CatalogError, now_ms};
+use crate::db::{DbError, params};
 
 /// The latch and who last changed it.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, utoipa::ToSchema)]
@@ -23,20 +23,22 @@ pub struct EstopLatch {
 impl Catalog {
     /// The latch as stored.
     pub fn estop_latch(&self) -> Result<EstopLatch, CatalogError> {
-        self.conn
-            .query_row(
-                "SELECT latched, changed_ms, by, note FROM estop WHERE id = 1",
-                [],
-                |r| {
-                    Ok(EstopLatch {
-                        latched: r.get::<_, i64>(0)? != 0,
-                        changed_ms: r.get(1)?,
-                        by: r.get(2)?,
-                        note: r.get(3)?,
-                    })
-                },
-            )
-            .map_err(|e| self.sql(e))
+        let read = || -> Result<EstopLatch, DbError> {
+            let r = self
+                .db()
+                .query_opt(
+                    "SELECT latched, changed_ms, \"by\", note FROM estop WHERE id = 1",
+                    &[],
+                )?
+                .ok_or(DbError::Missing("the e-stop latch's row"))?;
+            Ok(EstopLatch {
+                latched: r.get::<i64>(0)? != 0,
+                changed_ms: r.get(1)?,
+                by: r.get(2)?,
+                note: r.get(3)?,
+            })
+        };
+        read().map_err(|e| self.err(e))
     }
 
     /// Set or release the latch; returns what is now stored.
@@ -46,12 +48,12 @@ impl Catalog {
         by: &str,
         note: &str,
     ) -> Result<EstopLatch, CatalogError> {
-        self.conn
+        self.db()
             .execute(
-                "UPDATE estop SET latched = ?1, changed_ms = ?2, by = ?3, note = ?4 WHERE id = 1",
-                params![i64::from(latched), now_ms(), by, note],
+                "UPDATE estop SET latched = ?1, changed_ms = ?2, \"by\" = ?3, note = ?4 WHERE id = 1",
+                params![latched, now_ms(), by, note],
             )
-            .map_err(|e| self.sql(e))?;
+            .map_err(|e| self.err(e))?;
         self.estop_latch()
     }
 }

@@ -1,8 +1,6 @@
-//! A trial's row as SQLite holds it, and its reading into a [`TrialRow`].
+//! A trial's row as the catalog holds it, and its reading into a [`TrialRow`].
 
-use std::path::Path;
-
-use rusqlite::Row;
+use crate::db::{DbError, Row};
 
 use rig_core::abort::AbortCode;
 use rig_core::engine::TrialReport;
@@ -36,7 +34,7 @@ pub(super) struct RawRow {
 }
 
 impl RawRow {
-    pub(super) fn read(r: &Row<'_>) -> rusqlite::Result<Self> {
+    pub(super) fn read(r: &Row) -> Result<Self, DbError> {
         Ok(Self {
             id: r.get(0)?,
             batch_id: r.get(1)?,
@@ -58,9 +56,9 @@ impl RawRow {
         })
     }
 
-    pub(super) fn parse(self, path: &Path) -> Result<TrialRow, CatalogError> {
+    pub(super) fn parse(self, at: &str) -> Result<TrialRow, CatalogError> {
         let bad = |column, source| CatalogError::BadJson {
-            path: path.to_path_buf(),
+            at: at.to_string(),
             id: self.id.clone(),
             column,
             source,
