@@ -14,6 +14,7 @@ use rig_catalog::batch::{
 use rig_catalog::catalog::CATALOG_FILE;
 use rig_core::engine::TrialControl;
 use rig_fleet::Db;
+use rig_fleet::own_catalog::{CatalogAt, POINTER_FILE};
 use rig_host::boards::BoardOptions;
 
 use crate::{fleet_cmd, read_vehicle, stop_on_signal};
@@ -106,7 +107,10 @@ pub fn batch(args: BatchArgs) -> anyhow::Result<ExitCode> {
         };
         return fleet_cmd::batch(&plan, &url, args.out.clone(), data_dir, args.quiet);
     }
-    let mut store = BatchStore::open(&data_dir)?;
+    // The data directory's catalog, wherever it is (its SQLite file, or the database its
+    // pointer file names).
+    let at = CatalogAt::of_data_dir(&data_dir)?;
+    let mut store = at.batches(&data_dir)?;
     let batch_id = batch_to_fly(&args, &mut store)?;
     eprintln!(
         "batch {batch_id}: data in {}; resume with `rig-server batch --resume {batch_id} --data-dir {}`",
@@ -136,7 +140,7 @@ pub fn batch(args: BatchArgs) -> anyhow::Result<ExitCode> {
     stop_on_signal(&ctl, false);
     let done = Arc::new(std::sync::atomic::AtomicBool::new(false));
     let follower = rig_catalog::catalog::follow_latch(
-        &data_dir,
+        at.open()?,
         Arc::clone(&ctl.estop),
         Arc::clone(&done),
         std::time::Duration::from_millis(200),
@@ -156,7 +160,7 @@ pub fn batch(args: BatchArgs) -> anyhow::Result<ExitCode> {
         .out
         .clone()
         .unwrap_or_else(|| batch_dir(&data_dir, &batch_id).join("report"));
-    let mut store = BatchStore::open(&data_dir)?;
+    let mut store = at.batches(&data_dir)?;
     rig_catalog::batch::write_report(&mut store, &batch_id, &report_dir, false)?;
     batch_done(BatchResult::new(&status, interrupted, report_dir, catalog))
 }
@@ -265,14 +269,14 @@ pub fn open_batch_catalog(
         } else {
             dir
         };
-        if !dir.join(CATALOG_FILE).is_file() {
+        if !dir.join(CATALOG_FILE).is_file() && !dir.join(POINTER_FILE).is_file() {
             anyhow::bail!(
-                "--catalog: {} holds no {CATALOG_FILE}; name a rig's data directory or a fleet's \
-                 postgres://USER@HOST:PORT/DATABASE",
+                "--catalog: {} holds no {CATALOG_FILE} (nor {POINTER_FILE}); name a rig's data \
+                 directory or a fleet's postgres://USER@HOST:PORT/DATABASE",
                 dir.display()
             );
         }
-        Ok(Box::new(BatchStore::open(dir)?))
+        Ok(Box::new(CatalogAt::of_data_dir(dir)?.batches(dir)?))
     };
     match catalog {
         Some(url) if url.starts_with("postgres://") || url.starts_with("postgresql://") => {
@@ -282,6 +286,8 @@ pub fn open_batch_catalog(
         Some(path) => local(std::path::Path::new(
             path.strip_prefix("sqlite://").unwrap_or(path),
         )),
-        None => Ok(Box::new(BatchStore::open(data_dir)?)),
+        None => Ok(Box::new(
+            CatalogAt::of_data_dir(data_dir)?.batches(data_dir)?,
+        )),
     }
 }

@@ -330,7 +330,7 @@ fn estop(args: EstopArgs) -> anyhow::Result<ExitCode> {
         .unwrap_or_else(rig_server::server::default_data_dir);
     std::fs::create_dir_all(&data_dir)
         .with_context(|| format!("creating {}", data_dir.display()))?;
-    let catalog = rig_catalog::catalog::Catalog::open(&data_dir)?;
+    let catalog = rig_fleet::own_catalog::CatalogAt::of_data_dir(&data_dir)?.open()?;
     let latch = match args.action {
         EstopAction::Press => catalog.set_estop_latch(true, "cli", "rig-server estop press")?,
         EstopAction::Release => {
@@ -341,7 +341,7 @@ fn estop(args: EstopArgs) -> anyhow::Result<ExitCode> {
     println!(
         "emergency stop {} in {} (last changed by {}{})",
         if latch.latched { "LATCHED" } else { "released" },
-        data_dir.display(),
+        catalog.location(),
         if latch.by.is_empty() {
             "nobody"
         } else {

@@ -408,11 +408,12 @@ fn killed_workers_and_a_restarted_database_lose_no_trial_and_count_none_twice() 
 }
 
 fn estop_cli(url: &str, action: &str) -> (i32, String) {
-    let out = Command::new(BIN)
-        .args(["estop", action, "--catalog", url])
-        .env("RUST_LOG", "warn")
-        .output()
-        .unwrap();
+    finished(Command::new(BIN).args(["estop", action, "--catalog", url]))
+}
+
+/// `cmd` run to its end: exit code, standard output then standard error.
+fn finished(cmd: &mut Command) -> (i32, String) {
+    let out = cmd.env("RUST_LOG", "warn").output().unwrap();
     let text =
         String::from_utf8_lossy(&out.stdout).into_owned() + &String::from_utf8_lossy(&out.stderr);
     (out.status.code().unwrap_or(-1), text)
@@ -1548,4 +1549,137 @@ fn a_worker_in_its_container_flies_virtual_and_qemu_trials_and_stops_when_told()
         checks.push(format!("{} stopped in {:.1} s", c.name, took.as_secs_f64()));
     }
     eprintln!("container: {}", checks.join("; "));
+}
+
+/// `POST path` with a JSON body to a server on loopback; the status line and the body.
+fn http_post(base: &str, path: &str, body: &Value) -> (String, Value) {
+    use std::io::{Read, Write};
+    let host = base.trim_start_matches("http://");
+    let body = body.to_string();
+    let mut s = std::net::TcpStream::connect(host).unwrap();
+    write!(
+        s,
+        "POST {path} HTTP/1.0\r\nHost: {host}\r\nContent-Type: application/json\r\n\
+         Content-Length: {}\r\n\r\n{body}",
+        body.len()
+    )
+    .unwrap();
+    let mut answer = Vec::new();
+    s.read_to_end(&mut answer).unwrap();
+    let text = String::from_utf8_lossy(&answer).into_owned();
+    let (head, rest) = text.split_once("\r\n\r\n").expect("an HTTP answer");
+    let status = head.lines().next().unwrap_or("").to_string();
+    (status, serde_json::from_str(rest).unwrap_or(Value::Null))
+}
+
+fn get_json(base: &str, path: &str) -> Value {
+    let (head, body) = http_get(base, path);
+    assert!(
+        head.starts_with("HTTP/1.0 200") || head.starts_with("HTTP/1.1 200"),
+        "{head}"
+    );
+    serde_json::from_slice(&body).unwrap()
+}
+
+/// Wait up to `limit` for `f` to say yes.
+fn eventually(limit: Duration, mut f: impl FnMut() -> bool) -> bool {
+    let until = Instant::now() + limit;
+    while Instant::now() < until {
+        if f() {
+            return true;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    f()
+}
+
+/// A command of `rig-server` run to its end: exit code, standard output and error.
+fn rig(args: &[&str], data_dir: &Path) -> (i32, String) {
+    finished(Command::new(BIN).args(args).arg("--data-dir").arg(data_dir))
+}
+
+#[test]
+fn a_rig_keeps_its_own_catalog_in_postgresql_and_every_command_on_its_data_dir_finds_it() {
+    let pg = Cluster::start().expect("throwaway PostgreSQL");
+    let url = pg.url();
+    let tmp = tempfile::tempdir().unwrap();
+    let data = tmp.path().join("rig");
+    let args = ["--catalog", url.as_str(), "--catalog-schema", "rig_bench"];
+    let (mut server, base) = serve(&args, &data);
+    let (status, t) = http_post(
+        &base,
+        "/api/trials",
+        &serde_json::json!({"board": "in-process", "duration_s": 0.3}),
+    );
+    assert!(status.contains(" 20"), "{status}: {t}");
+    let id = t["id"].as_str().expect("the new trial's id").to_string();
+    assert!(
+        eventually(Duration::from_secs(20), || get_json(
+            &base,
+            &format!("/api/trials/{id}")
+        )["status"]
+            == "completed"),
+        "the trial completed"
+    );
+    // The trial is in the rig's schema of the database, and the data directory holds no SQLite
+    // catalog beside it.
+    let mut db = Db::connect(&url).unwrap();
+    let (status, has_mcap): (String, bool) = db
+        .run(|c| {
+            let row = c.query_one(
+                "SELECT status, mcap IS NOT NULL FROM rig_bench.trials WHERE id = $1",
+                &[&id],
+            )?;
+            Ok((row.get(0), row.get(1)))
+        })
+        .unwrap();
+    assert_eq!((status.as_str(), has_mcap), ("completed", true));
+    assert!(!data.join("catalog.sqlite").exists());
+    // `rig-server estop press` on the data directory reaches the latch the server follows.
+    let (code, out) = rig(&["estop", "press"], &data);
+    assert_eq!(code, 0, "{out}");
+    assert!(
+        out.contains("LATCHED") && out.contains("schema rig_bench"),
+        "{out}"
+    );
+    assert!(
+        eventually(
+            Duration::from_secs(5),
+            || get_json(&base, "/api/board")["estop_latched"] == true
+        ),
+        "the server latched from the command line's press"
+    );
+    // A second server on the same schema would fly the same queue: refused.
+    let (code, out) = rig(
+        &[
+            "serve",
+            "--bind",
+            "127.0.0.1:0",
+            "--catalog",
+            &url,
+            "--catalog-schema",
+            "rig_bench",
+        ],
+        &tmp.path().join("other"),
+    );
+    assert_ne!(code, 0);
+    assert!(out.contains("in use by another rig-server"), "{out}");
+    // The data directory without its catalog is refused, naming what to give.
+    let (code, out) = rig(&["serve", "--bind", "127.0.0.1:0"], &data);
+    assert_ne!(code, 0);
+    assert!(out.contains("--catalog-schema rig_bench"), "{out}");
+    // Restarted, the server finds its trial and its latch in the database.
+    let _ = Command::new("kill").arg(server.id().to_string()).status();
+    let _ = server.wait();
+    let (mut server, base) = serve(&args, &data);
+    let trials = get_json(&base, "/api/trials");
+    assert!(
+        trials.to_string().contains(&id),
+        "the trial is listed after the restart: {trials}"
+    );
+    assert_eq!(get_json(&base, "/api/board")["estop_latched"], true);
+    let (code, out) = rig(&["estop", "release"], &data);
+    assert_eq!(code, 0, "{out}");
+    let _ = server.kill();
+    let _ = server.wait();
 }

@@ -237,7 +237,21 @@ impl Catalog {
     /// `at` names it in errors (a URL without its password). The tables are those of the
     /// client's `search_path`: one schema (or database) per rig.
     pub fn on_postgres(client: postgres::Client, at: &str) -> Result<Self, CatalogError> {
-        Self::from_db(Db::postgres(client), at)
+        let db = Db::postgres(client).map_err(|source| CatalogError::Db {
+            at: at.to_string(),
+            source,
+        })?;
+        Self::from_db(db, at)
+    }
+
+    /// [`Catalog::on_postgres`] with connections made by `connect`, which makes another when
+    /// the last was lost: a catalog that outlives a restart of the database.
+    pub fn on_postgres_with(connect: crate::db::Connector, at: &str) -> Result<Self, CatalogError> {
+        let db = Db::postgres_with(connect).map_err(|source| CatalogError::Db {
+            at: at.to_string(),
+            source,
+        })?;
+        Self::from_db(db, at)
     }
 
     /// The catalog over `db` (either backend), its schema brought up to date; `at` names it in

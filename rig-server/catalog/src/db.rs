@@ -9,7 +9,7 @@
 //! the Rust type the caller names; a column that holds something else is an error that says
 //! which column and what it held, never a silent default.
 
-use std::cell::{Cell, RefCell};
+use std::cell::Cell;
 
 /// One value bound to a statement or read from a row.
 #[derive(Debug, Clone, PartialEq)]
@@ -172,6 +172,9 @@ pub enum DbError {
     /// PostgreSQL failed (its message, detail and hint).
     #[error("{}", describe_postgres(.0))]
     Postgres(#[from] postgres::Error),
+    /// The PostgreSQL connection's thread could not start, or has ended.
+    #[error("{0}")]
+    Thread(String),
     /// A row that must be there is not (the latch's, after its migration).
     #[error("{0} is missing")]
     Missing(&'static str),
@@ -217,11 +220,85 @@ pub enum Dialect {
     Postgres,
 }
 
+/// Makes a new PostgreSQL connection, set up for the catalog (its TLS, its `search_path`).
+pub type Connector = Box<dyn Fn() -> Result<postgres::Client, postgres::Error> + Send>;
+
+/// The connection and how to make it again.
+struct PgConnection {
+    client: Option<postgres::Client>,
+    connect: Option<Connector>,
+}
+
+/// A statement for the connection's thread.
+type Job = Box<dyn FnOnce(&mut PgConnection) + Send>;
+
+/// A PostgreSQL connection on a thread of its own, made again after it is lost (the server
+/// restarted, the network was cut) when a [`Connector`] was given, at the next statement
+/// outside a transaction.
+///
+/// The synchronous client runs a runtime of its own for each call, which panics when called
+/// from a thread that drives an async runtime (the server's handlers); its own thread never
+/// does, and the caller only waits on a channel. The thread ends when the [`Db`] is dropped.
+struct Pg {
+    jobs: std::sync::mpsc::Sender<Job>,
+}
+
+impl Pg {
+    fn start(conn: PgConnection) -> Result<Self, DbError> {
+        let (jobs, todo) = std::sync::mpsc::channel::<Job>();
+        std::thread::Builder::new()
+            .name("catalog-pg".into())
+            .spawn(move || {
+                let mut conn = conn;
+                for job in todo {
+                    job(&mut conn);
+                }
+            })
+            .map_err(|e| DbError::Thread(e.to_string()))?;
+        Ok(Self { jobs })
+    }
+
+    /// Run `f` on the connection's thread and wait for it; `in_transaction`: a lost connection
+    /// is the transaction's error, not made again.
+    fn run<T: Send + 'static>(
+        &self,
+        in_transaction: bool,
+        f: impl FnOnce(&mut postgres::Client) -> Result<T, postgres::Error> + Send + 'static,
+    ) -> Result<T, DbError> {
+        let (answer, answered) = std::sync::mpsc::sync_channel(1);
+        let job: Job = Box::new(move |conn: &mut PgConnection| {
+            let lost = conn.client.as_ref().is_none_or(postgres::Client::is_closed);
+            if lost
+                && !in_transaction
+                && let Some(connect) = &conn.connect
+            {
+                match connect() {
+                    Ok(c) => conn.client = Some(c),
+                    Err(e) => {
+                        let _ = answer.send(Err(DbError::from(e)));
+                        return;
+                    }
+                }
+            }
+            let out = match conn.client.as_mut() {
+                Some(c) => f(c).map_err(DbError::from),
+                None => Err(DbError::Missing("the PostgreSQL connection (lost)")),
+            };
+            let _ = answer.send(out);
+        });
+        self.jobs
+            .send(job)
+            .map_err(|_| DbError::Thread("the connection's thread has ended".into()))?;
+        answered
+            .recv()
+            .map_err(|_| DbError::Thread("the connection's thread ended mid-statement".into()))?
+    }
+}
+
 enum Backend {
     Sqlite(rusqlite::Connection),
-    // `postgres::Client` takes `&mut self`; the catalog's methods take `&self`, as a SQLite
-    // connection does. A catalog is used from one thread at a time (it is not `Sync`).
-    Postgres(RefCell<postgres::Client>),
+    // Boxed: a client is several times a SQLite connection's size.
+    Postgres(Box<Pg>),
 }
 
 /// A connection to the catalog's database.
@@ -342,12 +419,27 @@ impl Db {
         }
     }
 
-    /// A PostgreSQL connection.
-    pub fn postgres(client: postgres::Client) -> Self {
-        Self {
-            backend: Backend::Postgres(RefCell::new(client)),
+    /// A PostgreSQL connection, not made again once lost.
+    pub fn postgres(client: postgres::Client) -> Result<Self, DbError> {
+        Ok(Self {
+            backend: Backend::Postgres(Box::new(Pg::start(PgConnection {
+                client: Some(client),
+                connect: None,
+            })?)),
             depth: Cell::new(0),
-        }
+        })
+    }
+
+    /// A PostgreSQL connection made by `connect`, and made again by it after it is lost.
+    pub fn postgres_with(connect: Connector) -> Result<Self, DbError> {
+        let client = connect()?;
+        Ok(Self {
+            backend: Backend::Postgres(Box::new(Pg::start(PgConnection {
+                client: Some(client),
+                connect: Some(connect),
+            })?)),
+            depth: Cell::new(0),
+        })
     }
 
     /// Which backend this is.
@@ -367,7 +459,12 @@ impl Db {
                     .execute(rusqlite::params_from_iter(params))?;
                 Ok(n as u64)
             }
-            Backend::Postgres(c) => Ok(c.borrow_mut().execute(&to_postgres(sql), &refs(params))?),
+            Backend::Postgres(pg) => {
+                let (sql, params) = (to_postgres(sql), params.to_vec());
+                pg.run(self.depth.get() > 0, move |c| {
+                    c.execute(&sql, &refs(&params))
+                })
+            }
         }
     }
 
@@ -388,9 +485,14 @@ impl Db {
                 }
                 Ok(out)
             }
-            Backend::Postgres(c) => {
-                let rows = c.borrow_mut().query(&to_postgres(sql), &refs(params))?;
-                Ok(rows.iter().map(postgres_row).collect::<Result<_, _>>()?)
+            Backend::Postgres(pg) => {
+                let (sql, params) = (to_postgres(sql), params.to_vec());
+                pg.run(self.depth.get() > 0, move |c| {
+                    c.query(&sql, &refs(&params))?
+                        .iter()
+                        .map(postgres_row)
+                        .collect::<Result<Vec<Row>, _>>()
+                })
             }
         }
     }
@@ -404,7 +506,10 @@ impl Db {
     pub fn batch(&self, sql: &str) -> Result<(), DbError> {
         match &self.backend {
             Backend::Sqlite(c) => Ok(c.execute_batch(sql)?),
-            Backend::Postgres(c) => Ok(c.borrow_mut().batch_execute(sql)?),
+            Backend::Postgres(pg) => {
+                let sql = sql.to_string();
+                pg.run(self.depth.get() > 0, move |c| c.batch_execute(&sql))
+            }
         }
     }
 

@@ -115,6 +115,18 @@ impl Db {
         Ok(db)
     }
 
+    /// Makes new connections with this one's settings (TLS, password, options).
+    pub fn connector(
+        &self,
+    ) -> impl Fn() -> Result<Client, postgres::Error> + Send + 'static + use<> {
+        let config = self.config.clone();
+        let tls = self.tls.clone();
+        move || match &tls {
+            Some(tls) => config.connect(tls.clone()),
+            None => config.connect(postgres::NoTls),
+        }
+    }
+
     /// The catalog's URL, its password hidden.
     pub fn url(&self) -> &str {
         &self.url

@@ -20,6 +20,8 @@
 //! - [`watch`]: following a batch from the machine that queued it.
 //! - [`tls`]: TLS to the catalog, verified against a lab's CA or the host's roots.
 //! - [`cluster`]: a throwaway PostgreSQL in a temporary directory (tests, trying it out).
+//! - [`own_catalog`]: where a rig keeps its own catalog, a SQLite file or a schema in
+//!   PostgreSQL, and how every command on its data directory finds it.
 //!
 //! `docs/fleet.md` tells how to run it.
 
@@ -32,6 +34,7 @@ pub mod cluster;
 pub mod db;
 pub mod estop;
 pub mod overview;
+pub mod own_catalog;
 pub mod queue;
 pub mod schema;
 pub mod tls;

@@ -34,11 +34,11 @@ impl Backend for Schemas<'_> {
         let mut c = postgres::Client::connect(&self.pg.url(), postgres::NoTls).unwrap();
         c.batch_execute(&format!("CREATE SCHEMA {}", self.schema()))
             .unwrap();
-        Db::postgres(self.connect())
+        Db::postgres(self.connect()).unwrap()
     }
 
     fn reopen(&mut self) -> Db {
-        Db::postgres(self.connect())
+        Db::postgres(self.connect()).unwrap()
     }
 
     fn tables(&mut self) -> Vec<String> {

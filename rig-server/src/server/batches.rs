@@ -12,7 +12,7 @@ use serde::Serialize;
 
 use rig_catalog::batch::plan::MAX_TRIALS;
 use rig_catalog::batch::runner::BatchLock;
-use rig_catalog::batch::{BatchError, BatchStatus, BatchStore, Plan, batch_dir};
+use rig_catalog::batch::{BatchError, BatchStatus, Plan, batch_dir};
 
 use super::AppState;
 use super::api::parse_json;
@@ -194,6 +194,7 @@ pub async fn batch_report(
     // 404 before anything touches the disk.
     lock(&state.shared.batches).status(&id)?;
     let data_dir = state.shared.data_dir.clone();
+    let at = state.shared.catalog_at.clone();
     // Bootstrap resampling takes a while on a big batch: on the archive reader (off the async
     // workers, out of a real-time trial's way), on a store of its own so progress requests are
     // not held behind it.
@@ -201,7 +202,7 @@ pub async fn batch_report(
         .shared
         .reader
         .run(move || -> Result<String, BatchError> {
-            let mut store = BatchStore::open(&data_dir)?;
+            let mut store = at.batches(&data_dir)?;
             let out = batch_dir(&data_dir, &id).join("report");
             let mut report = rig_catalog::batch::write_report(&mut store, &id, &out, false)?;
             // The files on disk link each MCAP relative to the report directory; served from

@@ -290,7 +290,7 @@ pub async fn pause(State(state): State<AppState>) -> Result<Json<QueueResult>, A
 /// this server too, and stops its trial; a release there, newer than what this server last
 /// saw, releases it and holds the queue. Runs until shutdown.
 pub fn watch(shared: &Shared) {
-    let catalog = match Catalog::open(&shared.data_dir) {
+    let catalog = match shared.catalog_at.open() {
         Ok(c) => c,
         Err(e) => {
             tracing::error!("the emergency-stop watcher cannot open the catalog: {e}");

@@ -36,8 +36,8 @@ use tokio::sync::broadcast;
 
 use rig_catalog::batch::BatchStore;
 use rig_catalog::batch::runner::BatchLock;
-use rig_catalog::catalog::Catalog;
 use rig_core::config::BoardSpec;
+use rig_fleet::own_catalog::CatalogAt;
 use rig_host::boards::BoardOptions;
 
 pub use auth::{BindError, COOKIE, check_bind, session_value};
@@ -98,11 +98,22 @@ pub struct ServeArgs {
     /// board is also one clients may fly (as with --allow-board).
     #[arg(long, env = "HILRIG_WATCH_BOARD", value_parser = parse_board, value_name = "BOARD")]
     pub watch_board: Option<BoardSpec>,
-    /// Show a fleet on the page (docs/fleet.md): its catalog, postgres://USER@HOST:PORT/DB (the
-    /// password from PGPASSWORD or HILRIG_CATALOG_PASSWORD_FILE): workers, heartbeats, what
-    /// they fly, and the fleet's e-stop.
+    /// Keep this rig's catalog (trials, queue, e-stop latch, batches) in PostgreSQL,
+    /// postgres://USER@HOST:PORT/DB (the password from PGPASSWORD or
+    /// HILRIG_CATALOG_PASSWORD_FILE), in the schema --catalog-schema; and show the fleet in
+    /// that database on the page: workers, heartbeats, what they fly, the fleet's e-stop
+    /// (docs/fleet.md). Without it: DATA_DIR/catalog.sqlite.
     #[arg(long, env = "HILRIG_CATALOG", value_name = "URL")]
     pub catalog: Option<String>,
+    /// This rig's schema in the --catalog database (default: rig_ and the host name); one
+    /// rig-server per schema.
+    #[arg(
+        long,
+        env = "HILRIG_CATALOG_SCHEMA",
+        value_name = "NAME",
+        requires = "catalog"
+    )]
+    pub catalog_schema: Option<String>,
 }
 
 fn parse_board(s: &str) -> Result<BoardSpec, String> {
@@ -137,6 +148,8 @@ pub struct ServerConfig {
     pub watch_board: Option<BoardSpec>,
     /// The fleet shown on the page (a PostgreSQL catalog URL).
     pub fleet_catalog: Option<String>,
+    /// Where the rig's own catalog is (default: `data_dir/catalog.sqlite`).
+    pub catalog: CatalogAt,
 }
 
 impl ServerConfig {
@@ -144,6 +157,7 @@ impl ServerConfig {
     /// queue held at start.
     pub fn new(data_dir: PathBuf) -> Self {
         Self {
+            catalog: CatalogAt::File(data_dir.clone()),
             data_dir,
             token: None,
             board_opts: BoardOptions::default(),
@@ -172,12 +186,12 @@ impl AppState {
         let mcap_dir = config.data_dir.join("trials");
         std::fs::create_dir_all(&mcap_dir)
             .with_context(|| format!("creating {}", mcap_dir.display()))?;
-        let catalog = Catalog::open(&config.data_dir)?;
+        let catalog = config.catalog.open()?;
         let recovered = catalog.recover_unfinished()?;
         for id in &recovered {
             tracing::warn!("trial {id} was running when rig-server stopped; marked aborted");
         }
-        let (batches, batch_locks) = resume_batches(&config.data_dir)?;
+        let (batches, batch_locks) = resume_batches(&config.catalog, &config.data_dir)?;
         let (board, latch, paused) = restored_state(&catalog, config.resume_queue)?;
         // Started from a thread of its own: it runs its own async runtime, which cannot start
         // inside the caller's.
@@ -212,6 +226,7 @@ impl AppState {
             batch_locks: Mutex::new(batch_locks),
             mcap_dir,
             data_dir: config.data_dir,
+            catalog_at: config.catalog,
             token: config.token,
             board_opts: config.board_opts,
             allowed_boards,
@@ -293,7 +308,7 @@ impl AppState {
 /// stop outlives a restart) and whether the queue is held: trials queued before a restart wait
 /// until someone resumes them, unless the server was started to resume them.
 fn restored_state(
-    catalog: &Catalog,
+    catalog: &rig_catalog::catalog::Catalog,
     resume_queue: bool,
 ) -> anyhow::Result<(state::BoardState, rig_catalog::catalog::EstopLatch, bool)> {
     let queued = catalog.queued()?;
@@ -368,8 +383,8 @@ fn spawn_background(
 /// Every batch with slots left gets its interrupted trials marked aborted and its missing
 /// attempts queued; completed slots are untouched. A batch another process is running is left
 /// to it.
-fn resume_batches(data_dir: &Path) -> anyhow::Result<(BatchStore, Vec<BatchLock>)> {
-    let mut store = BatchStore::open(data_dir)?;
+fn resume_batches(at: &CatalogAt, data_dir: &Path) -> anyhow::Result<(BatchStore, Vec<BatchLock>)> {
+    let mut store = at.batches(data_dir)?;
     let mut locks = Vec::new();
     for id in store.batch_ids()? {
         let status = store.status(&id)?;

@@ -11,9 +11,15 @@ use super::guard::{BoardAllowList, Limits};
 use super::{AppState, ServeArgs, ServerConfig, app, check_bind, default_data_dir, foxglove_live};
 
 /// The server's configuration from its command line, each choice said on standard error.
-fn server_config(args: &ServeArgs) -> ServerConfig {
+fn server_config(args: &ServeArgs) -> anyhow::Result<ServerConfig> {
     let data_dir = args.data_dir.clone().unwrap_or_else(default_data_dir);
     eprintln!("data directory: {}", data_dir.display());
+    let catalog = rig_fleet::own_catalog::CatalogAt::for_server(
+        &data_dir,
+        args.catalog.as_deref(),
+        args.catalog_schema.as_deref(),
+    )?;
+    eprintln!("catalog: {}", catalog.describe());
     let mut board_opts = BoardOptions::default();
     if let Some(elf) = &args.qemu_elf {
         board_opts.qemu_elf = elf.clone();
@@ -36,7 +42,8 @@ fn server_config(args: &ServeArgs) -> ServerConfig {
             "watching {w} while no trial runs (GET /api/board → watch); clients may fly it too"
         );
     }
-    ServerConfig {
+    Ok(ServerConfig {
+        catalog,
         token: args.token.clone(),
         board_opts,
         allowed_boards,
@@ -49,7 +56,7 @@ fn server_config(args: &ServeArgs) -> ServerConfig {
             hz: args.foxglove_hz,
         }),
         ..ServerConfig::new(data_dir)
-    }
+    })
 }
 
 /// How long HTTP clients get to finish after a stop signal, once the trial is told to stop.
@@ -63,7 +70,10 @@ const DRAIN: std::time::Duration = std::time::Duration::from_secs(3);
 pub fn serve(args: ServeArgs) -> anyhow::Result<()> {
     use std::future::IntoFuture;
     check_bind(&args.bind, args.token.as_deref())?;
-    let state = AppState::start(server_config(&args))?;
+    let config = server_config(&args)?;
+    // One server per catalog schema; held until this function returns.
+    let _held = config.catalog.hold_for_server()?;
+    let state = AppState::start(config)?;
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         // HTTP work (a series read back from an archive, a report) yields to the trial and to

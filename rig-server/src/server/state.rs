@@ -161,6 +161,8 @@ pub struct Shared {
     pub mcap_dir: PathBuf,
     /// The data directory.
     pub data_dir: PathBuf,
+    /// Where the catalog is, for the threads that open a connection of their own.
+    pub catalog_at: rig_fleet::own_catalog::CatalogAt,
     /// API token.
     pub token: Option<String>,
     /// How to start boards.

@@ -58,17 +58,17 @@ impl Catalog {
     }
 }
 
-/// Follow the latch of the catalog in `dir` into `flag` every `every` until `stop` is set: a
-/// press anywhere on the data directory (the server, `rig-server estop press`) stops this
-/// process's trials. Only latches; releasing is for the process that releases.
+/// Follow the latch of `catalog` (a connection of its own) into `flag` every `every` until
+/// `stop` is set: a press anywhere on the data directory's catalog (the server, `rig-server
+/// estop press`) stops this process's trials. Only latches; releasing is for the process that
+/// releases.
 pub fn follow_latch(
-    dir: &std::path::Path,
+    catalog: Catalog,
     flag: std::sync::Arc<std::sync::atomic::AtomicBool>,
     stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
     every: std::time::Duration,
 ) -> Result<std::thread::JoinHandle<()>, CatalogError> {
     use std::sync::atomic::Ordering;
-    let catalog = Catalog::open(dir)?;
     if catalog.estop_latch()?.latched {
         flag.store(true, Ordering::SeqCst);
     }
