@@ -20,6 +20,14 @@ fn server_config(args: &ServeArgs) -> anyhow::Result<ServerConfig> {
         args.catalog_schema.as_deref(),
     )?;
     eprintln!("catalog: {}", catalog.describe());
+    let sqlite = data_dir.join(rig_catalog::catalog::CATALOG_FILE);
+    if matches!(catalog, rig_fleet::own_catalog::CatalogAt::Postgres { .. }) && sqlite.is_file() {
+        eprintln!(
+            "note: {} (this data directory's catalog before --catalog) is left as it was and \
+             not shown; its trials and MCAP files are still there",
+            sqlite.display()
+        );
+    }
     let mut board_opts = BoardOptions::default();
     if let Some(elf) = &args.qemu_elf {
         board_opts.qemu_elf = elf.clone();
