@@ -1649,6 +1649,21 @@ fn a_rig_keeps_its_own_catalog_in_postgresql_and_every_command_on_its_data_dir_f
         ),
         "the server latched from the command line's press"
     );
+    // The fleet view in the same database lists the rig, its trial and its latch.
+    let fleet = get_json(&base, "/api/fleet");
+    let listed = fleet["rigs"]
+        .as_array()
+        .and_then(|r| r.iter().find(|r| r["schema"] == "rig_bench"))
+        .unwrap_or_else(|| panic!("rig_bench in the fleet view: {fleet}"));
+    assert_eq!(
+        (
+            &listed["trials"],
+            &listed["estop_latched"],
+            &listed["error"]
+        ),
+        (&serde_json::json!(1), &Value::Bool(true), &Value::Null),
+        "{listed}"
+    );
     // A second server on the same schema would fly the same queue: refused.
     let (code, out) = rig(
         &[

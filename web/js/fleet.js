@@ -1,8 +1,9 @@
 // The fleet view (`serve --catalog postgres://…`): every worker with its board, heartbeat, the
 // trials it flies and whether it acknowledged the fleet's e-stop, and a stop for that worker
 // alone; the newest fleet batches with their reports; the e-stop for every worker and its
-// release. Hidden, nav link included, on a server with no fleet.
-import { $, el, fmt } from "./dom.js";
+// release; the rigs whose own catalog is in the same database, with their queue and latch.
+// Hidden, nav link included, on a server with no fleet.
+import { $, el, fmt, when } from "./dom.js";
 import { api } from "./api.js";
 
 /// A worker whose heartbeat is older than this is shown as silent (the default lease is 10 s).
@@ -36,6 +37,17 @@ function showFleet(f) {
       el("td", {}, `${b.finished} / ${b.total}`), el("td", {}, String(b.flying)),
       el("td", {}, el("a", { href: report, target: "_blank", rel: "noopener" }, "report"))));
   }
+  const rigs = $("#fleet-rigs tbody");
+  rigs.innerHTML = "";
+  for (const r of f.rigs) {
+    const cells = r.error
+      ? [el("td", { colspan: "5" }, r.error)]
+      : [el("td", {}, String(r.trials)), el("td", {}, String(r.queued)), el("td", {}, r.running ?? "idle"),
+        el("td", { "data-latched": String(r.estop_latched) }, r.estop_latched ? "LATCHED" : "released"),
+        el("td", {}, when(r.last_finished_ms))];
+    rigs.append(el("tr", { "data-rig": r.schema }, el("td", {}, r.schema), ...cells));
+  }
+  if (!f.rigs.length) rigs.append(el("tr", {}, el("td", { colspan: "6" }, "no rig keeps its catalog in this database")));
 }
 
 /// One worker's own stop, or its release once its own latch is set (the fleet's stays the

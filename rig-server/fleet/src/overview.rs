@@ -49,6 +49,25 @@ pub struct BatchView {
     pub flying: i64,
 }
 
+/// A rig whose own catalog is a schema of this database (`serve --catalog`).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct RigView {
+    /// Its schema.
+    pub schema: String,
+    /// Trials in its catalog.
+    pub trials: i64,
+    /// Of which queued.
+    pub queued: i64,
+    /// The trial it flies now.
+    pub running: Option<String>,
+    /// Whether its own e-stop latch is set.
+    pub estop_latched: bool,
+    /// When its last trial ended, ms since the Unix epoch.
+    pub last_finished_ms: Option<i64>,
+    /// Why its catalog could not be read (a schema newer or older than this build's).
+    pub error: Option<String>,
+}
+
 /// The fleet.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Overview {
@@ -60,6 +79,59 @@ pub struct Overview {
     pub workers: Vec<WorkerView>,
     /// The ten newest batches.
     pub batches: Vec<BatchView>,
+    /// The rigs that keep their own catalog here, by schema.
+    pub rigs: Vec<RigView>,
+}
+
+/// Every schema of the database that holds a rig's catalog, read at a glance.
+fn rigs(db: &mut Db) -> Result<Vec<RigView>, FleetError> {
+    let schemas: Vec<String> = db
+        .run(|c| {
+            c.query(
+                "SELECT table_schema::text FROM information_schema.tables
+                 WHERE table_name = 'rig_catalog_schema' ORDER BY 1",
+                &[],
+            )
+        })?
+        .iter()
+        .map(|r| r.get(0))
+        .collect();
+    let mut out = Vec::new();
+    // Only names the rig makes (`own_catalog`), so the name is safe in the statement's text.
+    for schema in schemas
+        .into_iter()
+        .filter(|s| crate::own_catalog::valid_schema(s))
+    {
+        let sql = format!(
+            "SELECT (SELECT count(*) FROM {schema}.trials),
+                    (SELECT count(*) FROM {schema}.trials WHERE status = 'queued'),
+                    (SELECT id FROM {schema}.trials WHERE status = 'running' LIMIT 1),
+                    COALESCE((SELECT latched <> 0 FROM {schema}.estop WHERE id = 1), false),
+                    (SELECT max(finished_ms) FROM {schema}.trials)"
+        );
+        let view = match db.run(|c| c.query_one(&sql, &[])) {
+            Ok(r) => RigView {
+                schema,
+                trials: r.get(0),
+                queued: r.get(1),
+                running: r.get(2),
+                estop_latched: r.get(3),
+                last_finished_ms: r.get(4),
+                error: None,
+            },
+            Err(e) => RigView {
+                schema,
+                trials: 0,
+                queued: 0,
+                running: None,
+                estop_latched: false,
+                last_finished_ms: None,
+                error: Some(e.to_string()),
+            },
+        };
+        out.push(view);
+    }
+    Ok(out)
 }
 
 /// Read the overview.
@@ -134,5 +206,6 @@ pub fn overview(db: &mut Db) -> Result<Overview, FleetError> {
         estop_latched,
         workers,
         batches,
+        rigs: rigs(db)?,
     })
 }

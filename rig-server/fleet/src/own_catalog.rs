@@ -60,8 +60,8 @@ pub enum OwnCatalogError {
     Pointer(String),
 }
 
-/// Whether `s` is a schema name the rig creates and quotes without surprise.
-fn valid_schema(s: &str) -> bool {
+/// Whether `s` is a schema name the rig creates, and writes into a statement without quoting.
+pub fn valid_schema(s: &str) -> bool {
     let mut chars = s.chars();
     chars.next().is_some_and(|c| c.is_ascii_lowercase())
         && s.len() <= 63

@@ -56,6 +56,24 @@ pub struct FleetBatch {
     flying: i64,
 }
 
+/// A rig that keeps its own catalog in the fleet's database, in a schema of its own.
+#[derive(Serialize, utoipa::ToSchema)]
+pub struct FleetRig {
+    schema: String,
+    /// Trials in its catalog.
+    trials: i64,
+    /// Of which queued.
+    queued: i64,
+    /// The trial it flies now.
+    running: Option<String>,
+    /// Its own e-stop latch.
+    estop_latched: bool,
+    /// When its last trial ended, ms since the Unix epoch.
+    last_finished_ms: Option<i64>,
+    /// Why its catalog could not be read.
+    error: Option<String>,
+}
+
 /// `GET /api/fleet`.
 #[derive(Serialize, utoipa::ToSchema)]
 pub struct Fleet {
@@ -66,6 +84,8 @@ pub struct Fleet {
     workers: Vec<FleetWorker>,
     /// The ten newest.
     batches: Vec<FleetBatch>,
+    /// Rigs whose own catalog is in this database (`serve --catalog`), by schema.
+    rigs: Vec<FleetRig>,
 }
 
 impl From<rig_fleet::overview::Overview> for Fleet {
@@ -100,6 +120,19 @@ impl From<rig_fleet::overview::Overview> for Fleet {
                     total: b.total,
                     finished: b.finished,
                     flying: b.flying,
+                })
+                .collect(),
+            rigs: o
+                .rigs
+                .into_iter()
+                .map(|r| FleetRig {
+                    schema: r.schema,
+                    trials: r.trials,
+                    queued: r.queued,
+                    running: r.running,
+                    estop_latched: r.estop_latched,
+                    last_finished_ms: r.last_finished_ms,
+                    error: r.error,
                 })
                 .collect(),
         }
