@@ -230,23 +230,14 @@ impl Catalog {
             .map_err(err)?;
         conn.pragma_update(None, "foreign_keys", "ON")
             .map_err(err)?;
-        Self::migrated(Db::sqlite(conn), at)
+        Self::from_db(Db::sqlite(conn), &at)
     }
 
-    /// The catalog in a PostgreSQL database, through `client`, and bring its schema up to date;
-    /// `at` names it in errors (a URL without its password). The tables are those of the
-    /// client's `search_path`: one schema (or database) per rig.
-    pub fn on_postgres(client: postgres::Client, at: &str) -> Result<Self, CatalogError> {
-        let db = Db::postgres(client).map_err(|source| CatalogError::Db {
-            at: at.to_string(),
-            source,
-        })?;
-        Self::from_db(db, at)
-    }
-
-    /// [`Catalog::on_postgres`] with connections made by `connect`, which makes another when
-    /// the last was lost: a catalog that outlives a restart of the database.
-    pub fn on_postgres_with(connect: crate::db::Connector, at: &str) -> Result<Self, CatalogError> {
+    /// The catalog in a PostgreSQL database, its connections made by `connect` (which makes
+    /// another when the last was lost: a catalog that outlives a restart of the database), its
+    /// schema brought up to date; `at` names it in errors (a URL without its password). The
+    /// tables are those of the connection's `search_path`: one schema (or database) per rig.
+    pub fn on_postgres(connect: crate::db::Connector, at: &str) -> Result<Self, CatalogError> {
         let db = Db::postgres_with(connect).map_err(|source| CatalogError::Db {
             at: at.to_string(),
             source,
@@ -257,10 +248,7 @@ impl Catalog {
     /// The catalog over `db` (either backend), its schema brought up to date; `at` names it in
     /// errors.
     pub fn from_db(db: Db, at: &str) -> Result<Self, CatalogError> {
-        Self::migrated(db, at.to_string())
-    }
-
-    fn migrated(db: Db, at: String) -> Result<Self, CatalogError> {
+        let at = at.to_string();
         match schema::migrate(&db, schema::MIGRATIONS.len()) {
             Ok(_) => Ok(Self { db, at }),
             Err(SchemaError::Db(source)) => Err(CatalogError::Db { at, source }),

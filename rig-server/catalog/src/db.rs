@@ -421,23 +421,23 @@ impl Db {
 
     /// A PostgreSQL connection, not made again once lost.
     pub fn postgres(client: postgres::Client) -> Result<Self, DbError> {
-        Ok(Self {
-            backend: Backend::Postgres(Box::new(Pg::start(PgConnection {
-                client: Some(client),
-                connect: None,
-            })?)),
-            depth: Cell::new(0),
+        Self::on_thread(PgConnection {
+            client: Some(client),
+            connect: None,
         })
     }
 
     /// A PostgreSQL connection made by `connect`, and made again by it after it is lost.
     pub fn postgres_with(connect: Connector) -> Result<Self, DbError> {
-        let client = connect()?;
+        Self::on_thread(PgConnection {
+            client: Some(connect()?),
+            connect: Some(connect),
+        })
+    }
+
+    fn on_thread(conn: PgConnection) -> Result<Self, DbError> {
         Ok(Self {
-            backend: Backend::Postgres(Box::new(Pg::start(PgConnection {
-                client: Some(client),
-                connect: Some(connect),
-            })?)),
+            backend: Backend::Postgres(Box::new(Pg::start(conn)?)),
             depth: Cell::new(0),
         })
     }

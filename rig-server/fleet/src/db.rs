@@ -81,6 +81,14 @@ impl Db {
 
     /// [`Db::connect`] with these TLS roots.
     pub fn connect_with(url: &str, tls: &TlsOptions) -> Result<Self, FleetError> {
+        let mut db = Self::configured(url, tls)?;
+        db.client()?;
+        Ok(db)
+    }
+
+    /// The settings [`Db::connect_with`] connects with (the URL read, the password from the
+    /// environment, TLS), not connected yet: for [`Db::connector`] alone.
+    pub fn configured(url: &str, tls: &TlsOptions) -> Result<Self, FleetError> {
         let mut config = postgres::Config::from_str(url).map_err(|e| {
             // The parser's message may quote the URL; say it without the password.
             FleetError::Url(format!("{}: {e}", redact(url)).replace(url, &redact(url)))
@@ -104,15 +112,13 @@ impl Db {
             SslMode::Disable => None,
             _ => Some(crate::tls::connector(tls)?),
         };
-        let mut db = Self {
+        Ok(Self {
             config,
             tls,
             url: redact(url),
             client: None,
             listening: Vec::new(),
-        };
-        db.client()?;
-        Ok(db)
+        })
     }
 
     /// Makes new connections with this one's settings (TLS, password, options).

@@ -125,8 +125,8 @@ impl CatalogAt {
     }
 
     /// What a server on `data_dir` asked for (`--catalog URL`, `--catalog-schema NAME`) uses,
-    /// checked against what the data directory already names; the pointer is written for a
-    /// database, so the other commands find it.
+    /// checked against what the data directory already names. Once the server holds it,
+    /// [`CatalogAt::remember`] writes it down for the other commands.
     pub fn for_server(
         data_dir: &Path,
         url: Option<&str>,
@@ -154,38 +154,42 @@ impl CatalogAt {
             return Err(OwnCatalogError::Schema(schema));
         }
         let shown = redact(url);
-        if let Some(p) = named {
-            if p.url != shown || p.schema != schema {
-                return Err(OwnCatalogError::Pointer(format!(
-                    "{} keeps its catalog in schema {} of {}, not schema {schema} of {shown} \
-                     ({}): give that --catalog and --catalog-schema, or another --data-dir",
-                    data_dir.display(),
-                    p.schema,
-                    p.url,
-                    pointer_path(data_dir).display()
-                )));
-            }
-        } else {
-            std::fs::create_dir_all(data_dir)
-                .and_then(|()| {
-                    let text = toml::to_string(&Pointer {
-                        url: shown.clone(),
-                        schema: schema.clone(),
-                    })
-                    .unwrap_or_default();
-                    std::fs::write(pointer_path(data_dir), text)
-                })
-                .map_err(|e| {
-                    OwnCatalogError::Pointer(format!(
-                        "writing {}: {e}",
-                        pointer_path(data_dir).display()
-                    ))
-                })?;
+        if let Some(p) = named
+            && (p.url != shown || p.schema != schema)
+        {
+            return Err(OwnCatalogError::Pointer(format!(
+                "{} keeps its catalog in schema {} of {}, not schema {schema} of {shown} \
+                 ({}): give that --catalog and --catalog-schema, or another --data-dir",
+                data_dir.display(),
+                p.schema,
+                p.url,
+                pointer_path(data_dir).display()
+            )));
         }
         Ok(CatalogAt::Postgres {
             url: url.to_string(),
             schema,
         })
+    }
+
+    /// Name a database catalog in `data_dir`'s pointer file, so every command on the directory
+    /// opens it; written once the server holds the schema, so a mistyped URL leaves no pointer.
+    pub fn remember(&self, data_dir: &Path) -> Result<(), OwnCatalogError> {
+        let CatalogAt::Postgres { url, schema } = self else {
+            return Ok(());
+        };
+        let path = pointer_path(data_dir);
+        if path.is_file() {
+            return Ok(());
+        }
+        let text = toml::to_string(&Pointer {
+            url: redact(url),
+            schema: schema.clone(),
+        })
+        .map_err(|e| OwnCatalogError::Pointer(format!("writing {}: {e}", path.display())))?;
+        std::fs::create_dir_all(data_dir)
+            .and_then(|()| std::fs::write(&path, text))
+            .map_err(|e| OwnCatalogError::Pointer(format!("writing {}: {e}", path.display())))
     }
 
     /// Where it is, for people: the file, or the database without its password and the schema.
@@ -207,8 +211,7 @@ impl CatalogAt {
                 if !valid_schema(schema) {
                     return Err(OwnCatalogError::Schema(schema.clone()));
                 }
-                let db = Db::connect_with(url, &TlsOptions::from_env())?;
-                let connect = db.connector();
+                let connect = Db::configured(url, &TlsOptions::from_env())?.connector();
                 let setup =
                     format!("CREATE SCHEMA IF NOT EXISTS {schema}; SET search_path TO {schema}");
                 let connector: rig_catalog::db::Connector = Box::new(move || {
@@ -216,7 +219,7 @@ impl CatalogAt {
                     c.batch_execute(&setup)?;
                     Ok(c)
                 });
-                Ok(Catalog::on_postgres_with(connector, &self.describe())?)
+                Ok(Catalog::on_postgres(connector, &self.describe())?)
             }
         }
     }
@@ -228,7 +231,7 @@ impl CatalogAt {
         let CatalogAt::Postgres { url, schema } = self else {
             return Ok(Held { _connection: None });
         };
-        let db = Db::connect_with(url, &TlsOptions::from_env())?;
+        let db = Db::configured(url, &TlsOptions::from_env())?;
         let failed = |source| FleetError::Db {
             url: redact(url),
             source,
@@ -298,6 +301,7 @@ mod tests {
         let url = "postgres://rig:secret@db.lab:5432/hilrig";
         let at = CatalogAt::for_server(d, Some(url), Some("rig_a")).unwrap();
         assert!(matches!(&at, CatalogAt::Postgres { schema, .. } if schema == "rig_a"));
+        at.remember(d).unwrap();
         let written = std::fs::read_to_string(d.join(POINTER_FILE)).unwrap();
         assert!(!written.contains("secret"), "{written}");
         // Every command on the data directory now finds the database.

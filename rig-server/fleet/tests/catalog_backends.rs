@@ -99,7 +99,7 @@ fn two_catalogs_migrating_one_database_at_once_apply_each_migration_once() {
             let url = url.clone();
             std::thread::spawn(move || {
                 let c = postgres::Client::connect(&url, postgres::NoTls).unwrap();
-                rig_catalog::catalog::Catalog::on_postgres(c, "race")
+                rig_catalog::catalog::Catalog::from_db(Db::postgres(c).unwrap(), "race")
                     .map(|c| c.schema_version().unwrap())
             })
         })

@@ -519,7 +519,8 @@ fn spawn_program(program: &str, args: &[String], wire: Wire, realtime: bool) -> 
             HostError::Failed(format!("{what}: could not start it: {e}"))
         }
     })?;
-    // The rig keeps no copy of the program's ends: when the program exits, the rig's read hangs up.
+    // The rig keeps no copy of the program's ends: when the program exits, the rig's read
+    // hangs up.
     drop(cmd);
     if realtime {
         // One step below the trial thread's priority (50): the board answers within the period.

@@ -79,8 +79,10 @@ pub fn serve(args: ServeArgs) -> anyhow::Result<()> {
     use std::future::IntoFuture;
     check_bind(&args.bind, args.token.as_deref())?;
     let config = server_config(&args)?;
-    // One server per catalog schema; held until this function returns.
+    // One server per catalog schema; held until this function returns. Then the data
+    // directory names the catalog, for `rig-server estop` and the rest.
     let _held = config.catalog.hold_for_server()?;
+    config.catalog.remember(&config.data_dir)?;
     let state = AppState::start(config)?;
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)

@@ -136,7 +136,11 @@ impl BatchStore {
     }
 
     /// Column 0 of every row, as text.
-    fn ids(&self, sql: &str, params: &[crate::db::Value]) -> Result<Vec<String>, BatchError> {
+    fn first_column(
+        &self,
+        sql: &str,
+        params: &[crate::db::Value],
+    ) -> Result<Vec<String>, BatchError> {
         self.query(sql, params)?
             .iter()
             .map(|r| r.get(0).map_err(|e| self.sql(e)))
@@ -171,7 +175,7 @@ impl BatchStore {
     /// The plan a batch was created with.
     pub fn plan(&self, batch_id: &str) -> Result<Plan, BatchError> {
         let json = self
-            .ids(
+            .first_column(
                 "SELECT config_json FROM batches WHERE id = ?1",
                 params![batch_id],
             )?
@@ -186,7 +190,7 @@ impl BatchStore {
     pub fn unfinished_with_plan(&self, plan: &Plan) -> Result<Option<String>, BatchError> {
         let json =
             serde_json::to_string(&plan.resolved()).map_err(|e| BatchError::Json(e.to_string()))?;
-        let ids = self.ids(
+        let ids = self.first_column(
             "SELECT id FROM batches WHERE config_json = ?1 ORDER BY created_ms DESC",
             params![json],
         )?;
@@ -204,26 +208,24 @@ impl BatchStore {
             .iter()
             .map(|s| config_json(&s.config).map(|j| (s, j)))
             .collect::<Result<_, _>>()?;
+        const INSERT: &str = "INSERT INTO batch_slots (batch_id, slot, controller, scenario, \
+            seed, repeat, config_json) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7) ON CONFLICT DO NOTHING";
         self.catalog
             .in_transaction(|catalog| -> Result<(), BatchError> {
                 for (s, json) in &rows {
+                    // Signed 64-bit on both backends; the seed's bit pattern round-trips.
+                    let values = params![
+                        batch_id,
+                        s.index,
+                        s.controller.as_str(),
+                        s.scenario.as_str(),
+                        s.seed as i64,
+                        s.repeat,
+                        json.as_str()
+                    ];
                     catalog
                         .db()
-                        .execute(
-                            "INSERT INTO batch_slots (batch_id, slot, controller, scenario, seed,
-                         repeat, config_json) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7)
-                         ON CONFLICT DO NOTHING",
-                            params![
-                                batch_id,
-                                s.index,
-                                s.controller.as_str(),
-                                s.scenario.as_str(),
-                                // Signed 64-bit on both backends; the seed's bit pattern round-trips.
-                                s.seed as i64,
-                                s.repeat,
-                                json.as_str()
-                            ],
-                        )
+                        .execute(INSERT, values)
                         .map_err(|e| BatchError::Catalog(catalog.err(e)))?;
                 }
                 Ok(())
@@ -250,7 +252,7 @@ impl BatchStore {
             self.write_slots(batch_id, &slots)?;
         }
         let code = rig_core::abort::AbortCode::Interrupted.name();
-        let interrupted = self.ids(
+        let interrupted = self.first_column(
             "UPDATE trials SET status = 'aborted', abort_reason = ?2, finished_ms = ?3,
              abort_code = ?4 WHERE batch_id = ?1 AND status = 'running' RETURNING id",
             params![batch_id, INTERRUPTED, now_ms(), code],
@@ -371,7 +373,7 @@ impl BatchStore {
 
     /// The trial id of every attempt of a batch.
     pub fn attempt_ids(&self, batch_id: &str) -> Result<Vec<String>, BatchError> {
-        self.ids(
+        self.first_column(
             "SELECT trial_id FROM batch_attempts WHERE batch_id = ?1 ORDER BY slot, attempt",
             params![batch_id],
         )
@@ -379,7 +381,7 @@ impl BatchStore {
 
     /// Ids of every batch, newest first.
     pub fn batch_ids(&self) -> Result<Vec<String>, BatchError> {
-        self.ids(
+        self.first_column(
             "SELECT id FROM batches ORDER BY created_ms DESC, seq DESC",
             &[],
         )
