@@ -54,10 +54,8 @@ pub fn linted_cargo(root: &Path) -> Result<Command> {
     Ok(cmd)
 }
 
-/// `cargo fmt --check` of everything, and clippy of what the workspace's test build does not
-/// compile: both firmware images, and the crates whose target-only code is linted for the
-/// target. The workspace itself is linted by its test build ([`linted_cargo`]).
-pub fn lint(root: &Path) -> Result {
+/// `cargo fmt --check` of everything: the first step of a test run, seconds long.
+pub fn fmt(root: &Path) -> Result {
     run(Command::new(cargo())
         .current_dir(root)
         .args(["fmt", "--all", "--check"]))?;
@@ -69,6 +67,13 @@ pub fn lint(root: &Path) -> Result {
             .current_dir(root.join(dir))
             .args(["fmt", "--check"]))?;
     }
+    Ok(())
+}
+
+/// Clippy, warnings denied, of what the workspace's test build does not compile: both firmware
+/// images, and the crates whose target-only code is linted for the target. The workspace itself
+/// is linted by its test build ([`linted_cargo`]).
+pub fn lint_targets(root: &Path) -> Result {
     run(Command::new(cargo())
         .current_dir(root.join("firmware/stm32"))
         .args([

@@ -89,20 +89,62 @@ fn cargo() -> String {
     std::env::var("CARGO").unwrap_or_else(|_| "cargo".into())
 }
 
-/// Run a command to completion, echoing it; an error names it.
+thread_local! {
+    /// Where [`run`] sends the output of the commands this thread runs; `None`: the terminal.
+    static LOG: std::cell::RefCell<Option<PathBuf>> = const { std::cell::RefCell::new(None) };
+}
+
+/// Run a command to completion, echoing it; an error names it. On a thread that has a log
+/// ([`LOG`]), the command's output is appended to that file, and an error ends with its tail.
 fn run(cmd: &mut Command) -> Result {
     let shown = format!("{cmd:?}").replace('"', "");
     eprintln!("xtask: $ {shown}");
+    let log = LOG.with(|l| l.borrow().clone());
+    if let Some(path) = &log {
+        let file = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(path)
+            .map_err(|e| format!("{}: {e}", path.display()))?;
+        let err = file
+            .try_clone()
+            .map_err(|e| format!("{}: {e}", path.display()))?;
+        cmd.stdout(file).stderr(err);
+    }
     let t = Instant::now();
     let status = cmd
         .status()
         .map_err(|e| format!("could not start `{shown}`: {e}"))?;
-    eprintln!("xtask:   ({:.0} s)", t.elapsed().as_secs_f64());
+    eprintln!(
+        "xtask:   ({:.0} s: {})",
+        t.elapsed().as_secs_f64(),
+        brief(cmd)
+    );
     if status.success() {
-        Ok(())
-    } else {
-        Err(format!("`{shown}` failed with {status}"))
+        return Ok(());
     }
+    let tail = log.map_or_else(String::new, |path| {
+        let text = std::fs::read_to_string(&path).unwrap_or_default();
+        let lines: Vec<&str> = text.lines().collect();
+        let from = lines.len().saturating_sub(40);
+        format!(
+            "\n--- the last lines of {} ---\n{}",
+            path.display(),
+            lines[from..].join("\n")
+        )
+    });
+    Err(format!("`{shown}` failed with {status}{tail}"))
+}
+
+/// A command as a line names it: its program's file name and first three arguments.
+fn brief(cmd: &Command) -> String {
+    let program = Path::new(cmd.get_program());
+    let name = program.file_name().unwrap_or(program.as_os_str());
+    std::iter::once(name)
+        .chain(cmd.get_args().take(3))
+        .map(|a| a.to_string_lossy())
+        .collect::<Vec<_>>()
+        .join(" ")
 }
 
 fn have(program: &str) -> bool {
@@ -292,19 +334,28 @@ fn firmware() -> Result<Images> {
     Ok(images)
 }
 
-fn test() -> Result {
-    provision_system()?;
-    // PyPI's downloads wait on the network, not the CPU: they go on while the firmware and the
-    // workspace compile, and the tests wait for them.
-    let python = std::thread::spawn(python_tools);
-    let root = root();
-    lint::lint(&root)?;
+/// What the tests fly that the workspace's test build does not make: the firmware images and
+/// the C SDK's boards.
+struct Boards {
+    images: Images,
+    c_boards: CBoards,
+}
+
+/// The firmware's lints and images, the C SDK's boards, and the published crates' dry run.
+/// These are mostly one crate or one C file at a time, so they run beside the workspace's test
+/// build and take the core it leaves idle; their output goes to `target/xtask-boards.log`.
+fn boards(root: &Path) -> Result<Boards> {
+    let log = root.join("target/xtask-boards.log");
+    std::fs::create_dir_all(root.join("target")).map_err(|e| format!("target/: {e}"))?;
+    std::fs::write(&log, "").map_err(|e| format!("{}: {e}", log.display()))?;
+    LOG.with(|l| *l.borrow_mut() = Some(log));
+    lint::lint_targets(root)?;
     let images = firmware()?;
     let c_boards = sdk_c()?;
     // The crates a user's Rust firmware depends on by version package and build as published.
-    let verify_dir = forget_packaged_sources(&root)?;
+    let verify_dir = forget_packaged_sources(root)?;
     run(Command::new(cargo())
-        .current_dir(&root)
+        .current_dir(root)
         .args([
             "publish",
             "--dry-run",
@@ -318,15 +369,34 @@ fn test() -> Result {
             "hilrig-board-sdk",
         ])
         .env("CARGO_TARGET_DIR", &verify_dir))?;
+    Ok(Boards { images, c_boards })
+}
+
+fn test() -> Result {
+    provision_system()?;
+    // PyPI's downloads wait on the network, not the CPU: they go on while the firmware and the
+    // workspace compile, and the tests wait for them.
+    let python = std::thread::spawn(python_tools);
+    let root = root();
+    lint::fmt(&root)?;
+    let boards = {
+        let root = root.clone();
+        std::thread::spawn(move || boards(&root))
+    };
     // The workspace is linted by its test build, warnings denied; then every target clippy
     // would check is built, so a lint in a bench or an example fails here too.
-    run(lint::linted_cargo(&root)?.args([
+    let built = run(lint::linted_cargo(&root)?.args([
         "test",
         "--workspace",
         "--all-targets",
         "--locked",
         "--no-run",
-    ]))?;
+    ]));
+    let boards = boards
+        .join()
+        .map_err(|_| "building the firmware and the C boards panicked")?;
+    built?;
+    let Boards { images, c_boards } = boards?;
     let python = python
         .join()
         .map_err(|_| "installing the test programs from PyPI panicked")??;
