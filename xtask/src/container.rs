@@ -9,7 +9,8 @@
 use std::path::Path;
 use std::process::Command;
 
-use crate::{Result, apt_install, cargo, root, run};
+use crate::provision::apt_install;
+use crate::{Result, cargo, root, run};
 
 const BASE: &str = "localhost/hilrig-base:bookworm";
 const RUST: &str = "localhost/hilrig-rust:bookworm";

@@ -89,10 +89,15 @@ pub fn lint_targets(root: &Path) -> Result {
         .env("CARGO_TARGET_DIR", root.join("target/stm32/qemu")))?;
     // firmware-core's target-only code (its one `unsafe` block is ARM-only) is linted for the
     // target too, and so is the C SDK's panic handler, which exists only there.
+    // Their own target directory: cargo locks one for the whole of a build, and this runs
+    // beside the workspace's test build.
     for package in ["hilrig-firmware-core", "hilrig-board-sdk"] {
-        run(Command::new(cargo()).current_dir(root).args([
-            "clippy", "-p", package, "--target", TARGET, "--locked", "--", "-D", "warnings",
-        ]))?;
+        run(Command::new(cargo())
+            .current_dir(root)
+            .args([
+                "clippy", "-p", package, "--target", TARGET, "--locked", "--", "-D", "warnings",
+            ])
+            .env("CARGO_TARGET_DIR", root.join("target/stm32/lint")))?;
     }
     Ok(())
 }

@@ -3,7 +3,9 @@
 # then run `make` here. The program lands in target/sdk-c/host/pd_board.
 ROOT := ../../../..
 PROFILE ?= debug
-LIB := $(ROOT)/target/$(PROFILE)/libhilrig.a
+# cargo's own variable: where it put the library, if not under the repository's target/.
+CARGO_TARGET_DIR ?= $(ROOT)/target
+LIB := $(CARGO_TARGET_DIR)/$(PROFILE)/libhilrig.a
 OUT ?= $(ROOT)/target/sdk-c/host
 CC ?= cc
 CFLAGS ?= -std=c11 -Wall -Wextra -Werror -O2

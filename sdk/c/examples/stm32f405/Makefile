@@ -17,7 +17,9 @@ HILRIG_CYCLES_SDK ?= 0
 # The hardware build gets its own directory, so both images can sit side by side.
 OUT      ?= $(ROOT)/target/sdk-c/stm32f405$(if $(filter 0,$(HILRIG_QEMU)),-hw)$(if $(filter 1,$(HILRIG_CYCLES_SDK)),-sdk-cycles)
 RUST_TARGET := thumbv7em-none-eabihf
-DEFAULT_SDK_LIB := $(ROOT)/target/$(RUST_TARGET)/release/libhilrig.a
+# cargo's own variable: where the library is built, if not under the repository's target/.
+CARGO_TARGET_DIR ?= $(ROOT)/target
+DEFAULT_SDK_LIB := $(CARGO_TARGET_DIR)/$(RUST_TARGET)/release/libhilrig.a
 # Point SDK_LIB at a prebuilt library to skip the cargo build.
 SDK_LIB  ?= $(DEFAULT_SDK_LIB)
 SDK_INC  ?= $(ROOT)/sdk/c/include

@@ -1,0 +1,283 @@
+//! `cargo xtask test`: the whole suite, as CI runs it.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use crate::provision::{provision_system, python_tools};
+use crate::{
+    CBoards, Images, LOG, Result, betaflight_elf, cargo, firmware, have, lint, root, run, sdk_c,
+};
+
+/// What the tests fly that the workspace's test build does not make: the firmware images and
+/// the C SDK's boards.
+pub(crate) struct Boards {
+    images: Images,
+    c_boards: CBoards,
+}
+
+/// The firmware's lints and images, the C SDK's boards, and the published crates' dry run.
+/// These are mostly one crate or one C file at a time, so they run beside the workspace's test
+/// build and take the core it leaves idle; their output goes to `target/xtask-boards.log`.
+pub(crate) fn boards(root: &Path) -> Result<Boards> {
+    let log = root.join("target/xtask-boards.log");
+    std::fs::create_dir_all(root.join("target")).map_err(|e| format!("target/: {e}"))?;
+    std::fs::write(&log, "").map_err(|e| format!("{}: {e}", log.display()))?;
+    LOG.with(|l| *l.borrow_mut() = Some(log));
+    lint::lint_targets(root)?;
+    let images = firmware()?;
+    let c_boards = sdk_c()?;
+    // The crates a user's Rust firmware depends on by version package and build as published.
+    let verify_dir = forget_packaged_sources(root)?;
+    run(Command::new(cargo())
+        .current_dir(root)
+        .args([
+            "publish",
+            "--dry-run",
+            "--allow-dirty",
+            "--locked",
+            "-p",
+            "hilrig-protocol",
+            "-p",
+            "hilrig-firmware-core",
+            "-p",
+            "hilrig-board-sdk",
+        ])
+        .env("CARGO_TARGET_DIR", &verify_dir))?;
+    Ok(Boards { images, c_boards })
+}
+
+pub(crate) fn test() -> Result {
+    provision_system()?;
+    // PyPI's downloads wait on the network, not the CPU: they go on while the firmware and the
+    // workspace compile, and the tests wait for them.
+    let python = std::thread::spawn(python_tools);
+    let root = root();
+    lint::fmt(&root)?;
+    let boards = {
+        let root = root.clone();
+        std::thread::spawn(move || boards(&root))
+    };
+    // The workspace is linted by its test build, warnings denied; then every target clippy
+    // would check is built, so a lint in a bench or an example fails here too.
+    let built = run(lint::linted_cargo(&root)?.args([
+        "test",
+        "--workspace",
+        "--all-targets",
+        "--locked",
+        "--no-run",
+    ]));
+    let boards = boards
+        .join()
+        .map_err(|_| "building the firmware and the C boards panicked")?;
+    built?;
+    let Boards { images, c_boards } = boards?;
+    let python = python
+        .join()
+        .map_err(|_| "installing the test programs from PyPI panicked")??;
+    let mut tests = lint::linted_cargo(&root)?;
+    // A Betaflight SITL binary built here earlier (`cargo xtask betaflight`) flies the
+    // Betaflight tests; without one they say they were skipped.
+    let sitl = betaflight_elf();
+    if std::env::var_os("HILRIG_BETAFLIGHT_ELF").is_none() && sitl.is_file() {
+        eprintln!("xtask: Betaflight tests fly {}", sitl.display());
+        tests.env("HILRIG_BETAFLIGHT_ELF", &sitl);
+    }
+    tests
+        .env("HILRIG_SCHEMATHESIS", &python.schemathesis)
+        .env("HILRIG_S3_SERVER", &python.moto_server)
+        .env("HILRIG_KUBERNETES_VALIDATE", &python.kubernetes_validate)
+        .env("HILRIG_QEMU_ELF", &images.rig)
+        .env("HILRIG_TEMPLATE_STM32_ELF", &images.template)
+        .env("HILRIG_C_BOARD", &c_boards.host)
+        .env("HILRIG_C_STM32_ELF", &c_boards.stm32);
+    run_tests(&root, tests)?;
+    // The soak judges real-time deadlines: it runs alone, once everything else is done. It is
+    // selected from the whole workspace, not with `-p rig-server`: a single package resolves its
+    // dependencies' features differently, and cargo would build them all a second time.
+    run(lint::linted_cargo(&root)?.args([
+        "test",
+        "--workspace",
+        "--locked",
+        "--test",
+        "reliability",
+        "soak",
+        "--",
+        "--ignored",
+        "--test-threads=1",
+    ]))?;
+    browser(&root)
+}
+
+/// The two test targets that take longest here, ~45 s each, mostly waiting on the programs they
+/// start (schemathesis, PostgreSQL, servers killed and started again, a browser). They run in a
+/// lane of their own beside the rest of the suite, which takes about as long.
+pub(crate) const LONG_TESTS: [&str; 2] = ["reliability", "fleet"];
+
+/// What `cargo test --workspace` runs (every library, binary, integration test and doc test),
+/// in two lanes at once: [`LONG_TESTS`] in one; the other targets, then the doc tests, in the
+/// other. Each lane is `tests` (the environment and the linted build) with its own targets, so
+/// cargo builds nothing again; its output goes to a log under `target/`, printed when both end.
+pub(crate) fn run_tests(root: &Path, tests: Command) -> Result {
+    let others: Vec<String> = test_targets(root)?
+        .into_iter()
+        .filter(|t| !LONG_TESTS.contains(&t.as_str()))
+        .collect();
+    let with = |targets: Vec<String>| {
+        let mut cmd = Command::new(tests.get_program());
+        cmd.current_dir(root)
+            .args(["test", "--workspace", "--locked"])
+            .args(targets);
+        for (k, v) in tests.get_envs() {
+            match v {
+                Some(v) => cmd.env(k, v),
+                None => cmd.env_remove(k),
+            };
+        }
+        cmd
+    };
+    let as_tests = |names: &[&str]| names.iter().map(|t| format!("--test={t}")).collect();
+    let long = with(as_tests(&LONG_TESTS));
+    let others: Vec<&str> = others.iter().map(String::as_str).collect();
+    let rest = with([vec!["--lib".into(), "--bins".into()], as_tests(&others)].concat());
+    let docs = with(vec!["--doc".into()]);
+    let lane = |name: &str, cmds: Vec<Command>| {
+        let log = root.join(format!("target/xtask-tests-{name}.log"));
+        std::thread::spawn(move || -> (PathBuf, Result) {
+            let _ = std::fs::write(&log, "");
+            LOG.with(|l| *l.borrow_mut() = Some(log.clone()));
+            let result = cmds.into_iter().try_for_each(|mut c| run(&mut c));
+            (log, result)
+        })
+    };
+    let lanes = [lane("long", vec![long]), lane("rest", vec![rest, docs])];
+    let mut results = Vec::new();
+    for lane in lanes {
+        let (log, result) = lane.join().map_err(|_| "a test lane panicked")?;
+        eprintln!("xtask: ---- {} ----", log.display());
+        eprint!("{}", std::fs::read_to_string(&log).unwrap_or_default());
+        results.push(result);
+    }
+    results.into_iter().collect()
+}
+
+/// The names of the workspace's integration test targets (`cargo metadata`).
+pub(crate) fn test_targets(root: &Path) -> Result<Vec<String>> {
+    let out = Command::new(cargo())
+        .current_dir(root)
+        .args(["metadata", "--no-deps", "--format-version=1", "--locked"])
+        .output()
+        .map_err(|e| format!("could not start cargo metadata: {e}"))?;
+    if !out.status.success() {
+        return Err(format!(
+            "cargo metadata failed: {}",
+            String::from_utf8_lossy(&out.stderr)
+        ));
+    }
+    let meta: serde_json::Value =
+        serde_json::from_slice(&out.stdout).map_err(|e| format!("cargo metadata's output: {e}"))?;
+    let mut names: Vec<String> = meta["packages"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .flat_map(|p| p["targets"].as_array().into_iter().flatten())
+        .filter(|t| {
+            t["kind"]
+                .as_array()
+                .is_some_and(|k| k.iter().any(|k| k == "test"))
+        })
+        .filter_map(|t| t["name"].as_str().map(str::to_owned))
+        .collect();
+    names.sort();
+    names.dedup();
+    for long in LONG_TESTS {
+        if !names.iter().any(|n| n == long) {
+            return Err(format!(
+                "the long test target {long} is no longer in the workspace"
+            ));
+        }
+    }
+    Ok(names)
+}
+
+/// `cargo publish --dry-run` verifies each crate against the others through a local overlay
+/// registry. Cargo takes registry crates to be immutable: it unpacks the overlay's crates under
+/// `$CARGO_HOME/registry/src` once, and reuses what it compiled of them from the target
+/// directory without looking at their sources again, so a second dry run (same names, same
+/// versions) would build against the first run's code. So: our crates' unpacked copies are
+/// removed (crates.io's own directory holds none of them), and the dry run gets a target
+/// directory of its own, emptied first, which this returns.
+pub(crate) fn forget_packaged_sources(root: &Path) -> Result<PathBuf> {
+    let target = std::env::var_os("CARGO_TARGET_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| root.join("target"));
+    let verify_dir = target.join("publish-dry-run");
+    if verify_dir.exists() {
+        std::fs::remove_dir_all(&verify_dir)
+            .map_err(|e| format!("removing {}: {e}", verify_dir.display()))?;
+    }
+    let home = std::env::var_os("CARGO_HOME")
+        .map(PathBuf::from)
+        .or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".cargo")))
+        .ok_or("neither CARGO_HOME nor HOME is set")?;
+    let Ok(registries) = std::fs::read_dir(home.join("registry/src")) else {
+        return Ok(verify_dir);
+    };
+    for registry in registries.flatten() {
+        let Ok(crates) = std::fs::read_dir(registry.path()) else {
+            continue;
+        };
+        for krate in crates.flatten() {
+            let name = krate.file_name().to_string_lossy().into_owned();
+            if [
+                "hilrig-protocol-",
+                "hilrig-firmware-core-",
+                "hilrig-board-sdk-",
+            ]
+            .iter()
+            .any(|p| name.starts_with(p))
+            {
+                std::fs::remove_dir_all(krate.path())
+                    .map_err(|e| format!("removing {}: {e}", krate.path().display()))?;
+            }
+        }
+    }
+    Ok(verify_dir)
+}
+
+/// The dashboard in headless Chromium, driven by playwright-core, and a trial's archive opened
+/// in Foxglove Studio with the shipped layout (tests/browser). Uses the rig-server binary the
+/// integration tests just built.
+pub(crate) fn browser(root: &Path) -> Result {
+    for program in ["node", "npm"] {
+        if !have(program) {
+            return Err(format!(
+                "the browser tests need {program} (Node.js 18 or newer with npm) on PATH"
+            ));
+        }
+    }
+    let target = std::env::var_os("CARGO_TARGET_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| root.join("target"));
+    let bin = target.join("debug/rig-server");
+    if !bin.is_file() {
+        return Err(format!("{} was not built by the test run", bin.display()));
+    }
+    let dir = root.join("tests/browser");
+    run(Command::new("npm").current_dir(&dir).args([
+        "ci",
+        "--no-audit",
+        "--no-fund",
+        "--loglevel=error",
+    ]))
+    .map_err(|e| format!("installing playwright-core from npm: {e}"))?;
+    run(Command::new("node")
+        .current_dir(&dir)
+        .args([
+            "--test",
+            "--test-concurrency=1",
+            "dashboard.test.mjs",
+            "foxglove.test.mjs",
+        ])
+        .env("HILRIG_BIN", &bin)
+        .env("HILRIG_ARTIFACTS", target.join("browser-artifacts")))
+}
