@@ -208,7 +208,7 @@ impl Profile {
     pub fn motor_params(&self) -> MotorParams {
         let d = MotorParams::default();
         MotorParams {
-            time_constant_secs: self.motor_time_constant_s.unwrap_or(d.time_constant_secs),
+            time_constant_s: self.motor_time_constant_s.unwrap_or(d.time_constant_s),
             rpm_min: self.rpm_min.unwrap_or(d.rpm_min),
             rpm_max: self.rpm_max.unwrap_or(d.rpm_max),
         }

@@ -186,7 +186,7 @@ fn motor_rows(s: &mut String, p: &Profile) {
         "motor_time_constant_s",
         opt(p.motor_time_constant_s),
         tau_q,
-        num(motor.time_constant_secs),
+        num(motor.time_constant_s),
     );
 }
 

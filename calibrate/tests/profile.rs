@@ -141,10 +141,7 @@ fn missing_keys_are_filled_from_plant_model_defaults() {
     assert_eq!(law.slope, cal.pwm.slope.value);
     assert!(law.validate().is_ok());
     let m = p.motor_params();
-    assert_eq!(
-        m.time_constant_secs,
-        MotorParams::default().time_constant_secs
-    );
+    assert_eq!(m.time_constant_s, MotorParams::default().time_constant_s);
     assert_eq!(m.rpm_max, cal.range.rpm_max);
     assert!(m.validate().is_ok());
     // An empty profile is all defaults.

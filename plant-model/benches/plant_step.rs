@@ -18,12 +18,12 @@ const PERIODS: u64 = 1000;
 
 fn config(actuator_model: ActuatorModel) -> PlantConfig {
     let mut scenario = Scenario::preset("paper-exp1").unwrap_or_default();
-    scenario.duration_secs = 1e6;
+    scenario.duration_s = 1e6;
     scenario.events.push(Event::Turbulence {
-        start_secs: 0.0,
-        duration_secs: None,
+        start_s: 0.0,
+        duration_s: None,
         rms_torque_body_nm: [1e-3, 1e-3, 2e-4],
-        correlation_time_secs: 0.05,
+        correlation_time_s: 0.05,
     });
     PlantConfig {
         sensors: SensorParams::realistic(),

@@ -3,7 +3,7 @@
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 
-use crate::events::{Event, ImuSensor, TIME_EPS_SECS};
+use crate::events::{Event, ImuSensor, TIME_EPS_S};
 use crate::math::{Vec3, add3, scale3};
 use crate::sensors::{STANDARD_GRAVITY_M_S2, SensorFaults, rng_stream, streams};
 
@@ -13,7 +13,7 @@ enum TorqueShape {
     Rect(Vec3),
     Ramp {
         torque_body_nm: Vec3,
-        rise_secs: f64,
+        rise_s: f64,
     },
     Sine {
         amplitude_body_nm: Vec3,
@@ -24,24 +24,24 @@ enum TorqueShape {
 
 #[derive(Debug, Clone, Copy)]
 struct TorqueEvent {
-    start_secs: f64,
-    end_secs: f64,
+    start_s: f64,
+    end_s: f64,
     shape: TorqueShape,
 }
 
 #[derive(Debug, Clone, Copy)]
 struct TurbulenceState {
-    start_secs: f64,
-    end_secs: f64,
+    start_s: f64,
+    end_s: f64,
     rms_torque_body_nm: Vec3,
-    correlation_time_secs: f64,
+    correlation_time_s: f64,
     /// None until the process starts, and again after it ends.
     value_body_nm: Option<Vec3>,
 }
 
 #[inline]
 fn within(t: f64, start: f64, end: f64) -> bool {
-    t + TIME_EPS_SECS >= start && t + TIME_EPS_SECS < end
+    t + TIME_EPS_S >= start && t + TIME_EPS_S < end
 }
 
 /// The validated schedule, split by what each event acts on.
@@ -70,7 +70,7 @@ impl Disturbances {
 
     /// Add one event (at the start, or while the trial flies: an injected disturbance).
     pub fn push(&mut self, event: &Event) {
-        let (start_secs, end_secs) = event.window();
+        let (start_s, end_s) = event.window();
         let shape = match *event {
             Event::TorquePulse { torque_body_nm, .. }
             | Event::TorqueStep { torque_body_nm, .. }
@@ -79,11 +79,11 @@ impl Disturbances {
             }
             Event::TorqueRamp {
                 torque_body_nm,
-                duration_secs,
+                duration_s,
                 ..
             } => Some(TorqueShape::Ramp {
                 torque_body_nm,
-                rise_secs: duration_secs,
+                rise_s: duration_s,
             }),
             Event::TorqueSine {
                 amplitude_body_nm,
@@ -99,21 +99,21 @@ impl Disturbances {
         };
         if let Some(shape) = shape {
             self.torques.push(TorqueEvent {
-                start_secs,
-                end_secs,
+                start_s,
+                end_s,
                 shape,
             });
         } else if let Event::Turbulence {
             rms_torque_body_nm,
-            correlation_time_secs,
+            correlation_time_s,
             ..
         } = *event
         {
             self.turbulence.push(TurbulenceState {
-                start_secs,
-                end_secs,
+                start_s,
+                end_s,
                 rms_torque_body_nm,
-                correlation_time_secs,
+                correlation_time_s,
                 value_body_nm: None,
             });
         } else {
@@ -121,30 +121,27 @@ impl Disturbances {
         }
     }
 
-    /// Sum of the deterministic torque events at `t_secs` (body, N·m).
+    /// Sum of the deterministic torque events at `t_s` (body, N·m).
     #[inline]
-    pub fn scheduled_torque(&self, t_secs: f64) -> Vec3 {
+    pub fn scheduled_torque(&self, t_s: f64) -> Vec3 {
         let mut sum = [0.0; 3];
         for e in &self.torques {
-            if !within(t_secs, e.start_secs, e.end_secs) {
+            if !within(t_s, e.start_s, e.end_s) {
                 continue;
             }
             let value = match e.shape {
                 TorqueShape::Rect(torque) => torque,
                 TorqueShape::Ramp {
                     torque_body_nm,
-                    rise_secs,
-                } => scale3(
-                    torque_body_nm,
-                    ((t_secs - e.start_secs) / rise_secs).clamp(0.0, 1.0),
-                ),
+                    rise_s,
+                } => scale3(torque_body_nm, ((t_s - e.start_s) / rise_s).clamp(0.0, 1.0)),
                 TorqueShape::Sine {
                     amplitude_body_nm,
                     omega_rad_s,
                     phase_rad,
                 } => scale3(
                     amplitude_body_nm,
-                    (omega_rad_s * (t_secs - e.start_secs) + phase_rad).sin(),
+                    (omega_rad_s * (t_s - e.start_s) + phase_rad).sin(),
                 ),
             };
             sum = add3(sum, value);
@@ -152,13 +149,13 @@ impl Disturbances {
         sum
     }
 
-    /// Advances the turbulence over a period `[t_secs, t_secs + dt_secs)` and returns the torque
+    /// Advances the turbulence over a period `[t_s, t_s + dt_s)` and returns the torque
     /// held over it. Exact discretisation of the Gauss–Markov process, so its statistics do not
     /// depend on the control rate; it starts from its stationary distribution.
-    pub fn turbulence_torque(&mut self, t_secs: f64, dt_secs: f64) -> Vec3 {
+    pub fn turbulence_torque(&mut self, t_s: f64, dt_s: f64) -> Vec3 {
         let mut sum = [0.0; 3];
         for state in &mut self.turbulence {
-            if !within(t_secs, state.start_secs, state.end_secs) {
+            if !within(t_s, state.start_s, state.end_s) {
                 state.value_body_nm = None;
                 continue;
             }
@@ -168,7 +165,7 @@ impl Disturbances {
             let value = match state.value_body_nm {
                 None => std::array::from_fn(|i| sigma[i] * n[i]),
                 Some(x) => {
-                    let a = (-dt_secs / state.correlation_time_secs).exp();
+                    let a = (-dt_s / state.correlation_time_s).exp();
                     let b = (1.0 - a * a).sqrt();
                     std::array::from_fn(|i| a * x[i] + b * sigma[i] * n[i])
                 }
@@ -179,12 +176,12 @@ impl Disturbances {
         sum
     }
 
-    /// PWM offsets (duty percent, 0-based motors) at `t_secs`.
-    pub fn pwm_offsets(&self, t_secs: f64) -> [f64; 4] {
+    /// PWM offsets (duty percent, 0-based motors) at `t_s`.
+    pub fn pwm_offsets(&self, t_s: f64) -> [f64; 4] {
         let mut out = [0.0; 4];
         for event in &self.others {
             if let Event::PwmOffset { offsets, .. } = event
-                && event.active_at(t_secs)
+                && event.active_at(t_s)
             {
                 for o in offsets {
                     if let Some(slot) = out.get_mut(usize::from(o.motor).wrapping_sub(1)) {
@@ -196,8 +193,8 @@ impl Disturbances {
         out
     }
 
-    /// Thrust (and drag) effectiveness of each rotor at `t_secs`; 1 = healthy.
-    pub fn motor_effectiveness(&self, t_secs: f64) -> [f64; 4] {
+    /// Thrust (and drag) effectiveness of each rotor at `t_s`; 1 = healthy.
+    pub fn motor_effectiveness(&self, t_s: f64) -> [f64; 4] {
         let mut out = [1.0; 4];
         for event in &self.others {
             if let Event::MotorLoss {
@@ -205,7 +202,7 @@ impl Disturbances {
                 remaining_thrust_fraction,
                 ..
             } = *event
-                && event.active_at(t_secs)
+                && event.active_at(t_s)
                 && let Some(slot) = out.get_mut(usize::from(motor).wrapping_sub(1))
             {
                 *slot *= remaining_thrust_fraction;
@@ -214,11 +211,11 @@ impl Disturbances {
         out
     }
 
-    /// Sensor faults in force at `t_secs`.
-    pub fn sensor_faults(&self, t_secs: f64) -> SensorFaults {
+    /// Sensor faults in force at `t_s`.
+    pub fn sensor_faults(&self, t_s: f64) -> SensorFaults {
         let mut faults = SensorFaults::default();
         for event in &self.others {
-            if !event.active_at(t_secs) {
+            if !event.active_at(t_s) {
                 continue;
             }
             match *event {
@@ -260,18 +257,18 @@ mod tests {
         let d = Disturbances::new(
             &[
                 Event::TorquePulse {
-                    start_secs: 1.0,
-                    duration_secs: 0.5,
+                    start_s: 1.0,
+                    duration_s: 0.5,
                     torque_body_nm: [1.0, 0.0, 0.0],
                 },
                 Event::TorqueRamp {
-                    start_secs: 2.0,
-                    duration_secs: 1.0,
+                    start_s: 2.0,
+                    duration_s: 1.0,
                     torque_body_nm: [0.0, 2.0, 0.0],
                 },
                 Event::TorqueSine {
-                    start_secs: 0.0,
-                    duration_secs: Some(1.0),
+                    start_s: 0.0,
+                    duration_s: Some(1.0),
                     amplitude_body_nm: [0.0, 0.0, 3.0],
                     frequency_hz: 1.0,
                     phase_rad: 0.0,
@@ -294,10 +291,10 @@ mod tests {
         let tc = 0.05;
         let mut d = Disturbances::new(
             &[Event::Turbulence {
-                start_secs: 0.0,
-                duration_secs: None,
+                start_s: 0.0,
+                duration_s: None,
                 rms_torque_body_nm: [sigma, 0.0, 0.0],
-                correlation_time_secs: tc,
+                correlation_time_s: tc,
             }],
             9,
         );
@@ -319,8 +316,8 @@ mod tests {
         let d = Disturbances::new(
             &[
                 Event::PwmOffset {
-                    start_secs: 0.5,
-                    duration_secs: 0.1,
+                    start_s: 0.5,
+                    duration_s: 0.1,
                     offsets: vec![
                         MotorOffset {
                             motor: 4,
@@ -334,17 +331,17 @@ mod tests {
                 },
                 Event::MotorLoss {
                     motor: 3,
-                    start_secs: 1.0,
+                    start_s: 1.0,
                     remaining_thrust_fraction: 0.25,
                 },
                 Event::StuckAxis {
                     sensor: ImuSensor::Accel,
                     axis: Axis::Z,
-                    start_secs: 1.0,
-                    duration_secs: Some(0.5),
+                    start_s: 1.0,
+                    duration_s: Some(0.5),
                 },
                 Event::GyroBiasStep {
-                    start_secs: 2.0,
+                    start_s: 2.0,
                     bias_dps: [1.0, 0.0, 0.0],
                 },
             ],

@@ -65,17 +65,20 @@ pub enum Event {
     /// Rectangular body-torque pulse.
     TorquePulse {
         /// Start (s).
-        start_secs: f64,
+        #[serde(alias = "start_secs")]
+        start_s: f64,
         /// Length (s), > 0.
-        duration_secs: f64,
+        #[serde(alias = "duration_secs")]
+        duration_s: f64,
         /// Torque, body axes (N·m).
         #[cfg_attr(feature = "openapi", schema(value_type = [f64; 3]))]
         torque_body_nm: Vec3,
     },
-    /// Body torque from `start_secs` to the end of the trial.
+    /// Body torque from `start_s` to the end of the trial.
     TorqueStep {
         /// Start (s).
-        start_secs: f64,
+        #[serde(alias = "start_secs")]
+        start_s: f64,
         /// Torque, body axes (N·m).
         #[cfg_attr(feature = "openapi", schema(value_type = [f64; 3]))]
         torque_body_nm: Vec3,
@@ -84,21 +87,25 @@ pub enum Event {
     TorqueConstant {
         /// Start (s), default 0.
         #[serde(default)]
-        start_secs: f64,
+        #[serde(alias = "start_secs")]
+        start_s: f64,
         /// Length (s); absent = to the end.
         #[serde(default)]
-        duration_secs: Option<f64>,
+        #[serde(alias = "duration_secs")]
+        duration_s: Option<f64>,
         /// Torque, body axes (N·m).
         #[cfg_attr(feature = "openapi", schema(value_type = [f64; 3]))]
         torque_body_nm: Vec3,
     },
-    /// Torque rising linearly from 0 at `start_secs` to `torque_body_nm` after `duration_secs`,
+    /// Torque rising linearly from 0 at `start_s` to `torque_body_nm` after `duration_s`,
     /// then held to the end.
     TorqueRamp {
         /// Start (s).
-        start_secs: f64,
+        #[serde(alias = "start_secs")]
+        start_s: f64,
         /// Rise time (s), > 0.
-        duration_secs: f64,
+        #[serde(alias = "duration_secs")]
+        duration_s: f64,
         /// Final torque, body axes (N·m).
         #[cfg_attr(feature = "openapi", schema(value_type = [f64; 3]))]
         torque_body_nm: Vec3,
@@ -106,16 +113,18 @@ pub enum Event {
     /// `amplitude · sin(2π f (t − start) + phase)` over a window (default: to the end).
     TorqueSine {
         /// Start (s).
-        start_secs: f64,
+        #[serde(alias = "start_secs")]
+        start_s: f64,
         /// Length (s); absent = to the end.
         #[serde(default)]
-        duration_secs: Option<f64>,
+        #[serde(alias = "duration_secs")]
+        duration_s: Option<f64>,
         /// Amplitude per body axis (N·m).
         #[cfg_attr(feature = "openapi", schema(value_type = [f64; 3]))]
         amplitude_body_nm: Vec3,
         /// Frequency (Hz), > 0.
         frequency_hz: f64,
-        /// Phase at `start_secs` (rad).
+        /// Phase at `start_s` (rad).
         #[serde(default)]
         phase_rad: f64,
     },
@@ -123,9 +132,11 @@ pub enum Event {
     /// Under the ideal actuator model it becomes the body torque the offsets give at hover.
     PwmOffset {
         /// Start (s).
-        start_secs: f64,
+        #[serde(alias = "start_secs")]
+        start_s: f64,
         /// Length (s), > 0.
-        duration_secs: f64,
+        #[serde(alias = "duration_secs")]
+        duration_s: f64,
         /// One entry per motor, each motor at most once.
         offsets: Vec<MotorOffset>,
     },
@@ -134,30 +145,35 @@ pub enum Event {
     /// each control period.
     Turbulence {
         /// Start (s).
-        start_secs: f64,
+        #[serde(alias = "start_secs")]
+        start_s: f64,
         /// Length (s); absent = to the end.
         #[serde(default)]
-        duration_secs: Option<f64>,
+        #[serde(alias = "duration_secs")]
+        duration_s: Option<f64>,
         /// RMS torque per body axis (N·m).
         #[cfg_attr(feature = "openapi", schema(value_type = [f64; 3]))]
         rms_torque_body_nm: Vec3,
         /// Correlation time `T = L/V` (s), > 0.
-        correlation_time_secs: f64,
+        #[serde(alias = "correlation_time_secs")]
+        correlation_time_s: f64,
     },
-    /// From `start_secs` on, one rotor gives only a fraction of its thrust and drag torque.
+    /// From `start_s` on, one rotor gives only a fraction of its thrust and drag torque.
     MotorLoss {
         /// Motor number, 1..=4.
         motor: u8,
         /// Start (s).
-        start_secs: f64,
+        #[serde(alias = "start_secs")]
+        start_s: f64,
         /// Fraction of thrust left, in [0, 1); default 0 (rotor gone).
         #[serde(default)]
         remaining_thrust_fraction: f64,
     },
-    /// A gyro bias that appears at `start_secs` and stays.
+    /// A gyro bias that appears at `start_s` and stays.
     GyroBiasStep {
         /// Start (s).
-        start_secs: f64,
+        #[serde(alias = "start_secs")]
+        start_s: f64,
         /// Added bias per axis (dps).
         #[cfg_attr(feature = "openapi", schema(value_type = [f64; 3]))]
         bias_dps: Vec3,
@@ -165,9 +181,11 @@ pub enum Event {
     /// Extra white noise on the gyro and/or accelerometer, per sample.
     NoiseBurst {
         /// Start (s).
-        start_secs: f64,
+        #[serde(alias = "start_secs")]
+        start_s: f64,
         /// Length (s), > 0.
-        duration_secs: f64,
+        #[serde(alias = "duration_secs")]
+        duration_s: f64,
         /// Gyro noise standard deviation per sample (dps).
         #[serde(default)]
         gyro_std_dps: f64,
@@ -175,17 +193,19 @@ pub enum Event {
         #[serde(default)]
         accel_std_mg: f64,
     },
-    /// One sensor axis keeps repeating its reading from `start_secs`.
+    /// One sensor axis keeps repeating its reading from `start_s`.
     StuckAxis {
         /// Gyro or accelerometer.
         sensor: ImuSensor,
         /// The axis.
         axis: Axis,
         /// Start (s).
-        start_secs: f64,
+        #[serde(alias = "start_secs")]
+        start_s: f64,
         /// Length (s); absent = to the end.
         #[serde(default)]
-        duration_secs: Option<f64>,
+        #[serde(alias = "duration_secs")]
+        duration_s: Option<f64>,
     },
 }
 
@@ -230,12 +250,12 @@ pub enum EventProblem {
         motor: u8,
     },
     /// Begins after the trial is over.
-    #[error("starts at {start_secs} s, after the trial ends at {end_secs} s")]
+    #[error("starts at {start_s} s, after the trial ends at {end_s} s")]
     StartsAfterEnd {
         /// Event start (s).
-        start_secs: f64,
+        start_s: f64,
         /// Trial end (s).
-        end_secs: f64,
+        end_s: f64,
     },
     /// Overlaps an event it may not overlap.
     #[error("overlaps event {other} ({other_kind}) on the same {what}")]
@@ -258,7 +278,7 @@ pub enum EventProblem {
 }
 
 /// Events whose times are closer than this are taken as touching, not overlapping.
-pub(crate) const TIME_EPS_SECS: f64 = 1e-9;
+pub(crate) const TIME_EPS_S: f64 = 1e-9;
 
 impl Event {
     /// The `kind` tag, as written in TOML.
@@ -278,22 +298,22 @@ impl Event {
         }
     }
 
-    /// The same event, `by` seconds later (an event injected mid-trial: its `start_secs` counts
+    /// The same event, `by` seconds later (an event injected mid-trial: its `start_s` counts
     /// from the moment it is injected).
     pub fn delayed(&self, by: f64) -> Self {
         let mut e = self.clone();
         match &mut e {
-            Self::TorquePulse { start_secs, .. }
-            | Self::TorqueStep { start_secs, .. }
-            | Self::TorqueConstant { start_secs, .. }
-            | Self::TorqueRamp { start_secs, .. }
-            | Self::TorqueSine { start_secs, .. }
-            | Self::PwmOffset { start_secs, .. }
-            | Self::Turbulence { start_secs, .. }
-            | Self::MotorLoss { start_secs, .. }
-            | Self::GyroBiasStep { start_secs, .. }
-            | Self::NoiseBurst { start_secs, .. }
-            | Self::StuckAxis { start_secs, .. } => *start_secs += by,
+            Self::TorquePulse { start_s, .. }
+            | Self::TorqueStep { start_s, .. }
+            | Self::TorqueConstant { start_s, .. }
+            | Self::TorqueRamp { start_s, .. }
+            | Self::TorqueSine { start_s, .. }
+            | Self::PwmOffset { start_s, .. }
+            | Self::Turbulence { start_s, .. }
+            | Self::MotorLoss { start_s, .. }
+            | Self::GyroBiasStep { start_s, .. }
+            | Self::NoiseBurst { start_s, .. }
+            | Self::StuckAxis { start_s, .. } => *start_s += by,
         }
         e
     }
@@ -304,52 +324,52 @@ impl Event {
             |start: f64, duration: Option<f64>| (start, start + duration.unwrap_or(f64::INFINITY));
         match *self {
             Self::TorquePulse {
-                start_secs,
-                duration_secs,
+                start_s,
+                duration_s,
                 ..
             }
             | Self::PwmOffset {
-                start_secs,
-                duration_secs,
+                start_s,
+                duration_s,
                 ..
             }
             | Self::NoiseBurst {
-                start_secs,
-                duration_secs,
+                start_s,
+                duration_s,
                 ..
-            } => (start_secs, start_secs + duration_secs),
+            } => (start_s, start_s + duration_s),
             Self::TorqueConstant {
-                start_secs,
-                duration_secs,
+                start_s,
+                duration_s,
                 ..
             }
             | Self::TorqueSine {
-                start_secs,
-                duration_secs,
+                start_s,
+                duration_s,
                 ..
             }
             | Self::Turbulence {
-                start_secs,
-                duration_secs,
+                start_s,
+                duration_s,
                 ..
             }
             | Self::StuckAxis {
-                start_secs,
-                duration_secs,
+                start_s,
+                duration_s,
                 ..
-            } => open(start_secs, duration_secs),
-            Self::TorqueStep { start_secs, .. }
-            | Self::TorqueRamp { start_secs, .. }
-            | Self::MotorLoss { start_secs, .. }
-            | Self::GyroBiasStep { start_secs, .. } => (start_secs, f64::INFINITY),
+            } => open(start_s, duration_s),
+            Self::TorqueStep { start_s, .. }
+            | Self::TorqueRamp { start_s, .. }
+            | Self::MotorLoss { start_s, .. }
+            | Self::GyroBiasStep { start_s, .. } => (start_s, f64::INFINITY),
         }
     }
 
-    /// Whether the event acts at trial time `t_secs`.
+    /// Whether the event acts at trial time `t_s`.
     #[inline]
-    pub fn active_at(&self, t_secs: f64) -> bool {
+    pub fn active_at(&self, t_s: f64) -> bool {
         let (start, end) = self.window();
-        t_secs + TIME_EPS_SECS >= start && t_secs + TIME_EPS_SECS < end
+        t_s + TIME_EPS_S >= start && t_s + TIME_EPS_S < end
     }
 
     /// What this event holds exclusively, for the overlap check: motors (bit mask), a sensor
@@ -406,7 +426,7 @@ pub(crate) fn overlap(events: &[Event], index: usize) -> Option<EventProblem> {
     events[..index].iter().enumerate().find_map(|(j, other)| {
         let what = clash(event.resources(), other.resources())?;
         let (s2, e2) = other.window();
-        let overlapping = s1 + TIME_EPS_SECS < e2 && s2 + TIME_EPS_SECS < e1;
+        let overlapping = s1 + TIME_EPS_S < e2 && s2 + TIME_EPS_S < e1;
         overlapping.then(|| EventProblem::Overlaps {
             other: j + 1,
             other_kind: other.kind(),

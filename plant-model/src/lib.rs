@@ -21,7 +21,7 @@ pub use math::{
 pub use metrics::{CRASH_TILT_DEG, Metrics, MetricsAccumulator, SETTLE_BAND_DEG};
 pub use plant::{ActuatorInput, ActuatorModel, Plant, PlantConfig, StepInfo, Truth};
 pub use scenario::{
-    InitialAttitude, PRESET_AFTER_ONSET_SECS, PRESET_ONSET_SECS, PRESETS, Scenario, ScheduleError,
+    InitialAttitude, PRESET_AFTER_ONSET_S, PRESET_ONSET_S, PRESETS, Scenario, ScheduleError,
     UnknownPreset, random_attitude,
 };
 pub use sensors::{ImuSample, STANDARD_GRAVITY_M_S2, SensorParams};

@@ -2,7 +2,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::events::TIME_EPS_SECS;
+use crate::events::TIME_EPS_S;
 use crate::math::{Quat, Vec3, attitude_error_deg, euler_zyx_deg, norm3};
 
 /// The error band for [`Metrics::settle_time_s`] (degrees).
@@ -37,7 +37,7 @@ pub struct Metrics {
 /// Accumulates [`Metrics`] one control period at a time; O(1) memory.
 #[derive(Debug, Clone, PartialEq)]
 pub struct MetricsAccumulator {
-    onset_secs: f64,
+    onset_s: f64,
     peak_error_deg: f64,
     sum_sq_error_dt: f64,
     sum_dt: f64,
@@ -51,10 +51,10 @@ pub struct MetricsAccumulator {
 }
 
 impl MetricsAccumulator {
-    /// Metrics count samples with `time_secs >= onset_secs`; crashes count at any time.
-    pub fn new(onset_secs: f64) -> Self {
+    /// Metrics count samples with `time_s >= onset_s`; crashes count at any time.
+    pub fn new(onset_s: f64) -> Self {
         Self {
-            onset_secs,
+            onset_s,
             peak_error_deg: 0.0,
             sum_sq_error_dt: 0.0,
             sum_dt: 0.0,
@@ -67,17 +67,17 @@ impl MetricsAccumulator {
         }
     }
 
-    /// One period: the state `q`, `omega` at `time_secs`, the torque the controller commanded
-    /// for the period of length `dt_secs` that starts there, and whether an actuator saturated.
+    /// One period: the state `q`, `omega` at `time_s`, the torque the controller commanded
+    /// for the period of length `dt_s` that starts there, and whether an actuator saturated.
     /// Ignored once the trial has crashed.
     pub fn push(
         &mut self,
-        time_secs: f64,
+        time_s: f64,
         q: Quat,
         omega: Vec3,
         commanded_torque_nm: Vec3,
         saturated: bool,
-        dt_secs: f64,
+        dt_s: f64,
     ) {
         if self.crash_time_s.is_some() {
             return;
@@ -85,32 +85,32 @@ impl MetricsAccumulator {
         let finite = q.iter().chain(&omega).all(|x| x.is_finite());
         let [roll, pitch, _] = euler_zyx_deg(q);
         if !finite || roll.abs() > CRASH_TILT_DEG || pitch.abs() > CRASH_TILT_DEG {
-            self.crash_time_s = Some(time_secs);
+            self.crash_time_s = Some(time_s);
             self.in_band_since_s = None;
             return;
         }
-        if time_secs + TIME_EPS_SECS < self.onset_secs {
+        if time_s + TIME_EPS_S < self.onset_s {
             return;
         }
         self.samples += 1;
         let error_deg = attitude_error_deg(q);
         self.peak_error_deg = self.peak_error_deg.max(error_deg);
-        self.sum_sq_error_dt += error_deg * error_deg * dt_secs;
-        self.sum_dt += dt_secs;
+        self.sum_sq_error_dt += error_deg * error_deg * dt_s;
+        self.sum_dt += dt_s;
         let torque_norm = norm3(commanded_torque_nm);
         if torque_norm.is_finite() {
-            self.effort += torque_norm * torque_norm * dt_secs;
+            self.effort += torque_norm * torque_norm * dt_s;
             self.max_torque_nm = self.max_torque_nm.max(torque_norm);
         } else {
             self.max_torque_nm = f64::INFINITY;
             self.effort = f64::INFINITY;
         }
         if saturated {
-            self.saturated_s += dt_secs;
+            self.saturated_s += dt_s;
         }
         if error_deg <= SETTLE_BAND_DEG {
             self.in_band_since_s
-                .get_or_insert((time_secs - self.onset_secs).max(0.0));
+                .get_or_insert((time_s - self.onset_s).max(0.0));
         } else {
             self.in_band_since_s = None;
         }

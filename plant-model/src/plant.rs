@@ -8,7 +8,7 @@ use integrate::{Averages, BodyState, Load, SubstepLoads};
 
 use crate::ConfigError;
 use crate::disturbances::Disturbances;
-use crate::events::TIME_EPS_SECS;
+use crate::events::TIME_EPS_S;
 use crate::math::{
     Quat, Vec3, add3, attitude_error_deg, euler_zyx_deg, is_finite3, is_finite4, quat_norm, scale3,
     world_up_in_body,
@@ -58,7 +58,8 @@ pub struct PlantConfig {
     /// RK4 substeps per control period.
     pub substeps: u32,
     /// Sample interval assumed for the first IMU sample's white noise (s).
-    pub nominal_period_secs: f64,
+    #[serde(alias = "nominal_period_secs")]
+    pub nominal_period_s: f64,
 }
 
 impl Default for PlantConfig {
@@ -71,7 +72,7 @@ impl Default for PlantConfig {
             actuator_model: ActuatorModel::default(),
             scenario: Scenario::default(),
             substeps: 10,
-            nominal_period_secs: 1e-3,
+            nominal_period_s: 1e-3,
         }
     }
 }
@@ -98,7 +99,7 @@ impl PlantConfig {
                 reason: format!("{} not in 1..=10000", self.substeps),
             });
         }
-        crate::error::positive("nominal_period_secs", self.nominal_period_secs)?;
+        crate::error::positive("nominal_period_s", self.nominal_period_s)?;
         let hover = self.vehicle.hover_rpm();
         if self.actuator_model == ActuatorModel::Realistic
             && !(self.motors.rpm_min..=self.motors.rpm_max).contains(&hover)
@@ -127,7 +128,7 @@ pub struct Truth {
     /// Rotor speeds, motors 1..4 (rpm).
     pub rotor_rpm: [f64; 4],
     /// Trial time (s).
-    pub time_secs: f64,
+    pub time_s: f64,
 }
 
 /// What happened during one [`Plant::step`]. Torques are averages over the step, body axes.
@@ -144,7 +145,7 @@ pub struct StepInfo {
     pub pwm_offset_pct: [f64; 4],
     /// A rotor command fell outside `[rpm_min, rpm_max]` and was clipped.
     pub saturated: bool,
-    /// The vehicle was clamped (scenario `hold_until_secs`).
+    /// The vehicle was clamped (scenario `hold_until_s`).
     pub held: bool,
     /// The state is NaN or infinite; the plant no longer integrates.
     pub non_finite: bool,
@@ -161,7 +162,7 @@ pub struct Plant {
     q: Quat,
     omega: Vec3,
     rotor_rpm: [f64; 4],
-    time_secs: f64,
+    time_s: f64,
     imu: ImuModel,
     disturbances: Disturbances,
     non_finite: bool,
@@ -211,7 +212,7 @@ impl Plant {
         };
         let inertia = config.vehicle.inertia_diag_kg_m2;
         let hover_rpm = config.vehicle.hover_rpm();
-        let omega = if config.scenario.hold_until_secs > 0.0 {
+        let omega = if config.scenario.hold_until_s > 0.0 {
             [0.0; 3]
         } else {
             config.scenario.initial_omega_rad_s
@@ -224,8 +225,8 @@ impl Plant {
             q,
             omega,
             rotor_rpm: [hover_rpm; 4],
-            time_secs: 0.0,
-            imu: ImuModel::new(&config.sensors, seed, config.nominal_period_secs),
+            time_s: 0.0,
+            imu: ImuModel::new(&config.sensors, seed, config.nominal_period_s),
             disturbances: Disturbances::new(&config.scenario.events, seed),
             non_finite: false,
             config,
@@ -249,8 +250,8 @@ impl Plant {
     }
 
     /// Trial time (s).
-    pub fn time_secs(&self) -> f64 {
-        self.time_secs
+    pub fn time_s(&self) -> f64 {
+        self.time_s
     }
 
     /// Rotor speed at hover (rpm).
@@ -270,7 +271,7 @@ impl Plant {
             omega_rad_s: self.omega,
             euler_deg: euler_zyx_deg(self.q),
             rotor_rpm: self.rotor_rpm,
-            time_secs: self.time_secs,
+            time_s: self.time_s,
         }
     }
 
@@ -289,13 +290,13 @@ impl Plant {
     pub fn sample_imu(&mut self) -> ImuSample {
         let g = self.config.vehicle.gravity_m_s2;
         let specific_force = scale3(world_up_in_body(self.q), g);
-        let faults = self.disturbances.sensor_faults(self.time_secs);
+        let faults = self.disturbances.sensor_faults(self.time_s);
         self.imu
-            .sample(self.time_secs, self.omega, specific_force, &faults)
+            .sample(self.time_s, self.omega, specific_force, &faults)
     }
 
-    fn held_at(&self, t_secs: f64) -> bool {
-        t_secs + TIME_EPS_SECS < self.config.scenario.hold_until_secs
+    fn held_at(&self, t_s: f64) -> bool {
+        t_s + TIME_EPS_S < self.config.scenario.hold_until_s
     }
 
     /// Rotor speed commands (clipped) and whether any was clipped.
@@ -323,14 +324,14 @@ impl Plant {
         (cmd, saturated)
     }
 
-    /// Advances the plant by one control period `dt_secs` under `input`, with the configured
+    /// Advances the plant by one control period `dt_s` under `input`, with the configured
     /// number of RK4 substeps; the quaternion is renormalised after each substep.
     ///
     /// A period may be split into several calls (a command that takes effect part-way through);
-    /// each call evaluates the schedule at its own start. A `dt_secs` that is zero, negative or
+    /// each call evaluates the schedule at its own start. A `dt_s` that is zero, negative or
     /// not finite does nothing and returns zero torques.
-    pub fn step(&mut self, input: ActuatorInput, dt_secs: f64) -> StepInfo {
-        let t0 = self.time_secs;
+    pub fn step(&mut self, input: ActuatorInput, dt_s: f64) -> StepInfo {
+        let t0 = self.time_s;
         let offsets = self.disturbances.pwm_offsets(t0);
         let mut info = StepInfo {
             disturbance_torque_nm: [0.0; 3],
@@ -341,13 +342,13 @@ impl Plant {
             held: self.held_at(t0),
             non_finite: self.non_finite,
         };
-        if self.non_finite || !(dt_secs.is_finite() && dt_secs > 0.0) {
+        if self.non_finite || !(dt_s.is_finite() && dt_s > 0.0) {
             return info;
         }
         let effectiveness = self.disturbances.motor_effectiveness(t0);
-        let turbulence = self.disturbances.turbulence_torque(t0, dt_secs);
+        let turbulence = self.disturbances.turbulence_torque(t0, dt_s);
         let n = self.config.substeps;
-        let h = dt_secs / f64::from(n);
+        let h = dt_s / f64::from(n);
         let actuation = self.actuation(input, offsets, effectiveness, h);
         info.saturated = actuation.saturated;
         let base_disturbance = add3(turbulence, actuation.extra_disturbance);
@@ -380,8 +381,8 @@ impl Plant {
         self.q = state.q;
         self.omega = state.omega;
         self.rotor_rpm = rotor;
-        self.time_secs = t0 + dt_secs;
-        if !self.held_at(self.time_secs) && info.held {
+        self.time_s = t0 + dt_s;
+        if !self.held_at(self.time_s) && info.held {
             // Released this period: start from the scenario's initial rate.
             self.omega = self.config.scenario.initial_omega_rad_s;
         }
@@ -429,7 +430,7 @@ impl Plant {
             },
             (ActuatorModel::Realistic, _) => {
                 let (command, saturated) = self.rotor_commands(input, offsets);
-                let tau = self.config.motors.time_constant_secs;
+                let tau = self.config.motors.time_constant_s;
                 let lag = if tau > 0.0 {
                     let half = (-0.5 * h / tau).exp();
                     RotorLag {

@@ -17,9 +17,9 @@ pub const PRESETS: &[&str] = &[
 ];
 
 /// Every preset hovers this long before the onset.
-pub const PRESET_ONSET_SECS: f64 = 0.5;
+pub const PRESET_ONSET_S: f64 = 0.5;
 /// Every preset ends this long after the onset.
-pub const PRESET_AFTER_ONSET_SECS: f64 = 3.0;
+pub const PRESET_AFTER_ONSET_S: f64 = 3.0;
 
 /// Where the vehicle starts.
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
@@ -71,13 +71,16 @@ pub struct Scenario {
     /// Name for logs and the catalog.
     pub name: String,
     /// When the disturbance starts; metrics are taken from here to the end.
-    pub onset_secs: f64,
+    #[serde(alias = "onset_secs")]
+    pub onset_s: f64,
     /// Whole trial length, onset included.
-    pub duration_secs: f64,
+    #[serde(alias = "duration_secs")]
+    pub duration_s: f64,
     /// Until this time the vehicle is clamped at its initial attitude with zero rate (the board
     /// and its estimator run; nothing moves). 0 = free from the start.
     #[serde(default)]
-    pub hold_until_secs: f64,
+    #[serde(alias = "hold_until_secs")]
+    pub hold_until_s: f64,
     /// Initial attitude.
     #[serde(default = "hover_attitude")]
     pub initial_attitude: InitialAttitude,
@@ -99,9 +102,9 @@ impl Default for Scenario {
     fn default() -> Self {
         Self {
             name: "hover".into(),
-            onset_secs: PRESET_ONSET_SECS,
-            duration_secs: PRESET_ONSET_SECS + PRESET_AFTER_ONSET_SECS,
-            hold_until_secs: 0.0,
+            onset_s: PRESET_ONSET_S,
+            duration_s: PRESET_ONSET_S + PRESET_AFTER_ONSET_S,
+            hold_until_s: 0.0,
             initial_attitude: hover_attitude(),
             initial_omega_rad_s: [0.0; 3],
             events: Vec::new(),
@@ -151,10 +154,10 @@ impl Scenario {
     /// - `random-attitude`: no disturbance; the vehicle is held at a seed-drawn attitude (up to
     ///   30° about a random axis) until the onset, then released.
     pub fn preset(name: &str) -> Result<Self, UnknownPreset> {
-        let onset = PRESET_ONSET_SECS;
-        let pair = |start_secs: f64, delta: f64| Event::PwmOffset {
-            start_secs,
-            duration_secs: 0.1,
+        let onset = PRESET_ONSET_S;
+        let pair = |start_s: f64, delta: f64| Event::PwmOffset {
+            start_s,
+            duration_s: 0.1,
             offsets: vec![
                 MotorOffset {
                     motor: 4,
@@ -166,7 +169,7 @@ impl Scenario {
                 },
             ],
         };
-        let (events, initial_attitude, hold_until_secs) = match name {
+        let (events, initial_attitude, hold_until_s) = match name {
             "paper-exp1" => (
                 vec![pair(onset, 0.4), pair(onset + 0.2, 0.4)],
                 hover_attitude(),
@@ -175,8 +178,8 @@ impl Scenario {
             "paper-exp2" => (vec![pair(onset, 0.5)], hover_attitude(), 0.0),
             "const-torque" => (
                 vec![Event::TorqueConstant {
-                    start_secs: onset,
-                    duration_secs: Some(2.0),
+                    start_s: onset,
+                    duration_s: Some(2.0),
                     torque_body_nm: [2e-3, 0.0, 0.0],
                 }],
                 hover_attitude(),
@@ -197,9 +200,9 @@ impl Scenario {
         };
         Ok(Self {
             name: name.to_owned(),
-            onset_secs: onset,
-            duration_secs: onset + PRESET_AFTER_ONSET_SECS,
-            hold_until_secs,
+            onset_s: onset,
+            duration_s: onset + PRESET_AFTER_ONSET_S,
+            hold_until_s,
             initial_attitude,
             initial_omega_rad_s: [0.0; 3],
             events,
@@ -223,27 +226,26 @@ impl Scenario {
     pub fn validate(&self) -> Result<(), ScheduleError> {
         let bad =
             |field: &'static str, reason: String| Err(ScheduleError::Scenario { field, reason });
-        if !(self.onset_secs.is_finite() && self.onset_secs >= 0.0) {
+        if !(self.onset_s.is_finite() && self.onset_s >= 0.0) {
             return bad(
-                "onset_secs",
-                format!("{} must be finite and >= 0", self.onset_secs),
+                "onset_s",
+                format!("{} must be finite and >= 0", self.onset_s),
             );
         }
-        if !(self.duration_secs.is_finite() && self.duration_secs > self.onset_secs) {
+        if !(self.duration_s.is_finite() && self.duration_s > self.onset_s) {
             return bad(
-                "duration_secs",
+                "duration_s",
                 format!(
-                    "{} must be finite and exceed onset_secs = {}",
-                    self.duration_secs, self.onset_secs
+                    "{} must be finite and exceed onset_s = {}",
+                    self.duration_s, self.onset_s
                 ),
             );
         }
-        if !(self.hold_until_secs.is_finite()
-            && (0.0..=self.duration_secs).contains(&self.hold_until_secs))
+        if !(self.hold_until_s.is_finite() && (0.0..=self.duration_s).contains(&self.hold_until_s))
         {
             return bad(
-                "hold_until_secs",
-                format!("{} must be in [0, duration_secs]", self.hold_until_secs),
+                "hold_until_s",
+                format!("{} must be in [0, duration_s]", self.hold_until_s),
             );
         }
         match self.initial_attitude {
@@ -277,7 +279,7 @@ impl Scenario {
                 kind: event.kind(),
                 problem,
             };
-            event.validate(self.duration_secs).map_err(named)?;
+            event.validate(self.duration_s).map_err(named)?;
             if let Some(problem) = overlap(&self.events, i) {
                 return Err(named(problem));
             }

@@ -188,8 +188,8 @@ struct TriadFault {
 /// Time covered by a sample's white noise, and elapsed since the previous sample.
 #[derive(Debug, Clone, Copy)]
 struct Intervals {
-    white_dt_secs: f64,
-    walk_dt_secs: f64,
+    white_dt_s: f64,
+    walk_dt_s: f64,
 }
 
 impl Triad {
@@ -219,7 +219,7 @@ impl Triad {
         } else {
             ([0.0; 3], [0.0; 3])
         };
-        let white_std = self.noise_density / intervals.white_dt_secs.sqrt();
+        let white_std = self.noise_density / intervals.white_dt_s.sqrt();
         let mut counts = [0i16; 3];
         let mut clipped = false;
         for axis in 0..3 {
@@ -241,7 +241,7 @@ impl Triad {
                 c
             };
         }
-        let walk_std = self.walk_per_sqrt_s * intervals.walk_dt_secs.sqrt();
+        let walk_std = self.walk_per_sqrt_s * intervals.walk_dt_s.sqrt();
         for (bias, n) in self.bias_walk.iter_mut().zip(walk) {
             *bias += walk_std * n;
         }
@@ -272,8 +272,8 @@ pub(crate) struct ImuModel {
     gyro: Triad,
     accel: Triad,
     burst_rng: ChaCha8Rng,
-    last_sample_secs: Option<f64>,
-    nominal_period_secs: f64,
+    last_sample_s: Option<f64>,
+    nominal_period_s: f64,
 }
 
 /// RNG stream numbers: one per consumer so that enabling one does not change another.
@@ -292,7 +292,7 @@ pub(crate) fn rng_stream(seed: u64, stream: u64) -> ChaCha8Rng {
 }
 
 impl ImuModel {
-    pub fn new(params: &SensorParams, seed: u64, nominal_period_secs: f64) -> Self {
+    pub fn new(params: &SensorParams, seed: u64, nominal_period_s: f64) -> Self {
         let triad = |lsb: f64, density, bias: Vec3, walk, scale_error, stream| Triad {
             lsb,
             noise_density: density,
@@ -322,33 +322,31 @@ impl ImuModel {
                 streams::ACCEL,
             ),
             burst_rng: rng_stream(seed, streams::SENSOR_FAULTS),
-            last_sample_secs: None,
-            nominal_period_secs,
+            last_sample_s: None,
+            nominal_period_s,
         }
     }
 
-    /// Samples at `time_secs` for true body rate and specific force.
+    /// Samples at `time_s` for true body rate and specific force.
     pub fn sample(
         &mut self,
-        time_secs: f64,
+        time_s: f64,
         omega_body_rad_s: Vec3,
         specific_force_body_m_s2: Vec3,
         faults: &SensorFaults,
     ) -> ImuSample {
-        let walk_dt = self
-            .last_sample_secs
-            .map_or(0.0, |t| (time_secs - t).max(0.0));
+        let walk_dt = self.last_sample_s.map_or(0.0, |t| (time_s - t).max(0.0));
         // A sample's white noise is that of the interval it covers; the very first sample (or a
         // repeated one) uses the nominal control period.
         let white_dt = if walk_dt > 1e-9 {
             walk_dt
         } else {
-            self.nominal_period_secs
+            self.nominal_period_s
         };
-        self.last_sample_secs = Some(time_secs);
+        self.last_sample_s = Some(time_s);
         let intervals = Intervals {
-            white_dt_secs: white_dt,
-            walk_dt_secs: walk_dt,
+            white_dt_s: white_dt,
+            walk_dt_s: walk_dt,
         };
         let gyro_fault = TriadFault {
             extra_bias: faults.gyro_extra_bias_rad_s,

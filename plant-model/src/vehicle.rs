@@ -150,7 +150,8 @@ pub struct MotorParams {
     /// 0.05 s lag (AscTec Hummingbird, `k_m = 20 s⁻¹`) is a plausible upper bound; at 1 kHz it
     /// destabilises both CLF controllers, which is worth knowing, so the knob is per trial
     /// (`motor_time_constant_s`).
-    pub time_constant_secs: f64,
+    #[serde(alias = "time_constant_secs")]
+    pub time_constant_s: f64,
     /// Lowest rotor speed the ESC produces (rpm).
     pub rpm_min: f64,
     /// Highest rotor speed (rpm). Default 17300 ≈ √2 × hover: each rotor can give twice its hover
@@ -161,7 +162,7 @@ pub struct MotorParams {
 impl Default for MotorParams {
     fn default() -> Self {
         Self {
-            time_constant_secs: 0.02,
+            time_constant_s: 0.02,
             rpm_min: 0.0,
             rpm_max: 17_300.0,
         }
@@ -171,7 +172,7 @@ impl Default for MotorParams {
 impl MotorParams {
     /// Checks a non-negative time constant and `0 <= rpm_min < rpm_max`, all finite.
     pub fn validate(&self) -> Result<(), ConfigError> {
-        non_negative("time_constant_secs", self.time_constant_secs)?;
+        non_negative("time_constant_s", self.time_constant_s)?;
         non_negative("rpm_min", self.rpm_min)?;
         positive("rpm_max", self.rpm_max)?;
         if self.rpm_max <= self.rpm_min {

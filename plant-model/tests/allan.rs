@@ -27,8 +27,8 @@ fn measured_noise_matches_the_configured_density() {
         ..SensorParams::realistic()
     };
     let scenario = Scenario {
-        duration_secs: 100.0,
-        hold_until_secs: 100.0,
+        duration_s: 100.0,
+        hold_until_s: 100.0,
         ..Scenario::default()
     };
     let config = PlantConfig {

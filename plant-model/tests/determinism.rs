@@ -4,10 +4,10 @@ use plant_model::{
     ActuatorInput, Event, ImuSample, Plant, PlantConfig, Scenario, SensorParams, Truth,
 };
 
-fn turbulent(hold_until_secs: f64, with_turbulence: bool) -> PlantConfig {
+fn turbulent(hold_until_s: f64, with_turbulence: bool) -> PlantConfig {
     let mut events = vec![Event::PwmOffset {
-        start_secs: 0.1,
-        duration_secs: 0.1,
+        start_s: 0.1,
+        duration_s: 0.1,
         offsets: vec![plant_model::MotorOffset {
             motor: 1,
             delta_pct: 0.3,
@@ -15,15 +15,15 @@ fn turbulent(hold_until_secs: f64, with_turbulence: bool) -> PlantConfig {
     }];
     if with_turbulence {
         events.push(Event::Turbulence {
-            start_secs: 0.0,
-            duration_secs: None,
+            start_s: 0.0,
+            duration_s: None,
             rms_torque_body_nm: [2e-3, 2e-3, 5e-4],
-            correlation_time_secs: 0.05,
+            correlation_time_s: 0.05,
         });
     }
     let scenario = Scenario {
-        duration_secs: 1.0,
-        hold_until_secs,
+        duration_s: 1.0,
+        hold_until_s,
         events,
         ..Scenario::default()
     };
@@ -83,10 +83,10 @@ fn random_initial_attitude_depends_only_on_the_seed() {
     let mut other = plain.clone();
     other.sensors = SensorParams::ideal();
     other.scenario.events.push(Event::Turbulence {
-        start_secs: 0.0,
-        duration_secs: None,
+        start_s: 0.0,
+        duration_s: None,
         rms_torque_body_nm: [1e-3; 3],
-        correlation_time_secs: 0.1,
+        correlation_time_s: 0.1,
     });
     for seed in 1..=5 {
         assert_eq!(q(plain.clone(), seed), q(other.clone(), seed));

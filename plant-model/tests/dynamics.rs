@@ -18,9 +18,9 @@ fn config(actuator_model: ActuatorModel, scenario: Scenario) -> PlantConfig {
     }
 }
 
-fn free_scenario(duration_secs: f64, omega: [f64; 3]) -> Scenario {
+fn free_scenario(duration_s: f64, omega: [f64; 3]) -> Scenario {
     Scenario {
-        duration_secs,
+        duration_s,
         initial_omega_rad_s: omega,
         ..Scenario::default()
     }
@@ -49,7 +49,7 @@ fn torque_free_body_conserves_energy_and_momentum() {
             largest_rate_change.max((plant.truth().omega_rad_s[0] - omega0[0]).abs());
     }
     let t = plant.truth();
-    assert_relative_eq!(t.time_secs, 10.0, epsilon = 1e-9);
+    assert_relative_eq!(t.time_s, 10.0, epsilon = 1e-9);
     assert_relative_eq!(energy(t.omega_rad_s), e0, max_relative = 1e-9);
     let l = momentum_world(t.q, t.omega_rad_s);
     let l_norm = (l[0] * l[0] + l[1] * l[1] + l[2] * l[2]).sqrt();
@@ -70,10 +70,10 @@ fn constant_torque_about_a_principal_axis_matches_the_analytic_solution() {
         let mut torque = [0.0; 3];
         torque[axis] = 2e-3;
         let scenario = Scenario {
-            duration_secs: 2.0,
+            duration_s: 2.0,
             events: vec![Event::TorqueConstant {
-                start_secs: 0.0,
-                duration_secs: None,
+                start_s: 0.0,
+                duration_s: None,
                 torque_body_nm: torque,
             }],
             ..Scenario::default()
@@ -90,8 +90,8 @@ fn constant_torque_about_a_principal_axis_matches_the_analytic_solution() {
                 );
             }
         }
-        let t_secs = 1.0;
-        let theta = 2e-3 * t_secs * t_secs / (2.0 * j);
+        let t_s = 1.0;
+        let theta = 2e-3 * t_s * t_s / (2.0 * j);
         let mut pure = [0.0; 4];
         pure[0] = (0.5 * theta).cos();
         pure[axis + 1] = (0.5 * theta).sin();
@@ -102,7 +102,7 @@ fn constant_torque_about_a_principal_axis_matches_the_analytic_solution() {
         }
         assert_relative_eq!(
             truth.omega_rad_s[axis],
-            2e-3 * t_secs / j,
+            2e-3 * t_s / j,
             max_relative = 1e-12
         );
     }
@@ -112,7 +112,7 @@ fn constant_torque_about_a_principal_axis_matches_the_analytic_solution() {
 fn motor_step_response_has_the_configured_time_constant() {
     for tau in [0.02, 0.05] {
         let mut cfg = config(ActuatorModel::Realistic, free_scenario(1.0, [0.0; 3]));
-        cfg.motors.time_constant_secs = tau;
+        cfg.motors.time_constant_s = tau;
         let mut plant = Plant::new(cfg, 1).unwrap();
         let law = plant.config().pwm_law;
         let w0 = plant.hover_rpm();
@@ -138,7 +138,7 @@ fn motor_step_response_has_the_configured_time_constant() {
     }
     // T = 0 is an ideal motor.
     let mut cfg = config(ActuatorModel::Realistic, free_scenario(1.0, [0.0; 3]));
-    cfg.motors.time_constant_secs = 0.0;
+    cfg.motors.time_constant_s = 0.0;
     let mut plant = Plant::new(cfg, 1).unwrap();
     let pwm = plant.config().pwm_law.pwm_from_rpm(13_000.0);
     plant.step(ActuatorInput::Pwm([pwm; 4]), 1e-3);
@@ -260,7 +260,7 @@ fn motor_loss_under_ideal_actuators_is_the_hover_torque_lost() {
     let scenario = Scenario {
         events: vec![Event::MotorLoss {
             motor: 4,
-            start_secs: 0.0,
+            start_s: 0.0,
             remaining_thrust_fraction: 0.0,
         }],
         ..Scenario::default()
@@ -285,13 +285,13 @@ fn motor_loss_under_ideal_actuators_is_the_hover_torque_lost() {
 #[test]
 fn held_vehicle_does_not_move_until_release() {
     let scenario = Scenario {
-        hold_until_secs: 0.5,
+        hold_until_s: 0.5,
         initial_attitude: InitialAttitude::Random {
             max_angle_deg: 30.0,
         },
         initial_omega_rad_s: [0.0, 0.0, 0.3],
         events: vec![Event::TorqueStep {
-            start_secs: 0.0,
+            start_s: 0.0,
             torque_body_nm: [1e-2, 0.0, 0.0],
         }],
         ..Scenario::default()
@@ -321,9 +321,9 @@ fn non_finite_commands_are_flagged_and_freeze_the_plant() {
             .step(ActuatorInput::Torque([f64::NAN, 0.0, 0.0]), 1e-3)
             .non_finite
     );
-    let t = plant.time_secs();
+    let t = plant.time_s();
     assert!(plant.step(ActuatorInput::Torque([0.0; 3]), 1e-3).non_finite);
-    assert_eq!(plant.time_secs(), t);
+    assert_eq!(plant.time_s(), t);
 }
 
 #[test]
@@ -356,20 +356,16 @@ fn bad_configs_are_refused_with_the_field() {
             .starts_with("substeps")
     );
 
-    let text = "actuator_model = \"ideal\"\nsubsteps = 4\n[motors]\ntime_constant_secs = 0.03\n[scenario]\nname = \"x\"\nonset_secs = 0.1\nduration_secs = 1.0\n";
+    let text = "actuator_model = \"ideal\"\nsubsteps = 4\n[motors]\ntime_constant_s = 0.03\n[scenario]\nname = \"x\"\nonset_s = 0.1\nduration_s = 1.0\n";
     let cfg = PlantConfig::from_toml_str(text).unwrap();
     assert_eq!(
-        (
-            cfg.actuator_model,
-            cfg.substeps,
-            cfg.motors.time_constant_secs
-        ),
+        (cfg.actuator_model, cfg.substeps, cfg.motors.time_constant_s),
         (ActuatorModel::Ideal, 4, 0.03)
     );
-    let err = PlantConfig::from_toml_str("[motors]\ntime_constant_secs = -1.0\n").unwrap_err();
+    let err = PlantConfig::from_toml_str("[motors]\ntime_constant_s = -1.0\n").unwrap_err();
     assert_eq!(
         err.to_string(),
-        "motors.time_constant_secs: must be >= 0, got -1"
+        "motors.time_constant_s: must be >= 0, got -1"
     );
 }
 
@@ -389,7 +385,7 @@ fn a_split_period_matches_a_whole_one_and_empty_steps_do_nothing() {
         split.step(pwm, 7e-4);
     }
     let (a, b) = (whole.truth(), split.truth());
-    assert_relative_eq!(a.time_secs, b.time_secs, epsilon = 1e-12);
+    assert_relative_eq!(a.time_s, b.time_s, epsilon = 1e-12);
     for k in 0..4 {
         assert_relative_eq!(a.q[k], b.q[k], epsilon = 1e-10);
     }

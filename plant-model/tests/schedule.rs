@@ -10,8 +10,8 @@ fn presets_are_exactly_as_specified() {
     for name in PRESETS {
         let s = Scenario::preset(name).unwrap();
         s.validate().unwrap();
-        assert_eq!(s.onset_secs, 0.5, "{name}");
-        assert_eq!(s.duration_secs, 3.5, "{name}");
+        assert_eq!(s.onset_s, 0.5, "{name}");
+        assert_eq!(s.duration_s, 3.5, "{name}");
     }
     let e1 = Scenario::preset("paper-exp1").unwrap();
     let windows: Vec<_> = e1.events.iter().map(Event::window).collect();
@@ -39,14 +39,14 @@ fn presets_are_exactly_as_specified() {
     let e2 = Scenario::preset("paper-exp2").unwrap();
     let Event::PwmOffset {
         offsets,
-        duration_secs,
+        duration_s,
         ..
     } = &e2.events[0]
     else {
         panic!()
     };
     assert_eq!(
-        (*duration_secs, offsets[0].delta_pct, offsets[1].delta_pct),
+        (*duration_s, offsets[0].delta_pct, offsets[1].delta_pct),
         (0.1, 0.5, -0.5)
     );
 
@@ -55,7 +55,7 @@ fn presets_are_exactly_as_specified() {
 
     let r = Scenario::preset("random-attitude").unwrap();
     assert!(r.events.is_empty());
-    assert_eq!(r.hold_until_secs, 0.5);
+    assert_eq!(r.hold_until_s, 0.5);
 }
 
 #[test]
@@ -92,10 +92,10 @@ fn with_events(events: Vec<Event>) -> Scenario {
     }
 }
 
-fn pwm(start_secs: f64, duration_secs: f64, motor: u8) -> Event {
+fn pwm(start_s: f64, duration_s: f64, motor: u8) -> Event {
     Event::PwmOffset {
-        start_secs,
-        duration_secs,
+        start_s,
+        duration_s,
         offsets: vec![MotorOffset {
             motor,
             delta_pct: 0.3,
@@ -106,8 +106,8 @@ fn pwm(start_secs: f64, duration_secs: f64, motor: u8) -> Event {
 #[test]
 fn malformed_events_are_refused_by_name() {
     let pulse = |d: f64, t: f64| Event::TorquePulse {
-        start_secs: 1.0,
-        duration_secs: d,
+        start_s: 1.0,
+        duration_s: d,
         torque_body_nm: [t, 0.0, 0.0],
     };
     let ok = pulse(0.1, 1e-3);
@@ -117,7 +117,7 @@ fn malformed_events_are_refused_by_name() {
         .unwrap_err();
     assert_eq!(
         err.to_string(),
-        "event 2 (torque-pulse): duration_secs = -0.1 must be > 0"
+        "event 2 (torque-pulse): duration_s = -0.1 must be > 0"
     );
 
     let err = with_events(vec![pulse(0.1, f64::NAN)])
@@ -138,7 +138,7 @@ fn malformed_events_are_refused_by_name() {
 
     let loss = Event::MotorLoss {
         motor: 0,
-        start_secs: 1.0,
+        start_s: 1.0,
         remaining_thrust_fraction: 0.5,
     };
     assert!(
@@ -150,7 +150,7 @@ fn malformed_events_are_refused_by_name() {
     );
 
     let late = Event::GyroBiasStep {
-        start_secs: 10.0,
+        start_s: 10.0,
         bias_dps: [1.0, 0.0, 0.0],
     };
     let err = with_events(vec![late]).validate().unwrap_err();
@@ -177,7 +177,7 @@ fn overlaps_are_refused_only_where_they_are_ambiguous() {
         .unwrap();
     // Torques add up, so they may overlap.
     let t = Event::TorqueStep {
-        start_secs: 1.0,
+        start_s: 1.0,
         torque_body_nm: [1e-3, 0.0, 0.0],
     };
     with_events(vec![t.clone(), t]).validate().unwrap();
@@ -185,8 +185,8 @@ fn overlaps_are_refused_only_where_they_are_ambiguous() {
     let stuck = Event::StuckAxis {
         sensor: ImuSensor::Gyro,
         axis: Axis::Y,
-        start_secs: 1.0,
-        duration_secs: None,
+        start_s: 1.0,
+        duration_s: None,
     };
     let err = with_events(vec![stuck.clone(), stuck])
         .validate()
@@ -197,14 +197,14 @@ fn overlaps_are_refused_only_where_they_are_ambiguous() {
 #[test]
 fn scenario_fields_are_checked() {
     let s = Scenario {
-        duration_secs: 0.2,
+        duration_s: 0.2,
         ..Scenario::default()
     };
     assert!(
         s.validate()
             .unwrap_err()
             .to_string()
-            .starts_with("scenario.duration_secs")
+            .starts_with("scenario.duration_s")
     );
     let s = Scenario {
         initial_attitude: InitialAttitude::Quaternion([1.0, 1.0, 0.0, 0.0]),
@@ -222,21 +222,21 @@ fn scenario_fields_are_checked() {
 fn scenario_round_trips_through_toml() {
     let text = r#"
         name = "custom"
-        onset_secs = 0.5
-        duration_secs = 2.0
+        onset_s = 0.5
+        duration_s = 2.0
         initial_attitude = { random = { max_angle_deg = 10.0 } }
 
         [[events]]
         kind = "pwm-offset"
-        start_secs = 0.5
-        duration_secs = 0.1
+        start_s = 0.5
+        duration_s = 0.1
         offsets = [{ motor = 4, delta_pct = 0.4 }, { motor = 2, delta_pct = -0.4 }]
 
         [[events]]
         kind = "stuck-axis"
         sensor = "accel"
         axis = "z"
-        start_secs = 1.0
+        start_s = 1.0
     "#;
     let s = Scenario::from_toml_str(text).unwrap();
     assert_eq!(s.events.len(), 2);
@@ -266,5 +266,80 @@ fn scenario_round_trips_through_toml() {
     assert_eq!(
         err.to_string(),
         "event 1 (pwm-offset): motor 7 is out of range 1..=4"
+    );
+}
+
+/// Every field in seconds is spelt `_s`; plans, schedules and vehicle files saved before that
+/// spelt some of them `_secs`, and they still read the same. Both spellings at once are refused.
+#[test]
+fn schedules_saved_with_the_previous_secs_names_read_the_same() {
+    let now = r#"
+        name = "custom"
+        onset_s = 0.5
+        duration_s = 2.0
+        hold_until_s = 0.25
+
+        [[events]]
+        kind = "torque-pulse"
+        start_s = 0.5
+        duration_s = 0.1
+        torque_body_nm = [0.01, 0.0, 0.0]
+
+        [[events]]
+        kind = "turbulence"
+        start_s = 1.0
+        rms_torque_body_nm = [0.001, 0.001, 0.0]
+        correlation_time_s = 0.2
+    "#;
+    let before = now
+        .replace("onset_s =", "onset_secs =")
+        .replace("duration_s =", "duration_secs =")
+        .replace("hold_until_s =", "hold_until_secs =")
+        .replace("start_s =", "start_secs =")
+        .replace("correlation_time_s =", "correlation_time_secs =");
+    assert_ne!(before, now);
+    let s = Scenario::from_toml_str(now).unwrap();
+    assert_eq!(s.hold_until_s, 0.25);
+    assert_eq!(s.events.len(), 2);
+    assert_eq!(Scenario::from_toml_str(&before).unwrap(), s);
+    // What is written back uses the one spelling.
+    let written = toml::to_string(&s).unwrap();
+    assert!(!written.contains("_secs"), "{written}");
+
+    let event: Event = serde_json::from_str(
+        r#"{"kind": "torque-pulse", "start_secs": 0.5, "duration_secs": 0.1,
+            "torque_body_nm": [0.01, 0.0, 0.0]}"#,
+    )
+    .unwrap();
+    assert_eq!(event, s.events[0]);
+    let both = serde_json::from_str::<Event>(
+        r#"{"kind": "torque-pulse", "start_s": 0.5, "start_secs": 0.5, "duration_s": 0.1,
+            "torque_body_nm": [0.01, 0.0, 0.0]}"#,
+    );
+    assert!(
+        both.unwrap_err().to_string().contains("duplicate field"),
+        "both spellings of one field must be refused"
+    );
+}
+
+/// The motor's time constant and the plant's nominal period, likewise.
+#[test]
+fn motor_and_plant_files_with_the_previous_secs_names_read_the_same() {
+    let motor = plant_model::MotorParams::default();
+    let now = serde_json::to_string(&motor).unwrap();
+    assert!(now.contains("\"time_constant_s\""), "{now}");
+    let before = now.replace("\"time_constant_s\"", "\"time_constant_secs\"");
+    assert_eq!(
+        serde_json::from_str::<plant_model::MotorParams>(&before).unwrap(),
+        motor
+    );
+
+    let plant = plant_model::PlantConfig::default();
+    let now = serde_json::to_string(&plant).unwrap();
+    assert!(now.contains("\"nominal_period_s\""), "{now}");
+    let before = now.replace("\"nominal_period_s\"", "\"nominal_period_secs\"");
+    assert_eq!(
+        serde_json::from_str::<plant_model::PlantConfig>(&before).unwrap(),
+        plant
     );
 }

@@ -1,7 +1,7 @@
 //! Load bench (not a test): a real-time 1 kHz trial with 0 and with 50 WebSocket viewers; prints
 //! deadline misses and lateness for both and writes `bench/ws_load.json` at the repository root.
 //!
-//! `cargo bench -p rig-server --bench ws_load` (env: WS_LOAD_SECS, default 5; WS_LOAD_VIEWERS,
+//! `cargo bench -p rig-server --bench ws_load` (env: WS_LOAD_S, default 5; WS_LOAD_VIEWERS,
 //! default 50; WS_LOAD_BOARD, default in-process, or virtual).
 
 use std::sync::Arc;
@@ -120,7 +120,7 @@ async fn run(viewers: usize, secs: f64, board: &str) -> Run {
 
 fn main() {
     // `cargo bench` passes --bench; nothing else to parse.
-    let secs = env_num("WS_LOAD_SECS", 5.0);
+    let secs = env_num("WS_LOAD_S", 5.0);
     let viewers = env_num("WS_LOAD_VIEWERS", 50.0) as usize;
     let board = std::env::var("WS_LOAD_BOARD").unwrap_or_else(|_| "in-process".into());
     let rt = tokio::runtime::Builder::new_multi_thread()

@@ -314,7 +314,7 @@ async fn stop_ends_a_running_trial_and_cancels_a_queued_one() {
 #[tokio::test]
 async fn a_disturbance_injected_into_the_running_trial_is_flown_and_archived() {
     let (app, _state, _dir) = server(None);
-    let quiet = json!({"name": "quiet", "onset_secs": 0.0, "duration_secs": 3.0, "events": []});
+    let quiet = json!({"name": "quiet", "onset_s": 0.0, "duration_s": 3.0, "events": []});
     let id = create(
         &app,
         json!({"board": "in-process", "timing": "realtime", "schedule": quiet}),
@@ -322,17 +322,17 @@ async fn a_disturbance_injected_into_the_running_trial_is_flown_and_archived() {
     .await;
     wait_status(&app, &id, |s| s == "running").await;
     let uri = format!("/api/trials/{id}/inject");
-    let pulse = json!({"kind": "torque-pulse", "start_secs": 0.0, "duration_secs": 0.3,
+    let pulse = json!({"kind": "torque-pulse", "start_s": 0.0, "duration_s": 0.3,
                        "torque_body_nm": [0.02, 0.0, 0.0]});
     // Bad ones first: each named, nothing queued.
     for (bad, field) in [
         (
-            json!({"kind": "torque-pulse", "start_secs": 100.0, "duration_secs": 0.3,
+            json!({"kind": "torque-pulse", "start_s": 100.0, "duration_s": 0.3,
                 "torque_body_nm": [0.02, 0.0, 0.0]}),
-            "start_secs",
+            "start_s",
         ),
         (
-            json!({"kind": "torque-pulse", "start_secs": 0.0, "duration_secs": -1.0,
+            json!({"kind": "torque-pulse", "start_s": 0.0, "duration_s": -1.0,
                 "torque_body_nm": [0.02, 0.0, 0.0]}),
             "torque-pulse",
         ),
@@ -591,11 +591,11 @@ async fn presets_list_scenarios_events_and_controller_schemas() {
     let mut events = Vec::new();
     for (i, e) in p["event_examples"].as_array().unwrap().iter().enumerate() {
         let mut e = e.clone();
-        e["start_secs"] = json!(0.1 + 0.05 * i as f64);
+        e["start_s"] = json!(0.1 + 0.05 * i as f64);
         events.push(e);
     }
     for e in events {
-        let schedule = json!({"name": "x", "onset_secs": 0.1, "duration_secs": 1.0, "events": [e]});
+        let schedule = json!({"name": "x", "onset_s": 0.1, "duration_s": 1.0, "events": [e]});
         let cfg = json!({"board": "in-process", "schedule": schedule});
         let c: rig_core::config::TrialConfig = serde_json::from_value(cfg).unwrap();
         c.check().unwrap_or_else(|err| panic!("{e}: {err}"));
@@ -1050,11 +1050,11 @@ async fn a_body_that_would_take_long_to_check_is_refused_at_once() {
     let (app, _state, _dir) = server(None);
     // 5 000 events: checking them pairwise took seconds of a server worker (16 000, 1.2 MB,
     // took 8 s; that body is now over the 1 MiB limit too).
-    let event = json!({"kind": "torque-pulse", "start_secs": 0.6, "duration_secs": 0.001,
+    let event = json!({"kind": "torque-pulse", "start_s": 0.6, "duration_s": 0.001,
         "torque_body_nm": [0.01, 0.0, 0.0]});
     let events: Vec<Value> = (0..5_000).map(|_| event.clone()).collect();
-    let body = json!({"board": "in-process", "schedule": {"name": "s", "onset_secs": 0.5,
-        "duration_secs": 1.0, "events": events}});
+    let body = json!({"board": "in-process", "schedule": {"name": "s", "onset_s": 0.5,
+        "duration_s": 1.0, "events": events}});
     let t0 = Instant::now();
     let (s, v) = post_json(&app, "/api/trials", &body).await;
     assert!(t0.elapsed() < Duration::from_secs(2), "{:?}", t0.elapsed());

@@ -163,13 +163,13 @@ fn fly_axis_pulses(
     vehicle: serde_json::Value,
 ) -> (rig_host::trial::TrialOutcome, hilrig_archive::TrialArchive) {
     let pulse = |start: f64, torque: [f64; 3]| {
-        serde_json::json!({"kind": "torque-pulse", "start_secs": start, "duration_secs": 1.0,
+        serde_json::json!({"kind": "torque-pulse", "start_s": start, "duration_s": 1.0,
                            "torque_body_nm": torque})
     };
     let mut cfg = serde_json::json!({
         "board": format!("betaflight:{}", elf.display()),
         "schedule": {
-            "name": "axes", "onset_secs": 0.5, "duration_secs": 5.0,
+            "name": "axes", "onset_s": 0.5, "duration_s": 5.0,
             "events": [
                 pulse(0.5, [0.01, 0.0, 0.0]),
                 pulse(2.0, [0.0, 0.01, 0.0]),
@@ -264,7 +264,7 @@ fn held_tilted_betaflight_sees_the_tilt_and_pushes_back_on_both_axes() {
             "board": format!("betaflight:{}", elf.display()),
             "estimator": "truth",
             "schedule": {
-                "name": "held", "onset_secs": 3.0, "duration_secs": 3.2, "hold_until_secs": 3.0,
+                "name": "held", "onset_s": 3.0, "duration_s": 3.2, "hold_until_s": 3.0,
                 "initial_attitude": {"quaternion": [half.cos(), s, s, 0.0]},
                 "events": [],
             },

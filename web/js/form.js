@@ -70,17 +70,17 @@ function eventRow(ev) {
   fillSelect(kind, kinds, ev.kind);
   kind.addEventListener("change", () => {
     const ex = presets.event_examples.find((e) => e.kind === kind.value);
-    tr.replaceWith(eventRow({ ...ex, start_secs: Number(start.value) || ex.start_secs }));
+    tr.replaceWith(eventRow({ ...ex, start_s: Number(start.value) || ex.start_s }));
   });
-  const start = el("input", { type: "number", step: "any", class: "ev-start", value: ev.start_secs ?? 0 });
+  const start = el("input", { type: "number", step: "any", class: "ev-start", value: ev.start_s ?? 0 });
   const hasDuration = Object.prototype.hasOwnProperty.call(
-    presets.event_examples.find((e) => e.kind === ev.kind) || {}, "duration_secs");
-  const dur = el("input", { type: "number", step: "any", class: "ev-duration", value: ev.duration_secs ?? "",
+    presets.event_examples.find((e) => e.kind === ev.kind) || {}, "duration_s");
+  const dur = el("input", { type: "number", step: "any", class: "ev-duration", value: ev.duration_s ?? "",
     placeholder: hasDuration ? "to the end" : "n/a" });
   if (!hasDuration) dur.disabled = true;
   const params = el("td", { class: "params" });
   for (const [k, v] of Object.entries(ev)) {
-    if (k === "kind" || k === "start_secs" || k === "duration_secs") continue;
+    if (k === "kind" || k === "start_s" || k === "duration_s") continue;
     const text = typeof v === "object" ? JSON.stringify(v) : String(v);
     params.append(el("label", {}, `${k} `, el("input", { "data-key": k, "data-json": typeof v !== "string", value: text })));
   }
@@ -90,8 +90,8 @@ function eventRow(ev) {
 }
 
 function loadSchedule(s) {
-  $("#sch-onset").value = s.onset_secs;
-  $("#sch-duration").value = s.duration_secs;
+  $("#sch-onset").value = s.onset_s;
+  $("#sch-duration").value = s.duration_s;
   const body = $("#events tbody");
   body.innerHTML = "";
   for (const ev of s.events) body.append(eventRow(ev));
@@ -102,9 +102,9 @@ function scheduleConfig() {
   const base = JSON.parse($("#schedule-editor").dataset.base || "{}");
   const events = [];
   for (const tr of document.querySelectorAll("#events tbody tr")) {
-    const ev = { kind: $(".ev-kind", tr).value, start_secs: Number($(".ev-start", tr).value) };
+    const ev = { kind: $(".ev-kind", tr).value, start_s: Number($(".ev-start", tr).value) };
     const d = $(".ev-duration", tr);
-    if (!d.disabled && d.value !== "") ev.duration_secs = Number(d.value);
+    if (!d.disabled && d.value !== "") ev.duration_s = Number(d.value);
     for (const input of tr.querySelectorAll("[data-key]")) {
       let v = input.value;
       if (input.dataset.json === "true") {
@@ -114,8 +114,8 @@ function scheduleConfig() {
     }
     events.push(ev);
   }
-  return { ...base, name: "schedule", onset_secs: Number($("#sch-onset").value),
-    duration_secs: Number($("#sch-duration").value), events };
+  return { ...base, name: "schedule", onset_s: Number($("#sch-onset").value),
+    duration_s: Number($("#sch-duration").value), events };
 }
 
 function onScenarioChange() {

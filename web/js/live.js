@@ -104,8 +104,8 @@ export async function injectLive(ev) {
   const torque = [0, 0, 0];
   torque[Number($("#inject-axis").value)] = Number($("#inject-torque").value);
   const kind = $("#inject-kind").value;
-  const body = { kind, start_secs: 0, torque_body_nm: torque };
-  if (kind === "torque-pulse") body.duration_secs = Number($("#inject-duration").value);
+  const body = { kind, start_s: 0, torque_body_nm: torque };
+  if (kind === "torque-pulse") body.duration_s = Number($("#inject-duration").value);
   try {
     const r = await api("POST", `/api/trials/${state.currentLive}/inject`, body);
     $("#inject-msg").textContent = `injected ${r.injected}`;

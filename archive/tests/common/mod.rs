@@ -98,7 +98,7 @@ pub fn metadata() -> TrialMetadata {
         rig_version: "0.1.0+test".into(),
         seed: 0xDEAD_BEEF_0042,
         host: "bench-host".into(),
-        config_json: r#"{"controller":"clf","dt_secs":0.001,"gains":{"k1":2.5}}"#.into(),
+        config_json: r#"{"controller":"clf","dt_s":0.001,"gains":{"k1":2.5}}"#.into(),
         hello_json: r#"{"firmware":"virtual","controllers":7}"#.into(),
         extra: [("operator".to_string(), "ci".to_string())].into(),
     }

@@ -245,7 +245,7 @@ impl<U: Controller<f32>> Board<U> {
     }
 
     /// Time since the previous frame, or `None` for a first sample.
-    fn frame_dt_secs(&mut self, t_us: u32) -> Option<f32> {
+    fn frame_dt_s(&mut self, t_us: u32) -> Option<f32> {
         let gap_us = self.last_t_us.map(|prev| t_us.wrapping_sub(prev));
         self.last_t_us = Some(t_us);
         match gap_us {
@@ -278,12 +278,12 @@ impl<U: Controller<f32>> Board<U> {
             return;
         }
         self.last_valid_frame_us = now_us;
-        let dt_secs = self.frame_dt_secs(t_us);
+        let dt_s = self.frame_dt_s(t_us);
 
         let start = io.cycles();
         let (q, omega_rad_s) = match sample {
             Sample::Imu { gyro, accel } => {
-                let omega = self.core.update_estimator(gyro, accel, dt_secs);
+                let omega = self.core.update_estimator(gyro, accel, dt_s);
                 (self.core.estimate(), omega)
             }
             Sample::State { q, omega_rad_s } => (flip_to_negative_hemisphere(q), omega_rad_s),
@@ -293,7 +293,7 @@ impl<U: Controller<f32>> Board<U> {
         let mut dhat_nm = [0.0; 3];
         self.saturated = false;
         if finite && self.armed {
-            let out = self.core.control(q, omega_rad_s, dt_secs);
+            let out = self.core.control(q, omega_rad_s, dt_s);
             if all_finite(&out.torque_nm) && all_finite(&out.dhat_nm) {
                 torque_nm = out.torque_nm;
                 dhat_nm = out.dhat_nm;

@@ -165,8 +165,8 @@ impl<T: Real> ClfController<T> {
         self.lg_v_prev = None;
     }
 
-    /// One period: first `d̂_k = d̂_{k−1} + T Λ L_gV(x_{k−1})ᵀ` with `T = dt_secs` (skipped on the
-    /// first sample or when `dt_secs` is `None`), then `τ_k = k(x_k) − d̂_k` (eq. 20).
+    /// One period: first `d̂_k = d̂_{k−1} + T Λ L_gV(x_{k−1})ᵀ` with `T = dt_s` (skipped on the
+    /// first sample or when `dt_s` is `None`), then `τ_k = k(x_k) − d̂_k` (eq. 20).
     pub fn step(
         &mut self,
         gains: &ClfGains<T>,
@@ -174,9 +174,9 @@ impl<T: Real> ClfController<T> {
         inertia_kg_m2: Vec3<T>,
         q: [T; 4],
         omega_body_rad_s: Vec3<T>,
-        dt_secs: Option<T>,
+        dt_s: Option<T>,
     ) -> (Vec3<T>, ClfTerms<T>) {
-        if let (Some(dt), Some(lg_v_prev)) = (dt_secs, self.lg_v_prev) {
+        if let (Some(dt), Some(lg_v_prev)) = (dt_s, self.lg_v_prev) {
             let increment = scale(dt, hadamard(gains.lambda, lg_v_prev));
             self.dhat_nm = add(self.dhat_nm, increment);
         }

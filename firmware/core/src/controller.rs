@@ -18,7 +18,7 @@ pub struct ControlInput<T> {
     pub omega_rad_s: Vec3<T>,
     /// Time since the previous period, s; `None` on a first sample (no integration, no
     /// derivative).
-    pub dt_secs: Option<T>,
+    pub dt_s: Option<T>,
     /// The vehicle's principal inertia, kg·m² (from the host's `SetVehicle`).
     pub inertia_kg_m2: Vec3<T>,
 }
@@ -134,7 +134,7 @@ impl<T: Real> Controller<T> for ClfLaw<T> {
             x.inertia_kg_m2,
             x.q,
             x.omega_rad_s,
-            x.dt_secs,
+            x.dt_s,
         );
         ControlOutput {
             torque_nm,
@@ -159,7 +159,7 @@ impl<T: Real> Controller<T> for PidLaw<T> {
 
     fn step(&mut self, x: &ControlInput<T>) -> ControlOutput<T> {
         ControlOutput {
-            torque_nm: self.state.step(&self.gains, x.q, x.omega_rad_s, x.dt_secs),
+            torque_nm: self.state.step(&self.gains, x.q, x.omega_rad_s, x.dt_s),
             dhat_nm: [T::zero(); 3],
         }
     }

@@ -46,15 +46,9 @@ impl<T: Real> Madgwick<T> {
     }
 
     /// One sample: `gyro_rad_s` in body axes, `accel` in any unit (only its direction is used),
-    /// `beta_rad_s` Madgwick's gain, `dt_secs` the time since the previous sample (`None`: no
+    /// `beta_rad_s` Madgwick's gain, `dt_s` the time since the previous sample (`None`: no
     /// integration, as for the first sample or after a gap).
-    pub fn update(
-        &mut self,
-        gyro_rad_s: Vec3<T>,
-        accel: Vec3<T>,
-        beta_rad_s: T,
-        dt_secs: Option<T>,
-    ) {
+    pub fn update(&mut self, gyro_rad_s: Vec3<T>, accel: Vec3<T>, beta_rad_s: T, dt_s: Option<T>) {
         let a_norm_sq = accel[0] * accel[0] + accel[1] * accel[1] + accel[2] * accel[2];
         if !self.initialized {
             if let Some(q) = from_gravity(accel, a_norm_sq) {
@@ -63,7 +57,7 @@ impl<T: Real> Madgwick<T> {
             self.initialized = true;
             return;
         }
-        let Some(dt) = dt_secs else { return };
+        let Some(dt) = dt_s else { return };
         let half = T::from_f32(0.5);
         let two = T::from_f32(2.0);
         let [q0, q1, q2, q3] = self.q;

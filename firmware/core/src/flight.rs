@@ -233,13 +233,13 @@ impl<T: Real, U: Controller<T>> FlightCore<T, U> {
         &mut self,
         gyro_counts: [i16; 3],
         accel_counts: [i16; 3],
-        dt_secs: Option<T>,
+        dt_s: Option<T>,
     ) -> Vec3<T> {
         let counts = |c: i16| T::from_f32(f32::from(c));
         let gyro_rad_s = gyro_counts.map(|c| counts(c) * self.gyro_rad_s_per_count);
         let accel_g = accel_counts.map(|c| counts(c) * self.accel_g_per_count);
         self.madgwick
-            .update(gyro_rad_s, accel_g, self.estimator_gain_rad_s, dt_secs);
+            .update(gyro_rad_s, accel_g, self.estimator_gain_rad_s, dt_s);
         gyro_rad_s
     }
 
@@ -250,16 +250,11 @@ impl<T: Real, U: Controller<T>> FlightCore<T, U> {
 
     /// Run the selected controller at `(q, Ω)` and mix its torque at hover thrust. `q` may be
     /// in either hemisphere; it is flipped to r0 ≤ 0 first (q* = (−1, 0, 0, 0)).
-    pub fn control(
-        &mut self,
-        q: [T; 4],
-        omega_body_rad_s: Vec3<T>,
-        dt_secs: Option<T>,
-    ) -> Control<T> {
+    pub fn control(&mut self, q: [T; 4], omega_body_rad_s: Vec3<T>, dt_s: Option<T>) -> Control<T> {
         let input = ControlInput {
             q: flip_to_negative_hemisphere(q),
             omega_rad_s: omega_body_rad_s,
-            dt_secs,
+            dt_s,
             inertia_kg_m2: self.inertia_kg_m2,
         };
         let out = match self.controller {
@@ -283,11 +278,11 @@ impl<T: Real, U: Controller<T>> FlightCore<T, U> {
         &mut self,
         gyro_counts: [i16; 3],
         accel_counts: [i16; 3],
-        dt_secs: Option<T>,
+        dt_s: Option<T>,
     ) -> Control<T> {
-        let omega = self.update_estimator(gyro_counts, accel_counts, dt_secs);
+        let omega = self.update_estimator(gyro_counts, accel_counts, dt_s);
         let q = self.estimate();
-        self.control(q, omega, dt_secs)
+        self.control(q, omega, dt_s)
     }
 }
 

@@ -78,17 +78,17 @@ impl<T: Real> Pid<T> {
 
     /// One period of eq. 23 for a level reference; returns the body torque, N·m.
     ///
-    /// `dt_secs` is the time since the previous sample (`None` or ≤ 0: treat as a first sample).
+    /// `dt_s` is the time since the previous sample (`None` or ≤ 0: treat as a first sample).
     pub fn step(
         &mut self,
         gains: &PidGains<T>,
         q: [T; 4],
         omega_body_rad_s: Vec3<T>,
-        dt_secs: Option<T>,
+        dt_s: Option<T>,
     ) -> Vec3<T> {
         // Reference minus measurement (docs/controller.md §8: the other sign is positive feedback).
         let angle_error = euler_zyx(q).map(|a| -a);
-        let dt = match (dt_secs, self.rate_error_prev) {
+        let dt = match (dt_s, self.rate_error_prev) {
             (Some(dt), Some(_)) if dt > T::zero() => Some(dt),
             _ => None,
         };

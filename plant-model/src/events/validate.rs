@@ -1,71 +1,68 @@
 //! Each event's own checks: every field finite and in range, naming the field.
 
-use super::{Event, EventProblem, MotorOffset, TIME_EPS_SECS};
+use super::{Event, EventProblem, MotorOffset, TIME_EPS_S};
 use crate::math::Vec3;
 
 impl Event {
-    /// Checks this event alone against a trial that ends at `end_secs`.
-    pub fn validate(&self, end_secs: f64) -> Result<(), EventProblem> {
-        let (start_secs, _) = self.window();
-        non_negative("start_secs", start_secs)?;
-        if start_secs > end_secs + TIME_EPS_SECS {
-            return Err(EventProblem::StartsAfterEnd {
-                start_secs,
-                end_secs,
-            });
+    /// Checks this event alone against a trial that ends at `end_s`.
+    pub fn validate(&self, end_s: f64) -> Result<(), EventProblem> {
+        let (start_s, _) = self.window();
+        non_negative("start_s", start_s)?;
+        if start_s > end_s + TIME_EPS_S {
+            return Err(EventProblem::StartsAfterEnd { start_s, end_s });
         }
-        let optional = |d: Option<f64>| d.map_or(Ok(()), |d| positive("duration_secs", d));
+        let optional = |d: Option<f64>| d.map_or(Ok(()), |d| positive("duration_s", d));
         match self {
             Self::TorquePulse {
-                duration_secs,
+                duration_s,
                 torque_body_nm,
                 ..
             }
             | Self::TorqueRamp {
-                duration_secs,
+                duration_s,
                 torque_body_nm,
                 ..
             } => {
-                positive("duration_secs", *duration_secs)?;
+                positive("duration_s", *duration_s)?;
                 finite3("torque_body_nm", *torque_body_nm)
             }
             Self::TorqueStep { torque_body_nm, .. } => finite3("torque_body_nm", *torque_body_nm),
             Self::TorqueConstant {
-                duration_secs,
+                duration_s,
                 torque_body_nm,
                 ..
             } => {
-                optional(*duration_secs)?;
+                optional(*duration_s)?;
                 finite3("torque_body_nm", *torque_body_nm)
             }
             Self::TorqueSine {
-                duration_secs,
+                duration_s,
                 amplitude_body_nm,
                 frequency_hz,
                 phase_rad,
                 ..
             } => {
-                optional(*duration_secs)?;
+                optional(*duration_s)?;
                 finite3("amplitude_body_nm", *amplitude_body_nm)?;
                 positive("frequency_hz", *frequency_hz)?;
                 finite("phase_rad", *phase_rad)
             }
             Self::PwmOffset {
-                duration_secs,
+                duration_s,
                 offsets,
                 ..
             } => {
-                positive("duration_secs", *duration_secs)?;
+                positive("duration_s", *duration_s)?;
                 validate_offsets(offsets)
             }
             Self::Turbulence {
-                duration_secs,
+                duration_s,
                 rms_torque_body_nm,
-                correlation_time_secs,
+                correlation_time_s,
                 ..
             } => {
-                optional(*duration_secs)?;
-                validate_turbulence(*rms_torque_body_nm, *correlation_time_secs)
+                optional(*duration_s)?;
+                validate_turbulence(*rms_torque_body_nm, *correlation_time_s)
             }
             Self::MotorLoss {
                 motor,
@@ -74,12 +71,12 @@ impl Event {
             } => validate_loss(*motor, *remaining_thrust_fraction),
             Self::GyroBiasStep { bias_dps, .. } => finite3("bias_dps", *bias_dps),
             Self::NoiseBurst {
-                duration_secs,
+                duration_s,
                 gyro_std_dps,
                 accel_std_mg,
                 ..
-            } => validate_noise(*duration_secs, *gyro_std_dps, *accel_std_mg),
-            Self::StuckAxis { duration_secs, .. } => optional(*duration_secs),
+            } => validate_noise(*duration_s, *gyro_std_dps, *accel_std_mg),
+            Self::StuckAxis { duration_s, .. } => optional(*duration_s),
         }
     }
 }
@@ -149,13 +146,13 @@ fn validate_offsets(offsets: &[MotorOffset]) -> Result<(), EventProblem> {
 /// Turbulence: RMS torques ≥ 0 per axis, a positive correlation time.
 fn validate_turbulence(
     rms_torque_body_nm: [f64; 3],
-    correlation_time_secs: f64,
+    correlation_time_s: f64,
 ) -> Result<(), EventProblem> {
     rms_torque_body_nm
         .iter()
         .enumerate()
         .try_for_each(|(i, &x)| non_negative(&format!("rms_torque_body_nm[{i}]"), x))?;
-    positive("correlation_time_secs", correlation_time_secs)
+    positive("correlation_time_s", correlation_time_s)
 }
 
 /// A motor loss is of motor 1–4, and leaves a fraction of its thrust in `[0, 1)`.
@@ -173,11 +170,11 @@ fn validate_loss(motor: u8, remaining_thrust_fraction: f64) -> Result<(), EventP
 
 /// A noise burst lasts a while and adds some noise: both deviations ≥ 0, not both 0.
 fn validate_noise(
-    duration_secs: f64,
+    duration_s: f64,
     gyro_std_dps: f64,
     accel_std_mg: f64,
 ) -> Result<(), EventProblem> {
-    positive("duration_secs", duration_secs)?;
+    positive("duration_s", duration_s)?;
     non_negative("gyro_std_dps", gyro_std_dps)?;
     non_negative("accel_std_mg", accel_std_mg)?;
     if gyro_std_dps == 0.0 && accel_std_mg == 0.0 {

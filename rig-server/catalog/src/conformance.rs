@@ -23,6 +23,12 @@ pub trait Backend {
     fn tables(&mut self) -> Vec<String>;
 }
 
+/// A trial's configuration as the previous release stored it: its schedule's times spelt
+/// `_secs`.
+const PREVIOUS_SPELLING: &str = r#"{"board": "in-process", "schedule": {"name": "custom",
+    "onset_secs": 0.5, "duration_secs": 1.0, "hold_until_secs": 0.25, "events": [{"kind":
+    "torque-pulse", "start_secs": 0.5, "duration_secs": 0.1, "torque_body_nm": [0.01, 0, 0]}]}}"#;
+
 fn catalog(db: Db) -> Catalog {
     Catalog::from_db(db, "conformance").unwrap()
 }
@@ -107,7 +113,29 @@ pub fn a_catalog_of_the_previous_schema_keeps_its_rows_through_the_upgrade(
              0.2, 7);",
     )
     .unwrap();
+    // A trial queued before the seconds fields were all spelt `_s`, with its schedule as the
+    // previous release wrote it.
+    db.execute(
+        "UPDATE trials SET config_json = ?1 WHERE id = 't2-b'",
+        crate::db::params![PREVIOUS_SPELLING],
+    )
+    .unwrap();
     let c = catalog(db);
+    let schedule = c.get("t2-b").unwrap().unwrap().config.schedule.unwrap();
+    assert_eq!(
+        (schedule.onset_s, schedule.duration_s, schedule.hold_until_s),
+        (0.5, 1.0, 0.25)
+    );
+    let events = serde_json::to_value(&schedule.events).unwrap();
+    assert_eq!(
+        (
+            &events[0]["start_s"],
+            &events[0]["duration_s"],
+            events.as_array().map(Vec::len)
+        ),
+        (&serde_json::json!(0.5), &serde_json::json!(0.1), Some(1)),
+        "{events}"
+    );
     assert_eq!(c.schema_version().unwrap(), MIGRATIONS.len() as i64);
     let t1 = c.get("t1").unwrap().unwrap();
     assert_eq!(

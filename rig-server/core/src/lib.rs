@@ -40,7 +40,7 @@ pub fn plant_config(spec: &config::TrialSpec) -> plant_model::PlantConfig {
     }
     // The trial's own lag wins over the profile's.
     if let Some(tau) = spec.motor_time_constant_s {
-        c.motors.time_constant_secs = tau;
+        c.motors.time_constant_s = tau;
     }
     c.actuator_model = if spec.ideal_actuators {
         plant_model::ActuatorModel::Ideal

@@ -166,19 +166,19 @@ impl VehicleProfile {
                 dm.rpm_min
             }
         };
-        let time_constant_secs = match self.motor_time_constant_s {
-            None => dm.time_constant_secs,
+        let time_constant_s = match self.motor_time_constant_s {
+            None => dm.time_constant_s,
             Some(x) if x.is_finite() && (0.0..=1.0).contains(&x) => x,
             Some(x) => {
                 c.bad(
                     "motor_time_constant_s",
                     format!("{x} s is outside [0, 1] s"),
                 );
-                dm.time_constant_secs
+                dm.time_constant_s
             }
         };
         MotorParams {
-            time_constant_secs,
+            time_constant_s,
             rpm_min,
             rpm_max,
         }
@@ -279,7 +279,7 @@ mod tests {
         assert!(v.sets_time_constant);
         let mut c = plant_model::PlantConfig::default();
         v.apply(&mut c);
-        assert_eq!(c.motors.time_constant_secs, 0.035);
+        assert_eq!(c.motors.time_constant_s, 0.035);
 
         let bad = VehicleProfile {
             kappa1_n_per_rpm2: Some(-1.0),

@@ -169,7 +169,7 @@ impl SlotColumns {
     }
 }
 
-fn lease_secs(lease: Duration) -> f64 {
+fn lease_s(lease: Duration) -> f64 {
     lease.as_secs_f64().max(0.001)
 }
 
@@ -181,7 +181,7 @@ pub fn claim(
     classes: &[String],
     lease: Duration,
 ) -> Result<Option<Claim>, FleetError> {
-    let secs = lease_secs(lease);
+    let secs = lease_s(lease);
     let row = db.run(|c| {
         c.query_opt(
             "UPDATE fleet_attempts a
@@ -214,7 +214,7 @@ pub fn claim(
 
 /// Renew every lease `worker` holds, and its heartbeat; the number of attempts renewed.
 pub fn renew(db: &mut Db, worker: &str, lease: Duration) -> Result<u64, FleetError> {
-    let secs = lease_secs(lease);
+    let secs = lease_s(lease);
     db.run(|c| {
         c.execute(
             "UPDATE fleet_workers SET heartbeat = now() WHERE name = $1",

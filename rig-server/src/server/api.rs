@@ -319,8 +319,8 @@ pub async fn stop_trial(
 const INJECT_MAX_DELAY_S: f64 = 60.0;
 
 /// `POST /api/trials/{id}/inject`: add a disturbance to the running trial at its next period.
-/// The body is one event of a schedule (`{"kind": "torque-pulse", "start_secs": 0,
-/// "duration_secs": 0.2, "torque_body_nm": [0.01, 0, 0]}`), its `start_secs` counted from the
+/// The body is one event of a schedule (`{"kind": "torque-pulse", "start_s": 0,
+/// "duration_s": 0.2, "torque_body_nm": [0.01, 0, 0]}`), its `start_s` counted from the
 /// period it lands in. Recorded as an `inject` event in the trial's archive.
 #[utoipa::path(post, path = "/api/trials/{id}/inject", tag = "trials", params(("id" = String, Path, description = "Trial id (1–64 characters of a–z, 0–9 and -)")),
     request_body(content = plant_model::Event, content_type = "application/json"),
@@ -351,9 +351,9 @@ pub async fn inject(
     let (start, _) = event.window();
     if !(start.is_finite() && (0.0..=INJECT_MAX_DELAY_S).contains(&start)) {
         return Err(ApiError::invalid(
-            "invalid disturbance: start_secs",
+            "invalid disturbance: start_s",
             vec![FieldError {
-                field: "start_secs".into(),
+                field: "start_s".into(),
                 message: format!(
                     "{start} s: an injected disturbance starts 0–{INJECT_MAX_DELAY_S} s after \
                      the period it lands in"

@@ -195,34 +195,34 @@ fn description(name: &str) -> &'static str {
 pub fn event_examples() -> Vec<Event> {
     vec![
         Event::TorquePulse {
-            start_secs: 0.5,
-            duration_secs: 0.1,
+            start_s: 0.5,
+            duration_s: 0.1,
             torque_body_nm: [2e-3, 0.0, 0.0],
         },
         Event::TorqueStep {
-            start_secs: 0.5,
+            start_s: 0.5,
             torque_body_nm: [1e-3, 0.0, 0.0],
         },
         Event::TorqueConstant {
-            start_secs: 0.5,
-            duration_secs: Some(1.0),
+            start_s: 0.5,
+            duration_s: Some(1.0),
             torque_body_nm: [1e-3, 0.0, 0.0],
         },
         Event::TorqueRamp {
-            start_secs: 0.5,
-            duration_secs: 0.5,
+            start_s: 0.5,
+            duration_s: 0.5,
             torque_body_nm: [1e-3, 0.0, 0.0],
         },
         Event::TorqueSine {
-            start_secs: 0.5,
-            duration_secs: Some(1.0),
+            start_s: 0.5,
+            duration_s: Some(1.0),
             amplitude_body_nm: [1e-3, 0.0, 0.0],
             frequency_hz: 2.0,
             phase_rad: 0.0,
         },
         Event::PwmOffset {
-            start_secs: 0.5,
-            duration_secs: 0.1,
+            start_s: 0.5,
+            duration_s: 0.1,
             offsets: vec![
                 MotorOffset {
                     motor: 4,
@@ -235,31 +235,31 @@ pub fn event_examples() -> Vec<Event> {
             ],
         },
         Event::Turbulence {
-            start_secs: 0.5,
-            duration_secs: None,
+            start_s: 0.5,
+            duration_s: None,
             rms_torque_body_nm: [5e-4, 5e-4, 2e-4],
-            correlation_time_secs: 0.2,
+            correlation_time_s: 0.2,
         },
         Event::MotorLoss {
             motor: 1,
-            start_secs: 0.5,
+            start_s: 0.5,
             remaining_thrust_fraction: 0.8,
         },
         Event::GyroBiasStep {
-            start_secs: 0.5,
+            start_s: 0.5,
             bias_dps: [2.0, 0.0, 0.0],
         },
         Event::NoiseBurst {
-            start_secs: 0.5,
-            duration_secs: 0.5,
+            start_s: 0.5,
+            duration_s: 0.5,
             gyro_std_dps: 1.0,
             accel_std_mg: 10.0,
         },
         Event::StuckAxis {
             sensor: ImuSensor::Gyro,
             axis: Axis::X,
-            start_secs: 0.5,
-            duration_secs: Some(0.2),
+            start_s: 0.5,
+            duration_s: Some(0.2),
         },
     ]
 }

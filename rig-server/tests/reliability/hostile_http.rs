@@ -895,20 +895,20 @@ fn trial_base() -> Value {
 fn schedule() -> Value {
     json!({
         "name": "hostile",
-        "onset_secs": 0.5,
-        "duration_secs": 1.0,
-        "hold_until_secs": 0.0,
+        "onset_s": 0.5,
+        "duration_s": 1.0,
+        "hold_until_s": 0.0,
         "initial_attitude": {"random": {"max_angle_deg": 10.0}},
         "initial_omega_rad_s": [0.0, 0.0, 0.0],
         "events": [
-            {"kind": "torque-pulse", "start_secs": 0.5, "duration_secs": 0.1,
+            {"kind": "torque-pulse", "start_s": 0.5, "duration_s": 0.1,
              "torque_body_nm": [0.002, 0.0, 0.0]},
-            {"kind": "pwm-offset", "start_secs": 0.6, "duration_secs": 0.1,
+            {"kind": "pwm-offset", "start_s": 0.6, "duration_s": 0.1,
              "offsets": [{"motor": 4, "delta_pct": 0.4}]},
-            {"kind": "motor-loss", "motor": 1, "start_secs": 0.8,
+            {"kind": "motor-loss", "motor": 1, "start_s": 0.8,
              "remaining_thrust_fraction": 0.8},
-            {"kind": "turbulence", "start_secs": 0.5, "duration_secs": 0.2,
-             "rms_torque_body_nm": [5e-4, 5e-4, 2e-4], "correlation_time_secs": 0.2}
+            {"kind": "turbulence", "start_s": 0.5, "duration_s": 0.2,
+             "rms_torque_body_nm": [5e-4, 5e-4, 2e-4], "correlation_time_s": 0.2}
         ]
     })
 }
@@ -992,9 +992,9 @@ const TRIAL_FIELDS: &[&str] = &[
 /// The schedule's fields, under `schedule.` in a trial.
 const SCHEDULE_FIELDS: &[&str] = &[
     "name",
-    "onset_secs",
-    "duration_secs",
-    "hold_until_secs",
+    "onset_s",
+    "duration_s",
+    "hold_until_s",
     "initial_attitude",
     "initial_attitude.random.max_angle_deg",
     "initial_omega_rad_s",
@@ -1002,8 +1002,8 @@ const SCHEDULE_FIELDS: &[&str] = &[
     "events",
     "events[0]",
     "events[0].kind",
-    "events[0].start_secs",
-    "events[0].duration_secs",
+    "events[0].start_s",
+    "events[0].duration_s",
     "events[0].torque_body_nm",
     "events[0].torque_body_nm[0]",
     "events[1].offsets",
@@ -1011,7 +1011,7 @@ const SCHEDULE_FIELDS: &[&str] = &[
     "events[1].offsets[0].delta_pct",
     "events[2].motor",
     "events[2].remaining_thrust_fraction",
-    "events[3].correlation_time_secs",
+    "events[3].correlation_time_s",
     "events[3].unknown",
     "unknown",
 ];

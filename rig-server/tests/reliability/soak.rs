@@ -21,7 +21,7 @@
 //! The viewers and the API client run at nice 19: in service they are browsers on other
 //! machines, and here their own CPU on the rig's two cores is not the server's doing.
 //!
-//! `HILRIG_SOAK_SECS` sets each trial's length (default 15; the long form is 600). It judges
+//! `HILRIG_SOAK_S` sets each trial's length (default 15; the long form is 600). It judges
 //! deadlines, so it must have the machine to itself: it is `#[ignore]`d in the parallel test
 //! run and `cargo xtask test` runs it alone afterwards.
 
@@ -79,13 +79,13 @@ fn miss_allowance(steal_ms: u64, period_ms: f64) -> u64 {
     10 + (steal_ms as f64 / period_ms).ceil() as u64
 }
 
-fn soak_secs() -> f64 {
-    std::env::var("HILRIG_SOAK_SECS")
+fn soak_s() -> f64 {
+    std::env::var("HILRIG_SOAK_S")
         .ok()
         .map(|v| {
             v.trim()
                 .parse::<f64>()
-                .unwrap_or_else(|_| panic!("HILRIG_SOAK_SECS={v:?} is not a number"))
+                .unwrap_or_else(|_| panic!("HILRIG_SOAK_S={v:?} is not a number"))
         })
         .unwrap_or(15.0)
 }
@@ -357,7 +357,7 @@ fn misses(row: &Value) -> u64 {
 #[ignore = "needs the machine to itself: `cargo xtask test` runs it alone after the other tests \
             (cargo test --workspace --test reliability soak -- --ignored)"]
 fn soak_50_viewers_and_an_api_client_leave_memory_fds_and_deadlines_bounded() {
-    let secs = soak_secs();
+    let secs = soak_s();
     let dir = tempfile::tempdir().unwrap();
     let data = dir.path().join("data");
     let log = dir.path().join("server.log");

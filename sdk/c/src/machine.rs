@@ -344,7 +344,7 @@ impl Machine {
     }
 
     /// Time since the previous frame, or 0 for a first sample.
-    fn frame_dt_secs(&mut self, t_us: u32) -> f32 {
+    fn frame_dt_s(&mut self, t_us: u32) -> f32 {
         let gap_us = self.last_t_us.map(|prev| t_us.wrapping_sub(prev));
         self.last_t_us = Some(t_us);
         match gap_us {
@@ -361,7 +361,7 @@ impl Machine {
                     return self.ignore_sample(f.seq);
                 }
                 self.last_valid_frame_us = now_us;
-                let dt_s = self.frame_dt_secs(f.t_us);
+                let dt_s = self.frame_dt_s(f.t_us);
                 let g = self.gyro_rad_s_per_count;
                 let a = self.accel_m_s2_per_count;
                 let imu = hilrig_imu_t {
@@ -381,7 +381,7 @@ impl Machine {
                     return self.ignore_sample(f.seq);
                 }
                 self.last_valid_frame_us = now_us;
-                let dt_s = self.frame_dt_secs(f.t_us);
+                let dt_s = self.frame_dt_s(f.t_us);
                 if !(all_finite(&f.q) && all_finite(&f.omega_rad_s)) {
                     // Answered here: the application never sees a non-finite state.
                     self.saturated = false;

@@ -108,10 +108,10 @@ fn f64_tau_and_adaptation_match_checkpoints() {
             }
             // The next period integrates d̂' = Λ L_gVᵀ over T with L_gV of this period
             // (eq. 20; docs/controller.md §7, §10).
-            let dt_secs = 1e-3;
-            ctl.step(&g, att, inertia_kg_m2(), cp.q, cp.omega, Some(dt_secs));
+            let dt_s = 1e-3;
+            ctl.step(&g, att, inertia_kg_m2(), cp.q, cp.omega, Some(dt_s));
             for i in 0..3 {
-                let want_dhat = cp.dhat[i] + dt_secs * want.dhat_dot[i];
+                let want_dhat = cp.dhat[i] + dt_s * want.dhat_dot[i];
                 let at = std::format!("{} {att:?} dhat[{i}]", cp.name);
                 close(ctl.dhat_nm()[i], want_dhat, F64_REL, &at);
             }

@@ -95,7 +95,7 @@ impl TrialConfig {
         let pid = self.check_pid(&mut c);
         let (scenario_name, scenario) = self.check_scenario(&mut c);
         let rate_hz = self.check_rate(&mut c);
-        let duration_s = self.check_duration(&mut c, scenario.duration_secs);
+        let duration_s = self.check_duration(&mut c, scenario.duration_s);
         let plant = self.check_plant(&mut c);
         let pacing = self.check_timing(&mut c, &board);
         let link_faults = self.check_link_faults(&mut c);

@@ -299,7 +299,7 @@ impl TrialSpec {
     }
 
     /// Control period, s.
-    pub fn dt_secs(&self) -> f64 {
+    pub fn dt_s(&self) -> f64 {
         1.0 / self.rate_hz
     }
 }

@@ -154,14 +154,14 @@ impl<'c> Flight<'c> {
         };
         Self {
             clock: trial.clock,
-            dt: spec.dt_secs(),
+            dt: spec.dt_s(),
             realtime: spec.timing == Timing::RealTime,
             truth_mode: spec.estimator == EstimatorMode::Truth,
             ideal_actuators: spec.ideal_actuators,
             plant,
             faults: FaultInjector::new(spec.link_faults, spec.seed),
-            metrics: MetricsAccumulator::new(spec.scenario.onset_secs),
-            metrics_est: MetricsAccumulator::new(spec.scenario.onset_secs),
+            metrics: MetricsAccumulator::new(spec.scenario.onset_s),
+            metrics_est: MetricsAccumulator::new(spec.scenario.onset_s),
             input,
             consecutive_misses: 0,
             last_reply: trial.started,
@@ -220,7 +220,7 @@ impl<'c> Flight<'c> {
         Ok(())
     }
 
-    /// Step 2: disturbances injected from outside start now (their `start_secs` count from
+    /// Step 2: disturbances injected from outside start now (their `start_s` count from
     /// here). Taken only when the lock is free: the trial never waits for it.
     fn inject(&mut self, trial: &mut Trial<'_>, t: f64) {
         let Ok(mut pending) = trial.ctl.inject.try_lock() else {
@@ -448,7 +448,7 @@ impl<'c> Flight<'c> {
         let after = &a.after;
         let (q, omega) = (after.q, after.omega_rad_s);
         self.metrics
-            .push(after.time_secs, q, omega, a.torque_cmd, a.saturated, dt);
+            .push(after.time_s, q, omega, a.torque_cmd, a.saturated, dt);
         if let Some(r) = &p.answer.reply {
             // The estimate the board formed from the sample of time t (the reply to period k).
             let q_est = r.q_est.to_quat().map(f64::from);
@@ -470,7 +470,7 @@ impl<'c> Flight<'c> {
         }
         if self.metrics.crashed() {
             let what = "attitude beyond 60° or non-finite state";
-            trial.event(after.time_secs, "crash", what);
+            trial.event(after.time_s, "crash", what);
             trial.report.status = TrialStatus::Crashed;
             return Err(Halt);
         }

@@ -228,7 +228,7 @@ impl Trial<'_> {
 
     /// Simulation time at the end of what has flown.
     fn t_flown(&self) -> f64 {
-        self.report.periods as f64 * self.spec.dt_secs()
+        self.report.periods as f64 * self.spec.dt_s()
     }
 }
 
