@@ -328,13 +328,17 @@ mod tests {
             Err(e) => panic!("{e}"),
         };
         assert_eq!(latency_request(), 0, "the kernel takes the 0 µs request");
+        // The kernel keeps a request exactly as long as its descriptor is open. Other programs
+        // of a test run (trials in the other lane) may hold requests of their own, so what is
+        // checked after the drop is this descriptor, not the value they share.
+        use std::os::fd::AsRawFd;
+        let fd = std::path::PathBuf::from(format!("/proc/self/fd/{}", held._file.as_raw_fd()));
+        let is_request = |fd: &std::path::Path| {
+            std::fs::read_link(fd).is_ok_and(|p| p == std::path::Path::new(CPU_DMA_LATENCY))
+        };
+        assert!(is_request(&fd), "the guard holds the request's descriptor");
         drop(held);
-        // Nothing else in a test run asks for 0 µs: the request left with the descriptor.
-        assert_ne!(
-            latency_request(),
-            0,
-            "the request is dropped with the guard"
-        );
+        assert!(!is_request(&fd), "the request is dropped with the guard");
     }
 
     #[test]
