@@ -273,11 +273,12 @@ impl ProbeBackend for ProbeRs {
         progress: &mut dyn FnMut(Progress),
     ) -> Result<(), FlashError> {
         use probe_rs::flashing::{
-            DownloadOptions, FlashProgress, Format, ProgressEvent, ProgressOperation,
+            DownloadOptions, ElfLoader, ElfOptions, FlashProgress, ProgressEvent, ProgressOperation,
         };
         let selector = probe_rs::probe::DebugProbeSelector {
             vendor_id: probe.vendor_id,
             product_id: probe.product_id,
+            interface: None,
             serial_number: probe.serial.clone(),
         };
         let opened = probe_rs::probe::list::Lister::new()
@@ -317,7 +318,7 @@ impl ProbeBackend for ProbeRs {
         probe_rs::flashing::download_file_with_options(
             &mut session,
             elf,
-            Format::default(),
+            ElfLoader(ElfOptions::default()),
             options,
         )
         .map_err(|e| match e {
@@ -511,6 +512,30 @@ mod fake {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The real backend without hardware: probe-rs's built-in chip list knows the board's chip,
+    /// a mistyped name is refused with close names, and listing probes on a host with none
+    /// gives an empty list rather than an error.
+    #[test]
+    fn probe_rs_knows_the_chip_and_suggests_for_a_typo() {
+        let real = ProbeRs;
+        real.check_chip("STM32F405RGTx").unwrap();
+        match real.check_chip("STM32F405RGXX") {
+            Err(FlashError::UnknownChip { chip, suggestions }) => {
+                assert_eq!(chip, "STM32F405RGXX");
+                assert!(
+                    suggestions.iter().any(|s| s.starts_with("STM32F405")),
+                    "{suggestions:?}"
+                );
+            }
+            other => panic!("a mistyped chip must be refused by name: {other:?}"),
+        }
+        let probes = real.list();
+        assert!(
+            probes.iter().all(|p| !p.identifier.is_empty()),
+            "{probes:?}"
+        );
+    }
 
     fn probe(serial: &str) -> ProbeInfo {
         ProbeInfo {
