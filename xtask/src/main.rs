@@ -191,6 +191,8 @@ struct CBoards {
     host: PathBuf,
     /// The STM32F405 image (`--board qemu:`).
     stm32: PathBuf,
+    /// The host's `libhilrig.a` the host board links (release).
+    host_lib: PathBuf,
 }
 
 /// Build `libhilrig.a` for the host and for the STM32, and the example boards on each (their
@@ -219,10 +221,11 @@ fn sdk_c() -> Result<CBoards> {
         .arg("HILRIG_CYCLES_SDK=1")
         .env("CARGO_TARGET_DIR", &target_dir))?;
     let boards = CBoards {
+        host_lib: target_dir.join("release/libhilrig.a"),
         host: root.join("target/sdk-c/host/pd_board"),
         stm32: root.join("target/sdk-c/stm32f405/pd_board.elf"),
     };
-    for p in [&boards.host, &boards.stm32] {
+    for p in [&boards.host, &boards.stm32, &boards.host_lib] {
         if !p.is_file() {
             return Err(format!("the C SDK build did not produce {}", p.display()));
         }

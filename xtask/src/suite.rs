@@ -89,6 +89,7 @@ pub(crate) fn test() -> Result {
         .env("HILRIG_QEMU_ELF", &images.rig)
         .env("HILRIG_TEMPLATE_STM32_ELF", &images.template)
         .env("HILRIG_C_BOARD", &c_boards.host)
+        .env("HILRIG_C_SDK_LIB", &c_boards.host_lib)
         .env("HILRIG_C_STM32_ELF", &c_boards.stm32);
     run_tests(&root, tests)?;
     // The soak judges real-time deadlines: it runs alone, once everything else is done. It is

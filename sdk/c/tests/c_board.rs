@@ -6,7 +6,10 @@
 //! test asks cargo itself, `cargo build -p hilrig-board-sdk --lib --message-format=json` (cargo
 //! holds no lock while tests run; it is a no-op when the library is fresh), takes the `.a` path
 //! from the artifact message, and compiles the C with `cc -std=c11 -Wall -Wextra -Werror`
-//! (`$CC` if set) into the test's scratch directory.
+//! (`$CC` if set) into the test's scratch directory. `-p` resolves the dependencies' features
+//! for this package alone, so in a workspace-wide test run that build compiles a dozen crates
+//! again; `cargo xtask test`, which has just built the library for the host board, names it in
+//! `HILRIG_C_SDK_LIB` instead.
 
 use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
@@ -23,6 +26,15 @@ use protocol::{
 const TIMEOUT: Duration = Duration::from_secs(20);
 
 fn staticlib() -> PathBuf {
+    if let Some(lib) = std::env::var_os("HILRIG_C_SDK_LIB") {
+        let lib = PathBuf::from(lib);
+        assert!(
+            lib.is_file(),
+            "HILRIG_C_SDK_LIB names {}, which is not there",
+            lib.display()
+        );
+        return lib;
+    }
     let out = Process::new(env!("CARGO"))
         .args([
             "build",
