@@ -2,7 +2,7 @@
 //!
 //! - `test`: provision what the suite needs, check formatting, then build the workspace's tests
 //!   (through clippy, warnings denied: see `lint`) while the firmware and the C boards build
-//!   beside them; run the tests in two lanes, then the soak alone, then the browser tests (see
+//!   beside them; run the tests, then the soak alone, then the browser tests (see
 //!   `suite`).
 //! - `firmware`: build the STM32 image (hardware and QEMU flavours).
 //! - `fuzz [SECONDS]`: build (and optionally run) the protocol decoder's fuzz target.

@@ -91,7 +91,11 @@ pub(crate) fn test() -> Result {
         .env("HILRIG_C_BOARD", &c_boards.host)
         .env("HILRIG_C_SDK_LIB", &c_boards.host_lib)
         .env("HILRIG_C_STM32_ELF", &c_boards.stm32);
-    run_tests(&root, tests)?;
+    // One test binary at a time, as cargo runs them. Two at once (the reliability and fleet
+    // targets beside the rest) saved ~30 s of ~170 on 2 cores, but starved QEMU long enough
+    // (over the 200 ms lockstep reply timeout) to cost a period of a trial compared bit for
+    // bit: the suite's timing tests want the machine as cargo leaves it.
+    run(tests.args(["test", "--workspace", "--locked"]))?;
     // The soak judges real-time deadlines: it runs alone, once everything else is done. It is
     // selected from the whole workspace, not with `-p rig-server`: a single package resolves its
     // dependencies' features differently, and cargo would build them all a second time.
@@ -107,97 +111,6 @@ pub(crate) fn test() -> Result {
         "--test-threads=1",
     ]))?;
     browser(&root)
-}
-
-/// The two test targets that take longest here, ~45 s each, mostly waiting on the programs they
-/// start (schemathesis, PostgreSQL, servers killed and started again, a browser). They run in a
-/// lane of their own beside the rest of the suite, which takes about as long.
-pub(crate) const LONG_TESTS: [&str; 2] = ["reliability", "fleet"];
-
-/// What `cargo test --workspace` runs (every library, binary, integration test and doc test),
-/// in two lanes at once: [`LONG_TESTS`] in one; the other targets, then the doc tests, in the
-/// other. Each lane is `tests` (the environment and the linted build) with its own targets, so
-/// cargo builds nothing again; its output goes to a log under `target/`, printed when both end.
-pub(crate) fn run_tests(root: &Path, tests: Command) -> Result {
-    let others: Vec<String> = test_targets(root)?
-        .into_iter()
-        .filter(|t| !LONG_TESTS.contains(&t.as_str()))
-        .collect();
-    let with = |targets: Vec<String>| {
-        let mut cmd = Command::new(tests.get_program());
-        cmd.current_dir(root)
-            .args(["test", "--workspace", "--locked"])
-            .args(targets);
-        for (k, v) in tests.get_envs() {
-            match v {
-                Some(v) => cmd.env(k, v),
-                None => cmd.env_remove(k),
-            };
-        }
-        cmd
-    };
-    let as_tests = |names: &[&str]| names.iter().map(|t| format!("--test={t}")).collect();
-    let long = with(as_tests(&LONG_TESTS));
-    let others: Vec<&str> = others.iter().map(String::as_str).collect();
-    let rest = with([vec!["--lib".into(), "--bins".into()], as_tests(&others)].concat());
-    let docs = with(vec!["--doc".into()]);
-    let lane = |name: &str, cmds: Vec<Command>| {
-        let log = root.join(format!("target/xtask-tests-{name}.log"));
-        std::thread::spawn(move || -> (PathBuf, Result) {
-            let _ = std::fs::write(&log, "");
-            LOG.with(|l| *l.borrow_mut() = Some(log.clone()));
-            let result = cmds.into_iter().try_for_each(|mut c| run(&mut c));
-            (log, result)
-        })
-    };
-    let lanes = [lane("long", vec![long]), lane("rest", vec![rest, docs])];
-    let mut results = Vec::new();
-    for lane in lanes {
-        let (log, result) = lane.join().map_err(|_| "a test lane panicked")?;
-        eprintln!("xtask: ---- {} ----", log.display());
-        eprint!("{}", std::fs::read_to_string(&log).unwrap_or_default());
-        results.push(result);
-    }
-    results.into_iter().collect()
-}
-
-/// The names of the workspace's integration test targets (`cargo metadata`).
-pub(crate) fn test_targets(root: &Path) -> Result<Vec<String>> {
-    let out = Command::new(cargo())
-        .current_dir(root)
-        .args(["metadata", "--no-deps", "--format-version=1", "--locked"])
-        .output()
-        .map_err(|e| format!("could not start cargo metadata: {e}"))?;
-    if !out.status.success() {
-        return Err(format!(
-            "cargo metadata failed: {}",
-            String::from_utf8_lossy(&out.stderr)
-        ));
-    }
-    let meta: serde_json::Value =
-        serde_json::from_slice(&out.stdout).map_err(|e| format!("cargo metadata's output: {e}"))?;
-    let mut names: Vec<String> = meta["packages"]
-        .as_array()
-        .into_iter()
-        .flatten()
-        .flat_map(|p| p["targets"].as_array().into_iter().flatten())
-        .filter(|t| {
-            t["kind"]
-                .as_array()
-                .is_some_and(|k| k.iter().any(|k| k == "test"))
-        })
-        .filter_map(|t| t["name"].as_str().map(str::to_owned))
-        .collect();
-    names.sort();
-    names.dedup();
-    for long in LONG_TESTS {
-        if !names.iter().any(|n| n == long) {
-            return Err(format!(
-                "the long test target {long} is no longer in the workspace"
-            ));
-        }
-    }
-    Ok(names)
 }
 
 /// `cargo publish --dry-run` verifies each crate against the others through a local overlay
