@@ -45,10 +45,7 @@ fn clippy_driver() -> Result<PathBuf> {
 /// `cargo clippy -- -D warnings` does.
 pub fn linted_cargo(root: &Path) -> Result<Command> {
     let mut cmd = Command::new(cargo());
-    // Not incremental: a test run builds the workspace once, and the incremental caches cost
-    // build time (and disk) that only a second build of the same crates would win back.
     cmd.current_dir(root)
-        .env("CARGO_INCREMENTAL", "0")
         .env("RUSTC_WORKSPACE_WRAPPER", clippy_driver()?)
         .env(
             "CLIPPY_ARGS",
