@@ -16,8 +16,8 @@ pub(crate) struct Boards {
 }
 
 /// The firmware's lints and images, the C SDK's boards, and the published crates' dry run.
-/// These are mostly one crate or one C file at a time, so they run beside the workspace's test
-/// build and take the core it leaves idle; their output goes to `target/xtask-boards.log`.
+/// These are mostly one crate or one C file at a time, which alone would leave a core idle, so
+/// they run beside the workspace's test build; their output goes to `target/xtask-boards.log`.
 pub(crate) fn boards(root: &Path) -> Result<Boards> {
     let log = root.join("target/xtask-boards.log");
     std::fs::create_dir_all(root.join("target")).map_err(|e| format!("target/: {e}"))?;

@@ -329,8 +329,9 @@ mod tests {
         };
         assert_eq!(latency_request(), 0, "the kernel takes the 0 µs request");
         // The kernel keeps a request exactly as long as its descriptor is open. Other programs
-        // of a test run (trials in the other lane) may hold requests of their own, so what is
-        // checked after the drop is this descriptor, not the value they share.
+        // on the machine (another rig, a trial of another test binary) may hold requests of
+        // their own, so what is checked after the drop is this descriptor, not the value they
+        // share.
         use std::os::fd::AsRawFd;
         let fd = std::path::PathBuf::from(format!("/proc/self/fd/{}", held._file.as_raw_fd()));
         let is_request = |fd: &std::path::Path| {
