@@ -237,6 +237,18 @@ pub enum EventProblem {
         /// Value found.
         value: f64,
     },
+    /// Beyond what a bench rig can mean (a torque of 1e308 N·m, a bias of a million °/s).
+    #[error("{field} = {value} is beyond ±{limit} {unit}, the most this rig models")]
+    OutOfRange {
+        /// Field name.
+        field: String,
+        /// Value found.
+        value: f64,
+        /// The largest magnitude allowed.
+        limit: f64,
+        /// Its unit.
+        unit: &'static str,
+    },
     /// Motor number not in 1..=4.
     #[error("motor {motor} is out of range 1..=4")]
     MotorOutOfRange {

@@ -63,6 +63,12 @@ pub fn random_attitude(seed: u64, max_angle_deg: f64) -> Quat {
     quat_from_axis_angle(axis, angle_rad)
 }
 
+/// The longest schedule name, in characters.
+pub const MAX_NAME_CHARS: usize = 128;
+
+/// The largest initial body rate on any axis, rad/s (2000 °/s).
+pub const MAX_INITIAL_OMEGA_RAD_S: f64 = 34.9;
+
 /// A trial scenario. Times are seconds from the trial start.
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -226,6 +232,15 @@ impl Scenario {
     pub fn validate(&self) -> Result<(), ScheduleError> {
         let bad =
             |field: &'static str, reason: String| Err(ScheduleError::Scenario { field, reason });
+        if self.name.chars().count() > MAX_NAME_CHARS {
+            return bad(
+                "name",
+                format!(
+                    "is {} characters; a schedule's name has at most {MAX_NAME_CHARS}",
+                    self.name.chars().count()
+                ),
+            );
+        }
         if !(self.onset_s.is_finite() && self.onset_s >= 0.0) {
             return bad(
                 "onset_s",
@@ -271,6 +286,19 @@ impl Scenario {
             return bad(
                 "initial_omega_rad_s",
                 format!("{:?} is not finite", self.initial_omega_rad_s),
+            );
+        }
+        if self
+            .initial_omega_rad_s
+            .iter()
+            .any(|w| w.abs() > MAX_INITIAL_OMEGA_RAD_S)
+        {
+            return bad(
+                "initial_omega_rad_s",
+                format!(
+                    "{:?} is beyond ±{MAX_INITIAL_OMEGA_RAD_S} rad/s (2000 °/s, a gyro's full scale)",
+                    self.initial_omega_rad_s
+                ),
             );
         }
         for (i, event) in self.events.iter().enumerate() {

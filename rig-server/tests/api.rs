@@ -194,6 +194,80 @@ async fn a_bad_configuration_is_a_422_naming_every_field() {
 }
 
 #[tokio::test]
+async fn numbers_beyond_physics_and_overlong_strings_are_a_422_naming_the_field() {
+    let (app, _state, _dir) = server(None);
+    let pulse = |torque: f64| {
+        json!({"board": "in-process", "duration_s": 1.0, "schedule": {
+            "name": "x", "onset_s": 0.0, "duration_s": 1.0, "hold_until_s": 0.0,
+            "events": [{"kind": "torque-pulse", "start_s": 0.1, "duration_s": 0.1,
+                        "torque_body_nm": [torque, 0.0, 0.0]}]}})
+    };
+    let (s, v) = post_json(&app, "/api/trials", &pulse(1e308)).await;
+    assert_eq!(s, StatusCode::UNPROCESSABLE_ENTITY, "{v}");
+    assert_eq!(fields(&v), ["schedule"], "{v}");
+    let why = v["fields"][0]["message"].as_str().unwrap();
+    assert!(
+        why.contains("torque_body_nm[0]") && why.contains("10"),
+        "{why}"
+    );
+    // The paper's pulse is well inside.
+    let (s, v) = post_json(&app, "/api/trials", &pulse(0.05)).await;
+    assert_eq!(s, StatusCode::CREATED, "{v}");
+
+    let mut long_name = pulse(0.05);
+    long_name["schedule"]["name"] = json!("n".repeat(900_000));
+    let (s, v) = post_json(&app, "/api/trials", &long_name).await;
+    assert_eq!(s, StatusCode::UNPROCESSABLE_ENTITY, "{v}");
+    assert!(
+        v["fields"][0]["message"].as_str().unwrap().contains("name"),
+        "{v}"
+    );
+
+    for (key, value) in [
+        ("mass_kg", json!(1e9)),
+        ("kappa1_n_per_rpm2", json!(1.0)),
+        ("inertia_diag_kg_m2", json!([1e6, 1e-3, 1e-3])),
+    ] {
+        let trial = json!({"board": "in-process", "duration_s": 0.5, "vehicle": {key: value}});
+        let (s, v) = post_json(&app, "/api/trials", &trial).await;
+        assert_eq!(s, StatusCode::UNPROCESSABLE_ENTITY, "{key}: {v}");
+        assert_eq!(fields(&v), [format!("vehicle.{key}")], "{v}");
+    }
+
+    // A plan of 100 000 controllers is refused for its size (422), not for the queue (429).
+    let controllers: Vec<Value> = (0..100_000).map(|_| json!({"controller": "pid"})).collect();
+    let plan = json!({"name": "huge", "board": "in-process", "seeds": 1,
+                      "controllers": controllers, "scenarios": [{"scenario": "paper-exp1"}]});
+    let (s, v) = post_json(&app, "/api/batches", &plan).await;
+    assert_eq!(s, StatusCode::UNPROCESSABLE_ENTITY, "{v}");
+    assert_eq!(fields(&v), ["controllers"], "{v}");
+}
+
+#[tokio::test]
+async fn logins_are_rate_limited() {
+    let token = "0123456789abcdef";
+    let (app, _state, _dir) = server(Some(token));
+    let mut codes = Vec::new();
+    for _ in 0..15 {
+        let req = Request::post("/api/login")
+            .header("content-type", "application/x-www-form-urlencoded")
+            .body(Body::from("token=wrong-token-guess"))
+            .unwrap();
+        let (s, h, _) = send(&app, req).await;
+        if s == StatusCode::TOO_MANY_REQUESTS {
+            assert_eq!(h.get("retry-after").unwrap(), "1");
+        }
+        codes.push(s.as_u16());
+    }
+    let refused = codes.iter().filter(|c| **c == 401).count();
+    let limited = codes.iter().filter(|c| **c == 429).count();
+    assert!(
+        (10..=11).contains(&refused) && limited >= 4,
+        "10 guesses are answered, the rest held: {codes:?}"
+    );
+}
+
+#[tokio::test]
 async fn malformed_json_and_wrong_media_type_are_client_errors() {
     let (app, _state, _dir) = server(None);
     let req = Request::post("/api/trials")
@@ -406,8 +480,12 @@ async fn estop_stops_the_trial_holds_the_queue_and_latches_until_released() {
     let (s, v) = post_empty(&app, "/api/estop").await;
     assert_eq!(s, StatusCode::OK, "{v}");
     assert_eq!(v["stopped_trial"], running.as_str());
-    assert_eq!(v["queued"], 2, "{v}");
-    assert_eq!(v["persisted"], true, "{v}");
+    // The answer waits a bounded time for the catalog (the board panel shows when it has the
+    // latch, checked below); what it says of the queue comes with the record.
+    assert_eq!(v["estop_latched"], true, "{v}");
+    if v["persisted"] == true {
+        assert_eq!(v["queued"], 2, "{v}");
+    }
     assert!(
         v["idle_board"].is_null(),
         "a running trial stops its own board: {v}"

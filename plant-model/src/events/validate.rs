@@ -24,16 +24,16 @@ impl Event {
                 ..
             } => {
                 positive("duration_s", *duration_s)?;
-                finite3("torque_body_nm", *torque_body_nm)
+                torque3("torque_body_nm", *torque_body_nm)
             }
-            Self::TorqueStep { torque_body_nm, .. } => finite3("torque_body_nm", *torque_body_nm),
+            Self::TorqueStep { torque_body_nm, .. } => torque3("torque_body_nm", *torque_body_nm),
             Self::TorqueConstant {
                 duration_s,
                 torque_body_nm,
                 ..
             } => {
                 optional(*duration_s)?;
-                finite3("torque_body_nm", *torque_body_nm)
+                torque3("torque_body_nm", *torque_body_nm)
             }
             Self::TorqueSine {
                 duration_s,
@@ -43,8 +43,9 @@ impl Event {
                 ..
             } => {
                 optional(*duration_s)?;
-                finite3("amplitude_body_nm", *amplitude_body_nm)?;
+                torque3("amplitude_body_nm", *amplitude_body_nm)?;
                 positive("frequency_hz", *frequency_hz)?;
+                within("frequency_hz", *frequency_hz, MAX_FREQUENCY_HZ, "Hz")?;
                 finite("phase_rad", *phase_rad)
             }
             Self::PwmOffset {
@@ -69,7 +70,12 @@ impl Event {
                 remaining_thrust_fraction,
                 ..
             } => validate_loss(*motor, *remaining_thrust_fraction),
-            Self::GyroBiasStep { bias_dps, .. } => finite3("bias_dps", *bias_dps),
+            Self::GyroBiasStep { bias_dps, .. } => {
+                finite3("bias_dps", *bias_dps)?;
+                bias_dps.iter().enumerate().try_for_each(|(i, &b)| {
+                    within(&format!("bias_dps[{i}]"), b, MAX_RATE_DPS, "°/s")
+                })
+            }
             Self::NoiseBurst {
                 duration_s,
                 gyro_std_dps,
@@ -116,6 +122,41 @@ fn positive(field: &str, value: f64) -> Result<(), EventProblem> {
     }
 }
 
+/// The largest disturbance torque on any axis, N·m: a hundred times what tips a 1 kg
+/// quadrotor's attitude loop (the paper's pulses are ~0.01–0.1 N·m).
+pub const MAX_TORQUE_NM: f64 = 10.0;
+
+/// The highest disturbance frequency, Hz (beyond any control rate the rig flies).
+pub const MAX_FREQUENCY_HZ: f64 = 10_000.0;
+
+/// The largest gyro bias or noise, °/s (a MEMS gyro's full scale).
+pub const MAX_RATE_DPS: f64 = 2000.0;
+
+/// The largest accelerometer noise, mg (a MEMS accelerometer's full scale).
+pub const MAX_ACCEL_MG: f64 = 16_000.0;
+
+/// `|value| <= limit`.
+fn within(field: &str, value: f64, limit: f64, unit: &'static str) -> Result<(), EventProblem> {
+    if value.abs() <= limit {
+        Ok(())
+    } else {
+        Err(EventProblem::OutOfRange {
+            field: field.into(),
+            value,
+            limit,
+            unit,
+        })
+    }
+}
+
+/// Finite torques within [`MAX_TORQUE_NM`] on each axis.
+fn torque3(field: &str, v: Vec3) -> Result<(), EventProblem> {
+    finite3(field, v)?;
+    v.iter()
+        .enumerate()
+        .try_for_each(|(i, &x)| within(&format!("{field}[{i}]"), x, MAX_TORQUE_NM, "N·m"))
+}
+
 fn finite3(field: &str, v: Vec3) -> Result<(), EventProblem> {
     v.iter()
         .enumerate()
@@ -134,6 +175,7 @@ fn validate_offsets(offsets: &[MotorOffset]) -> Result<(), EventProblem> {
     for o in offsets {
         motor_number(o.motor)?;
         finite("delta_pct", o.delta_pct)?;
+        within("delta_pct", o.delta_pct, 100.0, "%")?;
         let slot = &mut seen[usize::from(o.motor - 1)];
         if *slot {
             return Err(EventProblem::DuplicateMotor { motor: o.motor });
@@ -151,7 +193,11 @@ fn validate_turbulence(
     rms_torque_body_nm
         .iter()
         .enumerate()
-        .try_for_each(|(i, &x)| non_negative(&format!("rms_torque_body_nm[{i}]"), x))?;
+        .try_for_each(|(i, &x)| {
+            let field = format!("rms_torque_body_nm[{i}]");
+            non_negative(&field, x)?;
+            within(&field, x, MAX_TORQUE_NM, "N·m")
+        })?;
     positive("correlation_time_s", correlation_time_s)
 }
 
@@ -176,7 +222,9 @@ fn validate_noise(
 ) -> Result<(), EventProblem> {
     positive("duration_s", duration_s)?;
     non_negative("gyro_std_dps", gyro_std_dps)?;
+    within("gyro_std_dps", gyro_std_dps, MAX_RATE_DPS, "°/s")?;
     non_negative("accel_std_mg", accel_std_mg)?;
+    within("accel_std_mg", accel_std_mg, MAX_ACCEL_MG, "mg")?;
     if gyro_std_dps == 0.0 && accel_std_mg == 0.0 {
         return Err(EventProblem::Invalid {
             field: "gyro_std_dps",

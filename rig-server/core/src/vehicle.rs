@@ -120,10 +120,12 @@ impl VehicleProfile {
         };
         if let Some(j) = self.inertia_diag_kg_m2 {
             let mut all_good = true;
+            let max = largest("inertia_diag_kg_m2");
             for (axis, x) in ["x", "y", "z"].iter().zip(j) {
-                if !(x.is_finite() && x > 0.0) {
+                if !(x.is_finite() && x > 0.0 && x <= max) {
                     all_good = false;
-                    let message = format!("J{axis} = {x} must be a finite number > 0");
+                    let message =
+                        format!("J{axis} = {x} must be a finite number > 0 and at most {max}");
                     c.bad("inertia_diag_kg_m2", message);
                 }
             }
@@ -199,16 +201,40 @@ impl Errors<'_> {
         });
     }
 
-    /// `v` when finite and > 0, else an error and the default; the default when unset.
+    /// `v` when finite, > 0 and at most [`largest`], else an error and the default; the
+    /// default when unset.
     fn positive(&mut self, key: &str, v: Option<f64>, default: f64) -> f64 {
+        let max = largest(key);
         match v {
             None => default,
-            Some(x) if x.is_finite() && x > 0.0 => x,
+            Some(x) if x.is_finite() && x > 0.0 && x <= max => x,
+            Some(x) if x.is_finite() && x > max => {
+                self.bad(
+                    key,
+                    format!("{x} is over {max}, more than any bench vehicle (a typo?)"),
+                );
+                default
+            }
             Some(x) => {
                 self.bad(key, format!("{x} must be a finite number > 0"));
                 default
             }
         }
+    }
+}
+
+/// The largest value a profile's positive quantity may take: about a thousand times Table 1's
+/// vehicle (0.308 kg, κ1 5.05e-9 N/rpm², J ~1e-3 kg·m²), beyond which a number is a typo, not a
+/// vehicle on a bench; unbounded for the rest.
+fn largest(key: &str) -> f64 {
+    match key {
+        "kappa1_n_per_rpm2" => 1e-5,
+        "kappa2_nm_per_rpm2" => 1e-7,
+        "mass_kg" => 100.0,
+        "arm_length_m" => 5.0,
+        "inertia_diag_kg_m2" => 10.0,
+        "rpm_max" => 200_000.0,
+        _ => f64::INFINITY,
     }
 }
 

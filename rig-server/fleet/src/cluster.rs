@@ -350,6 +350,71 @@ impl Cluster {
     pub fn dir(&self) -> &Path {
         self.dir.path()
     }
+
+    /// Every process of the server: the postmaster (from `postmaster.pid`) and its children.
+    fn processes(&self) -> Result<Vec<u32>, FleetError> {
+        let pidfile = self.data().join("postmaster.pid");
+        let text = std::fs::read_to_string(&pidfile)
+            .map_err(|e| fail(format!("reading {}: {e}", pidfile.display())))?;
+        let master: u32 = text
+            .lines()
+            .next()
+            .and_then(|l| l.trim().parse().ok())
+            .ok_or_else(|| fail(format!("{} names no process", pidfile.display())))?;
+        let mut all = vec![master];
+        for entry in std::fs::read_dir("/proc").map_err(|e| fail(format!("/proc: {e}")))? {
+            let Ok(entry) = entry else { continue };
+            let Some(pid) = entry
+                .file_name()
+                .to_str()
+                .and_then(|n| n.parse::<u32>().ok())
+            else {
+                continue;
+            };
+            let Ok(stat) = std::fs::read_to_string(entry.path().join("stat")) else {
+                continue;
+            };
+            // pid (comm) state ppid ...: the comm may hold spaces, so read after its ')'.
+            let ppid = stat
+                .rsplit_once(')')
+                .and_then(|(_, rest)| rest.split_whitespace().nth(1))
+                .and_then(|p| p.parse::<u32>().ok());
+            if ppid == Some(master) {
+                all.push(pid);
+            }
+        }
+        Ok(all)
+    }
+
+    fn signal_all(&self, signal: &str) -> Result<(), FleetError> {
+        let pids: Vec<String> = self.processes()?.iter().map(u32::to_string).collect();
+        let out = Command::new("kill")
+            .arg(format!("-{signal}"))
+            .args(&pids)
+            .output()
+            .map_err(|e| fail(format!("kill -{signal}: {e}")))?;
+        if out.status.success() {
+            Ok(())
+        } else {
+            Err(fail(format!(
+                "kill -{signal} {}: {}",
+                pids.join(" "),
+                String::from_utf8_lossy(&out.stderr)
+            )))
+        }
+    }
+
+    /// Freeze the server (SIGSTOP to each of its processes): connections stay open and the
+    /// kernel still acknowledges what clients send, but nothing answers, as when a database
+    /// host hangs.
+    pub fn freeze(&self) -> Result<(), FleetError> {
+        self.signal_all("STOP")
+    }
+
+    /// Let a frozen server go on (SIGCONT).
+    pub fn thaw(&self) -> Result<(), FleetError> {
+        self.signal_all("CONT")
+    }
 }
 
 fn tail(text: &str, n: usize) -> String {

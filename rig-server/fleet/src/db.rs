@@ -103,7 +103,12 @@ impl Db {
         }
         if config.get_options().is_none() {
             // The server's notices (`… already exists, skipping`) are not the operator's news.
-            config.options("-c client_min_messages=warning");
+            // A statement the server cannot finish in the time a caller waits for it
+            // (`rig_catalog::db::PG_ANSWER`) is cancelled there too.
+            config.options(&format!(
+                "-c client_min_messages=warning -c statement_timeout={}",
+                rig_catalog::db::PG_ANSWER.as_millis()
+            ));
         }
         if config.get_application_name().is_none() {
             config.application_name("hilrig");

@@ -37,11 +37,17 @@ pub fn trial_id(p: Result<Path<String>, PathRejection>) -> Result<String, ApiErr
     }
 }
 
-/// The row of a trial, or 404.
-pub fn find(state: &AppState, id: &str) -> Result<TrialRow, ApiError> {
-    lock(&state.shared.catalog)
-        .get(id)?
-        .ok_or_else(|| ApiError::not_found(format!("no trial {id}")))
+/// The row of a trial, or 404 (on the blocking pool, see [`super::state::Shared::blocking`]).
+pub async fn find(state: &AppState, id: &str) -> Result<TrialRow, ApiError> {
+    let id = id.to_string();
+    state
+        .shared
+        .blocking("reading a trial", move |s| {
+            lock(&s.catalog)
+                .get(&id)?
+                .ok_or_else(|| ApiError::not_found(format!("no trial {id}")))
+        })
+        .await
 }
 
 /// Parse the body of `POST /api/trials`, naming the field on a type error or an unknown field.
@@ -149,19 +155,25 @@ pub async fn create_trial(
         ));
     }
     let id = rig_host::trial::new_trial_id();
+    // Queuing never touches the emergency stop: a latched stop holds the new trial queued.
     let row = {
-        // Queuing never touches the emergency stop: a latched stop holds the new trial queued.
-        let catalog = lock(&state.shared.catalog);
-        state.shared.limits.check_queue(catalog.queued()?, 1)?;
-        catalog.enqueue(&NewTrial {
-            id: &id,
-            config: &config,
-            spec: &spec,
-            batch_id: None,
-        })?;
-        catalog
-            .get(&id)?
-            .ok_or_else(|| ApiError::internal("queuing the trial", &"row vanished"))?
+        let id = id.clone();
+        state
+            .shared
+            .blocking("queuing a trial", move |s| {
+                let catalog = lock(&s.catalog);
+                s.limits.check_queue(catalog.queued()?, 1)?;
+                catalog.enqueue(&NewTrial {
+                    id: &id,
+                    config: &config,
+                    spec: &spec,
+                    batch_id: None,
+                })?;
+                catalog
+                    .get(&id)?
+                    .ok_or_else(|| ApiError::internal("queuing the trial", &"row vanished"))
+            })
+            .await?
     };
     state.shared.kick();
     let location = HeaderValue::from_str(&format!("/api/trials/{id}"))
@@ -198,7 +210,12 @@ pub async fn list_trials(
             statuses.join("|")
         ))
     })?;
-    let trials = lock(&state.shared.catalog).list(&filter)?;
+    let trials = state
+        .shared
+        .blocking("listing trials", move |s| {
+            Ok(lock(&s.catalog).list(&filter)?)
+        })
+        .await?;
     Ok(Json(TrialList { trials }))
 }
 
@@ -214,7 +231,7 @@ pub async fn get_trial(
     p: Result<Path<String>, PathRejection>,
 ) -> Result<Json<TrialRow>, ApiError> {
     let id = trial_id(p)?;
-    Ok(Json(find(&state, &id)?))
+    Ok(Json(find(&state, &id).await?))
 }
 
 /// `GET /api/trials/{id}/mcap`: the archive as a download.
@@ -231,7 +248,7 @@ pub async fn trial_mcap(
     req: Request,
 ) -> Result<Response, ApiError> {
     let id = trial_id(p)?;
-    let row = find(&state, &id)?;
+    let row = find(&state, &id).await?;
     if !row.has_mcap {
         return Err(ApiError::not_found(format!(
             "trial {id} has no archive (it is {})",
@@ -284,16 +301,23 @@ pub async fn stop_trial(
     p: Result<Path<String>, PathRejection>,
 ) -> Result<Response, ApiError> {
     let id = trial_id(p)?;
+    state
+        .shared
+        .blocking("stopping a trial", move |s| stop_on(s, &id))
+        .await
+}
+
+fn stop_on(shared: &super::state::Shared, id: &str) -> Result<Response, ApiError> {
     // Held to the end, so the worker cannot start a queued trial while it is being cancelled.
-    let running = lock(&state.shared.running);
+    let running = lock(&shared.running);
     let flying = running
         .as_ref()
         .filter(|r| r.id == id)
         .inspect(|r| r.ctl.stop.store(true, Ordering::Relaxed))
         .is_some();
-    let catalog = lock(&state.shared.catalog);
+    let catalog = lock(&shared.catalog);
     let row = catalog
-        .get(&id)?
+        .get(id)?
         .ok_or_else(|| ApiError::not_found(format!("no trial {id}")))?;
     match row.status {
         // The worker records the end before it lets go of the trial: finished is finished.
@@ -302,10 +326,10 @@ pub async fn stop_trial(
         }
         CatalogStatus::Queued => {
             catalog.abort(
-                &id,
+                id,
                 &Abort::new(AbortCode::OperatorStop, "stopped before it started"),
             )?;
-            let row = catalog.get(&id)?.unwrap_or(row);
+            let row = catalog.get(id)?.unwrap_or(row);
             Ok((StatusCode::OK, Json(row)).into_response())
         }
         status => Err(ApiError::new(
@@ -341,11 +365,17 @@ pub async fn inject(
 ) -> Result<Response, ApiError> {
     let id = trial_id(p)?;
     // The trial first (404, 409), the body after: as for every route with an id.
-    let is_running = lock(&state.shared.running)
-        .as_ref()
-        .is_some_and(|r| r.id == id);
+    let is_running = {
+        let id = id.clone();
+        state
+            .shared
+            .blocking("finding the running trial", move |s| {
+                Ok(lock(&s.running).as_ref().is_some_and(|r| r.id == id))
+            })
+            .await?
+    };
     if !is_running {
-        return Err(not_running(&state, &id));
+        return Err(not_running(&state, &id).await);
     }
     let event: plant_model::Event = parse_json(&headers, &body, "disturbance")?;
     let (start, _) = event.window();
@@ -370,34 +400,45 @@ pub async fn inject(
             }],
         ));
     }
-    let running = lock(&state.shared.running);
-    if let Some(r) = running.as_ref().filter(|r| r.id == id) {
-        let mut pending = lock(&r.ctl.inject);
-        if pending.len() >= rig_core::engine::MAX_PENDING_INJECTIONS {
-            return Err(ApiError::new(
-                StatusCode::TOO_MANY_REQUESTS,
-                format!(
-                    "{} disturbances are already waiting for trial {id}'s next period",
-                    pending.len()
-                ),
-            ));
-        }
-        let kind = event.kind();
-        pending.push(event);
-        return Ok((
+    let landed = {
+        let id = id.clone();
+        state
+            .shared
+            .blocking("injecting a disturbance", move |s| {
+                let running = lock(&s.running);
+                let Some(r) = running.as_ref().filter(|r| r.id == id) else {
+                    return Ok(None);
+                };
+                let mut pending = lock(&r.ctl.inject);
+                if pending.len() >= rig_core::engine::MAX_PENDING_INJECTIONS {
+                    return Err(ApiError::new(
+                        StatusCode::TOO_MANY_REQUESTS,
+                        format!(
+                            "{} disturbances are already waiting for trial {id}'s next period",
+                            pending.len()
+                        ),
+                    ));
+                }
+                let kind = event.kind();
+                pending.push(event);
+                Ok(Some(kind))
+            })
+            .await?
+    };
+    match landed {
+        Some(kind) => Ok((
             StatusCode::ACCEPTED,
             Json(serde_json::json!({ "trial_id": id, "injected": kind })),
         )
-            .into_response());
+            .into_response()),
+        // It ended while the body was read.
+        None => Err(not_running(&state, &id).await),
     }
-    drop(running);
-    // It ended while the body was read.
-    Err(not_running(&state, &id))
 }
 
 /// Why a disturbance cannot go into trial `id`: unknown (404) or not running (409).
-fn not_running(state: &AppState, id: &str) -> ApiError {
-    match find(state, id) {
+async fn not_running(state: &AppState, id: &str) -> ApiError {
+    match find(state, id).await {
         Err(e) => e,
         Ok(row) => ApiError::new(
             StatusCode::CONFLICT,
@@ -420,19 +461,38 @@ pub struct BoardPanel {
     /// The queue is held: queued trials wait for `POST /api/queue/resume` (after a restart that
     /// found work queued, after a release of the emergency stop, or on request).
     queue_paused: bool,
-    queued: u64,
+    /// Queued trials; `null` when the catalog did not answer (`catalog_error` says why).
+    queued: Option<u64>,
+    /// Why the catalog could not be read for this answer, when it could not.
+    catalog_error: Option<String>,
     /// The watched board (`serve --watch-board`), as last seen while no trial ran.
     watch: Option<super::board_watch::WatchState>,
 }
+
+/// How long the board panel waits for the queue's count: the panel answers, without it, when
+/// the catalog does not.
+const BOARD_PANEL_WAIT: std::time::Duration = std::time::Duration::from_millis(500);
 
 /// `GET /api/board`.
 #[utoipa::path(get, path = "/api/board", tag = "rig",
     responses((status = 200, description = "The board, its link and the latch", body = BoardPanel)))]
 pub async fn board(State(state): State<AppState>) -> Result<Json<impl Serialize>, ApiError> {
     let board = lock(&state.shared.board).clone();
-    let queued = lock(&state.shared.catalog).queued()?;
+    // The panel shows the latch and the board whatever the catalog is doing: a catalog that
+    // does not answer leaves only the queue's count unknown.
+    let (queued, catalog_error) = match state
+        .shared
+        .blocking_for(BOARD_PANEL_WAIT, "counting the queue", |s| {
+            Ok(lock(&s.catalog).queued()?)
+        })
+        .await
+    {
+        Ok(q) => (Some(q), None),
+        Err(e) => (None, Some(e.message)),
+    };
     Ok(Json(BoardPanel {
         board,
+        catalog_error,
         estop_latched: state.shared.estop_latched(),
         queue_paused: state.shared.paused.load(Ordering::SeqCst),
         queued,

@@ -23,6 +23,18 @@ use super::error::ErrorBody;
 /// Name of the login cookie.
 pub const COOKIE: &str = "hilrig_token";
 
+/// Logins tried in a burst before the rate limit holds them to one a second.
+pub const LOGINS_BURST: u32 = 10;
+
+/// The login's rate limit: [`LOGINS_BURST`] at once, then one a second, for all clients
+/// together.
+pub fn login_limiter() -> governor::DefaultDirectRateLimiter {
+    use std::num::NonZeroU32;
+    let one = NonZeroU32::MIN;
+    let burst = NonZeroU32::new(LOGINS_BURST).unwrap_or(one);
+    governor::RateLimiter::direct(governor::Quota::per_second(one).allow_burst(burst))
+}
+
 /// Shortest token accepted: a guessable token on an open port would drive real motors.
 pub const MIN_TOKEN_LEN: usize = 16;
 
@@ -115,27 +127,34 @@ fn loopback_host(headers: &HeaderMap) -> bool {
             .is_ok_and(|ip| ip.is_loopback())
 }
 
-/// Middleware on `/api`: 401 without the token, 403 for a foreign `Host` on an open server.
+/// 401 without the token, 403 for a foreign `Host` on an open server.
+fn token_rule(token: Option<&str>, headers: &HeaderMap) -> Result<(), ApiError> {
+    match token {
+        Some(token) if !presented(headers, token) => Err(ApiError::new(
+            StatusCode::UNAUTHORIZED,
+            "this rig needs its token: Authorization: Bearer TOKEN, or log in",
+        )),
+        None if !loopback_host(headers) => Err(ApiError::new(
+            StatusCode::FORBIDDEN,
+            "this rig serves loopback only; open it as http://127.0.0.1:PORT",
+        )),
+        _ => Ok(()),
+    }
+}
+
+/// Every rule an API call obeys, for a request read outside the router (the front door's
+/// e-stop): the same-origin rule, then the token (or loopback `Host`).
+pub fn admit(token: Option<&str>, method: &Method, headers: &HeaderMap) -> Result<(), ApiError> {
+    if let Some(why) = cross_origin_refusal(method, headers) {
+        return Err(ApiError::new(StatusCode::FORBIDDEN, why));
+    }
+    token_rule(token, headers)
+}
+
+/// Middleware on `/api`: [`token_rule`].
 pub async fn require(State(state): State<AppState>, req: Request, next: Next) -> Response {
-    match state.token() {
-        Some(token) => {
-            if !presented(req.headers(), token) {
-                return ApiError::new(
-                    StatusCode::UNAUTHORIZED,
-                    "this rig needs its token: Authorization: Bearer TOKEN, or log in",
-                )
-                .into_response();
-            }
-        }
-        None => {
-            if !loopback_host(req.headers()) {
-                return ApiError::new(
-                    StatusCode::FORBIDDEN,
-                    "this rig serves loopback only; open it as http://127.0.0.1:PORT",
-                )
-                .into_response();
-            }
-        }
+    if let Err(e) = token_rule(state.token(), req.headers()) {
+        return e.into_response();
     }
     next.run(req).await
 }
@@ -226,6 +245,21 @@ pub async fn login(
     let Some(token) = state.token() else {
         return Redirect::to("/").into_response();
     };
+    if state.shared.logins.check().is_err() {
+        let mut refused = ApiError::new(
+            StatusCode::TOO_MANY_REQUESTS,
+            format!(
+                "more than {LOGINS_BURST} logins in a row; one more each second (a token is not \
+                 guessed by trying)"
+            ),
+        )
+        .into_response();
+        refused.headers_mut().insert(
+            header::RETRY_AFTER,
+            axum::http::HeaderValue::from_static("1"),
+        );
+        return refused;
+    }
     if !same(form.token.as_bytes(), token.as_bytes()) {
         return ApiError::new(StatusCode::UNAUTHORIZED, "wrong token").into_response();
     }

@@ -10,7 +10,6 @@ use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use serde::Serialize;
 
-use rig_catalog::batch::plan::MAX_TRIALS;
 use rig_catalog::batch::runner::BatchLock;
 use rig_catalog::batch::{BatchError, BatchStatus, Plan, batch_dir};
 
@@ -32,6 +31,8 @@ impl From<BatchError> for ApiError {
                 StatusCode::CONFLICT,
                 format!("batch {batch_id} is being run by another process"),
             ),
+            // A catalog that does not answer is a 503 with its reason, as for the trials.
+            BatchError::Catalog(e) => ApiError::from(e),
             other => ApiError::internal("the batch store", &other),
         }
     }
@@ -74,15 +75,18 @@ pub async fn create_batch(
 ) -> Result<Response, ApiError> {
     let shared = &state.shared;
     let limits = shared.limits.clone();
-    let queued = lock(&shared.catalog).queued()?;
+    let queued = shared
+        .blocking("counting the queue", |s| Ok(lock(&s.catalog).queued()?))
+        .await?;
     // Parsing and expanding take CPU in proportion to the plan: off the async workers, so a
     // large plan cannot hold up the e-stop. The queue cap is checked on the plan's size before
     // anything is expanded.
     let (plan, slots) = tokio::task::spawn_blocking(move || {
         let plan: Plan = parse_json(&headers, &body, "batch plan")?;
-        if let Some(n) = plan.trial_count().filter(|n| *n <= MAX_TRIALS as u64) {
-            limits.check_queue(queued, n)?;
-        }
+        // A plan too big or malformed in its size is a 422 naming the field; only a plan this
+        // rig could fly meets the queue's cap (429).
+        let n = plan.checked_size().map_err(BatchError::from)?;
+        limits.check_queue(queued, n)?;
         // Checked here, so a bad plan is a 422 whatever `create` does with it.
         let slots = plan.expand().map_err(BatchError::from)?;
         Ok::<_, ApiError>((plan, slots))
@@ -117,21 +121,26 @@ pub async fn create_batch(
             over,
         ));
     }
-    let status = {
-        // Queuing never touches the emergency stop: a latched stop holds the batch queued. The
-        // e-stop takes no lock held here before it acts.
-        let queued = lock(&shared.catalog).queued()?;
-        shared.limits.check_queue(queued, slots.len() as u64)?;
-        let mut store = lock(&shared.batches);
-        let id = store.create(&plan)?;
-        // Held while the server lives, so `rig-server batch --resume` elsewhere cannot fly the
-        // same trials; a fresh id, so nobody else can hold it yet.
-        match BatchLock::acquire(&shared.data_dir, &id) {
-            Ok(l) => lock(&shared.batch_locks).push(l),
-            Err(e) => tracing::warn!("batch {id}: {e}"),
-        }
-        store.status(&id)?
-    };
+    let n = slots.len() as u64;
+    let status = shared
+        .blocking("queuing a batch", move |s| {
+            // Queuing never touches the emergency stop: a latched stop holds the batch queued.
+            // The catalog's lock is held from the count to the insert, so two plans at once
+            // cannot both pass the cap (the count and the insert are one step of this server).
+            let catalog = lock(&s.catalog);
+            s.limits.check_queue(catalog.queued()?, n)?;
+            let mut store = lock(&s.batches);
+            let id = store.create(&plan)?;
+            drop(catalog);
+            // Held while the server lives, so `rig-server batch --resume` elsewhere cannot fly
+            // the same trials; a fresh id, so nobody else can hold it yet.
+            match BatchLock::acquire(&s.data_dir, &id) {
+                Ok(l) => lock(&s.batch_locks).push(l),
+                Err(e) => tracing::warn!("batch {id}: {e}"),
+            }
+            Ok(store.status(&id)?)
+        })
+        .await?;
     shared.kick();
     let location = HeaderValue::from_str(&format!("/api/batches/{}", status.batch_id))
         .unwrap_or_else(|_| HeaderValue::from_static("/api/batches"));
@@ -153,12 +162,17 @@ pub struct BatchList {
 #[utoipa::path(get, path = "/api/batches", tag = "batches",
     responses((status = 200, description = "Newest first", body = BatchList)))]
 pub async fn list_batches(State(state): State<AppState>) -> Result<Json<impl Serialize>, ApiError> {
-    let store = lock(&state.shared.batches);
-    let batches = store
-        .batch_ids()?
-        .iter()
-        .map(|id| store.status(id))
-        .collect::<Result<_, _>>()?;
+    let batches = state
+        .shared
+        .blocking("listing batches", |s| {
+            let store = lock(&s.batches);
+            Ok(store
+                .batch_ids()?
+                .iter()
+                .map(|id| store.status(id))
+                .collect::<Result<_, _>>()?)
+        })
+        .await?;
     Ok(Json(BatchList { batches }))
 }
 
@@ -174,7 +188,15 @@ pub async fn get_batch(
     p: Result<Path<String>, PathRejection>,
 ) -> Result<Json<BatchStatus>, ApiError> {
     let id = batch_id(p)?;
-    Ok(Json(lock(&state.shared.batches).status(&id)?))
+    Ok(Json(
+        state
+            .shared
+            .blocking(
+                "reading a batch",
+                move |s| Ok(lock(&s.batches).status(&id)?),
+            )
+            .await?,
+    ))
 }
 
 /// `GET /api/batches/{id}/report`: write the report of the batch as it stands into
@@ -192,7 +214,16 @@ pub async fn batch_report(
 ) -> Result<Response, ApiError> {
     let id = batch_id(p)?;
     // 404 before anything touches the disk.
-    lock(&state.shared.batches).status(&id)?;
+    {
+        let id = id.clone();
+        state
+            .shared
+            .blocking(
+                "reading a batch",
+                move |s| Ok(lock(&s.batches).status(&id)?),
+            )
+            .await?;
+    }
     let data_dir = state.shared.data_dir.clone();
     let at = state.shared.catalog_at.clone();
     // Bootstrap resampling takes a while on a big batch: on the archive reader (off the async

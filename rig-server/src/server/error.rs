@@ -93,7 +93,20 @@ impl From<super::reader::Busy> for ApiError {
 
 impl From<rig_catalog::catalog::CatalogError> for ApiError {
     fn from(e: rig_catalog::catalog::CatalogError) -> Self {
-        Self::internal("the trial catalog", &e)
+        use rig_catalog::catalog::CatalogError;
+        use rig_catalog::db::DbError;
+        match &e {
+            // A database that does not answer is the service's state, not the server's bug:
+            // 503 with the reason, and the client may try again.
+            CatalogError::Db {
+                source: DbError::Unresponsive(why),
+                ..
+            } => Self::new(
+                StatusCode::SERVICE_UNAVAILABLE,
+                format!("the trial catalog is not answering: {why}"),
+            ),
+            _ => Self::internal("the trial catalog", &e),
+        }
     }
 }
 

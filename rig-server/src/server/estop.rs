@@ -1,9 +1,11 @@
 //! The emergency stop and the queue hold.
 //!
-//! - `POST /api/estop` sets the latch flag first, before any lock is taken (the running trial
-//!   sees it at its next period and sends `EmergencyStop` to the board), then persists it in the
-//!   catalog, so it outlives a restart, a crash or `kill -9`. With no trial running, an allowed
-//!   physical board the last trial flew is told directly.
+//! - A press ([`press`]: `POST /api/estop` answered by the front door's own thread, the
+//!   local socket [`SOCKET`] for `rig-server estop press`, the watcher below) sets the latch
+//!   flag first, without the async runtime, the catalog or any lock a request holds (the
+//!   running trial sees it at its next period and sends `EmergencyStop` to the board); then a
+//!   thread of its own tells an idle physical board the last trial flew, and persists the
+//!   latch in the catalog, so it outlives a restart, a crash or `kill -9`.
 //! - Queued trials stay queued while it is latched; nothing arms.
 //! - `POST /api/estop/release` is the only way the server clears it (`rig-server estop release`
 //!   is the other, from the command line). Only then is `ClearEmergencyStop` sent to a board; the
@@ -12,8 +14,8 @@
 //! - A latch set or released by another process on the same data directory is picked up by a
 //!   watcher thread within [`WATCH`].
 
-use std::sync::Arc;
-use std::sync::atomic::Ordering;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex, OnceLock};
 use std::time::Duration;
 
 use axum::Json;
@@ -42,9 +44,11 @@ const IDLE_ACK: Duration = Duration::from_millis(500);
 pub struct EstopResult {
     estop_latched: bool,
     stopped_trial: Option<String>,
-    /// Queued trials held by the latch (they stay queued).
-    queued: u64,
-    /// Whether the latch reached the catalog (it holds across a restart only then).
+    /// Queued trials held by the latch (they stay queued); `null` when the catalog did not
+    /// say in time.
+    queued: Option<u64>,
+    /// Whether the latch reached the catalog by the time of this answer (it holds across a
+    /// restart only then; `GET /api/board`'s `estop` shows when it does).
     persisted: bool,
     /// With no trial running, a physical board (serial or TCP) is told directly; `None` when
     /// there is no such board (a virtual or QEMU board exists only during a trial).
@@ -98,72 +102,290 @@ fn idle_physical_board(shared: &Shared) -> Option<BoardSpec> {
     }
 }
 
-/// `POST /api/estop`.
+/// `POST /api/estop` on the router. The front door (`super::door`) answers the same path
+/// itself, on its own thread, before a request reaches the router; this handler serves what
+/// comes another way (a test's router, a future listener).
 #[utoipa::path(post, path = "/api/estop", tag = "rig",
     responses((status = 200, description = "Latched: the running trial disarms, nothing arms until a person releases it", body = EstopResult)))]
-pub async fn press(State(state): State<AppState>) -> Result<Json<EstopResult>, ApiError> {
-    // First, before any lock or await: the flag every trial checks each period.
-    state.shared.estop.store(true, Ordering::SeqCst);
+pub async fn press_api(State(state): State<AppState>) -> Result<Json<EstopResult>, ApiError> {
+    // First, before anything else: the flag every trial checks each period.
+    state.shared.desk.latch_now();
     let shared = Arc::clone(&state.shared);
     let result = tokio::task::spawn_blocking(move || {
-        let stopped_trial = lock(&shared.running).as_ref().map(|r| r.id.clone());
-        let (persisted, queued) = {
-            let catalog = lock(&shared.catalog);
-            let stored = catalog.set_estop_latch(true, "api", "emergency stop from the dashboard");
-            let queued = catalog.queued().unwrap_or(0);
-            match stored {
+        press(&shared, "api", "emergency stop from the dashboard")
+    })
+    .await
+    .map_err(|e| ApiError::internal("running the emergency stop", &e))?;
+    Ok(Json(result))
+}
+
+/// How long a press's answer waits for the catalog to hold the latch (the trial has the latch
+/// already; the answer says whether the catalog has it yet, `GET /api/board` says when).
+pub const PERSIST_WAIT: Duration = Duration::from_millis(20);
+
+/// Presses waiting for each after-work thread; more are latched and answered all the same.
+const AFTER_QUEUE: usize = 64;
+
+/// The emergency stop's own path, shared by the front door's thread, the local socket's
+/// thread, the router's handler and the trial worker. [`press`] sets the latch the trial reads
+/// each period, and answers, without the async runtime, the catalog, the network or any lock a
+/// request holds across a wait (it copies the id of the trial on the board and, with none,
+/// the name of the last board). What comes after the latch runs on two threads of its own
+/// ([`Desk::start`]): one tells an idle physical board (the press waits for its
+/// acknowledgement, up to [`IDLE_ACK`]); one writes the latch to the catalog on a connection of
+/// its own and tells the viewers (the press waits up to [`PERSIST_WAIT`]). Their failing never
+/// un-presses anything.
+pub struct Desk {
+    latch: Arc<AtomicBool>,
+    flying: Mutex<Option<Arc<str>>>,
+    /// The recording thread is on an earlier press (a slow catalog): a press does not wait.
+    recording: AtomicBool,
+    board: OnceLock<std::sync::mpsc::SyncSender<ToBoard>>,
+    record: OnceLock<std::sync::mpsc::SyncSender<ToRecord>>,
+}
+
+/// Tell this idle board.
+struct ToBoard {
+    spec: BoardSpec,
+    done: std::sync::mpsc::SyncSender<IdleBoard>,
+}
+
+/// Record one press.
+struct ToRecord {
+    by: &'static str,
+    note: &'static str,
+    done: std::sync::mpsc::SyncSender<Recorded>,
+}
+
+/// What recording a press came to.
+struct Recorded {
+    persisted: bool,
+    queued: Option<u64>,
+}
+
+impl Desk {
+    /// A desk on `latch` (the flag every trial is handed).
+    pub fn new(latch: Arc<AtomicBool>) -> Self {
+        Self {
+            latch,
+            flying: Mutex::new(None),
+            recording: AtomicBool::new(false),
+            board: OnceLock::new(),
+            record: OnceLock::new(),
+        }
+    }
+
+    /// Set the latch: the running trial sees it at its next period.
+    pub fn latch_now(&self) {
+        self.latch.store(true, Ordering::SeqCst);
+    }
+
+    /// The trial worker says which trial is on the board (`None` once it has ended).
+    pub fn set_flying(&self, id: Option<&str>) {
+        *lock(&self.flying) = id.map(Arc::from);
+    }
+
+    /// The trial on the board.
+    fn flying(&self) -> Option<String> {
+        lock(&self.flying).as_deref().map(str::to_string)
+    }
+
+    /// Start the after-work threads of `shared`'s desk.
+    pub fn start(shared: &Arc<Shared>) -> std::io::Result<()> {
+        let (to_board, boards) = std::sync::mpsc::sync_channel::<ToBoard>(AFTER_QUEUE);
+        let for_board = Arc::clone(shared);
+        std::thread::Builder::new()
+            .name("estop-board".into())
+            .spawn(move || {
+                for job in boards {
+                    // Under `running`, so no trial opens the port meanwhile; the board watch
+                    // hands the port over first.
+                    let _running = lock(&for_board.running);
+                    let _port = for_board.lease_port(&job.spec);
+                    let told = tell_idle_board(
+                        &job.spec,
+                        &for_board.board_opts,
+                        protocol::Command::EmergencyStop,
+                        "acknowledged the emergency stop and latched it",
+                    );
+                    let _ = job.done.try_send(told);
+                }
+            })?;
+        let (to_record, records) = std::sync::mpsc::sync_channel::<ToRecord>(AFTER_QUEUE);
+        let for_record = Arc::clone(shared);
+        std::thread::Builder::new()
+            .name("estop-record".into())
+            .spawn(move || record(&for_record, &records))?;
+        let _ = shared.desk.board.set(to_board);
+        let _ = shared.desk.record.set(to_record);
+        Ok(())
+    }
+}
+
+/// Press the emergency stop: latch first, then the idle board (with no trial flying), then a
+/// bounded wait for the catalog. Called from threads that may block: the front door's, the
+/// local socket's, the blocking pool.
+pub fn press(shared: &Shared, by: &'static str, note: &'static str) -> EstopResult {
+    let desk = &shared.desk;
+    desk.latch_now();
+    let stopped_trial = desk.flying();
+    let idle_board = if stopped_trial.is_none() {
+        idle_physical_board(shared).map(|spec| {
+            let board = spec.to_string();
+            let (done, told) = std::sync::mpsc::sync_channel(1);
+            let sent = desk
+                .board
+                .get()
+                .is_some_and(|tx| tx.try_send(ToBoard { spec, done }).is_ok());
+            let answer = sent
+                .then(|| {
+                    told.recv_timeout(IDLE_ACK + Duration::from_millis(100))
+                        .ok()
+                })
+                .flatten();
+            answer.unwrap_or_else(|| IdleBoard {
+                detail: format!("{board} did not acknowledge in time"),
+                board,
+                acknowledged: false,
+            })
+        })
+    } else {
+        None
+    };
+    let (done, recorded) = std::sync::mpsc::sync_channel(1);
+    // A catalog still busy with an earlier press will not answer this one in time.
+    let wait = if desk.recording.load(Ordering::SeqCst) {
+        Duration::ZERO
+    } else {
+        PERSIST_WAIT
+    };
+    let sent = desk
+        .record
+        .get()
+        .is_some_and(|tx| tx.try_send(ToRecord { by, note, done }).is_ok());
+    if !sent {
+        tracing::error!(
+            "the emergency stop's recording thread is not taking presses; latched in memory \
+             only"
+        );
+    }
+    let recorded = sent.then(|| recorded.recv_timeout(wait).ok()).flatten();
+    EstopResult {
+        estop_latched: true,
+        stopped_trial,
+        queued: recorded.as_ref().and_then(|r| r.queued),
+        persisted: recorded.is_some_and(|r| r.persisted),
+        idle_board,
+    }
+}
+
+/// The recording thread: each press into the catalog (a connection of its own), then to the
+/// viewers.
+fn record(shared: &Shared, presses: &std::sync::mpsc::Receiver<ToRecord>) {
+    let mut catalog: Option<Catalog> = None;
+    for press in presses {
+        shared.desk.recording.store(true, Ordering::SeqCst);
+        if catalog.is_none() {
+            match shared.catalog_at.open() {
+                Ok(c) => catalog = Some(c),
+                Err(e) => tracing::error!(
+                    "the emergency stop cannot open the catalog to record the latch: {e}"
+                ),
+            }
+        }
+        let (persisted, queued) = match &catalog {
+            None => (false, None),
+            Some(c) => match c.set_estop_latch(true, press.by, press.note) {
                 Ok(l) => {
                     lock(&shared.board).estop = Some(l);
-                    (true, queued)
+                    (true, c.queued().ok())
                 }
                 Err(e) => {
                     // Still latched in memory: nothing arms while this server runs.
                     tracing::error!("the emergency stop could not be persisted: {e}");
-                    (false, queued)
+                    (false, None)
+                }
+            },
+        };
+        let stopped_trial = shared.desk.flying();
+        tracing::warn!(
+            "emergency stop ({}): trial {stopped_trial:?} stopped, {} queued trial(s) held{}",
+            press.by,
+            queued.map_or("?".into(), |q| q.to_string()),
+            if persisted {
+                ""
+            } else {
+                "; NOT recorded in the catalog (held in memory while this server runs)"
+            }
+        );
+        shared.broadcast(&LiveMessage::Estop {
+            stopped_trial: stopped_trial.as_deref(),
+            queued: queued.unwrap_or(0),
+        });
+        let _ = press.done.try_send(Recorded { persisted, queued });
+        shared.desk.recording.store(false, Ordering::SeqCst);
+    }
+}
+
+/// The local path for `rig-server estop press` on the same machine: a Unix socket in the data
+/// directory, [`SOCKET`], owner-only. A line `press` latches through [`press`] and is
+/// answered with the result's JSON on one line; `status` with `{"estop_latched": …}`.
+pub const SOCKET: &str = "estop.sock";
+
+/// Listen on `DATA_DIR/estop.sock` on a thread of its own. A socket file left by a server
+/// that is gone is replaced (one server per data directory holds the catalog).
+pub fn serve_local(shared: &Arc<Shared>) -> anyhow::Result<()> {
+    use std::os::unix::fs::PermissionsExt;
+    use std::os::unix::net::UnixListener;
+    let path = shared.data_dir.join(SOCKET);
+    if path.exists() {
+        std::fs::remove_file(&path)
+            .map_err(|e| anyhow::anyhow!("removing the stale {}: {e}", path.display()))?;
+    }
+    let listener = UnixListener::bind(&path)
+        .map_err(|e| anyhow::anyhow!("listening on {}: {e}", path.display()))?;
+    std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o600))
+        .map_err(|e| anyhow::anyhow!("making {} owner-only: {e}", path.display()))?;
+    let shared = Arc::clone(shared);
+    std::thread::Builder::new()
+        .name("estop-local".into())
+        .spawn(move || {
+            for conn in listener.incoming() {
+                match conn {
+                    Ok(c) => local_press(&shared, c),
+                    Err(e) => {
+                        tracing::warn!("the e-stop socket: {e}");
+                        std::thread::sleep(Duration::from_millis(10));
+                    }
                 }
             }
-        };
-        let idle_board = if stopped_trial.is_none() {
-            idle_physical_board(&shared).map(|spec| {
-                // Under `running`, so no trial opens the port meanwhile; the board watch hands
-                // the port over first.
-                let _running = lock(&shared.running);
-                let _port = shared.lease_port(&spec);
-                tell_idle_board(
-                    &spec,
-                    &shared.board_opts,
-                    protocol::Command::EmergencyStop,
-                    "acknowledged the emergency stop and latched it",
-                )
-            })
-        } else {
-            None
-        };
-        EstopResult {
-            estop_latched: true,
-            stopped_trial,
-            queued,
-            persisted,
-            idle_board,
-        }
-    })
-    .await
-    .map_err(|e| ApiError::internal("running the emergency stop", &e))?;
-    tracing::warn!(
-        "emergency stop: trial {:?} stopped, {} queued trial(s) held{}",
-        result.stopped_trial,
-        result.queued,
-        result
-            .idle_board
-            .as_ref()
-            .map(|i| format!("; {}", i.detail))
-            .unwrap_or_default()
-    );
-    state.shared.broadcast(&LiveMessage::Estop {
-        stopped_trial: result.stopped_trial.as_deref(),
-        queued: result.queued,
-    });
-    Ok(Json(result))
+        })?;
+    Ok(())
+}
+
+/// One request on the local socket: a line of at most 64 bytes within a second.
+fn local_press(shared: &Shared, conn: std::os::unix::net::UnixStream) {
+    use std::io::{BufRead, Read, Write};
+    let _ = conn.set_read_timeout(Some(Duration::from_secs(1)));
+    let _ = conn.set_write_timeout(Some(Duration::from_secs(1)));
+    let mut line = String::new();
+    let mut reader = std::io::BufReader::new((&conn).take(64));
+    if reader.read_line(&mut line).is_err() {
+        return;
+    }
+    let answer = match line.trim() {
+        "press" => serde_json::to_value(press(
+            shared,
+            "cli",
+            "rig-server estop press (local socket)",
+        ))
+        .unwrap_or_default(),
+        "status" => serde_json::json!({ "estop_latched": shared.estop_latched() }),
+        other => serde_json::json!({
+            "error": format!("unknown request {other:?}: press or status")
+        }),
+    };
+    let _ = writeln!(&conn, "{answer}");
 }
 
 /// What `POST /api/estop/release` did.
@@ -244,10 +466,13 @@ pub struct QueueResult {
     queued: u64,
 }
 
-fn queue_result(shared: &Shared) -> Result<QueueResult, ApiError> {
+async fn queue_result(shared: &Arc<Shared>) -> Result<QueueResult, ApiError> {
+    let queued = shared
+        .blocking("counting the queue", |s| Ok(lock(&s.catalog).queued()?))
+        .await?;
     Ok(QueueResult {
         queue_paused: shared.paused.load(Ordering::SeqCst),
-        queued: lock(&shared.catalog).queued()?,
+        queued,
     })
 }
 
@@ -270,7 +495,7 @@ pub async fn resume(State(state): State<AppState>) -> Result<Json<QueueResult>, 
         paused: false,
         reason: None,
     });
-    Ok(Json(queue_result(&state.shared)?))
+    Ok(Json(queue_result(&state.shared).await?))
 }
 
 /// `POST /api/queue/pause`: hold queued trials (the running one flies on).
@@ -283,7 +508,7 @@ pub async fn pause(State(state): State<AppState>) -> Result<Json<QueueResult>, A
         paused: true,
         reason: Some(why),
     });
-    Ok(Json(queue_result(&state.shared)?))
+    Ok(Json(queue_result(&state.shared).await?))
 }
 
 /// Follow the catalog's latch: a press from another process (`rig-server estop press`) latches
@@ -324,8 +549,9 @@ fn follow(shared: &Shared, catalog: &Catalog, stored: EstopLatch) {
             stored.note
         );
         lock(&shared.board).estop = Some(stored);
+        let flying = shared.desk.flying();
         shared.broadcast(&LiveMessage::Estop {
-            stopped_trial: lock(&shared.running).as_ref().map(|r| r.id.as_str()),
+            stopped_trial: flying.as_deref(),
             queued: catalog.queued().unwrap_or(0),
         });
     } else if !stored.latched && latched && newer {

@@ -8,6 +8,7 @@ mod assets;
 mod auth;
 mod batches;
 pub mod board_watch;
+pub mod door;
 mod error;
 mod estop;
 mod fleet;
@@ -42,6 +43,7 @@ use rig_host::boards::BoardOptions;
 
 pub use auth::{BindError, COOKIE, check_bind, session_value};
 pub use error::ApiError;
+pub use estop::SOCKET as ESTOP_SOCKET;
 pub use run::serve;
 pub use state::{BoardState, LIVE_BUFFER, LinkCounters, LinkState};
 pub use worker::LiveMessage;
@@ -220,6 +222,7 @@ impl AppState {
             None => config.allowed_boards,
         };
         let (kick, kicked) = std::sync::mpsc::sync_channel(1);
+        let latch = Arc::new(AtomicBool::new(latch.latched));
         let shared = Arc::new(Shared {
             catalog: Mutex::new(catalog),
             batches: Mutex::new(batches),
@@ -231,7 +234,8 @@ impl AppState {
             board_opts: config.board_opts,
             allowed_boards,
             limits: config.limits,
-            estop: Arc::new(AtomicBool::new(latch.latched)),
+            desk: estop::Desk::new(Arc::clone(&latch)),
+            estop: latch,
             paused: AtomicBool::new(paused),
             live,
             foxglove,
@@ -248,6 +252,8 @@ impl AppState {
             series_cache: Mutex::new(series::SeriesCache::default()),
             watch: watch.clone(),
             fleet_catalog: config.fleet_catalog,
+            catalog_calls: Arc::new(tokio::sync::Semaphore::new(state::CATALOG_CALLS)),
+            logins: auth::login_limiter(),
         });
         let handle = spawn_background(&shared, kicked, watch)?;
         Ok(Self {
@@ -351,6 +357,9 @@ fn spawn_background(
     kicked: std::sync::mpsc::Receiver<()>,
     watch: Option<Arc<board_watch::BoardWatch>>,
 ) -> anyhow::Result<JoinHandle<()>> {
+    // The e-stop's own threads first: a press works before anything else is up.
+    estop::Desk::start(shared).context("starting the emergency stop's thread")?;
+    estop::serve_local(shared)?;
     let for_worker = Arc::clone(shared);
     let handle = std::thread::Builder::new()
         .name("trial-worker".into())
@@ -422,7 +431,7 @@ pub fn app(state: AppState) -> Router {
         .route("/trials/{id}/series", get(series::trial_series))
         .route("/trials/{id}/stop", post(api::stop_trial))
         .route("/trials/{id}/inject", post(api::inject))
-        .route("/estop", post(estop::press))
+        .route("/estop", post(estop::press_api))
         .route("/estop/release", post(estop::release))
         .route("/queue/resume", post(estop::resume))
         .route("/queue/pause", post(estop::pause))
@@ -454,7 +463,11 @@ pub fn app(state: AppState) -> Router {
         // Outside the token check: how one gets the cookie.
         .route("/login", post(auth::login))
         .route("/logout", post(auth::logout))
-        .layer(axum::extract::DefaultBodyLimit::max(error::MAX_BODY));
+        .layer(axum::extract::DefaultBodyLimit::max(error::MAX_BODY))
+        // A body that stalls is cut off, not waited for.
+        .layer(tower_http::timeout::RequestBodyTimeoutLayer::new(
+            door::BODY_TIMEOUT,
+        ));
     Router::new()
         .nest("/api", api)
         .merge(assets::router())

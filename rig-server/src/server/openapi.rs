@@ -31,7 +31,7 @@ use super::{api, auth, batches, estop, fleet, presets, series, ws};
         series::trial_series,
         api::stop_trial,
         api::inject,
-        estop::press,
+        estop::press_api,
         estop::release,
         estop::resume,
         estop::pause,

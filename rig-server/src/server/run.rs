@@ -76,8 +76,9 @@ const DRAIN: std::time::Duration = std::time::Duration::from_secs(3);
 /// disarms the board at its next period), then HTTP clients get [`DRAIN`] to finish; a second
 /// signal exits at once.
 pub fn serve(args: ServeArgs) -> anyhow::Result<()> {
-    use std::future::IntoFuture;
     check_bind(&args.bind, args.token.as_deref())?;
+    // Before anything opens a file: the door's limits follow from it.
+    let nofile = super::door::raise_nofile();
     let config = server_config(&args)?;
     // One server per catalog schema; held until this function returns. Then the data
     // directory names the catalog, for `rig-server estop` and the rest.
@@ -94,59 +95,65 @@ pub fn serve(args: ServeArgs) -> anyhow::Result<()> {
         .enable_all()
         .build()
         .context("starting the async runtime")?;
-    let stopping = Arc::new(tokio::sync::Notify::new());
+    let listener = super::door::Door::bind(args.bind)
+        .with_context(|| format!("listening on {}", args.bind))?;
+    let limits = super::door::DoorLimits::for_nofile(nofile);
+    let mut door = super::door::Door::start(
+        listener,
+        Arc::clone(&state.shared),
+        app(state.clone()),
+        rt.handle().clone(),
+        limits,
+    )
+    .context("starting the front door's thread")?;
+    let addr = door.addr();
+    // One line a script can read to find the port.
+    println!("LISTENING http://{addr}");
+    eprintln!(
+        "connections: {} with the router at once, {} sending their request at once (open \
+         files: {nofile}); the emergency stop is answered beyond both",
+        limits.cap, limits.pending
+    );
+    if let (Some(port), Some(fx)) = (state.foxglove_port(), args.foxglove) {
+        println!("FOXGLOVE ws://{}:{port}", fx.ip());
+        eprintln!(
+            "Foxglove: open a connection to ws://{}:{port} (Foxglove WebSocket)",
+            fx.ip()
+        );
+    }
+    if args.token.is_some() {
+        eprintln!("the API needs the token (Bearer header, or log in on the page)");
+    }
     let result = rt.block_on(async {
-        let listener = tokio::net::TcpListener::bind(args.bind)
-            .await
-            .with_context(|| format!("listening on {}", args.bind))?;
-        let addr = listener.local_addr()?;
-        // One line a script can read to find the port.
-        println!("LISTENING http://{addr}");
-        if let (Some(port), Some(fx)) = (state.foxglove_port(), args.foxglove) {
-            println!("FOXGLOVE ws://{}:{port}", fx.ip());
-            eprintln!(
-                "Foxglove: open a connection to ws://{}:{port} (Foxglove WebSocket)",
-                fx.ip()
-            );
-        }
-        if args.token.is_some() {
-            eprintln!("the API needs the token (Bearer header, or log in on the page)");
-        }
         // Both signals are listened for from here on, so a second one is never lost between
         // the first and the listener that waits for it.
         let mut signals = StopSignals::new().context("listening for SIGINT and SIGTERM")?;
-        let on_signal = {
-            let state = state.clone();
-            let stopping = Arc::clone(&stopping);
-            async move {
-                signals.next().await;
-                // The motors first: HTTP clients wait.
-                state.stop_flying();
-                eprintln!(
-                    "shutting down: the running trial is told to stop and disarm; \
-                     a second Ctrl-C or SIGTERM exits at once"
-                );
-                stopping.notify_one();
-                tokio::spawn(async move {
-                    signals.next().await;
-                    eprintln!("second stop signal: exiting now");
-                    std::process::exit(130);
-                });
-            }
-        };
-        let served = axum::serve(listener, app(state.clone())).with_graceful_shutdown(on_signal);
-        let drain_deadline = async {
-            stopping.notified().await;
-            tokio::time::sleep(DRAIN).await;
-        };
-        tokio::select! {
-            r = served.into_future() => r.context("serving"),
-            () = drain_deadline => {
-                eprintln!("HTTP clients still open after {} s; closing them", DRAIN.as_secs());
-                Ok(())
-            }
-        }
+        signals.next().await;
+        // The motors first: HTTP clients wait.
+        state.stop_flying();
+        eprintln!(
+            "shutting down: the running trial is told to stop and disarm; a second Ctrl-C or \
+             SIGTERM exits at once"
+        );
+        tokio::spawn(async move {
+            signals.next().await;
+            eprintln!("second stop signal: exiting now");
+            std::process::exit(130);
+        });
+        Ok::<_, anyhow::Error>(())
     });
+    // No new connections; the ones with the router get DRAIN to finish.
+    door.close();
+    let deadline = std::time::Instant::now() + DRAIN;
+    while door.active() > 0 && std::time::Instant::now() < deadline {
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    if door.active() > 0 {
+        eprintln!(
+            "HTTP clients still open after {} s; closing them",
+            DRAIN.as_secs()
+        );
+    }
     state.shutdown();
     // Connections the drain left open are dropped with the runtime, without waiting on them.
     rt.shutdown_background();

@@ -291,7 +291,7 @@ pub async fn trial_series(
             "max_points = {max_points} is outside 10–{MAX_POINTS}"
         )));
     }
-    let row = find(&state, &id)?;
+    let row = find(&state, &id).await?;
     if !row.has_mcap {
         return Err(ApiError::not_found(format!(
             "trial {id} has no archive yet (it is {})",

@@ -76,6 +76,9 @@ pub struct BoardState {
     pub board_estop: bool,
     /// When the emergency-stop latch last changed and who changed it.
     pub estop: Option<rig_catalog::catalog::EstopLatch>,
+    /// When the last trial the emergency stop ended saw the latch and told its board (ms
+    /// since the Unix epoch): a press's time subtracted from it is how late the trial acted.
+    pub estop_seen_unix_ms: Option<f64>,
     /// Why the queue is held, while it is (see [`Shared::paused`]).
     pub paused_reason: Option<String>,
     /// The trial on the board.
@@ -102,6 +105,7 @@ impl BoardState {
             failsafe: false,
             board_estop: false,
             estop: None,
+            estop_seen_unix_ms: None,
             paused_reason: None,
             running_trial: None,
             progress: None,
@@ -174,7 +178,7 @@ pub struct Shared {
     /// The emergency-stop latch. Set first, before any lock is taken; every trial the worker
     /// flies checks it each period and before arming; only a release clears it.
     pub estop: Arc<AtomicBool>,
-    /// The queue is held (see [`BoardState::queue_paused`]).
+    /// The queue is held (its reason in [`BoardState::paused_reason`]).
     pub paused: AtomicBool,
     /// Live messages, serialised once.
     pub live: broadcast::Sender<Utf8Bytes>,
@@ -202,7 +206,21 @@ pub struct Shared {
     pub watch: Option<Arc<super::board_watch::BoardWatch>>,
     /// The fleet's catalog shown on the page (`serve --catalog`).
     pub fleet_catalog: Option<String>,
+    /// Handler calls into the catalog (and the locks beside it) running or waiting on the
+    /// blocking pool, at most [`CATALOG_CALLS`]; see [`Shared::blocking`].
+    pub catalog_calls: Arc<tokio::sync::Semaphore>,
+    /// The emergency stop's own path (see `super::estop`).
+    pub desk: super::estop::Desk,
+    /// The login's rate limit.
+    pub logins: governor::DefaultDirectRateLimiter,
 }
+
+/// Handler calls that may wait on the catalog at once; one more is a 503 at once.
+pub const CATALOG_CALLS: usize = 16;
+
+/// The longest a handler waits for the catalog before it answers 503 (the database's own
+/// timeout, `rig_catalog::db::PG_ANSWER`, comes first; this bounds the wait for the locks).
+pub const CATALOG_WAIT: std::time::Duration = std::time::Duration::from_secs(8);
 
 impl Shared {
     /// Take the port of `spec` from the board watch while the guard lives (nothing when it is
@@ -219,6 +237,56 @@ impl Shared {
 }
 
 impl Shared {
+    /// Run `f` on the blocking pool: everything that takes the catalog, the batch store or the
+    /// `running` lock from a handler goes through here, so the async workers never wait on a
+    /// database or a lock. At most [`CATALOG_CALLS`] at once (503 beyond); a call not done
+    /// within [`CATALOG_WAIT`] is a 503 naming `what` (it finishes, unseen, when it can).
+    pub async fn blocking<T: Send + 'static>(
+        self: &Arc<Self>,
+        what: &'static str,
+        f: impl FnOnce(&Shared) -> Result<T, super::error::ApiError> + Send + 'static,
+    ) -> Result<T, super::error::ApiError> {
+        self.blocking_for(CATALOG_WAIT, what, f).await
+    }
+
+    /// [`Shared::blocking`], answering 503 after `wait` instead.
+    pub async fn blocking_for<T: Send + 'static>(
+        self: &Arc<Self>,
+        wait: std::time::Duration,
+        what: &'static str,
+        f: impl FnOnce(&Shared) -> Result<T, super::error::ApiError> + Send + 'static,
+    ) -> Result<T, super::error::ApiError> {
+        use super::error::ApiError;
+        use axum::http::StatusCode;
+        let permit = Arc::clone(&self.catalog_calls)
+            .try_acquire_owned()
+            .map_err(|_| {
+                ApiError::new(
+                    StatusCode::SERVICE_UNAVAILABLE,
+                    format!(
+                        "the trial catalog is busy: {CATALOG_CALLS} requests are waiting on it \
+                         ({what}); try again shortly"
+                    ),
+                )
+            })?;
+        let shared = Arc::clone(self);
+        let task = tokio::task::spawn_blocking(move || {
+            let _permit = permit;
+            f(&shared)
+        });
+        match tokio::time::timeout(wait, task).await {
+            Ok(Ok(r)) => r,
+            Ok(Err(e)) => Err(ApiError::internal(what, &e)),
+            Err(_) => Err(ApiError::new(
+                StatusCode::SERVICE_UNAVAILABLE,
+                format!(
+                    "the trial catalog did not answer within {:.1} s ({what})",
+                    wait.as_secs_f64()
+                ),
+            )),
+        }
+    }
+
     /// Send to every live viewer; nobody listening is fine.
     pub fn broadcast(&self, msg: &LiveMessage<'_>) {
         if let Some(text) = msg.to_text() {

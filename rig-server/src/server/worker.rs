@@ -132,6 +132,7 @@ pub fn run(shared: Arc<Shared>, kick: std::sync::mpsc::Receiver<()>) {
                     );
                 }
                 *lock(&shared.running) = None;
+                shared.desk.set_flying(None);
             }
             None => match kick.recv_timeout(POLL) {
                 Ok(()) | Err(RecvTimeoutError::Timeout) => {}
@@ -163,6 +164,7 @@ fn take_next(shared: &Shared) -> Option<(TrialRow, Arc<TrialControl>)> {
         }
     };
     let ctl = Arc::new(TrialControl::with_estop(Arc::clone(&shared.estop)));
+    shared.desk.set_flying(Some(&row.id));
     *running = Some(Running {
         id: row.id.clone(),
         ctl: Arc::clone(&ctl),
@@ -248,6 +250,12 @@ fn fly(shared: &Shared, row: &TrialRow, ctl: &TrialControl) {
         ctl,
         Some(&mut on_sample),
     );
+    if let Some(seen) = ctl.estop_seen.get() {
+        lock(&shared.board).estop_seen_unix_ms = seen
+            .duration_since(std::time::UNIX_EPOCH)
+            .ok()
+            .map(|d| d.as_secs_f64() * 1e3);
+    }
     match result {
         Ok(outcome) => {
             let r = &outcome.report;

@@ -45,6 +45,12 @@ impl RigServer {
     /// Start `rig-server serve` on `data_dir` with `extra` arguments; its stderr is appended to
     /// `log`. Returns once it printed its `LISTENING` line.
     pub fn start(data_dir: &Path, extra: &[&str], log: &Path) -> Self {
+        Self::start_wrapped(&[], data_dir, extra, log)
+    }
+
+    /// [`RigServer::start`] under `wrapper` (a program and its arguments that run the server,
+    /// e.g. `prlimit --nofile=1024:1024 --`).
+    pub fn start_wrapped(wrapper: &[&str], data_dir: &Path, extra: &[&str], log: &Path) -> Self {
         let stderr = std::fs::OpenOptions::new()
             .create(true)
             .append(true)
@@ -54,7 +60,15 @@ impl RigServer {
         // the same run (docs/reliability.md).
         let bin = std::env::var_os("HILRIG_SERVER_BIN")
             .unwrap_or_else(|| env!("CARGO_BIN_EXE_rig-server").into());
-        let mut child = Command::new(bin)
+        let mut cmd = match wrapper {
+            [] => Command::new(bin),
+            [program, args @ ..] => {
+                let mut c = Command::new(program);
+                c.args(args).arg(bin);
+                c
+            }
+        };
+        let mut child = cmd
             .args(["serve", "--bind", "127.0.0.1:0", "--data-dir"])
             .arg(data_dir)
             .args(extra)
@@ -138,23 +152,36 @@ pub fn http(
     path: &str,
     body: Option<&Value>,
 ) -> std::io::Result<(u16, Vec<u8>)> {
+    http_within(addr, method, path, body, Duration::from_secs(120))
+}
+
+/// [`http`] with read and write timeouts of `within`.
+pub fn http_within(
+    addr: SocketAddr,
+    method: &str,
+    path: &str,
+    body: Option<&Value>,
+    within: Duration,
+) -> std::io::Result<(u16, Vec<u8>)> {
     use std::io::{Error, ErrorKind};
     assert!(addr.ip().is_loopback(), "requests go to 127.0.0.1 only");
-    let mut s = TcpStream::connect_timeout(&addr, Duration::from_secs(5))?;
-    s.set_read_timeout(Some(Duration::from_secs(120)))?;
-    s.set_write_timeout(Some(Duration::from_secs(120)))?;
+    let mut s = TcpStream::connect_timeout(&addr, within.min(Duration::from_secs(5)))?;
+    s.set_read_timeout(Some(within))?;
+    s.set_write_timeout(Some(within))?;
     let body = body.map(Value::to_string).unwrap_or_default();
     let content_type = if body.is_empty() {
         ""
     } else {
         "Content-Type: application/json\r\n"
     };
-    write!(
-        s,
+    // One write, as a browser sends it: written piecemeal, Nagle's algorithm would hold the
+    // rest of the head for the server's delayed acknowledgement (40 ms).
+    let request = format!(
         "{method} {path} HTTP/1.1\r\nHost: {addr}\r\n{content_type}Content-Length: {}\r\n\
          Connection: close\r\n\r\n{body}",
         body.len()
-    )?;
+    );
+    s.write_all(request.as_bytes())?;
     let mut raw = Vec::new();
     s.read_to_end(&mut raw)?;
     let bad = |why: &str| Error::new(ErrorKind::InvalidData, why.to_string());
@@ -425,7 +452,19 @@ fn kill_9_during_a_batch_loses_nothing_and_flies_nothing_twice() {
         if estop {
             let (code, v) = http_json(server.addr, "POST", "/api/estop", None);
             assert_eq!(code, 200, "{v}");
-            assert_eq!(v["persisted"], true, "{v}");
+            // The answer waits for the catalog a bounded time; the kill comes once the board
+            // panel says the catalog holds the latch.
+            let deadline = Instant::now() + Duration::from_secs(10);
+            let mut persisted = v["persisted"] == true;
+            while !persisted {
+                let (_, b) = http_json(server.addr, "GET", "/api/board", None);
+                persisted = b["estop"]["latched"] == true;
+                assert!(
+                    Instant::now() < deadline,
+                    "the latch never reached the catalog: {b}"
+                );
+                std::thread::sleep(Duration::from_millis(10));
+            }
             if let Some(id) = v["stopped_trial"].as_str() {
                 interrupted.insert(id.to_string());
             }

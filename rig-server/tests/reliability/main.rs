@@ -7,6 +7,7 @@
 #[path = "../common/mod.rs"]
 mod common;
 
+mod estop_load;
 mod faults;
 mod hostile_http;
 mod kill;

@@ -13,6 +13,9 @@ pub const MAX_TRIALS: usize = 100_000;
 /// Most `[[controllers]]` and `[[scenarios]]` entries of one plan, each.
 pub const MAX_ENTRIES: usize = 256;
 
+/// The longest plan name, in characters.
+pub const MAX_NAME_CHARS: usize = 128;
+
 /// Seeds of a plan: a count `N` (meaning `1..=N`) or an explicit list.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(untagged)]
@@ -296,6 +299,18 @@ impl Plan {
         Ok(slots)
     }
 
+    /// The plan's trial count once its size is checked (entries per list, trials in all, its
+    /// name and board): what may be known of a plan before it is expanded.
+    pub fn checked_size(&self) -> Result<u64, PlanErrors> {
+        let mut errs = Vec::new();
+        let total = self.check_size(&mut errs)?;
+        if errs.is_empty() {
+            Ok(total)
+        } else {
+            Err(PlanErrors(errs))
+        }
+    }
+
     /// The plan's size: entries per list and trials in all within bounds (else the errors so
     /// far, at once); its name and board into `errs`; the trial count.
     fn check_size(&self, errs: &mut Vec<FieldError>) -> Result<u64, PlanErrors> {
@@ -315,6 +330,12 @@ impl Plan {
         }
         if self.name.trim().is_empty() {
             bad(errs, "name".into(), "must not be empty".into());
+        } else if self.name.chars().count() > MAX_NAME_CHARS {
+            let message = format!(
+                "is {} characters; a plan's name has at most {MAX_NAME_CHARS}",
+                self.name.chars().count()
+            );
+            bad(errs, "name".into(), message);
         }
         if let Err(e) = BoardSpec::parse(&self.board) {
             bad(errs, "board".into(), e);

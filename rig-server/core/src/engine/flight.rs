@@ -112,6 +112,7 @@ pub(super) fn fly(trial: &mut Trial<'_>, session: &mut Session<'_>, plant: Plant
 /// The last look before the motors may spin, and the arming command.
 fn arm(trial: &mut Trial<'_>, session: &mut Session<'_>) -> Result<(), Halt> {
     if estop_latched(trial.ctl) {
+        let _ = trial.ctl.estop_seen.set(std::time::SystemTime::now());
         let _ = session.command(Command::EmergencyStop, ACK_TIMEOUT);
         trial.abort(
             0.0,
@@ -204,6 +205,7 @@ impl<'c> Flight<'c> {
     /// else; a stop (or the rig shutting down) ends the trial.
     fn halt(&self, trial: &mut Trial<'_>, session: &mut Session<'_>, t: f64) -> Result<(), Halt> {
         if estop_latched(trial.ctl) {
+            let _ = trial.ctl.estop_seen.set(std::time::SystemTime::now());
             let _ = session.command(Command::EmergencyStop, ACK_TIMEOUT);
             trial.event(t, "estop", "emergency stop from the operator");
             trial.abort(t, AbortCode::EmergencyStop, "emergency stop");

@@ -48,6 +48,9 @@ pub struct TrialControl {
     /// Disturbances to add at the next period (`POST /api/trials/{id}/inject`), their times
     /// counted from then. The trial takes them only when the lock is free: it never waits.
     pub inject: std::sync::Mutex<Vec<plant_model::Event>>,
+    /// When the trial first saw the emergency-stop latch and told the board (wall clock): how
+    /// late a press reached the trial is this less the press's own time.
+    pub estop_seen: std::sync::OnceLock<std::time::SystemTime>,
 }
 
 /// Most disturbances waiting to be injected into one trial at a time.
@@ -61,6 +64,7 @@ impl TrialControl {
             shutting_down: AtomicBool::new(false),
             estop: latch,
             inject: std::sync::Mutex::new(Vec::new()),
+            estop_seen: std::sync::OnceLock::new(),
         }
     }
 }
@@ -302,6 +306,7 @@ pub fn run_trial_on(
 fn prepare(trial: &mut Trial<'_>, session: &mut Session<'_>) -> Option<Plant> {
     let spec = trial.spec;
     if estop_latched(trial.ctl) {
+        let _ = trial.ctl.estop_seen.set(std::time::SystemTime::now());
         trial.abort(
             0.0,
             AbortCode::EmergencyStop,
