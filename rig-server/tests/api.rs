@@ -234,9 +234,10 @@ async fn numbers_beyond_physics_and_overlong_strings_are_a_422_naming_the_field(
         assert_eq!(fields(&v), [format!("vehicle.{key}")], "{v}");
     }
 
-    // A plan of 100 000 controllers is refused for its size (422), not for the queue (429).
-    let controllers: Vec<Value> = (0..100_000).map(|_| json!({"controller": "pid"})).collect();
-    let plan = json!({"name": "huge", "board": "in-process", "seeds": 1,
+    // A plan of 1000 controllers (20 000 trials, over the queue's 10 000) is refused for its
+    // size (422 naming `controllers`), not for the queue (429).
+    let controllers: Vec<Value> = (0..1000).map(|_| json!({"controller": "pid"})).collect();
+    let plan = json!({"name": "huge", "board": "in-process", "seeds": 20,
                       "controllers": controllers, "scenarios": [{"scenario": "paper-exp1"}]});
     let (s, v) = post_json(&app, "/api/batches", &plan).await;
     assert_eq!(s, StatusCode::UNPROCESSABLE_ENTITY, "{v}");
