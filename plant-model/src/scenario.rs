@@ -227,20 +227,39 @@ impl Scenario {
         self.initial_attitude.resolve(seed)
     }
 
+    /// The name's length and the initial rates' size: what no bench trial exceeds.
+    fn check_bounds(&self) -> Result<(), ScheduleError> {
+        let bad =
+            |field: &'static str, reason: String| Err(ScheduleError::Scenario { field, reason });
+        let chars = self.name.chars().count();
+        if chars > MAX_NAME_CHARS {
+            return bad(
+                "name",
+                format!("is {chars} characters; a schedule's name has at most {MAX_NAME_CHARS}"),
+            );
+        }
+        if self
+            .initial_omega_rad_s
+            .iter()
+            .any(|w| w.abs() > MAX_INITIAL_OMEGA_RAD_S)
+        {
+            return bad(
+                "initial_omega_rad_s",
+                format!(
+                    "{:?} is beyond ±{MAX_INITIAL_OMEGA_RAD_S} rad/s (2000 °/s, a gyro's full scale)",
+                    self.initial_omega_rad_s
+                ),
+            );
+        }
+        Ok(())
+    }
+
     /// Checks times, the initial state and every event, and that no two events overlap where
     /// they may not. The error names the first bad event by number and kind.
     pub fn validate(&self) -> Result<(), ScheduleError> {
         let bad =
             |field: &'static str, reason: String| Err(ScheduleError::Scenario { field, reason });
-        if self.name.chars().count() > MAX_NAME_CHARS {
-            return bad(
-                "name",
-                format!(
-                    "is {} characters; a schedule's name has at most {MAX_NAME_CHARS}",
-                    self.name.chars().count()
-                ),
-            );
-        }
+        self.check_bounds()?;
         if !(self.onset_s.is_finite() && self.onset_s >= 0.0) {
             return bad(
                 "onset_s",
@@ -288,19 +307,7 @@ impl Scenario {
                 format!("{:?} is not finite", self.initial_omega_rad_s),
             );
         }
-        if self
-            .initial_omega_rad_s
-            .iter()
-            .any(|w| w.abs() > MAX_INITIAL_OMEGA_RAD_S)
-        {
-            return bad(
-                "initial_omega_rad_s",
-                format!(
-                    "{:?} is beyond ±{MAX_INITIAL_OMEGA_RAD_S} rad/s (2000 °/s, a gyro's full scale)",
-                    self.initial_omega_rad_s
-                ),
-            );
-        }
+
         for (i, event) in self.events.iter().enumerate() {
             let named = |problem| ScheduleError::Event {
                 number: i + 1,

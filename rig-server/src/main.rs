@@ -316,17 +316,37 @@ fn trial(args: TrialArgs) -> anyhow::Result<ExitCode> {
 }
 
 /// Press through the local socket of a server running on `data_dir`
-/// (`DATA_DIR/estop.sock`); its answer, or `None` when no server answers there.
-fn press_running_server(data_dir: &std::path::Path) -> Option<serde_json::Value> {
+/// (`DATA_DIR/estop.sock`), saying what it did; false when no server answers there.
+fn press_running_server(data_dir: &std::path::Path) -> bool {
     use std::io::{BufRead, Write};
     let path = data_dir.join(rig_server::server::ESTOP_SOCKET);
-    let conn = std::os::unix::net::UnixStream::connect(&path).ok()?;
-    conn.set_read_timeout(Some(std::time::Duration::from_secs(2)))
-        .ok()?;
-    writeln!(&conn, "press").ok()?;
-    let mut line = String::new();
-    std::io::BufReader::new(&conn).read_line(&mut line).ok()?;
-    serde_json::from_str(&line).ok()
+    let asked = || -> Option<serde_json::Value> {
+        let conn = std::os::unix::net::UnixStream::connect(&path).ok()?;
+        conn.set_read_timeout(Some(std::time::Duration::from_secs(2)))
+            .ok()?;
+        writeln!(&conn, "press").ok()?;
+        let mut line = String::new();
+        std::io::BufReader::new(&conn).read_line(&mut line).ok()?;
+        serde_json::from_str(&line).ok()
+    };
+    let Some(answer) = asked() else {
+        return false;
+    };
+    println!(
+        "emergency stop LATCHED by the running server on {} ({})",
+        data_dir.display(),
+        match answer["stopped_trial"].as_str() {
+            Some(t) => format!("trial {t} stopped"),
+            None => "no trial was flying".into(),
+        }
+    );
+    if answer["persisted"] != true {
+        println!(
+            "note: the server has not recorded the latch in its catalog yet; it holds in \
+             memory, and `rig-server estop status` shows when the catalog has it"
+        );
+    }
+    true
 }
 
 fn estop(args: EstopArgs) -> anyhow::Result<ExitCode> {
@@ -344,28 +364,13 @@ fn estop(args: EstopArgs) -> anyhow::Result<ExitCode> {
         .unwrap_or_else(rig_server::server::default_data_dir);
     std::fs::create_dir_all(&data_dir)
         .with_context(|| format!("creating {}", data_dir.display()))?;
+    // The server on this data directory latches and tells its trial; it records the latch
+    // in the catalog itself, and a frozen catalog does not hold this command up.
     if matches!(args.action, EstopAction::Press)
-        && let Some(answer) = press_running_server(&data_dir)
+        && press_running_server(&data_dir)
+        && args.board.is_none()
     {
-        // The server on this data directory has latched and told its trial; it records the
-        // latch in the catalog itself, and a frozen catalog does not hold this command up.
-        println!(
-            "emergency stop LATCHED by the running server on {} ({})",
-            data_dir.display(),
-            match answer["stopped_trial"].as_str() {
-                Some(t) => format!("trial {t} stopped"),
-                None => "no trial was flying".into(),
-            }
-        );
-        if answer["persisted"] != true {
-            println!(
-                "note: the server has not recorded the latch in its catalog yet; it holds in \
-                 memory, and `rig-server estop status` shows when the catalog has it"
-            );
-        }
-        if args.board.is_none() {
-            return Ok(ExitCode::SUCCESS);
-        }
+        return Ok(ExitCode::SUCCESS);
     }
     let catalog = rig_fleet::own_catalog::CatalogAt::of_data_dir(&data_dir)?.open()?;
     let latch = match args.action {

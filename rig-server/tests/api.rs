@@ -245,6 +245,28 @@ async fn numbers_beyond_physics_and_overlong_strings_are_a_422_naming_the_field(
 }
 
 #[tokio::test]
+async fn cancelled_and_finished_trials_count_against_the_catalogs_quota() {
+    let (app, _state, _dir) = server_with(|c| c.limits.max_catalog_trials = 3);
+    let (s, v) = post_empty(&app, "/api/queue/pause").await;
+    assert_eq!(s, StatusCode::OK, "{v}");
+    let trial = json!({"board": "in-process", "duration_s": 0.3});
+    for _ in 0..3 {
+        let id = create(&app, trial.clone()).await;
+        let (s, v) = post_empty(&app, &format!("/api/trials/{id}/stop")).await;
+        assert_eq!(s, StatusCode::OK, "{v}");
+    }
+    let (s, v) = post_json(&app, "/api/trials", &trial).await;
+    assert_eq!(s, StatusCode::TOO_MANY_REQUESTS, "{v}");
+    assert!(
+        v["error"]
+            .as_str()
+            .unwrap()
+            .contains("--max-catalog-trials"),
+        "{v}"
+    );
+}
+
+#[tokio::test]
 async fn logins_are_rate_limited() {
     let token = "0123456789abcdef";
     let (app, _state, _dir) = server(Some(token));
@@ -1098,6 +1120,26 @@ async fn a_page_on_another_origin_cannot_press_stop_or_listen() {
             assert!(text.contains("same-origin rule"), "{text}");
         }
         assert!(!state.estop_latched(), "a foreign page latched the stop");
+    }
+    // GETs that make the rig work (a report written and its statistics run, an archive
+    // decoded) are held to the same rule; a plain read is not.
+    for (uri, refused) in [
+        ("/api/batches/b1-000001/report", true),
+        ("/api/trials/t1-000001-00000000/series", true),
+        ("/api/trials", false),
+    ] {
+        let req = Request::get(uri)
+            .header(header::HOST, "127.0.0.1:8080")
+            .header("sec-fetch-site", "cross-site")
+            .body(Body::empty())
+            .unwrap();
+        let (s, _, b) = send(&app, req).await;
+        assert_eq!(
+            s == StatusCode::FORBIDDEN,
+            refused,
+            "{uri}: {s} {}",
+            String::from_utf8_lossy(&b)
+        );
     }
     // The live feed: a WebSocket upgrade from another origin.
     let req = Request::get("/api/live")

@@ -495,6 +495,16 @@ impl Catalog {
         Ok(n.max(0) as u64)
     }
 
+    /// Trials in the catalog, whatever their status.
+    pub fn total(&self) -> Result<u64, CatalogError> {
+        let n: i64 = self
+            .db
+            .query_opt("SELECT COUNT(*) FROM trials", &[])
+            .and_then(|r| r.map_or(Ok(0), |r| r.get(0)))
+            .map_err(|e| self.err(e))?;
+        Ok(n.max(0) as u64)
+    }
+
     /// The newest finished trial that has a `Hello` (what the board said last).
     pub fn last_hello(&self) -> Result<Option<(String, serde_json::Value)>, CatalogError> {
         let row = self

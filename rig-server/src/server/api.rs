@@ -163,6 +163,7 @@ pub async fn create_trial(
             .blocking("queuing a trial", move |s| {
                 let catalog = lock(&s.catalog);
                 s.limits.check_queue(catalog.queued()?, 1)?;
+                s.limits.check_catalog(catalog.total()?, 1)?;
                 catalog.enqueue(&NewTrial {
                     id: &id,
                     config: &config,

@@ -202,9 +202,22 @@ pub fn cross_origin_refusal(method: &Method, headers: &HeaderMap) -> Option<Stri
     }
 }
 
-/// Middleware on every route: [`cross_origin_refusal`] as a 403.
+/// Whether a GET of `path` makes the server work for it: a batch report is written to disk
+/// and its statistics run; a series decodes an archive in a child process. Such GETs are held
+/// to the same-origin rule as a POST is, so another page cannot make the rig do the work.
+pub fn get_runs_work(path: &str) -> bool {
+    path.starts_with("/api/") && (path.ends_with("/report") || path.ends_with("/series"))
+}
+
+/// Middleware on every route: [`cross_origin_refusal`] as a 403 (a GET that runs work,
+/// [`get_runs_work`], counted as a change).
 pub async fn same_origin(req: Request, next: Next) -> Response {
-    if let Some(why) = cross_origin_refusal(req.method(), req.headers()) {
+    let method = if req.method() == Method::GET && get_runs_work(req.uri().path()) {
+        &Method::POST
+    } else {
+        req.method()
+    };
+    if let Some(why) = cross_origin_refusal(method, req.headers()) {
         return ApiError::new(StatusCode::FORBIDDEN, why).into_response();
     }
     next.run(req).await
@@ -387,6 +400,25 @@ mod tests {
         assert_eq!(cross_origin_refusal(&Method::GET, &h), None);
         h.insert(header::UPGRADE, HeaderValue::from_static("websocket"));
         assert!(cross_origin_refusal(&Method::GET, &h).is_some());
+    }
+
+    #[test]
+    fn gets_that_run_work_are_named() {
+        for path in [
+            "/api/batches/b1-ab/report",
+            "/api/fleet/batches/b1-ab/report",
+            "/api/trials/t1-ab/series",
+        ] {
+            assert!(get_runs_work(path), "{path}");
+        }
+        for path in [
+            "/api/trials",
+            "/api/board",
+            "/api/trials/t1-ab/mcap",
+            "/report",
+        ] {
+            assert!(!get_runs_work(path), "{path}");
+        }
     }
 
     #[test]

@@ -93,34 +93,7 @@ pub async fn create_batch(
     })
     .await
     .map_err(|e| ApiError::internal("checking the batch plan", &e))??;
-    let boards = plan.boards().map_err(BatchError::from)?;
-    for (i, board) in boards.iter().enumerate() {
-        let field = if i == 0 {
-            "board"
-        } else {
-            "controllers[].board"
-        };
-        shared.allowed_boards.check(board, field)?;
-    }
-    let mut over = Vec::new();
-    // Every slot of one (controller, scenario) has the same length; report each pair once.
-    let mut seen = std::collections::HashSet::new();
-    for slot in &slots {
-        if !seen.insert((slot.controller.clone(), slot.scenario.clone())) {
-            continue;
-        }
-        if let Ok(spec) = slot.config.check() {
-            let prefix = format!("{} × {}: ", slot.controller, slot.scenario);
-            over.extend(shared.limits.check_trial(&spec, &prefix));
-        }
-    }
-    if !over.is_empty() {
-        let names: Vec<&str> = over.iter().map(|f| f.field.as_str()).collect();
-        return Err(ApiError::invalid(
-            format!("batch over this rig's limits: {}", names.join(", ")),
-            over,
-        ));
-    }
+    check_boards_and_limits(shared, &plan, &slots)?;
     let n = slots.len() as u64;
     let status = shared
         .blocking("queuing a batch", move |s| {
@@ -129,6 +102,7 @@ pub async fn create_batch(
             // cannot both pass the cap (the count and the insert are one step of this server).
             let catalog = lock(&s.catalog);
             s.limits.check_queue(catalog.queued()?, n)?;
+            s.limits.check_catalog(catalog.total()?, n)?;
             let mut store = lock(&s.batches);
             let id = store.create(&plan)?;
             drop(catalog);
@@ -150,6 +124,43 @@ pub async fn create_batch(
         Json(status),
     )
         .into_response())
+}
+
+/// The plan's boards allowed here, and each (controller, scenario)'s trials within this
+/// rig's limits (each pair reported once: its slots all have the same length).
+fn check_boards_and_limits(
+    shared: &super::state::Shared,
+    plan: &Plan,
+    slots: &[rig_catalog::batch::plan::Slot],
+) -> Result<(), ApiError> {
+    let boards = plan.boards().map_err(BatchError::from)?;
+    for (i, board) in boards.iter().enumerate() {
+        let field = if i == 0 {
+            "board"
+        } else {
+            "controllers[].board"
+        };
+        shared.allowed_boards.check(board, field)?;
+    }
+    let mut over = Vec::new();
+    let mut seen = std::collections::HashSet::new();
+    for slot in slots {
+        if !seen.insert((slot.controller.clone(), slot.scenario.clone())) {
+            continue;
+        }
+        if let Ok(spec) = slot.config.check() {
+            let prefix = format!("{} × {}: ", slot.controller, slot.scenario);
+            over.extend(shared.limits.check_trial(&spec, &prefix));
+        }
+    }
+    if over.is_empty() {
+        return Ok(());
+    }
+    let names: Vec<&str> = over.iter().map(|f| f.field.as_str()).collect();
+    Err(ApiError::invalid(
+        format!("batch over this rig's limits: {}", names.join(", ")),
+        over,
+    ))
 }
 
 /// `GET /api/batches`.

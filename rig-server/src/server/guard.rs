@@ -106,6 +106,9 @@ pub struct Limits {
     /// Free disk kept beyond a trial's archive, bytes: a trial that would leave less does not
     /// start.
     pub reserve_disk_bytes: u64,
+    /// Trials the catalog may hold at most, whatever their status: cancelled and finished
+    /// trials count, so queuing and cancelling cannot grow it without end.
+    pub max_catalog_trials: u64,
 }
 
 impl Default for Limits {
@@ -116,6 +119,7 @@ impl Default for Limits {
             max_periods: 1_800_000,
             max_archive_bytes: 1 << 30,
             reserve_disk_bytes: 256 << 20,
+            max_catalog_trials: 1_000_000,
         }
     }
 }
@@ -168,6 +172,21 @@ impl Limits {
                 "the queue holds {queued} trial(s); {adding} more would pass this rig's cap of {} \
                  (rig-server serve --max-queued)",
                 self.max_queued
+            ),
+        ))
+    }
+
+    /// 429 when `adding` more trials would pass the catalog's quota, `total` held now.
+    pub fn check_catalog(&self, total: u64, adding: u64) -> Result<(), ApiError> {
+        if total.saturating_add(adding) <= self.max_catalog_trials {
+            return Ok(());
+        }
+        Err(ApiError::new(
+            StatusCode::TOO_MANY_REQUESTS,
+            format!(
+                "the catalog holds {total} trial(s), queued, cancelled and finished; {adding} more \
+                 would pass its quota of {} (rig-server serve --max-catalog-trials)",
+                self.max_catalog_trials
             ),
         ))
     }
@@ -319,6 +338,14 @@ mod tests {
         let e = l.check_queue(4, 7).unwrap_err();
         assert_eq!(e.status, StatusCode::TOO_MANY_REQUESTS);
         assert!(l.check_queue(u64::MAX, 1).is_err());
+        let q = Limits {
+            max_catalog_trials: 5,
+            ..Limits::default()
+        };
+        assert!(q.check_catalog(3, 2).is_ok());
+        let e = q.check_catalog(3, 3).unwrap_err();
+        assert_eq!(e.status, StatusCode::TOO_MANY_REQUESTS);
+        assert!(e.message.contains("--max-catalog-trials"), "{}", e.message);
     }
 
     #[test]

@@ -75,6 +75,10 @@ pub struct ServeArgs {
     /// Most trials queued at once, single trials and batches together.
     #[arg(long, default_value_t = Limits::default().max_queued)]
     pub max_queued: u64,
+    /// Most trials the catalog holds, queued, cancelled and finished together (new ones are
+    /// refused beyond, 429).
+    #[arg(long, default_value_t = Limits::default().max_catalog_trials)]
+    pub max_catalog_trials: u64,
     /// Most control periods in one trial (duration × rate).
     #[arg(long, default_value_t = Limits::default().max_periods)]
     pub max_periods: u64,

@@ -34,6 +34,7 @@ fn server_config(args: &ServeArgs) -> anyhow::Result<ServerConfig> {
     }
     let limits = Limits {
         max_queued: args.max_queued,
+        max_catalog_trials: args.max_catalog_trials,
         max_periods: args.max_periods,
         max_archive_bytes: args.max_archive_mib.saturating_mul(1 << 20),
         reserve_disk_bytes: args.reserve_disk_mib.saturating_mul(1 << 20),
@@ -106,24 +107,7 @@ pub fn serve(args: ServeArgs) -> anyhow::Result<()> {
         limits,
     )
     .context("starting the front door's thread")?;
-    let addr = door.addr();
-    // One line a script can read to find the port.
-    println!("LISTENING http://{addr}");
-    eprintln!(
-        "connections: {} with the router at once, {} sending their request at once (open \
-         files: {nofile}); the emergency stop is answered beyond both",
-        limits.cap, limits.pending
-    );
-    if let (Some(port), Some(fx)) = (state.foxglove_port(), args.foxglove) {
-        println!("FOXGLOVE ws://{}:{port}", fx.ip());
-        eprintln!(
-            "Foxglove: open a connection to ws://{}:{port} (Foxglove WebSocket)",
-            fx.ip()
-        );
-    }
-    if args.token.is_some() {
-        eprintln!("the API needs the token (Bearer header, or log in on the page)");
-    }
+    say_where(&args, &state, &door, nofile);
     let result = rt.block_on(async {
         // Both signals are listened for from here on, so a second one is never lost between
         // the first and the listener that waits for it.
@@ -158,6 +142,29 @@ pub fn serve(args: ServeArgs) -> anyhow::Result<()> {
     // Connections the drain left open are dropped with the runtime, without waiting on them.
     rt.shutdown_background();
     result
+}
+
+/// The lines a script reads to find the ports (stdout), and what the operator should know
+/// (stderr).
+fn say_where(args: &ServeArgs, state: &AppState, door: &super::door::Door, nofile: u64) {
+    // One line a script can read to find the port.
+    println!("LISTENING http://{}", door.addr());
+    let limits = door.limits();
+    eprintln!(
+        "connections: {} with the router at once, {} sending their request at once (open \
+         files: {nofile}); the emergency stop is answered beyond both",
+        limits.cap, limits.pending
+    );
+    if let (Some(port), Some(fx)) = (state.foxglove_port(), args.foxglove) {
+        println!("FOXGLOVE ws://{}:{port}", fx.ip());
+        eprintln!(
+            "Foxglove: open a connection to ws://{}:{port} (Foxglove WebSocket)",
+            fx.ip()
+        );
+    }
+    if args.token.is_some() {
+        eprintln!("the API needs the token (Bearer header, or log in on the page)");
+    }
 }
 
 /// SIGINT (Ctrl-C) and SIGTERM, registered once: a signal that comes while nobody awaits is

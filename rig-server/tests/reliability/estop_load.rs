@@ -8,6 +8,8 @@
 //!   `ulimit -n 1024` sets), 1 100 TCP connections held open that send nothing;
 //! - list readers: 100 clients reading `GET /api/trials?limit=1000` of a 1 000-trial catalog
 //!   without pause;
+//! - series and report readers: 48 clients asking for a trial's series (each at a resolution
+//!   not cached) and a batch's report without pause, past what the server runs at once;
 //! - a frozen database: the catalog in PostgreSQL, its processes stopped with SIGSTOP, the
 //!   dashboard's polls in flight; no request may hang past the catalog's timeouts, and the
 //!   server stays up.
@@ -328,6 +330,90 @@ fn the_estop_is_answered_and_acted_on_while_100_clients_read_long_lists() {
     assert!(
         served.load(Ordering::Relaxed) > 100,
         "the list readers were not served: the load was not there"
+    );
+}
+
+#[test]
+fn the_estop_is_answered_and_acted_on_while_series_and_report_readers_are_saturated() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = log_path(dir.path());
+    let server = RigServer::start(dir.path(), &["--resume-queue"], &log);
+    let addr = server.addr;
+    // A finished trial with an archive, and a finished batch, to read back.
+    let plan = json!({
+        "name": "readers",
+        "board": "virtual",
+        "seeds": 2,
+        "base": {"duration_s": 1.0},
+        "controllers": [{"controller": "clf"}, {"controller": "pid"}],
+        "scenarios": [{"scenario": "paper-exp1"}],
+    });
+    let (code, v) = http_json(addr, "POST", "/api/batches", Some(&plan));
+    assert_eq!(code, 201, "{v}");
+    let batch = v["batch_id"].as_str().unwrap().to_string();
+    let deadline = Instant::now() + Duration::from_secs(120);
+    loop {
+        let (_, b) = http_json(addr, "GET", &format!("/api/batches/{batch}"), None);
+        if b["done"] == b["total"] {
+            break;
+        }
+        assert!(Instant::now() < deadline, "batch {batch} stuck: {b}");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let (_, list) = http_json(addr, "GET", "/api/trials?status=completed&limit=1", None);
+    let archived = list["trials"][0]["id"].as_str().unwrap().to_string();
+    queue_trials(addr, PRESSES);
+    let stop = Arc::new(AtomicBool::new(false));
+    let counts = Arc::new(std::sync::Mutex::new(std::collections::BTreeMap::new()));
+    // 24 of each: more than the server runs and queues at once (2 + 16 series, 16 reports).
+    let readers: Vec<_> = (0..48)
+        .map(|i| {
+            let stop = Arc::clone(&stop);
+            let counts = Arc::clone(&counts);
+            let path = if i % 2 == 0 {
+                format!("/api/batches/{batch}/report")
+            } else {
+                // A different resolution each time: the series cache does not answer it.
+                format!("/api/trials/{archived}/series?max_points=")
+            };
+            std::thread::spawn(move || {
+                let mut n = 10 + i;
+                while !stop.load(Ordering::Relaxed) {
+                    n = 10 + (n * 7 + 13) % 4000;
+                    let uri = if path.ends_with('=') {
+                        format!("{path}{n}")
+                    } else {
+                        path.clone()
+                    };
+                    if let Ok((code, _)) = http(addr, "GET", &uri, None) {
+                        let kind = if path.ends_with('=') {
+                            "series"
+                        } else {
+                            "report"
+                        };
+                        *counts.lock().unwrap().entry((kind, code)).or_insert(0u64) += 1;
+                    }
+                }
+            })
+        })
+        .collect();
+    std::thread::sleep(Duration::from_millis(500));
+    presses_with_trials(addr, "48 series and report readers");
+    stop.store(true, Ordering::Relaxed);
+    for r in readers {
+        r.join().unwrap();
+    }
+    let counts = counts.lock().unwrap().clone();
+    eprintln!("estop_load readers: answers by (route, status): {counts:?}");
+    for kind in ["series", "report"] {
+        assert!(
+            counts.get(&(kind, 200)).is_some_and(|n| *n > 0),
+            "no {kind} was served: the load was not there ({counts:?})"
+        );
+    }
+    assert!(
+        counts.keys().any(|(_, code)| *code == 503),
+        "the readers never saturated the server ({counts:?})"
     );
 }
 
