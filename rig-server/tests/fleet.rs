@@ -1635,19 +1635,24 @@ fn a_rig_keeps_its_own_catalog_in_postgresql_and_every_command_on_its_data_dir_f
         .unwrap();
     assert_eq!((status.as_str(), has_mcap), ("completed", true));
     assert!(!data.join("catalog.sqlite").exists());
-    // `rig-server estop press` on the data directory reaches the latch the server follows.
+    // `rig-server estop press` on the data directory reaches the running server (its local
+    // socket), which records the latch in its schema.
     let (code, out) = rig(&["estop", "press"], &data);
     assert_eq!(code, 0, "{out}");
-    assert!(
-        out.contains("LATCHED") && out.contains("schema rig_bench"),
-        "{out}"
-    );
+    assert!(out.contains("LATCHED by the running server"), "{out}");
     assert!(
         eventually(
             Duration::from_secs(5),
             || get_json(&base, "/api/board")["estop_latched"] == true
         ),
         "the server latched from the command line's press"
+    );
+    assert!(
+        eventually(Duration::from_secs(5), || {
+            let (code, out) = rig(&["estop", "status"], &data);
+            code == 0 && out.contains("LATCHED") && out.contains("schema rig_bench")
+        }),
+        "the latch reached the rig's schema"
     );
     // The fleet view in the same database lists the rig, its trial and its latch.
     let fleet = get_json(&base, "/api/fleet");

@@ -649,6 +649,12 @@ mod tests {
             parse(b"\x16\x03\x01garbage\r\n\r\n"),
             Head::Bad(_)
         ));
+        // HTTP/2 with prior knowledge (h2c) is not spoken: its `:authority` never meets the
+        // Host rule because no HTTP/2 request is read at all.
+        assert!(matches!(
+            parse(b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n"),
+            Head::Bad(_)
+        ));
         assert_eq!(find_end(b"GET / HTTP/1.1\r\nA: b\r\n\r\nbody"), Some(24));
         assert_eq!(find_end(b"GET / HTTP/1.1\r\nA: b\r\n"), None);
     }

@@ -419,13 +419,14 @@ pub async fn release(State(state): State<AppState>) -> Result<Json<ReleaseResult
                 ),
             ));
         }
-        let queued = {
+        let (latch, queued) = {
             let catalog = lock(&shared.catalog);
             // The catalog first: if it cannot record the release, the latch stays.
             let l = catalog.set_estop_latch(false, "api", "released on the dashboard")?;
-            lock(&shared.board).estop = Some(l);
-            catalog.queued()?
+            (l, catalog.queued()?)
         };
+        // The board panel's lock after the catalog's is let go (the order in `Shared`).
+        lock(&shared.board).estop = Some(latch);
         if queued > 0 {
             shared.pause("the emergency stop was released; resume to fly the queued trials");
         }

@@ -149,8 +149,9 @@ pub struct Running {
     pub ctl: Arc<TrialControl>,
 }
 
-/// Shared by handlers and the worker. Lock order: `running`, then `board`, then `catalog`, then
-/// `batches`, then `batch_locks`.
+/// Shared by handlers and the worker. Lock order: `running`, then `catalog`, then `batches`,
+/// then `batch_locks`; `board` (the panel) and the desk's `flying` are innermost, held only to
+/// copy or update, never while taking another lock or waiting. A press takes only those two.
 pub struct Shared {
     /// The catalog (short statements only; held for microseconds).
     pub catalog: Mutex<Catalog>,
