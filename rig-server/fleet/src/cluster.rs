@@ -424,6 +424,8 @@ fn tail(text: &str, n: usize) -> String {
 
 impl Drop for Cluster {
     fn drop(&mut self) {
+        // A frozen server (a test that failed before thawing it) cannot stop.
+        let _ = self.thaw();
         let data = self.data();
         let _ = self.pg("pg_ctl", |cmd| {
             cmd.arg("-D")

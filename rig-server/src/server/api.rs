@@ -202,7 +202,7 @@ pub struct TrialList {
 pub async fn list_trials(
     State(state): State<AppState>,
     q: Result<Query<TrialFilter>, QueryRejection>,
-) -> Result<Json<impl Serialize>, ApiError> {
+) -> Result<Response, ApiError> {
     let Query(filter) = q.map_err(|e| {
         let statuses: Vec<&str> = CatalogStatus::ALL.iter().map(|s| s.name()).collect();
         ApiError::bad_request(format!(
@@ -211,13 +211,24 @@ pub async fn list_trials(
             statuses.join("|")
         ))
     })?;
-    let trials = state
+    // A thousand rows are read and serialised on the blocking pool: a long list never holds an
+    // async worker.
+    let body = state
         .shared
         .blocking("listing trials", move |s| {
-            Ok(lock(&s.catalog).list(&filter)?)
+            let trials = lock(&s.catalog).list(&filter)?;
+            serde_json::to_vec(&TrialList { trials })
+                .map_err(|e| ApiError::internal("writing the trial list", &e))
         })
         .await?;
-    Ok(Json(TrialList { trials }))
+    Ok((
+        [(
+            header::CONTENT_TYPE,
+            HeaderValue::from_static("application/json"),
+        )],
+        body,
+    )
+        .into_response())
 }
 
 /// `GET /api/trials/{id}`.

@@ -9,7 +9,7 @@ use std::time::Duration;
 use axum::extract::ws::Utf8Bytes;
 use serde::Serialize;
 
-use rig_catalog::catalog::{CatalogStatus, TrialRow};
+use rig_catalog::catalog::{Catalog, CatalogStatus, TrialRow};
 use rig_core::abort::{Abort, AbortCode, panic_message};
 use rig_core::config::TrialSpec;
 use rig_core::engine::{LiveSample, TrialControl, TrialReport};
@@ -107,21 +107,37 @@ pub fn forward_samples(
     }
 }
 
-/// Run until `shared.shutdown`.
+/// Run until `shared.shutdown`. The worker has a catalog connection of its own: handlers'
+/// reads (a hundred clients listing trials) never keep it from taking the next trial or
+/// recording the last one.
 pub fn run(shared: Arc<Shared>, kick: std::sync::mpsc::Receiver<()>) {
+    let catalog = loop {
+        match shared.catalog_at.open() {
+            Ok(c) => break c,
+            Err(e) => {
+                tracing::error!("the trial worker cannot open the catalog (trying again): {e}");
+                if shared.shutdown.load(Ordering::Relaxed) {
+                    return;
+                }
+                std::thread::sleep(POLL);
+            }
+        }
+    };
+    let catalog = &catalog;
     while !shared.shutdown.load(Ordering::Relaxed) {
-        match take_next(&shared) {
+        match take_next(&shared, catalog) {
             Some((row, ctl)) => {
                 // A panic in the trial (the engine, a board adapter, the recorder) must not take
                 // the worker with it: the engine's guard has told the board to disarm while
                 // unwinding; here the trial is recorded as aborted and the worker goes on.
                 let flown = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-                    fly(&shared, &row, &ctl);
+                    fly(&shared, catalog, &row, &ctl);
                 }));
                 if let Err(panic) = flown {
                     let what = panic_message(panic.as_ref());
                     finish_failed(
                         &shared,
+                        catalog,
                         &row.id,
                         &Abort::new(
                             AbortCode::Panic,
@@ -144,7 +160,7 @@ pub fn run(shared: Arc<Shared>, kick: std::sync::mpsc::Receiver<()>) {
 
 /// Under the `running` lock, so an emergency stop sees either no trial or this one with its
 /// control installed, never one in between.
-fn take_next(shared: &Shared) -> Option<(TrialRow, Arc<TrialControl>)> {
+fn take_next(shared: &Shared, catalog: &Catalog) -> Option<(TrialRow, Arc<TrialControl>)> {
     let mut running = lock(&shared.running);
     if shared.estop_latched() || shared.paused.load(Ordering::SeqCst) {
         // Queued work stays queued: nothing flies while the emergency stop is latched or the
@@ -156,7 +172,7 @@ fn take_next(shared: &Shared) -> Option<(TrialRow, Arc<TrialControl>)> {
         .map(|l| l.batch_id().to_string())
         .collect();
     let owned: Vec<&str> = owned.iter().map(String::as_str).collect();
-    let row = match lock(&shared.catalog).start_next(&owned) {
+    let row = match catalog.start_next(&owned) {
         Ok(r) => r?,
         Err(e) => {
             tracing::error!("taking the next queued trial: {e}");
@@ -201,12 +217,12 @@ fn admit(shared: &Shared, row: &TrialRow) -> Result<TrialSpec, Abort> {
     Ok(spec)
 }
 
-fn fly(shared: &Shared, row: &TrialRow, ctl: &TrialControl) {
+fn fly(shared: &Shared, catalog: &Catalog, row: &TrialRow, ctl: &TrialControl) {
     let id = row.id.as_str();
     let spec = match admit(shared, row) {
         Ok(spec) => spec,
         Err(a) => {
-            finish_failed(shared, id, &a);
+            finish_failed(shared, catalog, id, &a);
             return;
         }
     };
@@ -262,7 +278,7 @@ fn fly(shared: &Shared, row: &TrialRow, ctl: &TrialControl) {
             // Board state first: whoever sees the trial finished in the catalog must also see
             // the board disarmed.
             lock(&shared.board).after_trial(r);
-            if let Err(e) = lock(&shared.catalog).finish(&outcome) {
+            if let Err(e) = catalog.finish(&outcome) {
                 tracing::error!("recording trial {id}: {e}");
             }
             shared.broadcast(&LiveMessage::Finished {
@@ -275,13 +291,14 @@ fn fly(shared: &Shared, row: &TrialRow, ctl: &TrialControl) {
         }
         Err(e) => finish_failed(
             shared,
+            catalog,
             id,
             &Abort::new(AbortCode::Archive, format!("{e:#}")),
         ),
     }
 }
 
-fn finish_failed(shared: &Shared, id: &str, abort: &Abort) {
+fn finish_failed(shared: &Shared, catalog: &Catalog, id: &str, abort: &Abort) {
     let reason = abort.message.as_str();
     tracing::error!("trial {id}: {abort}");
     {
@@ -290,7 +307,7 @@ fn finish_failed(shared: &Shared, id: &str, abort: &Abort) {
         b.armed = false;
         b.running_trial = None;
     }
-    if let Err(e) = lock(&shared.catalog).abort(id, abort) {
+    if let Err(e) = catalog.abort(id, abort) {
         tracing::error!("recording trial {id}: {e}");
     }
     shared.broadcast(&LiveMessage::Finished {

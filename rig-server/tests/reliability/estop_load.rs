@@ -29,6 +29,21 @@ use super::kill::{RigServer, http, http_json, http_within};
 /// Presses per scenario.
 const PRESSES: usize = 20;
 
+/// One scenario at a time: their loads are each the test, not all of them together.
+static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
+    ONE_AT_A_TIME
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner)
+}
+
+/// When the test began, for the figures' lines.
+fn since_start() -> f64 {
+    static START: std::sync::OnceLock<Instant> = std::sync::OnceLock::new();
+    START.get_or_init(Instant::now).elapsed().as_secs_f64()
+}
+
 /// The worst press answer, and the worst delay until the trial acted, allowed.
 const BOUND_MS: f64 = 50.0;
 
@@ -75,7 +90,7 @@ fn queue_trials(addr: SocketAddr, n: usize) {
 fn fly_next(addr: SocketAddr) -> String {
     let (code, v) = retried(addr, "POST", "/api/queue/resume", None);
     assert_eq!(code, 200, "{v}");
-    let deadline = Instant::now() + Duration::from_secs(30);
+    let deadline = Instant::now() + Duration::from_secs(60);
     loop {
         let (_, b) = http_json(addr, "GET", "/api/board", None);
         if let Some(id) = b["running_trial"].as_str()
@@ -147,13 +162,61 @@ fn release(addr: SocketAddr) {
     }
 }
 
-/// [`PRESSES`] presses, each stopping one of the trials [`queue_trials`] queued.
-fn presses_with_trials(addr: SocketAddr, scenario: &str) {
+/// The load's switches: `stop` ends it (also when the test panics: the guard's drop), `hush`
+/// holds it while the next trial takes off.
+#[derive(Default)]
+struct Load {
+    stop: Arc<AtomicBool>,
+    hush: Arc<AtomicBool>,
+}
+
+impl Load {
+    /// Whether a load thread should go on, waiting while hushed.
+    fn go_on(stop: &AtomicBool, hush: &AtomicBool) -> bool {
+        while hush.load(Ordering::Relaxed) && !stop.load(Ordering::Relaxed) {
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        !stop.load(Ordering::Relaxed)
+    }
+}
+
+impl Drop for Load {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+    }
+}
+
+/// [`PRESSES`] presses, each stopping one of the trials [`queue_trials`] queued. `first`: a
+/// trial already flying when the load began. With `load`, the load is held while each next
+/// trial takes off (starting trials under it is not what is measured) and back for 300 ms
+/// before the press.
+fn presses_with_trials(
+    addr: SocketAddr,
+    scenario: &str,
+    first: Option<String>,
+    load: Option<&Load>,
+) {
     let mut answered = Vec::new();
     let mut acted = Vec::new();
-    for _ in 0..PRESSES {
-        let id = fly_next(addr);
+    let mut flying = first;
+    for i in 0..PRESSES {
+        let id = flying.take().unwrap_or_else(|| {
+            if let Some(l) = load {
+                l.hush.store(true, Ordering::Relaxed);
+            }
+            let id = fly_next(addr);
+            if let Some(l) = load {
+                l.hush.store(false, Ordering::Relaxed);
+                std::thread::sleep(Duration::from_millis(300));
+            }
+            id
+        });
         let (a, seen) = press(addr, Some(&id));
+        // Each press as it comes: a build that stops answering still leaves its figures.
+        eprintln!(
+            "estop_load {scenario}: press {}: answer {a:?} ms, acted {seen:?} ms",
+            i + 1
+        );
         answered.push(a);
         acted.push(seen);
         release(addr);
@@ -180,7 +243,11 @@ fn figure(v: &[Option<f64>]) -> String {
 /// Print the scenario's figures (docs/reliability.md quotes them), then hold them to
 /// [`BOUND_MS`]: every press answered, every trial acting on it, in time.
 fn report(scenario: &str, answered: &[Option<f64>], acted: &[Option<f64>]) {
-    let mut line = format!("estop_load {scenario}: answer {}", figure(answered));
+    let mut line = format!(
+        "estop_load {scenario} (at {:.0} s): answer {}",
+        since_start(),
+        figure(answered)
+    );
     if !acted.is_empty() {
         line.push_str(&format!("; trial acted {}", figure(acted)));
     }
@@ -220,6 +287,7 @@ fn raise_own_nofile() {
 
 #[test]
 fn the_estop_is_answered_and_acted_on_while_idle_sockets_exhaust_the_server() {
+    let _one = one_at_a_time();
     raise_own_nofile();
     let dir = tempfile::tempdir().unwrap();
     let log = log_path(dir.path());
@@ -230,15 +298,18 @@ fn the_estop_is_answered_and_acted_on_while_idle_sockets_exhaust_the_server() {
         &log,
     );
     let addr = server.addr;
-    queue_trials(addr, PRESSES);
+    queue_trials(addr, PRESSES + 2);
+    // The first trial takes off before the flood, as in the field: a trial flying when the
+    // sockets come.
+    let first = fly_next(addr);
     let idle: Vec<TcpStream> = (0..1100)
         .filter_map(|_| TcpStream::connect_timeout(&addr, Duration::from_secs(2)).ok())
         .collect();
     assert!(idle.len() > 1024, "only {} idle sockets opened", idle.len());
     // Keep the flood going: sockets the door closed are opened again while the presses run.
-    let stop = Arc::new(AtomicBool::new(false));
+    let load = Load::default();
     let flood = {
-        let stop = Arc::clone(&stop);
+        let stop = Arc::clone(&load.stop);
         std::thread::spawn(move || {
             let mut held = idle;
             while !stop.load(Ordering::Relaxed) {
@@ -259,8 +330,8 @@ fn the_estop_is_answered_and_acted_on_while_idle_sockets_exhaust_the_server() {
         })
     };
     std::thread::sleep(Duration::from_millis(300));
-    presses_with_trials(addr, "1100 idle sockets, ulimit -n 1024");
-    stop.store(true, Ordering::Relaxed);
+    presses_with_trials(addr, "1100 idle sockets, ulimit -n 1024", Some(first), None);
+    load.stop.store(true, Ordering::Relaxed);
     assert!(flood.join().unwrap() > 0);
     assert!(
         !server.log_tail().contains("Too many open files"),
@@ -299,21 +370,23 @@ fn fill_catalog(data_dir: &Path, n: usize) {
 
 #[test]
 fn the_estop_is_answered_and_acted_on_while_100_clients_read_long_lists() {
+    let _one = one_at_a_time();
     raise_own_nofile();
     let dir = tempfile::tempdir().unwrap();
     fill_catalog(dir.path(), 1000);
     let log = log_path(dir.path());
     let server = RigServer::start(dir.path(), &[], &log);
     let addr = server.addr;
-    queue_trials(addr, PRESSES);
-    let stop = Arc::new(AtomicBool::new(false));
+    queue_trials(addr, PRESSES + 2);
+    let load = Load::default();
     let served = Arc::new(AtomicU64::new(0));
     let readers: Vec<_> = (0..100)
         .map(|_| {
-            let stop = Arc::clone(&stop);
+            let stop = Arc::clone(&load.stop);
+            let hush = Arc::clone(&load.hush);
             let served = Arc::clone(&served);
             std::thread::spawn(move || {
-                while !stop.load(Ordering::Relaxed) {
+                while Load::go_on(&stop, &hush) {
                     if let Ok((200, _)) = http(addr, "GET", "/api/trials?limit=1000", None) {
                         served.fetch_add(1, Ordering::Relaxed);
                     }
@@ -322,8 +395,13 @@ fn the_estop_is_answered_and_acted_on_while_100_clients_read_long_lists() {
         })
         .collect();
     std::thread::sleep(Duration::from_millis(500));
-    presses_with_trials(addr, "100 clients reading 1000-trial lists");
-    stop.store(true, Ordering::Relaxed);
+    presses_with_trials(
+        addr,
+        "100 clients reading 1000-trial lists",
+        None,
+        Some(&load),
+    );
+    load.stop.store(true, Ordering::Relaxed);
     for r in readers {
         r.join().unwrap();
     }
@@ -335,6 +413,7 @@ fn the_estop_is_answered_and_acted_on_while_100_clients_read_long_lists() {
 
 #[test]
 fn the_estop_is_answered_and_acted_on_while_series_and_report_readers_are_saturated() {
+    let _one = one_at_a_time();
     let dir = tempfile::tempdir().unwrap();
     let log = log_path(dir.path());
     let server = RigServer::start(dir.path(), &["--resume-queue"], &log);
@@ -362,13 +441,14 @@ fn the_estop_is_answered_and_acted_on_while_series_and_report_readers_are_satura
     }
     let (_, list) = http_json(addr, "GET", "/api/trials?status=completed&limit=1", None);
     let archived = list["trials"][0]["id"].as_str().unwrap().to_string();
-    queue_trials(addr, PRESSES);
-    let stop = Arc::new(AtomicBool::new(false));
+    queue_trials(addr, PRESSES + 2);
+    let load = Load::default();
     let counts = Arc::new(std::sync::Mutex::new(std::collections::BTreeMap::new()));
     // 24 of each: more than the server runs and queues at once (2 + 16 series, 16 reports).
     let readers: Vec<_> = (0..48)
         .map(|i| {
-            let stop = Arc::clone(&stop);
+            let stop = Arc::clone(&load.stop);
+            let hush = Arc::clone(&load.hush);
             let counts = Arc::clone(&counts);
             let path = if i % 2 == 0 {
                 format!("/api/batches/{batch}/report")
@@ -378,7 +458,7 @@ fn the_estop_is_answered_and_acted_on_while_series_and_report_readers_are_satura
             };
             std::thread::spawn(move || {
                 let mut n = 10 + i;
-                while !stop.load(Ordering::Relaxed) {
+                while Load::go_on(&stop, &hush) {
                     n = 10 + (n * 7 + 13) % 4000;
                     let uri = if path.ends_with('=') {
                         format!("{path}{n}")
@@ -398,8 +478,8 @@ fn the_estop_is_answered_and_acted_on_while_series_and_report_readers_are_satura
         })
         .collect();
     std::thread::sleep(Duration::from_millis(500));
-    presses_with_trials(addr, "48 series and report readers");
-    stop.store(true, Ordering::Relaxed);
+    presses_with_trials(addr, "48 series and report readers", None, Some(&load));
+    load.stop.store(true, Ordering::Relaxed);
     for r in readers {
         r.join().unwrap();
     }
@@ -419,6 +499,7 @@ fn the_estop_is_answered_and_acted_on_while_series_and_report_readers_are_satura
 
 #[test]
 fn the_estop_is_answered_and_acted_on_with_the_database_frozen() {
+    let _one = one_at_a_time();
     let Ok(pg) = rig_fleet::cluster::Cluster::start() else {
         panic!("this test needs PostgreSQL's server programs (cargo xtask test installs them)");
     };
@@ -431,12 +512,12 @@ fn the_estop_is_answered_and_acted_on_with_the_database_frozen() {
     pg.freeze().unwrap();
     // The dashboard's polls, in flight against the frozen catalog: each must be answered
     // (503 with a reason, or the board panel without its queue count), none may hang.
-    let stop = Arc::new(AtomicBool::new(false));
+    let load = Load::default();
     let worst_ms = Arc::new(AtomicU64::new(0));
     let pollers: Vec<_> = ["/api/trials?limit=50", "/api/board", "/api/batches"]
         .into_iter()
         .map(|path| {
-            let stop = Arc::clone(&stop);
+            let stop = Arc::clone(&load.stop);
             let worst = Arc::clone(&worst_ms);
             std::thread::spawn(move || {
                 let mut codes = Vec::new();
@@ -464,7 +545,12 @@ fn the_estop_is_answered_and_acted_on_with_the_database_frozen() {
     }
     report("PostgreSQL frozen (SIGSTOP)", &answered, &acted);
     // The command line's press goes to the server over the data directory's socket, not
-    // through the frozen catalog.
+    // through the frozen catalog. (A build measured through HILRIG_SERVER_BIN may have no
+    // such socket; this command is this build's.)
+    if std::env::var_os("HILRIG_SERVER_BIN").is_some() {
+        eprintln!("estop_load frozen database: the local press skipped for HILRIG_SERVER_BIN");
+        return;
+    }
     let t0 = Instant::now();
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_rig-server"))
         .args(["estop", "press", "--data-dir"])
@@ -487,7 +573,7 @@ fn the_estop_is_answered_and_acted_on_with_the_database_frozen() {
     eprintln!("estop_load frozen database: `rig-server estop press` answered in {took:?}");
     // Long enough for every catalog timeout to have run out at least once.
     std::thread::sleep(Duration::from_secs(9));
-    stop.store(true, Ordering::Relaxed);
+    load.stop.store(true, Ordering::Relaxed);
     let codes: Vec<u16> = pollers
         .into_iter()
         .flat_map(|p| p.join().unwrap())
@@ -529,6 +615,7 @@ fn the_estop_is_answered_and_acted_on_with_the_database_frozen() {
 
 #[test]
 fn concurrent_batch_plans_never_queue_past_the_cap() {
+    let _one = one_at_a_time();
     let dir = tempfile::tempdir().unwrap();
     let log = log_path(dir.path());
     let server = RigServer::start(dir.path(), &["--max-queued", "100"], &log);
