@@ -352,7 +352,8 @@ impl Front {
                 Ok(n) => {
                     let from = p.head.len().saturating_sub(3);
                     p.head.extend_from_slice(&chunk[..n]);
-                    if let Some(end) = find_end(&p.head[from..]).map(|e| e + from) {
+                    let end = find_end(&p.head[from..]).map(|e| e + from);
+                    if let Some(end) = end.filter(|e| *e <= MAX_HEAD) {
                         self.dispatch(p, end);
                         return None;
                     }
@@ -505,6 +506,12 @@ fn refuse(stream: TcpStream, status: StatusCode, why: &str) {
 /// One router slot, given back when the connection ends.
 struct Slot(Arc<AtomicUsize>);
 
+/// A connection's slot, in its request's extensions: a handler that keeps the connection past
+/// its answer (the live WebSocket) keeps this, so the slot is given back only when the socket
+/// closes.
+#[derive(Clone)]
+pub struct Held(#[allow(dead_code)] Arc<Slot>);
+
 impl Drop for Slot {
     fn drop(&mut self) {
         self.0.fetch_sub(1, Ordering::SeqCst);
@@ -512,7 +519,8 @@ impl Drop for Slot {
 }
 
 /// One request on the router: the head the door read is replayed to hyper first.
-async fn serve_one(stream: TcpStream, head: Vec<u8>, router: Router, _slot: Slot) {
+async fn serve_one(stream: TcpStream, head: Vec<u8>, router: Router, slot: Slot) {
+    let held = Held(Arc::new(slot));
     let Ok(stream) = tokio::net::TcpStream::from_std(stream) else {
         return;
     };
@@ -521,10 +529,13 @@ async fn serve_one(stream: TcpStream, head: Vec<u8>, router: Router, _slot: Slot
         at: 0,
         inner: stream,
     });
-    let service =
-        hyper_util::service::TowerToHyperService::new(router.map_request(
-            |r: axum::http::Request<hyper::body::Incoming>| r.map(axum::body::Body::new),
-        ));
+    let service = hyper_util::service::TowerToHyperService::new(router.map_request(
+        move |r: axum::http::Request<hyper::body::Incoming>| {
+            let mut r = r.map(axum::body::Body::new);
+            r.extensions_mut().insert(held.clone());
+            r
+        },
+    ));
     let conn = hyper::server::conn::http1::Builder::new()
         .keep_alive(false)
         .timer(hyper_util::rt::TokioTimer::new())

@@ -17,11 +17,19 @@ use super::error::ErrorBody;
         (status = 400, description = "Not a WebSocket upgrade", body = ErrorBody),
         (status = 403, description = "Another origin", body = ErrorBody),
     ))]
-pub async fn live(State(state): State<AppState>, upgrade: WebSocketUpgrade) -> Response {
+pub async fn live(
+    State(state): State<AppState>,
+    held: Option<axum::Extension<super::door::Held>>,
+    upgrade: WebSocketUpgrade,
+) -> Response {
     let rx = state.subscribe();
     upgrade
         .max_message_size(4096)
-        .on_upgrade(move |socket| stream(socket, rx))
+        .on_upgrade(move |socket| async move {
+            // The front door's slot stays taken while the viewer is connected.
+            let _held = held;
+            stream(socket, rx).await;
+        })
 }
 
 async fn stream(mut socket: WebSocket, mut rx: tokio::sync::broadcast::Receiver<Utf8Bytes>) {

@@ -669,3 +669,63 @@ fn concurrent_batch_plans_never_queue_past_the_cap() {
         }
     }
 }
+
+/// An upgrade to the live feed, held open: one router slot for as long as it lives.
+fn hold_live(addr: SocketAddr) -> Option<TcpStream> {
+    use std::io::{Read, Write};
+    let mut s = TcpStream::connect_timeout(&addr, Duration::from_secs(2)).ok()?;
+    s.set_read_timeout(Some(Duration::from_secs(10))).ok()?;
+    let req = format!(
+        "GET /api/live HTTP/1.1\r\nHost: {addr}\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n\
+         Sec-WebSocket-Version: 13\r\nSec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\n\r\n"
+    );
+    s.write_all(req.as_bytes()).ok()?;
+    let mut head = [0u8; 12];
+    s.read_exact(&mut head).ok()?;
+    head.starts_with(b"HTTP/1.1 101").then_some(s)
+}
+
+#[test]
+fn beyond_the_connection_cap_requests_get_503_and_the_estop_is_still_answered() {
+    let _one = one_at_a_time();
+    raise_own_nofile();
+    let dir = tempfile::tempdir().unwrap();
+    let log = log_path(dir.path());
+    // An open-files limit of 1024 gives a router cap of 480 connections.
+    let server = RigServer::start_wrapped(
+        &["prlimit", "--nofile=1024:1024", "--"],
+        dir.path(),
+        &[],
+        &log,
+    );
+    let addr = server.addr;
+    let held: Vec<TcpStream> = (0..480).filter_map(|_| hold_live(addr)).collect();
+    assert_eq!(held.len(), 480, "{}", server.log_tail());
+    let (code, bytes) = http_within(addr, "GET", "/api/board", None, UNANSWERED).unwrap();
+    assert_eq!(code, 503, "{}", String::from_utf8_lossy(&bytes));
+    assert!(String::from_utf8_lossy(&bytes).contains("emergency stop is always answered"));
+    let (code, v) = http_json(addr, "POST", "/api/estop", None);
+    assert_eq!(
+        (code, &v["estop_latched"]),
+        (200, &Value::Bool(true)),
+        "{v}"
+    );
+    // A head over 16 KiB is refused for its size.
+    let long = format!("/api/board?{}", "x".repeat(17 << 10));
+    let (code, _) = http_within(addr, "GET", &long, None, UNANSWERED).unwrap();
+    assert_eq!(code, 431);
+    // The slots come back as the connections close.
+    drop(held);
+    let deadline = Instant::now() + Duration::from_secs(10);
+    loop {
+        let (code, _) = http_within(addr, "GET", "/api/board", None, UNANSWERED).unwrap();
+        if code == 200 {
+            break;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "the router's slots never came back: {code}"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
