@@ -285,9 +285,9 @@ fn raise_own_nofile() {
     );
 }
 
-#[test]
-fn the_estop_is_answered_and_acted_on_while_idle_sockets_exhaust_the_server() {
-    let _one = one_at_a_time();
+/// The server under an open-files limit of 1024, soft and hard (`ulimit -n 1024`), and this
+/// process with room for more.
+fn under_ulimit_1024() -> (tempfile::TempDir, RigServer) {
     raise_own_nofile();
     let dir = tempfile::tempdir().unwrap();
     let log = log_path(dir.path());
@@ -297,6 +297,13 @@ fn the_estop_is_answered_and_acted_on_while_idle_sockets_exhaust_the_server() {
         &[],
         &log,
     );
+    (dir, server)
+}
+
+#[test]
+fn the_estop_is_answered_and_acted_on_while_idle_sockets_exhaust_the_server() {
+    let _one = one_at_a_time();
+    let (_dir, server) = under_ulimit_1024();
     let addr = server.addr;
     queue_trials(addr, PRESSES + 2);
     // The first trial takes off before the flood, as in the field: a trial flying when the
@@ -688,16 +695,8 @@ fn hold_live(addr: SocketAddr) -> Option<TcpStream> {
 #[test]
 fn beyond_the_connection_cap_requests_get_503_and_the_estop_is_still_answered() {
     let _one = one_at_a_time();
-    raise_own_nofile();
-    let dir = tempfile::tempdir().unwrap();
-    let log = log_path(dir.path());
     // An open-files limit of 1024 gives a router cap of 480 connections.
-    let server = RigServer::start_wrapped(
-        &["prlimit", "--nofile=1024:1024", "--"],
-        dir.path(),
-        &[],
-        &log,
-    );
+    let (_dir, server) = under_ulimit_1024();
     let addr = server.addr;
     let held: Vec<TcpStream> = (0..480).filter_map(|_| hold_live(addr)).collect();
     assert_eq!(held.len(), 480, "{}", server.log_tail());
