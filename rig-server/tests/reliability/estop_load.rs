@@ -14,7 +14,8 @@
 //!   dashboard's polls in flight; no request may hang past the catalog's timeouts, and the
 //!   server stays up.
 //!
-//! And concurrent batch plans never queue past the cap together.
+//! And the same presses with no load; concurrent batch plans never queue past the cap
+//! together; beyond the connection cap requests get a 503 and the e-stop is still answered.
 
 use std::net::{SocketAddr, TcpStream};
 use std::path::Path;
@@ -283,6 +284,15 @@ fn raise_own_nofile() {
         "the test needs an open-files limit of 4096 (hard limit {})",
         lim.rlim_max
     );
+}
+
+#[test]
+fn the_estop_without_load_is_as_fast_as_before() {
+    let _one = one_at_a_time();
+    let dir = tempfile::tempdir().unwrap();
+    let server = RigServer::start(dir.path(), &[], &log_path(dir.path()));
+    queue_trials(server.addr, PRESSES + 2);
+    presses_with_trials(server.addr, "no load", None, None);
 }
 
 /// The server under an open-files limit of 1024, soft and hard (`ulimit -n 1024`), and this
