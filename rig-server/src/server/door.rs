@@ -34,6 +34,9 @@ use super::state::Shared;
 mod rewind;
 use rewind::Rewind;
 
+/// The door's nice value (lower runs first).
+pub const DOOR_NICE: i32 = -10;
+
 /// Longest a client may take to send its whole request head.
 pub const HEAD_TIMEOUT: Duration = Duration::from_secs(10);
 
@@ -138,7 +141,13 @@ impl Door {
         };
         let thread = std::thread::Builder::new()
             .name("front-door".into())
-            .spawn(move || front.run())?;
+            .spawn(move || {
+                // Ahead of the server's other threads (the runtime runs at nice 10): where the
+                // rig may raise it (root, CAP_SYS_NICE), a flood of connections or a busy
+                // machine delays a press less. Elsewhere it stays at the process's own.
+                rig_host::pacing::set_nice(DOOR_NICE);
+                front.run();
+            })?;
         Ok(Self {
             addr,
             active,
