@@ -520,7 +520,9 @@ struct Slot(Arc<AtomicUsize>);
 /// its answer (the live WebSocket) keeps this, so the slot is given back only when the socket
 /// closes.
 #[derive(Clone)]
-pub struct Held(#[allow(dead_code)] Arc<Slot>);
+pub struct Held {
+    _slot: Arc<Slot>,
+}
 
 impl Drop for Slot {
     fn drop(&mut self) {
@@ -530,7 +532,9 @@ impl Drop for Slot {
 
 /// One request on the router: the head the door read is replayed to hyper first.
 async fn serve_one(stream: TcpStream, head: Vec<u8>, router: Router, slot: Slot) {
-    let held = Held(Arc::new(slot));
+    let held = Held {
+        _slot: Arc::new(slot),
+    };
     let Ok(stream) = tokio::net::TcpStream::from_std(stream) else {
         return;
     };

@@ -136,6 +136,8 @@ const AFTER_QUEUE: usize = 64;
 /// its own and tells the viewers (the press waits up to [`PERSIST_WAIT`]). Their failing never
 /// un-presses anything.
 pub struct Desk {
+    /// The emergency-stop latch every trial the worker flies is handed and checks each period
+    /// and before arming; only a release clears it.
     latch: Arc<AtomicBool>,
     flying: Mutex<Option<Arc<str>>>,
     /// The recording thread is on an earlier press (a slow catalog): a press does not wait.
@@ -164,10 +166,10 @@ struct Recorded {
 }
 
 impl Desk {
-    /// A desk on `latch` (the flag every trial is handed).
-    pub fn new(latch: Arc<AtomicBool>) -> Self {
+    /// A desk whose latch starts `latched` (as the catalog last recorded it).
+    pub fn new(latched: bool) -> Self {
         Self {
-            latch,
+            latch: Arc::new(AtomicBool::new(latched)),
             flying: Mutex::new(None),
             recording: AtomicBool::new(false),
             board: OnceLock::new(),
@@ -178,6 +180,21 @@ impl Desk {
     /// Set the latch: the running trial sees it at its next period.
     pub fn latch_now(&self) {
         self.latch.store(true, Ordering::SeqCst);
+    }
+
+    /// Clear the latch (a person released it).
+    fn clear(&self) {
+        self.latch.store(false, Ordering::SeqCst);
+    }
+
+    /// Whether it is latched.
+    pub fn latched(&self) -> bool {
+        self.latch.load(Ordering::SeqCst)
+    }
+
+    /// The latch itself, for a trial's controls.
+    pub fn latch(&self) -> Arc<AtomicBool> {
+        Arc::clone(&self.latch)
     }
 
     /// The trial worker says which trial is on the board (`None` once it has ended).
@@ -430,7 +447,7 @@ pub async fn release(State(state): State<AppState>) -> Result<Json<ReleaseResult
         if queued > 0 {
             shared.pause("the emergency stop was released; resume to fly the queued trials");
         }
-        shared.estop.store(false, Ordering::SeqCst);
+        shared.desk.clear();
         let board = idle_physical_board(&shared).map(|spec| {
             let _port = shared.lease_port(&spec);
             tell_idle_board(
@@ -543,7 +560,7 @@ fn follow(shared: &Shared, catalog: &Catalog, stored: EstopLatch) {
         .is_none_or(|s| stored.changed_ms > s.changed_ms);
     let latched = shared.estop_latched();
     if stored.latched && !latched {
-        shared.estop.store(true, Ordering::SeqCst);
+        shared.desk.latch_now();
         tracing::warn!(
             "emergency stop latched by {} ({}); nothing arms until it is released",
             stored.by,
@@ -560,7 +577,7 @@ fn follow(shared: &Shared, catalog: &Catalog, stored: EstopLatch) {
         if queued > 0 {
             shared.pause("the emergency stop was released; resume to fly the queued trials");
         }
-        shared.estop.store(false, Ordering::SeqCst);
+        shared.desk.clear();
         tracing::warn!("emergency stop released by {} ({})", stored.by, stored.note);
         lock(&shared.board).estop = Some(stored);
         shared.broadcast(&LiveMessage::EstopReleased { queued });

@@ -226,7 +226,6 @@ impl AppState {
             None => config.allowed_boards,
         };
         let (kick, kicked) = std::sync::mpsc::sync_channel(1);
-        let latch = Arc::new(AtomicBool::new(latch.latched));
         let shared = Arc::new(Shared {
             catalog: Mutex::new(catalog),
             batches: Mutex::new(batches),
@@ -238,8 +237,7 @@ impl AppState {
             board_opts: config.board_opts,
             allowed_boards,
             limits: config.limits,
-            desk: estop::Desk::new(Arc::clone(&latch)),
-            estop: latch,
+            desk: estop::Desk::new(latch.latched),
             paused: AtomicBool::new(paused),
             live,
             foxglove,

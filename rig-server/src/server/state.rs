@@ -176,9 +176,6 @@ pub struct Shared {
     pub allowed_boards: BoardAllowList,
     /// Bounds on what clients may queue.
     pub limits: Limits,
-    /// The emergency-stop latch. Set first, before any lock is taken; every trial the worker
-    /// flies checks it each period and before arming; only a release clears it.
-    pub estop: Arc<AtomicBool>,
     /// The queue is held (its reason in [`BoardState::paused_reason`]).
     pub paused: AtomicBool,
     /// Live messages, serialised once.
@@ -309,7 +306,7 @@ impl Shared {
 
     /// Whether the emergency stop is latched.
     pub fn estop_latched(&self) -> bool {
-        self.estop.load(Ordering::SeqCst)
+        self.desk.latched()
     }
 
     /// Hold the queue, saying why.

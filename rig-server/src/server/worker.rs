@@ -179,7 +179,7 @@ fn take_next(shared: &Shared, catalog: &Catalog) -> Option<(TrialRow, Arc<TrialC
             return None;
         }
     };
-    let ctl = Arc::new(TrialControl::with_estop(Arc::clone(&shared.estop)));
+    let ctl = Arc::new(TrialControl::with_estop(shared.desk.latch()));
     shared.desk.set_flying(Some(&row.id));
     *running = Some(Running {
         id: row.id.clone(),
