@@ -205,3 +205,196 @@ fn the_check_sees_the_arrows_it_is_meant_to_see() {
         .expect("rig-flash");
     assert!(linked(flash).any(|d| d == "probe-rs"));
 }
+
+/// The dashboard server's modules (`rig-server/src/server/`), in the order of their imports:
+/// each may use only modules before it. Every module its `mod.rs` declares is here.
+const SERVER_MODULES: &[&str] = &[
+    "sync",
+    "reader",
+    "error",
+    "guard",
+    "message",
+    "desk",
+    "board_watch",
+    "foxglove_live",
+    "state",
+    "worker",
+    "estop",
+    "auth",
+    "api",
+    "series",
+    "batches",
+    "fleet",
+    "presets",
+    "assets",
+    "door",
+    "ws",
+    "openapi",
+    "run",
+];
+
+/// The modules `text` names through `prefix` (`super::x`, `super::{x, y::z}`).
+fn named_after(text: &str, prefix: &str) -> Vec<String> {
+    let mut out = Vec::new();
+    let ident = |s: &str| -> String {
+        s.chars()
+            .take_while(|c| c.is_ascii_alphanumeric() || *c == '_')
+            .collect()
+    };
+    for (i, _) in text.match_indices(prefix) {
+        // `super::super::` is matched by its own prefix, not as a `super::` here.
+        if prefix == "super::" && text[..i].ends_with("super::") {
+            continue;
+        }
+        let rest = &text[i + prefix.len()..];
+        if rest.starts_with("super::") {
+            continue;
+        }
+        if let Some(group) = rest.strip_prefix('{') {
+            let inner = &group[..group.find('}').unwrap_or(group.len())];
+            out.extend(inner.split(',').map(|p| ident(p.trim())));
+        } else {
+            out.push(ident(rest));
+        }
+    }
+    out.retain(|m| !m.is_empty() && m != "*");
+    out
+}
+
+/// Arrows that break the order: `(module, what it uses)` for each module's source, test
+/// modules left out. A name that is not a module is an item of the server's root, which only
+/// `run` (the root's `serve`) may use.
+fn back_arrows(sources: &[(String, bool, String)]) -> Vec<(String, String)> {
+    let place = |m: &str| SERVER_MODULES.iter().position(|x| *x == m);
+    let mut back = Vec::new();
+    for (module, nested, text) in sources {
+        // Comments name modules without using them (a doc's link is not an import).
+        let code: String = text
+            .split("#[cfg(test)]")
+            .next()
+            .unwrap_or(text)
+            .lines()
+            .filter(|l| !l.trim_start().starts_with("//"))
+            .collect::<Vec<_>>()
+            .join("\n");
+        let code = code.as_str();
+        let mut used = named_after(code, "crate::server::");
+        used.extend(named_after(
+            code,
+            if *nested { "super::super::" } else { "super::" },
+        ));
+        let Some(here) = place(module) else {
+            back.push((module.clone(), "(not in SERVER_MODULES)".into()));
+            continue;
+        };
+        for u in used {
+            let fine = match place(&u) {
+                Some(there) => there <= here,
+                None => module == "run",
+            };
+            if !fine {
+                back.push((module.clone(), u));
+            }
+        }
+    }
+    back.sort();
+    back.dedup();
+    back
+}
+
+fn server_sources() -> Vec<(String, bool, String)> {
+    let dir = std::path::Path::new(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../rig-server/src/server"
+    ));
+    let mut out = Vec::new();
+    for e in std::fs::read_dir(dir).expect("reading rig-server/src/server") {
+        let path = e.expect("a directory entry").path();
+        let name = path
+            .file_stem()
+            .and_then(|s| s.to_str())
+            .unwrap_or("")
+            .to_string();
+        if path.is_dir() {
+            for f in std::fs::read_dir(&path).expect("reading a module directory") {
+                let f = f.expect("a directory entry").path();
+                // A directory's `mod.rs` is the module itself; its other files are inside it.
+                let nested = f.file_name().is_some_and(|n| n != "mod.rs");
+                let text = std::fs::read_to_string(&f).expect("reading a source file");
+                out.push((name.clone(), nested, text));
+            }
+        } else if name != "mod" && path.extension().is_some_and(|x| x == "rs") {
+            let text = std::fs::read_to_string(&path).expect("reading a source file");
+            out.push((name, false, text));
+        }
+    }
+    out
+}
+
+#[test]
+fn the_server_modules_import_one_way() {
+    let sources = server_sources();
+    assert!(
+        sources.len() >= SERVER_MODULES.len(),
+        "too few sources read"
+    );
+    let back = back_arrows(&sources);
+    assert!(
+        back.is_empty(),
+        "server modules that use one after them in SERVER_MODULES (module, what it uses): \
+         {back:?}"
+    );
+    let root = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../rig-server/src/server/mod.rs"
+    ))
+    .expect("reading the server's mod.rs");
+    let declared: Vec<&str> = root
+        .lines()
+        .filter_map(|l| {
+            l.trim()
+                .strip_prefix("pub mod ")
+                .or(l.trim().strip_prefix("mod "))
+        })
+        .map(|l| l.trim_end_matches(';'))
+        .collect();
+    let mut listed = SERVER_MODULES.to_vec();
+    listed.sort_unstable();
+    let mut declared = declared;
+    declared.sort_unstable();
+    assert_eq!(
+        declared, listed,
+        "the modules mod.rs declares are those SERVER_MODULES orders"
+    );
+}
+
+#[test]
+fn the_server_check_sees_a_back_arrow() {
+    let src = |m: &str, nested: bool, t: &str| (m.to_string(), nested, t.to_string());
+    let sources = vec![
+        src(
+            "state",
+            false,
+            "use super::worker::X; use super::{sync, guard::Y};",
+        ),
+        src(
+            "state",
+            true,
+            "use super::queue::Z; use super::super::api::W;",
+        ),
+        src(
+            "worker",
+            false,
+            "use crate::server::state::S;\n#[cfg(test)] use super::door::T;",
+        ),
+        src("api", false, "fn f() { super::AppState::new() }"),
+    ];
+    assert_eq!(
+        back_arrows(&sources),
+        vec![
+            ("api".to_string(), "AppState".to_string()),
+            ("state".to_string(), "api".to_string()),
+            ("state".to_string(), "worker".to_string()),
+        ]
+    );
+}

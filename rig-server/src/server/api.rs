@@ -1,5 +1,6 @@
 //! JSON handlers for trials, the emergency stop and the board panel.
 
+use std::sync::Arc;
 use std::sync::atomic::Ordering;
 
 use axum::Json;
@@ -16,10 +17,11 @@ use rig_catalog::catalog::{CatalogStatus, NewTrial, TrialFilter, TrialRow};
 use rig_core::abort::{Abort, AbortCode};
 use rig_core::config::{FieldError, TrialConfig};
 
-use super::AppState;
+use super::desk::Desk;
 use super::error::ApiError;
 use super::error::ErrorBody;
-use super::state::{BoardState, lock};
+use super::state::{Archive, BoardState, Panel, Queue, Turn};
+use super::sync::lock;
 
 /// A checked trial id from the path; never build a path from anything else.
 pub fn trial_id(p: Result<Path<String>, PathRejection>) -> Result<String, ApiError> {
@@ -37,13 +39,12 @@ pub fn trial_id(p: Result<Path<String>, PathRejection>) -> Result<String, ApiErr
     }
 }
 
-/// The row of a trial, or 404 (on the blocking pool, see [`super::state::Shared::blocking`]).
-pub async fn find(state: &AppState, id: &str) -> Result<TrialRow, ApiError> {
+/// The row of a trial, or 404 (on the blocking pool, see [`Queue::blocking`]).
+pub async fn find(queue: &Arc<Queue>, id: &str) -> Result<TrialRow, ApiError> {
     let id = id.to_string();
-    state
-        .shared
-        .blocking("reading a trial", move |s| {
-            lock(&s.catalog)
+    queue
+        .blocking("reading a trial", move |q, t| {
+            q.catalog(t)
                 .get(&id)?
                 .ok_or_else(|| ApiError::not_found(format!("no trial {id}")))
         })
@@ -126,7 +127,7 @@ pub fn parse_json<T: DeserializeOwned>(
         (status = 429, description = "The queue is full", body = ErrorBody),
     ))]
 pub async fn create_trial(
-    State(state): State<AppState>,
+    State(queue): State<Arc<Queue>>,
     headers: HeaderMap,
     body: Bytes,
 ) -> Result<Response, ApiError> {
@@ -145,8 +146,8 @@ pub async fn create_trial(
     })
     .await
     .map_err(|e| ApiError::internal("checking the trial", &e))??;
-    state.shared.allowed_boards.check(&spec.board, "board")?;
-    let over = state.shared.limits.check_trial(&spec, "");
+    queue.allowed_boards.check(&spec.board, "board")?;
+    let over = queue.limits.check_trial(&spec, "");
     if !over.is_empty() {
         let names: Vec<&str> = over.iter().map(|f| f.field.as_str()).collect();
         return Err(ApiError::invalid(
@@ -158,12 +159,11 @@ pub async fn create_trial(
     // Queuing never touches the emergency stop: a latched stop holds the new trial queued.
     let row = {
         let id = id.clone();
-        state
-            .shared
-            .blocking("queuing a trial", move |s| {
-                let catalog = lock(&s.catalog);
-                s.limits.check_queue(catalog.queued()?, 1)?;
-                s.limits.check_catalog(catalog.total()?, 1)?;
+        queue
+            .blocking("queuing a trial", move |q, t| {
+                let catalog = q.catalog(t);
+                q.limits.check_queue(catalog.queued()?, 1)?;
+                q.limits.check_catalog(catalog.total()?, 1)?;
                 catalog.enqueue(&NewTrial {
                     id: &id,
                     config: &config,
@@ -176,7 +176,7 @@ pub async fn create_trial(
             })
             .await?
     };
-    state.shared.kick();
+    queue.kick();
     let location = HeaderValue::from_str(&format!("/api/trials/{id}"))
         .unwrap_or_else(|_| HeaderValue::from_static("/api/trials"));
     Ok((
@@ -200,7 +200,7 @@ pub struct TrialList {
         (status = 400, description = "A bad query", body = ErrorBody),
     ))]
 pub async fn list_trials(
-    State(state): State<AppState>,
+    State(queue): State<Arc<Queue>>,
     q: Result<Query<TrialFilter>, QueryRejection>,
 ) -> Result<Response, ApiError> {
     let Query(filter) = q.map_err(|e| {
@@ -213,10 +213,9 @@ pub async fn list_trials(
     })?;
     // A thousand rows are read and serialised on the blocking pool: a long list never holds an
     // async worker.
-    let body = state
-        .shared
-        .blocking("listing trials", move |s| {
-            let trials = lock(&s.catalog).list(&filter)?;
+    let body = queue
+        .blocking("listing trials", move |q, t| {
+            let trials = q.catalog(t).list(&filter)?;
             serde_json::to_vec(&TrialList { trials })
                 .map_err(|e| ApiError::internal("writing the trial list", &e))
         })
@@ -239,11 +238,11 @@ pub async fn list_trials(
         (status = 404, description = "No such trial", body = ErrorBody),
     ))]
 pub async fn get_trial(
-    State(state): State<AppState>,
+    State(queue): State<Arc<Queue>>,
     p: Result<Path<String>, PathRejection>,
 ) -> Result<Json<TrialRow>, ApiError> {
     let id = trial_id(p)?;
-    Ok(Json(find(&state, &id).await?))
+    Ok(Json(find(&queue, &id).await?))
 }
 
 /// `GET /api/trials/{id}/mcap`: the archive as a download.
@@ -255,19 +254,20 @@ pub async fn get_trial(
         (status = 404, description = "No such trial, or no archive yet", body = ErrorBody),
     ))]
 pub async fn trial_mcap(
-    State(state): State<AppState>,
+    State(queue): State<Arc<Queue>>,
+    State(archive): State<Arc<Archive>>,
     p: Result<Path<String>, PathRejection>,
     req: Request,
 ) -> Result<Response, ApiError> {
     let id = trial_id(p)?;
-    let row = find(&state, &id).await?;
+    let row = find(&queue, &id).await?;
     if !row.has_mcap {
         return Err(ApiError::not_found(format!(
             "trial {id} has no archive (it is {})",
             row.status.name()
         )));
     }
-    let path = state.shared.mcap_dir.join(format!("{id}.mcap"));
+    let path = archive.mcap_dir.join(format!("{id}.mcap"));
     if !path.is_file() {
         return Err(ApiError::not_found(format!(
             "the archive of trial {id} is gone from disk"
@@ -309,25 +309,24 @@ pub async fn serve_archive(path: &std::path::Path, id: &str, req: Request) -> Re
         (status = 409, description = "Already finished", body = ErrorBody),
     ))]
 pub async fn stop_trial(
-    State(state): State<AppState>,
+    State(queue): State<Arc<Queue>>,
     p: Result<Path<String>, PathRejection>,
 ) -> Result<Response, ApiError> {
     let id = trial_id(p)?;
-    state
-        .shared
-        .blocking("stopping a trial", move |s| stop_on(s, &id))
+    queue
+        .blocking("stopping a trial", move |q, t| stop_on(q, t, &id))
         .await
 }
 
-fn stop_on(shared: &super::state::Shared, id: &str) -> Result<Response, ApiError> {
+fn stop_on(queue: &Queue, turn: &mut Turn, id: &str) -> Result<Response, ApiError> {
     // Held to the end, so the worker cannot start a queued trial while it is being cancelled.
-    let running = lock(&shared.running);
+    let mut running = queue.running(turn);
     let flying = running
         .as_ref()
         .filter(|r| r.id == id)
         .inspect(|r| r.ctl.stop.store(true, Ordering::Relaxed))
         .is_some();
-    let catalog = lock(&shared.catalog);
+    let catalog = running.catalog();
     let row = catalog
         .get(id)?
         .ok_or_else(|| ApiError::not_found(format!("no trial {id}")))?;
@@ -370,7 +369,7 @@ const INJECT_MAX_DELAY_S: f64 = 60.0;
         (status = 429, description = "Too many disturbances wait for the next period", body = ErrorBody),
     ))]
 pub async fn inject(
-    State(state): State<AppState>,
+    State(queue): State<Arc<Queue>>,
     p: Result<Path<String>, PathRejection>,
     headers: HeaderMap,
     body: Bytes,
@@ -379,15 +378,14 @@ pub async fn inject(
     // The trial first (404, 409), the body after: as for every route with an id.
     let is_running = {
         let id = id.clone();
-        state
-            .shared
-            .blocking("finding the running trial", move |s| {
-                Ok(lock(&s.running).as_ref().is_some_and(|r| r.id == id))
+        queue
+            .blocking("finding the running trial", move |q, t| {
+                Ok(q.running(t).as_ref().is_some_and(|r| r.id == id))
             })
             .await?
     };
     if !is_running {
-        return Err(not_running(&state, &id).await);
+        return Err(not_running(&queue, &id).await);
     }
     let event: plant_model::Event = parse_json(&headers, &body, "disturbance")?;
     let (start, _) = event.window();
@@ -414,10 +412,9 @@ pub async fn inject(
     }
     let landed = {
         let id = id.clone();
-        state
-            .shared
-            .blocking("injecting a disturbance", move |s| {
-                let running = lock(&s.running);
+        queue
+            .blocking("injecting a disturbance", move |q, t| {
+                let running = q.running(t);
                 let Some(r) = running.as_ref().filter(|r| r.id == id) else {
                     return Ok(None);
                 };
@@ -444,13 +441,13 @@ pub async fn inject(
         )
             .into_response()),
         // It ended while the body was read.
-        None => Err(not_running(&state, &id).await),
+        None => Err(not_running(&queue, &id).await),
     }
 }
 
 /// Why a disturbance cannot go into trial `id`: unknown (404) or not running (409).
-async fn not_running(state: &AppState, id: &str) -> ApiError {
-    match find(state, id).await {
+async fn not_running(queue: &Arc<Queue>, id: &str) -> ApiError {
+    match find(queue, id).await {
         Err(e) => e,
         Ok(row) => ApiError::new(
             StatusCode::CONFLICT,
@@ -488,14 +485,18 @@ const BOARD_PANEL_WAIT: std::time::Duration = std::time::Duration::from_millis(5
 /// `GET /api/board`.
 #[utoipa::path(get, path = "/api/board", tag = "rig",
     responses((status = 200, description = "The board, its link and the latch", body = BoardPanel)))]
-pub async fn board(State(state): State<AppState>) -> Result<Json<impl Serialize>, ApiError> {
-    let board = lock(&state.shared.board).clone();
+pub async fn board(
+    State(panel): State<Arc<Panel>>,
+    State(queue): State<Arc<Queue>>,
+    State(desk): State<Arc<Desk>>,
+) -> Result<Json<impl Serialize>, ApiError> {
+    let mut board = panel.get();
+    board.paused_reason = queue.held_because();
     // The panel shows the latch and the board whatever the catalog is doing: a catalog that
     // does not answer leaves only the queue's count unknown.
-    let (queued, catalog_error) = match state
-        .shared
-        .blocking_for(BOARD_PANEL_WAIT, "counting the queue", |s| {
-            Ok(lock(&s.catalog).queued()?)
+    let (queued, catalog_error) = match queue
+        .blocking_for(BOARD_PANEL_WAIT, "counting the queue", |q, t| {
+            Ok(q.catalog(t).queued()?)
         })
         .await
     {
@@ -505,10 +506,10 @@ pub async fn board(State(state): State<AppState>) -> Result<Json<impl Serialize>
     Ok(Json(BoardPanel {
         board,
         catalog_error,
-        estop_latched: state.shared.estop_latched(),
-        queue_paused: state.shared.paused.load(Ordering::SeqCst),
+        estop_latched: desk.latched(),
+        queue_paused: queue.paused(),
         queued,
-        watch: state.shared.watch.as_ref().map(|w| w.state()),
+        watch: panel.watch.as_ref().map(|w| w.state()),
     }))
 }
 

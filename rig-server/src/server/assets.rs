@@ -7,7 +7,7 @@ use axum::response::{IntoResponse, Response};
 use axum::routing::get;
 use tower::util::MapResponseLayer;
 
-use super::AppState;
+use super::state::AppState;
 
 /// (URL path, content type, bytes).
 const FILES: &[(&str, &str, &[u8])] = &[

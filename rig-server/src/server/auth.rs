@@ -16,9 +16,9 @@ use serde::Deserialize;
 use sha2::Sha256;
 use subtle::ConstantTimeEq;
 
-use super::AppState;
 use super::error::ApiError;
 use super::error::ErrorBody;
+use super::state::Access;
 
 /// Name of the login cookie.
 pub const COOKIE: &str = "hilrig_token";
@@ -152,8 +152,12 @@ pub fn admit(token: Option<&str>, method: &Method, headers: &HeaderMap) -> Resul
 }
 
 /// Middleware on `/api`: [`token_rule`].
-pub async fn require(State(state): State<AppState>, req: Request, next: Next) -> Response {
-    if let Err(e) = token_rule(state.token(), req.headers()) {
+pub async fn require(
+    State(access): State<std::sync::Arc<Access>>,
+    req: Request,
+    next: Next,
+) -> Response {
+    if let Err(e) = token_rule(access.token.as_deref(), req.headers()) {
         return e.into_response();
     }
     next.run(req).await
@@ -250,15 +254,15 @@ pub struct Login {
         (status = 422, description = "No token field", body = ErrorBody),
     ))]
 pub async fn login(
-    State(state): State<AppState>,
+    State(access): State<std::sync::Arc<Access>>,
     headers: HeaderMap,
     jar: CookieJar,
     form: axum::Form<Login>,
 ) -> Response {
-    let Some(token) = state.token() else {
+    let Some(token) = access.token.as_deref() else {
         return Redirect::to("/").into_response();
     };
-    if state.shared.logins.check().is_err() {
+    if access.logins.check().is_err() {
         let mut refused = ApiError::new(
             StatusCode::TOO_MANY_REQUESTS,
             format!(

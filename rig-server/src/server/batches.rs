@@ -2,6 +2,8 @@
 //! the one trial worker flies them among single trials, one at a time; the other routes read
 //! progress and write the statistical report.
 
+use std::sync::Arc;
+
 use axum::Json;
 use axum::body::Bytes;
 use axum::extract::rejection::PathRejection;
@@ -13,11 +15,10 @@ use serde::Serialize;
 use rig_catalog::batch::runner::BatchLock;
 use rig_catalog::batch::{BatchError, BatchStatus, Plan, batch_dir};
 
-use super::AppState;
 use super::api::parse_json;
 use super::error::ApiError;
 use super::error::ErrorBody;
-use super::state::lock;
+use super::state::{Archive, Queue, Rig};
 
 impl From<BatchError> for ApiError {
     fn from(e: BatchError) -> Self {
@@ -69,14 +70,14 @@ pub fn batch_id(p: Result<Path<String>, PathRejection>) -> Result<String, ApiErr
         (status = 429, description = "The queue would be over its limit", body = ErrorBody),
     ))]
 pub async fn create_batch(
-    State(state): State<AppState>,
+    State(queue): State<Arc<Queue>>,
+    State(rig): State<Arc<Rig>>,
     headers: HeaderMap,
     body: Bytes,
 ) -> Result<Response, ApiError> {
-    let shared = &state.shared;
-    let limits = shared.limits.clone();
-    let queued = shared
-        .blocking("counting the queue", |s| Ok(lock(&s.catalog).queued()?))
+    let limits = queue.limits.clone();
+    let queued = queue
+        .blocking("counting the queue", |q, t| Ok(q.catalog(t).queued()?))
         .await?;
     // Parsing and expanding take CPU in proportion to the plan: off the async workers, so a
     // large plan cannot hold up the e-stop. The queue cap is checked on the plan's size before
@@ -93,29 +94,34 @@ pub async fn create_batch(
     })
     .await
     .map_err(|e| ApiError::internal("checking the batch plan", &e))??;
-    check_boards_and_limits(shared, &plan, &slots)?;
+    check_boards_and_limits(&queue, &plan, &slots)?;
     let n = slots.len() as u64;
-    let status = shared
-        .blocking("queuing a batch", move |s| {
+    let data_dir = rig.data_dir.clone();
+    let status = queue
+        .blocking("queuing a batch", move |q, t| {
             // Queuing never touches the emergency stop: a latched stop holds the batch queued.
             // The catalog's lock is held from the count to the insert, so two plans at once
             // cannot both pass the cap (the count and the insert are one step of this server).
-            let catalog = lock(&s.catalog);
-            s.limits.check_queue(catalog.queued()?, n)?;
-            s.limits.check_catalog(catalog.total()?, n)?;
-            let mut store = lock(&s.batches);
-            let id = store.create(&plan)?;
-            drop(catalog);
+            let (id, status) = {
+                let mut catalog = q.catalog(t);
+                q.limits.check_queue(catalog.queued()?, n)?;
+                q.limits.check_catalog(catalog.total()?, n)?;
+                let mut store = catalog.batches();
+                let id = store.create(&plan)?;
+                let status = store.status(&id)?;
+                (id, status)
+            };
             // Held while the server lives, so `rig-server batch --resume` elsewhere cannot fly
-            // the same trials; a fresh id, so nobody else can hold it yet.
-            match BatchLock::acquire(&s.data_dir, &id) {
-                Ok(l) => lock(&s.batch_locks).push(l),
+            // the same trials; a fresh id, so nobody else can hold it yet. Until it is held,
+            // the worker leaves the batch's trials queued.
+            match BatchLock::acquire(&data_dir, &id) {
+                Ok(l) => q.batch_locks(t).push(l),
                 Err(e) => tracing::warn!("batch {id}: {e}"),
             }
-            Ok(store.status(&id)?)
+            Ok(status)
         })
         .await?;
-    shared.kick();
+    queue.kick();
     let location = HeaderValue::from_str(&format!("/api/batches/{}", status.batch_id))
         .unwrap_or_else(|_| HeaderValue::from_static("/api/batches"));
     Ok((
@@ -129,7 +135,7 @@ pub async fn create_batch(
 /// The plan's boards allowed here, and each (controller, scenario)'s trials within this
 /// rig's limits (each pair reported once: its slots all have the same length).
 fn check_boards_and_limits(
-    shared: &super::state::Shared,
+    queue: &Queue,
     plan: &Plan,
     slots: &[rig_catalog::batch::plan::Slot],
 ) -> Result<(), ApiError> {
@@ -140,7 +146,7 @@ fn check_boards_and_limits(
         } else {
             "controllers[].board"
         };
-        shared.allowed_boards.check(board, field)?;
+        queue.allowed_boards.check(board, field)?;
     }
     let mut over = Vec::new();
     let mut seen = std::collections::HashSet::new();
@@ -150,7 +156,7 @@ fn check_boards_and_limits(
         }
         if let Ok(spec) = slot.config.check() {
             let prefix = format!("{} × {}: ", slot.controller, slot.scenario);
-            over.extend(shared.limits.check_trial(&spec, &prefix));
+            over.extend(queue.limits.check_trial(&spec, &prefix));
         }
     }
     if over.is_empty() {
@@ -172,11 +178,12 @@ pub struct BatchList {
 /// `GET /api/batches`: every batch with its progress, newest first.
 #[utoipa::path(get, path = "/api/batches", tag = "batches",
     responses((status = 200, description = "Newest first", body = BatchList)))]
-pub async fn list_batches(State(state): State<AppState>) -> Result<Json<impl Serialize>, ApiError> {
-    let batches = state
-        .shared
-        .blocking("listing batches", |s| {
-            let store = lock(&s.batches);
+pub async fn list_batches(
+    State(queue): State<Arc<Queue>>,
+) -> Result<Json<impl Serialize>, ApiError> {
+    let batches = queue
+        .blocking("listing batches", |q, t| {
+            let store = q.batches(t);
             Ok(store
                 .batch_ids()?
                 .iter()
@@ -195,17 +202,15 @@ pub async fn list_batches(State(state): State<AppState>) -> Result<Json<impl Ser
         (status = 404, description = "No such batch", body = ErrorBody),
     ))]
 pub async fn get_batch(
-    State(state): State<AppState>,
+    State(queue): State<Arc<Queue>>,
     p: Result<Path<String>, PathRejection>,
 ) -> Result<Json<BatchStatus>, ApiError> {
     let id = batch_id(p)?;
     Ok(Json(
-        state
-            .shared
-            .blocking(
-                "reading a batch",
-                move |s| Ok(lock(&s.batches).status(&id)?),
-            )
+        queue
+            .blocking("reading a batch", move |q, t| {
+                Ok(q.batches(t).status(&id)?)
+            })
             .await?,
     ))
 }
@@ -220,28 +225,27 @@ pub async fn get_batch(
         (status = 404, description = "No such batch", body = ErrorBody),
     ))]
 pub async fn batch_report(
-    State(state): State<AppState>,
+    State(queue): State<Arc<Queue>>,
+    State(rig): State<Arc<Rig>>,
+    State(archive): State<Arc<Archive>>,
     p: Result<Path<String>, PathRejection>,
 ) -> Result<Response, ApiError> {
     let id = batch_id(p)?;
     // 404 before anything touches the disk.
     {
         let id = id.clone();
-        state
-            .shared
-            .blocking(
-                "reading a batch",
-                move |s| Ok(lock(&s.batches).status(&id)?),
-            )
+        queue
+            .blocking("reading a batch", move |q, t| {
+                Ok(q.batches(t).status(&id)?)
+            })
             .await?;
     }
-    let data_dir = state.shared.data_dir.clone();
-    let at = state.shared.catalog_at.clone();
+    let data_dir = rig.data_dir.clone();
+    let at = queue.catalog_at.clone();
     // Bootstrap resampling takes a while on a big batch: on the archive reader (off the async
     // workers, out of a real-time trial's way), on a store of its own so progress requests are
     // not held behind it.
-    let html = state
-        .shared
+    let html = archive
         .reader
         .run(move || -> Result<String, BatchError> {
             let mut store = at.batches(&data_dir)?;

@@ -27,7 +27,8 @@ use tokio_serial::{SerialPortBuilderExt, SerialStream};
 
 use rig_core::config::BoardSpec;
 
-use super::state::{Shared, lock};
+use super::desk::Desk;
+use super::sync::lock;
 
 /// How long a trial or an e-stop waits for the watcher to close the port.
 pub const HAND_OVER: Duration = Duration::from_secs(1);
@@ -159,8 +160,8 @@ impl BoardWatch {
 }
 
 /// Watch until the server shuts down. Runs on the server's runtime.
-pub async fn run(shared: Arc<Shared>, watch: Arc<BoardWatch>) {
-    while !shared.shutdown.load(Ordering::Relaxed) {
+pub async fn run(shutdown: Arc<AtomicBool>, desk: Arc<Desk>, watch: Arc<BoardWatch>) {
+    while !shutdown.load(Ordering::Relaxed) {
         if watch.wanted() {
             watch.update(|s| {
                 s.in_use = true;
@@ -197,7 +198,7 @@ pub async fn run(shared: Arc<Shared>, watch: Arc<BoardWatch>) {
             }
             Ok(port) => {
                 watch.open.store(true, Ordering::SeqCst);
-                let why = connected(&shared, &watch, port).await;
+                let why = connected(&shutdown, &desk, &watch, port).await;
                 watch.open.store(false, Ordering::SeqCst);
                 watch.update(|s| s.detail = why);
             }
@@ -206,7 +207,12 @@ pub async fn run(shared: Arc<Shared>, watch: Arc<BoardWatch>) {
 }
 
 /// One connection, until the board goes, a lease is wanted or the server stops; why it ended.
-async fn connected(shared: &Shared, watch: &BoardWatch, port: SerialStream) -> String {
+async fn connected(
+    shutdown: &AtomicBool,
+    desk: &Desk,
+    watch: &BoardWatch,
+    port: SerialStream,
+) -> String {
     let mut link = Link::new(port);
     watch.update(|s| {
         s.present = true;
@@ -220,7 +226,7 @@ async fn connected(shared: &Shared, watch: &BoardWatch, port: SerialStream) -> S
         if watch.wanted() {
             return "port handed to a trial or an emergency stop".into();
         }
-        if shared.shutdown.load(Ordering::Relaxed) {
+        if shutdown.load(Ordering::Relaxed) {
             return "server stopping".into();
         }
         if !Path::new(&watch.path).exists() {
@@ -252,7 +258,7 @@ async fn connected(shared: &Shared, watch: &BoardWatch, port: SerialStream) -> S
                     let acked = link.command(Command::Disarm).await;
                     watch.update(|s| s.disarmed = acked.ok().flatten());
                 }
-                let latched = shared.estop_latched();
+                let latched = desk.latched();
                 if latched && !latch_told {
                     let acked = link.command(Command::EmergencyStop).await;
                     latch_told = acked.as_ref().is_ok_and(|a| *a == Some(true));
@@ -267,7 +273,7 @@ async fn connected(shared: &Shared, watch: &BoardWatch, port: SerialStream) -> S
         }
         let until = Instant::now() + PING_EVERY;
         while Instant::now() < until {
-            if watch.wanted() || shared.shutdown.load(Ordering::Relaxed) {
+            if watch.wanted() || shutdown.load(Ordering::Relaxed) {
                 break;
             }
             tokio::time::sleep(EVERY.min(until - Instant::now())).await;

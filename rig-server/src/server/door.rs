@@ -427,7 +427,9 @@ impl Front {
 
     /// `POST /api/estop`: the rules of every API call, then the press, answered here.
     fn estop(&self, stream: TcpStream, headers: &HeaderMap) {
-        if let Err(e) = super::auth::admit(self.shared.token.as_deref(), &Method::POST, headers) {
+        if let Err(e) =
+            super::auth::admit(self.shared.access.token.as_deref(), &Method::POST, headers)
+        {
             let body = serde_json::json!({ "error": e.message, "fields": [] });
             answer(stream, e.status, &body);
             return;

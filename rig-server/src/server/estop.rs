@@ -14,8 +14,8 @@
 //! - A latch set or released by another process on the same data directory is picked up by a
 //!   watcher thread within [`WATCH`].
 
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{Arc, Mutex, OnceLock};
+use std::sync::Arc;
+use std::sync::atomic::Ordering;
 use std::time::Duration;
 
 use axum::Json;
@@ -27,17 +27,17 @@ use rig_catalog::catalog::{Catalog, EstopLatch};
 use rig_core::config::BoardSpec;
 use rig_host::boards::BoardOptions;
 
-use super::AppState;
+use super::desk::{AFTER_QUEUE, Desk, IdleBoard, Recorded, ToBoard, ToRecord};
 use super::error::ApiError;
 use super::error::ErrorBody;
-use super::state::{Shared, lock};
-use super::worker::LiveMessage;
+use super::message::LiveMessage;
+use super::state::{LiveHub, Queue, Shared};
 
 /// How often the watcher reads the catalog's latch.
 pub const WATCH: Duration = Duration::from_millis(200);
 
 /// How long an idle board has to acknowledge a command.
-const IDLE_ACK: Duration = Duration::from_millis(500);
+pub const IDLE_ACK: Duration = Duration::from_millis(500);
 
 /// What `POST /api/estop` did.
 #[derive(Serialize, utoipa::ToSchema)]
@@ -53,14 +53,6 @@ pub struct EstopResult {
     /// With no trial running, a physical board (serial or TCP) is told directly; `None` when
     /// there is no such board (a virtual or QEMU board exists only during a trial).
     idle_board: Option<IdleBoard>,
-}
-
-/// What telling an idle board came to.
-#[derive(Serialize, utoipa::ToSchema)]
-pub struct IdleBoard {
-    board: String,
-    acknowledged: bool,
-    detail: String,
 }
 
 /// Open the link to an idle physical board, send `command`, wait for its Ack.
@@ -88,13 +80,13 @@ pub fn tell_idle_board(
 /// The watched board (`serve --watch-board`), else the last board if it is a physical one the
 /// operator allows (only those are opened idle).
 fn idle_physical_board(shared: &Shared) -> Option<BoardSpec> {
-    if let Some(w) = &shared.watch {
+    if let Some(w) = &shared.panel.watch {
         return Some(w.spec().clone());
     }
-    let name = lock(&shared.board).board.clone();
+    let name = shared.panel.update(|b| b.board.clone());
     match BoardSpec::parse(&name) {
         Ok(spec @ (BoardSpec::Serial { .. } | BoardSpec::Tcp { .. }))
-            if shared.allowed_boards.allows(&spec) =>
+            if shared.queue.allowed_boards.allows(&spec) =>
         {
             Some(spec)
         }
@@ -107,10 +99,12 @@ fn idle_physical_board(shared: &Shared) -> Option<BoardSpec> {
 /// comes another way (a test's router, a future listener).
 #[utoipa::path(post, path = "/api/estop", tag = "rig",
     responses((status = 200, description = "Latched: the running trial disarms, nothing arms until a person releases it", body = EstopResult)))]
-pub async fn press_api(State(state): State<AppState>) -> Result<Json<EstopResult>, ApiError> {
+pub async fn press_api(
+    State(desk): State<Arc<Desk>>,
+    State(shared): State<Arc<Shared>>,
+) -> Result<Json<EstopResult>, ApiError> {
     // First, before anything else: the flag every trial checks each period.
-    state.shared.desk.latch_now();
-    let shared = Arc::clone(&state.shared);
+    desk.latch_now();
     let result = tokio::task::spawn_blocking(move || {
         press(&shared, "api", "emergency stop from the dashboard")
     })
@@ -123,120 +117,33 @@ pub async fn press_api(State(state): State<AppState>) -> Result<Json<EstopResult
 /// already; the answer says whether the catalog has it yet, `GET /api/board` says when).
 pub const PERSIST_WAIT: Duration = Duration::from_millis(20);
 
-/// Presses waiting for each after-work thread; more are latched and answered all the same.
-const AFTER_QUEUE: usize = 64;
-
-/// The emergency stop's own path, shared by the front door's thread, the local socket's
-/// thread, the router's handler and the trial worker. [`press`] sets the latch the trial reads
-/// each period, and answers, without the async runtime, the catalog, the network or any lock a
-/// request holds across a wait (it copies the id of the trial on the board and, with none,
-/// the name of the last board). What comes after the latch runs on two threads of its own
-/// ([`Desk::start`]): one tells an idle physical board (the press waits for its
-/// acknowledgement, up to [`IDLE_ACK`]); one writes the latch to the catalog on a connection of
-/// its own and tells the viewers (the press waits up to [`PERSIST_WAIT`]). Their failing never
-/// un-presses anything.
-pub struct Desk {
-    /// The emergency-stop latch every trial the worker flies is handed and checks each period
-    /// and before arming; only a release clears it.
-    latch: Arc<AtomicBool>,
-    flying: Mutex<Option<Arc<str>>>,
-    /// The recording thread is on an earlier press (a slow catalog): a press does not wait.
-    recording: AtomicBool,
-    board: OnceLock<std::sync::mpsc::SyncSender<ToBoard>>,
-    record: OnceLock<std::sync::mpsc::SyncSender<ToRecord>>,
-}
-
-/// Tell this idle board.
-struct ToBoard {
-    spec: BoardSpec,
-    done: std::sync::mpsc::SyncSender<IdleBoard>,
-}
-
-/// Record one press.
-struct ToRecord {
-    by: &'static str,
-    note: &'static str,
-    done: std::sync::mpsc::SyncSender<Recorded>,
-}
-
-/// What recording a press came to.
-struct Recorded {
-    persisted: bool,
-    queued: Option<u64>,
-}
-
-impl Desk {
-    /// A desk whose latch starts `latched` (as the catalog last recorded it).
-    pub fn new(latched: bool) -> Self {
-        Self {
-            latch: Arc::new(AtomicBool::new(latched)),
-            flying: Mutex::new(None),
-            recording: AtomicBool::new(false),
-            board: OnceLock::new(),
-            record: OnceLock::new(),
+/// Start the after-work threads of `shared`'s desk.
+pub fn start_desk(shared: &Arc<Shared>) -> std::io::Result<()> {
+    let (to_board, boards) = std::sync::mpsc::sync_channel::<ToBoard>(AFTER_QUEUE);
+    let for_board = Arc::clone(shared);
+    Queue::thread("estop-board", move |turn| {
+        for job in boards {
+            // Under `running`, so no trial opens the port meanwhile; the board watch hands the
+            // port over first.
+            let _running = for_board.queue.running(turn);
+            let _port = for_board.panel.lease_port(&job.spec);
+            let told = tell_idle_board(
+                &job.spec,
+                &for_board.rig.board_opts,
+                protocol::Command::EmergencyStop,
+                "acknowledged the emergency stop and latched it",
+            );
+            let _ = job.done.try_send(told);
         }
-    }
-
-    /// Set the latch: the running trial sees it at its next period.
-    pub fn latch_now(&self) {
-        self.latch.store(true, Ordering::SeqCst);
-    }
-
-    /// Clear the latch (a person released it).
-    fn clear(&self) {
-        self.latch.store(false, Ordering::SeqCst);
-    }
-
-    /// Whether it is latched.
-    pub fn latched(&self) -> bool {
-        self.latch.load(Ordering::SeqCst)
-    }
-
-    /// The latch itself, for a trial's controls.
-    pub fn latch(&self) -> Arc<AtomicBool> {
-        Arc::clone(&self.latch)
-    }
-
-    /// The trial worker says which trial is on the board (`None` once it has ended).
-    pub fn set_flying(&self, id: Option<&str>) {
-        *lock(&self.flying) = id.map(Arc::from);
-    }
-
-    /// The trial on the board.
-    fn flying(&self) -> Option<String> {
-        lock(&self.flying).as_deref().map(str::to_string)
-    }
-
-    /// Start the after-work threads of `shared`'s desk.
-    pub fn start(shared: &Arc<Shared>) -> std::io::Result<()> {
-        let (to_board, boards) = std::sync::mpsc::sync_channel::<ToBoard>(AFTER_QUEUE);
-        let for_board = Arc::clone(shared);
-        std::thread::Builder::new()
-            .name("estop-board".into())
-            .spawn(move || {
-                for job in boards {
-                    // Under `running`, so no trial opens the port meanwhile; the board watch
-                    // hands the port over first.
-                    let _running = lock(&for_board.running);
-                    let _port = for_board.lease_port(&job.spec);
-                    let told = tell_idle_board(
-                        &job.spec,
-                        &for_board.board_opts,
-                        protocol::Command::EmergencyStop,
-                        "acknowledged the emergency stop and latched it",
-                    );
-                    let _ = job.done.try_send(told);
-                }
-            })?;
-        let (to_record, records) = std::sync::mpsc::sync_channel::<ToRecord>(AFTER_QUEUE);
-        let for_record = Arc::clone(shared);
-        std::thread::Builder::new()
-            .name("estop-record".into())
-            .spawn(move || record(&for_record, &records))?;
-        let _ = shared.desk.board.set(to_board);
-        let _ = shared.desk.record.set(to_record);
-        Ok(())
-    }
+    })?;
+    let (to_record, records) = std::sync::mpsc::sync_channel::<ToRecord>(AFTER_QUEUE);
+    let for_record = Arc::clone(shared);
+    std::thread::Builder::new()
+        .name("estop-record".into())
+        .spawn(move || record(&for_record, &records))?;
+    let _ = shared.desk.board.set(to_board);
+    let _ = shared.desk.record.set(to_record);
+    Ok(())
 }
 
 /// Press the emergency stop: latch first, then the idle board (with no trial flying), then a
@@ -303,7 +210,7 @@ fn record(shared: &Shared, presses: &std::sync::mpsc::Receiver<ToRecord>) {
     for press in presses {
         shared.desk.recording.store(true, Ordering::SeqCst);
         if catalog.is_none() {
-            match shared.catalog_at.open() {
+            match shared.queue.catalog_at.open() {
                 Ok(c) => catalog = Some(c),
                 Err(e) => tracing::error!(
                     "the emergency stop cannot open the catalog to record the latch: {e}"
@@ -314,7 +221,7 @@ fn record(shared: &Shared, presses: &std::sync::mpsc::Receiver<ToRecord>) {
             None => (false, None),
             Some(c) => match c.set_estop_latch(true, press.by, press.note) {
                 Ok(l) => {
-                    lock(&shared.board).estop = Some(l);
+                    shared.panel.update(|b| b.estop = Some(l));
                     (true, c.queued().ok())
                 }
                 Err(e) => {
@@ -335,7 +242,7 @@ fn record(shared: &Shared, presses: &std::sync::mpsc::Receiver<ToRecord>) {
                 "; NOT recorded in the catalog (held in memory while this server runs)"
             }
         );
-        shared.broadcast(&LiveMessage::Estop {
+        shared.live.broadcast(&LiveMessage::Estop {
             stopped_trial: stopped_trial.as_deref(),
             queued: queued.unwrap_or(0),
         });
@@ -354,7 +261,7 @@ pub const SOCKET: &str = "estop.sock";
 pub fn serve_local(shared: &Arc<Shared>) -> anyhow::Result<()> {
     use std::os::unix::fs::PermissionsExt;
     use std::os::unix::net::UnixListener;
-    let path = shared.data_dir.join(SOCKET);
+    let path = shared.rig.data_dir.join(SOCKET);
     if path.exists() {
         std::fs::remove_file(&path)
             .map_err(|e| anyhow::anyhow!("removing the stale {}: {e}", path.display()))?;
@@ -423,58 +330,67 @@ pub struct ReleaseResult {
         (status = 200, description = "Released; the queue stays paused until resumed", body = ReleaseResult),
         (status = 409, description = "The stopped trial is still winding down", body = ErrorBody),
     ))]
-pub async fn release(State(state): State<AppState>) -> Result<Json<ReleaseResult>, ApiError> {
-    let shared = Arc::clone(&state.shared);
-    let result = tokio::task::spawn_blocking(move || {
-        let running = lock(&shared.running);
-        if let Some(r) = running.as_ref() {
-            return Err(ApiError::new(
-                StatusCode::CONFLICT,
-                format!(
-                    "trial {} is still stopping; release the emergency stop once it has ended",
-                    r.id
-                ),
-            ));
-        }
-        let (latch, queued) = {
-            let catalog = lock(&shared.catalog);
-            // The catalog first: if it cannot record the release, the latch stays.
-            let l = catalog.set_estop_latch(false, "api", "released on the dashboard")?;
-            (l, catalog.queued()?)
-        };
-        // The board panel's lock after the catalog's is let go (the order in `Shared`).
-        lock(&shared.board).estop = Some(latch);
-        if queued > 0 {
-            shared.pause("the emergency stop was released; resume to fly the queued trials");
-        }
-        shared.desk.clear();
-        let board = idle_physical_board(&shared).map(|spec| {
-            let _port = shared.lease_port(&spec);
-            tell_idle_board(
-                &spec,
-                &shared.board_opts,
-                protocol::Command::ClearEmergencyStop,
-                "cleared its emergency-stop latch",
-            )
-        });
-        drop(running);
-        Ok(ReleaseResult {
-            estop_latched: false,
-            queue_paused: shared.paused.load(Ordering::SeqCst),
-            queued,
-            board,
+pub async fn release(State(shared): State<Arc<Shared>>) -> Result<Json<ReleaseResult>, ApiError> {
+    let for_release = Arc::clone(&shared);
+    let result = shared
+        .queue
+        .operator("releasing the emergency stop", move |queue, turn| {
+            release_on(&for_release, queue, turn)
         })
-    })
-    .await
-    .map_err(|e| ApiError::internal("releasing the emergency stop", &e))??;
+        .await?;
     tracing::warn!(
         "emergency stop released on the dashboard; {} queued trial(s) held until resumed",
         result.queued
     );
-    state.shared.broadcast(&LiveMessage::EstopReleased {
+    shared.live.broadcast(&LiveMessage::EstopReleased {
         queued: result.queued,
     });
     Ok(Json(result))
+}
+
+/// The release, under `running` (so no trial starts meanwhile), the catalog first: if it cannot
+/// record the release, the latch stays.
+fn release_on(
+    shared: &Shared,
+    queue: &Queue,
+    turn: &mut super::state::Turn,
+) -> Result<ReleaseResult, ApiError> {
+    let mut running = queue.running(turn);
+    if let Some(r) = running.as_ref() {
+        return Err(ApiError::new(
+            StatusCode::CONFLICT,
+            format!(
+                "trial {} is still stopping; release the emergency stop once it has ended",
+                r.id
+            ),
+        ));
+    }
+    let (latch, queued) = {
+        let catalog = running.catalog();
+        let l = catalog.set_estop_latch(false, "api", "released on the dashboard")?;
+        (l, catalog.queued()?)
+    };
+    shared.panel.update(|b| b.estop = Some(latch));
+    if queued > 0 {
+        queue.pause("the emergency stop was released; resume to fly the queued trials");
+    }
+    shared.desk.clear();
+    let board = idle_physical_board(shared).map(|spec| {
+        let _port = shared.panel.lease_port(&spec);
+        tell_idle_board(
+            &spec,
+            &shared.rig.board_opts,
+            protocol::Command::ClearEmergencyStop,
+            "cleared its emergency-stop latch",
+        )
+    });
+    drop(running);
+    Ok(ReleaseResult {
+        estop_latched: false,
+        queue_paused: queue.paused(),
+        queued,
+        board,
+    })
 }
 
 /// What the queue is doing.
@@ -484,12 +400,12 @@ pub struct QueueResult {
     queued: u64,
 }
 
-async fn queue_result(shared: &Arc<Shared>) -> Result<QueueResult, ApiError> {
-    let queued = shared
-        .blocking("counting the queue", |s| Ok(lock(&s.catalog).queued()?))
+async fn queue_result(queue: &Arc<Queue>) -> Result<QueueResult, ApiError> {
+    let queued = queue
+        .blocking("counting the queue", |q, t| Ok(q.catalog(t).queued()?))
         .await?;
     Ok(QueueResult {
-        queue_paused: shared.paused.load(Ordering::SeqCst),
+        queue_paused: queue.paused(),
         queued,
     })
 }
@@ -500,47 +416,54 @@ async fn queue_result(shared: &Arc<Shared>) -> Result<QueueResult, ApiError> {
         (status = 200, body = QueueResult),
         (status = 409, description = "The emergency stop is latched", body = ErrorBody),
     ))]
-pub async fn resume(State(state): State<AppState>) -> Result<Json<QueueResult>, ApiError> {
-    if state.shared.estop_latched() {
+pub async fn resume(
+    State(queue): State<Arc<Queue>>,
+    State(desk): State<Arc<Desk>>,
+    State(live): State<Arc<LiveHub>>,
+) -> Result<Json<QueueResult>, ApiError> {
+    if desk.latched() {
         return Err(ApiError::new(
             StatusCode::CONFLICT,
             "the emergency stop is latched; release it (POST /api/estop/release) before \
              resuming the queue",
         ));
     }
-    state.shared.unpause();
-    state.shared.broadcast(&LiveMessage::Queue {
+    queue.unpause();
+    live.broadcast(&LiveMessage::Queue {
         paused: false,
         reason: None,
     });
-    Ok(Json(queue_result(&state.shared).await?))
+    Ok(Json(queue_result(&queue).await?))
 }
 
 /// `POST /api/queue/pause`: hold queued trials (the running one flies on).
 #[utoipa::path(post, path = "/api/queue/pause", tag = "rig",
     responses((status = 200, body = QueueResult)))]
-pub async fn pause(State(state): State<AppState>) -> Result<Json<QueueResult>, ApiError> {
+pub async fn pause(
+    State(queue): State<Arc<Queue>>,
+    State(live): State<Arc<LiveHub>>,
+) -> Result<Json<QueueResult>, ApiError> {
     let why = "held by the operator";
-    state.shared.pause(why);
-    state.shared.broadcast(&LiveMessage::Queue {
+    queue.pause(why);
+    live.broadcast(&LiveMessage::Queue {
         paused: true,
         reason: Some(why),
     });
-    Ok(Json(queue_result(&state.shared).await?))
+    Ok(Json(queue_result(&queue).await?))
 }
 
 /// Follow the catalog's latch: a press from another process (`rig-server estop press`) latches
 /// this server too, and stops its trial; a release there, newer than what this server last
 /// saw, releases it and holds the queue. Runs until shutdown.
 pub fn watch(shared: &Shared) {
-    let catalog = match shared.catalog_at.open() {
+    let catalog = match shared.queue.catalog_at.open() {
         Ok(c) => c,
         Err(e) => {
             tracing::error!("the emergency-stop watcher cannot open the catalog: {e}");
             return;
         }
     };
-    while !shared.shutdown.load(Ordering::SeqCst) {
+    while !shared.queue.shutting_down() {
         std::thread::sleep(WATCH);
         let stored = match catalog.estop_latch() {
             Ok(l) => l,
@@ -554,7 +477,7 @@ pub fn watch(shared: &Shared) {
 }
 
 fn follow(shared: &Shared, catalog: &Catalog, stored: EstopLatch) {
-    let seen = lock(&shared.board).estop.clone();
+    let seen = shared.panel.update(|b| b.estop.clone());
     let newer = seen
         .as_ref()
         .is_none_or(|s| stored.changed_ms > s.changed_ms);
@@ -566,20 +489,24 @@ fn follow(shared: &Shared, catalog: &Catalog, stored: EstopLatch) {
             stored.by,
             stored.note
         );
-        lock(&shared.board).estop = Some(stored);
+        shared.panel.update(|b| b.estop = Some(stored));
         let flying = shared.desk.flying();
-        shared.broadcast(&LiveMessage::Estop {
+        shared.live.broadcast(&LiveMessage::Estop {
             stopped_trial: flying.as_deref(),
             queued: catalog.queued().unwrap_or(0),
         });
     } else if !stored.latched && latched && newer {
         let queued = catalog.queued().unwrap_or(0);
         if queued > 0 {
-            shared.pause("the emergency stop was released; resume to fly the queued trials");
+            shared
+                .queue
+                .pause("the emergency stop was released; resume to fly the queued trials");
         }
         shared.desk.clear();
         tracing::warn!("emergency stop released by {} ({})", stored.by, stored.note);
-        lock(&shared.board).estop = Some(stored);
-        shared.broadcast(&LiveMessage::EstopReleased { queued });
+        shared.panel.update(|b| b.estop = Some(stored));
+        shared
+            .live
+            .broadcast(&LiveMessage::EstopReleased { queued });
     }
 }

@@ -9,6 +9,8 @@
 //! Each request opens its own connection on a blocking thread (the page asks every two seconds;
 //! the server's own trial is never behind it).
 
+use std::sync::Arc;
+
 use axum::Json;
 use axum::extract::rejection::PathRejection;
 use axum::extract::{Path, Request, State};
@@ -18,8 +20,8 @@ use rig_catalog::batch::BatchError;
 use rig_fleet::FleetError;
 use serde::Serialize;
 
-use super::AppState;
 use super::error::{ApiError, ErrorBody};
+use super::state::Rig;
 
 /// One worker (`GET /api/fleet`).
 #[derive(Serialize, utoipa::ToSchema)]
@@ -141,11 +143,11 @@ impl From<rig_fleet::overview::Overview> for Fleet {
 
 /// Run `f` on a fresh connection to the fleet's catalog, off the async threads.
 async fn with_fleet<T: Send + 'static>(
-    state: &AppState,
+    rig: &Rig,
     what: &'static str,
     f: impl FnOnce(&mut rig_fleet::Db) -> Result<T, rig_fleet::FleetError> + Send + 'static,
 ) -> Result<T, ApiError> {
-    let Some(url) = state.shared.fleet_catalog.clone() else {
+    let Some(url) = rig.fleet_catalog.clone() else {
         return Err(ApiError::not_found(
             "this server shows no fleet: start it with --catalog postgres://… (or HILRIG_CATALOG)",
         ));
@@ -178,8 +180,8 @@ async fn with_fleet<T: Send + 'static>(
     responses((status = 200, description = "The fleet's workers and newest batches", body = Fleet),
               (status = 404, description = "This server was started without --catalog"),
               (status = 503, description = "The fleet's catalog cannot be reached")))]
-pub async fn get_fleet(State(state): State<AppState>) -> Result<Json<Fleet>, ApiError> {
-    let o = with_fleet(&state, "reading the fleet", |db| {
+pub async fn get_fleet(State(rig): State<Arc<Rig>>) -> Result<Json<Fleet>, ApiError> {
+    let o = with_fleet(&rig, "reading the fleet", |db| {
         rig_fleet::overview::overview(db)
     })
     .await?;
@@ -191,8 +193,8 @@ pub async fn get_fleet(State(state): State<AppState>) -> Result<Json<Fleet>, Api
     responses((status = 200, description = "Latched; the workers acknowledge within ~0.1 s (GET /api/fleet)", body = Fleet),
               (status = 404, description = "This server was started without --catalog"),
               (status = 503, description = "The fleet's catalog cannot be reached")))]
-pub async fn press(State(state): State<AppState>) -> Result<Json<Fleet>, ApiError> {
-    set(state, None, true).await
+pub async fn press(State(rig): State<Arc<Rig>>) -> Result<Json<Fleet>, ApiError> {
+    set(rig, None, true).await
 }
 
 /// `POST /api/fleet/estop/release`: release the fleet's e-stop for every worker.
@@ -200,16 +202,16 @@ pub async fn press(State(state): State<AppState>) -> Result<Json<Fleet>, ApiErro
     responses((status = 200, description = "Released", body = Fleet),
               (status = 404, description = "This server was started without --catalog"),
               (status = 503, description = "The fleet's catalog cannot be reached")))]
-pub async fn release(State(state): State<AppState>) -> Result<Json<Fleet>, ApiError> {
-    set(state, None, false).await
+pub async fn release(State(rig): State<Arc<Rig>>) -> Result<Json<Fleet>, ApiError> {
+    set(rig, None, false).await
 }
 
 async fn set(
-    state: AppState,
+    rig: Arc<Rig>,
     worker: Option<String>,
     latched: bool,
 ) -> Result<Json<Fleet>, ApiError> {
-    let o = with_fleet(&state, "the fleet's e-stop", move |db| {
+    let o = with_fleet(&rig, "the fleet's e-stop", move |db| {
         if let Some(name) = &worker {
             // The CLI may latch a name before its worker first starts; the page acts on the
             // workers it lists.
@@ -255,11 +257,11 @@ fn worker_name(p: Result<Path<String>, PathRejection>) -> Result<String, ApiErro
               (status = 404, description = "No such worker, or this server was started without --catalog", body = ErrorBody),
               (status = 503, description = "The fleet's catalog cannot be reached", body = ErrorBody)))]
 pub async fn press_worker(
-    State(state): State<AppState>,
+    State(rig): State<Arc<Rig>>,
     p: Result<Path<String>, PathRejection>,
 ) -> Result<Json<Fleet>, ApiError> {
     let name = worker_name(p)?;
-    set(state, Some(name), true).await
+    set(rig, Some(name), true).await
 }
 
 /// `POST /api/fleet/workers/{name}/estop/release`: release one worker's own e-stop (the whole
@@ -271,11 +273,11 @@ pub async fn press_worker(
               (status = 404, description = "No such worker, or this server was started without --catalog", body = ErrorBody),
               (status = 503, description = "The fleet's catalog cannot be reached", body = ErrorBody)))]
 pub async fn release_worker(
-    State(state): State<AppState>,
+    State(rig): State<Arc<Rig>>,
     p: Result<Path<String>, PathRejection>,
 ) -> Result<Json<Fleet>, ApiError> {
     let name = worker_name(p)?;
-    set(state, Some(name), false).await
+    set(rig, Some(name), false).await
 }
 
 /// `GET /api/fleet/batches/{id}/report`: the report of a fleet batch as it stands, built as one
@@ -288,12 +290,12 @@ pub async fn release_worker(
               (status = 404, description = "No such batch, or this server was started without --catalog", body = ErrorBody),
               (status = 503, description = "The fleet's catalog cannot be reached", body = ErrorBody)))]
 pub async fn batch_report(
-    State(state): State<AppState>,
+    State(rig): State<Arc<Rig>>,
     p: Result<Path<String>, PathRejection>,
 ) -> Result<Response, ApiError> {
     let id = super::batches::batch_id(p)?;
-    let here = state.shared.data_dir.clone();
-    let html = with_fleet(&state, "the fleet batch's report", move |db| {
+    let here = rig.data_dir.clone();
+    let html = with_fleet(&rig, "the fleet batch's report", move |db| {
         let mut report = rig_catalog::batch::build_report(db, &id, &here, false)?;
         for t in &mut report.trials {
             if t.mcap.is_some() {
@@ -323,7 +325,7 @@ pub async fn batch_report(
               (status = 404, description = "The fleet names no archive for the trial (none yet, its upload failed, or no such trial), or this server was started without --catalog", body = ErrorBody),
               (status = 503, description = "The fleet's catalog cannot be reached", body = ErrorBody)))]
 pub async fn trial_mcap(
-    State(state): State<AppState>,
+    State(rig): State<Arc<Rig>>,
     p: Result<Path<String>, PathRejection>,
     req: Request,
 ) -> Result<Response, ApiError> {
@@ -331,11 +333,11 @@ pub async fn trial_mcap(
     let trial = id.clone();
     let dir = tempfile::Builder::new()
         .prefix(".fleet-archive-")
-        .tempdir_in(&state.shared.data_dir)
+        .tempdir_in(&rig.data_dir)
         .map_err(|e| ApiError::internal("a directory for the fleet's archive", &e))?;
     let file = dir.path().join(format!("{id}.mcap"));
     let to = file.clone();
-    with_fleet(&state, "the fleet trial's archive", move |db| {
+    with_fleet(&rig, "the fleet trial's archive", move |db| {
         let location: Option<String> = db
             .run(|c| {
                 c.query_opt(

@@ -26,7 +26,7 @@ use hilrig_archive::foxglove::{
 
 use rig_core::engine::LiveSample;
 
-use super::worker::LiveMessage;
+use super::message::LiveMessage;
 
 /// The live sample's own channel.
 pub const LIVE_TOPIC: &str = "/hilrig/live";

@@ -3,37 +3,42 @@
 //!
 //! [`app`] builds the router from an [`AppState`], so the API is tested without a socket.
 
+// Each imports only the modules before it in the order of `SERVER_MODULES`
+// (`tests/tests/architecture.rs`, which checks it).
 mod api;
 mod assets;
 mod auth;
 mod batches;
 pub mod board_watch;
+mod desk;
 pub mod door;
 mod error;
 mod estop;
 mod fleet;
 pub mod foxglove_live;
 pub mod guard;
+mod message;
 pub mod openapi;
 mod presets;
 mod reader;
 mod run;
 mod series;
-pub use series::series_json;
-mod state;
+pub mod state;
+mod sync;
 mod worker;
 mod ws;
 
+pub use series::series_json;
+
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::Ordering;
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 
 use anyhow::Context;
 use axum::Router;
 use axum::routing::{get, post};
-use tokio::sync::broadcast;
 
 use rig_catalog::batch::BatchStore;
 use rig_catalog::batch::runner::BatchLock;
@@ -44,12 +49,12 @@ use rig_host::boards::BoardOptions;
 pub use auth::{BindError, COOKIE, check_bind, session_value};
 pub use error::ApiError;
 pub use estop::SOCKET as ESTOP_SOCKET;
+pub use message::LiveMessage;
 pub use run::serve;
-pub use state::{BoardState, LIVE_BUFFER, LinkCounters, LinkState};
-pub use worker::LiveMessage;
+pub use state::{AppState, BoardState, LIVE_BUFFER, LinkCounters, LinkState};
 
 use guard::{BoardAllowList, Limits};
-use state::{Shared, lock};
+use state::{Access, Archive, LiveHub, Panel, Queue, Rig, Shared, lock};
 
 /// `rig-server serve`.
 #[derive(Debug, Clone, clap::Args)]
@@ -177,13 +182,6 @@ impl ServerConfig {
     }
 }
 
-/// The handlers' state; clones share one server.
-#[derive(Clone)]
-pub struct AppState {
-    shared: Arc<Shared>,
-    worker: Arc<Mutex<Option<JoinHandle<()>>>>,
-}
-
 impl AppState {
     /// Open the catalog (marking trials a crash left running as aborted), resume unfinished
     /// batches (as `rig-server batch --resume` does) and start the worker, which flies any
@@ -198,7 +196,7 @@ impl AppState {
             tracing::warn!("trial {id} was running when rig-server stopped; marked aborted");
         }
         let (batches, batch_locks) = resume_batches(&config.catalog, &config.data_dir)?;
-        let (board, latch, paused) = restored_state(&catalog, config.resume_queue)?;
+        let (board, latch, held) = restored_state(&catalog, config.resume_queue)?;
         // Started from a thread of its own: it runs its own async runtime, which cannot start
         // inside the caller's.
         let foxglove = match config.foxglove {
@@ -208,14 +206,7 @@ impl AppState {
                     .map_err(|_| anyhow::anyhow!("the Foxglove server's start panicked"))??,
             )),
         };
-        let (live, _) = broadcast::channel(LIVE_BUFFER);
-        let (samples, to_forward) = std::sync::mpsc::sync_channel(LIVE_BUFFER);
-        let forwarded = live.clone();
-        let to_foxglove = foxglove.clone();
-        std::thread::Builder::new()
-            .name("live-forward".into())
-            .spawn(move || worker::forward_samples(to_forward, forwarded, to_foxglove))
-            .context("starting the live forwarder")?;
+        let live = LiveHub::start(foxglove).context("starting the live forwarder")?;
         let watch = match config.watch_board {
             None => None,
             Some(spec) => Some(Arc::new(board_watch::BoardWatch::new(spec)?)),
@@ -225,37 +216,32 @@ impl AppState {
             Some(w) => config.allowed_boards.and(w.spec()),
             None => config.allowed_boards,
         };
-        let (kick, kicked) = std::sync::mpsc::sync_channel(1);
-        let shared = Arc::new(Shared {
-            catalog: Mutex::new(catalog),
-            batches: Mutex::new(batches),
-            batch_locks: Mutex::new(batch_locks),
-            mcap_dir,
-            data_dir: config.data_dir,
+        let (queue, kicked) = Queue::new(state::queue::QueueParts {
+            catalog,
+            batches,
+            batch_locks,
             catalog_at: config.catalog,
-            token: config.token,
-            board_opts: config.board_opts,
-            allowed_boards,
             limits: config.limits,
-            desk: estop::Desk::new(latch.latched),
-            paused: AtomicBool::new(paused),
-            live,
-            foxglove,
-            samples,
-            board: Mutex::new(board),
-            running: Mutex::new(None),
-            kick,
-            shutdown: std::sync::atomic::AtomicBool::new(false),
-            reader: reader::Reader::start().context("starting the report reader")?,
-            series_admitted: tokio::sync::Semaphore::new(
-                series::SERIES_AT_ONCE + series::SERIES_WAITING,
-            ),
-            series_running: tokio::sync::Semaphore::new(series::SERIES_AT_ONCE),
-            series_cache: Mutex::new(series::SeriesCache::default()),
-            watch: watch.clone(),
-            fleet_catalog: config.fleet_catalog,
-            catalog_calls: Arc::new(tokio::sync::Semaphore::new(state::CATALOG_CALLS)),
-            logins: auth::login_limiter(),
+            allowed_boards,
+            held,
+        });
+        let archive = Archive::start(mcap_dir, config.board_opts.rig_binary.clone())
+            .context("starting the report reader")?;
+        let shared = Arc::new(Shared {
+            queue: Arc::new(queue),
+            panel: Arc::new(Panel::new(board, watch.clone())),
+            live: Arc::new(live),
+            archive: Arc::new(archive),
+            desk: Arc::new(desk::Desk::new(latch.latched)),
+            rig: Arc::new(Rig {
+                data_dir: config.data_dir,
+                board_opts: config.board_opts,
+                fleet_catalog: config.fleet_catalog,
+            }),
+            access: Arc::new(Access {
+                token: config.token,
+                logins: auth::login_limiter(),
+            }),
         });
         let handle = spawn_background(&shared, kicked, watch)?;
         Ok(Self {
@@ -264,17 +250,13 @@ impl AppState {
         })
     }
 
-    fn token(&self) -> Option<&str> {
-        self.shared.token.as_deref()
-    }
-
     /// The data directory.
     pub fn data_dir(&self) -> &Path {
-        &self.shared.data_dir
+        &self.shared.rig.data_dir
     }
 
     /// A receiver of the live messages (JSON text), as the WebSocket gets them.
-    pub fn subscribe(&self) -> broadcast::Receiver<axum::extract::ws::Utf8Bytes> {
+    pub fn subscribe(&self) -> tokio::sync::broadcast::Receiver<axum::extract::ws::Utf8Bytes> {
         self.shared.live.subscribe()
     }
 
@@ -282,17 +264,25 @@ impl AppState {
     /// the worker to take nothing more. Returns at once; [`AppState::shutdown`] also waits.
     /// The Foxglove server's port, when it runs.
     pub fn foxglove_port(&self) -> Option<u16> {
-        self.shared.foxglove.as_ref().map(|f| f.port())
+        self.shared.live.foxglove.as_ref().map(|f| f.port())
     }
 
     /// Tell the running trial to stop (shutdown): the engine disarms at its next period.
     pub fn stop_flying(&self) {
-        self.shared.shutdown.store(true, Ordering::SeqCst);
-        if let Some(r) = lock(&self.shared.running).as_ref() {
-            r.ctl.shutting_down.store(true, Ordering::SeqCst);
-            r.ctl.stop.store(true, Ordering::SeqCst);
+        let queue = &self.shared.queue;
+        queue.shutdown.store(true, Ordering::SeqCst);
+        let shared = Arc::clone(&self.shared);
+        // From a thread with a turn of its own (the caller may be on the runtime).
+        let told = Queue::thread("stop-flying", move |turn| {
+            if let Some(r) = shared.queue.running(turn).as_ref() {
+                r.ctl.shutting_down.store(true, Ordering::SeqCst);
+                r.ctl.stop.store(true, Ordering::SeqCst);
+            }
+        });
+        if let Ok(t) = told {
+            let _ = t.join();
         }
-        self.shared.kick();
+        queue.kick();
     }
 
     /// Stop the running trial (the engine disarms the board), leave the queue for the next start,
@@ -303,7 +293,10 @@ impl AppState {
             let _ = h.join();
         }
         // Nothing of ours flies any more: a CLI runner (or the next server) may take them.
-        lock(&self.shared.batch_locks).clear();
+        let shared = Arc::clone(&self.shared);
+        if let Ok(t) = Queue::thread("let-go", move |turn| shared.queue.batch_locks(turn).clear()) {
+            let _ = t.join();
+        }
     }
 
     /// Whether the emergency stop is latched.
@@ -313,17 +306,21 @@ impl AppState {
 }
 
 /// The board line as the last process left it (its `Hello`), the e-stop latch (an emergency
-/// stop outlives a restart) and whether the queue is held: trials queued before a restart wait
-/// until someone resumes them, unless the server was started to resume them.
+/// stop outlives a restart) and whether the queue is held, and why: trials queued before a
+/// restart wait until someone resumes them, unless the server was started to resume them.
 fn restored_state(
     catalog: &rig_catalog::catalog::Catalog,
     resume_queue: bool,
-) -> anyhow::Result<(state::BoardState, rig_catalog::catalog::EstopLatch, bool)> {
+) -> anyhow::Result<(
+    state::BoardState,
+    rig_catalog::catalog::EstopLatch,
+    Option<String>,
+)> {
     let queued = catalog.queued()?;
     if queued > 0 {
         tracing::info!("resuming {queued} queued trial(s)");
     }
-    let mut board = Shared::new_board_state();
+    let mut board = BoardState::new();
     if let Ok(Some((name, hello))) = catalog.last_hello() {
         board.board = name;
         board.hello = serde_json::from_value(hello).ok();
@@ -338,18 +335,18 @@ fn restored_state(
             latch.note
         );
     }
-    let paused = queued > 0 && !resume_queue;
-    if paused {
+    let mut held = None;
+    if queued > 0 && !resume_queue {
         tracing::warn!(
             "{queued} trial(s) were queued when rig-server stopped; the queue is held until \
              someone resumes it (the page's Resume, POST /api/queue/resume)"
         );
-        board.paused_reason = Some(format!(
+        held = Some(format!(
             "rig-server restarted with {queued} trial(s) queued; resume to fly them"
         ));
     }
     board.estop = Some(latch.clone());
-    Ok((board, latch, paused))
+    Ok((board, latch, held))
 }
 
 /// The server's own threads: the trial worker (its handle is returned), the e-stop watcher
@@ -360,13 +357,13 @@ fn spawn_background(
     watch: Option<Arc<board_watch::BoardWatch>>,
 ) -> anyhow::Result<JoinHandle<()>> {
     // The e-stop's own threads first: a press works before anything else is up.
-    estop::Desk::start(shared).context("starting the emergency stop's thread")?;
+    estop::start_desk(shared).context("starting the emergency stop's thread")?;
     estop::serve_local(shared)?;
     let for_worker = Arc::clone(shared);
-    let handle = std::thread::Builder::new()
-        .name("trial-worker".into())
-        .spawn(move || worker::run(for_worker, kicked))
-        .context("starting the trial worker thread")?;
+    let handle = Queue::thread("trial-worker", move |turn| {
+        worker::run(&for_worker, &kicked, turn);
+    })
+    .context("starting the trial worker thread")?;
     let for_watch = Arc::clone(shared);
     std::thread::Builder::new()
         .name("estop-watch".into())
@@ -374,7 +371,8 @@ fn spawn_background(
         .context("starting the emergency-stop watcher")?;
     if let Some(w) = watch {
         // On a runtime of its own: the caller may or may not be inside one.
-        let for_board = Arc::clone(shared);
+        let shutdown = Arc::clone(&shared.queue.shutdown);
+        let desk = Arc::clone(&shared.desk);
         std::thread::Builder::new()
             .name("board-watch".into())
             .spawn(move || {
@@ -382,7 +380,7 @@ fn spawn_background(
                     .enable_all()
                     .build()
                 {
-                    Ok(rt) => rt.block_on(board_watch::run(for_board, w)),
+                    Ok(rt) => rt.block_on(board_watch::run(shutdown, desk, w)),
                     Err(e) => tracing::error!("the board watch cannot start its runtime: {e}"),
                 }
             })

@@ -11,7 +11,7 @@ use plant_model::{Axis, Event, ImuSensor, MotorOffset, Scenario};
 
 use rig_core::config::RATE_HZ_RANGE;
 
-use super::AppState;
+use super::state::Queue;
 
 /// One scalar or 3-vector parameter of a controller.
 #[derive(Debug, Serialize)]
@@ -302,10 +302,9 @@ pub fn document(boards: &[String]) -> Value {
 /// The handler.
 #[utoipa::path(get, path = "/api/presets", tag = "trials",
     responses((status = 200, description = "Scenarios, disturbance kinds with examples, controllers with their parameters, the boards allowed", body = Object)))]
-pub async fn presets(State(state): State<AppState>) -> Json<Value> {
+pub async fn presets(State(queue): State<std::sync::Arc<Queue>>) -> Json<Value> {
     // What this rig's operator allows, so the form offers only boards that can fly.
-    let boards: Vec<String> = state
-        .shared
+    let boards: Vec<String> = queue
         .allowed_boards
         .entries()
         .iter()

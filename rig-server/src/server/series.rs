@@ -9,11 +9,11 @@ use serde::{Deserialize, Serialize};
 
 use hilrig_archive::PeriodRecord;
 
-use super::AppState;
 use super::api::{find, trial_id};
 use super::error::ApiError;
 use super::error::ErrorBody;
-use super::state::lock;
+use super::state::{Archive, Queue};
+use super::sync::lock;
 
 /// Points per channel when the client does not say.
 pub const DEFAULT_POINTS: usize = 2000;
@@ -218,56 +218,13 @@ pub fn series_json(
     Ok(serde_json::to_vec(&series)?)
 }
 
-/// Bytes of answers [`SeriesCache`] keeps at most.
-pub const CACHE_BYTES: usize = 64 << 20;
-
-/// Answers already given for finished trials, whose archives no longer change: the page asks
-/// for the same series again (the attitude toggle, an overlay, a reload), and a client polling
-/// one trial's series costs a copy instead of a decode. Oldest out first, by bytes.
-#[derive(Default)]
-pub struct SeriesCache {
-    entries: std::collections::VecDeque<((String, usize), axum::body::Bytes)>,
-    bytes: usize,
-}
-
-impl SeriesCache {
-    /// The answer for `(trial, max_points)`, if kept.
-    pub fn get(&self, id: &str, max_points: usize) -> Option<axum::body::Bytes> {
-        self.entries
-            .iter()
-            .find(|((i, m), _)| i == id && *m == max_points)
-            .map(|(_, b)| b.clone())
-    }
-
-    /// Keep an answer, dropping the oldest until they fit in [`CACHE_BYTES`] (one larger than
-    /// that is not kept).
-    pub fn put(&mut self, id: &str, max_points: usize, body: axum::body::Bytes) {
-        if body.len() > CACHE_BYTES || self.get(id, max_points).is_some() {
-            return;
-        }
-        self.bytes += body.len();
-        self.entries.push_back(((id.to_string(), max_points), body));
-        while self.bytes > CACHE_BYTES {
-            let Some((_, old)) = self.entries.pop_front() else {
-                break;
-            };
-            self.bytes -= old.len();
-        }
-    }
-}
-
-/// Series reads running at once at most; another waits, and beyond [`SERIES_WAITING`] waiting
-/// it is refused with 503.
-pub const SERIES_AT_ONCE: usize = 2;
-/// Series requests that may wait for a slot.
-pub const SERIES_WAITING: usize = 16;
-
 /// The handler. The archive is decoded and the answer serialised in a child process
 /// (`rig-server archive-series`), not on a thread of the server: the decode's memory is the
 /// child's and goes back to the system when it ends, a bad file cannot take the server down, and
 /// its allocations share no allocator or address-space lock with the trial thread. The child runs
 /// at nice 19 while a real-time trial flies, at nice 10 otherwise (so figures load promptly
-/// while a batch keeps both CPUs busy). Answers for finished trials are kept ([`SeriesCache`]).
+/// while a batch keeps both CPUs busy). Answers for finished trials are kept
+/// ([`crate::server::state::archive::SeriesCache`]).
 /// (`SCHED_IDLE` for the child was measured and is worse: on this kernel a real-time trial's
 /// round-trip p99 doubled, 0.45 → 0.92 ms.)
 #[utoipa::path(get, path = "/api/trials/{id}/series", tag = "trials", params(("id" = String, Path, description = "Trial id (1–64 characters of a–z, 0–9 and -)"), SeriesQuery),
@@ -278,7 +235,8 @@ pub const SERIES_WAITING: usize = 16;
         (status = 404, description = "No such trial, or no archive yet", body = ErrorBody),
     ))]
 pub async fn trial_series(
-    State(state): State<AppState>,
+    State(queue): State<std::sync::Arc<Queue>>,
+    State(archive): State<std::sync::Arc<Archive>>,
     p: Result<Path<String>, PathRejection>,
     q: Result<Query<SeriesQuery>, QueryRejection>,
 ) -> Result<Response, ApiError> {
@@ -291,28 +249,27 @@ pub async fn trial_series(
             "max_points = {max_points} is outside 10–{MAX_POINTS}"
         )));
     }
-    let row = find(&state, &id).await?;
+    let row = find(&queue, &id).await?;
     if !row.has_mcap {
         return Err(ApiError::not_found(format!(
             "trial {id} has no archive yet (it is {})",
             row.status.name()
         )));
     }
-    let path = state.shared.mcap_dir.join(format!("{id}.mcap"));
+    let path = archive.mcap_dir.join(format!("{id}.mcap"));
     let expected = row.report.as_ref().map_or_else(
         || (row.rate_hz * row.duration_s).round() as usize,
         |r| r.periods as usize,
     );
     let finished = row.status.is_final();
-    if finished && let Some(body) = lock(&state.shared.series_cache).get(&id, max_points) {
+    if finished && let Some(body) = lock(&archive.series_cache).get(&id, max_points) {
         return Ok(json_response(body));
     }
     // Admitted (running or waiting), then running: beyond both bounds a request is refused.
-    let Ok(_admitted) = state.shared.series_admitted.try_acquire() else {
+    let Ok(_admitted) = archive.series_admitted.try_acquire() else {
         return Err(super::reader::Busy.into());
     };
-    let _running = state
-        .shared
+    let _running = archive
         .series_running
         .acquire()
         .await
@@ -325,7 +282,7 @@ pub async fn trial_series(
     } else {
         10
     };
-    let mut cmd = tokio::process::Command::new(&state.shared.board_opts.rig_binary);
+    let mut cmd = tokio::process::Command::new(&archive.rig_binary);
     cmd.arg("archive-series")
         .args(["--trial-id", &id])
         .args(["--max-points", &max_points.to_string()])
@@ -347,7 +304,7 @@ pub async fn trial_series(
     }
     let body = axum::body::Bytes::from(out.stdout);
     if finished {
-        lock(&state.shared.series_cache).put(&id, max_points, body.clone());
+        lock(&archive.series_cache).put(&id, max_points, body.clone());
     }
     Ok(json_response(body))
 }
@@ -366,27 +323,6 @@ fn json_response(body: axum::body::Bytes) -> Response {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn the_cache_keeps_answers_within_its_byte_budget_oldest_out_first() {
-        let mut c = SeriesCache::default();
-        let third = axum::body::Bytes::from(vec![0u8; CACHE_BYTES / 3]);
-        for id in ["a", "b", "c"] {
-            c.put(id, 2000, third.clone());
-        }
-        assert!(c.get("a", 2000).is_some() && c.get("a", 200).is_none());
-        c.put("d", 2000, third.clone());
-        assert!(c.get("a", 2000).is_none(), "the oldest went");
-        assert!(["b", "c", "d"].iter().all(|id| c.get(id, 2000).is_some()));
-        assert!(c.bytes <= CACHE_BYTES);
-        c.put(
-            "huge",
-            10,
-            axum::body::Bytes::from(vec![0u8; CACHE_BYTES + 1]),
-        );
-        assert!(c.get("huge", 10).is_none());
-        assert_eq!(c.bytes, 3 * third.len());
-    }
 
     #[test]
     fn any_length_thins_to_evenly_spaced_points_within_budget_first_and_last_kept() {

@@ -6,8 +6,8 @@ use axum::extract::ws::{Message, Utf8Bytes, WebSocket, WebSocketUpgrade};
 use axum::response::Response;
 use tokio::sync::broadcast::error::RecvError;
 
-use super::AppState;
 use super::error::ErrorBody;
+use super::state::LiveHub;
 
 /// Upgrade and stream.
 #[utoipa::path(get, path = "/api/live", tag = "rig",
@@ -18,11 +18,11 @@ use super::error::ErrorBody;
         (status = 403, description = "Another origin", body = ErrorBody),
     ))]
 pub async fn live(
-    State(state): State<AppState>,
+    State(live): State<std::sync::Arc<LiveHub>>,
     held: Option<axum::Extension<super::door::Held>>,
     upgrade: WebSocketUpgrade,
 ) -> Response {
-    let rx = state.subscribe();
+    let rx = live.subscribe();
     upgrade
         .max_message_size(4096)
         .on_upgrade(move |socket| async move {
