@@ -182,13 +182,7 @@ fn fly(shared: &Shared, catalog: &Catalog, row: &TrialRow, ctl: &TrialControl) {
         ctl,
         Some(&mut on_sample),
     );
-    if let Some(seen) = ctl.estop_seen.get() {
-        let ms = seen
-            .duration_since(std::time::UNIX_EPOCH)
-            .ok()
-            .map(|d| d.as_secs_f64() * 1e3);
-        shared.panel.update(|b| b.estop_seen_unix_ms = ms);
-    }
+    stamp_estop_seen(shared, ctl);
     match result {
         Ok(outcome) => {
             let r = &outcome.report;
@@ -212,6 +206,17 @@ fn fly(shared: &Shared, catalog: &Catalog, row: &TrialRow, ctl: &TrialControl) {
             id,
             &Abort::new(AbortCode::Archive, format!("{e:#}")),
         ),
+    }
+}
+
+/// When the trial saw the e-stop and told its board, on the panel.
+fn stamp_estop_seen(shared: &Shared, ctl: &TrialControl) {
+    if let Some(seen) = ctl.estop_seen.get() {
+        let ms = seen
+            .duration_since(std::time::UNIX_EPOCH)
+            .ok()
+            .map(|d| d.as_secs_f64() * 1e3);
+        shared.panel.update(|b| b.estop_seen_unix_ms = ms);
     }
 }
 
