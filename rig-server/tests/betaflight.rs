@@ -7,6 +7,9 @@
 
 #![allow(clippy::unwrap_used)] // test code: a failed unwrap is a failed test
 
+#[path = "skip/mod.rs"]
+mod skip;
+
 use std::net::UdpSocket;
 use std::path::PathBuf;
 use std::sync::Mutex;
@@ -32,9 +35,9 @@ fn sitl() -> Option<PathBuf> {
             Some(p)
         }
         None => {
-            eprintln!(
-                "skipped: no Betaflight SITL binary (set HILRIG_BETAFLIGHT_ELF, or build one with \
-                 `cargo xtask betaflight --src BETAFLIGHT_SOURCE_DIR`)"
+            skip::skipped(
+                "no Betaflight SITL binary (set HILRIG_BETAFLIGHT_ELF, or build one with \
+                 `cargo xtask betaflight --src BETAFLIGHT_SOURCE_DIR`)",
             );
             None
         }

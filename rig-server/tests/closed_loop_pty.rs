@@ -4,6 +4,9 @@
 
 #![allow(clippy::unwrap_used)] // test code: a failed unwrap is a failed test
 
+#[path = "skip/mod.rs"]
+mod skip;
+
 use rig_core::config::TrialConfig;
 use rig_core::engine::{TrialControl, TrialReport, TrialStatus};
 use rig_host::boards::BoardOptions;
@@ -140,7 +143,7 @@ fn a_mask_left_moved_by_a_killed_rig_is_restored_by_the_next_pinned_trial() {
     let _turn = mask_turn();
     const WQ: &str = "/sys/devices/virtual/workqueue/cpumask";
     let Ok(before) = std::fs::read_to_string(WQ) else {
-        println!("SKIPPED a_mask_left_moved_by_a_killed_rig...: no {WQ} on this kernel");
+        skip::skipped(&format!("no {WQ} on this kernel"));
         return;
     };
     let dir = tempfile::tempdir().unwrap();
@@ -171,7 +174,7 @@ fn a_mask_left_moved_by_a_killed_rig_is_restored_by_the_next_pinned_trial() {
             let _ = rig.wait();
             // Not root: the rig may not move the mask, and says so; nothing to recover.
             assert_eq!(std::fs::read_to_string(WQ).unwrap(), before);
-            println!("SKIPPED a_mask_left_moved_by_a_killed_rig...: the rig did not move {WQ}");
+            skip::skipped(&format!("the rig did not move {WQ} (not root?)"));
             return;
         }
         std::thread::sleep(std::time::Duration::from_millis(10));

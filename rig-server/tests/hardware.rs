@@ -11,6 +11,9 @@
 #![cfg(feature = "hardware-tests")]
 #![allow(clippy::unwrap_used)] // test code: a failed unwrap is a failed test
 
+#[path = "skip/mod.rs"]
+mod skip;
+
 use std::path::PathBuf;
 
 use rig_core::config::TrialConfig;
@@ -22,7 +25,7 @@ fn env(name: &str, test: &str, what: &str) -> Option<String> {
     match std::env::var(name) {
         Ok(v) if !v.is_empty() => Some(v),
         _ => {
-            eprintln!("SKIPPED {test}: {name} is not set ({what})");
+            skip::skipped(&format!("{test}: {name} is not set ({what})"));
             None
         }
     }

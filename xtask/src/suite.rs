@@ -82,7 +82,11 @@ pub(crate) fn test() -> Result {
         eprintln!("xtask: Betaflight tests fly {}", sitl.display());
         tests.env("HILRIG_BETAFLIGHT_ELF", &sitl);
     }
+    // A test that cannot run here writes why into this file; the summary below counts them.
+    let skips = target_dir(&root).join("test-skips.txt");
+    let _ = std::fs::remove_file(&skips);
     tests
+        .env("HILRIG_SKIPS", &skips)
         .env("HILRIG_SCHEMATHESIS", &python.schemathesis)
         .env("HILRIG_S3_SERVER", &python.moto_server)
         .env("HILRIG_KUBERNETES_VALIDATE", &python.kubernetes_validate)
@@ -110,7 +114,30 @@ pub(crate) fn test() -> Result {
         "--ignored",
         "--test-threads=1",
     ]))?;
-    browser(&root)
+    browser(&root)?;
+    say_skips(&skips);
+    Ok(())
+}
+
+fn target_dir(root: &Path) -> PathBuf {
+    std::env::var_os("CARGO_TARGET_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| root.join("target"))
+}
+
+/// The tests that said they were skipped (cargo counted them as passed): how many, and why.
+fn say_skips(skips: &Path) {
+    let text = std::fs::read_to_string(skips).unwrap_or_default();
+    let lines: Vec<&str> = text.lines().filter(|l| !l.trim().is_empty()).collect();
+    eprintln!(
+        "xtask: {} test(s) skipped (counted by cargo as passed, here as skipped){}",
+        lines.len(),
+        if lines.is_empty() { "" } else { ":" }
+    );
+    for l in lines {
+        let (test, why) = l.split_once('\t').unwrap_or((l, ""));
+        eprintln!("  skipped: {test}: {why}");
+    }
 }
 
 /// `cargo publish --dry-run` verifies each crate against the others through a local overlay
@@ -121,10 +148,7 @@ pub(crate) fn test() -> Result {
 /// removed (crates.io's own directory holds none of them), and the dry run gets a target
 /// directory of its own, emptied first, which this returns.
 pub(crate) fn forget_packaged_sources(root: &Path) -> Result<PathBuf> {
-    let target = std::env::var_os("CARGO_TARGET_DIR")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| root.join("target"));
-    let verify_dir = target.join("publish-dry-run");
+    let verify_dir = target_dir(root).join("publish-dry-run");
     if verify_dir.exists() {
         std::fs::remove_dir_all(&verify_dir)
             .map_err(|e| format!("removing {}: {e}", verify_dir.display()))?;
