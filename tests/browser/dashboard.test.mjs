@@ -314,6 +314,84 @@ test("a two-trial batch from the batch panel reaches 2/2 with a report", async (
   await shot("08-batch");
 });
 
+/// What sticks out of the left panel `panelSel` of the view `view`, or out of the page, at the
+/// viewport's width: each element (shown) whose right edge lies past the panel's, a panel or
+/// block that scrolls sideways, the panel past the view's next column, and the page wider than
+/// the window. The largest overflow in px comes back with the list.
+async function leftPanelOverflow(view, panelSel) {
+  await page.click(`nav a[data-view=${view}]`);
+  await page.waitForSelector(panelSel);
+  return page.evaluate((sel) => {
+    const problems = [];
+    let worst = 0;
+    const note = (what, by) => { problems.push(`${what} by ${by.toFixed(1)} px`); worst = Math.max(worst, by); };
+    const name = (e) => e.tagName.toLowerCase() + (e.id ? `#${e.id}` : "") +
+      (e.getAttribute("name") ? `[name=${e.getAttribute("name")}]` : "") +
+      (e.dataset.param ? `[data-param=${e.dataset.param}]` : "") +
+      (e.className && typeof e.className === "string" ? `.${e.className.split(" ")[0]}` : "");
+    const doc = document.documentElement;
+    if (doc.scrollWidth > doc.clientWidth) note(`the page scrolls sideways (${doc.scrollWidth} > ${doc.clientWidth})`, doc.scrollWidth - doc.clientWidth);
+    const panel = document.querySelector(sel);
+    const box = panel.getBoundingClientRect();
+    if (box.right > doc.clientWidth + 0.5) note(`${sel} past the window`, box.right - doc.clientWidth);
+    const next = panel.nextElementSibling;
+    if (next && next.getClientRects().length) {
+      const n = next.getBoundingClientRect();
+      const beside = n.top < box.bottom && n.left > box.left;
+      if (beside && box.right > n.left + 0.5) note(`${sel} into ${name(next)}`, box.right - n.left);
+    }
+    for (const e of [panel, ...panel.querySelectorAll("*")]) {
+      if (!e.getClientRects().length || e.closest("[hidden]")) continue;
+      const r = e.getBoundingClientRect();
+      if (e !== panel && r.right > box.right + 0.5) note(`${name(e)} past ${sel}'s edge`, r.right - box.right);
+      const control = ["INPUT", "SELECT", "TEXTAREA", "OPTION"].includes(e.tagName);
+      if (!control && e.clientWidth > 0 && e.scrollWidth > e.clientWidth + 1) note(`${name(e)} scrolls sideways`, e.scrollWidth - e.clientWidth);
+    }
+    return { problems, worst };
+  }, panelSel);
+}
+
+test("the left panels fit their column from 800 to 1920 px, whatever the controller", async () => {
+  if (!page.url().startsWith(base)) { // run alone (--test-name-pattern)
+    await page.goto(base);
+    await page.waitForSelector("body[data-ready=true]", { timeout: 10000 });
+  }
+  const found = [];
+  for (const width of [800, 1024, 1400, 1920]) {
+    await page.setViewportSize({ width, height: 900 });
+    let worst = 0;
+    const before = found.length;
+    const check = async (view, sel, what) => {
+      const o = await leftPanelOverflow(view, sel);
+      worst = Math.max(worst, o.worst);
+      for (const p of o.problems) found.push(`${width} px, ${what}: ${p}`);
+    };
+    await page.click("nav a[data-view=run]");
+    const controllers = await page.locator("select[name=controller] option").evaluateAll((os) => os.map((o) => o.value));
+    assert.ok(controllers.length >= 3, `controllers: ${controllers}`);
+    for (const c of controllers) {
+      await page.selectOption("select[name=controller]", c);
+      await check("run", "#trial-form", `controller ${c}`);
+    }
+    // The custom schedule's editor lives in the same panel.
+    const scenario = await page.inputValue("select[name=scenario]");
+    await page.selectOption("select[name=scenario]", "__schedule");
+    await page.click("#event-add");
+    await check("run", "#trial-form", "custom schedule");
+    await page.selectOption("select[name=scenario]", scenario);
+    await check("batches", "#batch-form", "batch form");
+    console.log(`# ${width} px: ${found.length - before} overflowing, largest ${worst.toFixed(1)} px`);
+    if (width === 1400) {
+      await page.click("nav a[data-view=run]");
+      await shot("09-left-panel-1400");
+    }
+  }
+  await page.setViewportSize({ width: 1400, height: 900 });
+  await page.click("nav a[data-view=run]");
+  await page.selectOption("select[name=controller]", "clf");
+  assert.deepEqual(found, []);
+});
+
 test("the page threw no script error", () => {
   assert.deepEqual(pageErrors, []);
 });
