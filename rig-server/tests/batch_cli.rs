@@ -142,9 +142,14 @@ fn a_small_batch_runs_and_reports() {
 
     let html = std::fs::read_to_string(report_dir.join("report.html")).unwrap();
     assert!(
-        html.contains("<svg") && !html.contains("<script"),
-        "self-contained, no scripts"
+        html.contains("<svg") && html.contains("<script>"),
+        "inline figures and the inline sorting script"
     );
+    for external in ["<script src", "<link", "<img", "@import", "url("] {
+        assert!(!html.contains(external), "self-contained: {external}");
+    }
+    assert!(html.contains("<section id=summary>"), "the summary");
+    assert!(html.contains("<table class='sortable comparisons'>"));
     assert!(html.contains(sentence.split(':').next().unwrap()));
     let csv = std::fs::read_to_string(report_dir.join("report.csv")).unwrap();
     assert!(csv.starts_with(

@@ -15,4 +15,4 @@ fi
 export HILRIG_BIN="$(cd "$(dirname "$HILRIG_BIN")" && pwd)/$(basename "$HILRIG_BIN")"
 cd "$here"
 npm ci --no-audit --no-fund --loglevel=error
-exec node --test --test-concurrency=1 dashboard.test.mjs foxglove.test.mjs
+exec node --test --test-concurrency=1 dashboard.test.mjs foxglove.test.mjs report.test.mjs

@@ -191,6 +191,7 @@ pub(crate) fn browser(root: &Path) -> Result {
             "--test-concurrency=1",
             "dashboard.test.mjs",
             "foxglove.test.mjs",
+            "report.test.mjs",
         ])
         .env("HILRIG_BIN", &bin)
         .env("HILRIG_ARTIFACTS", target.join("browser-artifacts")))

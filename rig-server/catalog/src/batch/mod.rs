@@ -4,7 +4,8 @@
 //! - [`plan`]: the plan (TOML or JSON), checked and expanded into slots; the built-in `paper`.
 //! - [`store`]: slots and attempts in the trial catalog, which is the queue; resume after a crash.
 //! - [`runner`]: flies the queued trials (in parallel for host boards), with a progress bar.
-//! - [`report`]: the statistics (`hilrig-stats`), rendered by [`html`] and [`csv`].
+//! - [`report`]: the statistics (`hilrig-stats`), rendered by [`html`] and [`csv`]; [`winners`]:
+//!   the report's summary, the winner per scenario and metric.
 //! - [`source`]: reading a batch back from whichever catalog holds it; the report from that.
 //! - [`workers`]: for a fleet's batch, each worker's share and whether the worker mattered.
 //!
@@ -13,11 +14,14 @@
 pub mod csv;
 pub mod html;
 pub mod plan;
+mod plot;
 pub mod report;
 pub mod runner;
 pub mod source;
 pub mod status;
 pub mod store;
+mod tables;
+pub mod winners;
 pub mod workers;
 
 use std::path::{Component, Path, PathBuf};

@@ -207,6 +207,8 @@ pub struct BatchReport {
     /// Whether the worker mattered, per scenario × controller × metric (absent on a single rig).
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub worker_effects: Vec<super::workers::WorkerEffect>,
+    /// The summary: per scenario × metric, the winner and how sure (scenario-major).
+    pub winners: Vec<super::winners::Winner>,
 }
 
 const FNV_OFFSET: u64 = 0xcbf2_9ce4_8422_2325;
@@ -246,6 +248,7 @@ pub fn build(
     let trials = attempts.iter().map(|t| trial_entry(t, mcap_href)).collect();
     let workers = super::workers::rows(attempts);
     let worker_effects = super::workers::effects(&results, &scenarios, &controllers);
+    let winners = super::winners::summarize(&scenarios, &rows, &groups);
     BatchReport {
         batch_id: status.batch_id.clone(),
         name: plan.name.clone(),
@@ -261,6 +264,7 @@ pub fn build(
         trials,
         workers,
         worker_effects,
+        winners,
     }
 }
 

@@ -140,6 +140,28 @@ fn groups_and_comparisons_follow_the_plan() {
 }
 
 #[test]
+fn the_summary_names_the_winner_per_metric_from_the_verdicts() {
+    let r = build(&plan(), status(12), &attempts(), &|_| None);
+    assert_eq!(r.winners.len(), METRICS.len());
+    let peak = &r.winners[0];
+    assert_eq!(
+        (peak.metric, peak.winner.as_deref()),
+        ("peak_error_deg", Some("clf"))
+    );
+    assert_eq!(peak.p_holm_max, r.comparisons[0].p_holm);
+    assert_eq!(peak.cliffs_delta_min, Some(1.0));
+    let settle = &r.winners[1];
+    assert_eq!(settle.winner, None, "pid never settled: not compared");
+    for (w, c) in r.winners.iter().zip(&r.comparisons) {
+        assert_eq!(w.metric, c.metric);
+        let decided = matches!(c.verdict, Some(Verdict::Lower | Verdict::Higher));
+        assert_eq!(w.winner.is_some(), decided, "{w:?} against {:?}", c.verdict);
+    }
+    let json = serde_json::to_value(&r).unwrap();
+    assert_eq!(json["winners"][0]["winner"], "clf");
+}
+
+#[test]
 fn the_report_is_reproducible_and_seeds_differ_per_summary() {
     let a = serde_json::to_string(&build(&plan(), status(12), &attempts(), &|_| None)).unwrap();
     let b = serde_json::to_string(&build(&plan(), status(12), &attempts(), &|_| None)).unwrap();
@@ -197,8 +219,38 @@ fn html_and_csv_carry_every_group() {
     });
     let html = super::super::html::render(&r);
     assert!(html.contains("href='../trials/t0.mcap'"));
-    assert_eq!(html.matches("<svg").count(), METRICS.len());
+    // One figure per metric, its caption inside it; each drawn with both controllers and
+    // without each of them.
+    assert_eq!(html.matches("<figure>").count(), METRICS.len());
+    assert_eq!(html.matches("<figcaption>").count(), METRICS.len());
+    // (pid never settled: without clf, its settle-time panels have no values to plot.)
+    assert_eq!(
+        html.matches("<svg").count() + html.matches("<p class=muted>no values</p>").count(),
+        METRICS.len() * 3
+    );
+    assert_eq!(html.matches("<p class=muted>no values</p>").count(), 2);
+    assert_eq!(html.matches("class='v v-x1'").count(), METRICS.len());
+    assert!(html.contains("id=plots-x1> all but pid"));
     assert!(html.contains(&super::super::html::esc(&r.comparisons[0].sentence)));
+    // The summary names the winner of the peak error; the comparisons are one sortable table
+    // with a row per comparison, whose verdict names the lower controller.
+    let summary =
+        &html[html.find("<section id=summary>").unwrap()..html.find("</section>").unwrap()];
+    assert!(
+        summary.contains("<td class='l win'><strong>clf</strong>"),
+        "{summary}"
+    );
+    assert!(
+        summary.contains("not compared (too few trials)") || summary.contains("no clear winner")
+    );
+    let table = &html[html.find("<table class='sortable comparisons'>").unwrap()..];
+    let table = &table[..table.find("</table>").unwrap()];
+    assert_eq!(table.matches("<tr>").count(), 1 + r.comparisons.len());
+    assert!(table.contains("<td class='l verdict lower'>clf lower</td>"));
+    assert!(
+        html.contains("<script>") && !html.contains("<script src"),
+        "the script is inline"
+    );
     let csv = super::super::csv::render(&r);
     assert!(
         csv.contains("summary,paper-exp1,peak_error_deg,clf,,,,mean,4.5\n"),
