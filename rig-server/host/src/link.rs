@@ -55,7 +55,7 @@ const VTIME_STEP: Duration = Duration::from_millis(100);
 
 /// How long a short wait spins before it blocks: a reply comes at ~75 µs (p50) here. 100 µs
 /// against the former 300 µs, seven soaks each: median misses 9 against 21 unloaded, 47 against
-/// 89 with 50 viewers and an API client (docs/reliability.md).
+/// 89 with 50 viewers and an API client (docs/log/2026-12-23-reply-wait-spin.md).
 const SPIN: Duration = Duration::from_micros(100);
 
 impl SerialLink {

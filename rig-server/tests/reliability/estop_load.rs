@@ -1,5 +1,5 @@
 //! The e-stop against everything else the server may be doing (docs/safety.md, "The e-stop's
-//! own path"; figures in docs/reliability.md). In each scenario the real `rig-server serve`
+//! own path"; figures in docs/log/). In each scenario the real `rig-server serve`
 //! flies a real-time trial on the virtual board and is pressed [`PRESSES`] times through
 //! `POST /api/estop` on a fresh connection: every press is answered, and the trial acts on it
 //! (its engine stamps when it saw the latch and told the board), within [`BOUND_MS`].
@@ -241,7 +241,7 @@ fn figure(v: &[Option<f64>]) -> String {
     format!("p50 {p50:.1} ms max {max:.1} ms{never}")
 }
 
-/// Print the scenario's figures (docs/reliability.md quotes them), then hold them to
+/// Print the scenario's figures (docs/log/ quotes them), then hold them to
 /// [`BOUND_MS`]: every press answered, every trial acting on it, in time.
 fn report(scenario: &str, answered: &[Option<f64>], acted: &[Option<f64>]) {
     let mut line = format!(

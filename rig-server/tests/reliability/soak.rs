@@ -58,7 +58,7 @@ const RSS_GROWTH_MIB: u64 = 64;
 /// dashboard asks while a trial flies, and a series among every four). Unpaced, a client on the
 /// rig's own two cores goes as fast as the server answers — ~600 requests a second once
 /// finished trials' series are kept — and the load it puts on the machine is then its own
-/// speed, not the server's behaviour (docs/reliability.md).
+/// speed, not the server's behaviour (docs/log/2026-12-15-series-in-a-child-process.md).
 const HAMMER_EVERY: Duration = Duration::from_millis(20);
 /// Most requests the API client sends.
 const MAX_REQUESTS: u64 = 1_000_000;
@@ -73,8 +73,8 @@ const OTHERS_MAX_PCT: f64 = 15.0;
 /// if all of it was the trial's core). A miss is a reply later than 0.9 of a period (0.9 ms at
 /// 1 kHz). On pipes the loaded trial missed 0–3 in nine runs here, its baselines 0–1; a single
 /// stall of the VM (25 ms with 60 ms stolen) made 33. Over a pty the same server missed 52–93
-/// more than its baselines (the tty layer's kernel worker, docs/reliability.md), and a server
-/// whose viewers or requests hold up the control loop misses 5–46 % and crashes.
+/// more than its baselines (the tty layer's kernel worker, docs/log/2026-12-23-tty-path.md),
+/// and a server whose viewers or requests hold up the control loop misses 5–46 % and crashes.
 fn miss_allowance(steal_ms: u64, period_ms: f64) -> u64 {
     10 + (steal_ms as f64 / period_ms).ceil() as u64
 }
