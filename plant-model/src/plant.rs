@@ -244,7 +244,7 @@ impl Plant {
     }
 
     /// Add a disturbance while the trial flies (its times are trial times, as in a schedule).
-    /// The caller validates it ([`Event::validate`]).
+    /// The caller validates it ([`Event::validate`](crate::events::Event::validate)).
     pub fn inject(&mut self, event: &crate::events::Event) {
         self.disturbances.push(event);
     }

@@ -269,7 +269,7 @@ fn main() -> anyhow::Result<()> {
         // a FIFO main thread would also run the rows after this one.
         let o = opts.clone();
         let r = std::thread::spawn(move || {
-            eprintln!("{}", rig_host::pacing::try_realtime_priority());
+            eprintln!("{}", rig_host::pacing::raise_to_realtime());
             over_board(&s, &o)
         })
         .join()

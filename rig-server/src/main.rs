@@ -254,7 +254,7 @@ fn trial(args: TrialArgs) -> anyhow::Result<ExitCode> {
     let ctl = Arc::new(TrialControl::default());
     stop_on_signal(&ctl, false);
     if spec.timing == rig_core::config::Timing::RealTime {
-        eprintln!("{}", rig_host::pacing::try_realtime_priority());
+        eprintln!("{}", rig_host::pacing::raise_to_realtime());
     }
     let id = rig_host::trial::new_trial_id();
     eprintln!(

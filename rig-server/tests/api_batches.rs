@@ -108,6 +108,23 @@ async fn a_batch_is_queued_flown_listed_and_reported() {
     );
     let html = String::from_utf8(html.to_vec()).unwrap();
     assert!(html.contains("api-smoke"), "names the plan");
+    // Its sortable tables' script runs: the policy allows it, and only it, by its hash.
+    let script = html
+        .split("<script>")
+        .nth(1)
+        .and_then(|s| s.split("</script>").next())
+        .expect("an inline script");
+    let hash = {
+        use base64::Engine as _;
+        use sha2::Digest as _;
+        base64::engine::general_purpose::STANDARD.encode(sha2::Sha256::digest(script.as_bytes()))
+    };
+    let csp = h[header::CONTENT_SECURITY_POLICY].to_str().unwrap();
+    assert!(
+        csp.contains(&format!("script-src 'sha256-{hash}'")) && csp.contains("default-src 'none'"),
+        "{csp}"
+    );
+    assert_eq!(html.matches("<script").count(), 1, "one script, inline");
     let t0 = trials[0]["id"].as_str().unwrap();
     assert!(
         html.contains(&format!("/api/trials/{t0}/mcap")),

@@ -70,6 +70,12 @@ pub(crate) fn test() -> Result {
         .join()
         .map_err(|_| "building the firmware and the C boards panicked")?;
     built?;
+    // The API docs build with every intra-doc link resolved, so a renamed item cannot leave
+    // a doc pointing at nothing.
+    run(Command::new(cargo())
+        .current_dir(&root)
+        .args(["doc", "--workspace", "--no-deps", "--locked"])
+        .env("RUSTDOCFLAGS", "-D rustdoc::broken_intra_doc_links"))?;
     let Boards { images, c_boards } = boards?;
     let python = python
         .join()

@@ -82,17 +82,17 @@ pub enum Command {
         timeout_ms: u16,
     },
     /// Version 2. Describe the board's own controller ([`ControllerKind::Board`]): answered
-    /// with a [`BoardFrame::Controller`], then `Ack`; `Nack(UnknownController)` on a board
+    /// with a [`BoardFrame::Controller`](super::board::BoardFrame::Controller), then `Ack`; `Nack(UnknownController)` on a board
     /// without one.
     DescribeController,
     /// Version 2. Describe parameter `index` (from 0) of the board's own controller: answered
-    /// with a [`BoardFrame::Param`], then `Ack`; `Nack(UnknownParam(index))` past the last.
+    /// with a [`BoardFrame::Param`](super::board::BoardFrame::Param), then `Ack`; `Nack(UnknownParam(index))` past the last.
     DescribeParam(u8),
     /// Version 2. Set parameter `index` of the board's own controller. Refused with
     /// `Nack(UnknownParam(index))` or `Nack(ParamOutOfRange(index))` (a value outside the
     /// announced range, or not finite); nothing changes then.
     SetParam {
-        /// Which parameter, as [`ParamInfo::index`].
+        /// Which parameter, as [`ParamInfo::index`](super::board::ParamInfo::index).
         index: u8,
         /// Its new value, in the announced unit.
         value: f32,
@@ -138,7 +138,7 @@ impl ControllerKind {
         Self::ALL.into_iter().find(|k| k.name() == name)
     }
 
-    /// Bit in [`Hello::controllers`].
+    /// Bit in [`Hello::controllers`](super::board::Hello::controllers).
     pub const fn bit(self) -> u8 {
         1 << (self as u8)
     }

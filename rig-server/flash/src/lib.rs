@@ -1,7 +1,7 @@
 //! Flashing a physical board through a debug probe (probe-rs): list probes, pick one, erase,
 //! program, verify, reset and run.
 //!
-//! The probe is a seam ([`ProbeBackend`]): [`ProbeRs`] talks to real hardware, [`FakeProbes`]
+//! The probe is a seam ([`ProbeBackend`]): [`ProbeRs`] talks to real hardware, `FakeProbes`
 //! (behind the `test` feature, like probe-rs's own `FakeProbe`) keeps a flash image in memory so
 //! the selection and flashing logic is tested in CI without hardware.
 

@@ -81,7 +81,7 @@ impl Cluster {
     }
 
     /// [`Cluster::start_tls`] that admits a TCP client only by a certificate the test CA signed
-    /// for the user `hilrig` (`hostssl … cert`): [`Cluster::client_cert_file`] and its key.
+    /// for the user `hilrig` (`hostssl … cert`): [`Cluster::client_cert`] gives one and its key.
     pub fn start_tls_client_certs() -> Result<Self, FleetError> {
         Self::start_with(Some(Auth::Cert))
     }

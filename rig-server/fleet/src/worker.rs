@@ -521,26 +521,18 @@ impl Slot<'_> {
         }
     }
 
-    /// Fly the claimed attempt, with `config` ([`config_for`] it), as a single rig's batch flies a
-    /// trial.
+    /// Fly the claimed attempt, with `config` ([`config_for`] it), as every queue's trials fly.
     fn fly(&self, claim: &Claim, config: &TrialConfig) -> Result<TrialOutcome, Abort> {
-        let spec = config.check().map_err(|e| {
-            Abort::new(
-                AbortCode::Config,
-                format!("configuration no longer valid: {e}"),
-            )
-        })?;
-        let _realtime = (spec.timing == rig_core::config::Timing::RealTime)
-            .then(rig_host::pacing::realtime_while);
-        rig_host::trial::run(
-            &spec,
-            &claim.trial_id,
-            self.mcap_dir,
-            &self.o.board_opts,
-            self.ctl,
-            None,
-        )
-        .map_err(|e| Abort::new(AbortCode::Archive, format!("{e:#}")))
+        let claimed = rig_host::trial::Claimed {
+            id: &claim.trial_id,
+            config,
+        };
+        let flight = rig_host::trial::Flight {
+            mcap_dir: self.mcap_dir,
+            board_opts: &self.o.board_opts,
+            ctl: self.ctl,
+        };
+        rig_host::trial::fly_claimed(claimed, flight, |_| Ok(()), None)
     }
 }
 

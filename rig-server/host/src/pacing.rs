@@ -34,9 +34,36 @@ pub struct RealtimeGuard {
 /// meanwhile (whether or not the raise was allowed).
 pub fn realtime_while() -> RealtimeGuard {
     REALTIME_FLYING.fetch_add(1, Ordering::SeqCst);
-    let note = try_realtime_priority();
-    let raised = note.starts_with("real-time thread runs under SCHED_FIFO");
-    RealtimeGuard { note, raised }
+    let priority = raise_to_realtime();
+    RealtimeGuard {
+        note: priority.to_string(),
+        raised: priority.is_ok(),
+    }
+}
+
+/// What asking for SCHED_FIFO came to.
+#[derive(Debug)]
+pub struct Realtime(Result<(), std::io::Error>);
+
+impl Realtime {
+    /// The thread runs under SCHED_FIFO.
+    pub fn is_ok(&self) -> bool {
+        self.0.is_ok()
+    }
+}
+
+/// A sentence for the log: a rig that silently runs without real-time priority misleads its user.
+impl std::fmt::Display for Realtime {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match &self.0 {
+            Ok(()) => write!(f, "real-time thread runs under SCHED_FIFO priority 50"),
+            Err(e) => write!(
+                f,
+                "SCHED_FIFO refused ({e}); running under the normal scheduler — expect more \
+                 lateness (grant CAP_SYS_NICE or an rtprio limit to fix)"
+            ),
+        }
+    }
 }
 
 impl Drop for RealtimeGuard {
@@ -52,21 +79,17 @@ impl Drop for RealtimeGuard {
     }
 }
 
-/// Ask for SCHED_FIFO on the calling thread. Returns a sentence saying what happened, for the
-/// log: a rig that silently runs without real-time priority misleads its user.
-pub fn try_realtime_priority() -> String {
+/// Ask for SCHED_FIFO on the calling thread; what came of it says so in the log
+/// (`Display`).
+pub fn raise_to_realtime() -> Realtime {
     // SAFETY: sched_param is plain data; sched_setscheduler only reads it.
     let rc = unsafe {
         let param = libc::sched_param { sched_priority: 50 };
         libc::sched_setscheduler(0, libc::SCHED_FIFO | libc::SCHED_RESET_ON_FORK, &param)
     };
-    if rc == 0 {
-        "real-time thread runs under SCHED_FIFO priority 50".into()
+    Realtime(if rc == 0 {
+        Ok(())
     } else {
-        format!(
-            "SCHED_FIFO refused ({}); running under the normal scheduler — expect more lateness \
-             (grant CAP_SYS_NICE or an rtprio limit to fix)",
-            std::io::Error::last_os_error()
-        )
-    }
+        Err(std::io::Error::last_os_error())
+    })
 }

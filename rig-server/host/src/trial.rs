@@ -110,6 +110,59 @@ fn host_name() -> String {
         .unwrap_or_else(|_| "unknown".into())
 }
 
+/// A trial a queue handed out: its id and its configuration as it was queued.
+#[derive(Debug, Clone, Copy)]
+pub struct Claimed<'a> {
+    /// Trial id.
+    pub id: &'a str,
+    /// Its configuration as queued.
+    pub config: &'a rig_core::config::TrialConfig,
+}
+
+/// How this process flies what it claims.
+#[derive(Clone, Copy)]
+pub struct Flight<'a> {
+    /// Where archives go.
+    pub mcap_dir: &'a Path,
+    /// How boards are started.
+    pub board_opts: &'a BoardOptions,
+    /// The trial's stop and emergency-stop flags.
+    pub ctl: &'a TrialControl,
+}
+
+/// The one way a claimed trial flies, whichever queue it came from (the dashboard's worker,
+/// `rig-server batch`, a fleet worker): its configuration checked again under today's rules
+/// (they may have changed since it was queued), then `admit` (what the caller checks besides:
+/// the boards its operator allows, room on the disk; what it returns is held until the trial
+/// ends, e.g. the board watch's port), a real-time trial under SCHED_FIFO, then [`run`].
+/// Every way it cannot fly is an [`Abort`] with its code.
+pub fn fly_claimed<G>(
+    claimed: Claimed<'_>,
+    flight: Flight<'_>,
+    admit: impl FnOnce(&TrialSpec) -> std::result::Result<G, Abort>,
+    live: Option<&mut dyn FnMut(&LiveSample)>,
+) -> std::result::Result<TrialOutcome, Abort> {
+    let spec = claimed.config.check().map_err(|e| {
+        let message = format!("configuration no longer valid: {e}");
+        Abort::new(AbortCode::Config, message)
+    })?;
+    let _held = admit(&spec)?;
+    let _realtime = (spec.timing == rig_core::config::Timing::RealTime).then(|| {
+        let g = crate::pacing::realtime_while();
+        tracing::info!("trial {}: {}", claimed.id, g.note);
+        g
+    });
+    run(
+        &spec,
+        claimed.id,
+        flight.mcap_dir,
+        flight.board_opts,
+        flight.ctl,
+        live,
+    )
+    .map_err(|e| Abort::new(AbortCode::Archive, format!("{e:#}")))
+}
+
 /// Run `spec` with the given id, archiving to `out_dir/<id>.mcap`.
 pub fn run(
     spec: &TrialSpec,

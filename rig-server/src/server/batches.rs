@@ -262,12 +262,34 @@ pub async fn batch_report(
         })
         .await?
         .map_err(|e| ApiError::internal("writing the batch report", &e))??;
-    Ok((
-        [(
-            header::CONTENT_TYPE,
-            HeaderValue::from_static("text/html; charset=utf-8"),
-        )],
+    Ok(report_page(html))
+}
+
+/// A batch report as served: the document's policy, its one inline script allowed by its hash
+/// (the sortable tables), nothing else.
+pub fn report_page(html: String) -> Response {
+    static POLICY: std::sync::OnceLock<HeaderValue> = std::sync::OnceLock::new();
+    let policy = POLICY.get_or_init(|| {
+        use base64::Engine as _;
+        use sha2::Digest as _;
+        let hash = base64::engine::general_purpose::STANDARD.encode(sha2::Sha256::digest(
+            rig_catalog::batch::html::SCRIPT.as_bytes(),
+        ));
+        HeaderValue::from_str(&format!(
+            "default-src 'none'; style-src 'unsafe-inline'; script-src 'sha256-{hash}'; \
+             object-src 'none'; base-uri 'none'; form-action 'none'; frame-ancestors 'none'"
+        ))
+        .unwrap_or_else(|_| HeaderValue::from_static("default-src 'none'"))
+    });
+    (
+        [
+            (
+                header::CONTENT_TYPE,
+                HeaderValue::from_static("text/html; charset=utf-8"),
+            ),
+            (header::CONTENT_SECURITY_POLICY, policy.clone()),
+        ],
         html,
     )
-        .into_response())
+        .into_response()
 }

@@ -14,8 +14,8 @@ use std::sync::Arc;
 use axum::Json;
 use axum::extract::rejection::PathRejection;
 use axum::extract::{Path, Request, State};
-use axum::http::{HeaderValue, StatusCode, header};
-use axum::response::{IntoResponse, Response};
+use axum::http::StatusCode;
+use axum::response::Response;
 use rig_catalog::batch::BatchError;
 use rig_fleet::FleetError;
 use serde::Serialize;
@@ -305,14 +305,7 @@ pub async fn batch_report(
         Ok(rig_catalog::batch::html::render(&report))
     })
     .await?;
-    Ok((
-        [(
-            header::CONTENT_TYPE,
-            HeaderValue::from_static("text/html; charset=utf-8"),
-        )],
-        html,
-    )
-        .into_response())
+    Ok(super::batches::report_page(html))
 }
 
 /// `GET /api/fleet/trials/{id}/mcap`: a fleet trial's archive, from the bucket, the shared path

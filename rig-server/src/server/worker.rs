@@ -110,14 +110,9 @@ fn take_next(
     Some((row, ctl))
 }
 
-/// A queued trial checked again before it flies: its configuration under today's rules, its
-/// board still allowed, room on the disk for its archive.
-fn admit(shared: &Shared, row: &TrialRow) -> Result<TrialSpec, Abort> {
-    // Only possible if the rules changed since it was queued (a resumed queue).
-    let spec = row.config.check().map_err(|e| {
-        let message = format!("configuration no longer valid: {e}");
-        Abort::new(AbortCode::Config, message)
-    })?;
+/// This rig's checks of a queued trial before it flies (its configuration is checked again by
+/// `fly_claimed`): its board still allowed, room on the disk for its archive.
+fn admit(shared: &Shared, spec: &TrialSpec) -> Result<(), Abort> {
     if !shared.queue.allowed_boards.allows(&spec.board) {
         let message = format!(
             "board {} is not allowed on this rig any more (rig-server serve --allow-board)",
@@ -128,34 +123,12 @@ fn admit(shared: &Shared, row: &TrialRow) -> Result<TrialSpec, Abort> {
     shared
         .queue
         .limits
-        .check_disk(&spec, &shared.archive.mcap_dir)
-        .map_err(|e| Abort::new(AbortCode::Resources, e))?;
-    Ok(spec)
+        .check_disk(spec, &shared.archive.mcap_dir)
+        .map_err(|e| Abort::new(AbortCode::Resources, e))
 }
 
 fn fly(shared: &Shared, catalog: &Catalog, row: &TrialRow, ctl: &TrialControl) {
     let id = row.id.as_str();
-    let spec = match admit(shared, row) {
-        Ok(spec) => spec,
-        Err(a) => {
-            finish_failed(shared, catalog, id, &a);
-            return;
-        }
-    };
-    shared.live.broadcast(&LiveMessage::Started {
-        trial_id: id,
-        board: &row.board,
-        controller: &row.controller,
-        scenario: &row.scenario,
-        rate_hz: spec.rate_hz,
-        duration_s: spec.duration_s,
-    });
-    // Real-time trials run under SCHED_FIFO, as `rig-server trial` runs them.
-    let _realtime = (spec.timing == rig_core::config::Timing::RealTime).then(|| {
-        let g = rig_host::pacing::realtime_while();
-        tracing::info!("trial {id}: {}", g.note);
-        g
-    });
     let trial_id: Arc<str> = Arc::from(id);
     // The trial thread never waits for a viewer or a handler: the board panel is updated only
     // when its lock is free (it is read once a second), and the sample is handed to the live
@@ -172,14 +145,31 @@ fn fly(shared: &Shared, catalog: &Catalog, row: &TrialRow, ctl: &TrialControl) {
         });
         shared.live.sample(&trial_id, s);
     };
-    // The board watch closes the port first when this is the watched board.
-    let _port = shared.panel.lease_port(&spec.board);
-    let result = rig_host::trial::run(
-        &spec,
+    let claimed = rig_host::trial::Claimed {
         id,
-        &shared.archive.mcap_dir,
-        &shared.rig.board_opts,
+        config: &row.config,
+    };
+    let flight = rig_host::trial::Flight {
+        mcap_dir: &shared.archive.mcap_dir,
+        board_opts: &shared.rig.board_opts,
         ctl,
+    };
+    let result = rig_host::trial::fly_claimed(
+        claimed,
+        flight,
+        |spec| {
+            admit(shared, spec)?;
+            shared.live.broadcast(&LiveMessage::Started {
+                trial_id: id,
+                board: &row.board,
+                controller: &row.controller,
+                scenario: &row.scenario,
+                rate_hz: spec.rate_hz,
+                duration_s: spec.duration_s,
+            });
+            // The board watch closes the port first when this is the watched board.
+            Ok(shared.panel.lease_port(&spec.board))
+        },
         Some(&mut on_sample),
     );
     stamp_estop_seen(shared, ctl);
@@ -200,12 +190,7 @@ fn fly(shared: &Shared, catalog: &Catalog, row: &TrialRow, ctl: &TrialControl) {
                 report: Some(r),
             });
         }
-        Err(e) => finish_failed(
-            shared,
-            catalog,
-            id,
-            &Abort::new(AbortCode::Archive, format!("{e:#}")),
-        ),
+        Err(abort) => finish_failed(shared, catalog, id, &abort),
     }
 }
 

@@ -38,7 +38,9 @@ details{margin:.5em 0}";
 
 /// Sort a `table.sortable` by the header clicked (again: the other way). A cell sorts by its
 /// `data-v` if it has one, else by its text; numbers as numbers; empty cells and "—" last.
-const SCRIPT: &str = r#"for (const t of document.querySelectorAll("table.sortable")) {
+/// The report's one script (the sortable tables); a server that serves the report allows it by
+/// its hash.
+pub const SCRIPT: &str = r#"for (const t of document.querySelectorAll("table.sortable")) {
   const heads = [...t.tHead.rows[0].cells];
   heads.forEach((th, i) => {
     const b = document.createElement("button");

@@ -10,7 +10,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::catalog::CatalogStatus;
-use rig_core::abort::{Abort, AbortCode};
+use rig_core::abort::Abort;
 use rig_core::config::BoardSpec;
 use rig_core::config::TrialConfig;
 use rig_core::engine::TrialControl;
@@ -218,18 +218,17 @@ impl Flying<'_> {
         Ok(())
     }
 
-    /// One claimed trial, checked again (the rules may have changed since it was queued).
+    /// One claimed trial, as every queue's trials fly.
     fn fly(&self, trial_id: &str, config: &TrialConfig) -> Result<TrialOutcome, Abort> {
-        let spec = config.check().map_err(|e| {
-            let message = format!("configuration no longer valid: {e}");
-            Abort::new(AbortCode::Config, message)
-        })?;
-        // Real-time trials (serial, TCP, Betaflight boards) under SCHED_FIFO, as
-        // `rig-server trial` and the server fly them.
-        let _realtime = (spec.timing == rig_core::config::Timing::RealTime)
-            .then(rig_host::pacing::realtime_while);
-        let board_opts = &self.opts.board_opts;
-        rig_host::trial::run(&spec, trial_id, self.mcap_dir, board_opts, self.ctl, None)
-            .map_err(|e| Abort::new(AbortCode::Archive, format!("{e:#}")))
+        let claimed = rig_host::trial::Claimed {
+            id: trial_id,
+            config,
+        };
+        let flight = rig_host::trial::Flight {
+            mcap_dir: self.mcap_dir,
+            board_opts: &self.opts.board_opts,
+            ctl: self.ctl,
+        };
+        rig_host::trial::fly_claimed(claimed, flight, |_| Ok(()), None)
     }
 }
