@@ -28,6 +28,8 @@ use rig_core::engine::LiveSample;
 
 use super::worker::LiveMessage;
 
+pub mod front;
+
 /// The live sample's own channel.
 pub const LIVE_TOPIC: &str = "/hilrig/live";
 /// The fastest rate the live samples come at, Hz (one per 20 ms of simulated time).
@@ -66,6 +68,8 @@ impl FoxgloveConfig {
 
 /// The running server and its channels.
 pub struct FoxgloveLive {
+    /// The door's and the server's tasks; shut down with this.
+    rt: Option<tokio::runtime::Runtime>,
     /// The server and the channels hold the context weakly: it lives as long as this does.
     _ctx: Arc<Context>,
     _server: WebSocketServerHandle,
@@ -97,14 +101,33 @@ impl FoxgloveLive {
             ))
             .build_raw()
             .context("creating the live channel")?;
+        let rt = tokio::runtime::Builder::new_multi_thread()
+            .worker_threads(1)
+            .thread_name("foxglove")
+            .enable_all()
+            .build()
+            .context("starting the Foxglove server's runtime")?;
+        // The door first: the operator's address, refused at once when taken.
+        let door = std::net::TcpListener::bind(config.addr)
+            .with_context(|| format!("starting the Foxglove server on {}", config.addr))?;
+        door.set_nonblocking(true)?;
+        let port = door.local_addr()?.port();
+        // The crate's server behind it, on a loopback port of its own.
         let server = WebSocketServer::new()
             .name("hilrig")
             .context(&ctx)
-            .bind(config.addr.ip().to_string(), config.addr.port())
+            .tokio_runtime(rt.handle())
+            .bind(config.addr.ip().to_string(), 0)
             .start_blocking()
             .with_context(|| format!("starting the Foxglove server on {}", config.addr))?;
-        let port = server.port();
+        let inner = SocketAddr::new(config.addr.ip(), server.port());
+        {
+            let _in_rt = rt.enter();
+            let door = tokio::net::TcpListener::from_std(door)?;
+            rt.spawn(front::run(door, inner));
+        }
         Ok(Self {
+            rt: Some(rt),
             _ctx: ctx,
             _server: server,
             port,
@@ -117,7 +140,7 @@ impl FoxgloveLive {
         })
     }
 
-    /// The port it listens on.
+    /// The port it listens on (the door's).
     pub fn port(&self) -> u16 {
         self.port
     }
@@ -204,7 +227,18 @@ impl FoxgloveLive {
     }
 }
 
-/// The JSON schema of `/hilrig/live` messages (Foxglove shows the fields).
+impl Drop for FoxgloveLive {
+    fn drop(&mut self) {
+        // Without waiting: the last holder may be on an async runtime's thread.
+        if let Some(rt) = self.rt.take() {
+            rt.shutdown_background();
+        }
+    }
+}
+
+/// The JSON schema of `/hilrig/live` messages (Foxglove shows the fields). One type per field:
+/// Foxglove Studio 1.x refuses a schema with a union type (`["number","null"]`) and then shows
+/// no field of the channel; a null `rtt_us` is a gap in a plot.
 const LIVE_SCHEMA: &str = r#"{"type":"object","properties":{
 "type":{"type":"string"},"trial_id":{"type":"string"},"t_s":{"type":"number"},
 "k":{"type":"integer"},"periods":{"type":"integer"},
@@ -213,5 +247,5 @@ const LIVE_SCHEMA: &str = r#"{"type":"object","properties":{
 "torque_nm":{"type":"array","items":{"type":"number"}},
 "disturbance_nm":{"type":"array","items":{"type":"number"}},
 "pwm_pct":{"type":"array","items":{"type":"number"}},
-"rtt_us":{"type":["number","null"]},"lateness_us":{"type":"number"},
+"rtt_us":{"type":"number","description":"null until a round trip is measured"},"lateness_us":{"type":"number"},
 "armed":{"type":"boolean"},"failsafe":{"type":"boolean"},"estop":{"type":"boolean"}}}"#;
