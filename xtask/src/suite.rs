@@ -158,8 +158,9 @@ pub(crate) fn forget_packaged_sources(root: &Path) -> Result<PathBuf> {
     Ok(verify_dir)
 }
 
-/// The dashboard in headless Chromium, driven by playwright-core, and a trial's archive opened
-/// in Foxglove Studio with the shipped layout (tests/browser). Uses the rig-server binary the
+/// The dashboard in headless Chromium, driven by playwright-core, a trial's archive and a live
+/// trial opened in Foxglove Studio with the shipped layout, and Foxglove live joined by the
+/// protocol's own client library (tests/browser). Uses the rig-server binary the
 /// integration tests just built.
 pub(crate) fn browser(root: &Path) -> Result {
     for program in ["node", "npm"] {
@@ -191,6 +192,7 @@ pub(crate) fn browser(root: &Path) -> Result {
             "--test-concurrency=1",
             "dashboard.test.mjs",
             "foxglove.test.mjs",
+            "foxglove_live.test.mjs",
         ])
         .env("HILRIG_BIN", &bin)
         .env("HILRIG_ARTIFACTS", target.join("browser-artifacts")))

@@ -1,7 +1,13 @@
 //! Live in Foxglove: `rig-server serve --foxglove 127.0.0.1:8765` runs a Foxglove WebSocket
-//! server (the `foxglove` crate's; its subprotocol is `foxglove.sdk.v1`, the successor of
-//! `foxglove.websocket.v1`) fed from the same live samples as the page, decimated to the rate
-//! the operator sets.
+//! server fed from the same live samples as the page, decimated to the rate the operator sets.
+//!
+//! It answers both names of the protocol: `foxglove.sdk.v1` (and `v1.1`), which current Foxglove
+//! asks for, and `foxglove.websocket.v1`, which the `@foxglove/ws-protocol` client library,
+//! Lichtblick and Foxglove Studio 1.x ask for. The server is the `foxglove` crate's, which knows
+//! only the first; it listens on a loopback port of its own, and [`front`], on the operator's
+//! address, renames the second to the first on the way in and back on the way out. The suite
+//! joins it with `@foxglove/ws-protocol`'s `FoxgloveClient` under both names and with Foxglove
+//! Studio 1.48 (tests/browser).
 //!
 //! Channels, as in every trial's archive: `/foxglove/tf` (`foxglove.FrameTransforms`: world →
 //! body, world → body_est), `/foxglove/scene` (`foxglove.SceneUpdate`: the quadrotor, rotors
@@ -11,8 +17,9 @@
 //!
 //! What it may do: it only publishes. It advertises no capability (clients cannot publish,
 //! call services or set parameters), binds loopback only (it has no token check; reach it from
-//! another machine through an SSH tunnel), and it runs on its own threads: the trial thread
-//! hands samples to the live forwarder through a bounded queue and never waits for it.
+//! another machine through an SSH tunnel), and it runs on its own runtime (one thread): the
+//! trial thread hands samples to the live forwarder through a bounded queue and never waits for
+//! it.
 
 use std::net::SocketAddr;
 use std::sync::{Arc, Mutex};

@@ -1,7 +1,8 @@
 // The web host for Foxglove Studio 1.48.0, the prebuilt UMD bundle in the npm package
 // @foxglove/studio-base (the package ships the app but no page to run it in):
 // supplies an app-configuration store and a layout store (in-memory, seeded
-// with the layout fetched from /layout.json under id "hilrig").
+// with the layout fetched from /layout.json under id "hilrig"), and the data sources:
+// an MCAP file, a file by URL, and a live Foxglove WebSocket connection.
 (async function main() {
   const S = self; // UMD bundle put its exports on self
   const h = React.createElement;
@@ -82,6 +83,7 @@
   const dataSources = [
     gated(new S.McapLocalDataSourceFactory()), // first: a dropped/opened .mcap file picks the first match
     gated(new S.RemoteDataSourceFactory()),
+    gated(new S.FoxgloveWebSocketDataSourceFactory()), // live: ?ds=foxglove-websocket&ds.url=ws://…
   ];
   const extensionLoaders = [];
   ReactDOM.render(

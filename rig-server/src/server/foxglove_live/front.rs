@@ -14,7 +14,8 @@
 //! - anything else: `400` saying which subprotocols it speaks, without reaching the server.
 //!
 //! Then it copies bytes both ways until either side closes. At most [`MAX_CLIENTS`] connections
-//! at once; one more is answered `503` and closed.
+//! at once; one more is answered `503` and closed. An answer of the door's own is written within
+//! a second, and the connection closed.
 
 use std::net::SocketAddr;
 use std::sync::Arc;
@@ -43,6 +44,8 @@ const HEADER: &str = "sec-websocket-protocol";
 /// Accept on `listener` for ever, passing each connection on to the server at `inner`.
 pub async fn run(listener: TcpListener, inner: SocketAddr) {
     let slots = Arc::new(Semaphore::new(MAX_CLIENTS));
+    // Connections being told there is no room, at once.
+    let refusing = Arc::new(Semaphore::new(MAX_CLIENTS));
     loop {
         let client = match listener.accept().await {
             Ok((client, _)) => client,
@@ -54,12 +57,21 @@ pub async fn run(listener: TcpListener, inner: SocketAddr) {
             }
         };
         let Ok(slot) = Arc::clone(&slots).try_acquire_owned() else {
-            // Best effort, never waiting on a client that does not read.
-            let _ = client.try_write(&refusal(
+            let answer = refusal(
                 503,
                 "Service Unavailable",
                 &format!("{MAX_CLIENTS} Foxglove clients are connected already\n"),
-            ));
+            );
+            match Arc::clone(&refusing).try_acquire_owned() {
+                Ok(slot) => {
+                    tokio::spawn(async move {
+                        close_after(client, &answer).await;
+                        drop(slot);
+                    });
+                }
+                // Best effort, never waiting on a client that does not read.
+                Err(_) => drop(client.try_write(&answer)),
+            }
             continue;
         };
         tokio::spawn(async move {
@@ -82,8 +94,7 @@ async fn pass_on(mut client: TcpStream, inner: SocketAddr) -> std::io::Result<()
     let (plan, n) = match checked {
         Ok(p) => p,
         Err(r) => {
-            let answer = refusal(r.status, r.reason, &r.text);
-            let _ = tokio::time::timeout(HEAD_TIMEOUT, client.write_all(&answer)).await;
+            close_after(client, &refusal(r.status, r.reason, &r.text)).await;
             return Ok(());
         }
     };
@@ -104,6 +115,26 @@ async fn pass_on(mut client: TcpStream, inner: SocketAddr) -> std::io::Result<()
     client.write_all(&buf[n..]).await?;
     tokio::io::copy_bidirectional(&mut client, &mut server).await?;
     Ok(())
+}
+
+/// Send `answer` and close, reading what the client still sends for a moment (at most
+/// [`MAX_HEAD`] bytes): closed with bytes unread, the connection would be reset, and the client
+/// might lose the answer.
+async fn close_after(mut client: TcpStream, answer: &[u8]) {
+    let bounded = async {
+        client.write_all(answer).await?;
+        client.shutdown().await?;
+        let mut rest = [0u8; 2048];
+        let mut left = MAX_HEAD;
+        while left > 0 {
+            match client.read(&mut rest).await? {
+                0 => break,
+                n => left = left.saturating_sub(n),
+            }
+        }
+        std::io::Result::Ok(())
+    };
+    let _ = tokio::time::timeout(Duration::from_secs(1), bounded).await;
 }
 
 /// What goes to the server: the head, and whether its answer is to be renamed.
