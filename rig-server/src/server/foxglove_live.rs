@@ -1,7 +1,13 @@
 //! Live in Foxglove: `rig-server serve --foxglove 127.0.0.1:8765` runs a Foxglove WebSocket
-//! server (the `foxglove` crate's; its subprotocol is `foxglove.sdk.v1`, the successor of
-//! `foxglove.websocket.v1`) fed from the same live samples as the page, decimated to the rate
-//! the operator sets.
+//! server fed from the same live samples as the page, decimated to the rate the operator sets.
+//!
+//! It answers both names of the protocol: `foxglove.sdk.v1` (and `v1.1`), which current Foxglove
+//! asks for, and `foxglove.websocket.v1`, which the `@foxglove/ws-protocol` client library,
+//! Lichtblick and Foxglove Studio 1.x ask for. The server is the `foxglove` crate's, which knows
+//! only the first; it listens on a loopback port of its own, and [`front`], on the operator's
+//! address, renames the second to the first on the way in and back on the way out. The suite
+//! joins it with `@foxglove/ws-protocol`'s `FoxgloveClient` under both names and with Foxglove
+//! Studio 1.48 (tests/browser).
 //!
 //! Channels, as in every trial's archive: `/foxglove/tf` (`foxglove.FrameTransforms`: world →
 //! body, world → body_est), `/foxglove/scene` (`foxglove.SceneUpdate`: the quadrotor, rotors
@@ -11,8 +17,9 @@
 //!
 //! What it may do: it only publishes. It advertises no capability (clients cannot publish,
 //! call services or set parameters), binds loopback only (it has no token check; reach it from
-//! another machine through an SSH tunnel), and it runs on its own threads: the trial thread
-//! hands samples to the live forwarder through a bounded queue and never waits for it.
+//! another machine through an SSH tunnel), and it runs on its own runtime (one thread): the
+//! trial thread hands samples to the live forwarder through a bounded queue and never waits for
+//! it.
 
 use std::net::SocketAddr;
 use std::sync::{Arc, Mutex};
@@ -27,6 +34,8 @@ use hilrig_archive::foxglove::{
 use rig_core::engine::LiveSample;
 
 use super::message::LiveMessage;
+
+pub mod front;
 
 /// The live sample's own channel.
 pub const LIVE_TOPIC: &str = "/hilrig/live";
@@ -66,6 +75,8 @@ impl FoxgloveConfig {
 
 /// The running server and its channels.
 pub struct FoxgloveLive {
+    /// The door's and the server's tasks; shut down with this.
+    rt: Option<tokio::runtime::Runtime>,
     /// The server and the channels hold the context weakly: it lives as long as this does.
     _ctx: Arc<Context>,
     _server: WebSocketServerHandle,
@@ -97,14 +108,33 @@ impl FoxgloveLive {
             ))
             .build_raw()
             .context("creating the live channel")?;
+        let rt = tokio::runtime::Builder::new_multi_thread()
+            .worker_threads(1)
+            .thread_name("foxglove")
+            .enable_all()
+            .build()
+            .context("starting the Foxglove server's runtime")?;
+        // The door first: the operator's address, refused at once when taken.
+        let door = std::net::TcpListener::bind(config.addr)
+            .with_context(|| format!("starting the Foxglove server on {}", config.addr))?;
+        door.set_nonblocking(true)?;
+        let port = door.local_addr()?.port();
+        // The crate's server behind it, on a loopback port of its own.
         let server = WebSocketServer::new()
             .name("hilrig")
             .context(&ctx)
-            .bind(config.addr.ip().to_string(), config.addr.port())
+            .tokio_runtime(rt.handle())
+            .bind(config.addr.ip().to_string(), 0)
             .start_blocking()
             .with_context(|| format!("starting the Foxglove server on {}", config.addr))?;
-        let port = server.port();
+        let inner = SocketAddr::new(config.addr.ip(), server.port());
+        {
+            let _in_rt = rt.enter();
+            let door = tokio::net::TcpListener::from_std(door)?;
+            rt.spawn(front::run(door, inner));
+        }
         Ok(Self {
+            rt: Some(rt),
             _ctx: ctx,
             _server: server,
             port,
@@ -117,7 +147,7 @@ impl FoxgloveLive {
         })
     }
 
-    /// The port it listens on.
+    /// The port it listens on (the door's).
     pub fn port(&self) -> u16 {
         self.port
     }
@@ -204,7 +234,18 @@ impl FoxgloveLive {
     }
 }
 
-/// The JSON schema of `/hilrig/live` messages (Foxglove shows the fields).
+impl Drop for FoxgloveLive {
+    fn drop(&mut self) {
+        // Without waiting: the last holder may be on an async runtime's thread.
+        if let Some(rt) = self.rt.take() {
+            rt.shutdown_background();
+        }
+    }
+}
+
+/// The JSON schema of `/hilrig/live` messages (Foxglove shows the fields). One type per field:
+/// Foxglove Studio 1.x refuses a schema with a union type (`["number","null"]`) and then shows
+/// no field of the channel; a null `rtt_us` is a gap in a plot.
 const LIVE_SCHEMA: &str = r#"{"type":"object","properties":{
 "type":{"type":"string"},"trial_id":{"type":"string"},"t_s":{"type":"number"},
 "k":{"type":"integer"},"periods":{"type":"integer"},
@@ -213,5 +254,5 @@ const LIVE_SCHEMA: &str = r#"{"type":"object","properties":{
 "torque_nm":{"type":"array","items":{"type":"number"}},
 "disturbance_nm":{"type":"array","items":{"type":"number"}},
 "pwm_pct":{"type":"array","items":{"type":"number"}},
-"rtt_us":{"type":["number","null"]},"lateness_us":{"type":"number"},
+"rtt_us":{"type":"number","description":"null until a round trip is measured"},"lateness_us":{"type":"number"},
 "armed":{"type":"boolean"},"failsafe":{"type":"boolean"},"estop":{"type":"boolean"}}}"#;
