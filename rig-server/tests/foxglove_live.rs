@@ -5,6 +5,9 @@
 #![allow(clippy::unwrap_used)] // test code: a failed unwrap is a failed test
 
 mod common;
+/// The front's handshake: both protocol names, and heads bounded.
+#[path = "foxglove_live/handshake.rs"]
+mod handshake;
 
 use std::collections::HashMap;
 use std::time::{Duration, Instant};

@@ -1,9 +1,7 @@
-//! `serve --foxglove`'s handshake: both names of the Foxglove WebSocket protocol are answered
+//! The handshake: both names of the Foxglove WebSocket protocol are answered
 //! (`foxglove.websocket.v1`, `foxglove.sdk.v1`, and `foxglove.sdk.v1.1`), any other is refused
 //! with a 400 that says which it speaks, and a head too large, too slow, or one connection too
 //! many is answered and closed.
-
-#![allow(clippy::unwrap_used)] // test code: a failed unwrap is a failed test
 
 use std::time::{Duration, Instant};
 
