@@ -26,8 +26,8 @@ fn spec(board: &str, timing: Option<&str>, duration_s: f64) -> TrialSpec {
         board: Some(board.into()),
         controller: Some("clf".into()),
         scenario: Some("paper-exp1".into()),
-        sensors: Some("realistic".into()),
-        timing: timing.map(str::to_string),
+        sensors: Some(rig_core::config::Sensors::Realistic),
+        timing: timing.map(|t| t.parse().expect("a timing")),
         duration_s: Some(duration_s),
         ..TrialConfig::default()
     }

@@ -314,6 +314,38 @@ async fn malformed_json_and_wrong_media_type_are_client_errors() {
 }
 
 #[tokio::test]
+async fn a_choice_outside_its_values_is_a_422_naming_the_field_and_the_values_and_stays_short() {
+    let (app, _state, _dir) = server(None);
+    for (field, allowed) in [
+        ("sensors", ["ideal", "realistic"]),
+        ("estimator", ["madgwick", "truth"]),
+        ("timing", ["lockstep", "realtime"]),
+    ] {
+        for bogus in ["noisy".to_string(), "x".repeat(100_000)] {
+            let req = Request::post("/api/trials")
+                .header(header::CONTENT_TYPE, "application/json")
+                .body(Body::from(json!({ field: bogus }).to_string()))
+                .unwrap();
+            let (s, _, b) = send(&app, req).await;
+            assert_eq!(s, StatusCode::UNPROCESSABLE_ENTITY, "{field}");
+            assert!(b.len() < 2_000, "{field}: a {}-byte answer", b.len());
+            let v: Value = serde_json::from_slice(&b).unwrap();
+            assert_eq!(v["fields"][0]["field"], field, "{v}");
+            let message = v["fields"][0]["message"].as_str().unwrap();
+            assert!(allowed.iter().all(|a| message.contains(a)), "{message}");
+        }
+    }
+    // The page's options are the same values.
+    let (_, presets) = get(&app, "/api/presets").await;
+    assert_eq!(presets["options"]["sensors"], json!(["ideal", "realistic"]));
+    assert_eq!(presets["defaults"]["sensors"], "ideal");
+    assert_eq!(
+        presets["options"]["timing"],
+        json!(["lockstep", "realtime"])
+    );
+}
+
+#[tokio::test]
 async fn unknown_ids_are_404_and_bad_ids_400() {
     let (app, _state, _dir) = server(None);
     for uri in [

@@ -35,8 +35,8 @@ fn fly(board: String, estimator: &str) -> TrialReport {
         // The example offers its own law only.
         controller: Some("board".into()),
         scenario: Some("paper-exp2".into()),
-        sensors: Some("realistic".into()),
-        estimator: Some(estimator.into()),
+        sensors: Some(rig_core::config::Sensors::Realistic),
+        estimator: Some(estimator.parse().unwrap()),
         ..TrialConfig::default()
     }
     .check()

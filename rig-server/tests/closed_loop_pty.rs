@@ -24,9 +24,9 @@ fn fly(controller: &str, scenario: &str) -> TrialReport {
         board: Some("virtual".into()),
         controller: Some(controller.into()),
         scenario: Some(scenario.into()),
-        sensors: Some("ideal".into()),
-        actuators: Some("ideal".into()),
-        estimator: Some("truth".into()),
+        sensors: Some(rig_core::config::Sensors::Ideal),
+        actuators: Some(rig_core::config::Actuators::Ideal),
+        estimator: Some(rig_core::config::Estimator::Truth),
         ..TrialConfig::default()
     }
     .check()
@@ -83,7 +83,7 @@ fn a_pinned_trial_flies_the_same_trajectory_and_gives_the_cpus_back() {
             board: Some("virtual".into()),
             controller: Some("clf".into()),
             scenario: Some("paper-exp1".into()),
-            sensors: Some("realistic".into()),
+            sensors: Some(rig_core::config::Sensors::Realistic),
             seed: Some(11),
             duration_s: Some(1.0),
             pin_cpu: pin,
@@ -229,8 +229,8 @@ fn a_vehicle_profile_sets_the_plant_and_the_boards_mixer() {
         board: Some("virtual".into()),
         controller: Some("clf-no-attenuation".into()),
         scenario: Some("paper-exp2".into()),
-        sensors: Some("ideal".into()),
-        estimator: Some("truth".into()),
+        sensors: Some(rig_core::config::Sensors::Ideal),
+        estimator: Some(rig_core::config::Estimator::Truth),
         duration_s: Some(0.4),
         vehicle: Some(profile),
         ..TrialConfig::default()

@@ -18,7 +18,7 @@ fn fly(board: &str, scenario: &str, dir: &std::path::Path) -> TrialOutcome {
         board: Some(board.into()),
         controller: Some("clf".into()),
         scenario: Some(scenario.into()),
-        sensors: Some("realistic".into()),
+        sensors: Some(rig_core::config::Sensors::Realistic),
         duration_s: Some(1.5),
         ..TrialConfig::default()
     }

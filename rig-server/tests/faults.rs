@@ -68,7 +68,7 @@ fn fly_virtual_with(
     let spec = TrialConfig {
         board: Some("virtual".into()),
         controller: Some("clf-no-attenuation".into()),
-        timing: Some(timing.into()),
+        timing: Some(timing.parse().unwrap()),
         duration_s: Some(20.0),
         ..TrialConfig::default()
     }

@@ -45,7 +45,7 @@ fn physical_board_flies_paper_exp2_in_real_time() {
         board: Some(format!("serial:{port}")),
         controller: Some("clf-no-attenuation".into()),
         scenario: Some("paper-exp2".into()),
-        estimator: Some("truth".into()),
+        estimator: Some(rig_core::config::Estimator::Truth),
         ..TrialConfig::default()
     }
     .check()

@@ -42,9 +42,9 @@ fn qemu_and_virtual_boards_fly_the_same_trajectory() {
             board: Some(board.into()),
             controller: Some("clf-no-attenuation".into()),
             scenario: Some("paper-exp2".into()),
-            sensors: Some("ideal".into()),
-            actuators: Some("realistic".into()),
-            estimator: Some("madgwick".into()),
+            sensors: Some(rig_core::config::Sensors::Ideal),
+            actuators: Some(rig_core::config::Actuators::Realistic),
+            estimator: Some(rig_core::config::Estimator::Madgwick),
             seed: Some(7),
             ..TrialConfig::default()
         }
@@ -180,7 +180,7 @@ fn a_control_step_under_icount_is_a_steady_count_within_budget() {
         board: Some("qemu".into()),
         controller: Some("clf".into()),
         scenario: Some("paper-exp1".into()),
-        sensors: Some("realistic".into()),
+        sensors: Some(rig_core::config::Sensors::Realistic),
         duration_s: Some(0.5),
         ..TrialConfig::default()
     }
@@ -232,8 +232,8 @@ fn a_vehicle_profile_sets_the_stm32_images_mixer() {
         board: Some("qemu".into()),
         controller: Some("clf-no-attenuation".into()),
         scenario: Some("paper-exp2".into()),
-        sensors: Some("ideal".into()),
-        estimator: Some("truth".into()),
+        sensors: Some(rig_core::config::Sensors::Ideal),
+        estimator: Some(rig_core::config::Estimator::Truth),
         duration_s: Some(0.3),
         vehicle: Some(profile),
         ..TrialConfig::default()

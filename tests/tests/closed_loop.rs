@@ -13,9 +13,9 @@ fn fly(controller: &str, scenario: &str, rate_hz: f64) -> TrialReport {
         board: Some("in-process".into()),
         controller: Some(controller.into()),
         scenario: Some(scenario.into()),
-        sensors: Some("ideal".into()),
-        actuators: Some("ideal".into()),
-        estimator: Some("truth".into()),
+        sensors: Some(rig_core::config::Sensors::Ideal),
+        actuators: Some(rig_core::config::Actuators::Ideal),
+        estimator: Some(rig_core::config::Estimator::Truth),
         rate_hz: Some(rate_hz),
         ..TrialConfig::default()
     }
@@ -82,7 +82,7 @@ fn the_estimate_is_measured_beside_the_truth() {
         board: Some("in-process".into()),
         controller: Some("clf".into()),
         scenario: Some("paper-exp2".into()),
-        sensors: Some("realistic".into()),
+        sensors: Some(rig_core::config::Sensors::Realistic),
         ..TrialConfig::default()
     }
     .check()

@@ -56,6 +56,21 @@ pub fn parse_config(headers: &HeaderMap, body: &[u8]) -> Result<TrialConfig, Api
     parse_json(headers, body, "trial configuration")
 }
 
+/// The longest error text quoted from the parser, in characters.
+const MAX_ERROR_TEXT: usize = 400;
+
+/// `text` cut to about `max` characters by its middle (a quoted value), an ellipsis saying so:
+/// its start names the problem, its end what is allowed.
+fn clip(text: String, max: usize) -> String {
+    let n = text.chars().count();
+    if n <= max {
+        return text;
+    }
+    let head: String = text.chars().take(max / 2).collect();
+    let tail: String = text.chars().skip(n - max / 2).collect();
+    format!("{head}…{tail}")
+}
+
 /// Parse a JSON body; `what` names it in errors ("trial configuration", "batch plan"). A type
 /// error or an unknown field is a 422 naming the field; anything not JSON is a 400 or 415.
 pub fn parse_json<T: DeserializeOwned>(
@@ -91,7 +106,8 @@ pub fn parse_json<T: DeserializeOwned>(
             if inner.is_syntax() || inner.is_eof() || inner.is_io() {
                 return Err(ApiError::bad_request(format!("malformed JSON: {inner}")));
             }
-            let text = inner.to_string();
+            // A value quoted back (an unknown variant of a megabyte) is cut short.
+            let text = clip(inner.to_string(), MAX_ERROR_TEXT);
             // For an unknown key the path ends at the struct holding it; name the key itself.
             // (Plan entries parse their configuration from a map, so the key may sit in the
             // message after a prefix rather than at its start.)

@@ -9,7 +9,7 @@ use serde_json::{Value, json};
 
 use plant_model::{Axis, Event, ImuSensor, MotorOffset, Scenario};
 
-use rig_core::config::RATE_HZ_RANGE;
+use rig_core::config::{Actuators, Choice as _, Estimator, RATE_HZ_RANGE, Rho, Sensors, Timing};
 
 use super::state::Queue;
 
@@ -108,13 +108,13 @@ fn clf_params() -> Vec<ParamSchema> {
             true,
         ),
         ParamSchema {
-            options: vec!["printed", "grouped"],
+            options: Rho::names(),
             ..p(
                 "clf.rho",
                 "ρ⁻¹ form",
                 "as printed in the paper, or grouped",
                 "choice",
-                json!("printed"),
+                json!(Rho::default().name()),
                 false,
             )
         },
@@ -278,12 +278,13 @@ pub fn document(boards: &[String]) -> Value {
         "blank_schedule": Scenario { name: "schedule".into(), ..Scenario::default() },
         "event_examples": event_examples(),
         "controllers": controllers(),
+        // The choices and their defaults from their one definition (`rig_core::config`).
         "options": {
             "board": boards,
-            "sensors": ["ideal", "realistic"],
-            "actuators": ["realistic", "ideal"],
-            "estimator": ["madgwick", "truth"],
-            "timing": ["lockstep", "realtime"],
+            "sensors": Sensors::names(),
+            "actuators": Actuators::names(),
+            "estimator": Estimator::names(),
+            "timing": Timing::names(),
         },
         "defaults": {
             "board": "virtual",
@@ -291,9 +292,9 @@ pub fn document(boards: &[String]) -> Value {
             "scenario": "paper-exp1",
             "seed": 1,
             "rate_hz": 1000.0,
-            "sensors": "ideal",
-            "actuators": "realistic",
-            "estimator": "madgwick",
+            "sensors": Sensors::default().name(),
+            "actuators": Actuators::default().name(),
+            "estimator": Estimator::default().name(),
         },
         "rate_hz_range": [RATE_HZ_RANGE.0, RATE_HZ_RANGE.1],
     })

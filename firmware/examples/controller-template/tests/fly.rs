@@ -19,7 +19,7 @@ fn fly_with(board: &str, controller: &str, params: &[(&str, f64)]) -> TrialRepor
         board: Some(board.into()),
         controller: Some(controller.into()),
         scenario: Some("paper-exp2".into()),
-        sensors: Some("realistic".into()),
+        sensors: Some(rig_core::config::Sensors::Realistic),
         params: params.iter().map(|(k, v)| (k.to_string(), *v)).collect(),
         ..TrialConfig::default()
     }

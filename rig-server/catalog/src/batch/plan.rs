@@ -194,7 +194,7 @@ impl Plan {
             repeats: 1,
             batch_seed: 1,
             base: TrialConfig {
-                sensors: Some("realistic".into()),
+                sensors: Some(rig_core::config::Sensors::Realistic),
                 rate_hz: Some(1000.0),
                 ..TrialConfig::default()
             },
@@ -554,7 +554,7 @@ scenario = "paper-exp1"
         assert!(slots.iter().enumerate().all(|(i, s)| s.index as usize == i));
         let clf = &slots[0].config;
         assert_eq!(clf.clf.delta, Some(0.12));
-        assert_eq!(clf.sensors.as_deref(), Some("realistic"));
+        assert_eq!(clf.sensors, Some(rig_core::config::Sensors::Realistic));
         assert_eq!(clf.board.as_deref(), Some("in-process"));
         assert_eq!(slots[3].config.seed, Some(2));
         assert_eq!(slots[3].config.clf.delta, None);
@@ -651,7 +651,7 @@ scenario = "paper-exp1"
             };
             assert_eq!(s.config.clf.delta, Some(want), "{s:?}");
             assert_eq!(s.config.rate_hz, Some(1000.0));
-            assert_eq!(s.config.sensors.as_deref(), Some("realistic"));
+            assert_eq!(s.config.sensors, Some(rig_core::config::Sensors::Realistic));
         }
         let mut labels = Plan::paper(1).controller_labels();
         labels.sort();

@@ -6,8 +6,8 @@ use std::collections::BTreeMap;
 use protocol::{ClfParams, ControllerKind, EstimatorMode, PidParams, RhoForm};
 
 use super::{
-    BoardSpec, ConfigErrors, FieldError, LinkFaults, MAX_EVENTS, RATE_HZ_RANGE, SensorPreset,
-    Timing, TrialConfig, TrialSpec,
+    Actuators, BoardSpec, ConfigErrors, Estimator, FieldError, LinkFaults, MAX_EVENTS,
+    RATE_HZ_RANGE, Rho, SensorPreset, Sensors, Timing, TrialConfig, TrialSpec,
 };
 
 struct Checker(Vec<FieldError>);
@@ -176,12 +176,11 @@ impl TrialConfig {
             delta: c.positive("clf.delta", self.clf.delta, d.delta, true),
             gamma: c.positive3("clf.gamma", self.clf.gamma, d.gamma, false),
             lambda: c.positive3("clf.lambda", self.clf.lambda, d.lambda, true),
-            rho: c.choice(
-                "clf.rho",
-                self.clf.rho.as_deref(),
-                d.rho,
-                &[("printed", RhoForm::Printed), ("grouped", RhoForm::Grouped)],
-            ),
+            rho: match self.clf.rho {
+                None => d.rho,
+                Some(Rho::Printed) => RhoForm::Printed,
+                Some(Rho::Grouped) => RhoForm::Grouped,
+            },
         }
     }
 
@@ -253,30 +252,15 @@ impl TrialConfig {
 
     /// `sensors`, `actuators`, `estimator`, `motor_time_constant_s`.
     fn check_plant(&self, c: &mut Checker) -> PlantChoice {
-        let sensors = c.choice(
-            "sensors",
-            self.sensors.as_deref(),
-            SensorPreset::Ideal,
-            &[
-                ("ideal", SensorPreset::Ideal),
-                ("realistic", SensorPreset::Realistic),
-            ],
-        );
-        let ideal_actuators = c.choice(
-            "actuators",
-            self.actuators.as_deref(),
-            false,
-            &[("ideal", true), ("realistic", false)],
-        );
-        let estimator = c.choice(
-            "estimator",
-            self.estimator.as_deref(),
-            EstimatorMode::Madgwick,
-            &[
-                ("madgwick", EstimatorMode::Madgwick),
-                ("truth", EstimatorMode::Truth),
-            ],
-        );
+        let sensors = match self.sensors.unwrap_or_default() {
+            Sensors::Ideal => SensorPreset::Ideal,
+            Sensors::Realistic => SensorPreset::Realistic,
+        };
+        let ideal_actuators = self.actuators.unwrap_or_default() == Actuators::Ideal;
+        let estimator = match self.estimator.unwrap_or_default() {
+            Estimator::Madgwick => EstimatorMode::Madgwick,
+            Estimator::Truth => EstimatorMode::Truth,
+        };
         if let Some(tau) = self.motor_time_constant_s
             && !(tau.is_finite() && (0.0..=1.0).contains(&tau))
         {
@@ -292,15 +276,7 @@ impl TrialConfig {
 
     /// `timing` (the board's default where unset), `poll_idle`, `pin_cpu`.
     fn check_timing(&self, c: &mut Checker, board: &BoardSpec) -> Pacing {
-        let timing = c.choice(
-            "timing",
-            self.timing.as_deref(),
-            board.default_timing(),
-            &[
-                ("lockstep", Timing::Lockstep),
-                ("realtime", Timing::RealTime),
-            ],
-        );
+        let timing = self.timing.unwrap_or_else(|| board.default_timing());
         // Lockstep gains 2–3× from it; in real time on the CI VM it halves the median round trip
         // but raises missed replies (~0.5 % → ~0.8 %, the host preempting vCPUs that never
         // idle), so there it is the user's call.

@@ -15,10 +15,12 @@ use protocol::{ClfParams, ControllerKind, EstimatorMode, PidParams};
 
 mod board;
 mod check;
+mod choices;
 #[cfg(test)]
 mod tests;
 
 pub use board::BoardSpec;
+pub use choices::{Actuators, Choice, Estimator, Rho, Sensors, Timing};
 
 /// Most events one disturbance schedule may hold (checking a schedule compares every pair).
 pub const MAX_EVENTS: usize = 1000;
@@ -62,22 +64,22 @@ pub struct TrialConfig {
     #[arg(long)]
     pub duration_s: Option<f64>,
     /// Sensors: datasheet noise and bias (`realistic`), or none (`ideal`).
-    #[arg(long, value_parser = ["ideal", "realistic"])]
-    pub sensors: Option<String>,
+    #[arg(long)]
+    pub sensors: Option<Sensors>,
     /// Actuators: `realistic` (PWM → ESC → rotors) or `ideal` (commanded torque applied
     /// directly).
-    #[arg(long, value_parser = ["ideal", "realistic"])]
-    pub actuators: Option<String>,
+    #[arg(long)]
+    pub actuators: Option<Actuators>,
     /// Estimator on the board: `madgwick` on IMU frames, or the true state (`truth`).
-    #[arg(long, value_parser = ["madgwick", "truth"])]
-    pub estimator: Option<String>,
+    #[arg(long)]
+    pub estimator: Option<Estimator>,
     /// ESC + rotor first-order time constant, s (realistic actuators; 0 = ideal lag).
     #[arg(long)]
     pub motor_time_constant_s: Option<f64>,
     /// `lockstep` or `realtime`; default lockstep for the boards the rig runs, realtime for
     /// serial and TCP.
-    #[arg(long, value_parser = ["lockstep", "realtime"])]
-    pub timing: Option<String>,
+    #[arg(long)]
+    pub timing: Option<Timing>,
     /// Lockstep only: run the trial thread, the board it spawns and the kernel's unbound work
     /// queue on this CPU (the last needs root; see `rig-server/host/src/affinity.rs`). Over a pty
     /// on a VM this is ~1.5× faster than the default (~4× without idle polling); unset, the
@@ -144,8 +146,8 @@ pub struct ClfConfig {
     #[arg(skip)]
     pub lambda: Option<[f32; 3]>,
     /// CLF ρ⁻¹ form: as printed in the paper, or grouped.
-    #[arg(long = "clf-rho", id = "clf_rho", value_parser = ["printed", "grouped"])]
-    pub rho: Option<String>,
+    #[arg(long = "clf-rho", id = "clf_rho")]
+    pub rho: Option<Rho>,
 }
 
 /// PID gain overrides (SI: rad, rad/s, N·m).
@@ -227,17 +229,6 @@ pub struct LinkFaults {
     /// Uniform jitter added on top of the delay, µs.
     #[serde(default)]
     pub jitter_us: f64,
-}
-
-/// How the rig paces periods.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Timing {
-    /// Wait for every reply; simulated time is exact.
-    Lockstep,
-    /// Absolute deadlines on the wall clock; a late reply is a miss.
-    #[serde(rename = "realtime")]
-    RealTime,
 }
 
 /// Sensor preset.

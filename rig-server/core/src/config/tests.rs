@@ -217,7 +217,7 @@ fn a_betaflight_board_flies_its_own_controller_in_real_time_with_its_cli_lines()
 fn pinning_is_for_lockstep_on_a_cpu_that_exists_and_not_for_qemu() {
     let cfg = |board: &str, timing: &str, cpu: usize| TrialConfig {
         board: Some(board.into()),
-        timing: Some(timing.into()),
+        timing: Some(timing.parse().unwrap()),
         pin_cpu: Some(cpu),
         ..TrialConfig::default()
     };
@@ -243,7 +243,7 @@ fn idle_polling_defaults_to_lockstep_trials_with_a_board_outside_the_process() {
     let poll = |board: &str, timing: Option<&str>, set: Option<bool>| {
         TrialConfig {
             board: Some(board.into()),
-            timing: timing.map(str::to_string),
+            timing: timing.map(|t| t.parse().unwrap()),
             poll_idle: set,
             ..TrialConfig::default()
         }

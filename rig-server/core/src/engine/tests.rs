@@ -23,7 +23,7 @@ fn spec(timing: &str, duration_s: f64, faults: Option<LinkFaultsConfig>) -> Tria
         board: Some("in-process".into()),
         controller: Some("clf".into()),
         scenario: Some("paper-exp1".into()),
-        timing: Some(timing.into()),
+        timing: Some(timing.parse().unwrap()),
         duration_s: Some(duration_s),
         link_faults: faults.unwrap_or_default(),
         ..TrialConfig::default()
