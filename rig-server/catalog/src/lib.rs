@@ -11,7 +11,7 @@
 
 pub mod batch;
 pub mod catalog;
-#[doc(hidden)]
+#[cfg(any(test, feature = "testing"))]
 pub mod conformance;
 pub mod db;
 pub mod progress;

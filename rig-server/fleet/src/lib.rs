@@ -30,6 +30,7 @@
 
 pub mod archive;
 pub mod catalog;
+#[cfg(any(test, feature = "testing"))]
 pub mod cluster;
 pub mod db;
 pub mod estop;
