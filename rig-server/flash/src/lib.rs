@@ -2,7 +2,7 @@
 //! program, verify, reset and run.
 //!
 //! The probe is a seam ([`ProbeBackend`]): [`ProbeRs`] talks to real hardware, `FakeProbes`
-//! (behind the `test` feature, like probe-rs's own `FakeProbe`) keeps a flash image in memory so
+//! (behind the `testing` feature, like probe-rs's own `FakeProbe`) keeps a flash image in memory so
 //! the selection and flashing logic is tested in CI without hardware.
 
 #![warn(missing_docs)]
@@ -345,10 +345,10 @@ impl ProbeBackend for ProbeRs {
     }
 }
 
-#[cfg(any(test, feature = "test"))]
+#[cfg(any(test, feature = "testing"))]
 pub use fake::FakeProbes;
 
-#[cfg(any(test, feature = "test"))]
+#[cfg(any(test, feature = "testing"))]
 mod fake {
     use super::*;
 
