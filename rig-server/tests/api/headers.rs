@@ -3,7 +3,7 @@
 //! the API, the batch report and 404s under the script-free one, none of them frameable.
 #![allow(clippy::unwrap_used)] // test code: a failed unwrap is a failed test
 
-mod common;
+use crate::common;
 
 use axum::Router;
 use axum::body::Body;

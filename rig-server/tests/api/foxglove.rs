@@ -4,9 +4,8 @@
 
 #![allow(clippy::unwrap_used)] // test code: a failed unwrap is a failed test
 
-mod common;
+use crate::common;
 /// The front's handshake: both protocol names, and heads bounded.
-#[path = "foxglove_live/handshake.rs"]
 mod handshake;
 
 use std::collections::HashMap;

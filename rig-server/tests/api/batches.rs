@@ -3,7 +3,7 @@
 // Test helpers too: a panic with the value is the failure report.
 #![allow(clippy::unwrap_used)]
 
-mod common;
+use crate::common;
 
 use std::time::{Duration, Instant};
 
