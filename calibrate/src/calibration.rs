@@ -3,7 +3,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::bifilar::InertiaEstimate;
-use crate::duty::DutyConvention;
+use crate::duty::{DutyConvention, DutyMapping};
 use crate::error::CalibrateError;
 use crate::fit::{
     LineFit, MIN_POINTS_LINE, MIN_POINTS_PROPORTIONAL, ProportionalFit, fit_line, fit_proportional,
@@ -26,7 +26,7 @@ pub struct Options {
     /// Magnet poles of the motor (even, e.g. 14), when the electrical-speed column is the raw
     /// commutation speed: it is divided by `poles / 2`. `None` takes it as mechanical rpm.
     pub poles: Option<u32>,
-    /// ESC pulse → duty %.
+    /// ESC pulse → duty %, as asked for (the one used is [`Calibration::duty`]).
     pub duty: DutyConvention,
     /// Steady-state row selection.
     pub selection: SelectionOptions,
@@ -108,6 +108,8 @@ pub struct RotorRange {
 pub struct Calibration {
     /// The options it ran with.
     pub options: Options,
+    /// The map from a logged pulse to the rig's duty that it used.
+    pub duty: DutyMapping,
     /// The user's numbers.
     pub user: UserValues,
     /// Per log.
@@ -116,7 +118,10 @@ pub struct Calibration {
     pub thrust: ProportionalFit,
     /// |torque| = κ2 w² (x = w², rpm²; y = N·m); `None` when no log has torque.
     pub torque: Option<ProportionalFit>,
-    /// Pw = a·w + b (x = w, rpm; y = duty %).
+    /// The PWM law in the log's unit, pulse = a·w + b (x = w, rpm; y = ESC pulse, µs).
+    pub stand_pwm: LineFit,
+    /// The rig's PWM law, Pw = a·w + b (x = w, rpm; y = duty %): [`Calibration::stand_pwm`]
+    /// through [`Calibration::duty`].
     pub pwm: LineFit,
     /// The usable range.
     pub range: RotorRange,
@@ -177,11 +182,13 @@ fn check_options(options: &Options, user: &UserValues) -> Result<(), CalibrateEr
     Ok(())
 }
 
-/// Selects the rows of `log` (the `index`-th input) and forms its operating points.
+/// Selects the rows of `log` (the `index`-th input) and forms its operating points, with their
+/// duty by `duty`.
 pub fn analyse_log(
     log: &Log,
     index: usize,
     options: &Options,
+    duty: &DutyMapping,
 ) -> Result<LogAnalysis, CalibrateError> {
     let selection = select(log, options.poles, &options.selection);
     let speed_sources = count_speed_sources(&selection);
@@ -189,7 +196,7 @@ pub fn analyse_log(
     let mut points = Vec::with_capacity(groups.len());
     for g in groups {
         let rows: Vec<_> = g.iter().map(|&k| &selection.rows[k]).collect();
-        points.push(steady_point(log, index, &rows, options)?);
+        points.push(steady_point(log, index, &rows, duty)?);
     }
     let (thrust_sign, torque_sign) = orient(log, &mut points);
     Ok(LogAnalysis {
@@ -260,17 +267,20 @@ pub fn calibrate(
             hint: String::new(),
         });
     }
+    let duty = options.duty.resolve(logs)?;
     let analyses = logs
         .iter()
         .enumerate()
-        .map(|(i, l)| analyse_log(l, i, options))
+        .map(|(i, l)| analyse_log(l, i, options, &duty))
         .collect::<Result<Vec<_>, _>>()?;
     let points: Vec<&SteadyPoint> = analyses.iter().flat_map(|a| &a.points).collect();
     let mut notes = Vec::new();
 
     let thrust = fit_thrust(&analyses, &points)?;
     let torque = fit_torque(&analyses, &points, &mut notes)?;
-    let pwm = fit_pwm(&analyses, &points)?;
+    let stand_pwm = fit_pwm(&analyses, &points)?;
+    let (k, c) = duty.line();
+    let pwm = stand_pwm.mapped("Pw = a·w + b", k, c);
     let range = rotor_range(&points);
     let time_constant = measure_time_constant(logs, &analyses, options, &mut notes);
     log_notes(&analyses, inertia.as_ref(), options, &mut notes);
@@ -285,13 +295,16 @@ pub fn calibrate(
         inertia.as_ref(),
         user,
         options,
+        &duty,
     );
     Ok(Calibration {
         options: options.clone(),
+        duty,
         user: *user,
         logs: analyses,
         thrust,
         torque,
+        stand_pwm,
         pwm,
         range,
         time_constant,
@@ -345,7 +358,7 @@ fn fit_torque(
     }
 }
 
-/// The PWM law: Pw = a·w + b through all steady `points`.
+/// The PWM law in the log's unit: pulse = a·w + b (µs) through all steady `points`.
 fn fit_pwm(analyses: &[LogAnalysis], points: &[&SteadyPoint]) -> Result<LineFit, CalibrateError> {
     if points.len() < MIN_POINTS_LINE {
         return Err(too_few(
@@ -356,8 +369,8 @@ fn fit_pwm(analyses: &[LogAnalysis], points: &[&SteadyPoint]) -> Result<LineFit,
         ));
     }
     let w: Vec<f64> = points.iter().map(|p| p.rpm).collect();
-    let duty: Vec<f64> = points.iter().map(|p| p.duty_pct).collect();
-    fit_line("Pw = a·w + b", &w, &duty)
+    let pulse: Vec<f64> = points.iter().map(|p| p.esc_us).collect();
+    fit_line("pulse = a·w + b", &w, &pulse)
 }
 
 /// The slowest and fastest of `points` (not empty).
@@ -465,6 +478,7 @@ fn build_profile(
     inertia: Option<&InertiaEstimate>,
     user: &UserValues,
     options: &Options,
+    duty: &DutyMapping,
 ) -> Profile {
     let n = |f: &ProportionalFit| f.x.len();
     let mut inputs: Vec<InputFile> = logs
@@ -497,9 +511,11 @@ fn build_profile(
         provenance: Provenance {
             tool: env!("CARGO_PKG_NAME").into(),
             tool_version: env!("CARGO_PKG_VERSION").into(),
-            pwm_period_us: Some(options.duty.pwm_period_us),
-            remap_stand_us: options.duty.remap.map(|r| r.stand_us),
-            remap_rig_us: options.duty.remap.map(|r| r.rig_us),
+            pwm_period_us: Some(duty.pwm_period_us),
+            pwm_period_from: Some(duty.basis.as_str().into()),
+            pwm_mapping: Some(duty.describe()),
+            remap_stand_us: duty.remap.map(|r| r.stand_us),
+            remap_rig_us: duty.remap.map(|r| r.rig_us),
             poles: options.poles,
             inputs,
         },

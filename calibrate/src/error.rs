@@ -229,8 +229,9 @@ pub enum CalibrateError {
     /// An ESC pulse that is no duty of the configured PWM period.
     #[error(
         "{file}: line {line}: ESC signal {pulse_us} µs is a duty of {duty_pct:.1} % of the \
-         {period_us} µs PWM period, outside 0–100 %; set the PWM period to the one the rig will \
-         drive the ESC at (e.g. 2500 µs for 400 Hz) or map the stand's pulse range onto the rig's"
+         {period_us} µs PWM period, outside 0–100 %; give --pwm-period-us (`pwm_period_us`) \
+         with the period the rig will drive the ESC at, longer than every pulse (e.g. 2500 µs \
+         for 400 Hz), or --remap (`remap`) to map the stand's pulse range onto the rig's"
     )]
     DutyOutOfRange {
         /// The file.
@@ -243,6 +244,29 @@ pub enum CalibrateError {
         duty_pct: f64,
         /// The PWM period, µs.
         period_us: f64,
+    },
+    /// No PWM period given, and the log's pulses do not say which one the rig will use.
+    #[error(
+        "{file}: line {line}: ESC signal {pulse_us} µs (the logs' pulses span {lo}–{hi} µs) is \
+         neither a pulse of the rig's own {rig} µs PWM period (10 kHz) nor, with all the others, \
+         servo PWM ({s0}–{s1} µs, taken at 400 Hz); give --pwm-period-us (`pwm_period_us`) with \
+         the period in µs the rig will drive this ESC at, longer than every pulse (e.g. 500 for \
+         OneShot125 at 2 kHz)",
+        lo = logged_us[0],
+        hi = logged_us[1],
+        rig = crate::duty::RIG_PWM_PERIOD_US,
+        s0 = crate::duty::SERVO_PWM_US[0],
+        s1 = crate::duty::SERVO_PWM_US[1]
+    )]
+    PwmPeriodNeeded {
+        /// The file.
+        file: String,
+        /// 1-based line number of the first pulse that decides it.
+        line: usize,
+        /// That pulse, µs.
+        pulse_us: f64,
+        /// The shortest and longest non-zero pulse of all the logs, µs.
+        logged_us: [f64; 2],
     },
     /// An option out of range.
     #[error("option `{option}` = {value}: {problem}")]

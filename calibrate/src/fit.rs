@@ -95,6 +95,41 @@ pub struct LineFit {
     pub residuals: Vec<f64>,
 }
 
+impl Estimate {
+    /// The estimate of `k·θ + c` for this estimate of `θ`: value and interval carried, the
+    /// standard errors scaled by |k|.
+    pub fn mapped(&self, k: f64, c: f64) -> Self {
+        let [a, b] = [k * self.ci95[0] + c, k * self.ci95[1] + c];
+        Self {
+            value: k * self.value + c,
+            std_error: k.abs() * self.std_error,
+            ci95: [a.min(b), a.max(b)],
+            std_error_classical: k.abs() * self.std_error_classical,
+            std_error_hc3: k.abs() * self.std_error_hc3,
+        }
+    }
+}
+
+impl LineFit {
+    /// The fit of `k·y + c` on the same `x`, without refitting: least squares (OLS and HC3
+    /// alike) commutes with a straight-line change of the response's unit, so this is what
+    /// fitting the converted points gives, and R² is unchanged.
+    pub fn mapped(&self, what: &'static str, k: f64, c: f64) -> Self {
+        Self {
+            what,
+            slope: self.slope.mapped(k, 0.0),
+            intercept: self.intercept.mapped(k, c),
+            covariance: k * k * self.covariance,
+            r_squared: self.r_squared,
+            residual_std: k.abs() * self.residual_std,
+            dof: self.dof,
+            x: self.x.clone(),
+            y: self.y.iter().map(|y| k * y + c).collect(),
+            residuals: self.residuals.iter().map(|e| k * e).collect(),
+        }
+    }
+}
+
 /// The solution of one least-squares problem.
 #[derive(Debug, Clone)]
 pub(crate) struct Solution {
@@ -295,6 +330,39 @@ mod tests {
         assert!((f.slope.std_error - se_slope.max(hc3)).abs() < 1e-12);
         // t(0.975, 3) = 3.182446
         assert!((t95(3) - 3.182_446_305).abs() < 1e-6);
+    }
+
+    #[test]
+    fn a_mapped_line_is_the_fit_of_the_mapped_points() {
+        let x = [1.0e4, 1.7e4, 2.2e4, 3.1e4, 3.9e4, 4.3e4];
+        let y = [1020.0, 1190.0, 1330.0, 1570.0, 1800.0, 1890.0];
+        let f = fit_line("pulse", &x, &y).unwrap();
+        for (k, c) in [(0.04, 0.0), (0.02, -15.0), (-0.5, 3.0)] {
+            let y2: Vec<f64> = y.iter().map(|v| k * v + c).collect();
+            let direct = fit_line("duty", &x, &y2).unwrap();
+            let m = f.mapped("duty", k, c);
+            let close = |a: f64, b: f64| (a - b).abs() <= 1e-9 * b.abs().max(1e-12);
+            for (got, want) in [
+                (m.slope.value, direct.slope.value),
+                (m.intercept.value, direct.intercept.value),
+                (m.slope.std_error, direct.slope.std_error),
+                (m.intercept.std_error, direct.intercept.std_error),
+                (m.slope.std_error_hc3, direct.slope.std_error_hc3),
+                (m.intercept.ci95[0], direct.intercept.ci95[0]),
+                (m.intercept.ci95[1], direct.intercept.ci95[1]),
+                (m.covariance, direct.covariance),
+                (m.r_squared, direct.r_squared),
+                (m.residual_std, direct.residual_std),
+            ] {
+                assert!(close(got, want), "k {k}, c {c}: {got} vs {want}");
+            }
+            assert!(
+                m.residuals
+                    .iter()
+                    .zip(&direct.residuals)
+                    .all(|(a, b)| (a - b).abs() < 1e-9)
+            );
+        }
     }
 
     #[test]

@@ -114,6 +114,13 @@ pub struct Provenance {
     /// The PWM period the duty percent refers to, µs.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub pwm_period_us: Option<f64>,
+    /// Where that period came from: `given`, `rig-default` (the pulses fit the rig's own
+    /// period) or `servo-pwm-default` (servo-PWM pulses, taken at 400 Hz).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub pwm_period_from: Option<String>,
+    /// The map from the logged pulse to the duty, in words.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub pwm_mapping: Option<String>,
     /// The stand's pulse range mapped onto the rig's, µs.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub remap_stand_us: Option<[f64; 2]>,
@@ -169,10 +176,20 @@ pub struct Profile {
 }
 
 impl Profile {
-    /// The profile as TOML, with [`HEADER`] on top.
+    /// The profile as TOML, with [`HEADER`] on top and, when the PWM law was fitted, a line on
+    /// the PWM period its duty refers to.
     pub fn to_toml(&self) -> Result<String, CalibrateError> {
         let body = toml::to_string(self).map_err(|e| CalibrateError::Toml(e.to_string()))?;
-        Ok(format!("{HEADER}\n{body}"))
+        let duty = match (self.pwm_slope_pct_per_rpm, self.provenance.pwm_period_us) {
+            (Some(_), Some(p)) => format!(
+                "# pwm_slope_pct_per_rpm and pwm_intercept_pct are the duty in % of a {p} µs PWM \
+                 period ({} Hz);\n# [provenance] pwm_mapping says how the logged pulses became \
+                 that duty.\n",
+                1e6 / p
+            ),
+            _ => String::new(),
+        };
+        Ok(format!("{HEADER}{duty}\n{body}"))
     }
 
     /// Reads a profile; unknown keys are refused.

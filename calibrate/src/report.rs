@@ -51,17 +51,10 @@ fn page_head(cal: &Calibration, s: &mut String) {
         s,
         "<!DOCTYPE html><html lang=\"en\"><head><meta charset=\"utf-8\"><title>hilrig \
          calibration</title><style>{STYLE}</style></head><body><h1>hilrig calibration</h1>\
-         <p>{} {}; duty convention: {} µs PWM period{}{}.</p>",
+         <p>{} {}; duty: {}{}.</p>",
         esc(&cal.profile.provenance.tool),
         esc(&cal.profile.provenance.tool_version),
-        num(cal.options.duty.pwm_period_us),
-        cal.options.duty.remap.map_or_else(String::new, |r| format!(
-            ", stand pulses {}–{} µs mapped onto {}–{} µs",
-            num(r.stand_us[0]),
-            num(r.stand_us[1]),
-            num(r.rig_us[0]),
-            num(r.rig_us[1])
-        )),
+        esc(&cal.duty.describe()),
         cal.options
             .poles
             .map_or_else(String::new, |p| format!("; {p}-pole motor"))

@@ -174,7 +174,7 @@ fn periods_file_errors_name_the_line() {
 fn inertia_reaches_the_profile_only_when_all_axes_were_measured() {
     let log = parse_log(&common::make_log(&common::Spec::steps(1)), "s.csv").unwrap();
     let mut options = Options::default();
-    options.duty.pwm_period_us = 2500.0;
+    options.duty.pwm_period_us = Some(2500.0);
 
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("periods.csv");

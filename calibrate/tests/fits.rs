@@ -11,7 +11,7 @@ use hilrig_calibrate::{CalibrateError, Calibration, Options, UserValues, calibra
 
 fn options_400hz() -> Options {
     let mut o = Options::default();
-    o.duty.pwm_period_us = SMALL_MOTOR.period_us;
+    o.duty.pwm_period_us = Some(SMALL_MOTOR.period_us);
     o
 }
 
@@ -289,9 +289,12 @@ fn intervals_cover_the_truth_about_95_percent_of_the_time() {
 
 #[test]
 fn the_rig_default_period_refuses_standard_esc_pulses() {
+    // Given explicitly: without a period the servo pulses are taken at 400 Hz (no_flags.rs).
     let text = make_log(&Spec::steps(2));
     let log = parse_log(&text, "std-pwm.csv").unwrap();
-    let err = calibrate(&[log], None, &UserValues::default(), &Options::default()).unwrap_err();
+    let mut options = Options::default();
+    options.duty.pwm_period_us = Some(hilrig_calibrate::duty::RIG_PWM_PERIOD_US);
+    let err = calibrate(&[log], None, &UserValues::default(), &options).unwrap_err();
     assert!(
         matches!(err, CalibrateError::DutyOutOfRange { line: 3, .. }),
         "{err:?}"

@@ -241,7 +241,7 @@ fn too_few_spinning_points_is_an_error_of_the_fit() {
     }
     let log = parse_log(&text, "few.csv").unwrap();
     let mut options = Options::default();
-    options.duty.pwm_period_us = 2500.0;
+    options.duty.pwm_period_us = Some(2500.0);
     let e = calibrate(&[log], None, &UserValues::default(), &options).unwrap_err();
     assert!(
         matches!(
@@ -269,7 +269,7 @@ fn too_few_spinning_points_is_an_error_of_the_fit() {
 fn bad_options_are_refused() {
     let log = parse_log(&good_log(), "ok.csv").unwrap();
     let mut options = Options::default();
-    options.duty.pwm_period_us = 2500.0;
+    options.duty.pwm_period_us = Some(2500.0);
     options.poles = Some(7);
     let e = calibrate(
         std::slice::from_ref(&log),
@@ -284,7 +284,7 @@ fn bad_options_are_refused() {
         "{e}"
     );
     options.poles = None;
-    options.duty.pwm_period_us = 0.0;
+    options.duty.pwm_period_us = Some(0.0);
     let e = calibrate(
         std::slice::from_ref(&log),
         None,
@@ -296,7 +296,7 @@ fn bad_options_are_refused() {
         e.to_string().starts_with("option `pwm_period_us` = 0"),
         "{e}"
     );
-    options.duty.pwm_period_us = 2500.0;
+    options.duty.pwm_period_us = Some(2500.0);
     let user = UserValues {
         mass_kg: Some(-0.3),
         arm_length_m: None,
@@ -341,7 +341,7 @@ fn a_stand_without_torque_gives_no_kappa2() {
     let log = parse_log(&text, "1520.csv").unwrap();
     assert!(!log.has_torque);
     let mut options = Options::default();
-    options.duty.pwm_period_us = SMALL_MOTOR.period_us;
+    options.duty.pwm_period_us = Some(SMALL_MOTOR.period_us);
     let cal = calibrate(&[log], None, &UserValues::default(), &options).unwrap();
     assert!(cal.torque.is_none());
     assert!(cal.profile.kappa2_nm_per_rpm2.is_none());

@@ -9,7 +9,7 @@ use plant_model::{MotorParams, PwmLaw, VehicleParams};
 
 fn options() -> Options {
     let mut o = Options::default();
-    o.duty.pwm_period_us = 2500.0;
+    o.duty.pwm_period_us = Some(2500.0);
     o
 }
 

@@ -10,7 +10,7 @@ use hilrig_calibrate::{Options, UserValues, calibrate, report};
 
 fn options() -> Options {
     let mut o = Options::default();
-    o.duty.pwm_period_us = 2500.0;
+    o.duty.pwm_period_us = Some(2500.0);
     o
 }
 

@@ -9,7 +9,7 @@ use anyhow::Context;
 use clap::{Args, Subcommand};
 
 use hilrig_calibrate::bifilar::{self, BifilarSetup, Measured};
-use hilrig_calibrate::duty::{PulseRemap, RIG_PWM_PERIOD_US};
+use hilrig_calibrate::duty::PulseRemap;
 use hilrig_calibrate::{Options, UserValues, report, stand};
 
 /// What to calibrate.
@@ -38,10 +38,12 @@ pub struct StandArgs {
     #[arg(long)]
     poles: Option<u32>,
     /// Period of the PWM the rig drives the ESC with, µs: duty % = 100 · pulse / period.
-    #[arg(long, default_value_t = RIG_PWM_PERIOD_US)]
-    pwm_period_us: f64,
+    /// Without it, from the log: the rig's own 100 µs (10 kHz) when every pulse fits it,
+    /// 2500 µs (400 Hz) when the pulses are servo PWM (800–2200 µs); other logs ask for it.
+    #[arg(long, value_name = "US")]
+    pwm_period_us: Option<f64>,
     /// Map the stand's pulse range onto the rig's first: STAND_LO,STAND_HI,RIG_LO,RIG_HI in µs
-    /// (e.g. 1000,2000,5,25 for a stand run at 1–2 ms and a rig on Multishot).
+    /// (e.g. 1000,2000,5,25 for a stand run at 1–2 ms and the board's 10 kHz Multishot).
     #[arg(long, value_name = "A,B,C,D", value_delimiter = ',', num_args = 4)]
     remap: Option<Vec<f64>>,
     /// Vehicle mass, kg (else Table 1's).
@@ -178,6 +180,7 @@ fn stand(a: StandArgs) -> anyhow::Result<ExitCode> {
         );
     }
     std::fs::write(&a.out, &text).with_context(|| format!("writing {}", a.out.display()))?;
+    eprintln!("duty: {}", cal.duty.describe());
     say_fits(&cal);
     eprintln!("profile: {}", a.out.display());
     if let Some(dir) = &a.report {
@@ -206,6 +209,11 @@ fn say_fits(cal: &hilrig_calibrate::Calibration) {
     if let Some(t) = &cal.torque {
         eprintln!("κ2 = {} N·m/rpm², R² {:.4}", e(&t.coefficient), t.r_squared);
     }
+    eprintln!(
+        "as logged, pulse = a·w + b: a = {} µs/rpm, b = {} µs",
+        e(&cal.stand_pwm.slope),
+        e(&cal.stand_pwm.intercept)
+    );
     eprintln!(
         "Pw = a·w + b: a = {} %/rpm, b = {} %, R² {:.4}",
         e(&cal.pwm.slope),

@@ -1,10 +1,11 @@
 //! A log's operating points: its kept rows grouped, averaged and oriented.
 
+use crate::duty::DutyMapping;
 use crate::error::CalibrateError;
 use crate::select::{LogForm, RowVerdict, Selection};
 use crate::stand::{Log, SpeedSource};
 
-use super::{Options, SteadyPoint};
+use super::SteadyPoint;
 
 /// Rows whose speed came from each source: optical, electrical, none.
 pub(super) fn count_speed_sources(selection: &Selection) -> [usize; 3] {
@@ -41,25 +42,25 @@ pub(super) fn kept_groups(selection: &Selection) -> Vec<Vec<usize>> {
 }
 
 /// The mean of one group of kept `rows` of `log` (the `index`-th input), as logged (not yet
-/// oriented); an error when its duty falls outside 0–100 %.
+/// oriented), with its duty by `duty`; an error when that falls outside 0–100 %.
 pub(super) fn steady_point(
     log: &Log,
     index: usize,
     rows: &[&RowVerdict],
-    options: &Options,
+    duty: &DutyMapping,
 ) -> Result<SteadyPoint, CalibrateError> {
     let samples: Vec<_> = rows.iter().map(|r| &log.samples[r.index]).collect();
     let n = rows.len() as f64;
     let esc_us = rows.iter().map(|r| r.esc_us).sum::<f64>() / n;
     let first_line = rows.first().map_or(0, |r| r.line);
-    let duty_pct = options.duty.duty_pct(esc_us);
+    let duty_pct = duty.duty_pct(esc_us);
     if !(0.0..=100.0).contains(&duty_pct) {
         return Err(CalibrateError::DutyOutOfRange {
             file: log.name.clone(),
             line: first_line,
             pulse_us: esc_us,
             duty_pct,
-            period_us: options.duty.pwm_period_us,
+            period_us: duty.pwm_period_us,
         });
     }
     Ok(SteadyPoint {

@@ -49,6 +49,13 @@ pub(super) fn fit_table(cal: &Calibration, s: &mut String) {
         cal.pwm.x.len(),
         cal.pwm.dof,
     );
+    let stand = &cal.stand_pwm;
+    for (key, e) in [
+        ("as logged: pulse slope, µs/rpm", &stand.slope),
+        ("as logged: pulse intercept, µs", &stand.intercept),
+    ] {
+        fit_table_row(s, key, e, stand.r_squared, stand.x.len(), stand.dof);
+    }
     let _ = write!(
         s,
         "</table><p>Least squares by QR (no normal equations). The standard error is the larger \
@@ -94,7 +101,15 @@ pub(super) fn fit_plots(cal: &Calibration, s: &mut String) {
             "mN·m",
         ));
     }
-    s.push_str("<h3>PWM law, Pw = a·w + b</h3>");
+    let (a, b) = (cal.stand_pwm.slope.value, cal.stand_pwm.intercept.value);
+    let _ = write!(
+        s,
+        "<h3>PWM law, Pw = a·w + b</h3><p>Fitted as logged, pulse = {}·w + {} µs, and mapped \
+         to the rig's duty: {}.</p>",
+        num(a),
+        num(b),
+        crate::svg::esc(&cal.duty.describe())
+    );
     s.push_str(&line_plots(&cal.pwm));
 }
 
