@@ -1,8 +1,6 @@
 //! `rig-server batch` and `rig-server report` end to end, through the real binary: a small batch
 //! and its report, and a batch killed with SIGKILL mid-trial and resumed.
 
-#![allow(clippy::unwrap_used)] // test code: a failed unwrap is a failed test
-
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
