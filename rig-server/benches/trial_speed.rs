@@ -3,9 +3,10 @@
 //! CPU), against a board program on a pty (`exec:`, the path a serial port takes), lockstep in
 //! process with and without the MCAP archive, real time at 1 kHz against the virtual board and
 //! against the same program on a pty (lateness, misses), and the QEMU board when its image is
-//! built. Beside them, the floor a pty sets: a bare ping-pong of
-//! one `Imu` frame's bytes out and one `Actuators` frame's bytes back, both ends blocked in
-//! `read`, nothing else — no lockstep trial over a pty can beat it. Every row runs under the host
+//! built: USART1 buffered against byte by byte (the path before the buffer), alternated, in
+//! lockstep and as a 3.5 s trial timed with its start-up. Beside them, the floor a pty sets: a
+//! bare ping-pong of one `Imu` frame's bytes out and one `Actuators` frame's bytes back, both
+//! ends blocked in `read`, nothing else — no lockstep trial over a pty can beat it. Every row runs under the host
 //! tuning its trial gets (`rig_host::affinity`). Prints a table and writes
 //! `bench/trial_speed.json` at the repository root.
 //!
@@ -160,6 +161,82 @@ fn pty_floor(round_trips: u64, out: usize, back: usize) -> anyhow::Result<TrialR
     })
 }
 
+/// The median of `v`.
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+/// The rig's image under QEMU with USART1 buffered (the default) against byte by byte (the path
+/// before the buffer), alternated three times so that a noisy neighbour hits both alike: a
+/// 5 s lockstep trial each (rows), and a 3.5 s trial as the CLI flies it — QEMU started, the
+/// handshake, every period archived — timed from before the board is opened to the archive
+/// closed (× real time including start-up). Returns the medians and their ratios.
+fn qemu_rows(
+    opts: &BoardOptions,
+    dir: &std::path::Path,
+    rows: &mut Vec<(String, TrialReport)>,
+) -> anyhow::Result<serde_json::Value> {
+    use rig_host::qemu::UsartRx;
+    let (mut lockstep, mut cli) = ([Vec::new(), Vec::new()], [Vec::new(), Vec::new()]);
+    for run in 1..=3 {
+        for (i, (rx, what)) in [
+            (
+                UsartRx::Direct,
+                "USART1 byte by byte (the path before the buffer)",
+            ),
+            (UsartRx::Buffered, "USART1 buffered"),
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            let o = BoardOptions {
+                qemu_usart_rx: rx,
+                ..opts.clone()
+            };
+            let r = over_board(&spec("qemu", None, 5.0), &o)?;
+            lockstep[i].push(r.realtime_factor);
+            rows.push((
+                format!("lockstep, STM32 image under QEMU, {what}, run {run}"),
+                r,
+            ));
+            let s = spec("qemu", None, 3.5);
+            let t = Instant::now();
+            let out = rig_host::trial::run(
+                &s,
+                &format!("bench-qemu-cli-{i}-{run}"),
+                dir,
+                &o,
+                &TrialControl::default(),
+                None,
+            )?;
+            let factor = 3.5 / t.elapsed().as_secs_f64();
+            println!(
+                "QEMU, {what}, run {run}: 3.5 s trial as the CLI flies it, {factor:.2}× real \
+                 time including start-up ({:?})",
+                out.report.status
+            );
+            cli[i].push(factor);
+        }
+    }
+    let [direct, buffered] = lockstep.map(median);
+    let [cli_direct, cli_buffered] = cli.map(median);
+    println!(
+        "QEMU lockstep, median × real time of 3 alternated runs: byte by byte {direct:.2}, \
+         buffered {buffered:.2} ({:.2}×); a 3.5 s trial including start-up: {cli_direct:.2} \
+         against {cli_buffered:.2} ({:.2}×)",
+        buffered / direct,
+        cli_buffered / cli_direct
+    );
+    Ok(serde_json::json!({
+        "lockstep_realtime_factor_median": {"direct": direct, "buffered": buffered},
+        "lockstep_buffered_over_direct": buffered / direct,
+        "trial_3_5_s_with_startup_realtime_factor_median":
+            {"direct": cli_direct, "buffered": cli_buffered},
+        "trial_with_startup_buffered_over_direct": cli_buffered / cli_direct,
+    }))
+}
+
 fn main() -> anyhow::Result<()> {
     let filter: Option<String> = std::env::args().skip(1).find(|a| !a.starts_with('-'));
     let wanted = |name: &str| filter.as_deref().is_none_or(|f| name.contains(f));
@@ -167,6 +244,7 @@ fn main() -> anyhow::Result<()> {
     let dir = tempfile::tempdir()?;
     let mut rows: Vec<(String, TrialReport)> = Vec::new();
     let mut exec_vs_own = None;
+    let mut qemu = None;
 
     let name = "lockstep, in process, no recording";
     if wanted(name) {
@@ -236,11 +314,7 @@ fn main() -> anyhow::Result<()> {
             b.push(r.realtime_factor);
             rows.push((format!("lockstep, the virtual board as exec:PROGRAM board-virtual (pty made by the rig), run {run}"), r));
         }
-        let median = |v: &mut Vec<f64>| {
-            v.sort_by(f64::total_cmp);
-            v[v.len() / 2]
-        };
-        let ratio = median(&mut b) / median(&mut a);
+        let ratio = median(b) / median(a);
         println!("exec: board / own pty, median × real time of 3 alternated runs each: {ratio:.3}");
         exec_vs_own = Some(ratio);
     }
@@ -280,8 +354,7 @@ fn main() -> anyhow::Result<()> {
     let mut instructions = None;
     let name = "lockstep, STM32 image under QEMU";
     if wanted(name) && opts.qemu_elf.is_file() {
-        let s = spec("qemu", None, 5.0);
-        rows.push((name.into(), over_board(&s, &opts)?));
+        qemu = Some(qemu_rows(&opts, dir.path(), &mut rows)?);
         // Under -icount shift=0 the image's cycle field counts guest instructions of
         // estimator + controller + mixer (firmware/stm32/README.md).
         let icount = BoardOptions {
@@ -388,7 +461,7 @@ fn main() -> anyhow::Result<()> {
     let out = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../bench");
     std::fs::create_dir_all(&out)?;
     let doc = serde_json::json!({"paths": json, "stm32_instructions_per_step": instructions,
-        "exec_over_own_pty_median_ratio": exec_vs_own,
+        "exec_over_own_pty_median_ratio": exec_vs_own, "qemu_usart_rx": qemu,
         "c_sdk_image_instructions": c_instructions});
     std::fs::write(
         out.join("trial_speed.json"),

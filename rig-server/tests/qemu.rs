@@ -13,7 +13,7 @@ use rig_core::config::TrialConfig;
 use rig_core::engine::{TrialControl, TrialStatus};
 use rig_core::session::Session;
 use rig_host::boards::{BoardOptions, default_qemu_elf};
-use rig_host::qemu::{QemuBoard, QemuOptions, ccr_from_pwm};
+use rig_host::qemu::{QemuBoard, QemuOptions, UsartRx, ccr_from_pwm};
 
 fn elf() -> PathBuf {
     let elf = default_qemu_elf();
@@ -97,6 +97,84 @@ fn qemu_and_virtual_boards_fly_the_same_trajectory() {
     // differently, so allow a few f32 ulps in the attitude and one PWM count — no more.
     assert!(worst_q < 1e-5, "attitudes differ by {worst_q}");
     assert!(worst_pwm <= 1, "PWM differs by {worst_pwm} counts");
+}
+
+/// The same trial with USART1 buffered (the default) and byte by byte (how the board ran
+/// before the buffer): the same image fed the same bytes computes the same thing, so the two
+/// archives agree bit for bit in every period's state and answer. Only timing may differ.
+#[test]
+fn buffered_and_direct_usart_fly_bit_identical_trajectories() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut runs = Vec::new();
+    for rx in [UsartRx::Buffered, UsartRx::Direct] {
+        let spec = TrialConfig {
+            board: Some("qemu".into()),
+            controller: Some("clf".into()),
+            scenario: Some("paper-exp1".into()),
+            sensors: Some("realistic".into()),
+            seed: Some(11),
+            duration_s: Some(1.0),
+            ..TrialConfig::default()
+        }
+        .check()
+        .unwrap();
+        let opts = BoardOptions {
+            qemu_usart_rx: rx,
+            ..options()
+        };
+        let id = format!("rx-{rx:?}");
+        let out = rig_host::trial::run(
+            &spec,
+            &id,
+            dir.path(),
+            &opts,
+            &TrialControl::default(),
+            None,
+        )
+        .unwrap();
+        assert_eq!(
+            out.report.status,
+            TrialStatus::Completed,
+            "{rx:?}: {:?}",
+            out.report
+        );
+        assert_eq!(out.report.frames_received, out.report.periods, "{rx:?}");
+        runs.push(read_trial(&out.mcap).unwrap());
+    }
+    let (b, d) = (&runs[0], &runs[1]);
+    assert_eq!(b.periods.len(), 1000);
+    assert_eq!(b.periods.len(), d.periods.len());
+    for (x, y) in b.periods.iter().zip(&d.periods) {
+        let bits = |q: &[f64; 4]| q.map(f64::to_bits);
+        assert_eq!(bits(&x.truth.q), bits(&y.truth.q), "period {}", x.k);
+        let (Some(ax), Some(ay)) = (&x.actuators, &y.actuators) else {
+            panic!("period {} unanswered", x.k);
+        };
+        assert_eq!(ax.pwm, ay.pwm, "period {}", x.k);
+    }
+}
+
+/// QEMU's mux chardev, in front of USART1, takes Ctrl-A as its escape character unless told
+/// otherwise: `01 78` (Ctrl-A x) would quit QEMU, `01 74` would stamp the time into the image's
+/// output. A frame can hold any byte, so every escape sequence must reach the image as data.
+#[test]
+fn the_buffered_usarts_escape_sequences_are_data() {
+    let mut qemu = QemuBoard::launch(&elf(), &QemuOptions::default()).unwrap();
+    let mut link = qemu.link().unwrap();
+    let mut session = Session::new(&mut link);
+    session.handshake(Duration::from_secs(5)).unwrap();
+    // Every command the mux knows, then a delimiter so the image's decoder starts afresh.
+    let mut noise = Vec::new();
+    for c in *b"hxsbtc?\x01" {
+        noise.extend([0x01, c]);
+    }
+    noise.push(0);
+    session.send_raw(&noise).unwrap();
+    let ack = Duration::from_secs(1);
+    session.command(Command::Arm, ack).unwrap();
+    session.command(Command::Disarm, ack).unwrap();
+    let status = qemu.hmp("info status").unwrap();
+    assert!(status.contains("running"), "{status}");
 }
 
 #[test]

@@ -12,6 +12,8 @@ pub const BAUD: u32 = 921_600;
 /// USART_SR bits.
 const SR_RXNE: u16 = 1 << 5;
 const SR_TXE: u16 = 1 << 7;
+/// USART_SR error flags (PE, FE, NE, ORE): cleared by reading SR then DR.
+const SR_ERRORS: u16 = 0b1111;
 /// USART_CR1 bits.
 const CR1_RE: u16 = 1 << 2;
 const CR1_TE: u16 = 1 << 3;
@@ -91,18 +93,21 @@ pub fn write(usart: &USART1, bytes: &[u8]) {
 #[interrupt]
 fn USART1() {
     // SAFETY: USART1::ptr is the peripheral's fixed, always-mapped address. The main loop only
-    // writes DR (transmit) and reads SR; reading DR here is what clears RXNE and, after the SR
-    // read, any overrun/framing/noise flag, so the two never undo each other's access.
+    // writes DR (transmit); reading SR then DR here is what clears RXNE and any
+    // overrun/framing/noise flag, so the two never undo each other's access.
     let usart = unsafe { &*USART1::ptr() };
-    if cfg!(feature = "qemu") {
-        // QEMU raises this interrupt for RXNE only and models no overrun or line errors, and an
-        // SR read there costs an I/O-thread wake-up (see `write`): DR alone.
-        RX.push(usart.dr().read().bits() as u8);
-        return;
-    }
-    let sr = usart.sr().read().bits();
-    let byte = usart.dr().read().bits() as u8;
-    if sr & SR_RXNE != 0 {
-        RX.push(byte);
+    // Until the receiver has nothing: a byte can be ready again as soon as DR is read (on a
+    // board, one that completed while the handler ran; under QEMU the rig's buffered USART1
+    // hands over the frame's next byte inside the DR read itself, and QEMU 7.2 then leaves the
+    // interrupt line low, so only this SR check sees it).
+    loop {
+        let sr = usart.sr().read().bits();
+        if sr & (SR_RXNE | SR_ERRORS) == 0 {
+            return;
+        }
+        let byte = usart.dr().read().bits() as u8;
+        if sr & SR_RXNE != 0 {
+            RX.push(byte);
+        }
     }
 }

@@ -28,6 +28,9 @@ pub struct BoardOptions {
     pub qemu_elf: PathBuf,
     /// Run QEMU with `-icount shift=N` (then the image's `cycles` count instructions).
     pub qemu_icount_shift: Option<u8>,
+    /// How the rig's image (`--board qemu`) receives on USART1; a named image (`qemu:ELF`)
+    /// always gets [`UsartRx::Direct`](crate::qemu::UsartRx::Direct).
+    pub qemu_usart_rx: crate::qemu::UsartRx,
     /// Give a spawned virtual board SCHED_FIFO (a real-time trial: the board stands in for a
     /// microcontroller that nothing else on the host preempts). Needs root or CAP_SYS_NICE;
     /// refused, the board runs under the normal scheduler and the trial says so in its log.
@@ -52,6 +55,7 @@ impl BoardOptions {
             rig_binary: exe.into(),
             qemu_elf: default_qemu_elf(),
             qemu_icount_shift: None,
+            qemu_usart_rx: crate::qemu::UsartRx::default(),
             realtime_board: false,
         }
     }
@@ -126,7 +130,7 @@ pub fn open(spec: &BoardSpec, opts: &BoardOptions) -> Result<OpenBoard> {
             qemu: None,
             process: None,
         }),
-        BoardSpec::Qemu => launch_qemu(&opts.qemu_elf, opts),
+        BoardSpec::Qemu => launch_qemu(&opts.qemu_elf, opts.qemu_usart_rx, opts),
         BoardSpec::QemuElf { elf } => {
             // Checked here: QEMU's own message would point at the shipped image's build.
             if !Path::new(elf).is_file() {
@@ -134,16 +138,21 @@ pub fn open(spec: &BoardSpec, opts: &BoardOptions) -> Result<OpenBoard> {
                     "firmware image {elf} not found (or not a file)"
                 )));
             }
-            launch_qemu(Path::new(elf), opts)
+            launch_qemu(Path::new(elf), crate::qemu::UsartRx::Direct, opts)
         }
     }
 }
 
-fn launch_qemu(elf: &Path, opts: &BoardOptions) -> Result<OpenBoard> {
+fn launch_qemu(
+    elf: &Path,
+    usart_rx: crate::qemu::UsartRx,
+    opts: &BoardOptions,
+) -> Result<OpenBoard> {
     let q = crate::qemu::QemuBoard::launch(
         elf,
         &crate::qemu::QemuOptions {
             icount_shift: opts.qemu_icount_shift,
+            usart_rx,
             ..crate::qemu::QemuOptions::default()
         },
     )

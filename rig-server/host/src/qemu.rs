@@ -4,7 +4,15 @@
 //! every transmitted byte is one `write` on QEMU's side, which a pipe takes ~30 % more cheaply
 //! per lockstep round trip than a TCP socket with `nodelay=on` (a segment and a loopback softirq
 //! per byte; without `nodelay` Nagle costs ~44 ms per round trip), and a pty chardev is ~4×
-//! slower still. A QMP socket beside it reads TIM3's compare registers while the image runs,
+//! slower still.
+//!
+//! Receive goes through a `mux` chardev in front of the pipe ([`UsartRx::Buffered`]). QEMU's
+//! USART holds one byte and accepts the next only once the image has read DR, so on the bare
+//! pipe every byte of a host frame waited for a round of QEMU's main loop after the image's
+//! read. The mux keeps up to 32 bytes of its own: the main loop reads the frame from the pipe
+//! without waiting for the image, and each DR read is handed the next byte on the spot. The
+//! mux's escape character (Ctrl-A, which would make `01 78` in a frame quit QEMU) is set
+//! outside the byte range with `-echr 256`, so every byte is data. A QMP socket beside it reads TIM3's compare registers while the image runs,
 //! which is how tests check that the PWM an `Actuators` frame reports is what the timer holds.
 //!
 //! QMP is an unauthenticated monitor that can read and write guest memory and run host-side
@@ -41,6 +49,46 @@ pub fn ccr_from_pwm(pwm: u16) -> u32 {
     (u32::from(pwm) * PWM_PERIOD_TICKS + 65535 / 2) / 65535
 }
 
+/// How QEMU hands the host's bytes to the image's USART1.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub enum UsartRx {
+    /// Through a `mux` chardev's 32-byte buffer: QEMU takes a frame off the pipe without
+    /// waiting for the image, and the next byte is in DR as soon as the image has read the last.
+    /// The image's receive interrupt must read until SR shows RXNE clear (the rig's image and
+    /// the firmware library do): QEMU 7.2's USART lowers its interrupt line after a DR read even
+    /// when that read brought the next byte in, so a handler that reads DR once per interrupt
+    /// stalls with a byte in DR.
+    #[default]
+    Buffered,
+    /// Straight from the pipe, one byte per round of QEMU's main loop after each DR read: any
+    /// receive handler works. How the QEMU board ran before the buffer, and what a named image
+    /// (`--board qemu:ELF`) gets, whose handler the rig cannot know.
+    Direct,
+}
+
+impl UsartRx {
+    /// The arguments that give USART1 its chardev on QEMU's stdin and stdout.
+    fn args(self) -> Vec<&'static str> {
+        // `signal=off`: a byte 0x03 is data, not Ctrl-C.
+        match self {
+            Self::Buffered => vec![
+                "-echr",
+                "256",
+                "-chardev",
+                "stdio,id=s0,signal=off,mux=on",
+                "-serial",
+                "chardev:s0",
+            ],
+            Self::Direct => vec![
+                "-chardev",
+                "stdio,id=s0,signal=off",
+                "-serial",
+                "chardev:s0",
+            ],
+        }
+    }
+}
+
 /// How to start QEMU.
 #[derive(Debug, Clone)]
 pub struct QemuOptions {
@@ -53,6 +101,8 @@ pub struct QemuOptions {
     pub startup_timeout: Duration,
     /// Read timeout of the QMP socket.
     pub qmp_timeout: Duration,
+    /// How USART1 receives.
+    pub usart_rx: UsartRx,
     /// Further arguments, appended last (e.g. `-d unimp` while bringing up a peripheral).
     pub extra_args: Vec<String>,
 }
@@ -64,6 +114,7 @@ impl Default for QemuOptions {
             icount_shift: None,
             startup_timeout: Duration::from_secs(10),
             qmp_timeout: Duration::from_secs(5),
+            usart_rx: UsartRx::default(),
             extra_args: Vec::new(),
         }
     }
@@ -100,13 +151,7 @@ impl QemuBoard {
         cmd.args(["-M", "netduinoplus2", "-nographic", "-monitor", "none"])
             .arg("-kernel")
             .arg(elf)
-            // `signal=off`: a byte 0x03 is data, not Ctrl-C.
-            .args([
-                "-chardev",
-                "stdio,id=s0,signal=off",
-                "-serial",
-                "chardev:s0",
-            ])
+            .args(opts.usart_rx.args())
             // `wait=off`: QEMU runs the image without waiting for us to connect.
             .arg("-qmp")
             .arg(format!(
