@@ -111,7 +111,7 @@ fn buffered_and_direct_usart_fly_bit_identical_trajectories() {
             board: Some("qemu".into()),
             controller: Some("clf".into()),
             scenario: Some("paper-exp1".into()),
-            sensors: Some("realistic".into()),
+            sensors: Some(rig_core::config::Sensors::Realistic),
             seed: Some(11),
             duration_s: Some(1.0),
             ..TrialConfig::default()
