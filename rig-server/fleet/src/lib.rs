@@ -19,7 +19,7 @@
 //! - [`overview`]: the fleet at a glance, for the dashboard.
 //! - [`watch`]: following a batch from the machine that queued it.
 //! - [`tls`]: TLS to the catalog, verified against a lab's CA or the host's roots.
-//! - [`cluster`]: a throwaway PostgreSQL in a temporary directory (tests, trying it out).
+//! - `cluster` (feature `testing`): a throwaway PostgreSQL in a temporary directory, for tests.
 //! - [`own_catalog`]: where a rig keeps its own catalog, a SQLite file or a schema in
 //!   PostgreSQL, and how every command on its data directory finds it.
 //!
