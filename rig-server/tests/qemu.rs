@@ -32,6 +32,24 @@ fn options() -> BoardOptions {
     }
 }
 
+/// Fly `spec` as trial `id` into `dir`: it completes with every period answered.
+fn fly_whole(
+    spec: &rig_core::config::TrialSpec,
+    id: &str,
+    dir: &std::path::Path,
+    opts: &BoardOptions,
+) -> rig_host::trial::TrialOutcome {
+    let out = rig_host::trial::run(spec, id, dir, opts, &TrialControl::default(), None).unwrap();
+    assert_eq!(
+        out.report.status,
+        TrialStatus::Completed,
+        "{id}: {:?}",
+        out.report
+    );
+    assert_eq!(out.report.frames_received, out.report.periods, "{id}");
+    out
+}
+
 #[test]
 fn qemu_and_virtual_boards_fly_the_same_trajectory() {
     let dir = tempfile::tempdir().unwrap();
@@ -50,23 +68,7 @@ fn qemu_and_virtual_boards_fly_the_same_trajectory() {
         }
         .check()
         .unwrap();
-        let id = format!("same-{board}");
-        let out = rig_host::trial::run(
-            &spec,
-            &id,
-            dir.path(),
-            &opts,
-            &TrialControl::default(),
-            None,
-        )
-        .unwrap();
-        assert_eq!(
-            out.report.status,
-            TrialStatus::Completed,
-            "{board}: {:?}",
-            out.report
-        );
-        assert_eq!(out.report.frames_received, out.report.periods, "{board}");
+        let out = fly_whole(&spec, &format!("same-{board}"), dir.path(), &opts);
         let hello = out.report.hello.unwrap();
         assert_eq!(hello.board.name(), board, "the board says what it is");
         let archive = read_trial(&out.mcap).unwrap();
@@ -122,23 +124,7 @@ fn buffered_and_direct_usart_fly_bit_identical_trajectories() {
             qemu_usart_rx: rx,
             ..options()
         };
-        let id = format!("rx-{rx:?}");
-        let out = rig_host::trial::run(
-            &spec,
-            &id,
-            dir.path(),
-            &opts,
-            &TrialControl::default(),
-            None,
-        )
-        .unwrap();
-        assert_eq!(
-            out.report.status,
-            TrialStatus::Completed,
-            "{rx:?}: {:?}",
-            out.report
-        );
-        assert_eq!(out.report.frames_received, out.report.periods, "{rx:?}");
+        let out = fly_whole(&spec, &format!("rx-{rx:?}"), dir.path(), &opts);
         runs.push(read_trial(&out.mcap).unwrap());
     }
     let (b, d) = (&runs[0], &runs[1]);

@@ -200,9 +200,7 @@ pub(crate) fn browser(root: &Path) -> Result {
             ));
         }
     }
-    let target = std::env::var_os("CARGO_TARGET_DIR")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| root.join("target"));
+    let target = target_dir(root);
     let bin = target.join("debug/rig-server");
     if !bin.is_file() {
         return Err(format!("{} was not built by the test run", bin.display()));

@@ -99,12 +99,9 @@ fn idle_physical_board(shared: &Shared) -> Option<BoardSpec> {
 /// comes another way (a test's router, a future listener).
 #[utoipa::path(post, path = "/api/estop", tag = "rig",
     responses((status = 200, description = "Latched: the running trial disarms, nothing arms until a person releases it", body = EstopResult)))]
-pub async fn press_api(
-    State(desk): State<Arc<Desk>>,
-    State(shared): State<Arc<Shared>>,
-) -> Result<Json<EstopResult>, ApiError> {
+pub async fn press_api(State(shared): State<Arc<Shared>>) -> Result<Json<EstopResult>, ApiError> {
     // First, before anything else: the flag every trial checks each period.
-    desk.latch_now();
+    shared.desk.latch_now();
     let result = tokio::task::spawn_blocking(move || {
         press(&shared, "api", "emergency stop from the dashboard")
     })

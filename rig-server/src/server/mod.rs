@@ -225,8 +225,7 @@ impl AppState {
             allowed_boards,
             held,
         });
-        let archive = Archive::start(mcap_dir, config.board_opts.rig_binary.clone())
-            .context("starting the report reader")?;
+        let archive = Archive::start(mcap_dir).context("starting the report reader")?;
         let shared = Arc::new(Shared {
             queue: Arc::new(queue),
             panel: Arc::new(Panel::new(board, watch.clone())),

@@ -12,7 +12,7 @@ use hilrig_archive::PeriodRecord;
 use super::api::{find, trial_id};
 use super::error::ApiError;
 use super::error::ErrorBody;
-use super::state::{Archive, Queue};
+use super::state::{Archive, Queue, Rig};
 use super::sync::lock;
 
 /// Points per channel when the client does not say.
@@ -237,6 +237,7 @@ pub fn series_json(
 pub async fn trial_series(
     State(queue): State<std::sync::Arc<Queue>>,
     State(archive): State<std::sync::Arc<Archive>>,
+    State(rig): State<std::sync::Arc<Rig>>,
     p: Result<Path<String>, PathRejection>,
     q: Result<Query<SeriesQuery>, QueryRejection>,
 ) -> Result<Response, ApiError> {
@@ -282,7 +283,7 @@ pub async fn trial_series(
     } else {
         10
     };
-    let mut cmd = tokio::process::Command::new(&archive.rig_binary);
+    let mut cmd = tokio::process::Command::new(&rig.board_opts.rig_binary);
     cmd.arg("archive-series")
         .args(["--trial-id", &id])
         .args(["--max-points", &max_points.to_string()])

@@ -10,8 +10,6 @@ use crate::server::reader::Reader;
 pub struct Archive {
     /// Where MCAP files go.
     pub mcap_dir: PathBuf,
-    /// The rig's own binary, which decodes a series in a child process.
-    pub rig_binary: PathBuf,
     /// Batch reports, one at a time.
     pub reader: Reader,
     /// Series requests running or waiting, at most `SERIES_AT_ONCE + SERIES_WAITING`.
@@ -30,10 +28,9 @@ pub const SERIES_WAITING: usize = 16;
 
 impl Archive {
     /// Reads of the archives in `mcap_dir`, with its report reader started.
-    pub fn start(mcap_dir: PathBuf, rig_binary: PathBuf) -> std::io::Result<Self> {
+    pub fn start(mcap_dir: PathBuf) -> std::io::Result<Self> {
         Ok(Self {
             mcap_dir,
-            rig_binary,
             reader: Reader::start()?,
             series_admitted: tokio::sync::Semaphore::new(SERIES_AT_ONCE + SERIES_WAITING),
             series_running: tokio::sync::Semaphore::new(SERIES_AT_ONCE),

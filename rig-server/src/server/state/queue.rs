@@ -88,10 +88,8 @@ pub struct Queue {
     pub limits: Limits,
     /// The boards clients may ask for.
     pub allowed_boards: BoardAllowList,
-    /// Held: why (innermost: held only to copy or set).
+    /// Held, and why (innermost: held only to copy or set).
     held: Mutex<Option<String>>,
-    /// Held, readable without a lock by the worker.
-    paused: AtomicBool,
     /// Wakes the worker.
     kick: std::sync::mpsc::SyncSender<()>,
     /// Ends the worker and the server's other threads.
@@ -132,7 +130,6 @@ impl Queue {
             catalog_at: p.catalog_at,
             limits: p.limits,
             allowed_boards: p.allowed_boards,
-            paused: AtomicBool::new(p.held.is_some()),
             held: Mutex::new(p.held),
             kick,
             shutdown: Arc::new(AtomicBool::new(false)),
@@ -250,7 +247,7 @@ impl Queue {
 
     /// Whether the queue is held.
     pub fn paused(&self) -> bool {
-        self.paused.load(Ordering::SeqCst)
+        lock(&self.held).is_some()
     }
 
     /// Why the queue is held, while it is.
@@ -261,12 +258,10 @@ impl Queue {
     /// Hold the queue, saying why.
     pub fn pause(&self, why: &str) {
         *lock(&self.held) = Some(why.to_string());
-        self.paused.store(true, Ordering::SeqCst);
     }
 
     /// Let queued trials fly again.
     pub fn unpause(&self) {
-        self.paused.store(false, Ordering::SeqCst);
         *lock(&self.held) = None;
         self.kick();
     }
