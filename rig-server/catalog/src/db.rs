@@ -194,6 +194,20 @@ pub enum DbError {
     },
 }
 
+/// Whether `e` is the connection failing (the server restarting or shutting down, the network
+/// cut) rather than the request, so that the same request may succeed after a reconnect.
+pub fn is_connection_error(e: &postgres::Error) -> bool {
+    if e.is_closed() {
+        return true;
+    }
+    if let Some(db) = e.as_db_error() {
+        // Class 08: connection exception; 57P: the server shutting down or starting.
+        let code = db.code().code();
+        return code.starts_with("08") || code.starts_with("57P");
+    }
+    std::error::Error::source(e).is_some_and(|s| s.is::<std::io::Error>())
+}
+
 /// The server's message with its detail and hint (the client's own text is "db error").
 pub fn describe_postgres(e: &postgres::Error) -> String {
     let Some(db) = e.as_db_error() else {

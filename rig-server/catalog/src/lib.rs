@@ -4,6 +4,8 @@
 //!   latch, in a SQLite file or a PostgreSQL database.
 //! - [`db`], [`schema`]: the SQL both backends run, and the one set of migrations.
 //! - [`batch`]: batch plans, their runs (resumable after a crash), statistics and reports.
+//! - [`queue`]: the one interface every way of flying trials claims from, and the one way a
+//!   claim is flown and recorded.
 //! - [`progress`]: progress bars and log lines on one terminal.
 
 #![warn(missing_docs)]
@@ -15,4 +17,5 @@ pub mod catalog;
 pub mod conformance;
 pub mod db;
 pub mod progress;
+pub mod queue;
 pub mod schema;

@@ -21,18 +21,7 @@ pub fn describe(e: &postgres::Error) -> String {
     rig_catalog::db::describe_postgres(e)
 }
 
-/// Whether `e` is the connection failing rather than the request.
-pub fn is_connection_error(e: &postgres::Error) -> bool {
-    if e.is_closed() {
-        return true;
-    }
-    if let Some(db) = e.as_db_error() {
-        // Class 08: connection exception; 57P: the server shutting down or starting.
-        let code = db.code().code();
-        return code.starts_with("08") || code.starts_with("57P");
-    }
-    std::error::Error::source(e).is_some_and(|s| s.is::<std::io::Error>())
-}
+pub use rig_catalog::db::is_connection_error;
 
 /// The catalog's password from the environment, so it is never in a process's arguments:
 /// `PGPASSWORD`, or the first line of the file `HILRIG_CATALOG_PASSWORD_FILE` names (a secret

@@ -22,6 +22,7 @@ use crate::archive::ArchiveStore;
 use crate::estop;
 use crate::queue::{self, Claim};
 use crate::{Db, FleetError, WORK_CHANNEL};
+use rig_catalog::queue::{Flown, Kept, Queue as _};
 
 /// How a worker runs.
 #[derive(Debug, Clone)]
@@ -396,7 +397,13 @@ impl Slot<'_> {
     fn work(&self) -> Result<(), FleetError> {
         let mut db = Db::connect(self.url)?;
         db.listen(WORK_CHANNEL)?;
-        let classes = self.o.classes();
+        let mut queue = FleetQueue {
+            db,
+            worker: &self.o.name,
+            classes: self.o.classes(),
+            lease: self.o.lease,
+            archive: self.archive,
+        };
         let mut told = false;
         while !self.stopped() {
             if self.held_by_estop() {
@@ -413,15 +420,7 @@ impl Slot<'_> {
                 continue;
             }
             told = false;
-            let claimed = match queue::reap(&mut db).and_then(|lost| {
-                for id in lost {
-                    tracing::warn!(
-                        "worker {}: trial {id} lost its lease; queued again",
-                        self.o.name
-                    );
-                }
-                queue::claim(&mut db, &self.o.name, &classes, self.o.lease)
-            }) {
+            let claimed = match queue.claim() {
                 Ok(c) => c,
                 Err(e) if e.is_connection() => {
                     tracing::warn!("worker {} slot {}: {e}", self.o.name, self.index);
@@ -431,10 +430,10 @@ impl Slot<'_> {
                 Err(e) => return Err(e),
             };
             match claimed {
-                Some(claim) => self.fly_and_record(&mut db, &claim)?,
+                Some(claim) => self.fly_and_record(&mut queue, claim)?,
                 None => {
                     // Woken by a new batch or a requeued attempt; else look again in a second.
-                    if let Err(e) = db.wait(Duration::from_secs(1))
+                    if let Err(e) = queue.db.wait(Duration::from_secs(1))
                         && !e.is_connection()
                     {
                         return Err(e);
@@ -445,38 +444,13 @@ impl Slot<'_> {
         Ok(())
     }
 
-    fn fly_and_record(&self, db: &mut Db, claim: &Claim) -> Result<(), FleetError> {
+    fn fly_and_record(&self, queue: &mut FleetQueue<'_>, claim: Claim) -> Result<(), FleetError> {
         let started = Instant::now();
-        let config = config_for(claim, &self.o.board);
-        let flown = self.fly(claim, &config);
-        // The log says why a trial was aborted, not only that it was.
-        let status = match &flown {
-            Ok(o) => {
-                let name = rig_catalog::catalog::CatalogStatus::from(o.report.status).name();
-                match &o.report.abort_reason {
-                    Some(why) => format!("{name} ({why})"),
-                    None => name.to_string(),
-                }
-            }
-            Err(a) => format!("aborted ({})", a.message),
-        };
-        let archive = match &flown {
-            Ok(o) => match self.archive.keep(&o.mcap, &claim.trial_id) {
-                Ok(at) => Some(at),
-                Err(e) => {
-                    eprintln!("worker {}: trial {}: {e}", self.o.name, claim.trial_id);
-                    None
-                }
-            },
-            Err(_) => None,
-        };
-        let archive = archive.as_deref();
-        let kept = match queue::finish(db, &self.o.name, claim, flown.as_ref(), archive) {
-            Err(e) if e.is_connection() => self.finish_after_outage(db, claim, &flown, archive),
-            other => other,
-        };
-        match kept {
-            Ok(true) => eprintln!(
+        let config = config_for(&claim, &self.o.board);
+        let ended = rig_catalog::queue::fly_claim(queue, claim, |claim| self.fly(claim, &config))?;
+        let (claim, status) = (&ended.claim, ended.describe());
+        match &ended.kept {
+            Kept::Recorded => eprintln!(
                 "worker {}: trial {} (batch {} slot {} attempt {}) {status} on {} in {:.1} s",
                 self.o.name,
                 claim.trial_id,
@@ -486,39 +460,18 @@ impl Slot<'_> {
                 config.board.as_deref().unwrap_or("in-process"),
                 started.elapsed().as_secs_f64()
             ),
-            Ok(false) => eprintln!(
+            Kept::Discarded => eprintln!(
                 "worker {}: trial {} {status}, but its lease had lapsed and the slot was given \
                  to another; this result is discarded",
                 self.o.name, claim.trial_id
             ),
-            Err(e) if e.is_connection() => eprintln!(
+            Kept::Unrecorded(e) => eprintln!(
                 "worker {}: trial {} {status}, but the catalog stayed away ({e}); the result is \
                  dropped and the slot is flown again once the lease lapses",
                 self.o.name, claim.trial_id
             ),
-            Err(e) => return Err(e),
         }
         Ok(())
-    }
-
-    /// The catalog was away when the trial ended: keep trying for three leases (a lease that
-    /// lapsed meanwhile makes the write a no-op, never a second count).
-    fn finish_after_outage(
-        &self,
-        db: &mut Db,
-        claim: &Claim,
-        flown: &Result<TrialOutcome, Abort>,
-        archive: Option<&str>,
-    ) -> Result<bool, FleetError> {
-        let deadline = Instant::now() + self.o.lease * 3;
-        loop {
-            match queue::finish(db, &self.o.name, claim, flown.as_ref(), archive) {
-                Err(e) if e.is_connection() && Instant::now() < deadline => {
-                    std::thread::sleep(Duration::from_millis(200));
-                }
-                other => return other,
-            }
-        }
     }
 
     /// Fly the claimed attempt, with `config` ([`config_for`] it), as every queue's trials fly.
@@ -533,6 +486,73 @@ impl Slot<'_> {
             ctl: self.ctl,
         };
         rig_host::trial::fly_claimed(claimed, flight, |_| Ok(()), None)
+    }
+}
+
+/// The fleet's leased queue as one of a worker's flying threads claims from it: attempts of
+/// the worker's classes, held under its name while its heartbeat renews the lease; lapsed
+/// leases are reaped before each claim. A finished trial's result is asked again for three
+/// leases while the catalog is away (a lease that lapsed meanwhile makes the write a no-op,
+/// never a second count).
+pub struct FleetQueue<'a> {
+    /// The thread's own connection.
+    pub db: Db,
+    /// The worker's name.
+    pub worker: &'a str,
+    /// The classes it claims.
+    pub classes: Vec<String>,
+    /// How long a claim holds without renewal.
+    pub lease: Duration,
+    /// Where its archives go.
+    pub archive: &'a ArchiveStore,
+}
+
+impl rig_catalog::queue::Queue for FleetQueue<'_> {
+    type Claim = Claim;
+    type Error = FleetError;
+
+    fn claim(&mut self) -> Result<Option<Claim>, FleetError> {
+        for id in queue::reap(&mut self.db)? {
+            tracing::warn!(
+                "worker {}: trial {id} lost its lease; queued again",
+                self.worker
+            );
+        }
+        queue::claim(&mut self.db, self.worker, &self.classes, self.lease)
+    }
+
+    fn trial(claim: &Claim) -> rig_host::trial::Claimed<'_> {
+        rig_host::trial::Claimed {
+            id: &claim.trial_id,
+            config: &claim.config,
+        }
+    }
+
+    fn keep_archive(&mut self, claim: &Claim, outcome: &TrialOutcome) -> Option<String> {
+        match self.archive.keep(&outcome.mcap, &claim.trial_id) {
+            Ok(at) => Some(at),
+            Err(e) => {
+                eprintln!("worker {}: trial {}: {e}", self.worker, claim.trial_id);
+                None
+            }
+        }
+    }
+
+    fn finish(
+        &mut self,
+        claim: &Claim,
+        flown: &Flown,
+        archive: Option<&str>,
+    ) -> Result<bool, FleetError> {
+        queue::finish(&mut self.db, self.worker, claim, flown.as_ref(), archive)
+    }
+
+    fn is_transient(e: &FleetError) -> bool {
+        e.is_connection()
+    }
+
+    fn patience(&self) -> Duration {
+        self.lease * 3
     }
 }
 

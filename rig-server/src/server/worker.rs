@@ -5,13 +5,14 @@ use std::sync::Arc;
 use std::sync::mpsc::RecvTimeoutError;
 use std::time::Duration;
 
-use rig_catalog::catalog::{Catalog, CatalogStatus, TrialRow};
-use rig_core::abort::{Abort, AbortCode, panic_message};
+use rig_catalog::catalog::{CatalogStatus, TrialRow};
+use rig_catalog::queue::{self, Ended, Flown, Kept, Queue as _, RigQueue};
+use rig_core::abort::{Abort, AbortCode};
 use rig_core::config::TrialSpec;
 use rig_core::engine::{LiveSample, TrialControl};
 
 use super::message::LiveMessage;
-use super::state::{LinkState, Running, Shared, Turn};
+use super::state::{BoardState, LinkState, Running, Shared, Turn};
 
 /// How often the worker looks at the catalog without being kicked (another process may queue).
 const POLL: Duration = Duration::from_millis(500);
@@ -32,29 +33,19 @@ pub fn run(shared: &Shared, kick: &std::sync::mpsc::Receiver<()>, turn: &mut Tur
             }
         }
     };
-    let catalog = &catalog;
+    let mut queue = RigQueue {
+        catalog: &catalog,
+        batches: Vec::new(),
+    };
     while !shared.queue.shutting_down() {
-        match take_next(shared, catalog, turn) {
+        match take_next(shared, &mut queue, turn) {
             Some((row, ctl)) => {
-                // A panic in the trial (the engine, a board adapter, the recorder) must not take
-                // the worker with it: the engine's guard has told the board to disarm while
-                // unwinding; here the trial is recorded as aborted and the worker goes on.
-                let flown = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-                    fly(shared, catalog, &row, &ctl);
-                }));
-                if let Err(panic) = flown {
-                    let what = panic_message(panic.as_ref());
-                    finish_failed(
-                        shared,
-                        catalog,
-                        &row.id,
-                        &Abort::new(
-                            AbortCode::Panic,
-                            format!(
-                                "the trial's thread panicked: {what}; the board was told to disarm"
-                            ),
-                        ),
-                    );
+                let id = row.id.clone();
+                // A panic in the trial is recorded as its abort by `fly_claim`, and the worker
+                // goes on to the next.
+                match queue::fly_claim(&mut queue, row, |row| fly(shared, row, &ctl)) {
+                    Ok(ended) => announce(shared, &ended),
+                    Err(e) => tracing::error!("recording trial {id}: {e}"),
                 }
                 *shared.queue.running(turn) = None;
                 shared.desk.set_flying(None);
@@ -71,7 +62,7 @@ pub fn run(shared: &Shared, kick: &std::sync::mpsc::Receiver<()>, turn: &mut Tur
 /// control installed, never one in between.
 fn take_next(
     shared: &Shared,
-    catalog: &Catalog,
+    queue: &mut RigQueue<'_>,
     turn: &mut Turn,
 ) -> Option<(TrialRow, Arc<TrialControl>)> {
     let mut running = shared.queue.running(turn);
@@ -80,13 +71,12 @@ fn take_next(
         // queue is held.
         return None;
     }
-    let owned: Vec<String> = running
+    queue.batches = running
         .batch_locks()
         .iter()
         .map(|l| l.batch_id().to_string())
         .collect();
-    let owned: Vec<&str> = owned.iter().map(String::as_str).collect();
-    let row = match catalog.start_next(&owned) {
+    let row = match queue.claim() {
         Ok(r) => r?,
         Err(e) => {
             tracing::error!("taking the next queued trial: {e}");
@@ -127,7 +117,10 @@ fn admit(shared: &Shared, spec: &TrialSpec) -> Result<(), Abort> {
         .map_err(|e| Abort::new(AbortCode::Resources, e))
 }
 
-fn fly(shared: &Shared, catalog: &Catalog, row: &TrialRow, ctl: &TrialControl) {
+/// Fly a claimed trial with the dashboard's checks, live view and board panel; the panel shows
+/// the board's state after the trial before the catalog records it (whoever sees the trial
+/// finished there must also see the board disarmed).
+fn fly(shared: &Shared, row: &TrialRow, ctl: &TrialControl) -> Flown {
     let id = row.id.as_str();
     let trial_id: Arc<str> = Arc::from(id);
     // The trial thread never waits for a viewer or a handler: the board panel is updated only
@@ -173,25 +166,11 @@ fn fly(shared: &Shared, catalog: &Catalog, row: &TrialRow, ctl: &TrialControl) {
         Some(&mut on_sample),
     );
     stamp_estop_seen(shared, ctl);
-    match result {
-        Ok(outcome) => {
-            let r = &outcome.report;
-            // Board state first: whoever sees the trial finished in the catalog must also see
-            // the board disarmed.
-            shared.panel.update(|b| b.after_trial(r));
-            if let Err(e) = catalog.finish(&outcome) {
-                tracing::error!("recording trial {id}: {e}");
-            }
-            shared.live.broadcast(&LiveMessage::Finished {
-                trial_id: id,
-                status: r.status.into(),
-                abort_reason: r.abort_reason.as_deref(),
-                abort_code: r.abort_code,
-                report: Some(r),
-            });
-        }
-        Err(abort) => finish_failed(shared, catalog, id, &abort),
+    match &result {
+        Ok(outcome) => shared.panel.update(|b| b.after_trial(&outcome.report)),
+        Err(_) => shared.panel.update(board_lost),
     }
+    result
 }
 
 /// When the trial saw the e-stop and told its board, on the panel.
@@ -205,22 +184,40 @@ fn stamp_estop_seen(shared: &Shared, ctl: &TrialControl) {
     }
 }
 
-fn finish_failed(shared: &Shared, catalog: &Catalog, id: &str, abort: &Abort) {
-    let reason = abort.message.as_str();
-    tracing::error!("trial {id}: {abort}");
-    shared.panel.update(|b| {
-        b.link = LinkState::Lost;
-        b.armed = false;
-        b.running_trial = None;
-    });
-    if let Err(e) = catalog.abort(id, abort) {
+fn board_lost(b: &mut BoardState) {
+    b.link = LinkState::Lost;
+    b.armed = false;
+    b.running_trial = None;
+}
+
+/// Tell the live viewers how a trial ended, once the catalog has it.
+fn announce(shared: &Shared, ended: &Ended<TrialRow>) {
+    let id = ended.claim.id.as_str();
+    if let Kept::Unrecorded(e) = &ended.kept {
         tracing::error!("recording trial {id}: {e}");
     }
-    shared.live.broadcast(&LiveMessage::Finished {
-        trial_id: id,
-        status: CatalogStatus::Aborted,
-        abort_reason: Some(reason),
-        abort_code: Some(abort.code),
-        report: None,
-    });
+    match &ended.flown {
+        Ok(outcome) => {
+            let r = &outcome.report;
+            shared.live.broadcast(&LiveMessage::Finished {
+                trial_id: id,
+                status: r.status.into(),
+                abort_reason: r.abort_reason.as_deref(),
+                abort_code: r.abort_code,
+                report: Some(r),
+            });
+        }
+        Err(abort) => {
+            tracing::error!("trial {id}: {abort}");
+            // A panicked trial's panel is set here, after the catalog took its abort.
+            shared.panel.update(board_lost);
+            shared.live.broadcast(&LiveMessage::Finished {
+                trial_id: id,
+                status: CatalogStatus::Aborted,
+                abort_reason: Some(abort.message.as_str()),
+                abort_code: Some(abort.code),
+                report: None,
+            });
+        }
+    }
 }

@@ -70,6 +70,17 @@ pub enum BatchError {
     /// Another catalog's backend failed (a fleet's PostgreSQL, an object store).
     #[error(transparent)]
     Backend(Box<dyn std::error::Error + Send + Sync>),
+    /// The catalog stayed away when a trial's result was to be recorded.
+    #[error(
+        "trial {trial_id}: the catalog stayed away and did not take its result ({message}); \
+         the batch stops here, and resuming it flies the trial again"
+    )]
+    Unrecorded {
+        /// The trial.
+        trial_id: String,
+        /// The catalog's last error.
+        message: String,
+    },
     /// A worker thread panicked (a bug); the trials it held are left `running` for the resume.
     #[error("a batch worker thread panicked")]
     WorkerPanicked,

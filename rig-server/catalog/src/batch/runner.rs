@@ -12,13 +12,13 @@ use indicatif::{ProgressBar, ProgressStyle};
 use crate::catalog::CatalogStatus;
 use rig_core::abort::Abort;
 use rig_core::config::BoardSpec;
-use rig_core::config::TrialConfig;
 use rig_core::engine::TrialControl;
 use rig_host::boards::BoardOptions;
 use rig_host::trial::TrialOutcome;
 
 use super::BatchError;
 use super::store::{BatchStatus, BatchStore};
+use crate::queue::{self, BatchClaim, BatchQueue, Kept, Queue};
 
 /// How to run.
 #[derive(Debug, Clone)]
@@ -177,31 +177,26 @@ struct Flying<'a> {
 }
 
 impl Flying<'_> {
-    fn store(&self) -> std::sync::MutexGuard<'_, BatchStore> {
-        self.store
-            .lock()
-            .unwrap_or_else(std::sync::PoisonError::into_inner)
-    }
-
     /// One worker: claim the next queued trial, fly it, record it; until none is left, a stop
     /// or an emergency stop (which ends the batch's flying; its queued trials stay for a
     /// resume).
     fn work(&self) -> Result<(), BatchError> {
         let ctl = self.ctl;
+        let mut queue = BatchQueue {
+            store: &self.store,
+            batch_id: self.batch_id,
+        };
         while !ctl.stop.load(Ordering::Relaxed) && !ctl.estop.load(Ordering::SeqCst) {
-            let Some((trial_id, config)) = self.store().claim_next(self.batch_id)? else {
+            let Some(ended) = queue::fly_next(&mut queue, |c| self.fly(c))? else {
                 return Ok(());
             };
-            let status = match self.fly(&trial_id, &config) {
-                Ok(o) => {
-                    self.store().finish(&o)?;
-                    CatalogStatus::from(o.report.status)
-                }
-                Err(reason) => {
-                    self.store().abort(&trial_id, &reason)?;
-                    CatalogStatus::Aborted
-                }
-            };
+            if let Kept::Unrecorded(e) = &ended.kept {
+                return Err(BatchError::Unrecorded {
+                    trial_id: ended.claim.id,
+                    message: e.clone(),
+                });
+            }
+            let status = ended.status();
             if status != CatalogStatus::Completed {
                 let n = self.failures.fetch_add(1, Ordering::Relaxed) + 1;
                 self.bar.set_message(format!("{n} failures"));
@@ -209,8 +204,9 @@ impl Flying<'_> {
             self.bar.inc(1);
             if self.bar.is_hidden() {
                 eprintln!(
-                    "batch {}: trial {trial_id} {}",
+                    "batch {}: trial {} {}",
                     self.batch_id,
+                    ended.claim.id,
                     status.name()
                 );
             }
@@ -219,16 +215,12 @@ impl Flying<'_> {
     }
 
     /// One claimed trial, as every queue's trials fly.
-    fn fly(&self, trial_id: &str, config: &TrialConfig) -> Result<TrialOutcome, Abort> {
-        let claimed = rig_host::trial::Claimed {
-            id: trial_id,
-            config,
-        };
+    fn fly(&self, claim: &BatchClaim) -> Result<TrialOutcome, Abort> {
         let flight = rig_host::trial::Flight {
             mcap_dir: self.mcap_dir,
             board_opts: &self.opts.board_opts,
             ctl: self.ctl,
         };
-        rig_host::trial::fly_claimed(claimed, flight, |_| Ok(()), None)
+        rig_host::trial::fly_claimed(BatchQueue::trial(claim), flight, |_| Ok(()), None)
     }
 }
