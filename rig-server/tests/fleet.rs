@@ -525,6 +525,69 @@ fn a_fleet_estop_reaches_every_worker_within_100_ms_and_holds_until_released() {
     let _ = follower.wait();
 }
 
+/// The rig's own latch (`rig-server estop press --data-dir`, the local dashboard's button)
+/// reaches a worker's trials while the fleet's catalog is frozen: the worker follows its data
+/// directory's latch on a thread that never waits for the catalog.
+#[test]
+fn a_workers_local_estop_reaches_its_trials_with_the_fleet_catalog_frozen() {
+    let pg = Cluster::start().expect("throwaway PostgreSQL");
+    let url = pg.url();
+    let dir = tempfile::tempdir().unwrap();
+    let plan_path = long_plan(dir.path(), 1);
+    let worker = Worker::start(&url, "frozen-0", dir.path(), 10.0);
+    let mut follower = on_fleet(&url, &plan_path, dir.path());
+    let mut db = Db::open(&url).unwrap();
+    let deadline = Instant::now() + Duration::from_secs(60);
+    loop {
+        assert!(Instant::now() < deadline, "the trial never flew");
+        let row = db
+            .run(|c| c.query_opt("SELECT batch_id FROM fleet_batches", &[]))
+            .unwrap();
+        if let Some(r) = row
+            && running(&mut db, &r.get::<_, String>(0)).len() == 1
+        {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    drop(db);
+    pg.freeze().unwrap();
+    // Long enough for the worker's next look at the fleet's latch to be stuck on the server.
+    std::thread::sleep(Duration::from_millis(500));
+    let data_dir = dir.path().join(&worker.name);
+    let pressed = Instant::now();
+    let (code, text) = finished(
+        Command::new(BIN)
+            .args(["estop", "press", "--data-dir"])
+            .arg(&data_dir),
+    );
+    assert_eq!(code, 0, "{text}");
+    let deadline = pressed + Duration::from_secs(2);
+    while !worker.log().contains("emergency stop latched") {
+        if Instant::now() > deadline {
+            let _ = pg.thaw();
+            panic!(
+                "the local e-stop did not reach the worker's trials within 2 s of the press:\n{}",
+                worker.log()
+            );
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    eprintln!(
+        "local e-stop reached the trials {:.0} ms after the press, the catalog frozen",
+        pressed.elapsed().as_secs_f64() * 1e3
+    );
+    pg.thaw().unwrap();
+    let (code, text) = finished(
+        Command::new(BIN)
+            .args(["estop", "release", "--data-dir"])
+            .arg(&data_dir),
+    );
+    assert_eq!(code, 0, "{text}");
+    let _ = follower.kill();
+    let _ = follower.wait();
+}
+
 /// moto's S3-compatible server (`HILRIG_S3_SERVER`, or where `cargo xtask provision` puts it)
 /// on a free loopback port, with one bucket.
 struct S3 {

@@ -3,17 +3,21 @@
 //! told to stop. Like a single rig's latch it holds until a person releases it, and a worker
 //! that starts while it is latched claims nothing.
 //!
-//! Each worker has one thread, [`follow`], that is the only writer of its e-stop flag: it
-//! combines the fleet's latch with the latch of the worker's own data directory (the local
-//! dashboard, `rig-server estop press --data-dir`), wakes on the notification and looks again
-//! every 100 ms in case one was missed. A worker cut off from the catalog keeps the last state
-//! it saw; its local latch still stops it.
+//! Each worker's [`follow`] keeps its e-stop flag: it combines the fleet's latch with the latch
+//! of the worker's own data directory (the local dashboard, `rig-server estop press
+//! --data-dir`). The data directory's latch is read every 100 ms on a thread that never waits
+//! for the fleet's catalog; the fleet's is followed on a thread of its own, woken by the
+//! notification and looking again every 100 ms in case one was missed. A worker cut off from
+//! the catalog, or whose catalog is frozen, keeps the last fleet state it saw; its local latch
+//! still stops it.
 
 use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use rig_catalog::catalog::Catalog;
+use rig_core::engine::TrialControl;
 
 use crate::{Db, FleetError};
 
@@ -129,10 +133,33 @@ pub fn acknowledgements(db: &mut Db) -> Result<Vec<WorkerAck>, FleetError> {
         .collect())
 }
 
-/// A worker's e-stop thread: set `flag` while the fleet's latch or the data directory's
-/// `local` latch holds `worker`, clear it when both are released, acknowledge each fleet
-/// change; until `done`.
-pub fn follow(url: &str, worker: &str, data_dir: &Path, flag: &AtomicBool, done: &AtomicBool) {
+/// A worker's e-stop thread: set `ctl.estop` while the fleet's latch or the data directory's
+/// latch holds `worker`, clear it when both are released, acknowledge each fleet change; until
+/// `done`.
+///
+/// This thread reads the data directory's latch every 100 ms and never waits for the fleet's
+/// catalog: the fleet's latch is followed by a thread of its own, which a frozen or cut-off
+/// catalog may hold for as long as it likes (it is not waited for at the end either). Both
+/// write the flag through one lock, so the flag is always what the latest of each says.
+pub fn follow(
+    url: &str,
+    worker: &str,
+    data_dir: &Path,
+    ctl: &Arc<TrialControl>,
+    done: &Arc<AtomicBool>,
+) {
+    // Until each latch has been read here, it holds if the flag held at the start (the worker
+    // read both before its first claim): no claim slips through before the fleet's first word.
+    let held = ctl.estop.load(Ordering::SeqCst);
+    let latches = Arc::new(Latches {
+        seen: Mutex::new(Seen {
+            fleet: held,
+            local: held,
+            said: held,
+        }),
+        ctl: Arc::clone(ctl),
+        worker: worker.to_string(),
+    });
     let local = match Catalog::open(data_dir) {
         Ok(c) => c,
         Err(e) => {
@@ -141,13 +168,74 @@ pub fn follow(url: &str, worker: &str, data_dir: &Path, flag: &AtomicBool, done:
                 "worker {worker}: the e-stop latch in {}: {e}",
                 data_dir.display()
             );
-            flag.store(true, Ordering::SeqCst);
+            latches.set(|s| s.local = true);
             return;
         }
     };
-    let local = &local;
+    let fleet = {
+        let (url, latches, done) = (url.to_string(), Arc::clone(&latches), Arc::clone(done));
+        std::thread::Builder::new()
+            .name("fleet-estop".into())
+            .spawn(move || follow_fleet(&url, &latches, &done))
+    };
+    if let Err(e) = fleet {
+        // Without the fleet's latch the worker must not fly either.
+        tracing::error!("worker {worker}: starting the fleet e-stop's thread: {e}");
+        latches.set(|s| s.fleet = true);
+    }
+    while !done.load(Ordering::SeqCst) {
+        let latched = local_latched(&local);
+        latches.set(|s| s.local = latched);
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}
+
+/// What each latch said last, and what the worker's log said last.
+struct Seen {
+    fleet: bool,
+    local: bool,
+    said: bool,
+}
+
+/// The two latches' last word, and the flag they set together.
+struct Latches {
+    seen: Mutex<Seen>,
+    ctl: Arc<TrialControl>,
+    worker: String,
+}
+
+impl Latches {
+    /// Change what a latch said, and set the flag to what both say now.
+    fn set(&self, change: impl FnOnce(&mut Seen)) {
+        let news = {
+            let mut s = self
+                .seen
+                .lock()
+                .unwrap_or_else(std::sync::PoisonError::into_inner);
+            change(&mut s);
+            let latched = s.fleet || s.local;
+            self.ctl.estop.store(latched, Ordering::SeqCst);
+            let news = (latched != s.said).then_some(latched);
+            s.said = latched;
+            news
+        };
+        match news {
+            Some(true) => eprintln!(
+                "worker {}: emergency stop latched; the trials in flight are told to stop",
+                self.worker
+            ),
+            Some(false) => eprintln!("worker {}: emergency stop released", self.worker),
+            None => {}
+        }
+    }
+}
+
+/// The fleet's latch for `latches.worker`: looked at on each notification and every 100 ms in
+/// case one was missed; each change acknowledged once the flag holds it. A worker cut off from
+/// the catalog keeps the last state it saw.
+fn follow_fleet(url: &str, latches: &Latches, done: &AtomicBool) {
+    let worker = latches.worker.as_str();
     let mut db: Option<Db> = None;
-    let mut fleet = false;
     let mut acked = -1;
     while !done.load(Ordering::SeqCst) {
         if db.is_none() {
@@ -158,10 +246,9 @@ pub fn follow(url: &str, worker: &str, data_dir: &Path, flag: &AtomicBool, done:
         if let Some(d) = db.as_mut() {
             match holds(d, worker) {
                 Ok((latched, seq)) => {
-                    fleet = latched;
                     // The flag first, the acknowledgement after: an acknowledged press has
                     // already reached the trials.
-                    flag.store(fleet || local_latched(local), Ordering::SeqCst);
+                    latches.set(|s| s.fleet = latched);
                     if seq != acked && acknowledge(d, worker, seq, latched).is_ok() {
                         acked = seq;
                     }
@@ -172,7 +259,6 @@ pub fn follow(url: &str, worker: &str, data_dir: &Path, flag: &AtomicBool, done:
                 }
             }
         }
-        flag.store(fleet || local_latched(local), Ordering::SeqCst);
         match db.as_mut().map(|d| d.wait(Duration::from_millis(100))) {
             Some(Err(_)) => db = None,
             Some(Ok(_)) => {}

@@ -212,7 +212,7 @@ pub fn run(url: &str, o: &WorkerOptions, ctl: &Arc<TrialControl>) -> Result<(), 
     let result = std::thread::scope(|s| {
         let beat = s.spawn(|| heartbeat(url, o, &done));
         let uploads = s.spawn(|| retry_uploads(url, o, &archive, &mcap_dir, &done));
-        let stop = s.spawn(|| estop::follow(url, &o.name, &o.data_dir, &ctl.estop, &done));
+        let stop = s.spawn(|| estop::follow(url, &o.name, &o.data_dir, ctl, &done));
         let slots: Vec<_> = (0..o.slots)
             .map(|i| {
                 let slot = Slot {
