@@ -8,7 +8,7 @@ use std::time::Duration;
 use criterion::{BatchSize, Criterion, Throughput, criterion_group, criterion_main};
 use hilrig_archive::*;
 
-#[path = "../tests/common/mod.rs"]
+#[path = "../tests/archive/common/mod.rs"]
 mod common;
 
 const PERIODS: u64 = 50_000;

@@ -272,7 +272,7 @@ fn main() -> anyhow::Result<()> {
 
     let name = "pty floor: bare ping-pong, Imu bytes out, Actuators bytes back";
     if wanted(name) {
-        // Wire sizes are fixed (protocol/tests/sizes.rs): 23 bytes out, 48 back. Under the host
+        // Wire sizes are fixed (protocol/tests/protocol/sizes.rs): 23 bytes out, 48 back. Under the host
         // tuning a default virtual-board trial gets (idle polling), so the ratio is fair.
         let _tuning = rig_host::affinity::tune(&spec("virtual", None, 1.0));
         rows.push((name.into(), pty_floor(20_000, 23, 48)?));

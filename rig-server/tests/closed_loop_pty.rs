@@ -1,5 +1,5 @@
 //! The closed loop through the virtual board over a pseudo-terminal, bytes and all: the same
-//! verdicts as in one process (tests/tests/closed_loop.rs), now with a second process, a pty and
+//! verdicts as in one process (tests/tests/workspace/closed_loop.rs), now with a second process, a pty and
 //! the serial-port code in between.
 
 #![allow(clippy::unwrap_used)] // test code: a failed unwrap is a failed test

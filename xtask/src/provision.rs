@@ -22,7 +22,7 @@ pub(crate) const DEBIAN_PACKAGES: &[(&str, &str)] = &[
     // The fleet's tests start a throwaway PostgreSQL (initdb, pg_ctl), which Debian keeps
     // under /usr/lib/postgresql/VERSION/bin rather than on PATH.
     ("postgresql", POSTGRES_SERVER),
-    // `systemd-analyze verify` checks the bench worker's unit (tests/tests/deploy.rs).
+    // `systemd-analyze verify` checks the bench worker's unit (tests/tests/workspace/deploy.rs).
     ("systemd", "/usr/bin/systemd-analyze"),
 ];
 
@@ -123,7 +123,7 @@ pub(crate) fn moto_server() -> Result<PathBuf> {
 pub(crate) const KUBERNETES_VALIDATE: &str = "kubernetes-validate==1.37.0";
 
 /// kubernetes-validate in a virtual environment of its own under `target/`: the deployment test
-/// (`tests/tests/deploy.rs`) runs it on `deploy/k8s/`.
+/// (`tests/tests/workspace/deploy.rs`) runs it on `deploy/k8s/`.
 pub(crate) fn kubernetes_validate() -> Result<PathBuf> {
     python_tool(
         "kubernetes-validate",

@@ -4,7 +4,7 @@
 //! [`app`] builds the router from an [`AppState`], so the API is tested without a socket.
 
 // Each imports only the modules before it in the order of `SERVER_MODULES`
-// (`tests/tests/architecture.rs`, which checks it).
+// (`tests/tests/workspace/architecture.rs`, which checks it).
 mod api;
 mod assets;
 mod auth;

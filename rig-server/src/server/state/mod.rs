@@ -11,7 +11,7 @@
 //! - [`Rig`] — how the operator set the rig up; read-only.
 //! - [`Access`] — the token and the login's rate limit.
 //!
-//! Modules of `server` import one way (checked by `tests/tests/architecture.rs`): leaves
+//! Modules of `server` import one way (checked by `tests/tests/workspace/architecture.rs`): leaves
 //! (errors, guards, the desk, messages) ← this state ← the worker and the e-stop's threads ←
 //! the handlers ← the front door and the router.
 

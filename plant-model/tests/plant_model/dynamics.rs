@@ -197,7 +197,7 @@ fn realistic_torque_input_reaches_the_commanded_torque_after_the_lag() {
 fn paper_pulse_under_ideal_actuators_is_the_checkpoint_torque() {
     // The committed fixture's d_exp1_pair / d_exp2_pair (docs/controller.md §12–§13).
     let fixture: serde_json::Value = serde_json::from_str(include_str!(
-        "../../firmware/core/tests/fixtures/checkpoints.json"
+        "../../../firmware/core/tests/fixtures/checkpoints.json"
     ))
     .unwrap();
     let pair = |name: &str| -> [f64; 3] {

@@ -2,8 +2,6 @@
 // Helpers outside #[test] fns are test code too; clippy.toml only exempts the fns.
 #![allow(clippy::unwrap_used)]
 
-mod common;
-
 use std::collections::BTreeMap;
 use std::time::Duration;
 
@@ -14,7 +12,7 @@ fn periods_events_and_metadata_read_back_equal() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("trial.mcap");
     let n = 2_500;
-    let summary = common::write_trial(&path, n, &RecorderOptions::default());
+    let summary = crate::common::write_trial(&path, n, &RecorderOptions::default());
     assert_eq!(summary.periods, n);
     assert_eq!(summary.events, 3);
     let missed = (0..n).filter(|k| k % 97 == 13).count() as u64;
@@ -26,12 +24,12 @@ fn periods_events_and_metadata_read_back_equal() {
     let archive = read_trial(&path).unwrap();
     assert!(!archive.truncated);
     assert_eq!(archive.undecodable_messages, 0);
-    assert_eq!(archive.metadata, common::metadata());
+    assert_eq!(archive.metadata, crate::common::metadata());
     assert_eq!(archive.recorded_periods(), Some(n));
-    assert_eq!(archive.events, common::events());
+    assert_eq!(archive.events, crate::common::events());
     assert_eq!(archive.periods.len(), n as usize);
     for (got, k) in archive.periods.iter().zip(0..) {
-        assert_eq!(*got, common::period(k), "period {k}");
+        assert_eq!(*got, crate::common::period(k), "period {k}");
     }
     // The missed periods really come back without actuators (not as zeros).
     assert!(archive.periods[13].actuators.is_none());
@@ -42,7 +40,7 @@ fn periods_events_and_metadata_read_back_equal() {
 fn channels_and_schemas_are_as_documented() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("trial.mcap");
-    common::write_trial(&path, 10, &RecorderOptions::default());
+    crate::common::write_trial(&path, 10, &RecorderOptions::default());
     let bytes = std::fs::read(&path).unwrap();
     let summary = mcap::Summary::read(&bytes).unwrap().unwrap();
     let mut topics: Vec<(String, String, String)> = summary
@@ -103,14 +101,14 @@ fn a_file_cut_anywhere_reads_back_up_to_its_last_whole_chunk() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("trial.mcap");
     let n = 3_000;
-    let summary = common::write_trial(&path, n, &small_chunks());
+    let summary = crate::common::write_trial(&path, n, &small_chunks());
     assert!(
         summary.chunks >= 10,
         "want many chunks, got {}",
         summary.chunks
     );
     let bytes = std::fs::read(&path).unwrap();
-    let expected: Vec<PeriodRecord> = (0..n).map(common::period).collect();
+    let expected: Vec<PeriodRecord> = (0..n).map(crate::common::period).collect();
 
     let mut last_count = 0;
     let cuts: Vec<usize> = (1..40)
@@ -122,7 +120,7 @@ fn a_file_cut_anywhere_reads_back_up_to_its_last_whole_chunk() {
         assert!(archive.truncated, "cut at {cut}");
         assert_eq!(
             archive.metadata,
-            common::metadata(),
+            crate::common::metadata(),
             "metadata precedes the data"
         );
         let got = archive.periods.len();
@@ -146,7 +144,7 @@ fn a_file_cut_anywhere_reads_back_up_to_its_last_whole_chunk() {
 fn too_short_to_hold_a_header_is_an_error() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("trial.mcap");
-    common::write_trial(&path, 5, &RecorderOptions::default());
+    crate::common::write_trial(&path, 5, &RecorderOptions::default());
     let bytes = std::fs::read(&path).unwrap();
     for cut in [0, 4, 8] {
         let err = read_trial_bytes(&bytes[..cut], &path).unwrap_err();
@@ -164,9 +162,9 @@ fn a_running_recorder_closes_a_chunk_every_flush_interval() {
         flush_interval: Duration::from_millis(50),
         ..RecorderOptions::default()
     };
-    let recorder = Recorder::create_with(&path, &common::metadata(), &options).unwrap();
+    let recorder = Recorder::create_with(&path, &crate::common::metadata(), &options).unwrap();
     for k in 0..300 {
-        recorder.period(common::period(k)).unwrap();
+        recorder.period(crate::common::period(k)).unwrap();
     }
     // Far fewer bytes than a chunk: only the timer can have closed it.
     std::thread::sleep(Duration::from_millis(400));
@@ -184,7 +182,7 @@ fn a_running_recorder_closes_a_chunk_every_flush_interval() {
 fn handles_from_other_threads_land_in_the_same_file() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("trial.mcap");
-    let recorder = Recorder::create(&path, &common::metadata()).unwrap();
+    let recorder = Recorder::create(&path, &crate::common::metadata()).unwrap();
     let handle = recorder.handle();
     let logger = std::thread::spawn(move || {
         for i in 0..50u64 {
@@ -200,13 +198,13 @@ fn handles_from_other_threads_land_in_the_same_file() {
         handle
     });
     for k in 0..100 {
-        recorder.period(common::period(k)).unwrap();
+        recorder.period(crate::common::period(k)).unwrap();
     }
     let handle = logger.join().unwrap();
     let summary = recorder.finish().unwrap();
     assert_eq!((summary.periods, summary.events), (100, 50));
     // After finish the handle is refused instead of silently dropping records.
-    let err = handle.event(common::events().remove(0)).unwrap_err();
+    let err = handle.event(crate::common::events().remove(0)).unwrap_err();
     assert!(matches!(err, ArchiveError::WriterStopped { .. }), "{err}");
     let archive = read_trial(&path).unwrap();
     let lines: Vec<_> = archive.events.iter().map(|e| e.detail.as_str()).collect();
@@ -217,7 +215,7 @@ fn handles_from_other_threads_land_in_the_same_file() {
 #[test]
 fn an_unwritable_file_fails_at_create() {
     // /dev/full accepts the open and fails every write with ENOSPC.
-    let err = Recorder::create("/dev/full", &common::metadata()).unwrap_err();
+    let err = Recorder::create("/dev/full", &crate::common::metadata()).unwrap_err();
     assert!(
         matches!(err, ArchiveError::Mcap { .. } | ArchiveError::Io { .. }),
         "{err}"
@@ -232,7 +230,7 @@ fn foxglove_channels_can_be_left_out() {
         foxglove: false,
         ..RecorderOptions::default()
     };
-    let summary = common::write_trial(&path, 100, &options);
+    let summary = crate::common::write_trial(&path, 100, &options);
     let missed = (0..100).filter(|k| k % 97 == 13).count() as u64;
     assert_eq!(summary.messages, 6 * 100 - missed + 3);
     let bytes = std::fs::read(&path).unwrap();
@@ -273,7 +271,7 @@ fn every_chunk_has_a_message_index_so_index_seeking_readers_open_the_file() {
         chunk_size_bytes: 128 * 1024,
         ..RecorderOptions::default()
     };
-    let recorder = Recorder::create_with(&path, &common::metadata(), &options).unwrap();
+    let recorder = Recorder::create_with(&path, &crate::common::metadata(), &options).unwrap();
     let handle = recorder.handle();
     handle
         .metadata(
@@ -283,7 +281,7 @@ fn every_chunk_has_a_message_index_so_index_seeking_readers_open_the_file() {
         .unwrap();
     std::thread::sleep(Duration::from_millis(60));
     for k in 0..5_000 {
-        recorder.period(common::period(k)).unwrap();
+        recorder.period(crate::common::period(k)).unwrap();
     }
     recorder.finish().unwrap();
     let bytes = std::fs::read(&path).unwrap();
@@ -294,7 +292,7 @@ fn every_chunk_has_a_message_index_so_index_seeking_readers_open_the_file() {
         "chunks without a message index: {per_chunk:?}"
     );
     let archive = read_trial_bytes(&bytes, &path).unwrap();
-    assert_eq!(archive.metadata, common::metadata());
+    assert_eq!(archive.metadata, crate::common::metadata());
     assert_eq!(archive.periods.len(), 5_000);
     assert_eq!(archive.other_metadata["hilrig.hello"]["board"], "Virtual");
 }

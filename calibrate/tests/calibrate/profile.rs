@@ -1,8 +1,6 @@
 //! The profile's TOML: key names, omissions, provenance, round trip, and defaults on reading.
 
-mod common;
-
-use common::{Spec, make_log};
+use crate::common::{Spec, make_log};
 use hilrig_calibrate::stand::{parse_log, read_log, sha256_hex};
 use hilrig_calibrate::{Calibration, Options, Profile, UserValues, calibrate};
 use plant_model::{MotorParams, PwmLaw, VehicleParams};

@@ -3,14 +3,12 @@
 // Helpers outside #[test] fns are test code too; clippy.toml only exempts the fns.
 #![allow(clippy::unwrap_used)]
 
-mod common;
-
 use hilrig_archive::*;
 
 fn archive(n: u64) -> TrialArchive {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("trial.mcap");
-    common::write_trial(&path, n, &RecorderOptions::default());
+    crate::common::write_trial(&path, n, &RecorderOptions::default());
     read_trial(&path).unwrap()
 }
 
@@ -123,7 +121,7 @@ fn overlay_of_two_trials_draws_more_than_either_alone() {
 #[test]
 fn onset_is_the_disturbance_event() {
     let a = archive(400);
-    // common::events() marks the onset at 5.2 s; the disturbance flag also starts at k = 200.
+    // crate::common::events() marks the onset at 5.2 s; the disturbance flag also starts at k = 200.
     approx::assert_relative_eq!(onset_s(&a), 5.2, epsilon = 1e-12);
 }
 

@@ -5,9 +5,7 @@
 //! in % is fitted in %, mapped to pulses by the ESC's endpoints (1000–2000 µs unless given) and
 //! gives the profile of the same data logged in µs.
 
-mod common;
-
-use common::{SMALL_MOTOR, Spec, Truth, make_log};
+use crate::common::{SMALL_MOTOR, Spec, Truth, make_log};
 use hilrig_calibrate::duty::{PeriodBasis, RIG_PWM_PERIOD_US, SERVO_PWM_PERIOD_US};
 use hilrig_calibrate::fit::Estimate;
 use hilrig_calibrate::stand::EscUnit;

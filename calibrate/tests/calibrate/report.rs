@@ -1,9 +1,7 @@
 //! The HTML report is self-contained and shows the data, the fits, the residuals, the rejected
 //! rows and the profile beside Table 1.
 
-mod common;
-
-use common::{Spec, make_log};
+use crate::common::{Spec, make_log};
 use hilrig_calibrate::bifilar::{BifilarSetup, Measured, inertia_from_periods, parse_periods};
 use hilrig_calibrate::stand::parse_log;
 use hilrig_calibrate::{Options, UserValues, calibrate, report};

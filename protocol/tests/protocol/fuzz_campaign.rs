@@ -6,19 +6,18 @@
 //! - every byte pushed is in exactly one of the [`ByteStats`] counters, and each counter holds
 //!   what an independent scan of the stream says it must (see [`Expect`]);
 //! - every delimiter-ended non-empty run gave exactly one outcome, the one the reference model
-//!   (`common::model::classify`) predicts, and [`LinkStats`] adds the outcomes up;
+//!   (`crate::common::model::classify`) predicts, and [`LinkStats`] adds the outcomes up;
 //! - every frame sent intact right after a delimiter came out equal to what was sent (bit-exact
 //!   on re-encoding, and `==` when it holds no NaN) on its side, and as `UnknownKind` on the other.
 //!
 //! `HILRIG_FUZZ_FRAMES` sets the number of frames, `HILRIG_FUZZ_SEED` (decimal or `0x` hex) the
 //! seed. The summary line is printed with `-- --nocapture`; a failure prints the seed and where.
-mod common;
 
 use std::fmt::Debug;
 use std::time::Instant;
 
-use common::model::{self, MAX_RUN};
-use common::strategies::{
+use crate::common::model::{self, MAX_RUN};
+use crate::common::strategies::{
     BOARD_VARIANTS, COMMAND_VARIANTS, HOST_VARIANTS, NACK_VARIANTS, board_frame, board_variant,
     command_variant, host_frame, host_variant, nack_variant,
 };
@@ -103,7 +102,7 @@ impl<F: WireFrame + Debug> Pool<F> {
             .expect("frame strategies never reject")
             .current();
         self.generated += 1;
-        let wire = common::wire(&frame);
+        let wire = crate::common::wire(&frame);
         (frame, wire)
     }
 

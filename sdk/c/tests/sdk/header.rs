@@ -1,5 +1,5 @@
 //! `include/hilrig.h` is what cbindgen makes of the crate with `cbindgen.toml`. Fails when the
-//! committed header has drifted; `HILRIG_BLESS=1 cargo test -p hilrig-board-sdk --test header`
+//! committed header has drifted; `HILRIG_BLESS=1 cargo test -p hilrig-board-sdk --test sdk header`
 //! rewrites it.
 
 use std::path::Path;
@@ -24,7 +24,7 @@ fn committed_header_matches_the_source() {
     assert!(
         committed == generated,
         "{} differs from what the source gives; regenerate it with\n  \
-         HILRIG_BLESS=1 cargo test -p hilrig-board-sdk --test header\nand commit it",
+         HILRIG_BLESS=1 cargo test -p hilrig-board-sdk --test sdk header\nand commit it",
         path.display()
     );
 }

@@ -4,8 +4,6 @@
 // Helpers outside #[test] fns are test code too; clippy.toml only exempts the fns.
 #![allow(clippy::unwrap_used)]
 
-mod common;
-
 use std::collections::BTreeMap;
 
 use hilrig_archive::*;
@@ -81,7 +79,7 @@ fn every_recorded_message_decodes_against_its_schema() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("trial.mcap");
     let n = 300;
-    common::write_trial(&path, n, &RecorderOptions::default());
+    crate::common::write_trial(&path, n, &RecorderOptions::default());
     let bytes = std::fs::read(&path).unwrap();
 
     let mut pools = BTreeMap::new();
@@ -119,7 +117,7 @@ fn every_recorded_message_decodes_against_its_schema() {
             continue;
         }
         let k = at(&msg, "k").as_u64().unwrap();
-        let p = common::period(k);
+        let p = crate::common::period(k);
         assert_eq!(
             message.log_time, p.t_sim_ns,
             "{topic}: log time is simulation time"
@@ -209,7 +207,7 @@ fn every_recorded_message_decodes_against_its_schema() {
     .map(|(t, c)| (t.to_string(), c))
     .collect();
     assert_eq!(per_topic, expected);
-    let want: Vec<_> = common::events()
+    let want: Vec<_> = crate::common::events()
         .into_iter()
         .map(|e| (e.t_sim_ns, e.kind, e.detail))
         .collect();
@@ -226,7 +224,7 @@ fn check_foxglove(
     let mut logs = Vec::new();
     for (topic, schema, t, msg) in messages {
         let k = (t - 5_000_000_000) / 1_000_000;
-        let p = common::period(k);
+        let p = crate::common::period(k);
         match topic.as_str() {
             "/foxglove/tf" => {
                 assert_eq!(schema, "foxglove.FrameTransforms");

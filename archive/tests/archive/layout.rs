@@ -4,20 +4,18 @@
 //! test before it breaks a user's layout.
 #![allow(clippy::unwrap_used)]
 
-mod common;
-
 use std::collections::BTreeMap;
 
 use hilrig_archive::*;
 use prost_reflect::{DescriptorPool, Kind, MessageDescriptor};
 
-const LAYOUT: &str = include_str!("../../docs/foxglove/hilrig.json");
+const LAYOUT: &str = include_str!("../../../docs/foxglove/hilrig.json");
 
 /// `(topic, schema)` of every channel of a recorded trial.
 fn channels() -> BTreeMap<String, MessageDescriptor> {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("trial.mcap");
-    common::write_trial(&path, 20, &RecorderOptions::default());
+    crate::common::write_trial(&path, 20, &RecorderOptions::default());
     let bytes = std::fs::read(&path).unwrap();
     let summary = mcap::Summary::read(&bytes).unwrap().unwrap();
     summary

@@ -1,8 +1,7 @@
 //! Every frame survives encode → decode, bit-exactly.
-mod common;
 
-use common::strategies::*;
-use common::{decode_all, wire};
+use crate::common::strategies::*;
+use crate::common::{decode_all, wire};
 use proptest::prelude::*;
 use proptest::strategy::ValueTree;
 use proptest::test_runner::TestRunner;

@@ -3,11 +3,10 @@
 //!
 //! It must never panic, must report every delimiter-ended run exactly once under the right
 //! counter, and must recover every good frame that follows a bad one.
-mod common;
 
-use common::model::{self, MAX_RUN};
-use common::strategies::{board_frame, host_frame};
-use common::{decode_all, hand_frame, wire};
+use crate::common::model::{self, MAX_RUN};
+use crate::common::strategies::{board_frame, host_frame};
+use crate::common::{decode_all, hand_frame, wire};
 use proptest::prelude::*;
 use protocol::*;
 

@@ -1,6 +1,6 @@
 //! Shared by the integration tests: proptest strategies for every frame, an independent COBS
 //! implementation, and a reference model of the decoder to predict what it must report.
-#![allow(dead_code)] // each test binary uses a different part
+#![allow(dead_code)] // not every helper is used by every test
 
 pub mod model;
 pub mod strategies;

@@ -1,13 +1,12 @@
 //! Golden byte vectors. The hex lives in README.md (the worked examples) and is read from there,
 //! so the documentation and the test cannot drift apart.
-mod common;
 
 use std::collections::BTreeMap;
 
-use common::{decode_all, model, parse_hex, wire};
+use crate::common::{decode_all, model, parse_hex, wire};
 use protocol::*;
 
-const README: &str = include_str!("../README.md");
+const README: &str = include_str!("../../README.md");
 
 #[derive(Debug, Default)]
 struct Golden {

@@ -1,9 +1,9 @@
 //! Every malformed log is an error that names the file, the column (and the line) and what was
 //! expected; and the header variants real logs come in are all read.
 
-mod common;
-
-use common::{HEADER_AFTER_THRUST, HEADER_BEFORE_THRUST, SMALL_MOTOR, Spec, header, make_log};
+use crate::common::{
+    HEADER_AFTER_THRUST, HEADER_BEFORE_THRUST, SMALL_MOTOR, Spec, header, make_log,
+};
 use hilrig_calibrate::stand::{EscUnit, ThrustUnit, parse_log, parse_log_with, read_log};
 use hilrig_calibrate::{CalibrateError, LogError, Options, UserValues, calibrate};
 

@@ -1,8 +1,6 @@
 //! The bifilar formula against a hand-computed case, its uncertainty against finite
 //! differences, and the period file.
 
-mod common;
-
 use hilrig_calibrate::bifilar::{
     BifilarSetup, Measured, inertia, inertia_formula, inertia_from_periods, parse_periods,
     read_periods,
@@ -172,7 +170,11 @@ fn periods_file_errors_name_the_line() {
 
 #[test]
 fn inertia_reaches_the_profile_only_when_all_axes_were_measured() {
-    let log = parse_log(&common::make_log(&common::Spec::steps(1)), "s.csv").unwrap();
+    let log = parse_log(
+        &crate::common::make_log(&crate::common::Spec::steps(1)),
+        "s.csv",
+    )
+    .unwrap();
     let mut options = Options::default();
     options.duty.pwm_period_us = Some(2500.0);
 

@@ -1,13 +1,11 @@
 //! The C functions on their own: error codes, the SDK's own answers, the log call, buffers,
 //! and the receive ring with a producer and a consumer on two threads.
 
-mod common;
-
 use std::ptr::{null, null_mut};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
-use common::{CBoard, INFO, wire};
+use crate::common::{CBoard, INFO, wire};
 use hilrig::*;
 use hilrig_event_kind_t::*;
 use protocol::{

@@ -1,9 +1,7 @@
 //! The fits recover known parameters from synthetic logs within their stated 95 % intervals,
 //! and the intervals are tight enough to be useful.
 
-mod common;
-
-use common::{Form, SMALL_MOTOR, Spec, make_log};
+use crate::common::{Form, SMALL_MOTOR, Spec, make_log};
 use hilrig_calibrate::fit::Estimate;
 use hilrig_calibrate::select::{LogForm, Rejection};
 use hilrig_calibrate::stand::{ThrustUnit, parse_log};
@@ -246,7 +244,7 @@ fn continuous_log_recovers_the_fits_and_the_time_constant() {
 #[test]
 fn a_motor_faster_than_the_log_resolves_is_reported_as_below_the_limit() {
     let spec = Spec {
-        truth: common::Truth {
+        truth: crate::common::Truth {
             tau_s: 0.002,
             ..SMALL_MOTOR
         },

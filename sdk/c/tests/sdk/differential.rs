@@ -3,11 +3,9 @@
 //! Rust board's own PWM, torque, d̂, estimate and saturation for that frame, so the `Actuators`
 //! frames must match too (status byte included).
 
-mod common;
-
 use std::collections::HashMap;
 
-use common::{CBoard, INFO, decode_all, wire};
+use crate::common::{CBoard, INFO, decode_all, wire};
 use firmware_core::{Board, BoardInfo, BoardIo, FlightCore, defaults};
 use hilrig::*;
 use hilrig_event_kind_t::*;
