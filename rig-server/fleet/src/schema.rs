@@ -4,7 +4,7 @@
 //! and an advisory lock first, so two rigs starting against a fresh database at once apply each
 //! migration once; a database whose version is newer than this build is refused, never
 //! written. A migration is never edited once released: a change is a new one, and
-//! `tests/fleet/fleet_schema.rs` upgrades a database written by the previous schema.
+//! `tests/fleet_db/fleet_schema.rs` upgrades a database written by the previous schema.
 //!
 //! - `fleet_batches`: one row per batch, with its resolved plan and attempt limit.
 //! - `fleet_slots`: one row per planned trial: its configuration and the board class that may
