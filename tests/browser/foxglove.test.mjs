@@ -203,10 +203,15 @@ test("Foxglove Studio follows a flying trial live over its Foxglove WebSocket co
     assert.ok(text.replace(/\s+/g, "").includes(`CURRENTSOURCE${rig.ws}`), "the source is the rig");
     assert.doesNotMatch(text, /Problems\s*\n?\s*\d/, "Foxglove reports a problem with the connection");
     assert.deepEqual(pageErrors, [], "errors in the page");
+    // Seen flying: stopped from the rig's API rather than waited out (it is 40 s long only so
+    // that a slow machine is still flying it at the second shot).
+    const stop = await fetch(`${rig.http}/api/trials/${id}/stop`, { method: "POST" });
+    assert.ok(stop.ok, `stopping the trial: ${stop.status}`);
     const trial = await waitTrial(rig.http, id);
-    assert.equal(trial.status, "completed");
-    // The Log panel shows the trial's end.
-    await page.waitForFunction((id) => document.body.innerText.includes(`trial ${id}: completed`), id, { timeout: 30000, polling: 500 });
+    assert.equal(trial.status, "aborted");
+    assert.equal(trial.abort_code, "operator_stop", JSON.stringify(trial));
+    // The Log panel shows the trial's end, as the rig announced it.
+    await page.waitForFunction((id) => document.body.innerText.includes(`trial ${id}: aborted`), id, { timeout: 30000, polling: 500 });
   } finally {
     await context.close();
     server.close();
