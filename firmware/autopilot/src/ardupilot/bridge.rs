@@ -47,7 +47,8 @@ pub struct ArduPilot {
     pub stack: Stack,
     vehicle: VehicleParams,
     scale: SensorScale,
-    truth: bool,
+    /// The trial's estimator mode: on `Truth` ArduPilot is fed the true state.
+    estimator: EstimatorMode,
     /// After an e-stop or a failsafe the outputs stay stopped until the next arm.
     feed_stopped: bool,
     armed: bool,
@@ -72,7 +73,7 @@ impl ArduPilot {
                 gyro_dps: 2000,
                 accel_g: 16,
             },
-            truth: false,
+            estimator: EstimatorMode::Madgwick,
             feed_stopped: false,
             armed: false,
             misses: 0,
@@ -245,8 +246,12 @@ impl Flight for ArduPilot {
         ControllerKind::Board
     }
 
+    fn flags(&self) -> u8 {
+        link::estimator_flags(self.estimator)
+    }
+
     fn accepts(&self, sample: &Sample) -> bool {
-        matches!(sample, Sample::State { .. }) == self.truth
+        sample.flies_with(self.estimator)
     }
 
     fn stop_pwm(&self) -> [u16; 4] {
@@ -330,7 +335,7 @@ impl Flight for ArduPilot {
                 Ok(Applied::default())
             }
             Command::SetEstimator(e) => {
-                self.truth = e.mode == EstimatorMode::Truth;
+                self.estimator = e.mode;
                 Ok(Applied::default())
             }
             Command::SelectController(ControllerKind::Board) => Ok(Applied::default()),
@@ -441,6 +446,44 @@ mod tests {
         let seen = peer.seen();
         assert!(!seen.armed && seen.disarms.1 >= 1, "{seen:?}");
         assert!(m.status().has(protocol::Status::FAILSAFE));
+        m.flight_mut().shut_down();
+    }
+
+    /// On the true state ArduPilot says so in the status byte, as every board does, and flies
+    /// `State` samples only; on Madgwick, `Imu` samples only.
+    #[test]
+    fn the_status_names_truth_and_the_samples_follow_the_estimator() {
+        let (stack, _launch, _peer) = stack_and_peer(Frame::Plus);
+        let mut m = LinkMachine::new(ArduPilot::new(stack));
+        let mut io = TestIo {
+            out: Vec::new(),
+            started: Instant::now(),
+            busy_us: m.flight().busy_us.clone(),
+        };
+        m.boot(&mut io);
+        assert!(!m.status().has(protocol::Status::TRUTH));
+        let truth = protocol::EstimatorConfig {
+            mode: EstimatorMode::Truth,
+            gain: 0.0,
+        };
+        m.on_bytes(&command(1, Command::SetEstimator(truth)), &mut io);
+        assert!(m.status().has(protocol::Status::TRUTH));
+        let imu = Sample::Imu {
+            gyro: [0; 3],
+            accel: [0, 0, 2048],
+        };
+        let state = Sample::State {
+            q: [1.0, 0.0, 0.0, 0.0],
+            omega_rad_s: [0.0; 3],
+        };
+        assert!(m.flight().accepts(&state) && !m.flight().accepts(&imu));
+        let madgwick = protocol::EstimatorConfig {
+            mode: EstimatorMode::Madgwick,
+            gain: 0.1,
+        };
+        m.on_bytes(&command(2, Command::SetEstimator(madgwick)), &mut io);
+        assert!(!m.status().has(protocol::Status::TRUTH));
+        assert!(m.flight().accepts(&imu) && !m.flight().accepts(&state));
         m.flight_mut().shut_down();
     }
 
