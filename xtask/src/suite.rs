@@ -71,11 +71,15 @@ pub(crate) fn test() -> Result {
         .map_err(|_| "building the firmware and the C boards panicked")?;
     built?;
     // The API docs build with every intra-doc link resolved, so a renamed item cannot leave
-    // a doc pointing at nothing.
+    // a doc pointing at nothing, and none points from a public item's doc to a private one
+    // (which the built docs cannot show).
     run(Command::new(cargo())
         .current_dir(&root)
         .args(["doc", "--workspace", "--no-deps", "--locked"])
-        .env("RUSTDOCFLAGS", "-D rustdoc::broken_intra_doc_links"))?;
+        .env(
+            "RUSTDOCFLAGS",
+            "-D rustdoc::broken_intra_doc_links -D rustdoc::private_intra_doc_links",
+        ))?;
     let Boards { images, c_boards } = boards?;
     let python = python
         .join()

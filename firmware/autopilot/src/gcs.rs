@@ -312,7 +312,7 @@ impl Gcs {
         self.shared.lock().sys_status
     }
 
-    /// Every `STATUSTEXT` line kept (the latest [`TEXTS_KEPT`]).
+    /// Every `STATUSTEXT` line kept (the latest `TEXTS_KEPT`).
     pub fn status_texts(&self) -> Vec<StatusText> {
         self.shared.lock().texts.iter().cloned().collect()
     }
@@ -379,7 +379,7 @@ impl Gcs {
     }
 
     /// Send `COMMAND_LONG` `cmd` with `params` to the vehicle (waiting for its heartbeat first)
-    /// and wait for its `COMMAND_ACK`, sending it again up to [`ATTEMPTS`] times in all within
+    /// and wait for its `COMMAND_ACK`, sending it again up to `ATTEMPTS` times in all within
     /// `timeout`. `MAV_RESULT_IN_PROGRESS` waits on for the final answer. Whatever the result,
     /// it is returned; only silence and a closed link are errors.
     pub fn command_long(

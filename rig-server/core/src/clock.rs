@@ -24,7 +24,7 @@ impl Clock for WallClock {
     fn now(&self) -> Instant {
         Instant::now()
     }
-    /// Sleep, then spin the last [`SPIN`].
+    /// Sleep, then spin the last `SPIN`.
     fn wait_until(&self, due: Instant) {
         let now = Instant::now();
         if due <= now {

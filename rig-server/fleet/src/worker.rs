@@ -313,7 +313,7 @@ fn retry_uploads(
     });
 }
 
-/// One pass of [`retry_uploads`]; the number of archives it stored.
+/// One pass of `retry_uploads`; the number of archives it stored.
 pub fn upload_left_behind(
     db: &mut Db,
     o: &WorkerOptions,

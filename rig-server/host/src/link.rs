@@ -38,7 +38,7 @@ fn named(name: &str, e: io::Error) -> io::Error {
 /// per round trip than waiting in `poll` first, and ~3× faster than spinning on non-blocking
 /// reads, which keeps a core from the kernel worker that carries the bytes across (see
 /// firmware/virtual/src/link.rs for the numbers). Waits shorter than `VTIME`'s 100 ms step —
-/// real time's, where a reply is not waited for past its period — spin for up to [`SPIN`] and
+/// real time's, where a reply is not waited for past its period — spin for up to `SPIN` and
 /// then go through `poll` with the exact time left: between real-time periods both vCPUs go
 /// idle, and waking a halted vCPU costs more than the spin (rtt p50 ~75 µs spinning, ~130 µs
 /// without, on the CI VM). The spin is short because the trial thread spins at `SCHED_FIFO`

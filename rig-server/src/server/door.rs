@@ -2,7 +2,7 @@
 //!
 //! Every connection's request head is read here, with `poll(2)`, before anything else sees it:
 //! - `POST /api/estop` is answered on this thread, after the token and origin rules every API
-//!   call obeys, by [`super::estop::press`]: never queued behind the async runtime, the
+//!   call obeys, by `estop::press`: never queued behind the async runtime, the
 //!   catalog or another request.
 //! - Anything else goes to the router on the async runtime, one request per connection (HTTP/1.1
 //!   without keep-alive), so the next request's head passes through here too.

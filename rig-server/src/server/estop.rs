@@ -249,7 +249,7 @@ fn record(shared: &Shared, presses: &std::sync::mpsc::Receiver<ToRecord>) {
 }
 
 /// The local path for `rig-server estop press` on the same machine: a Unix socket in the data
-/// directory, [`SOCKET`], owner-only. A line `press` latches through [`press`] and is
+/// directory, [`SOCKET`], owner-only. A line `press` latches through `press` and is
 /// answered with the result's JSON on one line; `status` with `{"estop_latched": …}`.
 pub const SOCKET: &str = "estop.sock";
 

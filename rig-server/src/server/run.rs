@@ -74,7 +74,7 @@ const DRAIN: std::time::Duration = std::time::Duration::from_secs(3);
 /// Run the server until Ctrl-C / SIGTERM. Prints `LISTENING http://ADDR` on stdout once bound.
 ///
 /// On the first signal the running trial is told to stop before anything else (the engine
-/// disarms the board at its next period), then HTTP clients get [`DRAIN`] to finish; a second
+/// disarms the board at its next period), then HTTP clients get `DRAIN` to finish; a second
 /// signal exits at once.
 pub fn serve(args: ServeArgs) -> anyhow::Result<()> {
     check_bind(&args.bind, args.token.as_deref())?;

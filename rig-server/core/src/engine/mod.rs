@@ -2,9 +2,9 @@
 //! disarm, metrics. A plain blocking function over a [`Link`] and a [`Clock`]; the CLI, the
 //! server and batches wrap it.
 //!
-//! The rooms: [`setup`] (what the board is told before the first period), `flight` (the
+//! The rooms: `setup` (what the board is told before the first period), `flight` (the
 //! control period as named steps: pace, send, await the reply, account for it, actuate, record),
-//! `record` (the archive's and the viewers' records of a period), [`report`] (what a trial
+//! `record` (the archive's and the viewers' records of a period), `report` (what a trial
 //! measured). The steps read time only through the [`Clock`], so `engine/tests.rs` runs the
 //! real-time branch on a [`crate::clock::ManualClock`] against a scripted link: misses, late
 //! replies, silence, corruption and the e-stop's timing, deterministically and without processes.

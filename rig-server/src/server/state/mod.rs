@@ -7,7 +7,7 @@
 //! - [`Panel`] — the board panel; its lock is innermost.
 //! - [`LiveHub`] — the live viewers and the Foxglove server; no lock.
 //! - [`Archive`] — reads of the archives: reports, series, their bounds and cache.
-//! - [`Desk`] — the emergency stop; it needs none of the others to latch.
+//! - `Desk` — the emergency stop; it needs none of the others to latch.
 //! - [`Rig`] — how the operator set the rig up; read-only.
 //! - [`Access`] — the token and the login's rate limit.
 //!
