@@ -22,7 +22,7 @@ use std::time::{Duration, Instant};
 
 use rig_core::abort::{Abort, AbortCode, panic_message};
 use rig_core::config::TrialConfig;
-use rig_host::trial::{Claimed, TrialOutcome};
+use rig_host::trial::TrialOutcome;
 
 use crate::batch::{BatchError, BatchStore};
 use crate::catalog::{Catalog, CatalogError, CatalogStatus, TrialRow};
@@ -40,9 +40,6 @@ pub trait Queue {
     /// The oldest queued trial this holder may fly, marked running as its own; `None` when
     /// there is none.
     fn claim(&mut self) -> Result<Option<Self::Claim>, Self::Error>;
-
-    /// The trial a claim is: its id and its configuration as queued.
-    fn trial(claim: &Self::Claim) -> Claimed<'_>;
 
     /// Where the trial's archive is kept when it is not left in the rig's own directory (a
     /// fleet's object store); `None` leaves it there.
@@ -213,13 +210,6 @@ impl Queue for RigQueue<'_> {
         self.catalog.start_next(&batches)
     }
 
-    fn trial(row: &TrialRow) -> Claimed<'_> {
-        Claimed {
-            id: &row.id,
-            config: &row.config,
-        }
-    }
-
     fn finish(
         &mut self,
         row: &TrialRow,
@@ -270,13 +260,6 @@ impl Queue for BatchQueue<'_> {
     fn claim(&mut self) -> Result<Option<BatchClaim>, BatchError> {
         let next = self.store().claim_next(self.batch_id)?;
         Ok(next.map(|(id, config)| BatchClaim { id, config }))
-    }
-
-    fn trial(claim: &BatchClaim) -> Claimed<'_> {
-        Claimed {
-            id: &claim.id,
-            config: &claim.config,
-        }
     }
 
     fn finish(
@@ -340,12 +323,6 @@ mod tests {
         type Error = Refused;
         fn claim(&mut self) -> Result<Option<BatchClaim>, Refused> {
             Ok(self.queued.take())
-        }
-        fn trial(claim: &BatchClaim) -> Claimed<'_> {
-            Claimed {
-                id: &claim.id,
-                config: &claim.config,
-            }
         }
         fn finish(
             &mut self,

@@ -521,13 +521,6 @@ impl rig_catalog::queue::Queue for FleetQueue<'_> {
         queue::claim(&mut self.db, self.worker, &self.classes, self.lease)
     }
 
-    fn trial(claim: &Claim) -> rig_host::trial::Claimed<'_> {
-        rig_host::trial::Claimed {
-            id: &claim.trial_id,
-            config: &claim.config,
-        }
-    }
-
     fn keep_archive(&mut self, claim: &Claim, outcome: &TrialOutcome) -> Option<String> {
         match self.archive.keep(&outcome.mcap, &claim.trial_id) {
             Ok(at) => Some(at),

@@ -209,8 +209,11 @@ fn announce(shared: &Shared, ended: &Ended<TrialRow>) {
         }
         Err(abort) => {
             tracing::error!("trial {id}: {abort}");
-            // A panicked trial's panel is set here, after the catalog took its abort.
-            shared.panel.update(board_lost);
+            // `fly` set the panel of every other abort; a panicked trial's is set here, after
+            // the catalog took its abort.
+            if abort.code == AbortCode::Panic {
+                shared.panel.update(board_lost);
+            }
             shared.live.broadcast(&LiveMessage::Finished {
                 trial_id: id,
                 status: CatalogStatus::Aborted,

@@ -386,6 +386,17 @@ mod tests {
         busy_us: Arc<AtomicU64>,
     }
 
+    impl TestIo {
+        /// The clock of `m`'s bridge, started now.
+        fn of(m: &LinkMachine<ArduPilot>) -> Self {
+            Self {
+                out: Vec::new(),
+                started: Instant::now(),
+                busy_us: m.flight().busy_us.clone(),
+            }
+        }
+    }
+
     impl BoardIo for TestIo {
         fn send(&mut self, bytes: &[u8]) {
             self.out.extend_from_slice(bytes);
@@ -413,11 +424,7 @@ mod tests {
     fn the_failsafe_disarms_ardupilot_over_mavlink() {
         let (stack, _launch, peer) = stack_and_peer(Frame::Plus);
         let mut m = LinkMachine::new(ArduPilot::new(stack));
-        let mut io = TestIo {
-            out: Vec::new(),
-            started: Instant::now(),
-            busy_us: m.flight().busy_us.clone(),
-        };
+        let mut io = TestIo::of(&m);
         m.boot(&mut io);
         m.on_bytes(&command(1, Command::Arm), &mut io);
         assert!(m.is_armed() && peer.seen().armed, "{:?}", peer.seen());
@@ -455,11 +462,7 @@ mod tests {
     fn the_status_names_truth_and_the_samples_follow_the_estimator() {
         let (stack, _launch, _peer) = stack_and_peer(Frame::Plus);
         let mut m = LinkMachine::new(ArduPilot::new(stack));
-        let mut io = TestIo {
-            out: Vec::new(),
-            started: Instant::now(),
-            busy_us: m.flight().busy_us.clone(),
-        };
+        let mut io = TestIo::of(&m);
         m.boot(&mut io);
         assert!(!m.status().has(protocol::Status::TRUTH));
         let truth = protocol::EstimatorConfig {
@@ -498,11 +501,7 @@ mod tests {
                 .contains("FRAME_TYPE 18")
         );
         let mut m = LinkMachine::new(ArduPilot::new(stack));
-        let mut io = TestIo {
-            out: Vec::new(),
-            started: Instant::now(),
-            busy_us: m.flight().busy_us.clone(),
-        };
+        let mut io = TestIo::of(&m);
         m.on_bytes(&command(1, Command::Arm), &mut io);
         assert!(peer.seen().armed);
         m.flight_mut().shut_down();

@@ -18,7 +18,7 @@ use rig_host::trial::TrialOutcome;
 
 use super::BatchError;
 use super::store::{BatchStatus, BatchStore};
-use crate::queue::{self, BatchClaim, BatchQueue, Kept, Queue};
+use crate::queue::{self, BatchClaim, BatchQueue, Kept};
 
 /// How to run.
 #[derive(Debug, Clone)]
@@ -221,6 +221,10 @@ impl Flying<'_> {
             board_opts: &self.opts.board_opts,
             ctl: self.ctl,
         };
-        rig_host::trial::fly_claimed(BatchQueue::trial(claim), flight, |_| Ok(()), None)
+        let claimed = rig_host::trial::Claimed {
+            id: &claim.id,
+            config: &claim.config,
+        };
+        rig_host::trial::fly_claimed(claimed, flight, |_| Ok(()), None)
     }
 }
