@@ -9,6 +9,10 @@ use std::os::unix::fs::MetadataExt;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
+use nix::errno::Errno;
+use nix::sys::signal::{Signal, kill};
+use nix::unistd::Pid;
+
 use crate::FleetError;
 
 /// How a TLS cluster admits TCP clients.
@@ -386,34 +390,50 @@ impl Cluster {
         Ok(all)
     }
 
-    fn signal_all(&self, signal: &str) -> Result<(), FleetError> {
-        let pids: Vec<String> = self.processes()?.iter().map(u32::to_string).collect();
-        let out = Command::new("kill")
-            .arg(format!("-{signal}"))
-            .args(&pids)
-            .output()
-            .map_err(|e| fail(format!("kill -{signal}: {e}")))?;
-        if out.status.success() {
-            Ok(())
-        } else {
-            Err(fail(format!(
-                "kill -{signal} {}: {}",
-                pids.join(" "),
-                String::from_utf8_lossy(&out.stderr)
-            )))
+    /// Signal every process of the server. A backend may exit between the listing and the
+    /// signal, which is no failure. To stop, the postmaster goes first, so it forks nothing
+    /// new, and its children are listed again until no new one appears; to go on, the
+    /// children go first.
+    fn signal_all(&self, signal: Signal) -> Result<(), FleetError> {
+        let send = |pid: u32| match kill(Pid::from_raw(pid as i32), signal) {
+            Ok(()) | Err(Errno::ESRCH) => Ok(()),
+            Err(e) => Err(fail(format!("kill -{signal} {pid}: {e}"))),
+        };
+        let master = self.processes()?[0];
+        if signal == Signal::SIGSTOP {
+            send(master)?;
         }
+        let mut done = vec![master];
+        loop {
+            let fresh: Vec<u32> = self
+                .processes()?
+                .into_iter()
+                .filter(|p| !done.contains(p))
+                .collect();
+            if fresh.is_empty() {
+                break;
+            }
+            for pid in fresh {
+                send(pid)?;
+                done.push(pid);
+            }
+        }
+        if signal != Signal::SIGSTOP {
+            send(master)?;
+        }
+        Ok(())
     }
 
     /// Freeze the server (SIGSTOP to each of its processes): connections stay open and the
     /// kernel still acknowledges what clients send, but nothing answers, as when a database
     /// host hangs.
     pub fn freeze(&self) -> Result<(), FleetError> {
-        self.signal_all("STOP")
+        self.signal_all(Signal::SIGSTOP)
     }
 
     /// Let a frozen server go on (SIGCONT).
     pub fn thaw(&self) -> Result<(), FleetError> {
-        self.signal_all("CONT")
+        self.signal_all(Signal::SIGCONT)
     }
 }
 
