@@ -1,6 +1,6 @@
 //! How fast the rig flies trials, in one run so the ratios are honest on a noisy machine:
-//! lockstep against the virtual board on its pipes (free, and pinned with its board to one
-//! CPU), against a board program on a pty (`exec:`, the path a serial port takes), lockstep in
+//! lockstep against the virtual board on its pipes (free, pinned with its board to one CPU, and
+//! with both ends' spin against none, alternated), against a board program on a pty (`exec:`, the path a serial port takes), lockstep in
 //! process with and without the MCAP archive, real time at 1 kHz against the virtual board and
 //! against the same program on a pty (lateness, misses), and the QEMU board when its image is
 //! built: USART1 buffered against byte by byte (the path before the buffer), alternated, in
@@ -244,6 +244,7 @@ fn main() -> anyhow::Result<()> {
     let dir = tempfile::tempdir()?;
     let mut rows: Vec<(String, TrialReport)> = Vec::new();
     let mut exec_vs_own = None;
+    let mut spin_vs_none = None;
     let mut qemu = None;
 
     let name = "lockstep, in process, no recording";
@@ -290,6 +291,40 @@ fn main() -> anyhow::Result<()> {
     if wanted(name) {
         let s = spec("virtual", None, 20.0);
         rows.push((name.into(), over_board(&s, &opts)?));
+    }
+
+    // Both ends of the pipes spinning before they sleep (the default) against both sleeping
+    // at once (the path before the spin), alternated three times; the ratio of the medians.
+    let name = "lockstep, virtual board (pipes): spin vs no spin";
+    if wanted(name) {
+        let s = spec("virtual", None, 10.0);
+        let still = BoardOptions {
+            pipe_spin: std::time::Duration::ZERO,
+            ..opts.clone()
+        };
+        let (mut spun, mut slept) = (Vec::new(), Vec::new());
+        for run in 1..=3 {
+            let r = over_board(&s, &still)?;
+            slept.push(r.realtime_factor);
+            rows.push((
+                format!("lockstep, virtual board (pipes), no spin (the path before it), run {run}"),
+                r,
+            ));
+            let r = over_board(&s, &opts)?;
+            spun.push(r.realtime_factor);
+            rows.push((
+                format!(
+                    "lockstep, virtual board (pipes), both ends spin {} µs, run {run}",
+                    opts.pipe_spin.as_micros()
+                ),
+                r,
+            ));
+        }
+        let ratio = median(spun) / median(slept);
+        println!(
+            "virtual board, spin / no spin, median × real time of 3 alternated runs each: {ratio:.3}"
+        );
+        spin_vs_none = Some(ratio);
     }
 
     let name = "lockstep, the virtual board's program on a pty (exec:)";
@@ -462,6 +497,7 @@ fn main() -> anyhow::Result<()> {
     std::fs::create_dir_all(&out)?;
     let doc = serde_json::json!({"paths": json, "stm32_instructions_per_step": instructions,
         "exec_over_own_pty_median_ratio": exec_vs_own, "qemu_usart_rx": qemu,
+        "virtual_pipe_spin_over_none_median_ratio": spin_vs_none,
         "c_sdk_image_instructions": c_instructions});
     std::fs::write(
         out.join("trial_speed.json"),

@@ -41,7 +41,16 @@ pub struct Args {
     /// as the link closing, ms. The wait ends early at the first byte from the peer.
     #[arg(long, env = "HILRIG_VIRTUAL_PTY_OPEN_MS", default_value_t = 10_000)]
     pub pty_open_ms: u64,
+
+    /// On stdin/stdout pipes: how long each wait for the host's bytes reads without blocking
+    /// (yielding the CPU between tries) before it sleeps, µs. The rig sets it for lockstep
+    /// trials, where the next frame follows the reply within microseconds; 0 sleeps at once.
+    #[arg(long, env = SPIN_ENV, default_value_t = 0, value_parser = clap::value_parser!(u64).range(0..=1_000_000))]
+    pub spin_us: u64,
 }
+
+/// The environment variable the rig sets to [`Args::spin_us`] when it starts the virtual board.
+pub const SPIN_ENV: &str = "HILRIG_VIRTUAL_SPIN_US";
 
 /// What this board says in its `Hello`.
 pub fn info() -> BoardInfo {
@@ -97,12 +106,22 @@ pub fn run_with<U: Controller<f32> + Send>(cli: Args, controller: U) -> Result<(
                 .try_clone_to_owned()
                 .context("duplicating standard input")?,
         );
+        let spin = Duration::from_micros(cli.spin_us);
+        let is_pipe = input
+            .metadata()
+            .is_ok_and(|m| std::os::unix::fs::FileTypeExt::is_fifo(&m.file_type()));
         let output = std::fs::File::from(
             io::stdout()
                 .as_fd()
                 .try_clone_to_owned()
                 .context("duplicating standard output")?,
         );
-        link::serve_board(board, input, output, None)
+        if is_pipe && !spin.is_zero() {
+            let input =
+                link::Spinning::new(input, spin).context("making standard input non-blocking")?;
+            link::serve_board(board, input, output, None)
+        } else {
+            link::serve_board(board, input, output, None)
+        }
     }
 }

@@ -1,15 +1,15 @@
-//! The board loop: one thread blocks in `read` and answers each burst of bytes; a watchdog
-//! thread checks the failsafe in between — within a millisecond of the moment it could trip,
-//! and otherwise asleep, so a steady stream of frames costs it one wake-up per failsafe timeout.
+//! The board loop: one thread reads and answers each burst of bytes; a watchdog thread checks
+//! the failsafe in between — within a millisecond of the moment it could trip, and otherwise
+//! asleep, so a steady stream of frames costs it one wake-up per failsafe timeout.
 //!
-//! A plain blocking `read` is the cheapest wait a tty offers. Measured round trips over a pty on
-//! the 2-core CI VM (a throwaway C ping-pong with this protocol's frame sizes, not in the
+//! On a tty a plain blocking `read` is the cheapest wait. Measured round trips over a pty on the
+//! 2-core CI VM (a throwaway C ping-pong with this protocol's frame sizes, not in the
 //! repository; `trial_speed`'s `pty floor` row is the committed measure of the blocked case):
-//! ~20–30 µs with both ends
-//! blocked in `read`, ~40 µs when either end waits in `poll` first, ~60 µs when both spin on
-//! non-blocking reads — spinning keeps a core from the kernel worker that moves tty bytes from
-//! one end to the other. So the board never polls the link: the failsafe, the only thing that
-//! must happen without bytes, runs on its own thread.
+//! ~20–30 µs with both ends blocked in `read`, ~40 µs when either end waits in `poll` first,
+//! ~60 µs when both spin on non-blocking reads — spinning keeps a core from the kernel worker
+//! that moves tty bytes from one end to the other. A pipe has no such worker: there the rig asks
+//! for a [`Spinning`] read in lockstep, which takes the next frame without a wake-up. The
+//! failsafe, the only thing that must happen without bytes, runs on its own thread.
 
 use std::io::{self, BufWriter, Read, Write};
 use std::os::fd::OwnedFd;
@@ -53,6 +53,49 @@ impl<W: Write> HostIo<W> {
             self.failed = Some(e);
         }
         self.failed.is_none()
+    }
+}
+
+/// A pipe read that spins before it sleeps: a read that finds nothing yields the CPU and
+/// tries again until `spin` has passed since the wait began, then waits in `poll`. A pipe has
+/// no kernel worker between its ends (a pty has: there, spinning keeps a core from it), so in
+/// lockstep, where the host's next frame follows the board's reply within microseconds, the
+/// frame is read at once instead of after a wake-up.
+pub struct Spinning {
+    file: std::fs::File,
+    spin: Duration,
+}
+
+impl Spinning {
+    /// `file` set non-blocking, each read spinning for up to `spin`.
+    pub fn new(file: std::fs::File, spin: Duration) -> io::Result<Self> {
+        use nix::fcntl::{FcntlArg, OFlag, fcntl};
+        let flags = OFlag::from_bits_retain(fcntl(&file, FcntlArg::F_GETFL)?);
+        fcntl(&file, FcntlArg::F_SETFL(flags | OFlag::O_NONBLOCK))?;
+        Ok(Self { file, spin })
+    }
+}
+
+impl Read for Spinning {
+    fn read(&mut self, buf: &mut [u8]) -> io::Result<usize> {
+        use nix::poll::{PollFd, PollFlags, PollTimeout, poll};
+        use std::os::fd::AsFd;
+        let spin_until = Instant::now() + self.spin;
+        loop {
+            match self.file.read(buf) {
+                Err(e) if e.kind() == io::ErrorKind::WouldBlock => {}
+                done => return done,
+            }
+            if Instant::now() < spin_until {
+                std::thread::yield_now();
+                continue;
+            }
+            let mut fds = [PollFd::new(self.file.as_fd(), PollFlags::POLLIN)];
+            match poll(&mut fds, PollTimeout::NONE) {
+                Ok(_) | Err(nix::errno::Errno::EINTR) => {}
+                Err(e) => return Err(e.into()),
+            }
+        }
     }
 }
 
@@ -195,6 +238,24 @@ mod tests {
     use protocol::{BoardFrame, Decoder};
 
     use super::*;
+
+    /// A spinning read takes bytes that come after its spin and reads the writer's close as
+    /// the end, as a blocking one does.
+    #[test]
+    fn a_spinning_read_gets_late_bytes_and_the_end() {
+        let (rx, mut tx) = std::io::pipe().unwrap();
+        let file = std::fs::File::from(std::os::fd::OwnedFd::from(rx));
+        let mut reader = Spinning::new(file, Duration::from_micros(50)).unwrap();
+        let writer = std::thread::spawn(move || {
+            std::thread::sleep(Duration::from_millis(20));
+            tx.write_all(b"frame").unwrap();
+        });
+        let mut buf = [0u8; 16];
+        let n = reader.read(&mut buf).unwrap();
+        assert_eq!(&buf[..n], b"frame");
+        writer.join().unwrap();
+        assert_eq!(reader.read(&mut buf).unwrap(), 0, "the writer closed");
+    }
 
     #[test]
     fn eof_ends_the_loop_after_the_hello() {

@@ -14,7 +14,7 @@ use std::time::{Duration, Instant};
 use crate::error::{Doing, HostError, Result};
 use hilrig_archive::{EventRecord, RecorderHandle, event_kind};
 
-use crate::link::{InProcessLink, Link, PipeLink, SerialLink, TcpLink};
+use crate::link::{InProcessLink, Link, PIPE_SPIN, PipeLink, SerialLink, TcpLink};
 use rig_core::config::BoardSpec;
 
 mod bridges;
@@ -38,6 +38,9 @@ pub struct BoardOptions {
     /// microcontroller that nothing else on the host preempts). Needs root or CAP_SYS_NICE;
     /// refused, the board runs under the normal scheduler and the trial says so in its log.
     pub realtime_board: bool,
+    /// How long a lockstep wait on the virtual board's pipes spins, on both ends, before it
+    /// sleeps ([`PIPE_SPIN`]; zero sleeps at once). A real-time trial never spins.
+    pub pipe_spin: Duration,
 }
 
 impl Default for BoardOptions {
@@ -60,6 +63,7 @@ impl BoardOptions {
             qemu_icount_shift: None,
             qemu_usart_rx: crate::qemu::UsartRx::default(),
             realtime_board: false,
+            pipe_spin: PIPE_SPIN,
         }
     }
 }
@@ -118,10 +122,18 @@ pub fn open(spec: &BoardSpec, opts: &BoardOptions) -> Result<OpenBoard> {
                 .virtual_board
                 .split_first()
                 .ok_or_else(|| HostError::Failed("no virtual board program configured".into()))?;
-            spawn_program(program, args, Wire::Pipes, opts.realtime_board)
+            // A spin at SCHED_FIFO would hold its CPU from everything else.
+            let spin = if opts.realtime_board {
+                Duration::ZERO
+            } else {
+                opts.pipe_spin
+            };
+            spawn_program(program, args, Wire::Pipes, spin, opts.realtime_board)
                 .doing("starting the virtual board")
         }
-        BoardSpec::Exec { program, args } => spawn_program(program, args, Wire::Pty, false),
+        BoardSpec::Exec { program, args } => {
+            spawn_program(program, args, Wire::Pty, Duration::ZERO, false)
+        }
         BoardSpec::Betaflight { elf, cli, frame } => open_betaflight(elf, cli, *frame, opts),
         BoardSpec::Px4 { bin, params, frame } => open_px4(bin, params, *frame, opts),
         BoardSpec::Mavlink {
@@ -440,8 +452,9 @@ enum Wire {
     Pipes,
 }
 
-/// The rig's end of `wire` and the program's standard input and output.
-fn wire_up(wire: Wire) -> Result<(Box<dyn Link + Send>, File, File)> {
+/// The rig's end of `wire` and the program's standard input and output; on pipes, the rig's
+/// waits spin for up to `spin` before they sleep ([`PipeLink`]).
+fn wire_up(wire: Wire, spin: Duration) -> Result<(Box<dyn Link + Send>, File, File)> {
     match wire {
         Wire::Pty => {
             let pty = firmware_virtual::pty::Pty::open()
@@ -464,6 +477,7 @@ fn wire_up(wire: Wire) -> Result<(Box<dyn Link + Send>, File, File)> {
                 File::from(OwnedFd::from(to_board)),
                 File::from(OwnedFd::from(from_board)),
                 "pipes".into(),
+                spin,
             );
             Ok((
                 Box::new(link),
@@ -475,16 +489,26 @@ fn wire_up(wire: Wire) -> Result<(Box<dyn Link + Send>, File, File)> {
 }
 
 /// Start `program args` with its standard input and output on `wire`; its standard error is
-/// captured. With `realtime`, the program (ours: the virtual board) gets SCHED_FIFO one step
-/// below the trial thread.
-fn spawn_program(program: &str, args: &[String], wire: Wire, realtime: bool) -> Result<OpenBoard> {
+/// captured. On pipes both ends' waits spin for up to `spin` (the program reads it from
+/// [`firmware_virtual::SPIN_ENV`]). With `realtime`, the program (ours: the virtual board) gets
+/// SCHED_FIFO one step below the trial thread.
+fn spawn_program(
+    program: &str,
+    args: &[String],
+    wire: Wire,
+    spin: Duration,
+    realtime: bool,
+) -> Result<OpenBoard> {
     let what = format!(
         "board program {}",
         shlex::try_join(std::iter::once(program).chain(args.iter().map(String::as_str)))
             .unwrap_or_else(|_| program.to_string())
     );
-    let (link, board_in, board_out) = wire_up(wire)?;
+    let (link, board_in, board_out) = wire_up(wire, spin)?;
     let mut cmd = Command::new(program);
+    if wire == Wire::Pipes {
+        cmd.env(firmware_virtual::SPIN_ENV, spin.as_micros().to_string());
+    }
     cmd.args(args)
         .stdin(Stdio::from(board_in))
         .stdout(Stdio::from(board_out))

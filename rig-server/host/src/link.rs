@@ -230,20 +230,44 @@ impl Link for TcpLink {
     }
 }
 
-/// A pair of pipes: the QEMU board's USART1 on the emulator's stdin and stdout (its `stdio`
-/// chardev). Each byte the image transmits is one `write` on QEMU's side, which a pipe takes far
-/// more cheaply than a TCP socket with `nodelay` (a segment, and the loopback's softirq, per
-/// byte): in a development probe the QEMU board's lockstep round trip was ~30 % shorter.
+/// A pair of pipes: the virtual board's standard input and output, and the QEMU board's USART1
+/// on the emulator's stdin and stdout (its `stdio` chardev). Each byte the image transmits is one
+/// `write` on QEMU's side, which a pipe takes far more cheaply than a TCP socket with `nodelay`
+/// (a segment, and the loopback's softirq, per byte): in a development probe the QEMU board's
+/// lockstep round trip was ~30 % shorter.
+///
+/// With a `spin` (lockstep against the virtual board, which spins likewise) a wait first reads
+/// without blocking, yielding the CPU between tries, for up to `spin`, and only then sleeps in
+/// `ppoll`. A pipe has no kernel worker between its ends (a pty has), so a reply written while
+/// the reader spins is read at once instead of after a wake-up: the round trip is a few
+/// microseconds instead of ~15. The yield gives the CPU to a peer that shares it, so two
+/// trials on two CPUs lose nothing to the spin (docs/log/2026-12-25-pipe-spin.md).
 pub struct PipeLink {
     tx: std::fs::File,
     rx: std::fs::File,
     name: String,
+    spin: Duration,
 }
 
+/// How long a lockstep wait on the virtual board's pipes spins before it sleeps: longer than a
+/// period's work on either side, recorded trials included.
+pub const PIPE_SPIN: Duration = Duration::from_micros(50);
+
 impl PipeLink {
-    /// Writes go to `tx`, reads come from `rx`.
-    pub fn new(tx: std::fs::File, rx: std::fs::File, name: String) -> Self {
-        Self { tx, rx, name }
+    /// Writes go to `tx`, reads come from `rx`; each wait spins for up to `spin` first.
+    pub fn new(tx: std::fs::File, rx: std::fs::File, name: String, spin: Duration) -> Self {
+        if !spin.is_zero() {
+            // Reads must not block while spinning; after `ppoll` says readable they do not
+            // block either way.
+            let flags = nix::fcntl::fcntl(&rx, nix::fcntl::FcntlArg::F_GETFL)
+                .map(nix::fcntl::OFlag::from_bits_retain)
+                .unwrap_or(nix::fcntl::OFlag::empty());
+            let _ = nix::fcntl::fcntl(
+                &rx,
+                nix::fcntl::FcntlArg::F_SETFL(flags | nix::fcntl::OFlag::O_NONBLOCK),
+            );
+        }
+        Self { tx, rx, name, spin }
     }
 }
 
@@ -253,24 +277,35 @@ impl Link for PipeLink {
     }
 
     fn recv(&mut self, buf: &mut [u8], deadline: Instant) -> io::Result<usize> {
+        let spin_until = Instant::now() + self.spin;
+        // Without a spin, `ppoll` first: the read after it never finds the pipe empty.
+        let mut try_read = !self.spin.is_zero();
         loop {
+            if try_read {
+                match self.rx.read(buf) {
+                    // The writer is gone.
+                    Ok(0) => return Err(closed(&self.name)),
+                    Ok(n) => return Ok(n),
+                    Err(e) if e.kind() == io::ErrorKind::WouldBlock => {}
+                    Err(e) if e.kind() == io::ErrorKind::Interrupted => continue,
+                    Err(e) => return Err(named(&self.name, e)),
+                }
+            }
+            try_read = true;
             let Some(left) = remaining(deadline) else {
                 return Ok(0);
             };
+            if Instant::now() < spin_until {
+                std::thread::yield_now();
+                continue;
+            }
             let mut fds = [PollFd::new(self.rx.as_fd(), PollFlags::POLLIN)];
             let timeout = nix::sys::time::TimeSpec::from_duration(left);
             match nix::poll::ppoll(&mut fds, Some(timeout), None) {
-                Ok(0) | Err(Errno::EINTR) => continue,
+                Ok(0) | Err(Errno::EINTR) => try_read = false,
                 Ok(_) => {}
                 Err(e) => return Err(named(&self.name, e.into())),
             }
-            // Readable, or the writer is gone (then read says 0).
-            return match self.rx.read(buf) {
-                Ok(0) => Err(closed(&self.name)),
-                Ok(n) => Ok(n),
-                Err(e) if e.kind() == io::ErrorKind::Interrupted => continue,
-                Err(e) => Err(named(&self.name, e)),
-            };
         }
     }
 
@@ -329,6 +364,76 @@ mod tests {
         let link = SerialLink::open(&pty.slave_path().display().to_string(), 921_600).unwrap();
         let (_master_in, mut master_out, _slave) = pty.into_parts().unwrap();
         survives_signals(link, move || master_out.write_all(b"x").unwrap());
+    }
+
+    /// A pipe link on fresh pipes, waits spinning for `spin`, and the board's ends.
+    fn pipes(spin: Duration) -> (PipeLink, std::fs::File, std::fs::File) {
+        let (board_in, to_board) = std::io::pipe().unwrap();
+        let (from_board, board_out) = std::io::pipe().unwrap();
+        let link = PipeLink::new(
+            std::fs::File::from(std::os::fd::OwnedFd::from(to_board)),
+            std::fs::File::from(std::os::fd::OwnedFd::from(from_board)),
+            "pipes".into(),
+            spin,
+        );
+        (
+            link,
+            std::fs::File::from(std::os::fd::OwnedFd::from(board_in)),
+            std::fs::File::from(std::os::fd::OwnedFd::from(board_out)),
+        )
+    }
+
+    #[test]
+    fn a_pipe_wait_outlasts_signals_spinning_or_not() {
+        for spin in [Duration::ZERO, PIPE_SPIN] {
+            let (link, _board_in, mut board_out) = pipes(spin);
+            survives_signals(link, move || board_out.write_all(b"x").unwrap());
+        }
+    }
+
+    /// Spinning or not, a pipe wait takes bytes that come after the spin, ends empty at its
+    /// deadline, and says the board is gone when its end closes.
+    #[test]
+    fn a_pipe_wait_gets_late_bytes_keeps_its_deadline_and_sees_the_board_leave() {
+        for spin in [Duration::ZERO, PIPE_SPIN] {
+            let (mut link, mut board_in, mut board_out) = pipes(spin);
+            link.send(b"ping").unwrap();
+            let mut buf = [0u8; 8];
+            board_in.read_exact(&mut buf[..4]).unwrap();
+            assert_eq!(&buf[..4], b"ping");
+
+            let late = std::thread::spawn(move || {
+                std::thread::sleep(Duration::from_millis(20));
+                board_out.write_all(b"pong").unwrap();
+                board_out
+            });
+            let n = link
+                .recv(&mut buf, Instant::now() + Duration::from_secs(5))
+                .unwrap();
+            assert_eq!(&buf[..n], b"pong", "spin {spin:?}");
+            let board_out = late.join().unwrap();
+
+            let start = Instant::now();
+            let n = link
+                .recv(&mut buf, start + Duration::from_millis(30))
+                .unwrap();
+            let waited = start.elapsed();
+            assert_eq!(n, 0, "spin {spin:?}");
+            assert!(
+                waited >= Duration::from_millis(30) && waited < Duration::from_secs(1),
+                "spin {spin:?}: waited {waited:?} for a 30 ms deadline"
+            );
+
+            drop(board_out);
+            let err = link
+                .recv(&mut buf, Instant::now() + Duration::from_secs(5))
+                .unwrap_err();
+            assert_eq!(
+                err.kind(),
+                io::ErrorKind::BrokenPipe,
+                "spin {spin:?}: {err}"
+            );
+        }
     }
 
     #[test]

@@ -216,7 +216,13 @@ impl QemuBoard {
             .usart_rx
             .try_clone()
             .doing("duplicating QEMU's stdout")?;
-        Ok(PipeLink::new(tx, rx, "qemu netduinoplus2 USART1".into()))
+        // No spin: the image answers a frame in hundreds of microseconds, byte by byte.
+        Ok(PipeLink::new(
+            tx,
+            rx,
+            "qemu netduinoplus2 USART1".into(),
+            Duration::ZERO,
+        ))
     }
 
     /// The image's first frame, delimiter included: feed it to the board-frame decoder.
