@@ -27,9 +27,10 @@ pub struct TrialArgs {
     /// Disturbance schedule file (TOML) instead of a preset.
     #[arg(long)]
     pub schedule: Option<PathBuf>,
-    /// A parameter of the board's own controller (`--controller board`), by the name the board
-    /// announces: `--param omega_n=15`; repeat for more. Unnamed ones get the board's defaults;
-    /// a name the board does not have is an error that lists the ones it has.
+    /// A parameter of the board's own controller (`--controller board`), by name:
+    /// `--param omega_n=15`; repeat for more. On a hilrig board, a name it announces (unnamed
+    /// ones get its defaults; one it does not have is an error that lists the ones it has); on
+    /// a px4, mavlink or ardupilot board, the stack's own (`--param ATC_RAT_RLL_P=0.15`).
     #[arg(long = "param", value_name = "NAME=VALUE", value_parser = parse_param)]
     pub params: Vec<(String, f64)>,
     /// The QEMU image (default: the one `cargo xtask firmware` builds).

@@ -142,13 +142,15 @@ fn pid_params() -> Vec<ParamSchema> {
 }
 
 /// The board's own controller's parameters: free `NAME=VALUE` pairs, checked against what
-/// the board announces when the trial starts (protocol version 2).
+/// the board announces when the trial starts (protocol version 2), or a flight stack's.
 fn board_params() -> ParamSchema {
     ParamSchema {
         field: "params",
         label: "Parameters",
-        help: "NAME=VALUE, … by the names the board announces (protocol version 2); unnamed ones \
-               get the board's defaults, and a name it lacks is refused with the list it has",
+        help: "NAME=VALUE, … On a hilrig board, the names it announces (protocol version 2): \
+               unnamed ones get the board's defaults, and a name it lacks is refused with the \
+               list it has. On a px4, mavlink or ardupilot board, the stack's own \
+               (MC_ROLLRATE_P=0.2, ATC_RAT_RLL_P=0.2)",
         shape: "pairs",
         default: json!(""),
         allow_zero: true,

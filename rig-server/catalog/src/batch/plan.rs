@@ -704,7 +704,7 @@ scenario = "paper-exp1"
             rig_core::config::BoardSpec::Ardupilot { bin, params, .. } => {
                 assert_eq!(bin, "target/ardupilot/arducopter");
                 assert!(
-                    params.contains(&"ATC_RAT_RLL_P=0.2025".to_string()),
+                    params.contains(&("ATC_RAT_RLL_P".to_string(), "0.2025".to_string())),
                     "{params:?}"
                 );
             }

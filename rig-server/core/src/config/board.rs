@@ -68,9 +68,9 @@ pub enum BoardSpec {
     Ardupilot {
         /// The SITL binary (`arducopter`).
         bin: String,
-        /// The trial's ArduPilot parameters (`ardupilot_params`, `NAME=VALUE`), after the
-        /// bridge's own.
-        params: Vec<String>,
+        /// ArduPilot parameters by name, written after the bridge's own into SITL's defaults
+        /// (the trial's `params`, and the older `ardupilot_params` lines before them).
+        params: Vec<(String, String)>,
         /// The vehicle's frame, which sets ArduPilot's `FRAME_TYPE` (`vehicle.frame`).
         frame: plant_model::Frame,
     },

@@ -117,7 +117,19 @@ impl TrialConfig {
                 };
                 (board, BTreeMap::new())
             }
-            other => (other, check_params(&mut c, &self.params, controller)),
+            BoardSpec::Ardupilot { bin, frame, .. } => {
+                let params = ardupilot_params(&mut c, &self.params, &self.ardupilot_params);
+                (BoardSpec::Ardupilot { bin, params, frame }, BTreeMap::new())
+            }
+            other => {
+                if !self.ardupilot_params.is_empty() {
+                    c.bad(
+                        "ardupilot_params",
+                        format!("only for an ardupilot:ARDUCOPTER_SITL board, not {other}"),
+                    );
+                }
+                (other, check_params(&mut c, &self.params, controller))
+            }
         };
         let mut board = board;
         let vehicle = self.check_vehicle(&mut c);
@@ -164,10 +176,10 @@ impl TrialConfig {
             BoardSpec::Betaflight { .. } => Some(("betaflight", "Betaflight")),
             BoardSpec::Px4 { .. } => Some(("px4", "PX4")),
             BoardSpec::Mavlink { .. } => Some(("mavlink", "PX4")),
+            BoardSpec::Ardupilot { .. } => Some(("ardupilot", "ArduPilot")),
             _ => None,
         };
-        let ardupilot = matches!(board, BoardSpec::Ardupilot { .. });
-        let default = if stack.is_some() || ardupilot {
+        let default = if stack.is_some() {
             ControllerKind::Board
         } else {
             ControllerKind::Clf
@@ -181,27 +193,17 @@ impl TrialConfig {
         if let Some((kind, stack)) = stack
             && controller != ControllerKind::Board
         {
+            let article = if kind.starts_with('a') { "an" } else { "a" };
             c.bad(
                 "controller",
                 format!(
-                    "{}: a {kind} board flies {stack}'s own controller; use board (the \
-                     default for it)",
-                    controller.name()
-                ),
-            );
-        }
-        if ardupilot && controller != ControllerKind::Board {
-            c.bad(
-                "controller",
-                format!(
-                    "{}: an ardupilot board flies ArduPilot's own controller; use board \
+                    "{}: {article} {kind} board flies {stack}'s own controller; use board \
                      (the default for it)",
                     controller.name()
                 ),
             );
         }
         let board = check_betaflight_cli(c, board, &self.betaflight_cli);
-        let board = check_ardupilot_params(c, board, &self.ardupilot_params);
         Flyer { board, controller }
     }
 
@@ -403,52 +405,64 @@ fn check_frame(c: &mut Checker, board: &mut BoardSpec, vehicle: Option<&crate::v
     }
 }
 
-/// Most ArduPilot parameters a trial may give.
-const ARDUPILOT_PARAMS_MAX: usize = 200;
-
-/// An `ardupilot:` board with the trial's parameters (`NAME=VALUE`, a name of 1–16 upper-case
-/// letters, digits and `_`, a finite value); parameters for any other board are an error.
-fn check_ardupilot_params(c: &mut Checker, board: BoardSpec, lines: &[String]) -> BoardSpec {
-    let BoardSpec::Ardupilot { bin, frame, .. } = board else {
-        if !lines.is_empty() {
-            c.bad(
-                "ardupilot_params",
-                format!("only for an ardupilot:ARDUCOPTER_SITL board, not {board}"),
-            );
-        }
-        return board;
-    };
-    if lines.len() > ARDUPILOT_PARAMS_MAX {
+/// An ardupilot board's parameters: the trial's `params` by ArduPilot name, and the lines of
+/// `ardupilot_params` (`NAME=VALUE`, the older spelling, still read) before them. A name given
+/// in both is an error.
+fn ardupilot_params(
+    c: &mut Checker,
+    params: &BTreeMap<String, f64>,
+    lines: &[String],
+) -> Vec<(String, String)> {
+    if lines.len() > px4::MAX_PARAMS {
         c.bad(
             "ardupilot_params",
-            format!("{} parameters; at most {ARDUPILOT_PARAMS_MAX}", lines.len()),
+            format!("{} parameters; at most {}", lines.len(), px4::MAX_PARAMS),
         );
+        return Vec::new();
     }
+    let mut out = Vec::new();
+    let mut from_lines: BTreeMap<String, usize> = BTreeMap::new();
     for (i, line) in lines.iter().enumerate() {
-        let ok = line.split_once('=').is_some_and(|(name, value)| {
-            let name = name.trim();
-            (1..=16).contains(&name.len())
+        let parsed = line.split_once('=').and_then(|(name, value)| {
+            let (name, value) = (name.trim(), value.trim());
+            ((1..=16).contains(&name.len())
                 && name
                     .chars()
                     .all(|ch| ch.is_ascii_uppercase() || ch.is_ascii_digit() || ch == '_')
-                && value.trim().parse::<f64>().is_ok_and(f64::is_finite)
+                && value.parse::<f64>().is_ok_and(f64::is_finite))
+            .then(|| (name.to_string(), value.to_string()))
         });
-        if !ok {
-            c.bad(
+        match parsed {
+            Some((name, value)) => {
+                from_lines.insert(name.clone(), i);
+                out.push((name, value));
+            }
+            None => c.bad(
                 &format!("ardupilot_params[{i}]"),
                 format!(
                     "{:?}: NAME=VALUE, a name of 1 to 16 upper-case letters, digits and _ and a \
                      finite number",
                     clip(line)
                 ),
+            ),
+        }
+    }
+    for name in params.keys() {
+        if let Some(i) = from_lines.get(name) {
+            c.bad(
+                &format!("params.{name}"),
+                format!("also set by ardupilot_params[{i}]; give it once, in params"),
             );
         }
     }
-    BoardSpec::Ardupilot {
-        bin,
-        params: lines.to_vec(),
-        frame,
-    }
+    out.extend(px4::stack_params(
+        c,
+        "ArduPilot",
+        "ATC_RAT_RLL_P",
+        params,
+        lines.len(),
+    ));
+    out
 }
 
 /// At most 40 characters of `s`, for quoting it back.

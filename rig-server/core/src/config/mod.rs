@@ -101,9 +101,10 @@ pub struct TrialConfig {
     #[serde(default)]
     #[arg(skip)]
     pub pid: PidConfig,
-    /// Parameters of the board's own controller (`controller = "board"`), by the names the
-    /// board announces (protocol version 2): `params = { omega_n = 15.0 }`, or
-    /// `--param omega_n=15`. Those left out are set to the board's announced defaults.
+    /// Parameters of the board's own controller (`controller = "board"`), by name:
+    /// `params = { omega_n = 15.0 }`, or `--param omega_n=15`. On a hilrig board, the names it
+    /// announces (protocol version 2; those left out keep its defaults); on a px4, mavlink or
+    /// ardupilot board, the stack's own (`MC_ROLLRATE_P`, `ATC_RAT_RLL_P`).
     #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
     #[arg(skip)]
     pub params: BTreeMap<String, f64>,
@@ -113,8 +114,9 @@ pub struct TrialConfig {
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     #[arg(long = "betaflight-cli", value_name = "LINE")]
     pub betaflight_cli: Vec<String>,
-    /// ArduPilot parameters for an `ardupilot:` board, `NAME=VALUE` each, written after the
-    /// bridge's own into SITL's defaults file (`["ATC_RAT_RLL_P=0.15", "ATC_ANG_RLL_P=6"]`).
+    /// ArduPilot parameters for an `ardupilot:` board as `NAME=VALUE` lines
+    /// (`["ATC_RAT_RLL_P=0.15"]`): the older spelling of `params`, still read; written before
+    /// `params`, a name in both is an error.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     #[arg(long = "ardupilot-param", value_name = "NAME=VALUE")]
     pub ardupilot_params: Vec<String>,

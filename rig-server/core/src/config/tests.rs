@@ -381,9 +381,27 @@ fn an_ardupilot_board_flies_its_own_controller_in_lockstep_with_its_parameters()
         spec.board,
         BoardSpec::Ardupilot {
             bin: "/opt/arducopter".into(),
-            params: vec!["ATC_RAT_RLL_P=0.15".into()],
+            params: vec![("ATC_RAT_RLL_P".into(), "0.15".into())],
             frame: plant_model::Frame::X,
         }
+    );
+    // `params`, as a px4 board takes them, after the older `ardupilot_params` lines.
+    let both = cfg("ardupilot_params = [\"ATC_RAT_RLL_P=0.15\"]\nparams = { ATC_ANG_RLL_P = 6.0 }")
+        .check()
+        .unwrap();
+    let BoardSpec::Ardupilot { params, .. } = &both.board else {
+        panic!("{:?}", both.board)
+    };
+    assert_eq!(
+        params,
+        &[
+            ("ATC_RAT_RLL_P".to_string(), "0.15".to_string()),
+            ("ATC_ANG_RLL_P".to_string(), "6".to_string())
+        ]
+    );
+    assert!(
+        both.params.is_empty(),
+        "not the hilrig board's own parameters"
     );
     assert_eq!(spec.board.to_string(), "ardupilot:/opt/arducopter");
     assert_eq!(
@@ -411,6 +429,21 @@ fn an_ardupilot_board_flies_its_own_controller_in_lockstep_with_its_parameters()
             "ardupilot_params = [\"X=inf\"]",
             "ardupilot_params[0]",
             "finite",
+        ),
+        (
+            "params = { atc_rat = 1.0 }",
+            "params.atc_rat",
+            "an ArduPilot parameter name",
+        ),
+        (
+            "params = { ATC_RAT_RLL_P = nan }",
+            "params.ATC_RAT_RLL_P",
+            "finite",
+        ),
+        (
+            "ardupilot_params = [\"ATC_RAT_RLL_P=0.1\"]\nparams = { ATC_RAT_RLL_P = 0.2 }",
+            "params.ATC_RAT_RLL_P",
+            "ardupilot_params[0]",
         ),
     ] {
         let e = cfg(extra).check().unwrap_err();

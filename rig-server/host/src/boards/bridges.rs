@@ -75,7 +75,7 @@ pub(super) fn open_betaflight(
 /// The ArduPilot bridge, flying ArduCopter SITL `bin` with the trial's parameters.
 pub(super) fn open_ardupilot(
     bin: &str,
-    params: &[String],
+    params: &[(String, String)],
     frame: plant_model::Frame,
     opts: &BoardOptions,
 ) -> Result<OpenBoard> {
@@ -85,7 +85,7 @@ pub(super) fn open_ardupilot(
         bin.to_string(),
         frame_arg(frame),
     ];
-    args.extend(params.iter().map(|p| format!("--param={p}")));
+    args.extend(params.iter().map(|(n, v)| format!("--param={n}={v}")));
     open_bridge("ArduPilot", &args, ARDUPILOT_READY, opts)
 }
 

@@ -1,4 +1,5 @@
-//! A px4 board's rules: PX4's sensor rate, motors not torques, its parameters by PX4 name.
+//! A px4 board's rules: PX4's sensor rate, motors not torques, its parameters by PX4 name (and
+//! the rule for a flight stack's parameter names, which ArduPilot's share).
 
 use std::collections::BTreeMap;
 
@@ -9,8 +10,8 @@ use super::{BoardSpec, Checker, Timing};
 /// sample.
 pub(super) const PX4_RATE_HZ: f64 = 250.0;
 
-/// At most this many PX4 parameters in one trial.
-const MAX_PARAMS: usize = 200;
+/// At most this many flight-stack parameters in one trial.
+pub(super) const MAX_PARAMS: usize = 200;
 
 /// `rate_hz` of a px4 board: 250 Hz, its default.
 pub(super) fn check_rate(c: &mut Checker, rate_hz: Option<f64>) -> f64 {
@@ -54,16 +55,31 @@ pub(super) fn check_rules(
     }
 }
 
-/// The trial's `params` as PX4 parameters: `NAME = value`, PX4 names (A–Z, 0–9, `_`, at most
-/// 16, a letter first), finite values.
+/// The trial's `params` as PX4 parameters.
 pub(super) fn check_params(
     c: &mut Checker,
     params: &BTreeMap<String, f64>,
 ) -> Vec<(String, String)> {
-    if params.len() > MAX_PARAMS {
+    stack_params(c, "PX4", "MC_ROLL_P", params, 0)
+}
+
+/// The trial's `params` as a flight stack's parameters (PX4's, ArduPilot's): `NAME = value`,
+/// names of A–Z, 0–9 and `_`, at most 16, a letter first (`example` is one), finite values, at
+/// most [`MAX_PARAMS`] with the `given` ones from elsewhere.
+pub(super) fn stack_params(
+    c: &mut Checker,
+    stack: &str,
+    example: &str,
+    params: &BTreeMap<String, f64>,
+    given: usize,
+) -> Vec<(String, String)> {
+    if params.len() + given > MAX_PARAMS {
         c.bad(
             "params",
-            format!("{} PX4 parameters; at most {MAX_PARAMS}", params.len()),
+            format!(
+                "{} {stack} parameters; at most {MAX_PARAMS}",
+                params.len() + given
+            ),
         );
         return Vec::new();
     }
@@ -77,10 +93,17 @@ pub(super) fn check_params(
                 .bytes()
                 .all(|b| b.is_ascii_uppercase() || b.is_ascii_digit() || b == b'_');
         if !ok {
+            let article = if stack.starts_with(['A', 'E', 'I', 'O', 'U']) {
+                "an"
+            } else {
+                "a"
+            };
             c.bad(
                 &field,
-                "a PX4 parameter name: 1 to 16 of A-Z, 0-9 and _, starting with a letter \
-                 (e.g. MC_ROLL_P)",
+                format!(
+                    "{article} {stack} parameter name: 1 to 16 of A-Z, 0-9 and _, starting with a \
+                     letter (e.g. {example})"
+                ),
             );
         } else if !v.is_finite() {
             c.bad(&field, format!("{v} is not a finite number"));
