@@ -559,3 +559,37 @@ fn spawn_program(
         }),
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The spin a spawned virtual board is told (its stderr line), with a real-time trial's
+    /// options or a lockstep one's.
+    fn spin_told(realtime_board: bool) -> String {
+        let opts = BoardOptions {
+            virtual_board: vec![
+                "sh".into(),
+                "-c".into(),
+                format!("echo spin=${} >&2", firmware_virtual::SPIN_ENV),
+            ],
+            realtime_board,
+            ..BoardOptions::with_rig_binary("rig-server")
+        };
+        let mut board = open(&BoardSpec::Virtual, &opts).expect("sh starts");
+        board.exit_note(Duration::from_secs(5)).unwrap_or_default()
+    }
+
+    /// Both ends of the pipes spin in lockstep; in real time neither does, since a spin at
+    /// SCHED_FIFO would hold its CPU from everything else.
+    #[test]
+    fn a_lockstep_virtual_board_is_told_to_spin_and_a_real_time_one_is_not() {
+        let lockstep = spin_told(false);
+        assert!(
+            lockstep.contains(&format!("spin={}", PIPE_SPIN.as_micros())),
+            "{lockstep}"
+        );
+        let realtime = spin_told(true);
+        assert!(realtime.contains("spin=0"), "{realtime}");
+    }
+}
