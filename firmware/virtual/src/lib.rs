@@ -6,6 +6,7 @@
 
 pub mod error;
 mod link;
+pub mod pipe;
 pub mod pty;
 
 use std::io::{self, Write};

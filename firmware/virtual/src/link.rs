@@ -8,7 +8,7 @@
 //! ~20–30 µs with both ends blocked in `read`, ~40 µs when either end waits in `poll` first,
 //! ~60 µs when both spin on non-blocking reads — spinning keeps a core from the kernel worker
 //! that moves tty bytes from one end to the other. A pipe has no such worker: there the rig asks
-//! for a [`Spinning`] read in lockstep, which takes the next frame without a wake-up. The
+//! for a [`Spinning`] read in lockstep ([`crate::pipe`]). The
 //! failsafe, the only thing that must happen without bytes, runs on its own thread.
 
 use std::io::{self, BufWriter, Read, Write};
@@ -56,11 +56,8 @@ impl<W: Write> HostIo<W> {
     }
 }
 
-/// A pipe read that spins before it sleeps: a read that finds nothing yields the CPU and
-/// tries again until `spin` has passed since the wait began, then waits in `poll`. A pipe has
-/// no kernel worker between its ends (a pty has: there, spinning keeps a core from it), so in
-/// lockstep, where the host's next frame follows the board's reply within microseconds, the
-/// frame is read at once instead of after a wake-up.
+/// The board's stdin when it is a pipe and the rig asked for a spin: each read spins for up to
+/// `spin` before it sleeps ([`crate::pipe`]).
 pub struct Spinning {
     file: std::fs::File,
     spin: Duration,
@@ -69,33 +66,15 @@ pub struct Spinning {
 impl Spinning {
     /// `file` set non-blocking, each read spinning for up to `spin`.
     pub fn new(file: std::fs::File, spin: Duration) -> io::Result<Self> {
-        use nix::fcntl::{FcntlArg, OFlag, fcntl};
-        let flags = OFlag::from_bits_retain(fcntl(&file, FcntlArg::F_GETFL)?);
-        fcntl(&file, FcntlArg::F_SETFL(flags | OFlag::O_NONBLOCK))?;
+        crate::pipe::set_nonblocking(&file)?;
         Ok(Self { file, spin })
     }
 }
 
 impl Read for Spinning {
     fn read(&mut self, buf: &mut [u8]) -> io::Result<usize> {
-        use nix::poll::{PollFd, PollFlags, PollTimeout, poll};
-        use std::os::fd::AsFd;
-        let spin_until = Instant::now() + self.spin;
-        loop {
-            match self.file.read(buf) {
-                Err(e) if e.kind() == io::ErrorKind::WouldBlock => {}
-                done => return done,
-            }
-            if Instant::now() < spin_until {
-                std::thread::yield_now();
-                continue;
-            }
-            let mut fds = [PollFd::new(self.file.as_fd(), PollFlags::POLLIN)];
-            match poll(&mut fds, PollTimeout::NONE) {
-                Ok(_) | Err(nix::errno::Errno::EINTR) => {}
-                Err(e) => return Err(e.into()),
-            }
-        }
+        // Without a deadline the wait ends only with bytes or the writer's close.
+        crate::pipe::read_spinning(&mut self.file, buf, self.spin, None).map(|n| n.unwrap_or(0))
     }
 }
 

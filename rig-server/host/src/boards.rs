@@ -128,12 +128,10 @@ pub fn open(spec: &BoardSpec, opts: &BoardOptions) -> Result<OpenBoard> {
             } else {
                 opts.pipe_spin
             };
-            spawn_program(program, args, Wire::Pipes, spin, opts.realtime_board)
+            spawn_program(program, args, Wire::Pipes { spin }, opts.realtime_board)
                 .doing("starting the virtual board")
         }
-        BoardSpec::Exec { program, args } => {
-            spawn_program(program, args, Wire::Pty, Duration::ZERO, false)
-        }
+        BoardSpec::Exec { program, args } => spawn_program(program, args, Wire::Pty, false),
         BoardSpec::Betaflight { elf, cli, frame } => open_betaflight(elf, cli, *frame, opts),
         BoardSpec::Px4 { bin, params, frame } => open_px4(bin, params, *frame, opts),
         BoardSpec::Mavlink {
@@ -448,13 +446,16 @@ enum Wire {
     Pty,
     /// Two pipes. The virtual board's: a pty's bytes cross in a kernel worker of the normal
     /// scheduling class, which a loaded host makes a real-time trial wait for
-    /// (docs/reliability.md, "The virtual board's link").
-    Pipes,
+    /// (docs/reliability.md, "The virtual board's link"). Both ends' waits spin for up to
+    /// `spin` before they sleep ([`PipeLink`]).
+    Pipes {
+        /// Zero: no spin.
+        spin: Duration,
+    },
 }
 
-/// The rig's end of `wire` and the program's standard input and output; on pipes, the rig's
-/// waits spin for up to `spin` before they sleep ([`PipeLink`]).
-fn wire_up(wire: Wire, spin: Duration) -> Result<(Box<dyn Link + Send>, File, File)> {
+/// The rig's end of `wire` and the program's standard input and output.
+fn wire_up(wire: Wire) -> Result<(Box<dyn Link + Send>, File, File)> {
     match wire {
         Wire::Pty => {
             let pty = firmware_virtual::pty::Pty::open()
@@ -468,7 +469,7 @@ fn wire_up(wire: Wire, spin: Duration) -> Result<(Box<dyn Link + Send>, File, Fi
             drop(slave);
             Ok((Box::new(link), master_in, master_out))
         }
-        Wire::Pipes => {
+        Wire::Pipes { spin } => {
             let pipe =
                 || std::io::pipe().map_err(|e| HostError::Failed(format!("opening a pipe: {e}")));
             let (board_stdin, to_board) = pipe()?;
@@ -489,24 +490,18 @@ fn wire_up(wire: Wire, spin: Duration) -> Result<(Box<dyn Link + Send>, File, Fi
 }
 
 /// Start `program args` with its standard input and output on `wire`; its standard error is
-/// captured. On pipes both ends' waits spin for up to `spin` (the program reads it from
-/// [`firmware_virtual::SPIN_ENV`]). With `realtime`, the program (ours: the virtual board) gets
-/// SCHED_FIFO one step below the trial thread.
-fn spawn_program(
-    program: &str,
-    args: &[String],
-    wire: Wire,
-    spin: Duration,
-    realtime: bool,
-) -> Result<OpenBoard> {
+/// captured. On pipes the program is told their spin in [`firmware_virtual::SPIN_ENV`]. With
+/// `realtime`, the program (ours: the virtual board) gets SCHED_FIFO one step below the trial
+/// thread.
+fn spawn_program(program: &str, args: &[String], wire: Wire, realtime: bool) -> Result<OpenBoard> {
     let what = format!(
         "board program {}",
         shlex::try_join(std::iter::once(program).chain(args.iter().map(String::as_str)))
             .unwrap_or_else(|_| program.to_string())
     );
-    let (link, board_in, board_out) = wire_up(wire, spin)?;
+    let (link, board_in, board_out) = wire_up(wire)?;
     let mut cmd = Command::new(program);
-    if wire == Wire::Pipes {
+    if let Wire::Pipes { spin } = wire {
         cmd.env(firmware_virtual::SPIN_ENV, spin.as_micros().to_string());
     }
     cmd.args(args)

@@ -3,7 +3,7 @@
 //! trial thread.
 use std::io::{self, Read, Write};
 use std::net::TcpStream;
-use std::os::fd::{AsFd, AsRawFd, BorrowedFd};
+use std::os::fd::{AsRawFd, BorrowedFd};
 use std::time::{Duration, Instant};
 
 use nix::errno::Errno;
@@ -236,12 +236,10 @@ impl Link for TcpLink {
 /// (a segment, and the loopback's softirq, per byte): in a development probe the QEMU board's
 /// lockstep round trip was ~30 % shorter.
 ///
-/// With a `spin` (lockstep against the virtual board, which spins likewise) a wait first reads
-/// without blocking, yielding the CPU between tries, for up to `spin`, and only then sleeps in
-/// `ppoll`. A pipe has no kernel worker between its ends (a pty has), so a reply written while
-/// the reader spins is read at once instead of after a wake-up: the round trip is a few
-/// microseconds instead of ~15. The yield gives the CPU to a peer that shares it, so two
-/// trials on two CPUs lose nothing to the spin (docs/log/2026-12-25-pipe-spin.md).
+/// With a `spin` (lockstep against the virtual board, which spins likewise) a wait reads
+/// without blocking, yielding between tries, for up to `spin` before it sleeps in `ppoll`
+/// ([`firmware_virtual::pipe`]): a round trip of a few microseconds instead of ~15
+/// (docs/log/2026-12-25-pipe-spin.md).
 pub struct PipeLink {
     tx: std::fs::File,
     rx: std::fs::File,
@@ -254,19 +252,14 @@ pub struct PipeLink {
 pub const PIPE_SPIN: Duration = Duration::from_micros(50);
 
 impl PipeLink {
-    /// Writes go to `tx`, reads come from `rx`; each wait spins for up to `spin` first.
+    /// Writes go to `tx`, reads come from `rx`; each wait spins for up to `spin` first (none if
+    /// `rx` cannot be made non-blocking).
     pub fn new(tx: std::fs::File, rx: std::fs::File, name: String, spin: Duration) -> Self {
-        if !spin.is_zero() {
-            // Reads must not block while spinning; after `ppoll` says readable they do not
-            // block either way.
-            let flags = nix::fcntl::fcntl(&rx, nix::fcntl::FcntlArg::F_GETFL)
-                .map(nix::fcntl::OFlag::from_bits_retain)
-                .unwrap_or(nix::fcntl::OFlag::empty());
-            let _ = nix::fcntl::fcntl(
-                &rx,
-                nix::fcntl::FcntlArg::F_SETFL(flags | nix::fcntl::OFlag::O_NONBLOCK),
-            );
-        }
+        let spin = if spin.is_zero() || firmware_virtual::pipe::set_nonblocking(&rx).is_err() {
+            Duration::ZERO
+        } else {
+            spin
+        };
         Self { tx, rx, name, spin }
     }
 }
@@ -277,35 +270,11 @@ impl Link for PipeLink {
     }
 
     fn recv(&mut self, buf: &mut [u8], deadline: Instant) -> io::Result<usize> {
-        let spin_until = Instant::now() + self.spin;
-        // Without a spin, `ppoll` first: the read after it never finds the pipe empty.
-        let mut try_read = !self.spin.is_zero();
-        loop {
-            if try_read {
-                match self.rx.read(buf) {
-                    // The writer is gone.
-                    Ok(0) => return Err(closed(&self.name)),
-                    Ok(n) => return Ok(n),
-                    Err(e) if e.kind() == io::ErrorKind::WouldBlock => {}
-                    Err(e) if e.kind() == io::ErrorKind::Interrupted => continue,
-                    Err(e) => return Err(named(&self.name, e)),
-                }
-            }
-            try_read = true;
-            let Some(left) = remaining(deadline) else {
-                return Ok(0);
-            };
-            if Instant::now() < spin_until {
-                std::thread::yield_now();
-                continue;
-            }
-            let mut fds = [PollFd::new(self.rx.as_fd(), PollFlags::POLLIN)];
-            let timeout = nix::sys::time::TimeSpec::from_duration(left);
-            match nix::poll::ppoll(&mut fds, Some(timeout), None) {
-                Ok(0) | Err(Errno::EINTR) => try_read = false,
-                Ok(_) => {}
-                Err(e) => return Err(named(&self.name, e.into())),
-            }
+        match firmware_virtual::pipe::read_spinning(&mut self.rx, buf, self.spin, Some(deadline)) {
+            Ok(None) => Ok(0),
+            Ok(Some(0)) => Err(closed(&self.name)),
+            Ok(Some(n)) => Ok(n),
+            Err(e) => Err(named(&self.name, e)),
         }
     }
 

@@ -37,7 +37,7 @@ fn open_bridge(
     opts: &BoardOptions,
 ) -> Result<OpenBoard> {
     let rig = opts.rig_binary.display().to_string();
-    let mut board = spawn_program(&rig, args, Wire::Pty, Duration::ZERO, opts.realtime_board)
+    let mut board = spawn_program(&rig, args, Wire::Pty, opts.realtime_board)
         .doing_with(|| format!("starting the {stack} bridge"))?;
     let hello = rig_core::session::Session::new(board.link.as_mut()).handshake(ready);
     match hello {

@@ -93,11 +93,7 @@ pub(super) fn stack_params(
                 .bytes()
                 .all(|b| b.is_ascii_uppercase() || b.is_ascii_digit() || b == b'_');
         if !ok {
-            let article = if stack.starts_with(['A', 'E', 'I', 'O', 'U']) {
-                "an"
-            } else {
-                "a"
-            };
+            let article = super::a_or_an(stack);
             c.bad(
                 &field,
                 format!(
