@@ -16,15 +16,6 @@ use stacks::{check_ardupilot_rules, check_betaflight_rules};
 
 struct Checker(Vec<FieldError>);
 
-/// The indefinite article before `word` in a message ("an ardupilot board", "a PX4 …").
-fn a_or_an(word: &str) -> &'static str {
-    if word.starts_with(['a', 'e', 'i', 'o', 'u', 'A', 'E', 'I', 'O', 'U']) {
-        "an"
-    } else {
-        "a"
-    }
-}
-
 impl Checker {
     fn bad(&mut self, field: &str, message: impl Into<String>) {
         self.0.push(FieldError {
@@ -202,7 +193,7 @@ impl TrialConfig {
         if let Some((kind, stack)) = stack
             && controller != ControllerKind::Board
         {
-            let article = a_or_an(kind);
+            let article = px4::a_or_an(kind);
             c.bad(
                 "controller",
                 format!(

@@ -93,7 +93,7 @@ pub(super) fn stack_params(
                 .bytes()
                 .all(|b| b.is_ascii_uppercase() || b.is_ascii_digit() || b == b'_');
         if !ok {
-            let article = super::a_or_an(stack);
+            let article = a_or_an(stack);
             c.bad(
                 &field,
                 format!(
@@ -108,4 +108,13 @@ pub(super) fn stack_params(
         }
     }
     out
+}
+
+/// The indefinite article before `word` in a message ("an ardupilot board", "a PX4 …").
+pub(super) fn a_or_an(word: &str) -> &'static str {
+    if word.starts_with(['a', 'e', 'i', 'o', 'u', 'A', 'E', 'I', 'O', 'U']) {
+        "an"
+    } else {
+        "a"
+    }
 }
