@@ -12,15 +12,14 @@
 //! The transforms and the scene are written at most every [`VIZ_PERIOD_NS`] of simulation time
 //! (100 Hz), enough for the eye; the archive's own channels keep every period.
 
-use std::collections::BTreeMap;
-use std::io::{Seek, Write};
+use std::io::Write;
 
+use crate::mcap_file::McapFile;
 use foxglove::Encode;
 use foxglove::schemas::{
     ArrowPrimitive, Color, CubePrimitive, CylinderPrimitive, FrameTransform, FrameTransforms, Log,
     Pose, Quaternion, SceneEntity, SceneUpdate, Timestamp, Vector3, log::Level,
 };
-use mcap::Writer;
 
 use crate::records::{EventRecord, PeriodRecord, event_kind};
 
@@ -101,21 +100,18 @@ pub(crate) struct FoxgloveChannels {
 }
 
 /// A channel's schema and the channel, both named as Foxglove knows them.
-fn add<T: Encode, W: Write + Seek>(
-    writer: &mut Writer<W>,
-    topic: &str,
-) -> Result<u16, mcap::McapError> {
+fn add<T: Encode, W: Write>(writer: &mut McapFile<W>, topic: &str) -> std::io::Result<u16> {
     let schema =
         T::get_schema().map_or(Ok(0), |s| writer.add_schema(&s.name, &s.encoding, &s.data))?;
-    writer.add_channel(schema, topic, &T::get_message_encoding(), &BTreeMap::new())
+    writer.add_channel(schema, topic, &T::get_message_encoding())
 }
 
 impl FoxgloveChannels {
     /// Add the schemas and channels; `arm_m` sizes the drawn vehicle.
-    pub(crate) fn add<W: Write + Seek>(
-        writer: &mut Writer<W>,
+    pub(crate) fn add<W: Write>(
+        writer: &mut McapFile<W>,
         arm_m: Option<f64>,
-    ) -> Result<Self, mcap::McapError> {
+    ) -> std::io::Result<Self> {
         Ok(Self {
             tf: add::<FrameTransforms, W>(writer, TF_TOPIC)?,
             scene: add::<SceneUpdate, W>(writer, SCENE_TOPIC)?,

@@ -5,6 +5,7 @@
 mod error;
 mod figure;
 pub mod foxglove;
+mod mcap_file;
 pub mod proto;
 mod reader;
 mod recorder;

@@ -11,11 +11,9 @@ use std::sync::mpsc::{Receiver, SyncSender, TryRecvError, sync_channel};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use mcap::records::{MessageHeader, Metadata};
-use mcap::{WriteOptions, Writer};
-
 use crate::error::ArchiveError;
 use crate::foxglove::FoxgloveChannels;
+use crate::mcap_file::McapFile;
 use crate::proto::messages::{self, EVENTS, TOPICS, Topic};
 use crate::proto::wire::Encoder;
 use crate::proto::{PERIOD_TOPICS, descriptor_set};
@@ -34,8 +32,9 @@ pub struct RecorderOptions {
     /// The open chunk is closed (and the file flushed) at least this often in wall time, so a
     /// crash loses at most this much.
     pub flush_interval: Duration,
-    /// zstd level; 1–3 keep up with ≥ 100× real time at 1 kHz (see the README's bench).
-    pub zstd_level: u32,
+    /// zstd level of the chunks: 1 and above trade speed for size; zstd's fast levels are
+    /// negative (see the README's bench).
+    pub zstd_level: i32,
     /// Records queued between the control thread and the writer; a full queue blocks the
     /// sender rather than dropping a record.
     pub queue_capacity: usize,
@@ -122,76 +121,64 @@ pub struct Recorder {
     thread: JoinHandle<Result<ArchiveSummary, ArchiveError>>,
 }
 
-/// An error of the MCAP writer at `context` of `path`.
-fn mcap_err(context: &'static str, path: &Path) -> impl FnOnce(mcap::McapError) -> ArchiveError {
+type Out = McapFile<BufWriter<File>>;
+
+/// An I/O error writing `path`.
+fn write_err(path: &Path) -> impl FnOnce(std::io::Error) -> ArchiveError {
     let path = path.to_path_buf();
-    move |source| ArchiveError::Mcap {
-        context,
+    move |source| ArchiveError::Io {
+        action: "writing",
         path,
         source,
     }
 }
 
 /// Create `path` and start an MCAP file in it with the recorder's compression and chunking.
-fn open_writer(
-    path: &Path,
-    options: &RecorderOptions,
-) -> Result<Writer<BufWriter<File>>, ArchiveError> {
+fn open_writer(path: &Path, options: &RecorderOptions) -> Result<Out, ArchiveError> {
     let file = File::create(path).map_err(|source| ArchiveError::Io {
         action: "creating",
         path: path.to_path_buf(),
         source,
     })?;
-    WriteOptions::new()
-        .compression(Some(mcap::Compression::Zstd))
-        .compression_level(options.zstd_level)
-        // One writer thread per trial is the budget; zstd workers would compete with
-        // the control loop for the two cores.
-        .compression_threads(0)
-        .chunk_size(Some(options.chunk_size_bytes))
-        .library(concat!("hilrig-archive/", env!("CARGO_PKG_VERSION")))
-        .create(BufWriter::with_capacity(1 << 16, file))
-        .map_err(mcap_err("header", path))
+    McapFile::create(
+        BufWriter::with_capacity(1 << 16, file),
+        concat!("hilrig-archive/", env!("CARGO_PKG_VERSION")),
+        options.zstd_level,
+        usize::try_from(options.chunk_size_bytes).unwrap_or(usize::MAX),
+    )
+    .map_err(write_err(path))
 }
 
-/// The trial's metadata, then every schema and channel (ours, and Foxglove's if asked for):
-/// the channel id of each of [`TOPICS`], and Foxglove's channels.
+/// The trial's metadata, then every schema and channel (ours, and Foxglove's if asked for),
+/// all outside any chunk and on disk before the first period: the channel id of each of
+/// [`TOPICS`], and Foxglove's channels.
 fn write_preamble(
-    writer: &mut Writer<BufWriter<File>>,
+    writer: &mut Out,
     path: &Path,
     metadata: &TrialMetadata,
     options: &RecorderOptions,
 ) -> Result<([u16; TOPICS.len()], Option<FoxgloveChannels>), ArchiveError> {
-    // The trial's metadata first, outside any chunk. Schemas and channels then open the first
-    // chunk, which stays open until it holds a message: a chunk of schemas alone has no
-    // message index, and readers that seek by index (Foxglove's and Lichtblick's, for a
-    // file opened from a URL) refuse the whole file for it. The first message closes it at
-    // once, so header, metadata and schemas reach the disk with the first period. (The
-    // chunk size must exceed the schemas' tens of kB: mcap closes a chunk already past its
-    // size before the next message.)
     writer
-        .write_metadata(&Metadata {
-            name: TrialMetadata::RECORD_NAME.into(),
-            metadata: metadata.to_map(),
-        })
-        .map_err(mcap_err("metadata", path))?;
+        .metadata(TrialMetadata::RECORD_NAME, &metadata.to_map())
+        .map_err(write_err(path))?;
     let descriptor = descriptor_set();
     let mut channel_ids = [0u16; TOPICS.len()];
     for (id, topic) in channel_ids.iter_mut().zip(TOPICS) {
         let schema_name = format!("{}.{}", messages::PACKAGE, topic.message);
         let schema = writer
             .add_schema(&schema_name, "protobuf", &descriptor)
-            .map_err(mcap_err("schema", path))?;
+            .map_err(write_err(path))?;
         *id = writer
-            .add_channel(schema, topic.topic, "protobuf", &BTreeMap::new())
-            .map_err(mcap_err("channel", path))?;
+            .add_channel(schema, topic.topic, "protobuf")
+            .map_err(write_err(path))?;
     }
     let arm_m = metadata.extra.get("arm_m").and_then(|a| a.parse().ok());
     let foxglove = if options.foxglove {
-        Some(FoxgloveChannels::add(writer, arm_m).map_err(mcap_err("channel", path))?)
+        Some(FoxgloveChannels::add(writer, arm_m).map_err(write_err(path))?)
     } else {
         None
     };
+    writer.flush().map_err(write_err(path))?;
     Ok((channel_ids, foxglove))
 }
 
@@ -222,8 +209,6 @@ impl Recorder {
             foxglove_sequence: 0,
             encoder: Encoder::default(),
             flush_interval: options.flush_interval,
-            schema_chunk_open: true,
-            held_metadata: Vec::new(),
             periods: 0,
             events: 0,
             messages: 0,
@@ -285,17 +270,13 @@ impl Recorder {
 }
 
 struct WriterState {
-    writer: Writer<BufWriter<File>>,
+    writer: Out,
     path: PathBuf,
     channel_ids: [u16; TOPICS.len()],
     foxglove: Option<FoxgloveChannels>,
     foxglove_sequence: u32,
     encoder: Encoder,
     flush_interval: Duration,
-    /// The first chunk (schemas and channels) holds no message yet: metadata records wait,
-    /// since writing one would close it empty.
-    schema_chunk_open: bool,
-    held_metadata: Vec<Metadata>,
     periods: u64,
     events: u64,
     messages: u64,
@@ -309,31 +290,25 @@ impl WriterState {
             // Polling instead of a blocking recv: a sender only pays a futex wake when a
             // receiver is parked, and on the control thread that syscall per period would cost
             // more than the send itself.
-            match rx.try_recv() {
-                Ok(Command::Period(p)) => {
-                    self.write_period(&p)?;
-                    self.first_message_written()?;
-                    dirty = true;
-                }
-                Ok(Command::Event(e)) => {
-                    self.write_event(&e)?;
-                    self.first_message_written()?;
-                    dirty = true;
-                }
-                Ok(Command::Metadata(name, metadata)) => {
-                    self.write_metadata(Metadata { name, metadata })?;
-                    dirty = true;
-                }
+            let wrote = match rx.try_recv() {
+                Ok(Command::Period(p)) => self.write_period(&p).map(|()| true)?,
+                Ok(Command::Event(e)) => self.write_event(&e).map(|()| true)?,
+                Ok(Command::Metadata(name, metadata)) => self
+                    .writer
+                    .metadata(&name, &metadata)
+                    .map(|()| true)
+                    .map_err(write_err(&self.path))?,
                 // Dropping the recorder without finish still leaves a complete file.
                 Ok(Command::Finish) | Err(TryRecvError::Disconnected) => break,
-                Err(TryRecvError::Empty) => std::thread::sleep(POLL_INTERVAL),
-            }
+                Err(TryRecvError::Empty) => {
+                    std::thread::sleep(POLL_INTERVAL);
+                    false
+                }
+            };
+            dirty |= wrote;
             if last_flush.elapsed() >= self.flush_interval {
-                // Not while the first chunk waits for its first message (see create_with).
-                if dirty && !self.schema_chunk_open {
-                    self.writer
-                        .flush()
-                        .map_err(|e| mcap_error(&self.path, "flush", e))?;
+                if dirty {
+                    self.writer.flush().map_err(write_err(&self.path))?;
                     dirty = false;
                 }
                 last_flush = Instant::now();
@@ -342,19 +317,10 @@ impl WriterState {
         self.finish()
     }
 
-    fn write(&mut self, topic_index: usize, sequence: u32, t_ns: u64) -> Result<(), ArchiveError> {
-        let Some(&channel_id) = self.channel_ids.get(topic_index) else {
-            return Ok(());
-        };
-        let header = MessageHeader {
-            channel_id,
-            sequence,
-            log_time: t_ns,
-            publish_time: t_ns,
-        };
+    fn write(&mut self, channel: u16, sequence: u32, t_ns: u64) -> Result<(), ArchiveError> {
         self.writer
-            .write_to_known_channel(&header, &self.encoder.buf)
-            .map_err(|e| mcap_error(&self.path, "message", e))?;
+            .message(channel, sequence, t_ns, t_ns, &self.encoder.buf)
+            .map_err(write_err(&self.path))?;
         self.messages += 1;
         Ok(())
     }
@@ -365,7 +331,7 @@ impl WriterState {
         let sequence = p.k as u32;
         for (index, topic) in PERIOD_TOPICS.iter().enumerate() {
             if messages::encode_period(&mut self.encoder, *topic, p) {
-                self.write(index, sequence, p.t_sim_ns)?;
+                self.write(self.channel_ids[index], sequence, p.t_sim_ns)?;
             }
         }
         let viz = self
@@ -386,24 +352,19 @@ impl WriterState {
         t_ns: u64,
         bytes: &[u8],
     ) -> Result<(), ArchiveError> {
-        let header = MessageHeader {
-            channel_id,
-            sequence: self.foxglove_sequence,
-            log_time: t_ns,
-            publish_time: t_ns,
-        };
+        let sequence = self.foxglove_sequence;
         self.foxglove_sequence = self.foxglove_sequence.wrapping_add(1);
         self.writer
-            .write_to_known_channel(&header, bytes)
-            .map_err(|e| mcap_error(&self.path, "message", e))?;
+            .message(channel_id, sequence, t_ns, t_ns, bytes)
+            .map_err(write_err(&self.path))?;
         self.messages += 1;
         Ok(())
     }
 
     fn write_event(&mut self, e: &EventRecord) -> Result<(), ArchiveError> {
         messages::encode_event(&mut self.encoder, e);
-        let index = topic_index(EVENTS);
-        self.write(index, self.events as u32, e.t_sim_ns)?;
+        let channel = self.channel_ids[topic_index(EVENTS)];
+        self.write(channel, self.events as u32, e.t_sim_ns)?;
         if let Some((channel_id, bytes)) = self.foxglove.as_mut().and_then(|f| f.event(e)) {
             self.write_foxglove(channel_id, e.t_sim_ns, &bytes)?;
         }
@@ -411,70 +372,27 @@ impl WriterState {
         Ok(())
     }
 
-    /// After a message: if it was the first, close the first chunk now (the file on disk then
-    /// holds header, metadata, schemas and that message) and write the metadata held back.
-    fn first_message_written(&mut self) -> Result<(), ArchiveError> {
-        if !self.schema_chunk_open {
-            return Ok(());
-        }
-        self.schema_chunk_open = false;
-        self.writer
-            .flush()
-            .map_err(|e| mcap_error(&self.path, "flush", e))?;
-        for m in std::mem::take(&mut self.held_metadata) {
-            self.write_metadata(m)?;
-        }
-        Ok(())
-    }
-
-    fn write_metadata(&mut self, metadata: Metadata) -> Result<(), ArchiveError> {
-        if self.schema_chunk_open {
-            self.held_metadata.push(metadata);
-            return Ok(());
-        }
-        self.writer
-            .write_metadata(&metadata)
-            .map_err(|e| mcap_error(&self.path, "metadata", e))
-    }
-
     fn finish(mut self) -> Result<ArchiveSummary, ArchiveError> {
-        // A trial that recorded no message still keeps its metadata.
-        self.schema_chunk_open = false;
-        for m in std::mem::take(&mut self.held_metadata) {
-            self.write_metadata(m)?;
-        }
         let summary = BTreeMap::from([
             ("periods".to_string(), self.periods.to_string()),
             ("events".to_string(), self.events.to_string()),
             ("messages".to_string(), self.messages.to_string()),
         ]);
         self.writer
-            .write_metadata(&Metadata {
-                name: SUMMARY_RECORD_NAME.into(),
-                metadata: summary,
-            })
-            .map_err(|e| mcap_error(&self.path, "summary metadata", e))?;
-        let mcap_summary = self
-            .writer
-            .finish()
-            .map_err(|e| mcap_error(&self.path, "summary section", e))?;
-        let io_err = |action, path: &Path| {
-            let path = path.to_path_buf();
-            move |source| ArchiveError::Io {
-                action,
-                path,
-                source,
-            }
-        };
-        let file = self
-            .writer
-            .into_inner()
+            .metadata(SUMMARY_RECORD_NAME, &summary)
+            .map_err(write_err(&self.path))?;
+        let (out, chunks) = self.writer.finish().map_err(write_err(&self.path))?;
+        let file = out
             .into_inner()
             .map_err(|e| e.into_error())
-            .map_err(io_err("writing", &self.path))?;
+            .map_err(write_err(&self.path))?;
         let bytes = file
             .metadata()
-            .map_err(io_err("measuring", &self.path))?
+            .map_err(|source| ArchiveError::Io {
+                action: "measuring",
+                path: self.path.clone(),
+                source,
+            })?
             .len();
         Ok(ArchiveSummary {
             path: self.path,
@@ -482,19 +400,11 @@ impl WriterState {
             messages: self.messages,
             periods: self.periods,
             events: self.events,
-            chunks: mcap_summary.chunk_indexes.len() as u64,
+            chunks: u64::from(chunks),
         })
     }
 }
 
 fn topic_index(topic: Topic) -> usize {
     TOPICS.iter().position(|t| *t == topic).unwrap_or(0)
-}
-
-fn mcap_error(path: &Path, context: &'static str, source: mcap::McapError) -> ArchiveError {
-    ArchiveError::Mcap {
-        context,
-        path: path.to_path_buf(),
-        source,
-    }
 }
