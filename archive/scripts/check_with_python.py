@@ -5,13 +5,19 @@ descriptor-driven path Foxglove takes, and print every topic's field paths and o
     python3 -m venv /tmp/venv && /tmp/venv/bin/pip install mcap mcap-protobuf-support protobuf
     /tmp/venv/bin/python archive/scripts/check_with_python.py trial.mcap
 
-Exits non-zero if any message fails to decode or a documented field is missing.
+Every checksum is checked: the chunks' and the data section's as the file streams by, the
+summary's when the summary and the message indexes are used to seek. The last line is JSON:
+the counts the two reads found (the archive's conformance test compares them with the
+recorder's). Exits non-zero if any message fails to decode, a checksum is wrong or a
+documented field is missing.
 """
+import json
 import math
 import sys
 from collections import Counter
 
-from mcap.reader import make_reader
+from mcap.reader import SeekingReader
+from mcap.stream_reader import StreamReader
 from mcap_protobuf.decoder import DecoderFactory
 
 EXPECTED = {
@@ -34,16 +40,34 @@ def get(msg, path):
     return msg
 
 
+def streamed(path):
+    """Every record front to back, chunk and data-section checksums checked."""
+    with open(path, "rb") as f:
+        kinds = Counter(type(r).__name__ for r in StreamReader(f, validate_crcs=True).records)
+    assert kinds["Footer"] == 1 and kinds["DataEnd"] == 1, kinds
+    return kinds
+
+
 def main(path):
     counts = Counter()
     samples = {}
     with open(path, "rb") as f:
-        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        # Seeks through the summary and the chunks' message indexes, as Foxglove does for a
+        # file opened from a URL.
+        reader = SeekingReader(f, validate_crcs=True, decoder_factories=[DecoderFactory()])
+        summary = reader.get_summary()
         meta = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
         for schema, channel, message, decoded in reader.iter_decoded_messages():
             assert message.log_time == message.publish_time, channel.topic
             counts[channel.topic] += 1
             samples.setdefault(channel.topic, (schema.name, decoded))
+        # The first second of /imu, found through the index.
+        start = min(c.message_start_time for c in summary.chunk_indexes)
+        second = sum(1 for _ in reader.iter_messages(
+            topics=["/imu"], starting_at=start, ending_before=start + 1_000_000_000))
+    stats = summary.statistics
+    assert stats.message_count == sum(counts.values()), (stats.message_count, counts)
+    assert stats.chunk_count == len(summary.chunk_indexes)
     print("metadata records:", sorted(meta))
     print("trial:", {k: v[:40] for k, v in meta.get("hilrig.trial", {}).items()})
     for topic, fields in EXPECTED.items():
@@ -53,6 +77,15 @@ def main(path):
                  for f, v in values.items()}
         print(f"{topic} [{schema_name}] x{counts[topic]}: {shown}")
     print("OK: decoded", sum(counts.values()), "messages")
+    kinds = streamed(path)
+    print(json.dumps({
+        "messages": sum(counts.values()),
+        "chunks": stats.chunk_count,
+        "channels": len(summary.channels),
+        "metadata": sorted(meta),
+        "imu_in_first_second": second,
+        "streamed_messages": kinds["Message"],
+    }))
 
 
 if __name__ == "__main__":

@@ -13,6 +13,7 @@ mod records;
 
 pub use error::{ArchiveError, FigureError};
 pub use figure::{FigureKind, FigureOptions, onset_s, render_figure, render_overlay, render_svg};
+pub use mcap_file::McapFile;
 pub use proto::descriptor_set;
 pub use proto::messages::{TOPICS, Topic};
 pub use reader::{TrialArchive, read_trial, read_trial_bytes, read_trial_periods};

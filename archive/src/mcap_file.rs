@@ -88,7 +88,7 @@ struct OpenChunk {
 }
 
 /// An MCAP file being written to `W`, which sees each record once, in order.
-pub(crate) struct McapFile<W: Write> {
+pub struct McapFile<W: Write> {
     out: W,
     /// Bytes written so far: the next record's offset.
     pos: u64,
@@ -111,12 +111,7 @@ pub(crate) struct McapFile<W: Write> {
 
 impl<W: Write> McapFile<W> {
     /// Start the file: magic and header. Chunks close past `chunk_size` uncompressed bytes.
-    pub(crate) fn create(
-        out: W,
-        library: &str,
-        zstd_level: i32,
-        chunk_size: usize,
-    ) -> io::Result<Self> {
+    pub fn create(out: W, library: &str, zstd_level: i32, chunk_size: usize) -> io::Result<Self> {
         let mut file = Self {
             out,
             pos: 0,
@@ -155,12 +150,7 @@ impl<W: Write> McapFile<W> {
     }
 
     /// A schema, written at once outside any chunk; its id (from 1).
-    pub(crate) fn add_schema(
-        &mut self,
-        name: &str,
-        encoding: &str,
-        data: &[u8],
-    ) -> io::Result<u16> {
+    pub fn add_schema(&mut self, name: &str, encoding: &str, data: &[u8]) -> io::Result<u16> {
         let id = self.schemas.len() as u16 + 1;
         let rec = record(op::SCHEMA, |b| {
             b.extend_from_slice(&id.to_le_bytes());
@@ -176,7 +166,7 @@ impl<W: Write> McapFile<W> {
 
     /// A channel of schema `schema_id` (0: none), written at once outside any chunk; its id
     /// (from 1).
-    pub(crate) fn add_channel(
+    pub fn add_channel(
         &mut self,
         schema_id: u16,
         topic: &str,
@@ -199,7 +189,7 @@ impl<W: Write> McapFile<W> {
 
     /// One message on a channel [`McapFile::add_channel`] returned. The open chunk closes
     /// first if it is already past the chunk size.
-    pub(crate) fn message(
+    pub fn message(
         &mut self,
         channel: u16,
         sequence: u32,
@@ -237,11 +227,7 @@ impl<W: Write> McapFile<W> {
     }
 
     /// A metadata record (outside chunks: the open one closes first).
-    pub(crate) fn metadata(
-        &mut self,
-        name: &str,
-        map: &BTreeMap<String, String>,
-    ) -> io::Result<()> {
+    pub fn metadata(&mut self, name: &str, map: &BTreeMap<String, String>) -> io::Result<()> {
         self.close_chunk()?;
         let rec = record(op::METADATA, |b| {
             put_str(b, name);
@@ -260,7 +246,7 @@ impl<W: Write> McapFile<W> {
     }
 
     /// Close the open chunk (if it holds a message) and flush `W`.
-    pub(crate) fn flush(&mut self) -> io::Result<()> {
+    pub fn flush(&mut self) -> io::Result<()> {
         self.close_chunk()?;
         self.out.flush()
     }
@@ -339,7 +325,7 @@ impl<W: Write> McapFile<W> {
     }
 
     /// Data end, summary, footer, magic; `W` back, flushed, and the number of chunks.
-    pub(crate) fn finish(mut self) -> io::Result<(W, u32)> {
+    pub fn finish(mut self) -> io::Result<(W, u32)> {
         self.close_chunk()?;
         let crc = self.data_crc.clone().finalize();
         let data_end = record(op::DATA_END, |b| b.extend_from_slice(&crc.to_le_bytes()));
@@ -406,5 +392,46 @@ impl<W: Write> McapFile<W> {
         self.out.write_all(MAGIC)?;
         self.out.flush()?;
         Ok((self.out, self.chunks))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::io::Cursor;
+
+    #[test]
+    fn a_message_on_a_channel_never_added_is_refused_and_the_file_still_finishes() {
+        let mut f = McapFile::create(Cursor::new(Vec::new()), "test", 1, 1 << 10).unwrap();
+        let schema = f.add_schema("s", "protobuf", b"x").unwrap();
+        let channel = f.add_channel(schema, "/a", "protobuf").unwrap();
+        for bad in [0, channel + 1] {
+            let err = f.message(bad, 0, 1, 1, b"m").unwrap_err();
+            assert_eq!(err.kind(), io::ErrorKind::InvalidInput);
+            assert!(err.to_string().contains(&format!("channel {bad}")), "{err}");
+        }
+        f.message(channel, 0, 7, 7, b"m").unwrap();
+        let (out, chunks) = f.finish().unwrap();
+        assert_eq!(chunks, 1);
+        let bytes = out.into_inner();
+        let summary = mcap::Summary::read(&bytes).unwrap().unwrap();
+        let stats = summary.stats.unwrap();
+        assert_eq!((stats.message_count, stats.channel_count), (1, 1));
+        assert_eq!((stats.message_start_time, stats.message_end_time), (7, 7));
+    }
+
+    #[test]
+    fn a_file_without_messages_has_no_chunk_and_reads() {
+        let mut f = McapFile::create(Cursor::new(Vec::new()), "test", 1, 1 << 10).unwrap();
+        f.metadata("m", &BTreeMap::from([("k".into(), "v".into())]))
+            .unwrap();
+        f.flush().unwrap();
+        let (out, chunks) = f.finish().unwrap();
+        assert_eq!(chunks, 0);
+        let bytes = out.into_inner();
+        let summary = mcap::Summary::read(&bytes).unwrap().unwrap();
+        assert!(summary.chunk_indexes.is_empty());
+        assert_eq!(summary.metadata_indexes.len(), 1);
+        assert_eq!(summary.stats.unwrap().metadata_count, 1);
     }
 }

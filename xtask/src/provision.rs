@@ -64,6 +64,7 @@ pub(crate) struct PythonTools {
     pub(crate) schemathesis: PathBuf,
     pub(crate) moto_server: PathBuf,
     pub(crate) kubernetes_validate: PathBuf,
+    pub(crate) mcap_python: PathBuf,
 }
 
 pub(crate) fn python_tools() -> Result<PythonTools> {
@@ -71,6 +72,7 @@ pub(crate) fn python_tools() -> Result<PythonTools> {
         schemathesis: schemathesis()?,
         moto_server: moto_server()?,
         kubernetes_validate: kubernetes_validate()?,
+        mcap_python: mcap_python()?,
     })
 }
 
@@ -107,7 +109,7 @@ pub(crate) const SCHEMATHESIS: &str = "schemathesis==4.32.5";
 /// schemathesis in a virtual environment of its own under `target/`: the API fuzz test
 /// (`rig-server/tests/reliability/openapi_fuzz.rs`) runs its `st` on the served OpenAPI document.
 pub(crate) fn schemathesis() -> Result<PathBuf> {
-    python_tool("schemathesis", SCHEMATHESIS, "st")
+    python_tool("schemathesis", &[SCHEMATHESIS], "st")
 }
 
 /// The S3-compatible server the fleet's archive tests start (moto's server mode, PyPI).
@@ -116,7 +118,7 @@ pub(crate) const MOTO: &str = "moto[server]==5.1.22";
 /// moto's S3-compatible server in a virtual environment of its own under `target/`: the fleet's
 /// archive tests (`rig-server/tests/fleet.rs`) start its `moto_server` on a loopback port.
 pub(crate) fn moto_server() -> Result<PathBuf> {
-    python_tool("moto", MOTO, "moto_server")
+    python_tool("moto", &[MOTO], "moto_server")
 }
 
 /// The Kubernetes manifests' validator, with the API's schemas (PyPI).
@@ -127,13 +129,24 @@ pub(crate) const KUBERNETES_VALIDATE: &str = "kubernetes-validate==1.37.0";
 pub(crate) fn kubernetes_validate() -> Result<PathBuf> {
     python_tool(
         "kubernetes-validate",
-        KUBERNETES_VALIDATE,
+        &[KUBERNETES_VALIDATE],
         "kubernetes-validate",
     )
 }
 
-/// `spec` from PyPI in `target/NAME` (made again when the pin changes); the path of its `bin`.
-pub(crate) fn python_tool(name: &str, spec: &str, bin: &str) -> Result<PathBuf> {
+/// The official Python MCAP reader and its protobuf decoder (PyPI).
+pub(crate) const MCAP_PYTHON: &[&str] = &["mcap==1.6.0", "mcap-protobuf-support==0.6.0"];
+
+/// Python's MCAP stack in a virtual environment of its own under `target/`: the archive's
+/// conformance test (`archive/tests/archive/python.rs`) reads the recorder's files with it,
+/// checksums and indexes checked.
+pub(crate) fn mcap_python() -> Result<PathBuf> {
+    python_tool("mcap-python", MCAP_PYTHON, "python")
+}
+
+/// `specs` from PyPI in `target/NAME` (made again when a pin changes); the path of its `bin`.
+pub(crate) fn python_tool(name: &str, specs: &[&str], bin: &str) -> Result<PathBuf> {
+    let spec = specs.join(" ");
     let venv = root().join("target").join(name);
     let exe = venv.join("bin").join(bin);
     let pinned = venv.join("pinned");
@@ -150,13 +163,14 @@ pub(crate) fn python_tool(name: &str, spec: &str, bin: &str) -> Result<PathBuf> 
     .map_err(|e| format!("could not make a Python virtual environment for {name}: {e}"))?;
     // `--no-compile`: this runs beside the workspace's build, and compiling every module of
     // every package to bytecode is CPU the build wants; Python compiles what a test imports.
-    run(Command::new(venv.join("bin/pip")).args([
-        "install",
-        "--quiet",
-        "--disable-pip-version-check",
-        "--no-compile",
-        spec,
-    ]))
+    run(Command::new(venv.join("bin/pip"))
+        .args([
+            "install",
+            "--quiet",
+            "--disable-pip-version-check",
+            "--no-compile",
+        ])
+        .args(specs))
     .map_err(|e| format!("could not install {spec} from PyPI: {e}"))?;
     std::fs::write(&pinned, spec).map_err(|e| format!("{}: {e}", pinned.display()))?;
     Ok(exe)

@@ -94,6 +94,7 @@ pub(crate) fn test() -> Result {
         .env("HILRIG_SCHEMATHESIS", &python.schemathesis)
         .env("HILRIG_S3_SERVER", &python.moto_server)
         .env("HILRIG_KUBERNETES_VALIDATE", &python.kubernetes_validate)
+        .env("HILRIG_MCAP_PYTHON", &python.mcap_python)
         .env("HILRIG_QEMU_ELF", &images.rig)
         .env("HILRIG_TEMPLATE_STM32_ELF", &images.template)
         .env("HILRIG_C_BOARD", &c_boards.host)

@@ -4,4 +4,5 @@ mod common;
 mod descriptor;
 mod figure;
 mod layout;
+mod python;
 mod roundtrip;
