@@ -26,11 +26,13 @@ fn record(c: &mut Criterion) {
     group.throughput(Throughput::Elements(PERIODS));
     group.sample_size(10);
     group.measurement_time(Duration::from_secs(8));
-    // The last row is the baseline of the first: the same recorder without Foxglove's schemas.
+    // The default (zstd -3, Foxglove's channels on), then other levels, then the default
+    // without Foxglove's channels.
     for (name, zstd_level, foxglove) in [
+        ("periods_default", -3, true),
         ("periods_zstd1", 1, true),
         ("periods_zstd3", 3, true),
-        ("periods_zstd1_without_foxglove", 1, false),
+        ("periods_default_without_foxglove", -3, false),
     ] {
         let options = RecorderOptions {
             zstd_level,
@@ -55,13 +57,19 @@ fn record(c: &mut Criterion) {
     }
     group.finish();
     let path = dir.path().join("bench.mcap");
-    let summary = common::write_trial(&path, PERIODS, &RecorderOptions::default());
-    println!(
-        "{PERIODS} periods → {} bytes ({:.0} B/period) in {} chunks",
-        summary.bytes,
-        summary.bytes as f64 / PERIODS as f64,
-        summary.chunks
-    );
+    for zstd_level in [-3, 1, 3] {
+        let options = RecorderOptions {
+            zstd_level,
+            ..RecorderOptions::default()
+        };
+        let summary = common::write_trial(&path, PERIODS, &options);
+        println!(
+            "zstd {zstd_level}: {PERIODS} periods → {} bytes ({:.0} B/period) in {} chunks",
+            summary.bytes,
+            summary.bytes as f64 / PERIODS as f64,
+            summary.chunks
+        );
+    }
 }
 
 /// One message of a recorded trial: channel, sequence, log time, bytes.
@@ -116,28 +124,30 @@ fn writer(c: &mut Criterion) {
     group.throughput(Throughput::Elements(PERIODS));
     group.sample_size(10);
     group.measurement_time(Duration::from_secs(6));
-    group.bench_function("mcap_file", |b| {
-        b.iter(|| {
-            let mut w = McapFile::create(Cursor::new(Vec::new()), "bench", 1, 1 << 20)
-                .expect("the bench's writer");
-            for (id, topic, name, encoding, data, message_encoding) in &channels {
-                let schema = w
-                    .add_schema(name, encoding, data)
+    for (name, level) in [("mcap_file_default", -3), ("mcap_file_zstd1", 1)] {
+        group.bench_function(name, |b| {
+            b.iter(|| {
+                let mut w = McapFile::create(Cursor::new(Vec::new()), "bench", level, 1 << 20)
                     .expect("the bench's writer");
-                assert_eq!(
-                    w.add_channel(schema, topic, message_encoding)
-                        .expect("the bench's writer"),
-                    *id
-                );
-            }
-            for (channel, sequence, t, data) in &messages {
-                w.message(*channel, *sequence, *t, *t, data)
-                    .expect("the bench's writer");
-            }
-            w.finish().expect("the bench's writer").0.into_inner().len()
+                for (id, topic, name, encoding, data, message_encoding) in &channels {
+                    let schema = w
+                        .add_schema(name, encoding, data)
+                        .expect("the bench's writer");
+                    assert_eq!(
+                        w.add_channel(schema, topic, message_encoding)
+                            .expect("the bench's writer"),
+                        *id
+                    );
+                }
+                for (channel, sequence, t, data) in &messages {
+                    w.message(*channel, *sequence, *t, *t, data)
+                        .expect("the bench's writer");
+                }
+                w.finish().expect("the bench's writer").0.into_inner().len()
+            });
         });
-    });
-    group.bench_function("mcap_crate_writer", |b| {
+    }
+    group.bench_function("mcap_crate_writer_zstd1", |b| {
         b.iter(|| {
             let mut w = mcap::WriteOptions::new()
                 .compression(Some(mcap::Compression::Zstd))

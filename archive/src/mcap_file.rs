@@ -2,7 +2,7 @@
 //! in-memory chunk and each chunk is compressed in one call when it closes, so a message costs
 //! a copy into that buffer and its index entry; the mcap crate (used here to read) hands every
 //! field of every record to a streaming compressor instead, and at 1 kHz with six messages a
-//! period that was most of the recorder's time (docs/log/2026-12-26-recorder-chunks.md).
+//! period that was most of the recorder's time (docs/log/2026-12-25-recorder-chunks.md).
 //!
 //! Layout: magic, header, then (outside any chunk) the trial's metadata, every schema and
 //! channel, so a file cut anywhere after [`McapFile::create`] names its channels. Chunks hold

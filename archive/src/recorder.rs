@@ -32,8 +32,8 @@ pub struct RecorderOptions {
     /// The open chunk is closed (and the file flushed) at least this often in wall time, so a
     /// crash loses at most this much.
     pub flush_interval: Duration,
-    /// zstd level of the chunks: 1 and above trade speed for size; zstd's fast levels are
-    /// negative (see the README's bench).
+    /// zstd level of the chunks: negative levels are zstd's fast ones, 1 and above trade
+    /// speed for size (see the README's bench).
     pub zstd_level: i32,
     /// Records queued between the control thread and the writer; a full queue blocks the
     /// sender rather than dropping a record.
@@ -49,7 +49,9 @@ impl Default for RecorderOptions {
     fn default() -> Self {
         Self {
             flush_interval: Duration::from_secs(1),
-            zstd_level: 1,
+            // zstd's fast level -3: 1.5× the writer's speed of level 1 for ~8 % more disk,
+            // so a recorded trial keeps the pace of an unrecorded one on two cores.
+            zstd_level: -3,
             queue_capacity: 4096,
             chunk_size_bytes: 1 << 20,
             foxglove: true,
