@@ -13,8 +13,11 @@ documented field is missing.
 """
 import json
 import math
+import struct
 import sys
 from collections import Counter
+
+import zstandard
 
 from mcap.reader import SeekingReader
 from mcap.stream_reader import StreamReader
@@ -48,6 +51,34 @@ def streamed(path):
     return kinds
 
 
+def indexed(path, summary):
+    """Follow every chunk index and message index by hand, as a reader that seeks by index
+    does: each entry must point at a message of its channel with its log time."""
+    data = open(path, "rb").read()
+    entries = 0
+    for ci in summary.chunk_indexes:
+        o = ci.chunk_start_offset
+        assert data[o] == 0x06 and struct.unpack_from("<Q", data, o + 1)[0] + 9 == ci.chunk_length
+        size = struct.unpack_from("<Q", data, o + 25)[0]
+        o += 9 + 28
+        o += 4 + struct.unpack_from("<I", data, o)[0]
+        n = struct.unpack_from("<Q", data, o)[0]
+        raw = zstandard.ZstdDecompressor().decompress(data[o + 8:o + 8 + n], max_output_size=size)
+        assert len(raw) == size
+        length = 0
+        for channel, at in ci.message_index_offsets.items():
+            assert data[at] == 0x07 and struct.unpack_from("<H", data, at + 9)[0] == channel
+            count = struct.unpack_from("<I", data, at + 11)[0] // 16
+            for i in range(count):
+                log_time, offset = struct.unpack_from("<QQ", data, at + 15 + 16 * i)
+                assert raw[offset] == 0x05, (channel, offset)
+                assert struct.unpack_from("<HIQ", raw, offset + 9)[::2] == (channel, log_time)
+            entries += count
+            length += 15 + 16 * count
+        assert length == ci.message_index_length, (length, ci.message_index_length)
+    return entries
+
+
 def main(path):
     counts = Counter()
     samples = {}
@@ -78,6 +109,7 @@ def main(path):
         print(f"{topic} [{schema_name}] x{counts[topic]}: {shown}")
     print("OK: decoded", sum(counts.values()), "messages")
     kinds = streamed(path)
+    entries = indexed(path, summary)
     print(json.dumps({
         "messages": sum(counts.values()),
         "chunks": stats.chunk_count,
@@ -85,6 +117,7 @@ def main(path):
         "metadata": sorted(meta),
         "imu_in_first_second": second,
         "streamed_messages": kinds["Message"],
+        "indexed_messages": entries,
     }))
 
 

@@ -1,7 +1,8 @@
 //! The recorder's files read by the official Python MCAP stack (`mcap` and its protobuf
 //! decoder, the descriptor-driven path Foxglove takes): streamed front to back with every
-//! chunk's and the data section's checksum checked, and opened through the summary and the
-//! message indexes with the summary's checksum checked (`scripts/check_with_python.py`).
+//! chunk's and the data section's checksum checked, opened through the summary with the
+//! summary's checksum checked, and every message index followed to its message
+//! (`scripts/check_with_python.py`).
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
@@ -57,6 +58,8 @@ fn pythons_mcap_reader_reads_every_message_with_every_checksum_checked() {
         serde_json::from_str(stdout.lines().last().unwrap_or_default()).unwrap();
     assert_eq!(counts["messages"], summary.messages, "{counts}");
     assert_eq!(counts["streamed_messages"], summary.messages, "{counts}");
+    // Every message is reached through its chunk's message index, at its log time.
+    assert_eq!(counts["indexed_messages"], summary.messages, "{counts}");
     assert_eq!(counts["chunks"], summary.chunks, "{counts}");
     // The rig's seven channels and Foxglove's three.
     assert_eq!(counts["channels"], 10, "{counts}");
