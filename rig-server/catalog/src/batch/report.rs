@@ -288,46 +288,72 @@ fn summarize_groups(
     scenarios: &[String],
     controllers: &[String],
 ) -> Vec<Group> {
-    let mut groups = Vec::new();
-    for s in scenarios {
-        for c in controllers {
-            let mine: Vec<(&BatchTrial, &TrialReport)> = results
-                .values()
-                .filter(|(t, _)| &t.scenario == s && &t.controller == c)
-                .copied()
-                .collect();
-            let crashed: Vec<bool> = mine
-                .iter()
-                .map(|(t, _)| t.status == Some(CatalogStatus::Crashed))
-                .collect();
-            let metrics = METRICS
-                .iter()
-                .map(|m| {
-                    let values: Vec<f64> = mine.iter().filter_map(|(_, r)| m.of(r)).collect();
-                    let seed = derived_seed(plan.batch_seed, &["summary", s, c, m.key]);
-                    let config = BootstrapConfig::with_seed(seed);
-                    let (summary, note) = match hilrig_stats::summarize(&values, &config) {
-                        Ok(x) => (Some(x), None),
-                        Err(e) => (None, Some(e.to_string())),
-                    };
-                    MetricSummary {
-                        metric: m.key,
-                        values,
-                        summary,
-                        note,
-                    }
-                })
-                .collect();
-            groups.push(Group {
-                scenario: s.clone(),
-                controller: c.clone(),
-                trials: mine.len(),
-                crash_rate: hilrig_stats::failure_rate(&crashed).ok(),
-                metrics,
-            });
+    let pairs: Vec<(&String, &String)> = scenarios
+        .iter()
+        .flat_map(|s| controllers.iter().map(move |c| (s, c)))
+        .collect();
+    par_map(&pairs, |&(s, c)| {
+        let mine: Vec<(&BatchTrial, &TrialReport)> = results
+            .values()
+            .filter(|(t, _)| &t.scenario == s && &t.controller == c)
+            .copied()
+            .collect();
+        let crashed: Vec<bool> = mine
+            .iter()
+            .map(|(t, _)| t.status == Some(CatalogStatus::Crashed))
+            .collect();
+        let metrics = METRICS
+            .iter()
+            .map(|m| {
+                let values: Vec<f64> = mine.iter().filter_map(|(_, r)| m.of(r)).collect();
+                let seed = derived_seed(plan.batch_seed, &["summary", s, c, m.key]);
+                let config = BootstrapConfig::with_seed(seed);
+                let (summary, note) = match hilrig_stats::summarize(&values, &config) {
+                    Ok(x) => (Some(x), None),
+                    Err(e) => (None, Some(e.to_string())),
+                };
+                MetricSummary {
+                    metric: m.key,
+                    values,
+                    summary,
+                    note,
+                }
+            })
+            .collect();
+        Group {
+            scenario: s.clone(),
+            controller: c.clone(),
+            trials: mine.len(),
+            crash_rate: hilrig_stats::failure_rate(&crashed).ok(),
+            metrics,
         }
+    })
+}
+
+/// `f` of every item, in order, on as many threads as the machine has cores (at most one an
+/// item): each of the report's bootstraps is seeded by its own labels, so which thread draws
+/// it changes nothing.
+fn par_map<T: Sync, R: Send>(items: &[T], f: impl Fn(&T) -> R + Sync) -> Vec<R> {
+    let threads = std::thread::available_parallelism()
+        .map_or(1, |n| n.get())
+        .clamp(1, items.len().max(1));
+    if threads == 1 {
+        return items.iter().map(f).collect();
     }
-    groups
+    let f = &f;
+    std::thread::scope(|scope| {
+        let handles: Vec<_> = items
+            .chunks(items.len().div_ceil(threads))
+            .map(|chunk| scope.spawn(move || chunk.iter().map(f).collect::<Vec<R>>()))
+            .collect();
+        handles
+            .into_iter()
+            .flat_map(|h| {
+                h.join()
+                    .unwrap_or_else(|panic| std::panic::resume_unwind(panic))
+            })
+            .collect()
+    })
 }
 
 /// Every pair of controllers, per scenario and metric; the verdicts come after Holm.
@@ -344,37 +370,39 @@ fn compare_groups(
             .and_then(|g| g.metrics.get(mi))
             .map_or(&[], |m| m.values.as_slice())
     };
-    let mut rows = Vec::new();
+    let mut jobs = Vec::new();
     for s in scenarios {
-        for (mi, m) in METRICS.iter().enumerate() {
+        for mi in 0..METRICS.len() {
             for (i, a) in controllers.iter().enumerate() {
                 for b in &controllers[i + 1..] {
-                    let seed = derived_seed(plan.batch_seed, &["compare", s, m.key, a, b]);
-                    let config = BootstrapConfig::with_seed(seed);
-                    let comparison =
-                        hilrig_stats::compare(values(s, a, mi), values(s, b, mi), &config);
-                    let (comparison, sentence) = match comparison {
-                        Ok(c) => (Some(c), String::new()),
-                        Err(e) => (
-                            None,
-                            format!("{a} and {b}, {} in {s}: not compared ({e}).", m.label),
-                        ),
-                    };
-                    rows.push(ComparisonRow {
-                        scenario: s.clone(),
-                        metric: m.key,
-                        a: a.clone(),
-                        b: b.clone(),
-                        comparison,
-                        p_holm: None,
-                        verdict: None,
-                        sentence,
-                    });
+                    jobs.push((s, mi, a, b));
                 }
             }
         }
     }
-    rows
+    par_map(&jobs, |&(s, mi, a, b)| {
+        let m = &METRICS[mi];
+        let seed = derived_seed(plan.batch_seed, &["compare", s, m.key, a, b]);
+        let config = BootstrapConfig::with_seed(seed);
+        let comparison = hilrig_stats::compare(values(s, a, mi), values(s, b, mi), &config);
+        let (comparison, sentence) = match comparison {
+            Ok(c) => (Some(c), String::new()),
+            Err(e) => (
+                None,
+                format!("{a} and {b}, {} in {s}: not compared ({e}).", m.label),
+            ),
+        };
+        ComparisonRow {
+            scenario: s.clone(),
+            metric: m.key,
+            a: a.clone(),
+            b: b.clone(),
+            comparison,
+            p_holm: None,
+            verdict: None,
+            sentence,
+        }
+    })
 }
 
 /// Holm across every comparison of the report, on the Mann–Whitney p (what the verdict uses):
