@@ -16,16 +16,6 @@ pub enum ArchiveError {
         /// The OS error.
         source: std::io::Error,
     },
-    /// The mcap crate refused a record or failed to write it.
-    #[error("MCAP {context} in {path}: {source}")]
-    Mcap {
-        /// What was being written or read.
-        context: &'static str,
-        /// The file.
-        path: PathBuf,
-        /// The mcap crate's error.
-        source: mcap::McapError,
-    },
     /// The recorder's writer thread has stopped (after an error, reported by
     /// [`crate::Recorder::finish`]), so records can no longer be queued.
     #[error("the archive writer thread for {path} has stopped")]

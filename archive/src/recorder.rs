@@ -49,7 +49,7 @@ impl Default for RecorderOptions {
     fn default() -> Self {
         Self {
             flush_interval: Duration::from_secs(1),
-            // zstd's fast level -3: 1.5× the writer's speed of level 1 for ~8 % more disk,
+            // zstd's fast level -3: 1.5-2× the writer's speed of level 1 for ~8 % more disk,
             // so a recorded trial keeps the pace of an unrecorded one on two cores.
             zstd_level: -3,
             queue_capacity: 4096,

@@ -216,10 +216,11 @@ fn handles_from_other_threads_land_in_the_same_file() {
 fn an_unwritable_file_fails_at_create() {
     // /dev/full accepts the open and fails every write with ENOSPC.
     let err = Recorder::create("/dev/full", &crate::common::metadata()).unwrap_err();
-    assert!(
-        matches!(err, ArchiveError::Mcap { .. } | ArchiveError::Io { .. }),
-        "{err}"
-    );
+    let ArchiveError::Io { action, source, .. } = &err else {
+        panic!("{err}");
+    };
+    assert_eq!(*action, "writing", "{err}");
+    assert_eq!(source.raw_os_error(), Some(28), "ENOSPC: {err}");
 }
 
 #[test]
