@@ -66,6 +66,16 @@ fn put_id_map(b: &mut Vec<u8>, entries: &[(u16, u64)]) {
     }
 }
 
+/// The id after `count` of them (ids start at 1 and are 16-bit).
+fn next_id(count: usize, what: &str) -> io::Result<u16> {
+    u16::try_from(count + 1).map_err(|_| {
+        io::Error::new(
+            io::ErrorKind::InvalidInput,
+            format!("an MCAP file holds at most {} {what}", u16::MAX),
+        )
+    })
+}
+
 /// Earliest and latest log time of a set of messages.
 #[derive(Clone, Copy)]
 struct Bounds(Option<(u64, u64)>);
@@ -117,7 +127,9 @@ impl<W: Write> McapFile<W> {
             pos: 0,
             data_crc: crc32fast::Hasher::new(),
             chunk: OpenChunk {
-                records: Vec::with_capacity(chunk_size + (64 << 10)),
+                // Room for a chunk and the message that closes it, up to a few MiB (a huge
+                // chunk size grows the buffer as it fills instead).
+                records: Vec::with_capacity(chunk_size.min(4 << 20).saturating_add(64 << 10)),
                 index: vec![Vec::new()],
                 bounds: Bounds(None),
             },
@@ -151,7 +163,7 @@ impl<W: Write> McapFile<W> {
 
     /// A schema, written at once outside any chunk; its id (from 1).
     pub fn add_schema(&mut self, name: &str, encoding: &str, data: &[u8]) -> io::Result<u16> {
-        let id = self.schemas.len() as u16 + 1;
+        let id = next_id(self.schemas.len(), "schemas")?;
         let rec = record(op::SCHEMA, |b| {
             b.extend_from_slice(&id.to_le_bytes());
             put_str(b, name);
@@ -172,7 +184,7 @@ impl<W: Write> McapFile<W> {
         topic: &str,
         message_encoding: &str,
     ) -> io::Result<u16> {
-        let id = self.channels.len() as u16 + 1;
+        let id = next_id(self.channels.len(), "channels")?;
         let rec = record(op::CHANNEL, |b| {
             b.extend_from_slice(&id.to_le_bytes());
             b.extend_from_slice(&schema_id.to_le_bytes());
@@ -418,6 +430,17 @@ mod tests {
         let stats = summary.stats.unwrap();
         assert_eq!((stats.message_count, stats.channel_count), (1, 1));
         assert_eq!((stats.message_start_time, stats.message_end_time), (7, 7));
+    }
+
+    #[test]
+    fn the_channel_after_the_last_16_bit_id_is_refused() {
+        let mut f = McapFile::create(io::sink(), "test", 1, 1 << 10).unwrap();
+        for id in 1..=u16::MAX {
+            assert_eq!(f.add_channel(0, "/c", "json").unwrap(), id);
+        }
+        let err = f.add_channel(0, "/c", "json").unwrap_err();
+        assert_eq!(err.kind(), io::ErrorKind::InvalidInput);
+        assert!(err.to_string().contains("at most 65535 channels"), "{err}");
     }
 
     #[test]
