@@ -9,7 +9,6 @@
 #![allow(clippy::unwrap_used)] // a bench: a failed unwrap is a failed run
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Stdio};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
@@ -20,6 +19,9 @@ use rig_core::link::InProcessLink;
 use rig_host::boards::BoardOptions;
 
 const BIN: &str = env!("CARGO_BIN_EXE_rig-server");
+
+#[path = "common/batch.rs"]
+mod batch;
 const SEEDS: u64 = 50;
 const RUNS: usize = 3;
 
@@ -78,24 +80,7 @@ fn archived(specs: &[TrialSpec], dir: &Path) -> f64 {
 
 /// The CLI's batch with its report, in a fresh data directory; trials/s.
 fn batch(dir: &Path) -> f64 {
-    let t0 = Instant::now();
-    let out = Command::new(BIN)
-        .args(["batch", "paper", "--seeds", &SEEDS.to_string(), "--quiet"])
-        .arg("--data-dir")
-        .arg(dir)
-        .env("RUST_LOG", "warn")
-        .stderr(Stdio::null())
-        .output()
-        .unwrap();
-    let secs = t0.elapsed().as_secs_f64();
-    let line = String::from_utf8_lossy(&out.stdout)
-        .lines()
-        .last()
-        .unwrap_or("")
-        .to_string();
-    let v: serde_json::Value = serde_json::from_str(&line).unwrap();
-    assert_eq!(v["completed"], 300, "{line}");
-    300.0 / secs
+    300.0 / batch::run_batch(BIN, "paper", &["--seeds", &SEEDS.to_string()], dir)
 }
 
 fn median(mut v: Vec<f64>) -> f64 {

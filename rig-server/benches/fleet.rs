@@ -19,39 +19,15 @@ use rig_fleet::{Db, queue};
 
 const BIN: &str = env!("CARGO_BIN_EXE_rig-server");
 
+#[path = "common/batch.rs"]
+mod batch;
+
 fn plan_text(board: &str, seeds: u64) -> String {
     format!(
         "name = 'fleet-bench'\nboard = '{board}'\nseeds = {seeds}\n[base]\nsensors = 'realistic'\n\
          duration_s = 0.3\n[[controllers]]\ncontroller = 'clf'\n[[controllers]]\ncontroller = 'pid'\n\
          [[scenarios]]\nscenario = 'paper-exp1'\n"
     )
-}
-
-/// `rig-server batch` to the end; its wall time in seconds.
-fn run_batch(plan: &Path, args: &[&str], data_dir: &Path) -> f64 {
-    let t0 = Instant::now();
-    let out = Command::new(BIN)
-        .arg("batch")
-        .arg(plan)
-        .args(args)
-        .arg("--data-dir")
-        .arg(data_dir)
-        .arg("--out")
-        .arg(data_dir.join("report"))
-        .arg("--quiet")
-        .env("RUST_LOG", "warn")
-        .stderr(Stdio::null())
-        .output()
-        .unwrap();
-    let secs = t0.elapsed().as_secs_f64();
-    let line = String::from_utf8_lossy(&out.stdout)
-        .lines()
-        .last()
-        .unwrap_or("")
-        .to_string();
-    let v: serde_json::Value = serde_json::from_str(&line).unwrap();
-    assert_eq!(v["completed"], v["trials"], "{line}");
-    secs
 }
 
 fn dir_bytes(dir: &Path) -> u64 {
@@ -110,7 +86,7 @@ fn main() {
         let plan = tmp.path().join(format!("{board}.toml"));
         std::fs::write(&plan, plan_text(board, seeds)).unwrap();
         let dir = tmp.path().join(format!("rig-{board}"));
-        let s = run_batch(&plan, &[], &dir);
+        let s = batch::run_batch(BIN, &plan, &[], &dir);
         rows.push((format!("one rig, {board} board, all cores"), s));
     }
     let archive_bytes = dir_bytes(&tmp.path().join("rig-virtual/trials")) as f64 / trials as f64;
@@ -129,7 +105,8 @@ fn main() {
                     .unwrap()
             })
             .collect();
-        let s = run_batch(
+        let s = batch::run_batch(
+            BIN,
             &plan,
             &["--on-fleet", "--catalog", &url],
             &tmp.path().join(format!("f{workers}")),
