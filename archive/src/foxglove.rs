@@ -14,13 +14,13 @@
 
 use std::io::Write;
 
-use crate::mcap_file::McapFile;
 use foxglove::Encode;
 use foxglove::schemas::{
     ArrowPrimitive, Color, CubePrimitive, CylinderPrimitive, FrameTransform, FrameTransforms, Log,
     Pose, Quaternion, SceneEntity, SceneUpdate, Timestamp, Vector3, log::Level,
 };
 
+use crate::mcap_file::McapFile;
 use crate::records::{EventRecord, PeriodRecord, event_kind};
 
 /// Transforms of the true and the estimated attitude.

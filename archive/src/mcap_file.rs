@@ -4,10 +4,10 @@
 //! field of every record to a streaming compressor instead, and at 1 kHz with six messages a
 //! period that was most of the recorder's time (docs/log/2026-12-25-recorder-chunks.md).
 //!
-//! Layout: magic, header, then (outside any chunk) the trial's metadata, every schema and
-//! channel, so a file cut anywhere after [`McapFile::create`] names its channels. Chunks hold
-//! messages only, each chunk followed by its message indexes; metadata records close the open
-//! chunk first. [`McapFile::finish`] writes the data end, the summary (schemas, channels,
+//! Layout: magic and header; schemas and channels written outside any chunk as they are added
+//! (the recorder adds them all at once, so a file cut anywhere after its first flush names its
+//! channels); chunks of messages only, each followed by its message indexes; metadata records
+//! outside chunks, closing the open one first. [`McapFile::finish`] writes the data end, the summary (schemas, channels,
 //! statistics, chunk and metadata indexes, their offsets), the footer and the closing magic.
 
 use std::collections::BTreeMap;
@@ -116,6 +116,7 @@ pub struct McapFile<W: Write> {
     metadata: u32,
     /// Messages per channel id (index 0 unused: ids start at 1).
     counts: Vec<u64>,
+    /// The file's, from each closed chunk's.
     bounds: Bounds,
 }
 
@@ -220,7 +221,6 @@ impl<W: Write> McapFile<W> {
             ));
         };
         *count += 1;
-        self.bounds.add(log_time);
         if self.chunk.records.len() >= self.chunk_size {
             self.close_chunk()?;
         }
@@ -276,6 +276,10 @@ impl<W: Write> McapFile<W> {
             .compressor
             .compress_to_buffer(&records, &mut compressed)
             .and_then(|_| self.write_chunk(&records, &compressed));
+        if let Some((first, last)) = self.chunk.bounds.0 {
+            self.bounds.add(first);
+            self.bounds.add(last);
+        }
         // The buffers stay for the next chunk whatever happened.
         records.clear();
         self.chunk.records = records;

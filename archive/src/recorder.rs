@@ -292,22 +292,25 @@ impl WriterState {
             // Polling instead of a blocking recv: a sender only pays a futex wake when a
             // receiver is parked, and on the control thread that syscall per period would cost
             // more than the send itself.
-            let wrote = match rx.try_recv() {
-                Ok(Command::Period(p)) => self.write_period(&p).map(|()| true)?,
-                Ok(Command::Event(e)) => self.write_event(&e).map(|()| true)?,
-                Ok(Command::Metadata(name, metadata)) => self
-                    .writer
-                    .metadata(&name, &metadata)
-                    .map(|()| true)
-                    .map_err(write_err(&self.path))?,
+            match rx.try_recv() {
+                Ok(Command::Period(p)) => {
+                    self.write_period(&p)?;
+                    dirty = true;
+                }
+                Ok(Command::Event(e)) => {
+                    self.write_event(&e)?;
+                    dirty = true;
+                }
+                Ok(Command::Metadata(name, metadata)) => {
+                    self.writer
+                        .metadata(&name, &metadata)
+                        .map_err(write_err(&self.path))?;
+                    dirty = true;
+                }
                 // Dropping the recorder without finish still leaves a complete file.
                 Ok(Command::Finish) | Err(TryRecvError::Disconnected) => break,
-                Err(TryRecvError::Empty) => {
-                    std::thread::sleep(POLL_INTERVAL);
-                    false
-                }
-            };
-            dirty |= wrote;
+                Err(TryRecvError::Empty) => std::thread::sleep(POLL_INTERVAL),
+            }
             if last_flush.elapsed() >= self.flush_interval {
                 if dirty {
                     self.writer.flush().map_err(write_err(&self.path))?;
