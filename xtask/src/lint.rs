@@ -70,25 +70,11 @@ pub fn fmt(root: &Path) -> Result {
     Ok(())
 }
 
-/// Clippy, warnings denied, of what the workspace's test build does not compile: both firmware
-/// images, and the crates whose target-only code is linted for the target. The workspace itself
-/// is linted by its test build ([`linted_cargo`]).
+/// Clippy, warnings denied, of the crates whose target-only code is linted for the target:
+/// firmware-core's (its one `unsafe` block is ARM-only) and the C SDK's panic handler, which
+/// exists only there. The workspace itself is linted by its test build and the STM32 image by
+/// its own ([`linted_cargo`] both).
 pub fn lint_targets(root: &Path) -> Result {
-    run(Command::new(cargo())
-        .current_dir(root.join("firmware/stm32"))
-        .args([
-            "clippy",
-            "--release",
-            "--locked",
-            "--features",
-            "qemu",
-            "--",
-            "-D",
-            "warnings",
-        ])
-        .env("CARGO_TARGET_DIR", root.join("target/stm32/qemu")))?;
-    // firmware-core's target-only code (its one `unsafe` block is ARM-only) is linted for the
-    // target too, and so is the C SDK's panic handler, which exists only there.
     // Their own target directory: cargo locks one for the whole of a build, and this runs
     // beside the workspace's test build.
     for package in ["hilrig-firmware-core", "hilrig-board-sdk"] {

@@ -32,7 +32,7 @@ fn main() -> ExitCode {
     let started = Instant::now();
     let result = match args.first().map(String::as_str) {
         Some("test") => suite::test(),
-        Some("firmware") => firmware().map(|_| ()),
+        Some("firmware") => firmware(false).map(|_| ()),
         Some("fuzz") => fuzz(args.get(1).map(String::as_str)),
         Some("sdk-c") => sdk_c().map(|_| ()),
         Some("provision") => provision::provision(),
@@ -174,35 +174,64 @@ struct Images {
 }
 
 /// Build the STM32 image, hardware and QEMU flavours, and the controller template's image for
-/// QEMU (a user's controller crate on the firmware library).
-fn firmware() -> Result<Images> {
-    let dir = root().join("firmware/stm32");
-    let target_dir = root().join("target/stm32");
-    for features in [&[][..], &["--features", "qemu"][..]] {
-        let flavour = if features.is_empty() { "hw" } else { "qemu" };
-        run(Command::new(cargo())
-            .current_dir(&dir)
-            .args(["build", "--release", "--locked"])
-            .args(features)
-            .env("CARGO_TARGET_DIR", target_dir.join(flavour)))?;
-    }
-    run(Command::new(cargo())
-        .current_dir(root().join("firmware/examples/controller-template/stm32"))
-        .args(["build", "--release", "--locked", "--features", "qemu"])
-        .env("CARGO_TARGET_DIR", target_dir.join("template")))?;
-    let images = Images {
-        rig: target_dir.join(format!("qemu/{TARGET}/release/firmware-stm32")),
-        template: target_dir.join(format!("template/{TARGET}/release/template-stm32")),
+/// QEMU (a user's controller crate on the firmware library). With `lint`, the image's own crate
+/// is compiled through clippy, warnings denied, as the workspace's tests are (`lint`).
+///
+/// The three builds share one target directory, `target/stm32/build`: they differ in the
+/// image's crate alone, so the PAC, `cortex-m` and the rig's crates compile once, not three
+/// times. Each image is then copied where it has always been read from, `target/stm32/hw/`,
+/// `qemu/` and `template/` (`…/thumbv7em-none-eabihf/release/`), since the shared directory
+/// keeps only the last build's binary under its name.
+fn firmware(lint: bool) -> Result<Images> {
+    let root = root();
+    let stm32 = root.join("target/stm32");
+    let build_dir = stm32.join("build");
+    let built = |name: &str| build_dir.join(format!("{TARGET}/release/{name}"));
+    let kept = |flavour: &str, name: &str| stm32.join(format!("{flavour}/{TARGET}/release/{name}"));
+    let cargo_in = |dir: PathBuf, lint: bool| -> Result<Command> {
+        let mut cmd = if lint {
+            lint::linted_cargo(&dir)?
+        } else {
+            let mut cmd = Command::new(cargo());
+            cmd.current_dir(&dir);
+            cmd
+        };
+        cmd.args(["build", "--release", "--locked"])
+            .env("CARGO_TARGET_DIR", &build_dir);
+        Ok(cmd)
     };
-    for elf in [&images.rig, &images.template] {
-        if !elf.exists() {
-            return Err(format!(
-                "the firmware build did not produce {}",
-                elf.display()
-            ));
-        }
+    for (flavour, features) in [("hw", &[][..]), ("qemu", &["--features", "qemu"][..])] {
+        run(cargo_in(root.join("firmware/stm32"), lint)?.args(features))?;
+        copy_image(&built("firmware-stm32"), &kept(flavour, "firmware-stm32"))?;
     }
-    Ok(images)
+    let template = root.join("firmware/examples/controller-template/stm32");
+    run(cargo_in(template, false)?.args(["--features", "qemu"]))?;
+    copy_image(
+        &built("template-stm32"),
+        &kept("template", "template-stm32"),
+    )?;
+    Ok(Images {
+        rig: kept("qemu", "firmware-stm32"),
+        template: kept("template", "template-stm32"),
+    })
+}
+
+/// Copy a built image to where it is kept, replacing what was there.
+fn copy_image(from: &Path, to: &Path) -> Result {
+    if !from.is_file() {
+        return Err(format!(
+            "the firmware build did not produce {}",
+            from.display()
+        ));
+    }
+    if let Some(dir) = to.parent() {
+        std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    }
+    // Written beside its place and renamed over it: a reader never sees half an image.
+    let part = to.with_extension("part");
+    std::fs::copy(from, &part)
+        .map_err(|e| format!("copying {} to {}: {e}", from.display(), part.display()))?;
+    std::fs::rename(&part, to).map_err(|e| format!("{}: {e}", to.display()))
 }
 
 /// The C SDK's example boards, built.

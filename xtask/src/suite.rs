@@ -24,7 +24,7 @@ pub(crate) fn boards(root: &Path) -> Result<Boards> {
     std::fs::write(&log, "").map_err(|e| format!("{}: {e}", log.display()))?;
     LOG.with(|l| *l.borrow_mut() = Some(log));
     lint::lint_targets(root)?;
-    let images = firmware()?;
+    let images = firmware(true)?;
     let c_boards = sdk_c()?;
     // The crates a user's Rust firmware depends on by version package and build as published.
     let verify_dir = forget_packaged_sources(root)?;
