@@ -153,17 +153,18 @@ pub(crate) fn python_tool(name: &str, specs: &[&str], bin: &str) -> Result<PathB
     if exe.is_file() && std::fs::read_to_string(&pinned).is_ok_and(|p| p == spec) {
         return Ok(exe);
     }
-    let python = ["python3", "python"]
-        .into_iter()
-        .find(|p| have(p))
-        .ok_or_else(|| format!("{name} needs Python 3 (with its venv module) on PATH"))?;
+    let python = python()?;
+    // Without pip of its own: copying pip into each environment took seconds of CPU apiece,
+    // beside the workspace's build; one pip (`pip()`) installs into all of them.
     run(Command::new(python)
-        .args(["-m", "venv", "--clear"])
+        .args(["-m", "venv", "--clear", "--without-pip"])
         .arg(&venv))
     .map_err(|e| format!("could not make a Python virtual environment for {name}: {e}"))?;
     // `--no-compile`: this runs beside the workspace's build, and compiling every module of
     // every package to bytecode is CPU the build wants; Python compiles what a test imports.
-    run(Command::new(venv.join("bin/pip"))
+    run(Command::new(pip(python)?)
+        .arg("--python")
+        .arg(venv.join("bin/python"))
         .args([
             "install",
             "--quiet",
@@ -174,4 +175,28 @@ pub(crate) fn python_tool(name: &str, specs: &[&str], bin: &str) -> Result<PathB
     .map_err(|e| format!("could not install {spec} from PyPI: {e}"))?;
     std::fs::write(&pinned, spec).map_err(|e| format!("{}: {e}", pinned.display()))?;
     Ok(exe)
+}
+
+/// Python 3 on PATH.
+fn python() -> Result<&'static str> {
+    ["python3", "python"]
+        .into_iter()
+        .find(|p| have(p))
+        .ok_or_else(|| {
+            "the test tools from PyPI need Python 3 (with its venv module) on PATH".into()
+        })
+}
+
+/// The pip that installs the test tools (`pip --python ENV`, pip 22.3 or newer): in an
+/// environment of its own, `target/python-pip`, made once.
+fn pip(python: &str) -> Result<PathBuf> {
+    let venv = root().join("target/python-pip");
+    let pip = venv.join("bin/pip");
+    if !pip.is_file() {
+        run(Command::new(python)
+            .args(["-m", "venv", "--clear"])
+            .arg(&venv))
+        .map_err(|e| format!("could not make the Python virtual environment for pip: {e}"))?;
+    }
+    Ok(pip)
 }
