@@ -3,7 +3,7 @@
 //! PX4 SITL itself where `HILRIG_PX4_BIN` names its `px4` binary.
 
 use std::path::PathBuf;
-use std::sync::Mutex;
+use std::sync::RwLock;
 use std::sync::atomic::Ordering;
 use std::time::Duration;
 
@@ -12,11 +12,19 @@ use rig_core::engine::{TrialControl, TrialStatus};
 
 use crate::{axis_pulses, fly, mean_pwm, skip, worst_estimate_deg};
 
-/// PX4 trials are heavy on two cores: one at a time.
-static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
+/// The real PX4 is heavy on two cores, and the HITL test judges real-time deadlines: each of
+/// those runs alone ([`alone`]). The stand-in's lockstep trials are light (most of one is the
+/// bridge stepping the stand-in at PX4's 250 Hz of wall time until it is ready to arm), and
+/// each bridge takes the first free PX4 instance's ports: they run beside each other
+/// ([`beside_others`]).
+static PX4_TRIALS: RwLock<()> = RwLock::new(());
 
-fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
-    ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner())
+fn alone() -> std::sync::RwLockWriteGuard<'static, ()> {
+    PX4_TRIALS.write().unwrap_or_else(|e| e.into_inner())
+}
+
+fn beside_others() -> std::sync::RwLockReadGuard<'static, ()> {
+    PX4_TRIALS.read().unwrap_or_else(|e| e.into_inner())
 }
 
 /// The real PX4, if named.
@@ -111,7 +119,7 @@ fn holds_the_paper_experiment(bin: &std::path::Path, what: &str) {
 
 #[test]
 fn the_stand_in_flies_the_paper_experiment_armed_throughout_and_its_estimate_agrees() {
-    let _one = one_at_a_time();
+    let _one = beside_others();
     let (_dir, bin, p) = stand_in(Behaviour::default());
     holds_the_paper_experiment(&bin, "stand-in");
     let seen = p.seen.clone();
@@ -137,7 +145,7 @@ fn the_stand_in_flies_the_paper_experiment_armed_throughout_and_its_estimate_agr
 #[test]
 fn px4_flies_the_paper_experiment_armed_throughout_and_its_estimate_agrees() {
     let Some(bin) = real_px4() else { return };
-    let _one = one_at_a_time();
+    let _one = alone();
     holds_the_paper_experiment(&bin, "PX4");
 }
 
@@ -188,7 +196,7 @@ fn counters_each_axis(bin: &std::path::Path, frame: &str) {
 
 #[test]
 fn on_the_stand_in_a_torque_on_each_axis_is_countered_by_the_motors_that_oppose_it() {
-    let _one = one_at_a_time();
+    let _one = beside_others();
     for frame in ["plus", "x"] {
         let (_dir, bin, p) = stand_in(Behaviour::default());
         counters_each_axis(&bin, frame);
@@ -205,7 +213,7 @@ fn on_the_stand_in_a_torque_on_each_axis_is_countered_by_the_motors_that_oppose_
 #[test]
 fn on_px4_a_torque_on_each_axis_is_countered_by_the_motors_that_oppose_it() {
     let Some(bin) = real_px4() else { return };
-    let _one = one_at_a_time();
+    let _one = alone();
     for frame in ["plus", "x"] {
         counters_each_axis(&bin, frame);
     }
@@ -213,7 +221,7 @@ fn on_px4_a_torque_on_each_axis_is_countered_by_the_motors_that_oppose_it() {
 
 #[test]
 fn a_px4_that_connects_late_still_flies_from_its_first_answer() {
-    let _one = one_at_a_time();
+    let _one = beside_others();
     let (_dir, bin, p) = stand_in(Behaviour {
         connect_delay: Duration::from_secs(3),
         ..Behaviour::default()
@@ -230,7 +238,7 @@ fn a_px4_that_connects_late_still_flies_from_its_first_answer() {
 
 #[test]
 fn a_px4_that_stops_answering_is_a_miss_then_a_clear_error() {
-    let _one = one_at_a_time();
+    let _one = beside_others();
     let (_dir, bin, p) = stand_in(Behaviour {
         silent_after_armed_us: Some(1_000_000),
         ..Behaviour::default()
@@ -258,7 +266,7 @@ fn a_px4_that_stops_answering_is_a_miss_then_a_clear_error() {
 
 #[test]
 fn an_emergency_stop_disarms_px4_and_its_motors_stop() {
-    let _one = one_at_a_time();
+    let _one = beside_others();
     let (_dir, bin, p) = stand_in(Behaviour::default());
     let ctl = TrialControl::default();
     let seen = p.seen.clone();
@@ -338,14 +346,14 @@ fn hitl_at(rate: f64) {
 
 #[test]
 fn a_hitl_board_on_a_mavlink_link_flies_in_real_time_at_250_hz_and_1_khz() {
-    let _one = one_at_a_time();
+    let _one = alone();
     hitl_at(250.0);
     hitl_at(1000.0);
 }
 
 #[test]
 fn a_px4_that_disarms_itself_disarms_the_board_and_says_why() {
-    let _one = one_at_a_time();
+    let _one = beside_others();
     let (_dir, bin, p) = stand_in(Behaviour {
         disarm_after_armed_us: Some(1_000_000),
         ..Behaviour::default()
@@ -380,7 +388,7 @@ fn a_px4_that_disarms_itself_disarms_the_board_and_says_why() {
 #[test]
 fn on_px4_an_emergency_stop_disarms_it_at_once() {
     let Some(bin) = real_px4() else { return };
-    let _one = one_at_a_time();
+    let _one = alone();
     let ctl = TrialControl::default();
     let (out, a) = std::thread::scope(|s| {
         let latch = ctl.estop.clone();
@@ -453,7 +461,7 @@ fn our_px4_pids() -> Vec<nix::unistd::Pid> {
 #[test]
 fn a_hung_px4_is_missed_then_named_and_the_trial_ends() {
     let Some(bin) = real_px4() else { return };
-    let _one = one_at_a_time();
+    let _one = alone();
     let (out, a) = std::thread::scope(|s| {
         s.spawn(|| {
             // Once PX4 has started and flown a little, stop it (SIGSTOP): a PX4 that hangs.
