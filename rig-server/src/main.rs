@@ -71,7 +71,7 @@ enum Cmd {
     /// Run the Betaflight bridge: a board program that flies Betaflight SITL (what
     /// `--board betaflight:ELF` starts).
     #[command(hide = true)]
-    BoardBetaflight(betaflight_bridge::Args),
+    BoardBetaflight(hilrig_autopilot::betaflight::Args),
     /// Run the PX4 bridge: a board program that flies PX4 SITL in lockstep (what
     /// `--board px4:PX4_BIN` starts).
     #[command(hide = true)]
@@ -205,7 +205,7 @@ fn main() -> ExitCode {
         Some(Cmd::BoardVirtual(args)) => firmware_virtual::run(args)
             .map(|()| ExitCode::SUCCESS)
             .map_err(Into::into),
-        Some(Cmd::BoardBetaflight(args)) => betaflight_bridge::run(args)
+        Some(Cmd::BoardBetaflight(args)) => hilrig_autopilot::betaflight::run(args)
             .map(|()| ExitCode::SUCCESS)
             .map_err(Into::into),
         Some(Cmd::BoardPx4(args)) => hilrig_autopilot::px4::run(args)

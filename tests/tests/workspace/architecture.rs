@@ -18,7 +18,6 @@ const LAYERS: &[(&str, u8)] = &[
     ("hilrig-flash", 0),
     ("xtask", 0),
     ("hilrig-firmware-core", 1),
-    ("hilrig-betaflight", 2),
     ("hilrig-calibrate", 1),
     ("hilrig-firmware-virtual", 2),
     ("hilrig-autopilot", 2),
@@ -52,7 +51,6 @@ const TYPED_ERRORS: &[&str] = &[
     "hilrig-fleet",
     "hilrig-flash",
     "hilrig-firmware-virtual",
-    "hilrig-betaflight",
     "hilrig-autopilot",
 ];
 

@@ -201,7 +201,7 @@ impl ArduPilot {
         self.misses = 0;
         self.watch_self_disarm(io);
         let live = step.armed && !self.feed_stopped;
-        Answer::Output(self.output(self.stack.frame.rig_motors(&servo.pwm), live))
+        Answer::Output(self.output(self.stack.frame.rig_motors_from_ardupilot(&servo.pwm), live))
     }
 
     /// The link closed or the bridge ends: disarm over MAVLink, then stop SITL.

@@ -38,7 +38,7 @@ impl Frame {
     }
 
     /// The rig's four motor outputs (µs) from ArduPilot's channels.
-    pub fn rig_motors(self, pwm: &[u16; 32]) -> [u16; 4] {
+    pub fn rig_motors_from_ardupilot(self, pwm: &[u16; 32]) -> [u16; 4] {
         self.channels().map(|c| pwm[c])
     }
 }
@@ -229,8 +229,14 @@ mod tests {
         let mut pwm = [0u16; 32];
         // PLUSREV: 1 right, 2 left, 3 front, 4 rear.
         pwm[..4].copy_from_slice(&[1200, 1400, 1100, 1300]);
-        assert_eq!(Frame::Plus.rig_motors(&pwm), [1100, 1200, 1300, 1400]);
-        assert_eq!(Frame::X.rig_motors(&pwm), [1200, 1400, 1100, 1300]);
+        assert_eq!(
+            Frame::Plus.rig_motors_from_ardupilot(&pwm),
+            [1100, 1200, 1300, 1400]
+        );
+        assert_eq!(
+            Frame::X.rig_motors_from_ardupilot(&pwm),
+            [1200, 1400, 1100, 1300]
+        );
         assert_eq!(Frame::Plus.frame_type(), 6);
         assert_eq!(Frame::X.frame_type(), 18);
     }

@@ -10,7 +10,6 @@
 //! is the [`Flight`](firmware_core::link::Flight) behind it. See `docs/ardupilot.md`.
 
 pub mod bridge;
-pub mod error;
 pub mod frames;
 pub mod json;
 #[cfg(feature = "testing")]
@@ -31,7 +30,7 @@ use firmware_core::BoardIo;
 use firmware_core::link::LinkMachine;
 use nix::poll::{PollFd, PollFlags, PollTimeout, poll};
 
-use error::{BridgeError, Context, Result};
+use crate::error::{BridgeError, Context, Result};
 
 /// ArduCopter SITL as a hilrig board, on standard input and output.
 #[derive(Debug, Clone, Parser)]

@@ -511,7 +511,7 @@ pub(crate) mod tests {
             }
         }
         let pwm = last.unwrap().pwm;
-        let rig = Frame::Plus.rig_motors(&pwm);
+        let rig = Frame::Plus.rig_motors_from_ardupilot(&pwm);
         // The rig's order: front, right, rear, left.
         assert!(rig[1] > rig[3] + 20, "{pwm:?}");
 

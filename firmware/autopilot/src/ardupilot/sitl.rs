@@ -14,9 +14,9 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use super::error::{Context, Result, bail, ensure};
 use super::frames::Frame;
 use super::json::{Servo, State};
+use crate::error::{Context, Result, bail, ensure};
 
 /// SITL's JSON physics port for instance 0.
 pub const JSON_PORT: u16 = 9002;

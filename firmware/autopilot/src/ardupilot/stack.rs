@@ -6,10 +6,10 @@ use std::time::{Duration, Instant};
 
 use mavlink::dialects::common::{MavMessage, RC_CHANNELS_OVERRIDE_DATA};
 
-use super::error::{BridgeError, Result};
 use super::frames::{self, Frame};
 use super::json::{Servo, State};
 use super::sitl::{Param, Sitl, claim_instance};
+use crate::error::{BridgeError, Result};
 use crate::gcs::{Gcs, GcsError};
 
 /// ArduCopter's STABILIZE mode number.

@@ -1,9 +1,10 @@
-//! The bridge's errors: an operating-system call that failed and what the bridge was doing, or
-//! the bridge's own account of what is wrong (SITL exited, never ready to arm, refused a CLI line).
+//! The Betaflight and ArduPilot bridges' errors: an operating-system call that failed and what
+//! the bridge was doing, or the bridge's own account of what is wrong (SITL exited, never ready
+//! to arm, refused a CLI line, stopped answering).
 
 use std::io;
 
-/// A failure of the Betaflight bridge.
+/// A failure of a stack's bridge.
 #[derive(Debug, thiserror::Error)]
 pub enum BridgeError {
     /// A system call failed while the bridge was `doing` this.

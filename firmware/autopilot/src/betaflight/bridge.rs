@@ -22,10 +22,10 @@ use protocol::{
     SensorScale, VehicleParams, short_string,
 };
 
-use crate::fdm::{self, Fdm, channel};
-use crate::msp;
-use crate::sitl::Sitl;
-use crate::timing::Timing;
+use crate::betaflight::fdm::{self, Fdm, channel};
+use crate::betaflight::msp;
+use crate::betaflight::sitl::Sitl;
+use crate::betaflight::timing::Timing;
 
 mod convert;
 mod serve;
@@ -196,7 +196,7 @@ impl Bridge {
             match s.motors.recv(&mut buf) {
                 Ok(n) => {
                     if let Some(m) = fdm::decode_servo(&buf[..n]) {
-                        newest = Some(self.frame.rig_motors(m));
+                        newest = Some(self.frame.rig_motors_from_betaflight(m));
                     }
                 }
                 Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => break,
@@ -250,7 +250,7 @@ impl Bridge {
         {
             bail!(
                 "Betaflight SITL exited ({how}); it said: {}",
-                crate::sitl::log_tail(s.dir(), 5)
+                crate::betaflight::sitl::log_tail(s.dir(), 5)
             );
         }
         Ok(())
@@ -579,7 +579,7 @@ impl Flight for Bridge {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::fdm::Frame;
+    use crate::betaflight::fdm::Frame;
 
     #[test]
     fn a_pid_loop_no_faster_than_the_frames_is_named_and_a_faster_one_is_not() {

@@ -6,10 +6,7 @@
 //! a private directory, starts SITL, feeds it a still vehicle until its arming-disable flags
 //! clear, and only then says `Hello`. See `docs/betaflight.md`.
 
-#![deny(unsafe_code)] // but in `sched`
-
 pub mod bridge;
-pub mod error;
 pub mod fdm;
 pub mod msp;
 pub mod sched;

@@ -23,7 +23,7 @@
 //! the quaternion feeds its synthetic magnetometer, which it fuses for heading.
 //!
 //! Motors. Betaflight's `QUADP` mixer numbers a '+' quad rear, right, left, front; the rig's
-//! motors are front, right, rear, left ([`Frame::rig_motors`]). Betaflight's default spins front and
+//! motors are front, right, rear, left ([`Frame::rig_motors_from_betaflight`]). Betaflight's default spins front and
 //! rear in the sense that the rig's vehicle does (measured: with `yaw_motors_reversed` the yaw
 //! runs away), so the bridge leaves it off.
 
@@ -185,30 +185,15 @@ pub fn decode_servo(bytes: &[u8]) -> Option<[f32; 4]> {
     Some(m)
 }
 
-/// The vehicle's frame, and so Betaflight's mixer and the motors' order on each side.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, clap::ValueEnum)]
-pub enum Frame {
-    /// The paper's '+': Betaflight's `QUADP` (rear, right, left, front) against the rig's
-    /// front, right, rear, left.
-    #[default]
-    Plus,
-    /// An X frame: Betaflight's `QUADX` (rear right, front right, rear left, front left), which
-    /// is the rig's X order too.
-    X,
-}
+/// The vehicle's frame (the rig's, shared with the other stacks' bridges). Betaflight's mixer for
+/// '+' is `QUADP` (motors rear, right, left, front, against the rig's front, right, rear, left);
+/// for X it is `QUADX` (rear right, front right, rear left, front left), the rig's X order too.
+pub use crate::frames::Frame;
 
-impl From<Frame> for firmware_core::stack::Layout {
-    fn from(frame: Frame) -> Self {
-        match frame {
-            Frame::Plus => Self::Plus,
-            Frame::X => Self::X,
-        }
-    }
-}
-
+/// What Betaflight makes of each frame.
 impl Frame {
     /// The CLI line that sets Betaflight's mixer.
-    pub fn mixer_line(self) -> &'static str {
+    pub fn betaflight_mixer_line(self) -> &'static str {
         match self {
             Frame::Plus => "mixer QUADP",
             Frame::X => "mixer QUADX",
@@ -216,7 +201,7 @@ impl Frame {
     }
 
     /// Betaflight's motors in the rig's order.
-    pub fn rig_motors(self, bf: [f32; 4]) -> [f32; 4] {
+    pub fn rig_motors_from_betaflight(self, bf: [f32; 4]) -> [f32; 4] {
         match self {
             Frame::Plus => [bf[3], bf[1], bf[0], bf[2]],
             Frame::X => bf,
@@ -336,7 +321,10 @@ mod tests {
     fn quadp_motors_land_on_the_rigs_arms() {
         // Betaflight: rear, right, left, front. Rig: front, right, rear, left.
         let bf = [0.1, 0.2, 0.3, 0.4];
-        assert_eq!(Frame::Plus.rig_motors(bf), [0.4, 0.2, 0.1, 0.3]);
-        assert_eq!(Frame::X.rig_motors(bf), bf);
+        assert_eq!(
+            Frame::Plus.rig_motors_from_betaflight(bf),
+            [0.4, 0.2, 0.1, 0.3]
+        );
+        assert_eq!(Frame::X.rig_motors_from_betaflight(bf), bf);
     }
 }

@@ -4,7 +4,7 @@
 
 use protocol::VehicleParams;
 
-use crate::{fdm, msp};
+use crate::betaflight::{fdm, msp};
 
 pub use firmware_core::stack::{default_vehicle, hello, pwm_counts, torque};
 

@@ -9,10 +9,10 @@ use std::time::{Duration, Instant};
 
 use crate::error::{BridgeError, Context, Result, bail, ensure};
 
-use crate::fdm::{Frame, PORT_MOTORS, PORT_MSP, PORT_RC, PORT_STATE};
+use crate::betaflight::fdm::{Frame, PORT_MOTORS, PORT_MSP, PORT_RC, PORT_STATE};
 
 /// The configuration lines the bridge always gives Betaflight, after the mixer of the vehicle's
-/// frame ([`Frame::mixer_line`]) and before the trial's own: ARM on AUX1 and ANGLE on AUX2 (both
+/// frame ([`Frame::betaflight_mixer_line`]) and before the trial's own: ARM on AUX1 and ANGLE on AUX2 (both
 /// high from 1700 µs), and
 /// no magnetometer — the rig's IMU has none, so Betaflight estimates its attitude from the gyro
 /// and accelerometer alone, as every other board does (its SITL would otherwise fuse a perfect
@@ -88,7 +88,7 @@ fn spawn(elf: &Path, dir: &Path, args: &[&str]) -> Result<Child> {
     let child = cmd
         .spawn()
         .with_context(|| format!("starting Betaflight SITL {}", elf.display()))?;
-    if let Some(prio) = crate::sched::below_self(child.id()) {
+    if let Some(prio) = crate::betaflight::sched::below_self(child.id()) {
         eprintln!("betaflight: SITL runs under SCHED_FIFO {prio}, one below the bridge");
     }
     Ok(child)
@@ -100,7 +100,7 @@ fn spawn(elf: &Path, dir: &Path, args: &[&str]) -> Result<Child> {
 fn provision(elf: &Path, dir: &Path, frame: Frame, cli: &[String]) -> Result<()> {
     let config = dir.join("hilrig.cli");
     let mut text = String::new();
-    for line in std::iter::once(frame.mixer_line())
+    for line in std::iter::once(frame.betaflight_mixer_line())
         .chain(BASE_CLI.iter().copied())
         .chain(cli.iter().map(String::as_str))
     {

@@ -10,11 +10,11 @@ use firmware_core::LinkMachine;
 use nix::poll::{PollFd, PollFlags};
 
 use super::{Bridge, MSP_SILENT, READY_STABLE, READY_TIMEOUT, RigIo, SensorScale, default_vehicle};
+use crate::betaflight::fdm::channel;
+use crate::betaflight::msp;
+use crate::betaflight::sitl::Sitl;
+use crate::betaflight::timing::Timing;
 use crate::error::{Context, Result, bail};
-use crate::fdm::channel;
-use crate::msp;
-use crate::sitl::Sitl;
-use crate::timing::Timing;
 
 /// Run the bridge: start SITL, wait until it would arm, then serve the rig on `input`/`output`
 /// until the link closes.
@@ -168,7 +168,7 @@ impl Boot {
             let said = b
                 .sitl
                 .as_ref()
-                .map(|s| crate::sitl::log_tail(s.dir(), 5))
+                .map(|s| crate::betaflight::sitl::log_tail(s.dir(), 5))
                 .unwrap_or_default();
             bail!(
                 "betaflight: not ready to arm after {} s; arming-disable flags still set: \
