@@ -7,8 +7,9 @@
 //! Layout: magic and header; schemas and channels written outside any chunk as they are added
 //! (the recorder adds them all at once, so a file cut anywhere after its first flush names its
 //! channels); chunks of messages only, each followed by its message indexes; metadata records
-//! outside chunks, closing the open one first. [`McapFile::finish`] writes the data end, the summary (schemas, channels,
-//! statistics, chunk and metadata indexes, their offsets), the footer and the closing magic.
+//! outside chunks, closing the open one first. [`McapFile::finish`] writes the data end, the
+//! summary (schemas, channels, statistics, chunk and metadata indexes, their offsets), the
+//! footer and the closing magic.
 
 use std::collections::BTreeMap;
 use std::io::{self, Write};

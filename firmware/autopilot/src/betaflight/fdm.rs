@@ -23,9 +23,9 @@
 //! the quaternion feeds its synthetic magnetometer, which it fuses for heading.
 //!
 //! Motors. Betaflight's `QUADP` mixer numbers a '+' quad rear, right, left, front; the rig's
-//! motors are front, right, rear, left ([`Frame::rig_motors_from_betaflight`]). Betaflight's default spins front and
-//! rear in the sense that the rig's vehicle does (measured: with `yaw_motors_reversed` the yaw
-//! runs away), so the bridge leaves it off.
+//! motors are front, right, rear, left ([`Frame::rig_motors_from_betaflight`]). Betaflight's
+//! default spins front and rear in the sense that the rig's vehicle does (measured: with
+//! `yaw_motors_reversed` the yaw runs away), so the bridge leaves it off.
 
 /// Bytes of a flight-dynamics packet.
 pub const FDM_BYTES: usize = 18 * 8;

@@ -12,11 +12,11 @@ use crate::error::{BridgeError, Context, Result, bail, ensure};
 use crate::betaflight::fdm::{Frame, PORT_MOTORS, PORT_MSP, PORT_RC, PORT_STATE};
 
 /// The configuration lines the bridge always gives Betaflight, after the mixer of the vehicle's
-/// frame ([`Frame::betaflight_mixer_line`]) and before the trial's own: ARM on AUX1 and ANGLE on AUX2 (both
-/// high from 1700 µs), and
-/// no magnetometer — the rig's IMU has none, so Betaflight estimates its attitude from the gyro
-/// and accelerometer alone, as every other board does (its SITL would otherwise fuse a perfect
-/// synthetic compass, which no board on the bench has).
+/// frame ([`Frame::betaflight_mixer_line`]) and before the trial's own: ARM on AUX1 and ANGLE
+/// on AUX2 (both high from 1700 µs), and no magnetometer — the rig's IMU has none, so
+/// Betaflight estimates its attitude from the gyro and accelerometer alone, as every other board
+/// does (its SITL would otherwise fuse a perfect synthetic compass, which no board on the bench
+/// has).
 /// Betaflight's `QUADP` spins front and rear the way the rig's vehicle does, so the yaw needs
 /// no reversal (`betaflight/tests` holds a yaw step to its sign).
 pub const BASE_CLI: &[&str] = &[
